@@ -1,0 +1,34 @@
+# make demo | make test | make lint — each creates .venv on first use.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+
+# Every ROS process started from here stays on this machine and in a domain of its own.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+DOMAIN_ID := $(shell echo $$(( ($$$$ % 90) + 100 )))
+
+.PHONY: venv demo test lint clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt setup.py setup.cfg package.xml
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
+	@# setup.cfg puts the executables where `ros2 run` looks (lib/trajectory_ik); link them onto PATH too.
+	@for exe in ik_controller arm_sim; do ln -sf ../lib/trajectory_ik/$$exe $(VENV)/bin/$$exe; done
+	@touch $@
+
+demo: $(STAMP)
+	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) -m trajectory_ik.demo --output demo_output
+
+test: $(STAMP)
+	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) -m pytest -q test
+
+lint: $(STAMP)
+	$(PY) -m pytest -q test/test_lint.py
+
+clean:
+	rm -rf $(VENV) build install log demo_output *.egg-info

@@ -1,0 +1,1 @@
+"""trajectory_ik: Cartesian hand-trajectory tracking by damped differential IK (Mitake 2013)."""
