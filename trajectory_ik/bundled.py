@@ -12,7 +12,7 @@ DEFAULT_ARM = 'arm7'
 
 # Non-singular ready poses [rad], command order, keyed by the URDF's robot name.
 READY_POSES = {
-    'arm7': (0.0, 0.5, 0.0, -1.5, 0.0, 1.0, 0.0),
+    'arm7': (0.0, 0.6, 0.0, 1.5, 0.0, 0.9, 0.0),
     'planar2': (-0.6, 1.2),
     'planar3': (-0.5, 0.9, 0.7),
 }

@@ -1,0 +1,25 @@
+# The redundant 7-DOF arm (the demo's arm).
+# Use:  ros2 run trajectory_ik arm_sim --ros-args --params-file config/arm7.yaml
+#       ros2 run trajectory_ik ik_controller --ros-args --params-file config/arm7.yaml
+# (from the venv: .venv/bin/arm_sim and .venv/bin/ik_controller take the same arguments)
+ik_controller:
+  ros__parameters:
+    urdf_path: package://trajectory_ik/urdf/arm7.urdf
+    control_rate: 1000.0
+    epsilon: 0.02
+    damping: constant
+    pullback_gain: 1.0
+    model_correction: true
+    joint_feedback_gain: 10.0
+    track_orientation: false
+    max_linear_speed: 0.25
+    joint_state_timeout: 0.1
+arm_sim:
+  ros__parameters:
+    urdf_path: package://trajectory_ik/urdf/arm7.urdf
+    time_step: 0.001
+    real_time_factor: 1.0
+    solver_iterations: 50
+    gravity: [0.0, 0.0, -9.81]
+    command_timeout: 0.1
+    control_mode: velocity

@@ -1,0 +1,110 @@
+"""Controller and PyBullet together, in-process lock-step (no ROS): how well the hand tracks."""
+import numpy as np
+import pytest
+
+from trajectory_ik import bundled, paths
+from trajectory_ik.closed_loop import run_lockstep
+from trajectory_ik.robot_model import RobotModel
+from trajectory_ik.simulation import ArmSimulation
+from trajectory_ik.tracking_controller import ControllerSettings, TrackingController
+
+
+@pytest.fixture(scope='module')
+def arm7():
+    return RobotModel.from_file(bundled.urdf_path('arm7'))
+
+
+def track(model, times, positions, velocities, duration, **settings):
+    sim = ArmSimulation(model, time_step=0.001)
+    controller = TrackingController(model, 0.001, ControllerSettings(**settings))
+    orientations = None
+
+    def send(k, t):
+        if k == 1:
+            controller.set_trajectory(t, times, positions, orientations,
+                                      linear_velocities=velocities)
+    try:
+        return run_lockstep(controller, sim, duration, on_tick=send), controller
+    finally:
+        sim.close()
+
+
+def test_circle_is_tracked_below_a_millimetre(arm7):
+    start = arm7.forward_kinematics(bundled.ready_pose('arm7', 7)).translation
+    times, positions, velocities = paths.circle(start, radius=0.1, speed=0.2)
+    record, _ = track(arm7, times, positions, velocities, times[-1] + 0.3)
+    assert record.rms_error() < 1e-3
+    assert record.max_error() < 2e-3
+    # The hand really went round: the path spans the circle's diameter.
+    assert np.ptp(record.actual[:, 1]) > 0.19 and np.ptp(record.actual[:, 2]) > 0.19
+    # Commands stayed within the URDF velocity limits, joints within their ranges.
+    assert np.all(np.abs(record.commands) <= arm7.limits.velocity + 1e-9)
+    assert np.all(record.positions >= arm7.limits.lower - 1e-6)
+    assert np.all(record.positions <= arm7.limits.upper + 1e-6)
+
+
+def test_literal_note_form_drifts_over_a_long_run(arm7):
+    start = arm7.forward_kinematics(bundled.ready_pose('arm7', 7)).translation
+    times, positions, velocities = paths.circle(start, radius=0.1, speed=0.3, turns=4)
+    duration = times[-1] + 0.2
+    corrected, _ = track(arm7, times, positions, velocities, duration)
+    literal, _ = track(arm7, times, positions, velocities, duration, model_correction=False)
+    # The literal form integrates r_{n+1} − r_n and never corrects: its error grows.
+    assert literal.rms_error() > 5 * corrected.rms_error()
+    late = slice(len(literal.times) // 2, None)
+    assert np.mean(literal.errors[late]) > np.mean(literal.errors[:len(literal.times) // 4])
+
+
+def test_orientation_tracking_holds_the_hand_orientation(arm7):
+    start_pose = arm7.forward_kinematics(bundled.ready_pose('arm7', 7))
+    times, positions, velocities = paths.circle(start_pose.translation, radius=0.08,
+                                                speed=0.15)
+    import pinocchio as pin
+    sim = ArmSimulation(arm7, time_step=0.001)
+    errors = {}
+    for track_orientation in (False, True):
+        sim.reset()
+        controller = TrackingController(arm7, 0.001, ControllerSettings(
+            track_orientation=track_orientation))
+        worst = [0.0]
+
+        def send(k, t):
+            if k == 1:
+                controller.set_trajectory(t, times, positions, linear_velocities=velocities)
+            if k > 1:
+                q = sim.joint_positions()
+                rotation = arm7.forward_kinematics(q).rotation
+                worst[0] = max(worst[0], np.linalg.norm(
+                    pin.log3(rotation @ start_pose.rotation.T)))
+        record = run_lockstep(controller, sim, times[-1] + 0.2, on_tick=send)
+        errors[track_orientation] = (worst[0], record.rms_error())
+    sim.close()
+    assert errors[True][0] < 2e-3              # orientation held (rad)
+    assert errors[False][0] > 10 * errors[True][0]   # position-only lets it wander
+    assert errors[True][1] < 1e-3              # and position is still tracked
+
+
+def test_pullback_reaches_rest_pose_while_hand_holds():
+    model = RobotModel.from_file(bundled.urdf_path('planar3'))
+    sim = ArmSimulation(model, time_step=0.001)
+    rest = np.array([-0.1, 0.5, 1.3])
+    controller = TrackingController(model, 0.001, ControllerSettings(
+        rest_pose=rest, pullback_gain=5.0))
+    q0 = sim.joint_positions()
+    hand0 = model.forward_kinematics(q0).translation
+    record = run_lockstep(controller, sim, 3.0)
+    sim.close()
+    q = record.positions[-1]
+    assert np.linalg.norm(q - rest) < 0.6 * np.linalg.norm(q0 - rest)
+    assert np.max(record.errors) < 1e-3
+    np.testing.assert_allclose(model.forward_kinematics(q).translation, hand0, atol=1e-3)
+
+
+def test_unreachable_target_is_approached_with_bounded_velocity(arm7):
+    start = arm7.forward_kinematics(bundled.ready_pose('arm7', 7)).translation
+    far = start + np.array([1.5, 0.0, 0.0])         # well beyond reach
+    record, controller = track(arm7, np.array([1.0]), far[None, :], None, 2.0)
+    assert np.all(np.isfinite(record.commands))
+    assert np.all(np.abs(record.commands) <= arm7.limits.velocity + 1e-9)
+    reach = np.linalg.norm(record.actual[-1] - far)
+    assert reach < np.linalg.norm(start - far) - 0.2   # it went as far as it could

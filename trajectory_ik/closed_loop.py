@@ -1,0 +1,74 @@
+"""Controller and simulator in one process, in lock-step, without ROS.
+
+Used by the tests and benchmarks to measure tracking exactly and quickly: each tick the
+controller reads the simulated joints, and the simulator applies the command for one step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .simulation import ArmSimulation
+from .tracking_controller import TrackingController
+
+
+@dataclass
+class TrackingRecord:
+    """What a closed-loop run recorded, one row per control tick.
+
+    Attributes:
+        times: simulated time after each step [s].
+        reference: hand reference positions r(t) (N,3) [m].
+        actual: hand positions measured in PyBullet (N,3) [m].
+        commands: joint velocity commands (N,n) [rad/s].
+        positions: joint positions after each step (N,n) [rad].
+    """
+
+    times: np.ndarray
+    reference: np.ndarray
+    actual: np.ndarray
+    commands: np.ndarray
+    positions: np.ndarray
+
+    @property
+    def errors(self) -> np.ndarray:
+        """Hand position error |r(t) − p(t)| per tick [m]."""
+        return np.linalg.norm(self.reference - self.actual, axis=1)
+
+    def rms_error(self) -> float:
+        """Root-mean-square hand position error [m]."""
+        return float(np.sqrt(np.mean(self.errors ** 2)))
+
+    def max_error(self) -> float:
+        """Largest hand position error [m]."""
+        return float(np.max(self.errors))
+
+
+def run_lockstep(controller: TrackingController, sim: ArmSimulation, duration: float,
+                 *, on_tick=None) -> TrackingRecord:
+    """Run controller and simulator in lock-step for ``duration`` simulated seconds.
+
+    The controller ticks every simulator step (their periods must match). ``on_tick(k, t)``,
+    if given, is called before tick ``k`` at time ``t`` (to send trajectories, change
+    settings...).
+    """
+    if abs(controller.dt - sim.time_step) > 1e-12:
+        raise ValueError('controller period and simulator time step differ')
+    steps = int(round(duration / sim.time_step))
+    n = controller.model.dof
+    record = TrackingRecord(times=np.empty(steps), reference=np.empty((steps, 3)),
+                            actual=np.empty((steps, 3)), commands=np.empty((steps, n)),
+                            positions=np.empty((steps, n)))
+    for k in range(steps):
+        t = sim.time
+        if on_tick is not None:
+            on_tick(k, t)
+        result = controller.tick(t, sim.joint_positions())
+        sim.step(result.command)
+        record.times[k] = sim.time
+        record.reference[k] = result.reference.position
+        record.actual[k] = sim.tip_pose()[0]
+        record.commands[k] = result.command
+        record.positions[k] = sim.joint_positions()
+    return record

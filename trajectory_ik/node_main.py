@@ -1,0 +1,52 @@
+"""The ``main()`` both nodes share: spin until Ctrl-C or SIGTERM, then exit cleanly."""
+from __future__ import annotations
+
+import signal
+import sys
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from .robot_model import RobotModelError
+
+
+def run_node(node_class, args=None) -> int:
+    """Spin a node until Ctrl-C or SIGTERM and return the exit status.
+
+    0 after Ctrl-C or SIGTERM (no traceback); 1 with one sentence on stderr when the node
+    cannot start (a bad robot description or parameter). The node's ``shutdown()`` runs
+    before the context ends, so its last messages (zero velocity) still go out.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+
+    # Our own handlers, so the node can still publish its final zero before the context ends.
+    def interrupt(*_):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
+    node = None
+    code = 0
+    try:
+        node = node_class()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (RobotModelError, ValueError) as exc:
+        print(f'{node_class.__name__}: {exc}', file=sys.stderr)
+        code = 1
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            try:
+                node.shutdown()
+            except Exception:  # the context may already be gone; nothing left to tell
+                pass
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,47 @@
+"""Conversions between ROS messages and the numpy arrays of the method modules."""
+from __future__ import annotations
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from geometry_msgs.msg import Pose
+
+
+def time_to_seconds(stamp: Time) -> float:
+    """A builtin_interfaces Time (or Duration) as float seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+duration_to_seconds = time_to_seconds
+
+
+def seconds_to_time(seconds: float) -> Time:
+    """Float seconds (≥ 0) as a builtin_interfaces Time."""
+    nanoseconds = int(round(seconds * 1e9))
+    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+
+
+def seconds_to_duration(seconds: float) -> Duration:
+    """Float seconds (≥ 0) as a builtin_interfaces Duration."""
+    stamp = seconds_to_time(seconds)
+    return Duration(sec=stamp.sec, nanosec=stamp.nanosec)
+
+
+def fill_pose(pose: Pose, position, quaternion_xyzw) -> Pose:
+    """Write a position (3,) and an xyzw quaternion (4,) into ``pose`` (reused, no allocation)."""
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in position)
+    (pose.orientation.x, pose.orientation.y, pose.orientation.z,
+     pose.orientation.w) = (float(v) for v in quaternion_xyzw)
+    return pose
+
+
+def pose_arrays(pose: Pose) -> tuple:
+    """(position (3,), quaternion xyzw (4,)) of a Pose or Transform-like message."""
+    position = getattr(pose, 'position', None) or getattr(pose, 'translation')
+    orientation = getattr(pose, 'orientation', None) or getattr(pose, 'rotation')
+    return (np.array([position.x, position.y, position.z], dtype=float),
+            np.array([orientation.x, orientation.y, orientation.z, orientation.w], dtype=float))
+
+
+def vector_array(vector) -> np.ndarray:
+    """A geometry_msgs Vector3/Point as (3,)."""
+    return np.array([vector.x, vector.y, vector.z], dtype=float)

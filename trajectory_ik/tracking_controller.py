@@ -1,0 +1,269 @@
+"""The tracking controller: a hand reference in, joint velocity commands out, one tick at a time.
+
+It keeps the note's "virtual trajectory" θ_n, seeded from the first measured joint angles, and
+each tick (period Δt) does §3:
+
+    r_{n+1} = traj((n+1)Δt)
+    Δr      = r_{n+1} − f(θ_n)     (model_correction, the default: no drift)
+            = r_{n+1} − r_n        (the note's literal form)
+    Δθ      = the step of :func:`differential_ik.solve_step` (damping, weights, pullback, limits)
+    θ_{n+1} = θ_n + Δθ
+    ω       = Δθ/Δt + K_q (θ_n − q_n)   then scaled into the velocity limits and clipped so that
+                                        one period never carries a joint past a position limit.
+
+No ROS here: the node feeds it measurements and times and publishes what it returns.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Optional
+
+import numpy as np
+import pinocchio as pin
+
+from .differential_ik import (DampingMode, IKSettings, position_safe_velocity,
+                              scale_to_velocity_limits, solve_step)
+from .robot_model import RobotModel
+from .trajectory import HandState, HandTrajectory, PoseTargetFollower
+
+
+def quaternion_from_rotation(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w) of a rotation matrix."""
+    return np.asarray(pin.Quaternion(rotation).normalized().coeffs(), dtype=float)
+
+
+@dataclass
+class ControllerSettings:
+    """Run-time settings of :class:`TrackingController` (the node's dynamic parameters).
+
+    Attributes:
+        epsilon: ε of §4 (≥ 0).
+        damping: 'constant', 'manipulability' or 'singular_value'.
+        damping_threshold: w₀ / σ₀ of the adaptive damping modes (> 0).
+        joint_weights: W_ii of §6, per joint (> 0); None = all 1.
+        rest_pose: θ_normal of §5 [rad]; None = the first measured pose.
+        pullback_gain: k_pb [1/s] (≥ 0).
+        model_correction: True: Δr against f(θ_n) (no drift); False: the note's r_{n+1} − r_n.
+        joint_feedback_gain: K_q [1/s] (≥ 0), pulls the measured arm onto θ_n.
+        track_orientation: also track the hand orientation (6 task rows).
+        max_linear_speed, max_linear_acceleration, max_angular_speed: limits for streamed
+            target poses [m/s, m/s², rad/s].
+    """
+
+    epsilon: float = 0.02
+    damping: str = 'constant'
+    damping_threshold: float = 0.01
+    joint_weights: Optional[np.ndarray] = None
+    rest_pose: Optional[np.ndarray] = None
+    pullback_gain: float = 1.0
+    model_correction: bool = True
+    joint_feedback_gain: float = 10.0
+    track_orientation: bool = False
+    max_linear_speed: float = 0.25
+    max_linear_acceleration: float = 2.0
+    max_angular_speed: float = 1.0
+
+
+@dataclass
+class TickResult:
+    """What one tick produced.
+
+    Attributes:
+        command: ω to send [rad/s], command order; finite, within limits.
+        theta: θ_{n+1}, the new target joint angles [rad].
+        omega: (θ_{n+1} − θ_n)/Δt, the target joint velocities [rad/s].
+        reference: the hand reference r_{n+1} (a HandState).
+        measured_pose: hand pose f(q_n) from the measured joints (pin.SE3).
+        tracking_error: |r_n − f(q_n)| [m], reference vs measured hand position.
+        damping: λ used; smallest_singular_value, manipulability: of the weighted Jacobian.
+        velocity_scale: factor (≤ 1) applied to keep within velocity limits.
+        locked_joints: joints held at a position limit this tick.
+    """
+
+    command: np.ndarray
+    theta: np.ndarray
+    omega: np.ndarray
+    reference: HandState
+    measured_pose: pin.SE3
+    tracking_error: float
+    damping: float
+    smallest_singular_value: float
+    manipulability: float
+    velocity_scale: float = 1.0
+    locked_joints: list = field(default_factory=list)
+
+
+class TrackingController:
+    """Differential-IK tracking of a hand reference (see the module docstring).
+
+    Args:
+        model: the :class:`RobotModel` of the arm.
+        control_period: Δt [s].
+        settings: initial :class:`ControllerSettings`.
+    """
+
+    def __init__(self, model: RobotModel, control_period: float,
+                 settings: Optional[ControllerSettings] = None):
+        if not control_period > 0.0 or not math.isfinite(control_period):
+            raise ValueError(f'control_period must be a positive number of seconds, '
+                             f'not {control_period}')
+        self.model = model
+        self.dt = float(control_period)
+        self.settings = settings or ControllerSettings()
+        self.theta: Optional[np.ndarray] = None   # θ_n; None until seeded
+        self.omega = np.zeros(model.dof)
+        self.reference_source = None              # HandTrajectory or PoseTargetFollower
+        self._pending = None                      # (start_time, builder) of a future trajectory
+        self._previous_reference: Optional[HandState] = None
+        self.time: Optional[float] = None         # time of the last tick [s]
+
+    # -- state ----------------------------------------------------------------------------------
+
+    @property
+    def seeded(self) -> bool:
+        """Whether θ_n has been seeded from a measurement."""
+        return self.theta is not None
+
+    def seed(self, q: np.ndarray, t: float) -> None:
+        """Start the virtual trajectory at the measured angles ``q`` and hold the hand there."""
+        self.theta = self.model.limits.clip(np.array(q, dtype=float))
+        self.omega = np.zeros(self.model.dof)
+        if self.settings.rest_pose is None:
+            self.settings = replace(self.settings, rest_pose=self.theta.copy())
+        self.hold(t)
+
+    def hand_state_now(self, t: float) -> HandState:
+        """The reference at time ``t``, or the virtual hand at rest when there is none."""
+        if self.reference_source is not None:
+            return self.reference_source.sample(t)
+        pose = self.model.forward_kinematics(self.theta)
+        return HandState.at_rest(pose.translation.copy(),
+                                 quaternion_from_rotation(pose.rotation))
+
+    def hold(self, t: float) -> None:
+        """Stop where the virtual hand is now: the reference becomes a fixed pose."""
+        pose = self.model.forward_kinematics(self.theta)
+        rest = HandState.at_rest(pose.translation.copy(), quaternion_from_rotation(pose.rotation))
+        self.reference_source = HandTrajectory(rest, t, [self.dt], rest.position[None, :],
+                                               rest.orientation[None, :])
+        self._pending = None
+        self._previous_reference = rest
+        self.time = t
+
+    def update_settings(self, settings: ControllerSettings) -> None:
+        """Apply new settings (call between ticks)."""
+        if self.seeded and settings.rest_pose is None:
+            settings = replace(settings, rest_pose=self.settings.rest_pose)
+        if isinstance(self.reference_source, PoseTargetFollower):
+            self.reference_source.set_limits(
+                max_linear_speed=settings.max_linear_speed,
+                max_linear_acceleration=settings.max_linear_acceleration,
+                max_angular_speed=settings.max_angular_speed)
+        self.settings = settings
+
+    # -- references -----------------------------------------------------------------------------
+
+    def set_trajectory(self, start_time: float, times, positions, orientations=None, *,
+                       linear_velocities=None, angular_velocities=None) -> float:
+        """Replace the reference with timed waypoints (times relative to ``start_time``).
+
+        The new trajectory begins from the reference's own state at ``start_time`` (pose and
+        velocity), so the switch is smooth. A start in the past starts now (with the same
+        relative times). Returns the start time used. Raises :class:`trajectory.TrajectoryError` on bad waypoints.
+        """
+        now = self.time if self.time is not None else start_time
+        start = max(float(start_time), now)
+
+        def build(at: float, state: HandState):
+            return HandTrajectory(state, at, times, positions, orientations,
+                                  linear_velocities=linear_velocities,
+                                  angular_velocities=angular_velocities)
+
+        # Validate now (against the present reference) so the caller hears of errors at once.
+        build(start, self.hand_state_now(now) if self.seeded else HandState.at_rest(
+            np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])))
+        if start <= now + 1e-12 and self.seeded:
+            self.reference_source = build(start, self.hand_state_now(start))
+            self._pending = None
+        else:
+            self._pending = (start, build)
+        return start
+
+    def set_target_pose(self, t: float, position: np.ndarray,
+                        orientation: Optional[np.ndarray] = None) -> None:
+        """Stream a single target pose, approached at the configured speed limits."""
+        if not isinstance(self.reference_source, PoseTargetFollower):
+            self.reference_source = PoseTargetFollower(
+                self.hand_state_now(t), t,
+                max_linear_speed=self.settings.max_linear_speed,
+                max_linear_acceleration=self.settings.max_linear_acceleration,
+                max_angular_speed=self.settings.max_angular_speed)
+        self._pending = None
+        self.reference_source.set_target(position, orientation)
+
+    # -- the tick -------------------------------------------------------------------------------
+
+    def tick(self, t: float, q: np.ndarray) -> TickResult:
+        """One control period from measured joint angles ``q`` at time ``t`` [s].
+
+        Seeds itself from ``q`` on the first call. Returns a :class:`TickResult`.
+        """
+        q = np.asarray(q, dtype=float)
+        if not self.seeded:
+            self.seed(q, t)
+        s = self.settings
+        limits = self.model.limits
+        target_time = t + self.dt
+        if self._pending is not None and target_time >= self._pending[0]:
+            start, build = self._pending
+            self.reference_source = build(start, self.hand_state_now(start))
+            self._pending = None
+        reference = self.reference_source.sample(target_time)
+        rows = 6 if s.track_orientation else 3
+
+        pose, jacobian = self.model.tip_pose_and_jacobian(self.theta)
+        delta_r = np.empty(rows)
+        if s.model_correction or self._previous_reference is None:
+            delta_r[:3] = reference.position - pose.translation
+            if rows == 6:
+                delta_r[3:] = pin.log3(reference.rotation() @ pose.rotation.T)
+        else:
+            previous = self._previous_reference
+            delta_r[:3] = reference.position - previous.position
+            if rows == 6:
+                delta_r[3:] = pin.log3(reference.rotation() @ previous.rotation().T)
+        ik = solve_step(jacobian[:rows], delta_r, self.theta, self.dt, IKSettings(
+            epsilon=s.epsilon, damping=DampingMode(s.damping),
+            damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
+            rest_pose=s.rest_pose, pullback_gain=s.pullback_gain),
+            lower=limits.lower, upper=limits.upper)
+
+        # Keep the virtual trajectory itself within the velocity limits (direction kept).
+        omega, scale = scale_to_velocity_limits(ik.delta_theta / self.dt, limits.velocity)
+        if not np.all(np.isfinite(omega)):
+            omega = np.zeros_like(omega)
+            scale = 0.0
+        theta_next = limits.clip(self.theta + omega * self.dt)
+        omega = (theta_next - self.theta) / self.dt
+
+        command = omega + s.joint_feedback_gain * (self.theta - q)
+        command, _ = scale_to_velocity_limits(command, limits.velocity)
+        command = position_safe_velocity(command, q, self.dt, limits.lower, limits.upper)
+        if not np.all(np.isfinite(command)):
+            command = np.zeros_like(command)
+
+        measured = self.model.forward_kinematics(q)
+        error_reference = self._previous_reference or reference
+        tracking_error = float(np.linalg.norm(error_reference.position - measured.translation))
+
+        self.theta = theta_next
+        self.omega = omega
+        self._previous_reference = reference
+        self.time = t
+        return TickResult(command=command, theta=theta_next.copy(), omega=omega.copy(),
+                          reference=reference, measured_pose=measured,
+                          tracking_error=tracking_error, damping=ik.damping,
+                          smallest_singular_value=ik.smallest_singular_value,
+                          manipulability=ik.manipulability, velocity_scale=scale,
+                          locked_joints=ik.locked_joints)
