@@ -17,6 +17,7 @@ from typing import Optional
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped, WrenchStamped
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -118,12 +119,13 @@ class ArmSimNode(Node):
         self._clock_msg = Clock()
         self._wall_start = time.monotonic()
         self._steps_at_start = 0
+        # The simulator makes simulated time, so it paces itself by the wall clock, even
+        # when use_sim_time is set.
+        self._wall_clock = RosClock(clock_type=ClockType.STEADY_TIME)
         if self.lockstep:
-            self.create_timer(HANDSHAKE_PERIOD_S, self._offer_state)
+            self.create_timer(HANDSHAKE_PERIOD_S, self._offer_state, clock=self._wall_clock)
         else:
-            rtf = value('real_time_factor').value
-            self.timer = self.create_timer(self.time_step / rtf if rtf > 0 else 0.0,
-                                           self._on_timer)
+            self.timer = self._pacing_timer(value('real_time_factor').value)
         self.publish_state()
         self.get_logger().info(
             f'simulating {self.model.robot_name} ({dof} joints) at '
@@ -150,12 +152,14 @@ class ArmSimNode(Node):
             elif parameter.name == 'gravity':
                 self.sim.set_gravity(parameter.value)
             elif parameter.name == 'real_time_factor' and not self.lockstep:
-                rtf = parameter.value
-                self.timer.cancel()
-                self.timer = self.create_timer(self.time_step / rtf if rtf > 0 else 0.0,
-                                               self._on_timer)
+                self.destroy_timer(self.timer)
+                self.timer = self._pacing_timer(parameter.value)
                 self._wall_start, self._steps_at_start = time.monotonic(), self.sim.steps
         self._pending_changes = []
+
+    def _pacing_timer(self, real_time_factor: float):
+        period = self.time_step / real_time_factor if real_time_factor > 0 else 0.0
+        return self.create_timer(period, self._on_timer, clock=self._wall_clock)
 
     # -- inputs ---------------------------------------------------------------------------------
 

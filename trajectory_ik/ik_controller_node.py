@@ -23,8 +23,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from . import ros_params
 from .node_main import run_node
-from .ros_conversions import (duration_to_seconds, fill_pose, pose_arrays, time_to_seconds,
-                              vector_array)
+from .ros_conversions import (duration_to_seconds, fill_pose, pose_arrays, seconds_to_time,
+                              time_to_seconds, vector_array)
 from .ros_params import Spec
 from .tracking_controller import (ControllerSettings, TrackingController,
                                   quaternion_from_rotation)
@@ -317,13 +317,15 @@ class IKControllerNode(Node):
         self._tick_times.append(time.perf_counter() - started)
 
     def _publish_reference(self, now: float, result) -> None:
-        stamp = rclpy.time.Time(nanoseconds=int(now * 1e9)).to_msg()
+        # θ_{n+1} and r_{n+1} are targets for the end of this period: stamp them so.
+        stamp = seconds_to_time(now)
+        target_stamp = seconds_to_time(now + self.controller.dt)
         reference = self._reference_msg
-        reference.header.stamp = stamp
+        reference.header.stamp = target_stamp
         reference.position = result.theta.tolist()
         reference.velocity = result.omega.tolist()
         self.reference_pub.publish(reference)
-        self._reference_pose_msg.header.stamp = stamp
+        self._reference_pose_msg.header.stamp = target_stamp
         fill_pose(self._reference_pose_msg.pose, result.reference.position,
                   result.reference.orientation)
         self.reference_pose_pub.publish(self._reference_pose_msg)

@@ -1,0 +1,79 @@
+"""ik_controller and arm_sim together over real ROS topics, in lock-step (deterministic)."""
+import numpy as np
+from builtin_interfaces.msg import Duration
+from conftest import spin_until
+from geometry_msgs.msg import PoseStamped, Transform, Twist
+from rclpy.parameter import Parameter
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+from trajectory_ik import paths
+from trajectory_ik.arm_sim_node import ArmSimNode
+from trajectory_ik.ik_controller_node import IKControllerNode
+from trajectory_ik.ros_conversions import time_to_seconds
+
+
+def trajectory_message(times, positions, velocities):
+    msg = MultiDOFJointTrajectory()
+    for t, p, v in zip(times, positions, velocities):
+        point = MultiDOFJointTrajectoryPoint()
+        transform = Transform()
+        transform.translation.x, transform.translation.y, transform.translation.z = map(float, p)
+        point.transforms = [transform]
+        twist = Twist()
+        twist.linear.x, twist.linear.y, twist.linear.z = map(float, v)
+        point.velocities = [twist]
+        point.time_from_start = Duration(sec=int(t), nanosec=int(round((t % 1.0) * 1e9)))
+        msg.points.append(point)
+    return msg
+
+
+def test_circle_over_ros_topics_in_lockstep(ros_context, executor):
+    import rclpy
+    sim = ArmSimNode(context=ros_context, parameter_overrides=[
+        Parameter('lockstep', value=True)])
+    controller = IKControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('lockstep', value=True)])
+    probe = rclpy.create_node('probe', context=ros_context)
+    for node in (sim, controller, probe):
+        executor.add_node(node)
+    reference, actual = {}, {}
+
+    def on_reference(msg):
+        reference[round(time_to_seconds(msg.header.stamp), 6)] = np.array(
+            [msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
+
+    def on_actual(msg):
+        actual[round(time_to_seconds(msg.header.stamp), 6)] = np.array(
+            [msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
+    probe.create_subscription(PoseStamped, '/ik_controller/reference_pose', on_reference, 100)
+    probe.create_subscription(PoseStamped, '/arm_sim/end_effector_pose', on_actual, 100)
+    publisher = probe.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory', 10)
+
+    spin_until(executor, lambda: controller.controller.seeded and sim.sim.time > 0.0)
+    spin_until(executor, lambda: publisher.get_subscription_count() > 0)
+    start = controller.controller.hand_state_now(0.0).position
+    times, positions, velocities = paths.circle(start, radius=0.1, speed=0.2, ramp=0.3)
+    publisher.publish(trajectory_message(times, positions, velocities))
+    spin_until(executor, lambda: controller.state == 'tracking')
+    begin = sim.sim.time
+    spin_until(executor, lambda: sim.sim.time >= begin + times[-1] + 0.1, timeout_s=120.0)
+
+    # Pair each reference r(t) with the hand PyBullet reported at the same simulated time.
+    common = sorted(set(reference) & set(actual))
+    common = [t for t in common if t >= begin]
+    assert len(common) > 0.9 * times[-1] / 0.001
+    errors = np.array([np.linalg.norm(reference[t] - actual[t]) for t in common])
+    rms = float(np.sqrt(np.mean(errors ** 2)))
+    assert rms < 1e-3, rms
+    path = np.array([actual[t] for t in common])
+    assert np.ptp(path[:, 1]) > 0.19 and np.ptp(path[:, 2]) > 0.19   # it went round
+
+    # Reset the simulator: the controller notices time going back and holds the new pose.
+    client = probe.create_client(Trigger, '/arm_sim/reset')
+    assert client.wait_for_service(timeout_sec=5.0)
+    future = client.call_async(Trigger.Request())
+    spin_until(executor, future.done)
+    assert future.result().success
+    spin_until(executor, lambda: controller.state == 'holding' and sim.sim.time > 0.05)
+    assert np.max(np.abs(controller.last_result.command)) < 1e-3   # no jump: it holds

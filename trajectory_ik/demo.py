@@ -1,0 +1,264 @@
+"""``make demo``: arm_sim and ik_controller as two processes over DDS, a circle and a
+figure-eight for the 7-DOF arm, a table of hand errors and a plot. Exits by itself.
+
+    python -m trajectory_ik.demo [--output DIR] [--realtime] [--speed M_PER_S]
+
+By default the two processes run in lock-step (one physics step per command, exchanged over
+DDS), so the numbers are the method's own and the same on any machine. ``--realtime`` paces
+the simulator to the wall clock at 1 kHz and runs the controller on its timer and /clock.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from . import paths
+
+SHAPES = ('circle', 'figure-eight')
+
+
+def start_nodes(lockstep: bool, log_dir: str) -> list:
+    """Start arm_sim and ik_controller as their own processes (as `ros2 run` would)."""
+    env = dict(os.environ)
+    common = ['--ros-args', '-p', f'lockstep:={str(lockstep).lower()}']
+    # The controller runs on the simulator's /clock, so a simulator that falls behind the
+    # wall clock slows the reference with it instead of leaving the arm behind.
+    extra = {'arm_sim_node': [], 'ik_controller_node': ['-p', 'use_sim_time:=true']}
+    processes = []
+    for module in ('arm_sim_node', 'ik_controller_node'):
+        log = open(os.path.join(log_dir, module + '.log'), 'w')
+        processes.append(subprocess.Popen(
+            [sys.executable, '-m', f'trajectory_ik.{module}'] + common + extra[module],
+            env=env, stdout=log, stderr=subprocess.STDOUT))
+    return processes
+
+
+def stop_nodes(processes: list) -> list:
+    """SIGINT both nodes (they send zero velocity and exit 0); return their exit codes."""
+    for process in processes:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    codes = []
+    for process in processes:
+        try:
+            codes.append(process.wait(timeout=15))
+        except subprocess.TimeoutExpired:
+            process.kill()
+            codes.append('killed')
+    return codes
+
+
+class DemoClient:
+    """Sends the trajectories and records what the controller and the simulator report."""
+
+    def __init__(self, context):
+        import rclpy
+        from geometry_msgs.msg import PoseStamped
+        from std_msgs.msg import Float64
+        from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+        self.node = rclpy.create_node('trajectory_ik_demo', context=context)
+        self.reference = []   # (controller time, position)
+        self.actual = []      # (sim time, position) from PyBullet
+        self.errors = []      # (controller time, error [m])
+        self.current = None
+        self.node.create_subscription(PoseStamped, '/ik_controller/reference_pose',
+                                      self._on_reference, 100)
+        self.node.create_subscription(PoseStamped, '/ik_controller/current_pose',
+                                      self._on_current, 100)
+        self.node.create_subscription(PoseStamped, '/arm_sim/end_effector_pose',
+                                      self._on_actual, 100)
+        self.node.create_subscription(Float64, '/ik_controller/tracking_error',
+                                      self._on_error, 100)
+        self.publisher = self.node.create_publisher(MultiDOFJointTrajectory,
+                                                    '/ik_controller/trajectory', 10)
+        self.recording = False
+
+    @staticmethod
+    def _position(msg):
+        p = msg.pose.position
+        return np.array([p.x, p.y, p.z])
+
+    def _on_reference(self, msg):
+        if self.recording:
+            self.reference.append(self._position(msg))
+
+    def _on_current(self, msg):
+        self.current = self._position(msg)
+
+    def _on_actual(self, msg):
+        if self.recording:
+            self.actual.append(self._position(msg))
+
+    def _on_error(self, msg):
+        if self.recording:
+            self.errors.append((time.monotonic(), msg.data))
+
+    def send(self, times, positions, velocities):
+        from builtin_interfaces.msg import Duration
+        from geometry_msgs.msg import Transform, Twist
+        from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+        msg = MultiDOFJointTrajectory()
+        msg.header.frame_id = 'base_link'
+        for t, p, v in zip(times, positions, velocities):
+            transform = Transform()
+            (transform.translation.x, transform.translation.y,
+             transform.translation.z) = (float(x) for x in p)
+            twist = Twist()
+            twist.linear.x, twist.linear.y, twist.linear.z = (float(x) for x in v)
+            msg.points.append(MultiDOFJointTrajectoryPoint(
+                transforms=[transform], velocities=[twist],
+                time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1) * 1e9)))))
+        self.publisher.publish(msg)
+
+
+def spin_for(executor, seconds: float, condition=None) -> bool:
+    """Spin for up to ``seconds`` of wall time, or until ``condition()`` holds."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        executor.spin_once(timeout_sec=0.01)
+        if condition is not None and condition():
+            return True
+    return condition is None
+
+
+def run_demo(output: str, lockstep: bool, speed: float) -> int:
+    """Run the whole demo; return the process exit status."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    os.makedirs(output, exist_ok=True)
+    # Stay on this machine, in a domain of our own unless the caller chose one.
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+    print(f'trajectory_ik demo: starting arm_sim and ik_controller '
+          f"({'lock-step' if lockstep else 'real time, 1 kHz'}); logs in {output}/", flush=True)
+    processes = start_nodes(lockstep, output)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+    executor = SingleThreadedExecutor(context=context)
+    client = DemoClient(context)
+    executor.add_node(client.node)
+    results = {}
+    try:
+        ready = spin_for(executor, 30.0, lambda: client.current is not None
+                         and client.publisher.get_subscription_count() > 0)
+        if not ready or any(p.poll() is not None for p in processes):
+            print('the nodes did not come up; see the logs', file=sys.stderr)
+            return 1
+        spin_for(executor, 0.5)
+        for shape in SHAPES:
+            start = client.current.copy()
+            if shape == 'circle':
+                times, positions, velocities = paths.circle(start, radius=0.1, speed=speed)
+            else:
+                times, positions, velocities = paths.figure_eight(start, size=0.12,
+                                                                  speed=speed)
+            client.reference, client.actual, client.errors = [], [], []
+            client.recording = True
+            client.send(times, positions, velocities)
+            began = time.monotonic()
+            duration = times[-1] + 0.3
+            next_report = 0.0
+            # Lock-step runs at its own pace: follow the reference count, not the wall clock.
+            while True:
+                elapsed = (len(client.reference) * 0.001 if lockstep
+                           else time.monotonic() - began)
+                if elapsed >= duration:
+                    break
+                if time.monotonic() - began > 20 * duration + 30:
+                    print('the loop stalled', file=sys.stderr)
+                    return 1
+                if elapsed >= next_report:
+                    error = client.errors[-1][1] if client.errors else 0.0
+                    print(f'  {shape:>12}: {100 * min(elapsed / duration, 1):5.1f}%  '
+                          f'hand error {1e3 * error:7.3f} mm', flush=True)
+                    next_report += 0.5
+                spin_for(executor, 0.02)
+            client.recording = False
+            errors = np.array([e for _, e in client.errors])
+            results[shape] = dict(
+                reference=np.array(client.reference), actual=np.array(client.actual),
+                errors=errors, duration=times[-1], length=_path_length(positions))
+            spin_for(executor, 0.3)
+    finally:
+        client.node.destroy_node()
+        context.try_shutdown()
+        codes = stop_nodes(processes)
+    print_table(results)
+    plot = os.path.join(output, 'demo.png')
+    write_plot(results, plot)
+    print(f'plot written to {plot}; nodes exited with {codes}')
+    return 0 if all(code == 0 for code in codes) else 1
+
+
+def _path_length(positions: np.ndarray) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1)))
+
+
+def print_table(results: dict) -> None:
+    """The per-trajectory table of hand errors."""
+    print()
+    print(f"{'trajectory':<14}{'length [m]':>11}{'time [s]':>10}{'RMS [mm]':>10}"
+          f"{'max [mm]':>10}{'samples':>9}")
+    for shape, r in results.items():
+        e = r['errors']
+        print(f"{shape:<14}{r['length']:>11.3f}{r['duration']:>10.2f}"
+              f"{1e3 * np.sqrt(np.mean(e ** 2)):>10.4f}{1e3 * np.max(e):>10.4f}{len(e):>9d}")
+    print()
+
+
+def write_plot(results: dict, path: str) -> None:
+    """Reference vs actual path (y–z plane) per trajectory, and hand error over time."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(2, len(results), figsize=(5.5 * len(results), 8.5))
+    axes = np.atleast_2d(axes).reshape(2, -1)
+    for column, (shape, r) in enumerate(results.items()):
+        top, bottom = axes[0, column], axes[1, column]
+        top.plot(r['reference'][:, 1], r['reference'][:, 2], '--', lw=2.5, color='0.6',
+                 label='reference traj(t)')
+        top.plot(r['actual'][:, 1], r['actual'][:, 2], '-', lw=1.0, color='tab:orange',
+                 label='hand (PyBullet)')
+        top.set_title(f'{shape}: hand path')
+        top.set_xlabel('y [m]')
+        top.set_ylabel('z [m]')
+        top.set_aspect('equal', adjustable='datalim')
+        top.legend(loc='upper right', fontsize=8)
+        t = np.arange(len(r['errors'])) * r['duration'] / max(len(r['errors']), 1)
+        bottom.plot(t, 1e3 * r['errors'], color='tab:blue', lw=0.8)
+        bottom.set_title(f"{shape}: hand error, RMS {1e3 * np.sqrt(np.mean(r['errors'] ** 2)):.3f}"
+                         ' mm')
+        bottom.set_xlabel('time [s]')
+        bottom.set_ylabel('|reference − hand| [mm]')
+        bottom.grid(alpha=0.3)
+    figure.suptitle('trajectory_ik: 7-DOF arm, ik_controller + arm_sim over ROS 2 topics')
+    figure.tight_layout()
+    figure.savefig(path, dpi=90)
+    plt.close(figure)
+
+
+def main(argv=None) -> None:
+    """Entry point of ``make demo``."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--output', default='demo_output', help='folder for the plot and logs')
+    parser.add_argument('--realtime', action='store_true',
+                        help='pace the simulator to the wall clock instead of lock-step')
+    parser.add_argument('--speed', type=float, default=0.2, help='hand speed [m/s]')
+    args = parser.parse_args(argv)
+    try:
+        sys.exit(run_demo(args.output, not args.realtime, args.speed))
+    except KeyboardInterrupt:
+        sys.exit(130)
+
+
+if __name__ == '__main__':
+    main()
