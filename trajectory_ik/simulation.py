@@ -1,0 +1,629 @@
+"""PyBullet simulation of a serial arm driven by joint velocity commands (the ``arm_sim`` core).
+
+:class:`ArmSimulation` loads the URDF of a :class:`~trajectory_ik.robot_model.RobotModel` into a
+physics client of its own (never PyBullet's global default client), with a fixed base and an
+explicit time step, and steps it in velocity mode: each controlled joint has a velocity motor
+whose target is the command (clipped to the URDF velocity limit) and whose largest torque is the
+URDF effort limit. That is the interface of ros2_control's JointGroupVelocityController.
+
+Physics settings chosen here, and why:
+
+* PyBullet integrates semi-implicitly, ``q_{n+1} = q_n + Δt·v_{n+1}``; with a motor strong enough
+  to reach its target velocity in one step, ``q_{n+1} = q_n + Δt·ω`` exactly (the note's
+  footnote *1). For that to hold to machine precision the constraint solver must actually run
+  its iterations: PyBullet's default ``solverResidualThreshold`` (1e-7) stops it early and
+  leaves a velocity error of about 1e-4 rad/s under gravity, so it is set to 0 here and
+  ``solver_iterations`` alone decides the accuracy (the note's §7.2 is about that number).
+* Links without ``<inertial>`` get PyBullet's default of 1 kg with unit inertia; here they get
+  none (links on fixed joints) or a negligible one (links on movable joints, so that the
+  articulated inertia stays invertible), as the URDF means and as Pinocchio models them.
+* ``solver='direct'`` switches to PyBullet's MLCP solver with Dantzig pivoting, which solves
+  each step's motors and constraints exactly (no iteration count; as fast here). How well the
+  default iterative solver converges in 50 iterations depends on the pose: on the bundled arm7
+  it is exact to 1e-11 rad/s at one pose and off by 2e-3 rad/s at another.
+* Linear and angular damping are 0 (PyBullet's default 0.04 is not physics); joint damping and
+  the joint-limit constraints from the URDF stay as PyBullet reads them.
+* PyBullet clamps joint speeds at ``maxJointVelocity`` (100 rad/s by default); it is raised well
+  above every URDF velocity limit so that the URDF limits, not the clamp, decide.
+
+Joint position limits: PyBullet adds a joint-limit constraint for every revolute or prismatic
+joint with ``lower <= upper`` and the solver enforces it like any other constraint (as far as
+its iterations allow). A joint driven into its limit stops there while its velocity motor keeps
+pushing at the effort limit, which shows in :meth:`ArmSimulation.joint_efforts`. Nothing here
+clamps positions or commands beyond that; keeping the arm inside its limits is the controller's
+job.
+
+Precision: PyBullet reports link poses in single precision (errors of about 1e-7 m and rad);
+joint positions and velocities are double precision.
+
+Movable joints that are not controlled (fingers, or chain joints left out of ``joints``) are set
+to 0 on reset, where :class:`RobotModel` assumes them, and held there by a stiff position motor
+(target 0, at most their URDF effort).
+
+Units: metres, radians, seconds, kilograms, newtons. Vectors are in command order, the order of
+:attr:`ArmSimulation.joint_names`. Poses are ``(position (3,), quaternion (x, y, z, w))`` of
+URDF link frames expressed in the model's ``base_frame``.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+from typing import Dict, Optional, Sequence, Tuple
+import weakref
+
+import numpy as np
+import pybullet as p
+
+from . import bundled
+from .robot_model import RobotModel
+
+#: Motor torque [N·m] or force [N] used for joints whose URDF gives no effort limit.
+DEFAULT_MAX_EFFORT = 1e4
+#: Smallest joint speed clamp [rad/s or m/s] handed to PyBullet's ``maxJointVelocity``.
+MIN_JOINT_VELOCITY_CLAMP = 1000.0
+#: Mass [kg] and principal inertia [kg·m²] given to massless links on movable joints.
+NEGLIGIBLE_MASS = 1e-6
+NEGLIGIBLE_INERTIA = 1e-9
+
+_FILENAME_ATTRIBUTE = re.compile(r"""(\bfilename\s*=\s*)(["'])(.*?)\2""")
+_SINGLE_DOF_TYPES = (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)
+#: The ``solver`` choices and the PyBullet constraint solvers behind them.
+SOLVERS = {'iterative': p.CONSTRAINT_SOLVER_LCP_SI, 'direct': p.CONSTRAINT_SOLVER_LCP_DANTZIG}
+
+Pose = Tuple[np.ndarray, np.ndarray]
+
+
+class SimulationError(RuntimeError):
+    """The simulation cannot do what was asked, with one sentence saying why."""
+
+
+# -- URDF resources ---------------------------------------------------------------------------
+
+
+def _package_directory(package: str) -> str:
+    """Share directory of a ROS package, found through the ament index."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return get_package_share_directory(package)
+    except Exception as exc:  # PackageNotFoundError, ValueError, ImportError: all mean "no"
+        raise SimulationError(f'cannot resolve package://{package}: {exc}') from None
+
+
+def resolve_resource_uris(urdf_xml: str, urdf_directory: Optional[str] = None) -> str:
+    """Rewrite the ``filename`` attributes of a URDF (meshes, textures) as absolute paths.
+
+    ``package://pkg/rest`` becomes ``<share directory of pkg>/rest`` (through the ament index),
+    ``file:///path`` becomes ``/path``, and a relative path is taken relative to
+    ``urdf_directory`` (the directory of the original URDF file) or, if that is None, to the
+    current working directory. Absolute paths are kept. Raises :class:`SimulationError` if a
+    package cannot be found.
+    """
+    base = os.path.abspath(urdf_directory) if urdf_directory else os.getcwd()
+
+    def replace(match: re.Match) -> str:
+        uri = match.group(3)
+        if uri.startswith('package://'):
+            package, _, rest = uri[len('package://'):].partition('/')
+            path = os.path.join(_package_directory(package), rest)
+        elif uri.startswith('file://'):
+            path = uri[len('file://'):]
+        elif '://' in uri or os.path.isabs(uri):
+            path = uri
+        else:
+            path = os.path.join(base, uri)
+        return f'{match.group(1)}{match.group(2)}{path}{match.group(2)}'
+
+    return _FILENAME_ATTRIBUTE.sub(replace, urdf_xml)
+
+
+# -- quaternion algebra (x, y, z, w) on plain floats: in double precision (pybullet's
+# multiplyTransforms and invertTransform work in single precision) and without the overhead
+# numpy has on 3-vectors.
+
+
+def _quat_multiply(a: Sequence[float], b: Sequence[float]) -> tuple:
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz)
+
+
+def _quat_conjugate(q: Sequence[float]) -> tuple:
+    return (-q[0], -q[1], -q[2], q[3])
+
+
+def _quat_rotate(q: Sequence[float], v: Sequence[float]) -> tuple:
+    """Rotate the vector ``v`` by the unit quaternion ``q``: v + 2w(u×v) + 2u×(u×v)."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty,
+            vy + w * ty + z * tx - x * tz,
+            vz + w * tz + x * ty - y * tx)
+
+
+def _relative_pose(base: tuple, pose: tuple) -> Pose:
+    """``pose`` (world) expressed in the frame ``base`` (world), as numpy arrays."""
+    inverse = _quat_conjugate(base[1])
+    offset = (pose[0][0] - base[0][0], pose[0][1] - base[0][1], pose[0][2] - base[0][2])
+    return (np.array(_quat_rotate(inverse, offset)),
+            np.array(_quat_multiply(inverse, pose[1])))
+
+
+# -- the simulation ---------------------------------------------------------------------------
+
+
+def _release(client: int, urdf_file: str) -> None:
+    """Disconnect a physics client and delete its temporary URDF file, ignoring failures."""
+    try:
+        p.disconnect(physicsClientId=client)
+    except p.error:  # already disconnected (e.g. the GUI window was closed)
+        pass
+    try:
+        os.remove(urdf_file)
+    except OSError:
+        pass
+
+
+def _vector3(value, what: str) -> np.ndarray:
+    try:
+        vector = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise SimulationError(f'{what} must be three numbers, got {value!r}') from None
+    if vector.shape != (3,) or not np.all(np.isfinite(vector)):
+        raise SimulationError(f'{what} must be three finite numbers, got {value!r}')
+    return vector
+
+
+def _solver_iterations(n) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise SimulationError(f'solver_iterations must be an integer >= 1, got {n!r}')
+    return int(n)
+
+
+class ArmSimulation:
+    """A robot arm in PyBullet, stepped with joint velocity commands.
+
+    Args:
+        model: the arm; its URDF, controlled joints, limits, base and tip frames are used.
+        time_step: physics step Δt [s], > 0.
+        gravity: gravity [m/s²] in the world frame (the URDF root link's frame).
+        solver_iterations: constraint-solver iterations per step (PyBullet's
+            ``numSolverIterations``); every step runs exactly this many.
+        solver: ``'iterative'`` (PyBullet's default sequential-impulse solver, whose accuracy
+            ``solver_iterations`` sets) or ``'direct'`` (MLCP with Dantzig pivoting: exact, and
+            ``solver_iterations`` does not matter).
+        gui: open PyBullet's GUI instead of a headless (DIRECT) client.
+        initial_positions: joint positions [rad or m] in command order for construction and
+            :meth:`reset`; default: the bundled arm's ready pose, else the middle of the joint
+            ranges. Must be finite and within the joint limits.
+        urdf_directory: directory of the original URDF file, against which relative mesh
+            filenames are resolved (default: the current working directory).
+
+    Attributes:
+        model: the :class:`RobotModel` given.
+        joint_names: controlled joints, in command order (``model.joint_names``).
+        link_names: every link PyBullet knows, root first.
+        initial_positions: the positions :meth:`reset` returns to by default.
+        time: simulated time [s] since construction or the last :meth:`reset`.
+        steps: physics steps since construction or the last :meth:`reset`.
+
+    Raises:
+        SimulationError: on invalid options, or if PyBullet cannot load the URDF.
+    """
+
+    def __init__(self, model: RobotModel, *, time_step: float = 0.001,
+                 gravity: Sequence[float] = (0.0, 0.0, -9.81), solver_iterations: int = 50,
+                 solver: str = 'iterative', gui: bool = False,
+                 initial_positions: Optional[Sequence[float]] = None,
+                 urdf_directory: Optional[str] = None):
+        self._client: Optional[int] = None
+        self.model = model
+        self.joint_names = list(model.joint_names)
+        self.dof = len(self.joint_names)
+        try:
+            time_step = float(time_step)
+        except (TypeError, ValueError):
+            raise SimulationError(f'time_step must be a number, got {time_step!r}') from None
+        if not (math.isfinite(time_step) and time_step > 0.0):
+            raise SimulationError(f'time_step must be a finite number > 0 s, got {time_step}')
+        self._time_step = time_step
+        self._gravity = _vector3(gravity, 'gravity')
+        self._solver_iterations = _solver_iterations(solver_iterations)
+        if solver not in SOLVERS:
+            raise SimulationError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
+        self._solver = solver
+        if initial_positions is None:
+            initial_positions = bundled.ready_pose(model.robot_name, model.dof)
+            if initial_positions is None:
+                initial_positions = model.middle_of_range()
+        self.initial_positions = self._checked_positions(initial_positions, 'initial_positions')
+        self.time = 0.0
+        self.steps = 0
+        self._wrenches: Dict[int, Tuple[list, list]] = {}  # link index -> (force, torque)
+        self._stepped = False
+
+        urdf_xml = resolve_resource_uris(model.urdf_xml, urdf_directory)
+        try:
+            client = p.connect(p.GUI if gui else p.DIRECT)
+        except p.error:
+            client = -1
+        if client < 0:
+            raise SimulationError('cannot connect to a PyBullet '
+                                  + ('GUI (is a display available?)' if gui else 'server'))
+        self._client = client
+        handle, urdf_file = tempfile.mkstemp(prefix='trajectory_ik_', suffix='.urdf')
+        # Released by close(), or when the simulation is garbage or the interpreter exits.
+        self._finalizer = weakref.finalize(self, _release, client, urdf_file)
+        try:
+            with os.fdopen(handle, 'w', encoding='utf-8') as stream:
+                stream.write(urdf_xml)
+            self._load(urdf_file)
+        except BaseException:
+            self.close()
+            raise
+        self.reset()
+
+    # -- construction -------------------------------------------------------------------------
+
+    def _load(self, urdf_file: str) -> None:
+        client = self._client
+        p.resetSimulation(physicsClientId=client)
+        p.setTimeStep(self._time_step, physicsClientId=client)
+        p.setPhysicsEngineParameter(fixedTimeStep=self._time_step, numSubSteps=0,
+                                    numSolverIterations=self._solver_iterations,
+                                    solverResidualThreshold=0.0,
+                                    constraintSolverType=SOLVERS[self._solver],
+                                    physicsClientId=client)
+        p.setGravity(*self._gravity, physicsClientId=client)
+
+        try:
+            body = p.loadURDF(urdf_file, basePosition=(0.0, 0.0, 0.0),
+                              baseOrientation=(0.0, 0.0, 0.0, 1.0), useFixedBase=True,
+                              flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client)
+        except p.error as exc:
+            raise SimulationError(f'PyBullet cannot load the URDF of '
+                                  f"'{self.model.robot_name}': {exc}") from None
+        self._body = body
+
+        # Names <-> PyBullet indices. Link i is the child of joint i; the root link is -1.
+        root_name = p.getBodyInfo(body, physicsClientId=client)[0].decode()
+        self._link_index = {root_name: -1}
+        self.link_names = [root_name]
+        joint_index, joint_type, parent_type = {}, {}, {-1: None}
+        for i in range(p.getNumJoints(body, physicsClientId=client)):
+            info = p.getJointInfo(body, i, physicsClientId=client)
+            name, link = info[1].decode(), info[12].decode()
+            joint_index[name] = i
+            joint_type[i] = info[2]
+            parent_type[i] = info[2]
+            self._link_index[link] = i
+            self.link_names.append(link)
+        missing = [name for name in self.joint_names if name not in joint_index]
+        if missing:
+            raise SimulationError(f'PyBullet did not load the joints {missing}')
+        self._controlled = [joint_index[name] for name in self.joint_names]
+        self._held = [i for i, kind in joint_type.items()
+                      if kind in _SINGLE_DOF_TYPES and i not in self._controlled]
+        self._held_forces = []
+        for i in self._held:
+            force = p.getJointInfo(body, i, physicsClientId=client)[10]
+            self._held_forces.append(force if force > 0.0 else DEFAULT_MAX_EFFORT)
+
+        limits = self.model.limits
+        self._velocity_limit = limits.velocity.copy()
+        self._max_force = np.where(np.isfinite(limits.effort), limits.effort,
+                                   DEFAULT_MAX_EFFORT).tolist()
+        finite = limits.velocity[np.isfinite(limits.velocity)]
+        clamp = max(MIN_JOINT_VELOCITY_CLAMP, 10.0 * float(finite.max()) if finite.size else 0.0)
+
+        massless = {link.name for link in self.model.urdf.robot.links
+                    if link.inertial is None or link.inertial.mass is None
+                    or link.inertial.mass <= 0.0}
+        for name, i in self._link_index.items():
+            p.changeDynamics(body, i, linearDamping=0.0, angularDamping=0.0,
+                             maxJointVelocity=clamp, physicsClientId=client)
+            if i >= 0 and name in massless:
+                if parent_type[i] == p.JOINT_FIXED:
+                    p.changeDynamics(body, i, mass=0.0, localInertiaDiagonal=(0.0, 0.0, 0.0),
+                                     physicsClientId=client)
+                else:
+                    p.changeDynamics(body, i, mass=NEGLIGIBLE_MASS,
+                                     localInertiaDiagonal=(NEGLIGIBLE_INERTIA,) * 3,
+                                     physicsClientId=client)
+
+        # The root link frame in the world: PyBullet reports the base's inertial frame.
+        com_position, com_orientation = p.getBasePositionAndOrientation(
+            body, physicsClientId=client)
+        info = p.getDynamicsInfo(body, -1, physicsClientId=client)
+        inertial_position, inertial_orientation = info[3], info[4]
+        rotation = _quat_multiply(com_orientation, _quat_conjugate(inertial_orientation))
+        shift = _quat_rotate(rotation, inertial_position)
+        self._root_pose = (tuple(c - s for c, s in zip(com_position, shift)), rotation)
+        if self.model.base_frame not in self._link_index:
+            raise SimulationError(f"base_frame '{self.model.base_frame}' is not a link "
+                                  'PyBullet loaded')
+        self._base_index = self._link_index[self.model.base_frame]
+
+    def _checked_positions(self, positions, what: str) -> np.ndarray:
+        try:
+            q = np.array(positions, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise SimulationError(f'{what} must be a list of numbers, got {positions!r}') from None
+        if q.shape != (self.dof,):
+            raise SimulationError(f'{what} has {q.size} values but the arm has {self.dof} '
+                                  f'joints ({", ".join(self.joint_names)})')
+        bad = [name for name, value in zip(self.joint_names, q) if not math.isfinite(value)]
+        if bad:
+            raise SimulationError(f'{what} must be finite, but is not for {", ".join(bad)}')
+        limits = self.model.limits
+        outside = ~limits.contains(q, tolerance=1e-9)
+        if np.any(outside):
+            i = int(np.flatnonzero(outside)[0])
+            raise SimulationError(
+                f"{what} puts joint '{self.joint_names[i]}' at {q[i]:.6g}, outside its limits "
+                f'[{limits.lower[i]:.6g}, {limits.upper[i]:.6g}]')
+        return q
+
+    def _require_open(self) -> int:
+        if self._client is None:
+            raise SimulationError('the simulation has been closed')
+        return self._client
+
+    # -- properties ---------------------------------------------------------------------------
+
+    @property
+    def time_step(self) -> float:
+        """Physics step Δt [s]."""
+        return self._time_step
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """Gravity [m/s²] in the world frame (a copy)."""
+        return self._gravity.copy()
+
+    @property
+    def solver_iterations(self) -> int:
+        """Constraint-solver iterations per step."""
+        return self._solver_iterations
+
+    @property
+    def solver(self) -> str:
+        """The constraint solver: ``'iterative'`` or ``'direct'``."""
+        return self._solver
+
+    @property
+    def client(self) -> int:
+        """The PyBullet physics client id (for advanced use such as saveState)."""
+        return self._require_open()
+
+    @property
+    def body(self) -> int:
+        """The PyBullet body id of the arm."""
+        self._require_open()
+        return self._body
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` has been called."""
+        return self._client is None
+
+    # -- driving ------------------------------------------------------------------------------
+
+    def reset(self, positions: Optional[Sequence[float]] = None) -> None:
+        """Put the arm at rest at ``positions`` and restart the clock.
+
+        Args:
+            positions: joint positions [rad or m], command order; default
+                :attr:`initial_positions`. Uncontrolled movable joints go to 0.
+
+        Velocities become zero, :attr:`time` and :attr:`steps` zero, and every joint is held
+        (zero velocity target) until the next :meth:`step`. External wrenches stay in force.
+
+        Raises:
+            SimulationError: if ``positions`` has the wrong length, is not finite, or is outside
+                the joint limits.
+        """
+        client = self._require_open()
+        q = (self.initial_positions if positions is None
+             else self._checked_positions(positions, 'reset positions'))
+        for index, value in zip(self._controlled, q):
+            p.resetJointState(self._body, index, float(value), 0.0, physicsClientId=client)
+        for index in self._held:
+            p.resetJointState(self._body, index, 0.0, 0.0, physicsClientId=client)
+        p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
+                                    targetVelocities=[0.0] * self.dof, forces=self._max_force,
+                                    physicsClientId=client)
+        if self._held:
+            # A position motor that corrects the whole error in one step: a velocity motor
+            # with target 0 would let the joint creep by the solver's residual (~1e-5 rad/s).
+            count = len(self._held)
+            p.setJointMotorControlArray(self._body, self._held, p.POSITION_CONTROL,
+                                        targetPositions=[0.0] * count,
+                                        targetVelocities=[0.0] * count,
+                                        positionGains=[1.0] * count, velocityGains=[1.0] * count,
+                                        forces=self._held_forces, physicsClientId=client)
+        self.time = 0.0
+        self.steps = 0
+        self._stepped = False
+
+    def step(self, velocity_command: Optional[Sequence[float]] = None) -> None:
+        """Advance the physics by one :attr:`time_step` in velocity mode.
+
+        Args:
+            velocity_command: target joint velocities ω [rad/s or m/s], command order; each is
+                clipped to its URDF velocity limit, and the motors apply at most the URDF
+                effort limits. None (or omitted) holds the arm still (ω = 0).
+
+        The external wrenches set by :meth:`set_external_wrench` act during the step.
+
+        Raises:
+            SimulationError: if the command has the wrong length or a non-finite entry (nothing
+                is stepped then; sanitising commands is the caller's job).
+        """
+        client = self._require_open()
+        if velocity_command is None:
+            omega = [0.0] * self.dof
+        else:
+            try:
+                command = np.asarray(velocity_command, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                raise SimulationError('the velocity command must be a list of numbers, got '
+                                      f'{velocity_command!r}') from None
+            if command.shape != (self.dof,):
+                raise SimulationError(
+                    f'the velocity command has {command.size} values but the arm has '
+                    f'{self.dof} joints ({", ".join(self.joint_names)})')
+            if not np.all(np.isfinite(command)):
+                raise SimulationError('the velocity command has non-finite values: '
+                                      f'{command.tolist()}')
+            omega = np.clip(command, -self._velocity_limit, self._velocity_limit).tolist()
+        p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
+                                    targetVelocities=omega, forces=self._max_force,
+                                    physicsClientId=client)
+        for index, (force, torque) in self._wrenches.items():
+            # PyBullet clears external forces after every step: apply them again each time.
+            origin = self._world_pose(index)[0]
+            p.applyExternalForce(self._body, index, force, origin, p.WORLD_FRAME,
+                                 physicsClientId=client)
+            p.applyExternalTorque(self._body, index, torque, p.WORLD_FRAME,
+                                  physicsClientId=client)
+        p.stepSimulation(physicsClientId=client)
+        self.steps += 1
+        self.time = self.steps * self._time_step
+        self._stepped = True
+
+    def set_external_wrench(self, link_name: str, force: Sequence[float],
+                            torque: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        """Push on a link from now on, at every step, until changed.
+
+        Args:
+            link_name: a URDF link of the arm.
+            force: force [N] in world axes, acting at the origin of the link's URDF frame.
+            torque: torque [N·m] in world axes.
+
+        A zero force and torque removes the link's wrench.
+
+        Raises:
+            SimulationError: if the link is unknown or the vectors are not three finite numbers.
+        """
+        self._require_open()
+        if link_name not in self._link_index:
+            raise SimulationError(f"cannot apply a wrench to '{link_name}': the arm has no such "
+                                  f'link (links: {", ".join(self.link_names)})')
+        force = _vector3(force, 'the external force')
+        torque = _vector3(torque, 'the external torque')
+        index = self._link_index[link_name]
+        if not force.any() and not torque.any():
+            self._wrenches.pop(index, None)
+        else:
+            self._wrenches[index] = (force.tolist(), torque.tolist())
+
+    def clear_external_wrenches(self) -> None:
+        """Remove the external wrenches of every link."""
+        self._wrenches.clear()
+
+    def set_solver_iterations(self, n: int) -> None:
+        """Set the constraint-solver iterations per step (an integer >= 1).
+
+        Raises:
+            SimulationError: if ``n`` is not an integer >= 1.
+        """
+        client = self._require_open()
+        self._solver_iterations = _solver_iterations(n)
+        p.setPhysicsEngineParameter(numSolverIterations=self._solver_iterations,
+                                    physicsClientId=client)
+
+    def set_gravity(self, gravity: Sequence[float]) -> None:
+        """Set gravity [m/s²] in the world frame, from the next step on.
+
+        Raises:
+            SimulationError: if ``gravity`` is not three finite numbers.
+        """
+        client = self._require_open()
+        self._gravity = _vector3(gravity, 'gravity')
+        p.setGravity(*self._gravity, physicsClientId=client)
+
+    # -- reading ------------------------------------------------------------------------------
+
+    def _joint_states(self) -> list:
+        return p.getJointStates(self._body, self._controlled, physicsClientId=self._client)
+
+    def joint_positions(self) -> np.ndarray:
+        """Joint positions [rad or m], command order."""
+        self._require_open()
+        return np.array([state[0] for state in self._joint_states()])
+
+    def joint_velocities(self) -> np.ndarray:
+        """Joint velocities [rad/s or m/s], command order."""
+        self._require_open()
+        return np.array([state[1] for state in self._joint_states()])
+
+    def joint_efforts(self) -> np.ndarray:
+        """Motor torques [N·m] or forces [N] applied during the last step, command order.
+
+        Zero after construction or :meth:`reset` until the first :meth:`step`. These are the
+        velocity motors' efforts only, not the URDF joint damping or external wrenches.
+        """
+        self._require_open()
+        if not self._stepped:
+            return np.zeros(self.dof)
+        return np.array([state[3] for state in self._joint_states()])
+
+    def joint_state(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, velocities and efforts together, in one PyBullet call (the cheap way).
+
+        Returns:
+            ``(positions, velocities, efforts)`` as :meth:`joint_positions`,
+            :meth:`joint_velocities` and :meth:`joint_efforts` return them.
+        """
+        self._require_open()
+        states = np.array([state[:2] + (state[3],) for state in self._joint_states()])
+        efforts = states[:, 2] if self._stepped else np.zeros(self.dof)
+        return states[:, 0].copy(), states[:, 1].copy(), efforts.copy()
+
+    def _world_pose(self, index: int) -> tuple:
+        if index < 0:
+            return self._root_pose
+        state = p.getLinkState(self._body, index, computeForwardKinematics=True,
+                               physicsClientId=self._client)
+        return state[4], state[5]
+
+    def link_pose(self, link_name: str) -> Pose:
+        """Pose of a link's URDF frame in the model's ``base_frame``, as PyBullet computes it.
+
+        Returns:
+            ``(position, quaternion)``: position (3,) [m] and unit quaternion (x, y, z, w).
+
+        Raises:
+            SimulationError: if the arm has no such link.
+        """
+        self._require_open()
+        index = self._link_index.get(link_name)
+        if index is None:
+            raise SimulationError(f"the arm has no link '{link_name}'")
+        return _relative_pose(self._world_pose(self._base_index), self._world_pose(index))
+
+    def tip_pose(self) -> Pose:
+        """Pose of the model's ``tip_frame`` in ``base_frame`` (see :meth:`link_pose`)."""
+        return self.link_pose(self.model.tip_frame)
+
+    # -- lifetime -----------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Disconnect from PyBullet and delete the temporary URDF file; safe to call twice."""
+        if self._client is not None:
+            self._client = None
+            self._finalizer()  # runs _release once
+
+    def __enter__(self) -> 'ArmSimulation':
+        """Return the simulation itself, for ``with ArmSimulation(model) as sim:``."""
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        """Close the simulation."""
+        self.close()
