@@ -1,7 +1,8 @@
 """Packaging for trajectory_ik (ament_python)."""
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import find_packages
+from setuptools import setup
 
 PACKAGE = 'trajectory_ik'
 

@@ -2,11 +2,13 @@
 import numpy as np
 import pytest
 
-from trajectory_ik import bundled, paths
+from trajectory_ik import bundled
+from trajectory_ik import paths
 from trajectory_ik.closed_loop import run_lockstep
 from trajectory_ik.robot_model import RobotModel
 from trajectory_ik.simulation import ArmSimulation
-from trajectory_ik.tracking_controller import ControllerSettings, TrackingController
+from trajectory_ik.tracking_controller import ControllerSettings
+from trajectory_ik.tracking_controller import TrackingController
 
 
 @pytest.fixture(scope='module')

@@ -3,10 +3,15 @@ import numpy as np
 import pytest
 
 from trajectory_ik import bundled
-from trajectory_ik.differential_ik import (DampingMode, IKSettings, damped_pseudo_inverse,
-                                           damped_pseudo_inverse_svd, damping_in_use,
-                                           null_space_projector, position_safe_velocity,
-                                           scale_to_velocity_limits, solve_step)
+from trajectory_ik.differential_ik import damped_pseudo_inverse
+from trajectory_ik.differential_ik import damped_pseudo_inverse_svd
+from trajectory_ik.differential_ik import damping_in_use
+from trajectory_ik.differential_ik import DampingMode
+from trajectory_ik.differential_ik import IKSettings
+from trajectory_ik.differential_ik import null_space_projector
+from trajectory_ik.differential_ik import position_safe_velocity
+from trajectory_ik.differential_ik import scale_to_velocity_limits
+from trajectory_ik.differential_ik import solve_step
 from trajectory_ik.robot_model import RobotModel
 
 RNG = np.random.default_rng(7)
@@ -32,7 +37,8 @@ def test_svd_form_equals_mxm_solve_form(arm7, rows, epsilon):
         np.testing.assert_allclose(damped_pseudo_inverse(jacobian, epsilon), expected,
                                    atol=1e-9)
         if epsilon > 0:  # and the closed form Jᵀ(JJᵀ + ε²I)⁻¹ written out
-            closed = jacobian.T @ np.linalg.inv(jacobian @ jacobian.T + epsilon ** 2 * np.eye(rows))
+            gram = jacobian @ jacobian.T + epsilon ** 2 * np.eye(rows)
+            closed = jacobian.T @ np.linalg.inv(gram)
             np.testing.assert_allclose(expected, closed, atol=1e-9)
 
 
@@ -42,8 +48,8 @@ def test_undamped_step_is_exact_for_any_weights(arm7, rows):
         jacobian = arm7.jacobian(q)[:rows]
         delta_r = RNG.normal(size=rows) * 1e-3
         weights = RNG.uniform(0.1, 10.0, size=arm7.dof)
-        step = solve_step(jacobian, delta_r, q, 0.001, IKSettings(epsilon=0.0,
-                                                                joint_weights=weights))
+        step = solve_step(jacobian, delta_r, q, 0.001,
+                          IKSettings(epsilon=0.0, joint_weights=weights))
         np.testing.assert_allclose(jacobian @ step.delta_theta, delta_r, atol=1e-12)
         # ... and equals the weighted minimum-norm solution W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹Δr.
         w_inv = np.diag(1.0 / weights)

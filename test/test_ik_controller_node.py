@@ -1,18 +1,19 @@
 """The ik_controller node, spun in-process: topics, parameters, stale input."""
 import math
 
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import Transform
 import numpy as np
 import pytest
-from builtin_interfaces.msg import Duration
-from conftest import spin_until
-from geometry_msgs.msg import Transform
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
-from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
+from conftest import spin_until
 from trajectory_ik import bundled
 from trajectory_ik.ik_controller_node import IKControllerNode
 from trajectory_ik.robot_model import RobotModel

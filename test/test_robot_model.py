@@ -4,7 +4,8 @@ import pinocchio as pin
 import pytest
 
 from trajectory_ik import bundled
-from trajectory_ik.robot_model import RobotModel, RobotModelError
+from trajectory_ik.robot_model import RobotModel
+from trajectory_ik.robot_model import RobotModelError
 
 ARMS = ['arm7', 'planar2', 'planar3']
 RNG = np.random.default_rng(3)
@@ -102,7 +103,7 @@ def test_bad_frames_and_joints():
 
 def test_default_tip_skips_fingers_and_sensor_mounts():
     """The longest serial chain stops where the hand branches into fingers."""
-    xml = open(bundled.urdf_path('planar2')).read().replace('</robot>', '''
+    xml = open(bundled.urdf_path('planar2')).read().replace('</robot>', """
       <joint name="camera_mount" type="fixed"><parent link="base_link"/>
         <child link="camera"/></joint><link name="camera"/>
       <joint name="finger_l" type="prismatic"><parent link="tool"/><child link="fl"/>
@@ -111,7 +112,7 @@ def test_default_tip_skips_fingers_and_sensor_mounts():
       <joint name="finger_r" type="prismatic"><parent link="tool"/><child link="fr"/>
         <axis xyz="0 -1 0"/><limit lower="0" upper="0.04" effort="10" velocity="0.1"/></joint>
       <link name="fr"/>
-    </robot>''')
+    </robot>""")
     model = RobotModel(xml)
     assert model.tip_frame == 'tool'
     assert model.joint_names == ['joint_1', 'joint_2']

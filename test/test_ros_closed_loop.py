@@ -1,12 +1,15 @@
 """ik_controller and arm_sim together over real ROS topics, in lock-step (deterministic)."""
-import numpy as np
 from builtin_interfaces.msg import Duration
-from conftest import spin_until
-from geometry_msgs.msg import PoseStamped, Transform, Twist
+from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import Transform
+from geometry_msgs.msg import Twist
+import numpy as np
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
+from conftest import spin_until
 from trajectory_ik import paths
 from trajectory_ik.arm_sim_node import ArmSimNode
 from trajectory_ik.ik_controller_node import IKControllerNode

@@ -13,7 +13,9 @@ import pytest
 
 from trajectory_ik import bundled
 from trajectory_ik.robot_model import RobotModel
-from trajectory_ik.simulation import ArmSimulation, resolve_resource_uris, SimulationError
+from trajectory_ik.simulation import ArmSimulation
+from trajectory_ik.simulation import resolve_resource_uris
+from trajectory_ik.simulation import SimulationError
 
 ARMS = ('arm7', 'planar2', 'planar3')
 # Two arm7 poses: at the first, 50 iterations of PyBullet's iterative solver converge to 1e-11;

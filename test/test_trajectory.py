@@ -5,10 +5,13 @@ import time
 import numpy as np
 import pinocchio as pin
 import pytest
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Slerp
 
-from trajectory_ik.trajectory import (
-    HandState, HandTrajectory, PoseTargetFollower, TrajectoryError)
+from trajectory_ik.trajectory import HandState
+from trajectory_ik.trajectory import HandTrajectory
+from trajectory_ik.trajectory import PoseTargetFollower
+from trajectory_ik.trajectory import TrajectoryError
 
 DELTA = 1e-6   # [s] finite-difference step
 

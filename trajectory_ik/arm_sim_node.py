@@ -15,21 +15,28 @@ import sys
 import time
 from typing import Optional
 
+from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import WrenchStamped
 import numpy as np
-from geometry_msgs.msg import PoseStamped, WrenchStamped
-from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from . import bundled, ros_params
+from . import bundled
+from . import ros_params
 from .node_main import run_node
-from .ros_conversions import fill_pose, seconds_to_time, vector_array
+from .ros_conversions import fill_pose
+from .ros_conversions import seconds_to_time
+from .ros_conversions import vector_array
 from .ros_params import Spec
-from .simulation import ArmSimulation, SimulationError
+from .simulation import ArmSimulation
+from .simulation import SimulationError
 
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 REFERENCE_TOPIC = '/ik_controller/joint_reference'

@@ -1,5 +1,7 @@
-"""``make demo``: arm_sim and ik_controller as two processes over DDS, a circle and a
-figure-eight for the 7-DOF arm, a table of hand errors and a plot. Exits by itself.
+"""The demo behind ``make demo``.
+
+arm_sim and ik_controller run as two processes over DDS; the 7-DOF arm's hand follows a circle
+and a figure-eight; a table of hand errors and a plot come out. It exits by itself.
 
     python -m trajectory_ik.demo [--output DIR] [--realtime] [--speed M_PER_S]
 
@@ -58,8 +60,8 @@ class DemoClient:
     """Sends the trajectories and records what the controller and the simulator report."""
 
     def __init__(self, context):
-        import rclpy
         from geometry_msgs.msg import PoseStamped
+        import rclpy
         from std_msgs.msg import Float64
         from trajectory_msgs.msg import MultiDOFJointTrajectory
 
@@ -102,8 +104,10 @@ class DemoClient:
 
     def send(self, times, positions, velocities):
         from builtin_interfaces.msg import Duration
-        from geometry_msgs.msg import Transform, Twist
-        from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+        from geometry_msgs.msg import Transform
+        from geometry_msgs.msg import Twist
+        from trajectory_msgs.msg import MultiDOFJointTrajectory
+        from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
         msg = MultiDOFJointTrajectory()
         msg.header.frame_id = 'base_link'
         for t, p, v in zip(times, positions, velocities):
@@ -209,8 +213,8 @@ def print_table(results: dict) -> None:
           f"{'max [mm]':>10}{'samples':>9}")
     for shape, r in results.items():
         e = r['errors']
-        print(f"{shape:<14}{r['length']:>11.3f}{r['duration']:>10.2f}"
-              f"{1e3 * np.sqrt(np.mean(e ** 2)):>10.4f}{1e3 * np.max(e):>10.4f}{len(e):>9d}")
+        print(f'{shape:<14}{r["length"]:>11.3f}{r["duration"]:>10.2f}'
+              f'{1e3 * np.sqrt(np.mean(e ** 2)):>10.4f}{1e3 * np.max(e):>10.4f}{len(e):>9d}')
     print()
 
 

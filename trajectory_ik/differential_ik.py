@@ -1,5 +1,7 @@
-"""One differential-IK step (§3–§6 of the note), with Tikhonov damping, joint weights and the
-rest-pose pullback through an exact null-space projector.
+"""One differential-IK step (§3–§6 of the note).
+
+It has Tikhonov damping, joint weights and the rest-pose pullback through an exact
+null-space projector:
 
     Δθ = D [ (JD)# Δr + P̃ D⁻¹ ω_pb Δt ],   D = diag(1/√W_ii),   P̃ = I − (JD)⁺(JD),
     (JD)# = V diag(σ_i / (σ_i² + λ²)) Uᵀ   (SVD of JD; equal to (JD)ᵀ((JD)(JD)ᵀ + λ²I)⁻¹),
@@ -15,9 +17,10 @@ prismatic joints); Δt in seconds; k_pb in 1/s.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from dataclasses import field
 import enum
 import math
-from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
@@ -35,8 +38,10 @@ class DampingMode(str, enum.Enum):
 
 
 def damped_pseudo_inverse(jacobian: np.ndarray, damping: float) -> np.ndarray:
-    """Jᵀ (J Jᵀ + λ² I)⁻¹, the m×m-solve form of the Tikhonov-damped inverse (λ > 0 needed
-    where J loses rank)."""
+    """Return Jᵀ (J Jᵀ + λ² I)⁻¹, the m×m-solve form of the Tikhonov-damped inverse.
+
+    λ must be > 0 where J loses rank.
+    """
     m = jacobian.shape[0]
     gram = jacobian @ jacobian.T + (damping * damping) * np.eye(m)
     return np.linalg.solve(gram, jacobian).T
@@ -153,8 +158,9 @@ def solve_step(jacobian: np.ndarray, delta_r: np.ndarray, theta: np.ndarray, dt:
         theta: θ_n, the controller's target joint angles (n,).
         dt: Δt, the control period [s] (scales the pullback).
         settings: :class:`IKSettings`.
-        lower, upper: position limits; a joint that the step would carry past one is locked
-            there and the step solved once more without it.
+        lower: lowest joint positions; a joint the step would carry past one is locked there
+            and the step solved once more without it.
+        upper: highest joint positions, likewise.
     """
     n = jacobian.shape[1]
     weights = settings.joint_weights if settings.joint_weights is not None else np.ones(n)

@@ -7,27 +7,35 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import replace
 from typing import Optional
 
+from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import KeyValue
+from geometry_msgs.msg import PoseStamped
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64, Float64MultiArray
+from std_msgs.msg import Float64
+from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from . import ros_params
 from .node_main import run_node
-from .ros_conversions import (duration_to_seconds, fill_pose, pose_arrays, seconds_to_time,
-                              time_to_seconds, vector_array)
+from .ros_conversions import duration_to_seconds
+from .ros_conversions import fill_pose
+from .ros_conversions import pose_arrays
+from .ros_conversions import seconds_to_time
+from .ros_conversions import time_to_seconds
+from .ros_conversions import vector_array
 from .ros_params import Spec
-from .tracking_controller import (ControllerSettings, TrackingController,
-                                  quaternion_from_rotation)
+from .tracking_controller import ControllerSettings
+from .tracking_controller import quaternion_from_rotation
+from .tracking_controller import TrackingController
 from .trajectory import TrajectoryError
 
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
@@ -124,8 +132,8 @@ class IKControllerNode(Node):
             self.timer = self.create_timer(1.0 / rate, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
-            f"controlling {self.model.robot_name}: joints {self.model.joint_names}, "
-            f"{self.model.base_frame} -> {self.model.tip_frame}, {rate:g} Hz"
+            f'controlling {self.model.robot_name}: joints {self.model.joint_names}, '
+            f'{self.model.base_frame} -> {self.model.tip_frame}, {rate:g} Hz'
             + (' (lockstep)' if self.lockstep else ''))
 
     # -- parameters -----------------------------------------------------------------------------

@@ -10,10 +10,10 @@ Units: metres, radians, seconds, kilograms, newtons.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import io
 import math
 import os
-from dataclasses import dataclass
 from typing import Optional, Sequence
 
 import numpy as np
@@ -139,8 +139,8 @@ def chain_joints(urdf: yourdfpy.URDF, base_frame: str, tip_frame: str) -> list:
     while link != base_frame:
         joint = parent_joint.get(link)
         if joint is None:
-            raise RobotModelError(
-                f"there is no chain from base_frame '{base_frame}' down to tip_frame '{tip_frame}'")
+            raise RobotModelError(f"there is no chain from base_frame '{base_frame}' down to "
+                                  f"tip_frame '{tip_frame}'")
         path.append(joint)
         link = joint.parent
     return path[::-1]

@@ -1,9 +1,10 @@
 """Conversions between ROS messages and the numpy arrays of the method modules."""
 from __future__ import annotations
 
-import numpy as np
-from builtin_interfaces.msg import Duration, Time
+from builtin_interfaces.msg import Duration
+from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose
+import numpy as np
 
 
 def time_to_seconds(stamp: Time) -> float:

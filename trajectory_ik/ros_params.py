@@ -1,18 +1,22 @@
 """Parameter helpers shared by the nodes: declaration with descriptors, checks, URDF loading."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import os
-from dataclasses import dataclass
 from typing import Callable, Optional, Sequence
 
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import FloatingPointRange
+from rcl_interfaces.msg import IntegerRange
+from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
 
 from . import bundled
-from .robot_model import RobotModel, RobotModelError, read_urdf_file
+from .robot_model import read_urdf_file
+from .robot_model import RobotModel
+from .robot_model import RobotModelError
 
 BIG = 1.0e9
 

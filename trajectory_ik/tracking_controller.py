@@ -15,17 +15,24 @@ No ROS here: the node feeds it measurements and times and publishes what it retu
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+from dataclasses import field
+from dataclasses import replace
 import math
-from dataclasses import dataclass, field, replace
 from typing import Optional
 
 import numpy as np
 import pinocchio as pin
 
-from .differential_ik import (DampingMode, IKSettings, position_safe_velocity,
-                              scale_to_velocity_limits, solve_step)
+from .differential_ik import DampingMode
+from .differential_ik import IKSettings
+from .differential_ik import position_safe_velocity
+from .differential_ik import scale_to_velocity_limits
+from .differential_ik import solve_step
 from .robot_model import RobotModel
-from .trajectory import HandState, HandTrajectory, PoseTargetFollower
+from .trajectory import HandState
+from .trajectory import HandTrajectory
+from .trajectory import PoseTargetFollower
 
 
 def quaternion_from_rotation(rotation: np.ndarray) -> np.ndarray:
@@ -170,7 +177,8 @@ class TrackingController:
 
         The new trajectory begins from the reference's own state at ``start_time`` (pose and
         velocity), so the switch is smooth. A start in the past starts now (with the same
-        relative times). Returns the start time used. Raises :class:`trajectory.TrajectoryError` on bad waypoints.
+        relative times). Returns the start time used. Raises
+        :class:`trajectory.TrajectoryError` on bad waypoints.
         """
         now = self.time if self.time is not None else start_time
         start = max(float(start_time), now)
