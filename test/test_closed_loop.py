@@ -110,3 +110,36 @@ def test_unreachable_target_is_approached_with_bounded_velocity(arm7):
     assert np.all(np.abs(record.commands) <= arm7.limits.velocity + 1e-9)
     reach = np.linalg.norm(record.actual[-1] - far)
     assert reach < np.linalg.norm(start - far) - 0.2   # it went as far as it could
+
+
+@pytest.mark.parametrize('change', [
+    dict(joint_weights=np.array([4.0] + [1.0] * 6), epsilon=0.1),
+    dict(rest_pose=np.array([0.3, 0.6, 0.0, 1.5, 0.0, 0.9, 0.0]), pullback_gain=3.0),
+    dict(track_orientation=True),
+])
+def test_retuning_mid_motion_is_cross_faded(arm7, change):
+    """A settings change while the hand moves: blended, the command has no step; the hand
+    stays on its path either way."""
+    from dataclasses import replace
+    start = arm7.forward_kinematics(bundled.ready_pose('arm7', 7)).translation
+    times, positions, velocities = paths.circle(start, radius=0.08, speed=0.15, ramp=0.3)
+    steps = {}
+    for blend_time in (0.0, 0.25):
+        sim = ArmSimulation(arm7, time_step=0.001)
+        controller = TrackingController(arm7, 0.001, ControllerSettings(
+            settings_blend_time=blend_time))
+
+        def send(k, t):
+            if k == 1:
+                controller.set_trajectory(t, times, positions, linear_velocities=velocities)
+            if k == 1000:
+                controller.update_settings(replace(controller.settings, **change))
+        record = run_lockstep(controller, sim, 1.6, on_tick=send)
+        sim.close()
+        jumps = np.abs(np.diff(record.commands, axis=0)).max(axis=1)
+        steps[blend_time] = jumps[995:1300].max()
+        assert record.max_error() < 1e-4
+        for key, value in change.items():
+            assert np.all(getattr(controller.settings, key) == value)
+    assert steps[0.25] < 0.025                 # rad/s per tick, through the change
+    assert steps[0.0] > 3 * steps[0.25]        # an instant switch would jump

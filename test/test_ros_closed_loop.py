@@ -80,3 +80,85 @@ def test_circle_over_ros_topics_in_lockstep(ros_context, executor):
     assert future.result().success
     spin_until(executor, lambda: controller.state == 'holding' and sim.sim.time > 0.05)
     assert np.max(np.abs(controller.last_result.command)) < 1e-3   # no jump: it holds
+
+
+def lockstep_pair(ros_context, executor, **controller_parameters):
+    """Both nodes in lock-step and a probe node, all on ``executor``; waits for the loop."""
+    import rclpy
+    sim = ArmSimNode(context=ros_context, parameter_overrides=[
+        Parameter('lockstep', value=True)])
+    controller = IKControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('lockstep', value=True)] + [
+        Parameter(k, value=v) for k, v in controller_parameters.items()])
+    probe = rclpy.create_node('probe', context=ros_context)
+    for node in (sim, controller, probe):
+        executor.add_node(node)
+    spin_until(executor, lambda: controller.controller.seeded and sim.sim.time > 0.0)
+    return sim, controller, probe
+
+
+def test_target_pose_is_approached_at_max_linear_speed(ros_context, executor):
+    sim, controller, probe = lockstep_pair(ros_context, executor, max_linear_speed=0.1)
+    references = []
+    probe.create_subscription(PoseStamped, '/ik_controller/reference_pose', lambda m: (
+        references.append([m.pose.position.x, m.pose.position.y, m.pose.position.z])), 100)
+    publisher = probe.create_publisher(PoseStamped, '/ik_controller/target_pose', 10)
+    spin_until(executor, lambda: publisher.get_subscription_count() > 0)
+    start = controller.controller.hand_state_now(0.0)
+    target = PoseStamped()
+    target.header.frame_id = 'base_link'
+    goal = start.position + np.array([0.0, -0.06, 0.03])
+    target.pose.position.x, target.pose.position.y, target.pose.position.z = map(float, goal)
+    (target.pose.orientation.x, target.pose.orientation.y, target.pose.orientation.z,
+     target.pose.orientation.w) = map(float, start.orientation)
+    publisher.publish(target)
+    spin_until(executor, lambda: controller.state == 'tracking')
+    begin = sim.sim.time
+    spin_until(executor, lambda: sim.sim.time > begin + 1.5, timeout_s=60.0)
+    path = np.array(references)
+    speeds = np.linalg.norm(np.diff(path, axis=0), axis=1) / 0.001
+    assert speeds.max() <= 0.1 * (1 + 1e-6)            # never faster than allowed
+    assert speeds.max() > 0.09                          # but it does cruise near it
+    np.testing.assert_allclose(path[-1], goal, atol=1e-6)
+    hand, _ = sim.sim.tip_pose()
+    assert np.linalg.norm(hand - goal) < 1e-3
+
+
+def test_retuning_while_the_arm_moves(ros_context, executor):
+    """ε, weights, rest pose, gains and track_orientation change mid-circle: no jump."""
+    from rclpy.parameter_client import AsyncParameterClient
+    sim, controller, probe = lockstep_pair(ros_context, executor)
+    publisher = probe.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory', 10)
+    client = AsyncParameterClient(probe, 'ik_controller')
+    assert client.wait_for_services(timeout_sec=10.0)
+    spin_until(executor, lambda: publisher.get_subscription_count() > 0)
+    start = controller.controller.hand_state_now(0.0).position
+    times, positions, velocities = paths.circle(start, radius=0.08, speed=0.15, ramp=0.3)
+    publisher.publish(trajectory_message(times, positions, velocities))
+    spin_until(executor, lambda: controller.state == 'tracking')
+    changes = [
+        [Parameter('epsilon', value=0.1), Parameter('joint_weights', value=[4.0] + [1.0] * 6)],
+        [Parameter('rest_pose', value=[0.3, 0.6, 0.0, 1.5, 0.0, 0.9, 0.0]),
+         Parameter('pullback_gain', value=3.0)],
+        [Parameter('track_orientation', value=True), Parameter('damping',
+                                                              value='manipulability')],
+        [Parameter('joint_feedback_gain', value=50.0), Parameter('epsilon', value=0.01)],
+    ]
+    commands, errors = [], []
+    begin = sim.sim.time
+    for k, change in enumerate(changes):
+        future = client.set_parameters(change)
+        spin_until(executor, future.done)
+        assert all(r.successful for r in future.result().results)
+        until = begin + (k + 1) * times[-1] / len(changes)
+        while sim.sim.time < until:
+            executor.spin_once(timeout_sec=0.01)
+            if controller.last_result is not None:
+                commands.append(controller.last_result.command.copy())
+                errors.append(controller.last_result.tracking_error)
+    settings = controller.controller.settings
+    assert settings.track_orientation and settings.epsilon == 0.01
+    np.testing.assert_allclose(settings.rest_pose, [0.3, 0.6, 0.0, 1.5, 0.0, 0.9, 0.0])
+    assert max(errors) < 2e-3
+    steps = np.abs(np.diff(np.array(commands), axis=0))
+    assert steps.max() < 0.05     # rad/s per tick: no spike when settings change

@@ -78,6 +78,9 @@ def controller_specs(dof: int) -> dict:
                                         low=0.0, high=1000.0, check=positive),
         'max_angular_speed': Spec(1.0, 'rotation speed limit for ~/target_pose [rad/s]',
                                   low=0.0, high=100.0, check=positive),
+        'settings_blend_time': Spec(0.25, 'changes of the settings above are cross-faded in '
+                                    'over this time, so commands never jump [s]; 0: at once',
+                                    low=0.0, high=60.0, check=non_negative),
         'joint_state_timeout': Spec(0.1, 'joint states older than this stop the arm [s]',
                                     low=0.0, high=3600.0, check=positive),
     }
@@ -165,7 +168,8 @@ class IKControllerNode(Node):
             track_orientation=value('track_orientation').value,
             max_linear_speed=value('max_linear_speed').value,
             max_linear_acceleration=value('max_linear_acceleration').value,
-            max_angular_speed=value('max_angular_speed').value)
+            max_angular_speed=value('max_angular_speed').value,
+            settings_blend_time=value('settings_blend_time').value)
 
     def _on_parameters_set(self, parameters) -> None:
         # Applied at the start of the next tick, never in the middle of one.
@@ -238,9 +242,14 @@ class IKControllerNode(Node):
         stamp = time_to_seconds(msg.header.stamp)
         now = self._now()
         start = now if stamp == 0.0 else stamp
+        # Position-only tracking ignores waypoint orientations (often left as identity): the
+        # reference keeps the hand's present orientation, so turning track_orientation on
+        # later holds it rather than swinging the hand to whatever the message carried.
+        keep_orientation = not self.controller.settings.track_orientation
         try:
             used = self.controller.set_trajectory(
-                start, np.array(times), np.array(positions), np.array(orientations),
+                start, np.array(times), np.array(positions),
+                None if keep_orientation else np.array(orientations),
                 linear_velocities=np.array(linear) if given else None,
                 angular_velocities=np.array(angular) if given else None)
         except (TrajectoryError, ValueError) as exc:
@@ -267,7 +276,10 @@ class IKControllerNode(Node):
         if not self.controller.seeded:
             self._warn('target', 'target pose ignored: no joint state received yet')
             return
-        self.controller.set_target_pose(self._now(), position, orientation / norm)
+        # As for trajectories: position-only tracking keeps the hand's orientation.
+        track = self.controller.settings.track_orientation
+        self.controller.set_target_pose(self._now(), position,
+                                        orientation / norm if track else None)
         self.state = 'tracking'
 
     # -- the control tick -----------------------------------------------------------------------

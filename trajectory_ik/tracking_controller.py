@@ -56,6 +56,8 @@ class ControllerSettings:
         track_orientation: also track the hand orientation (6 task rows).
         max_linear_speed, max_linear_acceleration, max_angular_speed: limits for streamed
             target poses [m/s, m/s², rad/s].
+        settings_blend_time: new settings are cross-faded in over this time [s], so the
+            command never jumps when they change (0: at once).
     """
 
     epsilon: float = 0.02
@@ -70,6 +72,7 @@ class ControllerSettings:
     max_linear_speed: float = 0.25
     max_linear_acceleration: float = 2.0
     max_angular_speed: float = 1.0
+    settings_blend_time: float = 0.25
 
 
 @dataclass
@@ -123,6 +126,11 @@ class TrackingController:
         self.reference_source = None              # HandTrajectory or PoseTargetFollower
         self._pending = None                      # (start_time, builder) of a future trajectory
         self._previous_reference: Optional[HandState] = None
+        # Rotation applied to the reference orientation (world frame): set when orientation
+        # tracking is switched on, so it starts from the hand's present orientation.
+        self._orientation_offset = np.eye(3)
+        self._blend_from: Optional[ControllerSettings] = None   # settings being faded out
+        self._blend_start = 0.0
         self.time: Optional[float] = None         # time of the last tick [s]
 
     # -- state ----------------------------------------------------------------------------------
@@ -143,17 +151,29 @@ class TrackingController:
     def hand_state_now(self, t: float) -> HandState:
         """The reference at time ``t``, or the virtual hand at rest when there is none."""
         if self.reference_source is not None:
-            return self.reference_source.sample(t)
+            return self._with_offset(self.reference_source.sample(t))
         pose = self.model.forward_kinematics(self.theta)
         return HandState.at_rest(pose.translation.copy(),
                                  quaternion_from_rotation(pose.rotation))
+
+    def _with_offset(self, state: HandState) -> HandState:
+        if np.array_equal(self._orientation_offset, np.eye(3)):
+            return state
+        rotation = self._orientation_offset @ state.rotation()
+        return HandState(state.position, quaternion_from_rotation(rotation),
+                         state.linear_velocity, self._orientation_offset @ state.angular_velocity)
+
+    def _install(self, source) -> None:
+        """Make ``source`` the reference (it was built from the effective reference)."""
+        self.reference_source = source
+        self._orientation_offset = np.eye(3)
 
     def hold(self, t: float) -> None:
         """Stop where the virtual hand is now: the reference becomes a fixed pose."""
         pose = self.model.forward_kinematics(self.theta)
         rest = HandState.at_rest(pose.translation.copy(), quaternion_from_rotation(pose.rotation))
-        self.reference_source = HandTrajectory(rest, t, [self.dt], rest.position[None, :],
-                                               rest.orientation[None, :])
+        self._install(HandTrajectory(rest, t, [self.dt], rest.position[None, :],
+                                     rest.orientation[None, :]))
         self._pending = None
         self._previous_reference = rest
         self.time = t
@@ -167,6 +187,17 @@ class TrackingController:
                 max_linear_speed=settings.max_linear_speed,
                 max_linear_acceleration=settings.max_linear_acceleration,
                 max_angular_speed=settings.max_angular_speed)
+        if settings.track_orientation and not self.settings.track_orientation and self.seeded:
+            # Start orientation tracking from where the hand points now, not from whatever
+            # orientation the (position-only) reference happened to carry.
+            hand = self.model.forward_kinematics(self.theta).rotation
+            reference = (self._previous_reference or self.hand_state_now(self.time)).rotation()
+            raw = self._orientation_offset.T @ reference
+            self._orientation_offset = hand @ raw.T
+        if self.seeded and self.time is not None and settings.settings_blend_time > 0.0:
+            # Fade from what is in force now (itself perhaps a mix: restart from the new end).
+            self._blend_from = self.settings
+            self._blend_start = self.time
         self.settings = settings
 
     # -- references -----------------------------------------------------------------------------
@@ -192,7 +223,7 @@ class TrackingController:
         build(start, self.hand_state_now(now) if self.seeded else HandState.at_rest(
             np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])))
         if start <= now + 1e-12 and self.seeded:
-            self.reference_source = build(start, self.hand_state_now(start))
+            self._install(build(start, self.hand_state_now(start)))
             self._pending = None
         else:
             self._pending = (start, build)
@@ -201,14 +232,48 @@ class TrackingController:
     def set_target_pose(self, t: float, position: np.ndarray,
                         orientation: Optional[np.ndarray] = None) -> None:
         """Stream a single target pose, approached at the configured speed limits."""
-        if not isinstance(self.reference_source, PoseTargetFollower):
-            self.reference_source = PoseTargetFollower(
+        offset = not np.array_equal(self._orientation_offset, np.eye(3))
+        if offset or not isinstance(self.reference_source, PoseTargetFollower):
+            self._install(PoseTargetFollower(
                 self.hand_state_now(t), t,
                 max_linear_speed=self.settings.max_linear_speed,
                 max_linear_acceleration=self.settings.max_linear_acceleration,
-                max_angular_speed=self.settings.max_angular_speed)
+                max_angular_speed=self.settings.max_angular_speed))
         self._pending = None
         self.reference_source.set_target(position, orientation)
+
+    def _ik_step(self, s: ControllerSettings, reference: HandState, pose: pin.SE3,
+                 jacobian: np.ndarray):
+        """Δr for ``reference`` and the IK step under settings ``s``."""
+        rows = 6 if s.track_orientation else 3
+        delta_r = np.empty(rows)
+        if s.model_correction or self._previous_reference is None:
+            delta_r[:3] = reference.position - pose.translation
+            if rows == 6:
+                delta_r[3:] = pin.log3(reference.rotation() @ pose.rotation.T)
+        else:
+            previous = self._previous_reference
+            delta_r[:3] = reference.position - previous.position
+            if rows == 6:
+                delta_r[3:] = pin.log3(reference.rotation() @ previous.rotation().T)
+        limits = self.model.limits
+        return solve_step(jacobian[:rows], delta_r, self.theta, self.dt, IKSettings(
+            epsilon=s.epsilon, damping=DampingMode(s.damping),
+            damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
+            rest_pose=s.rest_pose, pullback_gain=s.pullback_gain),
+            lower=limits.lower, upper=limits.upper)
+
+    def _blend_weight(self, t: float) -> float:
+        """How far the cross-fade to the latest settings has come: 0 → 1 (smoothstep)."""
+        if self._blend_from is None:
+            return 1.0
+        duration = self.settings.settings_blend_time
+        x = 1.0 if duration <= 0.0 else (t - self._blend_start) / duration
+        if x >= 1.0:
+            self._blend_from = None
+            return 1.0
+        x = max(x, 0.0)
+        return x * x * (3.0 - 2.0 * x)
 
     # -- the tick -------------------------------------------------------------------------------
 
@@ -225,27 +290,20 @@ class TrackingController:
         target_time = t + self.dt
         if self._pending is not None and target_time >= self._pending[0]:
             start, build = self._pending
-            self.reference_source = build(start, self.hand_state_now(start))
+            self._install(build(start, self.hand_state_now(start)))
             self._pending = None
-        reference = self.reference_source.sample(target_time)
-        rows = 6 if s.track_orientation else 3
-
+        reference = self.hand_state_now(target_time)
         pose, jacobian = self.model.tip_pose_and_jacobian(self.theta)
-        delta_r = np.empty(rows)
-        if s.model_correction or self._previous_reference is None:
-            delta_r[:3] = reference.position - pose.translation
-            if rows == 6:
-                delta_r[3:] = pin.log3(reference.rotation() @ pose.rotation.T)
-        else:
-            previous = self._previous_reference
-            delta_r[:3] = reference.position - previous.position
-            if rows == 6:
-                delta_r[3:] = pin.log3(reference.rotation() @ previous.rotation().T)
-        ik = solve_step(jacobian[:rows], delta_r, self.theta, self.dt, IKSettings(
-            epsilon=s.epsilon, damping=DampingMode(s.damping),
-            damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
-            rest_pose=s.rest_pose, pullback_gain=s.pullback_gain),
-            lower=limits.lower, upper=limits.upper)
+        ik = self._ik_step(s, reference, pose, jacobian)
+        feedback_gain = s.joint_feedback_gain
+        blend = self._blend_weight(t)
+        if blend < 1.0:
+            # Settings changed a moment ago: cross-fade the old step into the new one. Both
+            # move the hand by (about) Δr, so any mix of them does too (J is linear).
+            old = self._ik_step(self._blend_from, reference, pose, jacobian)
+            ik.delta_theta = blend * ik.delta_theta + (1.0 - blend) * old.delta_theta
+            feedback_gain = (blend * feedback_gain
+                             + (1.0 - blend) * self._blend_from.joint_feedback_gain)
 
         # Keep the virtual trajectory itself within the velocity limits (direction kept).
         omega, scale = scale_to_velocity_limits(ik.delta_theta / self.dt, limits.velocity)
@@ -255,7 +313,7 @@ class TrackingController:
         theta_next = limits.clip(self.theta + omega * self.dt)
         omega = (theta_next - self.theta) / self.dt
 
-        command = omega + s.joint_feedback_gain * (self.theta - q)
+        command = omega + feedback_gain * (self.theta - q)
         command, _ = scale_to_velocity_limits(command, limits.velocity)
         command = position_safe_velocity(command, q, self.dt, limits.lower, limits.upper)
         if not np.all(np.isfinite(command)):
