@@ -118,8 +118,10 @@ def test_unreachable_target_is_approached_with_bounded_velocity(arm7):
     dict(track_orientation=True),
 ])
 def test_retuning_mid_motion_is_cross_faded(arm7, change):
-    """A settings change while the hand moves: blended, the command has no step; the hand
-    stays on its path either way."""
+    """A settings change while the hand moves is blended in: the command has no step.
+
+    The hand stays on its path either way.
+    """
     from dataclasses import replace
     start = arm7.forward_kinematics(bundled.ready_pose('arm7', 7)).translation
     times, positions, velocities = paths.circle(start, radius=0.08, speed=0.15, ramp=0.3)

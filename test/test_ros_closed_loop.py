@@ -140,8 +140,8 @@ def test_retuning_while_the_arm_moves(ros_context, executor):
         [Parameter('epsilon', value=0.1), Parameter('joint_weights', value=[4.0] + [1.0] * 6)],
         [Parameter('rest_pose', value=[0.3, 0.6, 0.0, 1.5, 0.0, 0.9, 0.0]),
          Parameter('pullback_gain', value=3.0)],
-        [Parameter('track_orientation', value=True), Parameter('damping',
-                                                              value='manipulability')],
+        [Parameter('track_orientation', value=True),
+         Parameter('damping', value='manipulability')],
         [Parameter('joint_feedback_gain', value=50.0), Parameter('epsilon', value=0.01)],
     ]
     commands, errors = [], []
