@@ -11,6 +11,7 @@ Thin ROS glue around :class:`simulation.ArmSimulation`. Two ways to run:
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from typing import Optional
@@ -61,6 +62,9 @@ def sim_specs(dof: int, default_positions) -> dict:
                          read_only=True),
         'solver_iterations': Spec(50, 'constraint solver iterations per step', low=1,
                                   high=10000),
+        'solver': Spec('iterative', "iterative (PyBullet's default, solver_iterations apply) | "
+                       'direct (exact MLCP solve per step)', read_only=True,
+                       check=ros_params.one_of('iterative', 'direct')),
         'gravity': Spec([0.0, 0.0, -9.81], 'gravity [m/s²], world frame',
                         check=ros_params.finite_array(3)),
         'gui': Spec(False, 'open a PyBullet window', read_only=True),
@@ -104,7 +108,8 @@ class ArmSimNode(Node):
         self.lockstep = value('lockstep').value
         self.sim = ArmSimulation(
             self.model, time_step=self.time_step, gravity=value('gravity').value,
-            solver_iterations=value('solver_iterations').value, gui=value('gui').value,
+            solver_iterations=value('solver_iterations').value, solver=value('solver').value,
+            gui=value('gui').value, urdf_directory=self._urdf_directory(),
             initial_positions=np.array(value('initial_positions').value, dtype=float))
         self._command: Optional[np.ndarray] = None
         self._command_received = -math.inf     # monotonic time of the last command
@@ -137,6 +142,13 @@ class ArmSimNode(Node):
         self.get_logger().info(
             f'simulating {self.model.robot_name} ({dof} joints) at '
             f'{1.0 / self.time_step:g} Hz' + (' in lockstep' if self.lockstep else ''))
+
+    def _urdf_directory(self) -> Optional[str]:
+        """Where relative mesh paths of a URDF read from a file are resolved."""
+        if self.get_parameter('robot_description').value.strip():
+            return None
+        path = ros_params.resolve_package_uri(self.get_parameter('urdf_path').value)
+        return os.path.dirname(os.path.abspath(path))
 
     # -- parameters -----------------------------------------------------------------------------
 

@@ -1,0 +1,21 @@
+"""The README stays true to the code: its parameter tables are the nodes' declarations."""
+import os
+
+from trajectory_ik.parameter_docs import refresh
+
+README = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'README.md')
+
+
+def test_parameter_tables_match_the_declarations():
+    with open(README, encoding='utf-8') as handle:
+        text = handle.read()
+    assert refresh(text) == text, (
+        'README parameter tables are stale: run '
+        '`.venv/bin/python -m trajectory_ik.parameter_docs --write README.md`')
+
+
+def test_readme_starts_with_the_two_commands():
+    with open(README, encoding='utf-8') as handle:
+        head = handle.read().splitlines()[:8]
+    assert any(line.startswith('make demo') for line in head)
+    assert any(line.startswith('make test') for line in head)
