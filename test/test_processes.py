@@ -16,19 +16,18 @@ import threading
 import time
 
 from builtin_interfaces.msg import Duration
+from conftest import spin_until
+from conftest import test_domain_id
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import Transform
 import pytest
+from rcl_interfaces.srv import GetParameters
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
-from rcl_interfaces.srv import GetParameters
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
-
-from conftest import spin_until
-from conftest import test_domain_id
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = {'ik_controller': 'trajectory_ik.ik_controller_node',
@@ -102,15 +101,15 @@ class NodeProcess:
 
     @property
     def output(self) -> str:
-        """Everything printed so far, stdout then stderr."""
+        """Return everything printed so far, stdout then stderr."""
         return '\n'.join(['--- stdout:', *self.stdout_lines, '--- stderr:', *self.stderr_lines])
 
     def describe(self) -> str:
-        """The command, its status and its output, for failure messages."""
+        """Describe the command, its status and its output, for failure messages."""
         return f'{" ".join(self.argv)}\nstatus: {self.process.poll()}\n{self.output}'
 
     def wait_for_line(self, text: str, timeout_s: float = START_TIMEOUT_S) -> str:
-        """The first output line containing ``text``; fail if it exits or times out first."""
+        """Return the first output line containing ``text``; fail on an exit or timeout."""
         deadline = time.monotonic() + timeout_s
         while True:
             for line in self.stderr_lines + self.stdout_lines:
@@ -173,13 +172,13 @@ def trajectory_from(pose: PoseStamped, offset=(0.0, 0.05, 0.0), duration_s=2.0, 
 
 @pytest.fixture
 def domain(ros_context):
-    """The domain of this test's helper context (conftest gives each test its own)."""
+    """Return the domain of this test's helper context (conftest gives each its own)."""
     return ros_context.get_domain_id()
 
 
 @pytest.fixture
 def probe(ros_context, executor):
-    """A helper node in this process, in the domain of the nodes under test."""
+    """Create a helper node in this process, in the domain of the nodes under test."""
     import rclpy
     node = rclpy.create_node('process_probe', context=ros_context)
     executor.add_node(node)
@@ -187,7 +186,7 @@ def probe(ros_context, executor):
 
 
 class Recorder:
-    """Keeps every message of one topic with its wall arrival time."""
+    """Keep every message of one topic with its wall arrival time."""
 
     def __init__(self, node, msg_type, topic, qos=RELIABLE):
         self.messages = []
@@ -296,7 +295,7 @@ def start_and_fail(args):
 
 
 def error_sentence(name, proc):
-    """The line on stderr that starts with the node's class name (the one sentence)."""
+    """Return the line on stderr that starts with the node's class name (the sentence)."""
     prefix = CLASS_NAMES[name] + ': '
     lines = [line for line in proc.stderr_lines if line.startswith(prefix)]
     assert len(lines) == 1, proc.describe()
@@ -316,9 +315,6 @@ def test_start_up_failure_is_one_sentence_and_non_zero(case, tmp_path):
         assert READY_LINES[name] not in proc.output, proc.describe()
 
 
-@pytest.mark.xfail(strict=True, reason='product bug: yourdfpy is handed a text stream; lxml '
-                   'fails on it, yourdfpy logs two lines to stderr and retries, and the reason '
-                   'given is "reading file objects must return bytes objects" (see report)')
 def test_malformed_xml_says_where_and_nothing_else(tmp_path):
     args, _ = failure_cases(tmp_path)['malformed robot_description']
     for name, (proc, code) in start_and_fail(args).items():
@@ -329,8 +325,6 @@ def test_malformed_xml_says_where_and_nothing_else(tmp_path):
         assert 'line 1' in sentence, proc.describe()   # where the XML breaks, from lxml
 
 
-@pytest.mark.xfail(strict=True, reason='product bug: a URDF with an XML declaration naming its '
-                   'encoding is passed to lxml as a str, which lxml refuses (see report)')
 def test_urdf_file_with_encoding_declaration_loads(tmp_path, domain):
     text = (ROOT / 'urdf' / 'planar3.urdf').read_text(encoding='utf-8')
     text = re.sub(r'^<\?xml[^>]*\?>\s*', '', text)

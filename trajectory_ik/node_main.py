@@ -22,18 +22,22 @@ def run_node(node_class, args=None) -> int:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
 
     # Our own handlers, so the node can still publish its final zero before the context ends.
-    def interrupt(*_):
-        raise KeyboardInterrupt
+    # They only note the request: an exception raised from a handler can surface inside
+    # rclpy's C++ code (e.g. while it converts a message it takes) as a RuntimeError.
+    stop_requested = []
 
-    signal.signal(signal.SIGINT, interrupt)
-    signal.signal(signal.SIGTERM, interrupt)
+    def request_stop(signum, _frame):
+        stop_requested.append(signum)
+
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
     node = None
     code = 0
     try:
         node = node_class()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while rclpy.ok():
+        while rclpy.ok() and not stop_requested:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

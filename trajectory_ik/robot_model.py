@@ -14,13 +14,18 @@ from dataclasses import dataclass
 import io
 import math
 import os
+import re
 from typing import Optional, Sequence
 
 import numpy as np
 import pinocchio as pin
+from lxml import etree
 import yourdfpy
 
 MOVABLE_TYPES = ('revolute', 'continuous', 'prismatic')
+# Speed limits for joints whose URDF gives none (a continuous joint may omit <limit>): no
+# command is ever unbounded [rad/s, m/s].
+FALLBACK_VELOCITY_LIMIT = {'revolute': 2.0, 'continuous': 2.0, 'prismatic': 0.5}
 
 
 class RobotModelError(ValueError):
@@ -34,7 +39,8 @@ class JointLimits:
     Attributes:
         lower: lowest position [rad or m]; ``-inf`` where unlimited (continuous joints).
         upper: highest position [rad or m]; ``+inf`` where unlimited.
-        velocity: largest speed [rad/s or m/s]; ``+inf`` where the URDF gives none.
+        velocity: largest speed [rad/s or m/s]; where the URDF gives none,
+            :data:`FALLBACK_VELOCITY_LIMIT` (commands are never unbounded).
         effort: largest torque or force [N·m or N]; ``+inf`` where the URDF gives none.
     """
 
@@ -56,6 +62,13 @@ def parse_urdf(urdf_xml: str) -> yourdfpy.URDF:
     """Parse and validate URDF XML text with yourdfpy, raising :class:`RobotModelError`."""
     if not urdf_xml or not urdf_xml.strip():
         raise RobotModelError('the robot description is empty')
+    # lxml refuses text that declares an encoding (common in real files): drop the
+    # declaration; and check well-formedness first, for lxml's own message.
+    urdf_xml = re.sub(r'^\s*<\?xml[^>]*\?>', '', urdf_xml, count=1)
+    try:
+        etree.fromstring(urdf_xml)
+    except etree.XMLSyntaxError as exc:
+        raise RobotModelError(f'the robot description is not valid URDF XML: {exc}') from None
     try:
         urdf = yourdfpy.URDF.load(io.StringIO(urdf_xml), load_meshes=False,
                                   build_scene_graph=False, build_collision_scene_graph=False)
@@ -176,7 +189,7 @@ def _inertia(link) -> Optional[pin.Inertia]:
 def _limits_of(joint) -> tuple:
     limit = joint.limit
     lower, upper = -math.inf, math.inf
-    velocity, effort = math.inf, math.inf
+    velocity, effort = FALLBACK_VELOCITY_LIMIT.get(joint.type, math.inf), math.inf
     if limit is not None:
         if joint.type != 'continuous' and limit.lower is not None and limit.upper is not None:
             lower, upper = float(limit.lower), float(limit.upper)
