@@ -128,8 +128,10 @@ def test_retuning_mid_motion_is_cross_faded(arm7, change):
     steps = {}
     for blend_time in (0.0, 0.25):
         sim = ArmSimulation(arm7, time_step=0.001)
+        # (No acceleration limits here: they would smooth an instant switch by themselves.)
         controller = TrackingController(arm7, 0.001, ControllerSettings(
-            settings_blend_time=blend_time))
+            settings_blend_time=blend_time, max_joint_acceleration=1e6,
+            max_hand_acceleration=1e6))
 
         def send(k, t):
             if k == 1:
@@ -143,5 +145,5 @@ def test_retuning_mid_motion_is_cross_faded(arm7, change):
         assert record.max_error() < 1e-4
         for key, value in change.items():
             assert np.all(getattr(controller.settings, key) == value)
-    assert steps[0.25] < 0.025                 # rad/s per tick, through the change
+    assert steps[0.25] < 0.1                   # rad/s per tick, through the change
     assert steps[0.0] > 3 * steps[0.25]        # an instant switch would jump

@@ -4,6 +4,7 @@ Thin ROS glue around :class:`tracking_controller.TrackingController`: parameters
 """
 from __future__ import annotations
 
+import collections
 import math
 import sys
 import time
@@ -15,6 +16,8 @@ from diagnostic_msgs.msg import KeyValue
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 import rclpy
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
@@ -26,21 +29,31 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from . import ros_params
 from .node_main import run_node
-from .ros_conversions import duration_to_seconds
 from .ros_conversions import fill_pose
 from .ros_conversions import pose_arrays
 from .ros_conversions import seconds_to_time
 from .ros_conversions import time_to_seconds
-from .ros_conversions import vector_array
 from .ros_params import Spec
 from .tracking_controller import ControllerSettings
 from .tracking_controller import quaternion_from_rotation
 from .tracking_controller import TrackingController
 from .trajectory import TrajectoryError
+from .trajectory_messages import BackgroundLoader
+from .trajectory_messages import waypoints_from_message
 
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LOG_THROTTLE_S = 2.0
+# Trajectories with more points are converted in a worker thread (the loop keeps its rate)
+# and switched to this long after receipt at the earliest [s].
+BACKGROUND_POINTS = 200
+BACKGROUND_MARGIN_S = 0.05
+# The virtual hand this far from its reference, not for want of speed: out of reach [m].
+REACH_TOLERANCE_M = 1e-3
+# Measured joints this far from θ_n (or stamps this far back) mean the arm was reset or
+# moved by someone else: restart from the measured pose [rad, s].
+RESYNC_JOINT_JUMP_RAD = 0.5
+RESYNC_TIME_JUMP_S = 0.5
 
 
 def controller_specs(dof: int) -> dict:
@@ -78,9 +91,22 @@ def controller_specs(dof: int) -> dict:
                                         low=0.0, high=1000.0, check=positive),
         'max_angular_speed': Spec(1.0, 'rotation speed limit for ~/target_pose [rad/s]',
                                   low=0.0, high=100.0, check=positive),
+        'max_joint_acceleration': Spec(20.0, 'largest change of the joint velocity targets '
+                                       '[rad/s²]', low=0.0, high=1e6, check=positive),
+        'max_hand_speed': Spec(1.5, 'the hand closes its distance to the reference at no '
+                               'more than this (Δr clamped per tick) [m/s]', low=0.0,
+                               high=100.0, check=positive),
+        'max_hand_acceleration': Spec(5.0, 'a far reference is approached at a speed the '
+                                      'hand can brake from at this deceleration [m/s²]',
+                                      low=0.0, high=1000.0, check=positive),
+        'max_hand_angular_speed': Spec(3.0, 'likewise for the orientation error [rad/s]',
+                                       low=0.0, high=1000.0, check=positive),
         'settings_blend_time': Spec(0.25, 'changes of the settings above are cross-faded in '
                                     'over this time, so commands never jump [s]; 0: at once',
                                     low=0.0, high=60.0, check=non_negative),
+        'max_start_delay': Spec(60.0, 'trajectories stamped to start further ahead than this '
+                                'are rejected (a clock mix-up) [s]', low=0.0, high=1e6,
+                                check=positive),
         'joint_state_timeout': Spec(0.1, 'joint states older than this stop the arm [s]',
                                     low=0.0, high=3600.0, check=positive),
     }
@@ -110,10 +136,15 @@ class IKControllerNode(Node):
         self._q_stamp: Optional[float] = None
         self._q_received = -math.inf            # monotonic time of the last good joint state
         self._last_tick_stamp: Optional[float] = None
-        self.state = 'waiting'                  # waiting | tracking | holding | stale
+        self._resync_reason: Optional[str] = None   # restart from the measured pose, and why
+        self._joint_state_timeout = self.get_parameter('joint_state_timeout').value
+        self._loader = BackgroundLoader()
+        # waiting | holding | tracking | velocity_limited | out_of_reach | stale | fault
+        self.state = 'waiting'
         self.last_result = None
         self._tick_times: list = []
         self._last_log: dict = {}
+        self.warnings = collections.deque(maxlen=50)   # the latest, for diagnostics and tests
 
         self.command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, RELIABLE)
         self.reference_pub = self.create_publisher(JointState, '~/joint_reference', RELIABLE)
@@ -131,7 +162,11 @@ class IKControllerNode(Node):
         self._current_pose_msg = PoseStamped()
         self._reference_pose_msg.header.frame_id = self.model.base_frame
         self._current_pose_msg.header.frame_id = self.model.base_frame
-        if not self.lockstep:
+        if self.lockstep:
+            # Lock-step ticks come with joint states; this only watches for their absence.
+            self.create_timer(0.02, self._watchdog,
+                              clock=RosClock(clock_type=ClockType.STEADY_TIME))
+        else:
             self.timer = self.create_timer(1.0 / rate, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(
@@ -169,11 +204,18 @@ class IKControllerNode(Node):
             max_linear_speed=value('max_linear_speed').value,
             max_linear_acceleration=value('max_linear_acceleration').value,
             max_angular_speed=value('max_angular_speed').value,
-            settings_blend_time=value('settings_blend_time').value)
+            settings_blend_time=value('settings_blend_time').value,
+            max_hand_speed=value('max_hand_speed').value,
+            max_hand_acceleration=value('max_hand_acceleration').value,
+            max_joint_acceleration=value('max_joint_acceleration').value,
+            max_hand_angular_speed=value('max_hand_angular_speed').value)
 
     def _on_parameters_set(self, parameters) -> None:
         # Applied at the start of the next tick, never in the middle of one.
         self._settings_dirty = True
+        for parameter in parameters:
+            if parameter.name == 'joint_state_timeout':
+                self._joint_state_timeout = parameter.value
 
     def _apply_settings(self) -> None:
         if self._settings_dirty:
@@ -183,6 +225,8 @@ class IKControllerNode(Node):
     # -- inputs ---------------------------------------------------------------------------------
 
     def _warn(self, key: str, text: str) -> None:
+        """Log a warning at most every LOG_THROTTLE_S per kind; keep it for diagnostics."""
+        self.warnings.append(text)
         now = time.monotonic()
         if now - self._last_log.get(key, -math.inf) >= LOG_THROTTLE_S:
             self._last_log[key] = now
@@ -196,18 +240,35 @@ class IKControllerNode(Node):
             if missing:
                 self._warn('joint_state', f'joint state ignored: it lacks joints {missing}')
                 return
+            if len(set(names)) != len(names):
+                self._warn('joint_state', 'joint state ignored: a joint name appears twice')
+                return
             order = np.array([names.index(n) for n in self.model.joint_names])
             self._order_cache[names] = order
         if len(msg.position) != len(names):
             self._warn('joint_state', f'joint state ignored: {len(names)} names but '
                        f'{len(msg.position)} positions')
             return
+        if len(msg.velocity) not in (0, len(names)) or len(msg.effort) not in (0, len(names)):
+            # Only positions are used; say once in a while that the rest was malformed.
+            self._warn('joint_state_arrays', 'joint state velocity/effort arrays do not match '
+                       'its names: ignored (positions are used)')
         q = np.asarray(msg.position, dtype=float)[order]
         if not np.all(np.isfinite(q)):
             self._warn('joint_state', 'joint state ignored: non-finite positions')
             return
+        stamp = time_to_seconds(msg.header.stamp)
+        if not self.lockstep and stamp > 0.0 and self._q_stamp and stamp < self._q_stamp:
+            if self._q_stamp - stamp < RESYNC_TIME_JUMP_S:
+                self._warn('joint_state_order', 'joint state ignored: older than the last one')
+                return
+            self._resync_reason = 'joint state time went backwards'
+        if self.controller.seeded and self._resync_reason is None:
+            jump = float(np.max(np.abs(q - self.controller.theta)))
+            if jump > RESYNC_JOINT_JUMP_RAD:
+                self._resync_reason = f'the measured joints jumped {jump:.2f} rad'
         self._q = q
-        self._q_stamp = time_to_seconds(msg.header.stamp)
+        self._q_stamp = stamp
         self._q_received = time.monotonic()
         if self.lockstep:
             self._lockstep_tick()
@@ -218,49 +279,87 @@ class IKControllerNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
-        frame = msg.header.frame_id
-        if frame and frame != self.model.base_frame:
-            self._warn('trajectory', f"trajectory rejected: frame_id '{frame}' is not "
-                       f"base_frame '{self.model.base_frame}'")
-            return
-        if not msg.points:
-            self._warn('trajectory', 'trajectory rejected: it has no points')
-            return
-        times, positions, orientations, linear, angular = [], [], [], [], []
-        for i, point in enumerate(msg.points):
-            if not point.transforms:
-                self._warn('trajectory', f'trajectory rejected: point {i} has no transform')
+        receipt = self._now()
+        track = self.controller.settings.track_orientation
+        base = self.model.base_frame
+        if self.lockstep or len(msg.points) <= BACKGROUND_POINTS:
+            try:
+                waypoints = waypoints_from_message(msg, base)
+                start = self._start_time(waypoints, receipt)
+                arrays = self._arrays(waypoints, track)
+                used = self.controller.set_trajectory(
+                    start, arrays[0], arrays[1], arrays[2], linear_velocities=arrays[3],
+                    angular_velocities=arrays[4])
+            except (TrajectoryError, ValueError) as exc:
+                self._warn('trajectory', f'trajectory rejected: {exc}')
                 return
-            position, orientation = pose_arrays(point.transforms[0])
-            times.append(duration_to_seconds(point.time_from_start))
-            positions.append(position)
-            orientations.append(orientation)
-            if point.velocities:
-                linear.append(vector_array(point.velocities[0].linear))
-                angular.append(vector_array(point.velocities[0].angular))
-        given = len(linear) == len(msg.points)
-        stamp = time_to_seconds(msg.header.stamp)
-        now = self._now()
-        start = now if stamp == 0.0 else stamp
+            self._accepted(waypoints, start, used)
+            return
+        max_delay = self.get_parameter('max_start_delay').value
+
+        def convert():
+            # A worker thread: nothing here touches the node, only pure code.
+            waypoints = waypoints_from_message(msg, base)
+            wanted = self._start_time(waypoints, receipt, max_delay)
+            start = max(wanted, receipt + BACKGROUND_MARGIN_S)
+            arrays = self._arrays(waypoints, track)
+            prepared = self.controller.prepare_trajectory(
+                start, arrays[0], arrays[1], arrays[2], linear_velocities=arrays[3],
+                angular_velocities=arrays[4])
+            return waypoints, wanted, start, arrays, prepared
+        self._loader.submit(convert)
+
+    def _start_time(self, waypoints, receipt: float, max_delay: Optional[float] = None) -> float:
+        if waypoints.stamp == 0.0:
+            return receipt
+        if max_delay is None:
+            max_delay = self.get_parameter('max_start_delay').value
+        if waypoints.stamp - receipt > max_delay:
+            raise TrajectoryError(f'its start stamp is {waypoints.stamp - receipt:.1f} s ahead '
+                                  f'(max_start_delay {max_delay:g} s): a clock mix-up?')
+        return waypoints.stamp
+
+    @staticmethod
+    def _arrays(waypoints, track_orientation: bool) -> tuple:
         # Position-only tracking ignores waypoint orientations (often left as identity): the
         # reference keeps the hand's present orientation, so turning track_orientation on
         # later holds it rather than swinging the hand to whatever the message carried.
-        keep_orientation = not self.controller.settings.track_orientation
+        return (waypoints.times, waypoints.positions,
+                waypoints.orientations if track_orientation else None,
+                waypoints.linear_velocities,
+                waypoints.angular_velocities if track_orientation else None)
+
+    def _accepted(self, waypoints, wanted: float, used: float) -> None:
+        for note in waypoints.notes:
+            self._warn('trajectory_note', f'trajectory: {note}')
+        if waypoints.stamp != 0.0 and used > wanted + BACKGROUND_MARGIN_S + 1e-9:
+            self._warn('trajectory_past', f'trajectory start stamp is {used - wanted:.3f} s in '
+                       'the past: starting it now')
+        self.state = 'tracking'
+        self.get_logger().info(f'new trajectory: {len(waypoints.times)} points over '
+                               f'{waypoints.times[-1]:.2f} s')
+
+    def _collect_background_trajectory(self) -> None:
+        done = self._loader.poll()
+        if done is None:
+            return
+        outcome, error = done
+        if error is not None:
+            self._warn('trajectory', f'trajectory rejected: {error}')
+            return
+        waypoints, wanted, start, arrays, prepared = outcome
         try:
-            used = self.controller.set_trajectory(
-                start, np.array(times), np.array(positions),
-                None if keep_orientation else np.array(orientations),
-                linear_velocities=np.array(linear) if given else None,
-                angular_velocities=np.array(angular) if given else None)
+            if prepared is None:   # the reference could not be sampled ahead: build here
+                used = self.controller.set_trajectory(
+                    start, arrays[0], arrays[1], arrays[2], linear_velocities=arrays[3],
+                    angular_velocities=arrays[4])
+            else:
+                self.controller.install_trajectory(start, prepared)
+                used = start
         except (TrajectoryError, ValueError) as exc:
             self._warn('trajectory', f'trajectory rejected: {exc}')
             return
-        if stamp != 0.0 and used > stamp + 1e-9:
-            self._warn('trajectory_past', f'trajectory start stamp is {used - stamp:.3f} s in '
-                       'the past: starting it now')
-        self.state = 'tracking'
-        self.get_logger().info(f'new trajectory: {len(msg.points)} points over '
-                               f'{times[-1]:.2f} s')
+        self._accepted(waypoints, wanted, used)
 
     def _on_target_pose(self, msg: PoseStamped) -> None:
         frame = msg.header.frame_id
@@ -284,13 +383,20 @@ class IKControllerNode(Node):
 
     # -- the control tick -----------------------------------------------------------------------
 
+    def _stale(self) -> bool:
+        return time.monotonic() - self._q_received > self._joint_state_timeout
+
     def _on_timer(self) -> None:
         if self._q is None:
             return
-        if time.monotonic() - self._q_received > self.get_parameter('joint_state_timeout').value:
+        if self._stale():
             self._go_stale()
             return
         self._tick(self._now())
+
+    def _watchdog(self) -> None:
+        if self._q is not None and self._stale():
+            self._go_stale()
 
     def _lockstep_tick(self) -> None:
         stamp = self._q_stamp
@@ -299,28 +405,40 @@ class IKControllerNode(Node):
         if self.command_pub.get_subscription_count() == 0:
             return  # nobody would hear the answer yet; the simulator will offer it again
         if self._last_tick_stamp is not None and stamp < self._last_tick_stamp:
-            # Simulation time went back (a reset): start again from the measured pose.
-            self.get_logger().info('simulation time went backwards: holding at the new pose')
-            self.controller.seed(self._q, stamp)
-            self.state = 'holding'
+            self._resync_reason = 'simulation time went backwards'
         self._last_tick_stamp = stamp
         self._tick(stamp)
 
     def _go_stale(self) -> None:
         if self.state != 'stale':
-            self._warn('stale', 'joint states are stale: commanding zero velocity')
-            self._state_before_stale = self.state
+            self._warn('stale', f'no joint state for {self._joint_state_timeout:g} s: '
+                       'commanding zero velocity')
         self.state = 'stale'
         self.publish_zero()
 
     def _tick(self, now: float) -> None:
         started = time.perf_counter()
-        if self.state == 'stale':
-            # States are back: restart from where the arm is, holding still (no jump).
-            self.get_logger().info('joint states are back: resuming from the measured pose')
+        try:
+            self._tick_unguarded(now)
+        except Exception as exc:  # never let a bug leave the last command standing
+            self.publish_zero()
+            self.state = 'fault'
+            self._resync_reason = f'an internal error ({exc!r})'
+            self.get_logger().error(f'control tick failed, commanding zero: {exc!r}',
+                                    throttle_duration_sec=LOG_THROTTLE_S)
+        self._tick_times.append(time.perf_counter() - started)
+
+    def _tick_unguarded(self, now: float) -> None:
+        if self.state in ('stale', 'fault') and self._resync_reason is None:
+            self._resync_reason = 'joint states are back'
+        if self._resync_reason is not None and self.controller.seeded:
+            # Restart from where the arm is, holding still: no jump.
+            self.get_logger().info(f'{self._resync_reason}: holding at the measured pose')
             self.controller.seed(self._q, now)
             self.state = 'holding'
+        self._resync_reason = None
         self._apply_settings()
+        self._collect_background_trajectory()
         first = not self.controller.seeded
         result = self.controller.tick(now, self._q)
         if first:
@@ -330,11 +448,21 @@ class IKControllerNode(Node):
                 self.set_parameters([Parameter('rest_pose', Parameter.Type.DOUBLE_ARRAY,
                                                [float(v) for v in self.controller.theta])])
                 self._settings_dirty = False
+        self.state = self._state_after(result, now)
         self.last_result = result
         self._command_msg.data = result.command.tolist()
         self.command_pub.publish(self._command_msg)
         self._publish_reference(now, result)
-        self._tick_times.append(time.perf_counter() - started)
+
+    def _state_after(self, result, now: float) -> str:
+        if result.reference_residual > REACH_TOLERANCE_M:
+            if result.step_shortfall < 0.5:
+                return 'velocity_limited'   # it could go there, only not at once
+            if self.state != 'out_of_reach':
+                self._warn('reach', 'the reference is out of reach: the hand goes as close as '
+                           f'it can ({1e3 * result.reference_residual:.1f} mm short)')
+            return 'out_of_reach'
+        return 'tracking' if self.controller.reference_moving(now) else 'holding'
 
     def _publish_reference(self, now: float, result) -> None:
         # θ_{n+1} and r_{n+1} are targets for the end of this period: stamp them so.
@@ -375,16 +503,21 @@ class IKControllerNode(Node):
         self._tick_times = []
         level, message = {
             'waiting': (DiagnosticStatus.WARN, 'waiting for /joint_states'),
-            'stale': (DiagnosticStatus.ERROR, 'joint states are stale: commanding zero'),
+            'stale': (DiagnosticStatus.ERROR, f'no joint state for more than '
+                      f'{self._joint_state_timeout:g} s: commanding zero velocity'),
+            'fault': (DiagnosticStatus.ERROR, 'internal error: commanding zero velocity'),
+            'out_of_reach': (DiagnosticStatus.WARN, 'reference out of reach: the hand goes as '
+                             'close as it can'),
+            'velocity_limited': (DiagnosticStatus.WARN, 'velocity-limited: catching up with '
+                                 'the reference'),
         }.get(self.state, (DiagnosticStatus.OK, self.state))
-        if result is not None and self.state not in ('stale', 'waiting'):
-            if result.velocity_scale < 1.0:
-                level, message = DiagnosticStatus.WARN, f'{self.state}: velocity-limited'
-            if result.locked_joints:
-                level = DiagnosticStatus.WARN
-                message = f'{self.state}: joints at a position limit'
+        if result is not None and result.locked_joints and level == DiagnosticStatus.OK:
+            level = DiagnosticStatus.WARN
+            message = f'{self.state}: joints at a position limit'
         status.level, status.message = level, message
-        values = {'state': self.state, 'tick_time_mean_ms': f'{1e3 * ticks.mean():.4f}',
+        values = {'state': self.state,
+                  'last_warning': self.warnings[-1] if self.warnings else '',
+                  'tick_time_mean_ms': f'{1e3 * ticks.mean():.4f}',
                   'tick_time_max_ms': f'{1e3 * ticks.max():.4f}'}
         if result is not None:
             values.update({
@@ -392,7 +525,8 @@ class IKControllerNode(Node):
                 'manipulability': f'{result.manipulability:.6g}',
                 'damping_in_use': f'{result.damping:.6g}',
                 'tracking_error_m': f'{result.tracking_error:.6g}',
-                'velocity_scale': f'{result.velocity_scale:.4f}'})
+                'velocity_scale': f'{result.velocity_scale:.4f}',
+                'reference_residual_m': f'{result.reference_residual:.6g}'})
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()

@@ -35,6 +35,13 @@ from .trajectory import HandTrajectory
 from .trajectory import PoseTargetFollower
 
 
+def _clamp_norm(vector: np.ndarray, largest: float) -> None:
+    """Scale ``vector`` in place down to norm ``largest`` if it is longer."""
+    norm = float(np.linalg.norm(vector))
+    if norm > largest:
+        vector *= largest / norm
+
+
 def quaternion_from_rotation(rotation: np.ndarray) -> np.ndarray:
     """Unit quaternion (x, y, z, w) of a rotation matrix."""
     return np.asarray(pin.Quaternion(rotation).normalized().coeffs(), dtype=float)
@@ -58,6 +65,12 @@ class ControllerSettings:
             target poses [m/s, m/s², rad/s].
         settings_blend_time: new settings are cross-faded in over this time [s], so the
             command never jumps when they change (0: at once).
+        max_joint_acceleration: largest change of the target joint velocities [rad/s²]
+            (URDFs carry no acceleration limits): no command spikes, whatever the input.
+        max_hand_speed, max_hand_angular_speed: Δr is clamped to these times Δt [m/s,
+            rad/s]: a far reference is approached in small, well-linearised steps.
+        max_hand_acceleration: a far reference is approached at a speed the hand can brake
+            from at this deceleration [m/s²] (no overshoot).
     """
 
     epsilon: float = 0.02
@@ -73,6 +86,10 @@ class ControllerSettings:
     max_linear_acceleration: float = 2.0
     max_angular_speed: float = 1.0
     settings_blend_time: float = 0.25
+    max_hand_speed: float = 1.5
+    max_hand_acceleration: float = 5.0
+    max_joint_acceleration: float = 20.0
+    max_hand_angular_speed: float = 3.0
 
 
 @dataclass
@@ -89,6 +106,10 @@ class TickResult:
         damping: λ used; smallest_singular_value, manipulability: of the weighted Jacobian.
         velocity_scale: factor (≤ 1) applied to keep within velocity limits.
         locked_joints: joints held at a position limit this tick.
+        reference_residual: |r_{n+1} − f(θ_{n+1})| predicted to first order [m]: how far
+            the virtual hand stays from the reference (out of reach, at a limit).
+        step_shortfall: the part (0–1) of this tick's wanted hand step Δr the IK step itself
+            cannot make, before speed limits: near 1 at the edge of the workspace.
     """
 
     command: np.ndarray
@@ -102,6 +123,8 @@ class TickResult:
     manipulability: float
     velocity_scale: float = 1.0
     locked_joints: list = field(default_factory=list)
+    reference_residual: float = 0.0
+    step_shortfall: float = 0.0
 
 
 class TrackingController:
@@ -147,6 +170,15 @@ class TrackingController:
         if self.settings.rest_pose is None:
             self.settings = replace(self.settings, rest_pose=self.theta.copy())
         self.hold(t)
+
+    def reference_moving(self, t: float) -> bool:
+        """Whether the reference still moves at ``t`` (or a trajectory waits to start)."""
+        source = self.reference_source
+        if self._pending is not None:
+            return True
+        if isinstance(source, PoseTargetFollower):
+            return not source.reached()
+        return source is not None and not source.finished(t)
 
     def hand_state_now(self, t: float) -> HandState:
         """The reference at time ``t``, or the virtual hand at rest when there is none."""
@@ -229,6 +261,34 @@ class TrackingController:
             self._pending = (start, build)
         return start
 
+    def prepare_trajectory(self, start_time: float, times, positions, orientations=None, *,
+                           linear_velocities=None,
+                           angular_velocities=None) -> Optional[HandTrajectory]:
+        """Build ahead of time the trajectory :meth:`set_trajectory` would start.
+
+        Returns None if the present reference cannot be sampled ahead (a streamed target).
+        Safe to call from another thread while ticks go on; hand the result to
+        :meth:`install_trajectory`.
+        """
+        if not self.seeded or not isinstance(self.reference_source, HandTrajectory):
+            return None
+        state = self.hand_state_now(start_time)
+        return HandTrajectory(state, start_time, times, positions, orientations,
+                              linear_velocities=linear_velocities,
+                              angular_velocities=angular_velocities)
+
+    def install_trajectory(self, start_time: float, trajectory: HandTrajectory) -> None:
+        """Switch to a trajectory from :meth:`prepare_trajectory` at ``start_time``.
+
+        If the switch time has passed already, it switches now: both curves share pose and
+        velocity at ``start_time``, so the step is only second order in the delay.
+        """
+        if self.time is not None and start_time <= self.time + 1e-12:
+            self._install(trajectory)
+            self._pending = None
+        else:
+            self._pending = (start_time, lambda at, state: trajectory)
+
     def set_target_pose(self, t: float, position: np.ndarray,
                         orientation: Optional[np.ndarray] = None) -> None:
         """Stream a single target pose, approached at the configured speed limits."""
@@ -244,24 +304,56 @@ class TrackingController:
 
     def _ik_step(self, s: ControllerSettings, reference: HandState, pose: pin.SE3,
                  jacobian: np.ndarray):
-        """Δr for ``reference`` and the IK step under settings ``s``."""
+        """Δr for ``reference`` and the IK step under settings ``s``.
+
+        Returns ``(IKStep, shortfall)``, the part of Δr's position the step cannot make.
+        """
         rows = 6 if s.track_orientation else 3
         delta_r = np.empty(rows)
-        if s.model_correction or self._previous_reference is None:
-            delta_r[:3] = reference.position - pose.translation
-            if rows == 6:
+        previous = self._previous_reference or reference
+        # Δr = the reference's own motion this tick (feed-forward) + the virtual hand's
+        # distance from the reference (model correction; the literal note form has none).
+        feedforward = reference.position - previous.position
+        _clamp_norm(feedforward, s.max_hand_speed * self.dt)
+        delta_r[:3] = feedforward
+        if s.model_correction:
+            # A far reference (out of reach, after a jump) is closed at a speed it can brake
+            # from, v ≤ √(2 a d): no overshoot under the joint acceleration limit, and each
+            # linearised step stays small. Near the reference this is the dead-beat step.
+            error = previous.position - pose.translation
+            distance = float(np.linalg.norm(error))
+            speed = min(s.max_hand_speed,
+                        math.sqrt(2.0 * s.max_hand_acceleration * distance))
+            _clamp_norm(error, speed * self.dt)
+            delta_r[:3] += error
+        if rows == 6:
+            if s.model_correction:
                 delta_r[3:] = pin.log3(reference.rotation() @ pose.rotation.T)
-        else:
-            previous = self._previous_reference
-            delta_r[:3] = reference.position - previous.position
-            if rows == 6:
+            else:
                 delta_r[3:] = pin.log3(reference.rotation() @ previous.rotation().T)
-        limits = self.model.limits
-        return solve_step(jacobian[:rows], delta_r, self.theta, self.dt, IKSettings(
+            _clamp_norm(delta_r[3:], s.max_hand_angular_speed * self.dt)
+        lower, upper = self._step_bounds(s)
+        ik = solve_step(jacobian[:rows], delta_r, self.theta, self.dt, IKSettings(
             epsilon=s.epsilon, damping=DampingMode(s.damping),
             damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
             rest_pose=s.rest_pose, pullback_gain=s.pullback_gain),
-            lower=limits.lower, upper=limits.upper)
+            lower=lower, upper=upper)
+        wanted = float(np.linalg.norm(delta_r[:3]))
+        missed = float(np.linalg.norm(delta_r[:3] - jacobian[:3] @ ik.delta_theta))
+        return ik, (missed / wanted if wanted > 1e-12 else 0.0)
+
+    def _step_bounds(self, s: ControllerSettings) -> tuple:
+        """How far each joint may go this tick: to its limit, but slowly enough near it to
+        brake at the acceleration limit (v ≤ √(2 a d)); joints that would go further are
+        locked and the others take over."""
+        limits = self.model.limits
+        room_up = np.maximum(limits.upper - self.theta, 0.0)
+        room_down = np.maximum(self.theta - limits.lower, 0.0)
+        brake = 2.0 * s.max_joint_acceleration
+        with np.errstate(invalid='ignore'):
+            step_up = np.minimum(room_up, np.sqrt(brake * room_up) * self.dt)
+            step_down = np.minimum(room_down, np.sqrt(brake * room_down) * self.dt)
+        return self.theta - step_down, self.theta + step_up
 
     def _blend_weight(self, t: float) -> float:
         """How far the cross-fade to the latest settings has come: 0 → 1 (smoothstep)."""
@@ -294,14 +386,15 @@ class TrackingController:
             self._pending = None
         reference = self.hand_state_now(target_time)
         pose, jacobian = self.model.tip_pose_and_jacobian(self.theta)
-        ik = self._ik_step(s, reference, pose, jacobian)
+        ik, shortfall = self._ik_step(s, reference, pose, jacobian)
         feedback_gain = s.joint_feedback_gain
         blend = self._blend_weight(t)
         if blend < 1.0:
             # Settings changed a moment ago: cross-fade the old step into the new one. Both
             # move the hand by (about) Δr, so any mix of them does too (J is linear).
-            old = self._ik_step(self._blend_from, reference, pose, jacobian)
+            old, old_shortfall = self._ik_step(self._blend_from, reference, pose, jacobian)
             ik.delta_theta = blend * ik.delta_theta + (1.0 - blend) * old.delta_theta
+            shortfall = blend * shortfall + (1.0 - blend) * old_shortfall
             feedback_gain = (blend * feedback_gain
                              + (1.0 - blend) * self._blend_from.joint_feedback_gain)
 
@@ -310,8 +403,19 @@ class TrackingController:
         if not np.all(np.isfinite(omega)):
             omega = np.zeros_like(omega)
             scale = 0.0
+        # And within the acceleration limit: the change of ω is scaled as a whole, so ω stays
+        # between the last ω and the wanted one (inside the velocity limits too).
+        change = omega - self.omega
+        worst = float(np.max(np.abs(change))) / (s.max_joint_acceleration * self.dt)
+        if worst > 1.0:
+            omega = self.omega + change / worst
+            scale = min(scale, 1.0 - 1e-12)   # limited: say so
         theta_next = limits.clip(self.theta + omega * self.dt)
         omega = (theta_next - self.theta) / self.dt
+        # How far the virtual hand stays from the reference after this step (linear
+        # prediction): large and not velocity-limited means out of reach or at a limit.
+        residual = float(np.linalg.norm(reference.position - pose.translation
+                                        - jacobian[:3] @ (omega * self.dt)))
 
         command = omega + feedback_gain * (self.theta - q)
         command, _ = scale_to_velocity_limits(command, limits.velocity)
@@ -332,4 +436,5 @@ class TrackingController:
                           tracking_error=tracking_error, damping=ik.damping,
                           smallest_singular_value=ik.smallest_singular_value,
                           manipulability=ik.manipulability, velocity_scale=scale,
-                          locked_joints=ik.locked_joints)
+                          locked_joints=ik.locked_joints, reference_residual=residual,
+                          step_shortfall=shortfall)
