@@ -1,5 +1,7 @@
-"""A test rig: the real ik_controller node, fed through its own callbacks, closing the loop
-on an in-process PyBullet arm. Deterministic: lock-step, simulated time, no spinning needed.
+"""A test rig: the real ik_controller node on an in-process PyBullet arm.
+
+The node is fed through its own callbacks and closes the loop on the simulated arm.
+Deterministic: lock-step, simulated time, no spinning needed.
 """
 import time
 
@@ -30,11 +32,14 @@ class Rig:
         self.dt = 0.001
         self.t = 1.0
         self.commands = []           # every command the node published, in order
+        self.sent_at = []            # the node's measured joints when it published each
         self.errors = []             # the node's tracking error after each tick [m]
         publish = self.node.command_pub.publish
 
         def record(msg):
             self.commands.append(np.array(msg.data, dtype=float))
+            q = self.node._q
+            self.sent_at.append(None if q is None else np.array(q))
             publish(msg)
         self.node.command_pub.publish = record
         # Lock-step ticks need a matched command subscriber (someone to hear them).
@@ -107,8 +112,11 @@ def trajectory_message(times, positions, *, stamp=0.0, frame_id='', quaternions=
 
 
 def assert_safe(model, commands, positions=None, dt=0.001):
-    """Every command finite, within the velocity limits, and (given the positions it was
-    sent at) not carrying any joint past a position limit within one period."""
+    """Assert every command is finite, within the velocity limits, and safe.
+
+    Safe: given the positions it was sent at, it carries no joint past a position limit
+    within one period.
+    """
     commands = np.asarray(commands)
     assert np.all(np.isfinite(commands))
     assert np.all(np.abs(commands) <= model.limits.velocity * (1 + 1e-9))

@@ -1,5 +1,7 @@
-"""Bad input and faults: each is rejected or sanitised with a clear reason, the node keeps
-running, and its commands stay finite and within the limits.
+"""Bad input and faults, one test each.
+
+Each is rejected or sanitised with a clear reason, the node keeps running, and its commands
+stay finite and within the limits.
 """
 import math
 import threading
@@ -7,10 +9,10 @@ import time
 
 import numpy as np
 import pytest
+
 from rig import assert_safe
 from rig import Rig
 from rig import trajectory_message
-
 from trajectory_ik import paths
 
 

@@ -14,12 +14,13 @@ import signal
 import subprocess
 import sys
 
-from conftest import spin_until
 import pytest
 from test_processes import assert_clean_exit
 from test_processes import get_parameter
 from test_processes import NodeProcess
 from test_processes import READY_LINES
+
+from conftest import spin_until
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = 'trajectory_ik'
@@ -177,6 +178,7 @@ def test_share_holds_package_xml_configs_and_urdfs(prefix):
 def test_installed_executable_starts_and_stops_cleanly(executable, installed_environment, prefix,
                                                        ros_context, executor):
     import rclpy
+
     # ros2 run's look-up: <prefix from the ament index>/lib/<package>/<executable>.
     found = Path(look_up(installed_environment, cwd=prefix)['prefix'])
     path = found / 'lib' / PACKAGE / executable

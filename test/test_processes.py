@@ -16,8 +16,6 @@ import threading
 import time
 
 from builtin_interfaces.msg import Duration
-from conftest import spin_until
-from conftest import test_domain_id
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import Transform
 import pytest
@@ -28,6 +26,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
+
+from conftest import spin_until
+from conftest import test_domain_id
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = {'ik_controller': 'trajectory_ik.ik_controller_node',

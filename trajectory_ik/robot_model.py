@@ -17,9 +17,9 @@ import os
 import re
 from typing import Optional, Sequence
 
+from lxml import etree
 import numpy as np
 import pinocchio as pin
-from lxml import etree
 import yourdfpy
 
 MOVABLE_TYPES = ('revolute', 'continuous', 'prismatic')

@@ -343,9 +343,11 @@ class TrackingController:
         return ik, (missed / wanted if wanted > 1e-12 else 0.0)
 
     def _step_bounds(self, s: ControllerSettings) -> tuple:
-        """How far each joint may go this tick: to its limit, but slowly enough near it to
-        brake at the acceleration limit (v ≤ √(2 a d)); joints that would go further are
-        locked and the others take over."""
+        """Return how far each joint may go this tick, as (lower, upper) positions.
+
+        To its limit, but slowly enough near it to brake at the acceleration limit
+        (v ≤ √(2 a d)); joints that would go further are locked and the others take over.
+        """
         limits = self.model.limits
         room_up = np.maximum(limits.upper - self.theta, 0.0)
         room_down = np.maximum(self.theta - limits.lower, 0.0)

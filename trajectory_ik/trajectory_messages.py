@@ -7,9 +7,9 @@ result to the next tick; small messages (and lock-step runs) are converted at on
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import sys
 import threading
-from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
