@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed-stamp
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 DOMAIN_ID := $(shell echo $$(( ($$$$ % 90) + 100 )))
 
-.PHONY: venv demo test lint clean
+.PHONY: venv demo test lint fuzz soak clean
 
 venv: $(STAMP)
 
@@ -26,6 +26,13 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) -m pytest -q test
+
+fuzz: $(STAMP)
+	ROS_DOMAIN_ID=$(DOMAIN_ID) FUZZ_EXAMPLES=$${FUZZ_EXAMPLES:-100000} FUZZ_RANDOM=1 \
+		$(PY) -m pytest -q -s test/test_fuzz.py
+
+soak: $(STAMP)
+	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) scripts/soak.py --seconds $${SOAK_SECONDS:-600}
 
 lint: $(STAMP)
 	$(PY) -m pytest -q test/test_lint.py

@@ -137,6 +137,9 @@ class IKControllerNode(Node):
         self._q_received = -math.inf            # monotonic time of the last good joint state
         self._last_tick_stamp: Optional[float] = None
         self._resync_reason: Optional[str] = None   # restart from the measured pose, and why
+        self._last_timer: Optional[float] = None
+        self.timer_ticks = 0
+        self.missed_periods = 0
         self._joint_state_timeout = self.get_parameter('joint_state_timeout').value
         self._loader = BackgroundLoader()
         # waiting | holding | tracking | velocity_limited | out_of_reach | stale | fault
@@ -152,10 +155,12 @@ class IKControllerNode(Node):
         self.current_pose_pub = self.create_publisher(PoseStamped, '~/current_pose', 10)
         self.error_pub = self.create_publisher(Float64, '~/tracking_error', 10)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, '/joint_states', self._on_joint_state, RELIABLE)
-        self.create_subscription(MultiDOFJointTrajectory, '~/trajectory', self._on_trajectory,
-                                 RELIABLE)
-        self.create_subscription(PoseStamped, '~/target_pose', self._on_target_pose, RELIABLE)
+        self.create_subscription(JointState, '/joint_states',
+                                 self._guarded(self._on_joint_state), RELIABLE)
+        self.create_subscription(MultiDOFJointTrajectory, '~/trajectory',
+                                 self._guarded(self._on_trajectory), RELIABLE)
+        self.create_subscription(PoseStamped, '~/target_pose',
+                                 self._guarded(self._on_target_pose), RELIABLE)
         self._command_msg = Float64MultiArray()
         self._reference_msg = JointState(name=list(self.model.joint_names))
         self._reference_pose_msg = PoseStamped()
@@ -223,6 +228,15 @@ class IKControllerNode(Node):
             self.controller.update_settings(self._read_settings())
 
     # -- inputs ---------------------------------------------------------------------------------
+
+    def _guarded(self, callback):
+        """Wrap an input callback so that no input, however odd, can take the node down."""
+        def guarded(msg):
+            try:
+                callback(msg)
+            except Exception as exc:  # a bug, or input nobody foresaw: drop it, say so
+                self._warn('internal', f'{type(msg).__name__} ignored: internal error {exc!r}')
+        return guarded
 
     def _warn(self, key: str, text: str) -> None:
         """Log a warning at most every LOG_THROTTLE_S per kind; keep it for diagnostics."""
@@ -387,6 +401,14 @@ class IKControllerNode(Node):
         return time.monotonic() - self._q_received > self._joint_state_timeout
 
     def _on_timer(self) -> None:
+        # Count control periods the timer skipped (a loaded machine, a long callback).
+        now = time.monotonic()
+        if self._last_timer is not None:
+            late = (now - self._last_timer) / self.controller.dt
+            if late > 1.5:
+                self.missed_periods += int(round(late)) - 1
+        self._last_timer = now
+        self.timer_ticks += 1
         if self._q is None:
             return
         if self._stale():
@@ -518,7 +540,9 @@ class IKControllerNode(Node):
         values = {'state': self.state,
                   'last_warning': self.warnings[-1] if self.warnings else '',
                   'tick_time_mean_ms': f'{1e3 * ticks.mean():.4f}',
-                  'tick_time_max_ms': f'{1e3 * ticks.max():.4f}'}
+                  'tick_time_max_ms': f'{1e3 * ticks.max():.4f}',
+                  'timer_ticks': str(self.timer_ticks),
+                  'missed_periods': str(self.missed_periods)}
         if result is not None:
             values.update({
                 'smallest_singular_value': f'{result.smallest_singular_value:.6g}',

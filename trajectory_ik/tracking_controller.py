@@ -182,8 +182,11 @@ class TrackingController:
 
     def hand_state_now(self, t: float) -> HandState:
         """The reference at time ``t``, or the virtual hand at rest when there is none."""
-        if self.reference_source is not None:
-            return self._with_offset(self.reference_source.sample(t))
+        source = self.reference_source
+        if source is not None:
+            if isinstance(source, PoseTargetFollower):
+                t = max(t, source.time)   # a follower integrates forward only
+            return self._with_offset(source.sample(t))
         pose = self.model.forward_kinematics(self.theta)
         return HandState.at_rest(pose.translation.copy(),
                                  quaternion_from_rotation(pose.rotation))

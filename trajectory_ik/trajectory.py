@@ -469,6 +469,11 @@ class PoseTargetFollower:
         self._max_angular_speed = _positive(max_angular_speed, 'max_angular_speed')
 
     @property
+    def time(self) -> float:
+        """The time of the last sample [s] (samples may not go back before it)."""
+        return self._time
+
+    @property
     def target_position(self) -> np.ndarray:
         """Copy of the target position [m]."""
         return self._target_position.copy()
