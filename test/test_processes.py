@@ -372,3 +372,66 @@ def test_params_file_runs_both_nodes_on_planar3(domain, probe, executor):
                              'pullback_gain').double_value == 2.0
         assert_clean_exit(controller, controller.stop(signal.SIGINT))
         assert_clean_exit(sim, sim.stop(signal.SIGINT))
+
+
+# -- restarting either node while the other runs ---------------------------------------------------
+
+def largest(messages):
+    """The largest |value| in a list of (time, Float64MultiArray)."""
+    return max((max((abs(v) for v in m.data), default=0.0) for _, m in messages), default=0.0)
+
+
+def test_restarting_either_node_recovers_without_a_jump(domain, probe, executor):
+    commands = Recorder(probe, Float64MultiArray, COMMAND_TOPIC)
+    states = Recorder(probe, JointState, '/joint_states', 10)
+    poses = Recorder(probe, PoseStamped, '/ik_controller/current_pose', 10)
+    publisher = probe.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory',
+                                       QoSProfile(depth=10,
+                                                  reliability=ReliabilityPolicy.RELIABLE))
+
+    def settle(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+
+    with NodeProcess.node('arm_sim', domain) as sim:
+        sim.wait_for_line('simulating')
+        for _ in range(2):   # the controller comes and goes while the simulator runs
+            with NodeProcess.node('ik_controller', domain) as controller:
+                controller.wait_for_line('controlling')
+                seen = len(commands.messages)
+                spin_until(executor, lambda: len(commands.messages) >= seen + 50,
+                           timeout_s=START_TIMEOUT_S)
+                # A fresh controller starts from the arm where it is: it holds, no jump.
+                assert largest(commands.messages[seen:]) < 1e-2
+                assert_clean_exit(controller, controller.stop(signal.SIGTERM))
+            settle(0.4)   # past command_timeout: the simulator holds the arm still
+            assert is_zero(commands.messages[-1][1].data)
+            first = list(states.messages[-1][1].position)
+            settle(0.3)
+            last = list(states.messages[-1][1].position)
+            assert max(abs(a - b) for a, b in zip(first, last)) < 1e-3
+
+    with NodeProcess.node('ik_controller', domain) as controller:
+        controller.wait_for_line('controlling')
+        for attempt in range(2):   # the simulator comes and goes while the controller runs
+            with NodeProcess.node('arm_sim', domain) as sim:
+                sim.wait_for_line('simulating')
+                poses.messages.clear()
+                spin_until(executor, lambda: poses.messages
+                           and publisher.get_subscription_count() > 0,
+                           timeout_s=START_TIMEOUT_S)
+                seen = len(commands.messages)
+                settle(0.3)
+                # Restarted at its initial pose: the controller resumes from it, no jump.
+                assert largest(commands.messages[seen:]) < 1e-2
+                if attempt == 0:   # move the arm away, so the next simulator starts elsewhere
+                    publisher.publish(trajectory_from(poses.messages[-1][1],
+                                                      offset=(0.0, 0.08, 0.0),
+                                                      duration_s=0.6))
+                    settle(1.2)
+                    assert largest(commands.messages[seen:]) > 1e-2   # it did move
+                assert_clean_exit(sim, sim.stop(signal.SIGTERM))
+            settle(0.4)   # the controller sees stale joint states: zero velocity
+            assert is_zero(commands.messages[-1][1].data)
+        assert_clean_exit(controller, controller.stop(signal.SIGINT))
