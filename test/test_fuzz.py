@@ -10,13 +10,14 @@ import math
 import os
 
 from geometry_msgs.msg import PoseStamped
+from hypothesis import given
 from hypothesis import HealthCheck
 from hypothesis import settings
 from hypothesis import strategies as st
-from hypothesis import given
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+
 from rig import assert_safe
 from rig import Rig
 from rig import trajectory_message
@@ -99,6 +100,7 @@ def parameter_values(name, spec):
 def rig():
     """One rig for every case: its state carries over, as a long-running node's would."""
     import rclpy
+
     from conftest import test_domain_id
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=test_domain_id())

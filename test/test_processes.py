@@ -374,7 +374,7 @@ def test_params_file_runs_both_nodes_on_planar3(domain, probe, executor):
         assert_clean_exit(sim, sim.stop(signal.SIGINT))
 
 
-# -- restarting either node while the other runs ---------------------------------------------------
+# -- restarting either node while the other runs ------------------------------------------------
 
 def largest(messages):
     """The largest |value| in a list of (time, Float64MultiArray)."""
