@@ -44,8 +44,7 @@ class Rig:
         self.node.command_pub.publish = record
         # Lock-step ticks need a matched command subscriber (someone to hear them).
         self.listener = rclpy.create_node('rig_listener', context=context)
-        self.listener.create_subscription(Float64MultiArray,
-                                          '/forward_velocity_controller/commands',
+        self.listener.create_subscription(Float64MultiArray, self.node.command_pub.topic_name,
                                           lambda m: None, 10)
         deadline = time.monotonic() + 10.0
         while self.node.command_pub.get_subscription_count() == 0:

@@ -13,19 +13,24 @@ from typing import Optional
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
 from diagnostic_msgs.msg import KeyValue
+from geometry_msgs.msg import Point
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
 import numpy as np
 import rclpy
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
+from visualization_msgs.msg import Marker
+from visualization_msgs.msg import MarkerArray
 
 from . import ros_params
 from .node_main import run_node
@@ -42,6 +47,10 @@ from .trajectory_messages import BackgroundLoader
 from .trajectory_messages import waypoints_from_message
 
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
+POSITION_COMMAND_TOPIC = '/forward_position_controller/commands'
+PATH_LENGTH = 1000            # poses kept in each RViz path (one per PATH_EVERY ticks)
+PATH_EVERY = 10
+MARKER_POINTS = 500           # waypoints shown at most (evenly picked)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LOG_THROTTLE_S = 2.0
 # Trajectories with more points are converted in a worker thread (the loop keeps its rate)
@@ -63,6 +72,10 @@ def controller_specs(dof: int) -> dict:
     return {
         'control_rate': Spec(1000.0, 'control ticks per second [Hz]', read_only=True,
                              low=1.0, high=10000.0, check=positive),
+        'command_interface': Spec('velocity', 'velocity: ω on /forward_velocity_controller/'
+                                  'commands; position: θ on /forward_position_controller/'
+                                  'commands (JointGroupPositionController)', read_only=True,
+                                  check=ros_params.one_of('velocity', 'position')),
         'lockstep': Spec(False, 'tick once per received /joint_states message (stamped in '
                          'simulation time) instead of on a timer: deterministic closed loops '
                          'with arm_sim lockstep', read_only=True),
@@ -139,6 +152,7 @@ class IKControllerNode(Node):
         self._resync_reason: Optional[str] = None   # restart from the measured pose, and why
         self._last_timer: Optional[float] = None
         self.timer_ticks = 0
+        self._ticks = 0
         self.missed_periods = 0
         self._joint_state_timeout = self.get_parameter('joint_state_timeout').value
         self._loader = BackgroundLoader()
@@ -149,7 +163,17 @@ class IKControllerNode(Node):
         self._last_log: dict = {}
         self.warnings = collections.deque(maxlen=50)   # the latest, for diagnostics and tests
 
-        self.command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, RELIABLE)
+        self.position_interface = self.get_parameter('command_interface').value == 'position'
+        self.command_pub = self.create_publisher(
+            Float64MultiArray, POSITION_COMMAND_TOPIC if self.position_interface
+            else COMMAND_TOPIC, RELIABLE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.reference_path_pub = self.create_publisher(Path, '~/reference_path', 1)
+        self.executed_path_pub = self.create_publisher(Path, '~/executed_path', 1)
+        self.markers_pub = self.create_publisher(MarkerArray, '~/waypoint_markers', latched)
+        self._reference_path = collections.deque(maxlen=PATH_LENGTH)
+        self._executed_path = collections.deque(maxlen=PATH_LENGTH)
         self.reference_pub = self.create_publisher(JointState, '~/joint_reference', RELIABLE)
         self.reference_pose_pub = self.create_publisher(PoseStamped, '~/reference_pose', 10)
         self.current_pose_pub = self.create_publisher(PoseStamped, '~/current_pose', 10)
@@ -174,6 +198,7 @@ class IKControllerNode(Node):
         else:
             self.timer = self.create_timer(1.0 / rate, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
+        self.create_timer(0.1, self._publish_paths)
         self.get_logger().info(
             f'controlling {self.model.robot_name}: joints {self.model.joint_names}, '
             f'{self.model.base_frame} -> {self.model.tip_frame}, {rate:g} Hz'
@@ -350,6 +375,7 @@ class IKControllerNode(Node):
             self._warn('trajectory_past', f'trajectory start stamp is {used - wanted:.3f} s in '
                        'the past: starting it now')
         self.state = 'tracking'
+        self._publish_waypoint_markers(waypoints)
         self.get_logger().info(f'new trajectory: {len(waypoints.times)} points over '
                                f'{waypoints.times[-1]:.2f} s')
 
@@ -472,8 +498,16 @@ class IKControllerNode(Node):
                 self._settings_dirty = False
         self.state = self._state_after(result, now)
         self.last_result = result
-        self._command_msg.data = result.command.tolist()
+        self._command_msg.data = (result.theta if self.position_interface
+                                  else result.command).tolist()
         self.command_pub.publish(self._command_msg)
+        self._ticks += 1
+        if self._ticks % PATH_EVERY == 0:
+            self._reference_path.append(self._path_pose(now, result.reference.position,
+                                                        result.reference.orientation))
+            hand = result.measured_pose
+            self._executed_path.append(self._path_pose(
+                now, hand.translation, quaternion_from_rotation(hand.rotation)))
         self._publish_reference(now, result)
 
     def _state_after(self, result, now: float) -> str:
@@ -506,14 +540,58 @@ class IKControllerNode(Node):
         self.error_pub.publish(Float64(data=result.tracking_error))
 
     def publish_zero(self) -> None:
-        """Command zero velocity on every joint."""
-        self._command_msg.data = [0.0] * self.model.dof
+        """Command the arm to stop: zero velocity (or, on a position interface, to hold)."""
+        if self.position_interface:
+            hold = self.controller.theta if self.controller.seeded else self._q
+            if hold is None:
+                return   # nothing known to hold yet
+            self._command_msg.data = [float(v) for v in self.model.limits.clip(hold)]
+        else:
+            self._command_msg.data = [0.0] * self.model.dof
         self.command_pub.publish(self._command_msg)
 
     def shutdown(self) -> None:
-        """Send the final zero command and give DDS a moment to deliver it."""
+        """Send the final stop command and give DDS a moment to deliver it."""
         self.publish_zero()
         self.command_pub.wait_for_all_acked(rclpy.duration.Duration(seconds=0.5))
+
+    # -- RViz ------------------------------------------------------------------------------------
+
+    def _path_pose(self, now: float, position, orientation) -> PoseStamped:
+        pose = PoseStamped()
+        pose.header.frame_id = self.model.base_frame
+        pose.header.stamp = seconds_to_time(max(now, 0.0))
+        fill_pose(pose.pose, position, orientation)
+        return pose
+
+    def _publish_paths(self) -> None:
+        for publisher, poses in ((self.reference_path_pub, self._reference_path),
+                                 (self.executed_path_pub, self._executed_path)):
+            if poses:
+                path = Path(poses=list(poses))
+                path.header = poses[-1].header
+                publisher.publish(path)
+
+    def _publish_waypoint_markers(self, waypoints) -> None:
+        picked = np.unique(np.linspace(0, len(waypoints.times) - 1,
+                                       min(len(waypoints.times), MARKER_POINTS)).astype(int))
+        points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
+                  for p in waypoints.positions[picked]]
+        stamp = self.get_clock().now().to_msg()
+        spheres = Marker(type=Marker.SPHERE_LIST, action=Marker.ADD, ns='waypoints', id=0,
+                         points=points)
+        spheres.scale.x = spheres.scale.y = spheres.scale.z = 0.01
+        spheres.color.r, spheres.color.g, spheres.color.b, spheres.color.a = 1.0, 0.5, 0.0, 1.0
+        line = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns='waypoints', id=1,
+                      points=points)
+        line.scale.x = 0.002
+        line.color.r, line.color.g, line.color.b, line.color.a = 0.6, 0.6, 0.6, 0.8
+        for marker in (spheres, line):
+            marker.header.frame_id = self.model.base_frame
+            marker.header.stamp = stamp
+            marker.pose.orientation.w = 1.0
+        self.markers_pub.publish(MarkerArray(markers=[
+            Marker(action=Marker.DELETEALL, ns='waypoints'), spheres, line]))
 
     # -- diagnostics ----------------------------------------------------------------------------
 

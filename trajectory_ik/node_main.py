@@ -11,6 +11,9 @@ from rclpy.signals import SignalHandlerOptions
 
 from .robot_model import RobotModelError
 
+# Signals seen by run_node's handlers; code that blocks during start-up (waiting for a robot
+# description) checks it and gives up, so Ctrl-C works there too.
+STOP_REQUESTED: list = []
 
 def run_node(node_class, args=None) -> int:
     """Spin a node until Ctrl-C or SIGTERM and return the exit status.
@@ -24,7 +27,7 @@ def run_node(node_class, args=None) -> int:
     # Our own handlers, so the node can still publish its final zero before the context ends.
     # They only note the request: an exception raised from a handler can surface inside
     # rclpy's C++ code (e.g. while it converts a message it takes) as a RuntimeError.
-    stop_requested = []
+    stop_requested = STOP_REQUESTED
 
     def request_stop(signum, _frame):
         stop_requested.append(signum)

@@ -137,7 +137,8 @@ def robot_specs() -> dict:
         'robot_description': Spec('', 'URDF XML of the robot; if empty, urdf_path is read',
                                   read_only=True),
         'urdf_path': Spec(bundled.urdf_path(), 'URDF file path (or package://pkg/path) used '
-                          'when robot_description is empty', read_only=True),
+                          'when robot_description is empty; both empty: wait for the '
+                          'robot_description topic', read_only=True),
         'joints': Spec(Parameter.Type.STRING_ARRAY, 'controlled joints in command order; '
                        'unset: the movable joints from base_frame to tip_frame, root first',
                        read_only=True),
@@ -163,14 +164,58 @@ def resolve_package_uri(path: str) -> str:
                               f'ament index ({exc})') from None
 
 
+def wait_for_robot_description(node, *, log_period_s: float = 5.0) -> str:
+    """Wait for the URDF on the ``robot_description`` topic and return it.
+
+    std_msgs/String, transient-local, as robot_state_publisher publishes it; the name is
+    relative, so it follows the node's namespace and remappings.
+    """
+    import time
+
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    from .node_main import STOP_REQUESTED
+
+    qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+    received = []
+    subscription = node.create_subscription(String, 'robot_description',
+                                            lambda msg: received.append(msg.data), qos)
+    topic = subscription.topic_name
+    executor = SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    last_log = -log_period_s
+    try:
+        while not received:
+            if STOP_REQUESTED:
+                raise KeyboardInterrupt
+            if time.monotonic() - last_log >= log_period_s:
+                last_log = time.monotonic()
+                node.get_logger().info(f'robot_description and urdf_path are empty: waiting '
+                                       f'for the URDF on {topic} (transient local)')
+            executor.spin_once(timeout_sec=0.1)
+    finally:
+        executor.remove_node(node)
+        node.destroy_subscription(subscription)
+    node.get_logger().info(f'robot description received on {topic}')
+    return received[-1]
+
+
 def load_robot_model(node) -> RobotModel:
-    """Build the :class:`RobotModel` the node's robot parameters describe."""
+    """Build the :class:`RobotModel` the node's robot parameters describe.
+
+    From ``robot_description``; else the file ``urdf_path``; else, when both are empty, the
+    ``robot_description`` topic (waiting for it).
+    """
     xml = node.get_parameter('robot_description').value
     if not xml.strip():
         path = node.get_parameter('urdf_path').value
-        if not path:
-            raise RobotModelError('both robot_description and urdf_path are empty')
-        xml = read_urdf_file(resolve_package_uri(path))
+        if path:
+            xml = read_urdf_file(resolve_package_uri(path))
+        else:
+            xml = wait_for_robot_description(node)
     return RobotModel(xml, base_frame=node.get_parameter('base_frame').value,
                       tip_frame=node.get_parameter('tip_frame').value,
                       joints=value_or_none(node, 'joints') or ())
