@@ -2,13 +2,13 @@
 import math
 import time
 
-from conftest import spin_until
 import numpy as np
 from rclpy.parameter import Parameter
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from conftest import spin_until
 from trajectory_ik.arm_sim_node import ArmSimNode
 from trajectory_ik.ros_conversions import time_to_seconds
 

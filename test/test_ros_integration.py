@@ -1,17 +1,17 @@
 """Fitting a ROS workspace: robot_description topic, position interface, RViz, sim time."""
-from conftest import spin_until
 from nav_msgs.msg import Path
 import numpy as np
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
-from rig import Rig
-from rig import trajectory_message
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
+from conftest import spin_until
+from rig import Rig
+from rig import trajectory_message
 from trajectory_ik import bundled
 from trajectory_ik.arm_sim_node import ArmSimNode
 from trajectory_ik.ik_controller_node import IKControllerNode
