@@ -15,6 +15,7 @@ from .robot_model import RobotModelError
 # description) checks it and gives up, so Ctrl-C works there too.
 STOP_REQUESTED: list = []
 
+
 def run_node(node_class, args=None) -> int:
     """Spin a node until Ctrl-C or SIGTERM and return the exit status.
 
