@@ -231,13 +231,16 @@ def test_time_going_backwards_restarts_from_the_measured_pose(rig):
 
 
 def test_stale_joint_states_zero_the_command_and_resume_without_a_jump(rig):
+    rig.node.lockstep = False          # the timer-driven node, as users run it
+    rig.node._now = lambda: rig.t      # (its clock, here, is the rig's simulated time)
     targets = offsets(rig, [0, -0.05, 0])
     rig.node._on_trajectory(trajectory_message([1.0], targets))
     rig.run(200)
     assert np.max(np.abs(rig.commands[-1])) > 1e-3               # moving
     time.sleep(rig.node._joint_state_timeout + 0.02)             # a gap in the states
-    rig.node._watchdog()
+    rig.node._on_timer()                                         # the next period
     assert rig.node.state == 'stale'
+    assert 'no joint state' in rig.node.warnings[-1]
     np.testing.assert_array_equal(rig.commands[-1], np.zeros(rig.model.dof))
     rig.node._publish_diagnostics()
     rig.sim.step(None)   # the arm holds still meanwhile

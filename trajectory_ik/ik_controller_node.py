@@ -63,6 +63,8 @@ REACH_TOLERANCE_M = 1e-3
 # moved by someone else: restart from the measured pose [rad, s].
 RESYNC_JOINT_JUMP_RAD = 0.5
 RESYNC_TIME_JUMP_S = 0.5
+# Lock-step: joint states missing this long (wall time) mean the simulator is gone [s].
+LOCKSTEP_SILENCE_S = 1.0
 
 
 def controller_specs(dof: int) -> dict:
@@ -443,7 +445,11 @@ class IKControllerNode(Node):
         self._tick(self._now())
 
     def _watchdog(self) -> None:
-        if self._q is not None and self._stale():
+        # Lock-step: a slow round trip on a loaded machine is not a lost simulator; only a
+        # long silence is (and the simulator, waiting for us, has not moved meanwhile).
+        silence = time.monotonic() - self._q_received
+        if self._q is not None and silence > max(self._joint_state_timeout,
+                                                 LOCKSTEP_SILENCE_S):
             self._go_stale()
 
     def _lockstep_tick(self) -> None:
@@ -477,8 +483,9 @@ class IKControllerNode(Node):
         self._tick_times.append(time.perf_counter() - started)
 
     def _tick_unguarded(self, now: float) -> None:
-        if self.state in ('stale', 'fault') and self._resync_reason is None:
-            self._resync_reason = 'joint states are back'
+        if self.state == 'fault' or (self.state == 'stale' and not self.lockstep):
+            # The arm may have moved meanwhile (in lock-step it cannot have).
+            self._resync_reason = self._resync_reason or 'joint states are back'
         if self._resync_reason is not None and self.controller.seeded:
             # Restart from where the arm is, holding still: no jump.
             self.get_logger().info(f'{self._resync_reason}: holding at the measured pose')
