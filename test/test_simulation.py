@@ -518,3 +518,92 @@ def test_loads_urdf_with_package_and_relative_meshes(tmp_path, monkeypatch):
     with pytest.raises(SimulationError, match='cannot resolve package://no_such_package'):
         ArmSimulation(broken)
     assert os.path.isfile(mesh)
+
+
+# -- torque stepping, test steps, snapshots (what pliant tracking is built from) -----------------
+
+
+def test_step_torque_applies_clipped_torques_and_velocity_mode_comes_back():
+    model = load('arm7')
+    with ArmSimulation(model, initial_positions=EASY_POSE) as sim:
+        q0 = sim.initial_positions
+        gravity = gravity_torques(model, q0)
+        for _ in range(200):      # gravity compensation alone holds it (to the 1e-15s)
+            applied = sim.step_torque(gravity)
+        np.testing.assert_array_equal(applied, gravity)
+        np.testing.assert_array_equal(sim.joint_efforts(), gravity)
+        assert np.abs(sim.joint_positions() - q0).max() < 1e-9
+        assert sim.steps == 200 and sim.time == pytest.approx(0.2)
+        # Beyond the effort limits: clipped, and reported as applied.
+        huge = np.full(7, 1e5)
+        np.testing.assert_array_equal(sim.step_torque(huge), model.limits.effort)
+        np.testing.assert_array_equal(sim.joint_state()[2], model.limits.effort)
+        sim.reset()
+        sim.step_torque(np.zeros(7))    # no torque: it falls
+        assert np.abs(sim.joint_velocities()).max() > 1e-3
+        sim.step()                      # velocity mode again: the motors hold it
+        np.testing.assert_allclose(sim.joint_velocities(), 0.0, atol=1e-9)
+        for bad, message in [(np.zeros(6), 'has 6 values'), ([math.nan] * 7, 'non-finite')]:
+            with pytest.raises(SimulationError, match=message):
+                sim.step_torque(bad)
+
+
+def test_step_drive_is_a_velocity_step_that_keeps_the_clock():
+    model = load('arm7')
+    target = np.array([0.1, -0.1, 0.2, 0.0, -0.2, 0.1, 0.3])
+    with ArmSimulation(model, initial_positions=EASY_POSE) as a, \
+            ArmSimulation(model, initial_positions=EASY_POSE) as b:
+        torques = a.step_drive(target)
+        b.step(target)
+        np.testing.assert_array_equal(torques, b.joint_efforts())
+        np.testing.assert_array_equal(a.joint_positions(), b.joint_positions())
+        assert a.steps == 0 and a.time == 0.0
+        # With base torques (a warm start) the total is the same, up to the solver.
+        a.reset()
+        warm = a.step_drive(target, base_torques=torques + 0.5)
+        np.testing.assert_allclose(warm, torques, atol=1e-6)
+        with pytest.raises(SimulationError, match='drive velocity has 2 values'):
+            a.step_drive([0.0, 0.0])
+
+
+def test_snapshot_restores_another_simulation_exactly():
+    joints = ['joint_a1', 'joint_a2', 'joint_a3', 'joint_a5', 'joint_a6', 'joint_a7']
+    model = load('arm7', joints=joints)        # joint_a4 is held: part of the snapshot too
+    rng = np.random.default_rng(4)
+    with ArmSimulation(model) as first, ArmSimulation(model) as second:
+        for _ in range(30):
+            first.step(rng.uniform(-0.5, 0.5, 6))
+        snapshot = first.snapshot()
+        assert len(snapshot.held_positions) == 1
+        second.restore(snapshot)
+        assert second.steps == 0
+        for sim in (first, second):
+            sim.step(np.full(6, 0.1))
+        np.testing.assert_array_equal(first.joint_positions(), second.joint_positions())
+        np.testing.assert_array_equal(first.joint_velocities(), second.joint_velocities())
+        with ArmSimulation(load('planar2')) as other:
+            with pytest.raises(SimulationError, match='does not fit'):
+                other.restore(snapshot)
+
+
+def test_external_wrenches_and_gravity_in_base_frame_axes():
+    """With a base that is not the root, Pinocchio needs gravity and wrenches in its axes."""
+    # arm7 with its shoulder mounted tilted: link_2's axes are not the world's.
+    xml = bundled_xml('arm7').replace('<origin xyz="0 0 0.2025" rpy="0 0 0"/>',
+                                      '<origin xyz="0 0 0.2025" rpy="0.4 0.3 0"/>', 1)
+    model = RobotModel(xml, base_frame='link_2')
+    with ArmSimulation(model, solver='direct') as sim:
+        assert sim.external_wrenches() == {}
+        force, torque = np.array([3.0, -4.0, -10.0]), np.array([1.0, 0.5, 0.0])
+        sim.set_external_wrench('tool0', force, torque)
+        (base_force, base_torque), = sim.external_wrenches().values()
+        q = sim.initial_positions
+        sim.step()
+        # The holding torques are RNEA's with gravity, and Jᵀ w, in base axes.
+        expected = (model.inverse_dynamics(q, np.zeros(5), np.zeros(5), sim.gravity_in_base())
+                    - model.jacobian(q).T @ np.concatenate([base_force, base_torque]))
+        np.testing.assert_allclose(sim.joint_efforts(), expected, atol=1e-5)
+        assert np.linalg.norm(base_force) == pytest.approx(np.linalg.norm(force))
+        assert not np.allclose(sim.gravity_in_base(), sim.gravity)   # link_2 is tilted
+    with ArmSimulation(load('arm7')) as sim:     # base = root: world axes
+        np.testing.assert_allclose(sim.gravity_in_base(), sim.gravity, atol=1e-12)

@@ -7,6 +7,23 @@ Thin ROS glue around :class:`simulation.ArmSimulation`. Two ways to run:
 - ``lockstep: true``: one physics step per received command, then the new joint state is
   published. With ``ik_controller``'s ``lockstep`` the loop runs as a ping-pong over topics,
   deterministic whatever the machine's load.
+
+Two control modes (``control_mode``, switchable at run time):
+
+- ``velocity``: stiff velocity servos take ``/forward_velocity_controller/commands``;
+- ``pliant`` (the note's §7, :mod:`.pliant`): soft joints (``stiffness``, ``damping_gain``)
+  follow the latest ``/ik_controller/joint_reference`` (θ and ω, matched by joint name) plus
+  an offset torque from a test simulation (``test_solver_iterations``, ``test_warm_start``)
+  or from RNEA (``offset_source``). The reference's acceleration is taken from consecutive
+  messages. A missing or stale reference (none for ``command_timeout``), or a first one
+  further than 0.5 rad from the arm, makes the arm hold still pliantly where its target last
+  was. In lockstep, a pliant step is taken per received reference (stamped for the end of the
+  step), so that it uses the reference of the same controller tick; a command and a reference
+  of one tick never make two steps, also while the mode changes.
+
+Switching modes or resetting never makes a torque spike: pliant mode starts holding the arm's
+present pose, with no acceleration fed forward, and both modes apply at most the URDF effort
+limits.
 """
 from __future__ import annotations
 
@@ -19,6 +36,8 @@ from typing import Optional
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
+from rcl_interfaces.msg import FloatingPointRange
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
@@ -32,8 +51,10 @@ from std_srvs.srv import Trigger
 from . import bundled
 from . import ros_params
 from .node_main import run_node
+from .pliant import PliantDrive
 from .ros_conversions import fill_pose
 from .ros_conversions import seconds_to_time
+from .ros_conversions import time_to_seconds
 from .ros_conversions import vector_array
 from .ros_params import Spec
 from .simulation import ArmSimulation
@@ -47,6 +68,34 @@ RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # repeated state must not make a working controller answer twice.
 HANDSHAKE_PERIOD_S = 0.1
 SILENCE_S = 1.0
+# Pliant mode: a first joint reference further than this from the arm is not followed (it
+# belongs to a controller that has not yet noticed a reset) [rad].
+REFERENCE_JUMP_RAD = 0.5
+# The reference's acceleration (from consecutive messages) is fed forward only up to this
+# many times each joint's velocity limit per second: a jump in ω is not a real acceleration.
+MAX_ACCELERATION_PER_VELOCITY_LIMIT = 50.0
+# Consecutive references further apart than this are not differentiated [s].
+MAX_REFERENCE_GAP_S = 0.1
+GAINS = ('stiffness', 'damping_gain')
+
+
+MAX_GAIN = 1e6
+
+
+def gain_check(dof: int):
+    """A check: one number in [0, MAX_GAIN], or ``dof`` of them (one per joint)."""
+    def check(value):
+        wrong = f'must be one number or {dof} (one per joint), each in [0, {MAX_GAIN:g}]'
+        if isinstance(value, (bool, str, bytes)):
+            return f'{wrong}, not {value!r}'
+        values = [value] if isinstance(value, (int, float)) else list(value)
+        if len(values) not in (1, dof) or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+            return f'{wrong}, got {values}'
+        if not all(math.isfinite(v) and 0.0 <= v <= MAX_GAIN for v in values):
+            return f'{wrong}, got {values}'
+        return None
+    return check
 
 
 def sim_specs(dof: int, default_positions) -> dict:
@@ -72,21 +121,41 @@ def sim_specs(dof: int, default_positions) -> dict:
         'initial_positions': Spec([float(v) for v in default_positions],
                                   'joint positions at start and after ~/reset [rad]',
                                   check=ros_params.finite_array(dof)),
-        'command_timeout': Spec(0.1, 'hold still when no command came for this long '
-                                '(wall time) [s]', low=0.0, high=3600.0, check=positive),
-        'control_mode': Spec('velocity', 'velocity | pliant (pliant: not available yet)',
-                             check=ros_params.one_of('velocity'),
-                             constraints='velocity (pliant tracking comes later)'),
-        'stiffness': Spec(50.0, 'pliant mode: joint spring [N·m/rad]', low=0.0, high=1e6,
-                          check=non_negative),
-        'damping_gain': Spec(20.0, 'pliant mode: joint damper [N·m·s/rad]', low=0.0,
-                             high=1e6, check=non_negative),
+        'command_timeout': Spec(0.1, 'hold still when no command (pliant mode: no joint '
+                                'reference) came for this long (wall time) [s]', low=0.0,
+                                high=3600.0, check=positive),
+        'control_mode': Spec('velocity', 'velocity (stiff servos take the commands) | pliant '
+                             '(soft joints follow /ik_controller/joint_reference plus an offset '
+                             'torque)', check=ros_params.one_of('velocity', 'pliant')),
+        'stiffness': Spec(50.0, 'pliant mode: joint spring [N·m/rad], one number or one per '
+                          'joint', low=0.0, high=MAX_GAIN, check=gain_check(dof)),
+        'damping_gain': Spec(20.0, 'pliant mode: joint damper [N·m·s/rad], one number or one '
+                             'per joint', low=0.0, high=MAX_GAIN, check=gain_check(dof)),
         'test_solver_iterations': Spec(100, 'pliant mode: solver iterations of the test '
                                        'simulation', low=1, high=10000),
+        'test_warm_start': Spec(True, 'pliant mode: start the test solver from the previous '
+                                'offset (false: from zero, as the note)'),
         'offset_source': Spec('test_simulation', 'pliant mode: test_simulation | '
-                              'inverse_dynamics',
+                              'inverse_dynamics (Pinocchio RNEA)',
                               check=ros_params.one_of('test_simulation', 'inverse_dynamics')),
     }
+
+
+class JointReference:
+    """A joint reference received in pliant mode, in command order.
+
+    Attributes:
+        theta, omega: target positions [rad] and velocities [rad/s].
+        acceleration: from this and the previous message [rad/s²], or None.
+        stamp: the message's stamp [s]; received: monotonic time of receipt [s].
+    """
+
+    def __init__(self, theta, omega, acceleration, stamp, received):
+        self.theta = theta
+        self.omega = omega
+        self.acceleration = acceleration
+        self.stamp = stamp
+        self.received = received
 
 
 class ArmSimNode(Node):
@@ -101,7 +170,18 @@ class ArmSimNode(Node):
         default_positions = ready if ready is not None else self.model.middle_of_range()
         self.specs = sim_specs(dof, default_positions)
         self.add_on_set_parameters_callback(ros_params.validator(self.specs, self._check_batch))
-        ros_params.declare(self, self.specs)
+        ros_params.declare(self, {name: spec for name, spec in self.specs.items()
+                                  if name not in GAINS})
+        for name in GAINS:
+            # A number for every joint, or one per joint: the type may change (and an
+            # integer such as `stiffness: 500` in a parameter file is taken too).
+            spec = self.specs[name]
+            self.declare_parameter(name, spec.default, ParameterDescriptor(
+                description=spec.description, dynamic_typing=True,
+                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=MAX_GAIN,
+                                                         step=0.0)],
+                additional_constraints=f'one number, or {dof} (one per joint), each in '
+                                       f'[0, {MAX_GAIN:g}]'))
         self.add_post_set_parameters_callback(self._on_parameters_set)
         value = self.get_parameter
         self.time_step = value('time_step').value
@@ -111,18 +191,36 @@ class ArmSimNode(Node):
             solver_iterations=value('solver_iterations').value, solver=value('solver').value,
             gui=value('gui').value, urdf_directory=self._urdf_directory(),
             initial_positions=np.array(value('initial_positions').value, dtype=float))
+        self.drive = PliantDrive(
+            self.sim, stiffness=value('stiffness').value, damping=value('damping_gain').value,
+            offset_source=value('offset_source').value,
+            test_iterations=value('test_solver_iterations').value,
+            warm_start=value('test_warm_start').value)
+        self.drive.prepare()     # the test client: loaded now, not in the first pliant step
+        self.control_mode = 'velocity'
         self._command: Optional[np.ndarray] = None
         self._command_received = -math.inf     # monotonic time of the last command
         self._pending_changes = []
         self._last_log: dict = {}
-        self.joint_reference: Optional[JointState] = None
+        self.joint_reference: Optional[JointReference] = None   # the latest, command order
+        self._ever_referenced = False
+        self._reference_order: dict = {}       # tuple of names -> index array
+        self._hold_theta = self.sim.joint_positions()
+        self._following = False                # pliant: following a reference (not holding)
+        self._reference_checked = False        # the present stream's first reference was near
+        self.pliant_steps = 0
+        # Lockstep bookkeeping for the state last published: which of its answers came.
+        self._command_seen = False
+        self._reference_seen = False
+        self._command_owed = False
 
         self.state_pub = self.create_publisher(JointState, '/joint_states', RELIABLE)
         self.clock_pub = (self.create_publisher(Clock, '/clock', 10)
                           if value('publish_clock').value else None)
         self.pose_pub = self.create_publisher(PoseStamped, '~/end_effector_pose', 10)
         self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, RELIABLE)
-        self.create_subscription(JointState, REFERENCE_TOPIC, self._on_joint_reference, 10)
+        self.create_subscription(JointState, REFERENCE_TOPIC, self._on_joint_reference,
+                                 RELIABLE)
         self.create_subscription(WrenchStamped, '~/external_wrench', self._on_wrench, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._state_msg = JointState(name=list(self.model.joint_names))
@@ -138,10 +236,13 @@ class ArmSimNode(Node):
             self.create_timer(HANDSHAKE_PERIOD_S, self._offer_state, clock=self._wall_clock)
         else:
             self.timer = self._pacing_timer(value('real_time_factor').value)
+        if value('control_mode').value == 'pliant':
+            self._switch_mode('pliant')
         self.publish_state()
         self.get_logger().info(
             f'simulating {self.model.robot_name} ({dof} joints) at '
-            f'{1.0 / self.time_step:g} Hz' + (' in lockstep' if self.lockstep else ''))
+            f'{1.0 / self.time_step:g} Hz' + (' in lockstep' if self.lockstep else '')
+            + f', {self.control_mode} mode')
 
     def _urdf_directory(self) -> Optional[str]:
         """Where relative mesh paths of a URDF read from a file are resolved."""
@@ -164,17 +265,54 @@ class ArmSimNode(Node):
     def _on_parameters_set(self, parameters) -> None:
         self._pending_changes.extend(parameters)
 
+    def _pending_mode(self) -> str:
+        """The control mode the next step will run in (a change applies at the step)."""
+        for parameter in reversed(self._pending_changes):
+            if parameter.name == 'control_mode':
+                return parameter.value
+        return self.control_mode
+
     def _apply_changes(self) -> None:
         for parameter in self._pending_changes:
-            if parameter.name == 'solver_iterations':
-                self.sim.set_solver_iterations(parameter.value)
-            elif parameter.name == 'gravity':
-                self.sim.set_gravity(parameter.value)
-            elif parameter.name == 'real_time_factor' and not self.lockstep:
+            name, new = parameter.name, parameter.value
+            if name == 'solver_iterations':
+                self.sim.set_solver_iterations(new)
+            elif name == 'gravity':
+                self.sim.set_gravity(new)
+            elif name == 'real_time_factor' and not self.lockstep:
                 self.destroy_timer(self.timer)
-                self.timer = self._pacing_timer(parameter.value)
+                self.timer = self._pacing_timer(new)
                 self._wall_start, self._steps_at_start = time.monotonic(), self.sim.steps
+            elif name == 'control_mode':
+                self._switch_mode(new)
+            elif name == 'stiffness':
+                self.drive.configure(stiffness=new)
+            elif name == 'damping_gain':
+                self.drive.configure(damping=new)
+            elif name == 'test_solver_iterations':
+                self.drive.configure(test_iterations=new)
+            elif name == 'test_warm_start':
+                self.drive.configure(warm_start=new)
+            elif name == 'offset_source':
+                self.drive.configure(offset_source=new)
         self._pending_changes = []
+
+    def _switch_mode(self, mode: str) -> None:
+        """Change the control mode between steps, without a jump in torque."""
+        if mode == self.control_mode:
+            return
+        self.control_mode = mode
+        if mode == 'pliant':
+            # Start by holding where the arm is; a fresh reference is then followed (it
+            # comes from a controller whose θ tracks the arm), never an old one.
+            self._start_holding(self.sim.joint_positions())
+            self._reference_checked = False
+        self.get_logger().info(f'control mode: {mode}')
+
+    def _start_holding(self, theta: np.ndarray) -> None:
+        self._hold_theta = self.model.limits.clip(np.asarray(theta, dtype=float))
+        self._following = False
+        self.drive.restart()
 
     def _pacing_timer(self, real_time_factor: float):
         period = self.time_step / real_time_factor if real_time_factor > 0 else 0.0
@@ -197,10 +335,64 @@ class ArmSimNode(Node):
         self._command = command
         self._command_received = time.monotonic()
         if self.lockstep:
-            self.step()
+            if self._command_owed:      # the late partner of a reference already stepped on
+                self._command_owed = False
+                return
+            self._command_seen = True
+            self._lockstep_maybe_step()
+
+    def _reference_index(self, names) -> Optional[np.ndarray]:
+        key = tuple(names)
+        index = self._reference_order.get(key)
+        if index is None and key not in self._reference_order:
+            position = {name: i for i, name in enumerate(key)}
+            missing = [name for name in self.model.joint_names if name not in position]
+            index = (None if missing
+                     else np.array([position[name] for name in self.model.joint_names]))
+            self._reference_order[key] = index
+        return index
 
     def _on_joint_reference(self, msg: JointState) -> None:
-        self.joint_reference = msg  # used by pliant mode
+        index = self._reference_index(msg.name)
+        names = len(msg.name)
+        if (index is None or len(msg.position) != names
+                or len(msg.velocity) not in (0, names)):
+            self._warn('reference', 'joint reference ignored: it needs a position (and '
+                       f'velocity) for each of {self.model.joint_names}, by name')
+            return
+        theta = np.asarray(msg.position, dtype=float)[index]
+        omega = (np.asarray(msg.velocity, dtype=float)[index] if len(msg.velocity)
+                 else np.zeros(self.model.dof))
+        if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(omega))):
+            self._warn('reference', 'joint reference ignored: non-finite values')
+            return
+        stamp = time_to_seconds(msg.header.stamp)
+        previous = self.joint_reference
+        acceleration = None
+        if previous is not None:
+            gap = stamp - previous.stamp
+            if 0.0 < gap <= MAX_REFERENCE_GAP_S and (
+                    np.abs(theta - previous.theta).max() < REFERENCE_JUMP_RAD):
+                bound = MAX_ACCELERATION_PER_VELOCITY_LIMIT * np.where(
+                    np.isfinite(self.model.limits.velocity), self.model.limits.velocity, 1e3)
+                acceleration = np.clip((omega - previous.omega) / gap, -bound, bound)
+        self.joint_reference = JointReference(theta, omega, acceleration, stamp,
+                                              time.monotonic())
+        self._ever_referenced = True
+        if self.lockstep and 0.5 * self.time_step < stamp - self.sim.time <= MAX_REFERENCE_GAP_S:
+            self._reference_seen = True     # a reference for the end of the coming step
+            self._lockstep_maybe_step()
+
+    def _lockstep_maybe_step(self) -> None:
+        """Step once the answer the (coming) mode needs has come for the present state."""
+        mode = self._pending_mode()
+        if mode == 'velocity' and self._command_seen:
+            self.step()
+        elif mode == 'pliant' and (self._reference_seen or (
+                self._command_seen and not self._ever_referenced)):
+            # (With no reference ever, commands keep the lockstep going: it holds still.)
+            self._command_owed = not self._command_seen
+            self.step()
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         link = msg.header.frame_id or self.model.tip_frame
@@ -217,6 +409,10 @@ class ArmSimNode(Node):
     def _on_reset(self, request, response):
         self.sim.reset(np.array(self.get_parameter('initial_positions').value, dtype=float))
         self._command = None
+        self.joint_reference = None
+        self._start_holding(self.sim.joint_positions())
+        self._reference_checked = False
+        self._command_seen = self._reference_seen = self._command_owed = False
         self._wall_start, self._steps_at_start = time.monotonic(), self.sim.steps
         self.publish_state()
         response.success = True
@@ -231,11 +427,46 @@ class ArmSimNode(Node):
             return None
         return self._command
 
+    def _pliant_target(self):
+        """θ, ω and the acceleration to follow this step: the reference, or holding still."""
+        reference = self.joint_reference
+        fresh = reference is not None and (
+            self.lockstep or time.monotonic() - reference.received
+            <= self.get_parameter('command_timeout').value)
+        if fresh and not self._reference_checked:
+            jump = float(np.abs(reference.theta - self.sim.joint_positions()).max())
+            if jump > REFERENCE_JUMP_RAD:
+                self._warn('reference_far', f'joint reference ignored: {jump:.2f} rad from '
+                           'the arm (a controller not yet resynchronised?); holding still')
+                fresh = False
+            else:
+                self._reference_checked = True
+        if fresh:
+            if not self._following:
+                self._following = True
+                self.get_logger().info('pliant: following the joint reference')
+            self._hold_theta = reference.theta
+            acceleration = reference.acceleration
+            return (reference.theta, reference.omega,
+                    np.zeros(self.model.dof) if acceleration is None else acceleration)
+        if self._following:
+            self._warn('reference_stale', 'pliant: no fresh joint reference; holding still')
+            self._following = False
+            self._reference_checked = False
+        zeros = np.zeros(self.model.dof)
+        return self._hold_theta, zeros, zeros
+
     def step(self) -> None:
-        """One physics step with the latest command (or holding still), then publish."""
+        """One physics step with the latest command or reference (or holding), then publish."""
         self._apply_changes()
-        command = self._command if self.lockstep else self._active_command()
-        self.sim.step(command)
+        if self.control_mode == 'pliant':
+            theta, omega, acceleration = self._pliant_target()
+            self.drive.step(theta, omega, acceleration=acceleration)
+            self.pliant_steps += 1
+        else:
+            command = self._command if self.lockstep else self._active_command()
+            self.sim.step(command)
+        self._command_seen = self._reference_seen = False
         self.publish_state()
 
     def _on_timer(self) -> None:
@@ -261,9 +492,10 @@ class ArmSimNode(Node):
         stamp = seconds_to_time(self.sim.time)
         state = self._state_msg
         state.header.stamp = stamp
-        state.position = self.sim.joint_positions().tolist()
-        state.velocity = self.sim.joint_velocities().tolist()
-        state.effort = self.sim.joint_efforts().tolist()
+        position, velocity, effort = self.sim.joint_state()
+        state.position = position.tolist()
+        state.velocity = velocity.tolist()
+        state.effort = effort.tolist()
         if self.clock_pub is not None:
             self._clock_msg.clock = stamp
             self.clock_pub.publish(self._clock_msg)
@@ -275,6 +507,7 @@ class ArmSimNode(Node):
 
     def shutdown(self) -> None:
         """Hold still and release PyBullet."""
+        self.drive.close()
         self.sim.close()
 
 

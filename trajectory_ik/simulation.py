@@ -36,6 +36,11 @@ job.
 Precision: PyBullet reports link poses in single precision (errors of about 1e-7 m and rad);
 joint positions and velocities are double precision.
 
+Besides velocity mode, :meth:`ArmSimulation.step_torque` applies joint torques directly (the
+velocity motors are switched off for that step, torques clipped to the effort limits), and
+:meth:`ArmSimulation.step_pliant` runs the note's §7 pliant tracking (see :mod:`.pliant`): soft
+joints plus an offset torque found by a test simulation in a second, robot-only client.
+
 Movable joints that are not controlled (fingers, or chain joints left out of ``joints``) are set
 to 0 on reset, where :class:`RobotModel` assumes them, and held there by a stiff position motor
 (target 0, at most their URDF effort).
@@ -46,6 +51,7 @@ URDF link frames expressed in the model's ``base_frame``.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import math
 import os
 import re
@@ -73,6 +79,22 @@ _SINGLE_DOF_TYPES = (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)
 SOLVERS = {'iterative': p.CONSTRAINT_SOLVER_LCP_SI, 'direct': p.CONSTRAINT_SOLVER_LCP_DANTZIG}
 
 Pose = Tuple[np.ndarray, np.ndarray]
+
+
+@dataclass(frozen=True)
+class JointSnapshot:
+    """Positions and velocities of every movable joint: the whole state of a fixed-base arm.
+
+    Attributes:
+        positions, velocities: of the controlled joints, command order [rad, rad/s or m, m/s].
+        held_positions, held_velocities: of the movable joints that are not controlled (held
+            at 0), in PyBullet's joint order.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    held_positions: tuple = ()
+    held_velocities: tuple = ()
 
 
 class SimulationError(RuntimeError):
@@ -246,6 +268,10 @@ class ArmSimulation:
         self.steps = 0
         self._wrenches: Dict[int, Tuple[list, list]] = {}  # link index -> (force, torque)
         self._stepped = False
+        self._zeros = np.zeros(self.dof)
+        self._torque_mode = False      # velocity motors switched off (torque stepping)
+        self._applied_torque: Optional[np.ndarray] = None   # of the last torque step
+        self._pliant = None            # the PliantDrive of step_pliant, made on first use
 
         urdf_xml = resolve_resource_uris(model.urdf_xml, urdf_directory)
         try:
@@ -314,10 +340,15 @@ class ArmSimulation:
             force = p.getJointInfo(body, i, physicsClientId=client)[10]
             self._held_forces.append(force if force > 0.0 else DEFAULT_MAX_EFFORT)
 
+        # URDF joint damping: PyBullet applies it explicitly, τ = −d·v_n, at every step.
+        self._joint_damping = np.array([p.getJointInfo(body, i, physicsClientId=client)[6]
+                                        for i in self._controlled])
+
         limits = self.model.limits
         self._velocity_limit = limits.velocity.copy()
         self._max_force = np.where(np.isfinite(limits.effort), limits.effort,
                                    DEFAULT_MAX_EFFORT).tolist()
+        self._effort_limit = np.array(self._max_force)
         finite = limits.velocity[np.isfinite(limits.velocity)]
         clamp = max(MIN_JOINT_VELOCITY_CLAMP, 10.0 * float(finite.max()) if finite.size else 0.0)
 
@@ -397,6 +428,19 @@ class ArmSimulation:
         return self._solver
 
     @property
+    def effort_limits(self) -> np.ndarray:
+        """Largest motor torque [N·m] or force [N] per joint (a copy).
+
+        The URDF effort limit, or :data:`DEFAULT_MAX_EFFORT` where it gives none.
+        """
+        return self._effort_limit.copy()
+
+    @property
+    def joint_damping(self) -> np.ndarray:
+        """URDF joint damping [N·m·s/rad] per joint, as PyBullet applies it (τ = −d·v, a copy)."""
+        return self._joint_damping.copy()
+
+    @property
     def client(self) -> int:
         """The PyBullet physics client id (for advanced use such as saveState)."""
         return self._require_open()
@@ -450,6 +494,10 @@ class ArmSimulation:
         self.time = 0.0
         self.steps = 0
         self._stepped = False
+        self._torque_mode = False
+        self._applied_torque = None
+        if self._pliant is not None:
+            self._pliant.restart()
 
     def step(self, velocity_command: Optional[Sequence[float]] = None) -> None:
         """Advance the physics by one :attr:`time_step` in velocity mode.
@@ -485,6 +533,12 @@ class ArmSimulation:
         p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
                                     targetVelocities=omega, forces=self._max_force,
                                     physicsClientId=client)
+        self._torque_mode = False
+        self._applied_torque = None
+        self._advance(client)
+
+    def _advance(self, client: int) -> None:
+        """Apply the external wrenches, step the physics once and count the step."""
         for index, (force, torque) in self._wrenches.items():
             # PyBullet clears external forces after every step: apply them again each time.
             origin = self._world_pose(index)[0]
@@ -496,6 +550,173 @@ class ArmSimulation:
         self.steps += 1
         self.time = self.steps * self._time_step
         self._stepped = True
+
+    def _vector(self, values, what: str) -> np.ndarray:
+        """``values`` as ``dof`` finite floats, or a :class:`SimulationError` saying why not."""
+        try:
+            vector = np.asarray(values, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise SimulationError(f'{what} must be a list of numbers, got {values!r}') from None
+        if vector.shape != (self.dof,):
+            raise SimulationError(f'{what} has {vector.size} values but the arm has {self.dof} '
+                                  f'joints ({", ".join(self.joint_names)})')
+        # 0·x is 0 for every finite x and NaN for ±inf and NaN: one cheap dot product.
+        if not math.isfinite(vector.dot(self._zeros)):
+            raise SimulationError(f'{what} has non-finite values: {vector.tolist()}')
+        return vector
+
+    def step_torque(self, torques: Sequence[float]) -> np.ndarray:
+        """Advance the physics by one :attr:`time_step` applying joint torques directly.
+
+        Args:
+            torques: joint torques [N·m] or forces [N], command order; each is clipped to
+                ±:attr:`effort_limits`.
+
+        The velocity motors of the controlled joints are off during the step (PyBullet's
+        ``TORQUE_CONTROL`` after disabling them with force 0); the next :meth:`step` switches
+        them on again. External wrenches act; URDF joint damping and the joint-limit
+        constraints act as in velocity mode. :meth:`joint_efforts` then reports the clipped
+        torques.
+
+        Returns:
+            The torques applied (clipped), command order.
+
+        Raises:
+            SimulationError: if ``torques`` has the wrong length or a non-finite entry (nothing
+                is stepped then).
+        """
+        client = self._require_open()
+        tau = np.clip(self._vector(torques, 'the torque command'), -self._effort_limit,
+                      self._effort_limit)
+        self._torque_step(client, tau)
+        return tau.copy()
+
+    def _torque_step(self, client: int, tau: np.ndarray) -> None:
+        """:meth:`step_torque` with torques already checked and clipped."""
+        if not self._torque_mode:
+            p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
+                                        targetVelocities=[0.0] * self.dof,
+                                        forces=[0.0] * self.dof, physicsClientId=client)
+            self._torque_mode = True
+        p.setJointMotorControlArray(self._body, self._controlled, p.TORQUE_CONTROL,
+                                    forces=tau.tolist(), physicsClientId=client)
+        self._applied_torque = tau
+        self._advance(client)
+
+    def step_drive(self, target_velocities: Sequence[float],
+                   base_torques: Optional[Sequence[float]] = None) -> np.ndarray:
+        """One *test* step: the joints driven rigidly at ``target_velocities``; the torques.
+
+        The rigid drive of a pliant test simulation (see :mod:`.pliant`): velocity motors
+        whose largest torque is :attr:`effort_limits`, targets *not* clipped to the velocity
+        limits, and *no* external wrenches. The physics advances, but :attr:`time` and
+        :attr:`steps` do not (roll the state back with :meth:`restore`, or use a simulation
+        kept for testing only).
+
+        Args:
+            target_velocities: the drive's target v* [rad/s], command order.
+            base_torques: joint torques applied besides the motors (clipped to
+                ±:attr:`effort_limits`), e.g. a guess of the result: the motors then supply only
+                the rest, and the solver's error shrinks in proportion (a warm start).
+
+        Returns:
+            The joint torques [N·m] the drive needed: the base torques plus PyBullet's applied
+            motor torques, command order; only as exact as :attr:`solver_iterations` allow.
+
+        Raises:
+            SimulationError: on the wrong length or non-finite values.
+        """
+        client = self._require_open()
+        targets = self._vector(target_velocities, 'the drive velocity').tolist()
+        base = None
+        if base_torques is not None:
+            base = np.clip(self._vector(base_torques, 'the base torques'), -self._effort_limit,
+                           self._effort_limit)
+        return self._drive_step(client, targets, base)
+
+    def _drive_step(self, client: int, targets: list,
+                    base: Optional[np.ndarray] = None) -> np.ndarray:
+        """:meth:`step_drive` with its arguments already checked (and clipped)."""
+        if base is not None:
+            p.setJointMotorControlArray(self._body, self._controlled, p.TORQUE_CONTROL,
+                                        forces=base.tolist(), physicsClientId=client)
+        p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
+                                    targetVelocities=targets, forces=self._max_force,
+                                    physicsClientId=client)
+        self._torque_mode = False
+        p.stepSimulation(physicsClientId=client)
+        motors = np.array([state[3] for state in self._joint_states()])
+        return motors if base is None else base + motors
+
+    def snapshot(self) -> JointSnapshot:
+        """Positions and velocities of every movable joint (see :meth:`restore`)."""
+        client = self._require_open()
+        states = self._joint_states()
+        held = (p.getJointStates(self._body, self._held, physicsClientId=client)
+                if self._held else [])
+        return JointSnapshot(np.array([state[0] for state in states]),
+                             np.array([state[1] for state in states]),
+                             tuple(state[0] for state in held), tuple(state[1] for state in held))
+
+    def restore(self, snapshot: JointSnapshot) -> None:
+        """Put every movable joint at the positions and velocities of ``snapshot``.
+
+        The snapshot may come from another simulation of the same model (that is how a
+        pliant test simulation is synchronised). :attr:`time`, :attr:`steps`, the motors and
+        the external wrenches are unchanged. No limit checks: the values are taken as they are.
+
+        Raises:
+            SimulationError: if the snapshot does not fit this arm.
+        """
+        client = self._require_open()
+        if (len(snapshot.positions) != self.dof or len(snapshot.velocities) != self.dof
+                or len(snapshot.held_positions) != len(self._held)
+                or len(snapshot.held_velocities) != len(self._held)):
+            raise SimulationError('the snapshot does not fit this arm')
+        positions = list(snapshot.positions) + list(snapshot.held_positions)
+        velocities = list(snapshot.velocities) + list(snapshot.held_velocities)
+        self._set_states(client, [[float(x)] for x in positions],
+                         [[float(x)] for x in velocities])
+
+    def _set_states(self, client: int, positions: list, velocities: list) -> None:
+        """Reset the controlled then the held joints to ``[[q], ...]``, ``[[v], ...]``."""
+        p.resetJointStatesMultiDof(self._body, self._controlled + self._held, positions,
+                                   velocities, physicsClientId=client)
+
+    def _raw_states(self, client: int) -> Tuple[list, list]:
+        """``([[q], ...], [[v], ...])`` of the controlled then the held joints (for syncing)."""
+        states = p.getJointStates(self._body, self._controlled + self._held,
+                                  physicsClientId=client)
+        return [[state[0]] for state in states], [[state[1]] for state in states]
+
+    def step_pliant(self, theta_target: Sequence[float], omega_target: Sequence[float], *,
+                    stiffness=50.0, damping=20.0, offset_source: str = 'test_simulation',
+                    test_iterations: int = 100, acceleration: Optional[Sequence[float]] = None):
+        """One pliant step toward the virtual trajectory (θ, ω) with soft joints (§7).
+
+        A convenience around :class:`.pliant.PliantDrive` (one is made on first use and kept,
+        with its robot-only test client, until :meth:`close`); see there for the method.
+
+        Args:
+            theta_target: θ_{n+1}, the virtual trajectory at the end of this step [rad].
+            omega_target: ω_{n+1} [rad/s].
+            stiffness: joint spring K [N·m/rad], one number or one per joint, ≥ 0.
+            damping: joint damper D [N·m·s/rad], one number or one per joint, ≥ 0.
+            offset_source: ``'test_simulation'`` or ``'inverse_dynamics'`` (Pinocchio RNEA).
+            test_iterations: solver iterations of the test simulation (≥ 1).
+            acceleration: the virtual trajectory's acceleration over this step [rad/s²];
+                default: (ω_{n+1} − ω_n)/Δt from the previous call's ω.
+
+        Returns:
+            The :class:`.pliant.PliantStep` (offset, spring-damper and applied torques).
+        """
+        if self._pliant is None:
+            from .pliant import PliantDrive
+            self._pliant = PliantDrive(self)
+        drive = self._pliant
+        drive.configure(stiffness=stiffness, damping=damping, offset_source=offset_source,
+                        test_iterations=test_iterations)
+        return drive.step(theta_target, omega_target, acceleration=acceleration)
 
     def set_external_wrench(self, link_name: str, force: Sequence[float],
                             torque: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
@@ -522,6 +743,31 @@ class ArmSimulation:
             self._wrenches.pop(index, None)
         else:
             self._wrenches[index] = (force.tolist(), torque.tolist())
+
+    def external_wrenches(self) -> Dict[str, Tuple[np.ndarray, np.ndarray]]:
+        """The wrenches in force, by link name: ``(force, torque)`` in ``base_frame`` axes.
+
+        (:meth:`set_external_wrench` takes them in world axes, the URDF root link's; the two
+        differ only when ``base_frame`` is not the root.)
+        """
+        self._require_open()
+        if not self._wrenches:
+            return {}
+        rotation = self._world_pose(self._base_index)[1]
+        inverse = _quat_conjugate(rotation)
+        names = {index: name for name, index in self._link_index.items()}
+        return {names[index]: (np.array(_quat_rotate(inverse, force)),
+                               np.array(_quat_rotate(inverse, torque)))
+                for index, (force, torque) in self._wrenches.items()}
+
+    def gravity_in_base(self) -> np.ndarray:
+        """Gravity [m/s²] in ``base_frame`` axes, as Pinocchio's model of the chain needs it.
+
+        Equal to :attr:`gravity` when the base is the URDF root.
+        """
+        self._require_open()
+        rotation = self._world_pose(self._base_index)[1]
+        return np.array(_quat_rotate(_quat_conjugate(rotation), self._gravity))
 
     def clear_external_wrenches(self) -> None:
         """Remove the external wrenches of every link."""
@@ -567,11 +813,14 @@ class ArmSimulation:
         """Motor torques [N·m] or forces [N] applied during the last step, command order.
 
         Zero after construction or :meth:`reset` until the first :meth:`step`. These are the
-        velocity motors' efforts only, not the URDF joint damping or external wrenches.
+        velocity motors' efforts only, not the URDF joint damping or external wrenches; after a
+        torque (or pliant) step, the torques applied.
         """
         self._require_open()
         if not self._stepped:
             return np.zeros(self.dof)
+        if self._applied_torque is not None:
+            return self._applied_torque.copy()
         return np.array([state[3] for state in self._joint_states()])
 
     def joint_state(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -583,8 +832,13 @@ class ArmSimulation:
         """
         self._require_open()
         states = np.array([state[:2] + (state[3],) for state in self._joint_states()])
-        efforts = states[:, 2] if self._stepped else np.zeros(self.dof)
-        return states[:, 0].copy(), states[:, 1].copy(), efforts.copy()
+        if not self._stepped:
+            efforts = np.zeros(self.dof)
+        elif self._applied_torque is not None:
+            efforts = self._applied_torque.copy()
+        else:
+            efforts = states[:, 2].copy()
+        return states[:, 0].copy(), states[:, 1].copy(), efforts
 
     def _world_pose(self, index: int) -> tuple:
         if index < 0:
@@ -617,6 +871,9 @@ class ArmSimulation:
     def close(self) -> None:
         """Disconnect from PyBullet and delete the temporary URDF file; safe to call twice."""
         if self._client is not None:
+            if self._pliant is not None:
+                self._pliant.close()
+                self._pliant = None
             self._client = None
             self._finalizer()  # runs _release once
 
