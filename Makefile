@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed-stamp
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 DOMAIN_ID := $(shell echo $$(( ($$$$ % 90) + 100 )))
 
-.PHONY: venv demo test lint fuzz soak clean
+.PHONY: venv demo test lint fuzz soak bench clean
 
 venv: $(STAMP)
 
@@ -34,8 +34,13 @@ fuzz: $(STAMP)
 soak: $(STAMP)
 	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) scripts/soak.py --seconds $${SOAK_SECONDS:-600}
 
+bench: $(STAMP)
+	$(PY) -m pip install --quiet --disable-pip-version-check -r bench/requirements.txt
+	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) bench/run_all.py --output bench_output
+	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) bench/pliant_lcp_study.py --output bench_output
+
 lint: $(STAMP)
 	$(PY) -m pytest -q test/test_lint.py
 
 clean:
-	rm -rf $(VENV) build install log demo_output *.egg-info
+	rm -rf $(VENV) build install log demo_output bench_output *.egg-info

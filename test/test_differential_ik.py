@@ -183,3 +183,260 @@ def test_position_safe_velocity_never_crosses_a_limit():
     assert safe[2] == 0.0   # outside: may not go further out
     back = position_safe_velocity(np.array([0.0, 0.0, -3.0]), position, 0.001, lower, upper)
     assert back[2] == -3.0  # but may come back
+
+
+# -- the fast path against the plain SVD implementation ------------------------------------------
+# A verbatim copy (in its maths) of solve_step before it was optimised, as bench/reference_ik.py
+# keeps it: one SVD of JD per solve, the exact projector from the SVD's range basis.
+
+def _reference_solve(jacobian, delta_r, scale, pull, settings):
+    weighted = jacobian * scale
+    u, s, vt = np.linalg.svd(weighted, full_matrices=True)
+    k = min(weighted.shape)
+    s_task = s[:k]
+    damping = damping_in_use(settings.damping, settings.epsilon, s_task,
+                             settings.damping_threshold)
+    denominator = s_task * s_task + damping * damping
+    safe = np.where(denominator > 0.0, denominator, 1.0)
+    reciprocal = np.where(denominator > 0.0, s_task / safe, 0.0)
+    step = vt[:k].T @ (reciprocal * (u[:, :k].T @ delta_r))
+    if pull is not None:
+        rank = int(np.sum(s_task > 1e-9 * max(1.0, s_task[0] if k else 0.0)))
+        range_basis = vt[:rank].T
+        free_pull = np.where(scale > 0.0, pull / np.where(scale > 0.0, scale, 1.0), 0.0)
+        step = step + free_pull - range_basis @ (range_basis.T @ free_pull)
+    return scale * step, damping, float(s_task[-1]) if k else 0.0, float(np.prod(s_task))
+
+
+def reference_solve_step(jacobian, delta_r, theta, dt, settings, lower=None, upper=None):
+    n = jacobian.shape[1]
+    weights = settings.joint_weights if settings.joint_weights is not None else np.ones(n)
+    scale = 1.0 / np.sqrt(weights)
+    pull = None
+    if settings.rest_pose is not None and settings.pullback_gain > 0.0:
+        pull = settings.pullback_gain * (settings.rest_pose - theta) * dt
+    delta, damping, sigma_min, manipulability = _reference_solve(
+        jacobian, delta_r, scale, pull, settings)
+    locked = []
+    if lower is not None and upper is not None:
+        target = theta + delta
+        outside = (target < lower) | (target > upper)
+        if np.any(outside):
+            locked = list(np.flatnonzero(outside))
+            stop = np.clip(target, lower, upper) - theta
+            stop[~outside] = 0.0
+            scale = np.where(outside, 0.0, scale)
+            delta, damping, sigma_min, manipulability = _reference_solve(
+                jacobian, delta_r - jacobian @ stop, scale, pull, settings)
+            delta = delta + stop
+            delta = np.clip(theta + delta, lower, upper) - theta
+    return delta, damping, sigma_min, manipulability, locked
+
+
+@pytest.fixture
+def svd_calls(monkeypatch):
+    """Count how often solve_step falls back to the SVD form."""
+    from trajectory_ik import differential_ik
+    calls = []
+    original = differential_ik._solve_step_svd
+
+    def counting(*args):
+        calls.append(args)
+        return original(*args)
+    monkeypatch.setattr(differential_ik, '_solve_step_svd', counting)
+    return calls
+
+
+def assert_same_step(step, expected, tolerance=2e-11):
+    """Fast and plain steps agree: Δθ to ``tolerance`` of its size, λ and diagnostics closely."""
+    delta, damping, sigma_min, manipulability, locked = expected
+    size = max(float(np.max(np.abs(delta))), 1e-300)
+    assert np.max(np.abs(step.delta_theta - delta)) <= tolerance * size
+    assert step.damping == pytest.approx(damping, rel=1e-11, abs=1e-15)
+    assert step.smallest_singular_value == pytest.approx(sigma_min, rel=1e-12, abs=1e-15)
+    assert step.manipulability == pytest.approx(manipulability, rel=1e-12, abs=1e-18)
+    assert step.locked_joints == locked
+
+
+@pytest.mark.parametrize('rows', [3, 6])
+def test_fast_step_equals_the_plain_svd_step(arm7, rows, svd_calls):
+    """Random poses, weights, damping modes, ε (0 too), pullback on and off, locked joints."""
+    rng = np.random.default_rng(11 + rows)
+    modes = list(DampingMode)
+    lower_range = np.maximum(arm7.limits.lower, -2.8)
+    upper_range = np.minimum(arm7.limits.upper, 2.8)
+    errors = []
+    count = 600
+    for trial in range(count):
+        q = rng.uniform(lower_range, upper_range)
+        jacobian = arm7.jacobian(q)[:rows]
+        delta_r = rng.normal(size=rows) * 10.0 ** rng.uniform(-5, -2)
+        settings = IKSettings(
+            epsilon=float(rng.choice([0.0, 1e-3, 0.02, 0.3])), damping=modes[trial % 3],
+            damping_threshold=float(rng.choice([0.0, 0.005, 0.01, 0.1, 0.5])),
+            joint_weights=None if trial % 4 == 0 else rng.uniform(0.1, 10.0, arm7.dof),
+            rest_pose=None if trial % 5 == 0 else rng.uniform(lower_range, upper_range),
+            pullback_gain=float(rng.choice([0.0, 1.0, 20.0])))
+        lower = upper = None
+        if trial % 2:   # limits just around some joints, so that they lock
+            lower, upper = arm7.limits.lower.copy(), arm7.limits.upper.copy()
+            for joint in rng.choice(arm7.dof, size=rng.integers(1, 3), replace=False):
+                lower[joint] = q[joint] - abs(rng.normal()) * 1e-4
+                upper[joint] = q[joint] + abs(rng.normal()) * 1e-4
+        step = solve_step(jacobian, delta_r, q, 0.001, settings, lower=lower, upper=upper)
+        expected = reference_solve_step(jacobian, delta_r, q, 0.001, settings, lower, upper)
+        assert_same_step(step, expected)
+        delta = expected[0]
+        errors.append(np.max(np.abs(step.delta_theta - delta)) / np.max(np.abs(delta)))
+    assert np.median(errors) < 1e-13 and np.percentile(errors, 99) < 5e-12
+    assert len(svd_calls) < 0.5 * count   # the fast path did most of them
+
+
+def test_fast_step_at_the_ready_pose_takes_the_fast_path_and_is_exact(arm7, svd_calls):
+    q = np.array(bundled.READY_POSES['arm7'])
+    for rows in (3, 6):
+        jacobian = arm7.jacobian(q)[:rows]
+        delta_r = np.linspace(-1e-3, 2e-3, rows)
+        for settings in (IKSettings(), IKSettings(epsilon=0.0),
+                         IKSettings(rest_pose=q + 0.2, pullback_gain=1.0,
+                                    joint_weights=np.linspace(0.5, 3.0, 7)),
+                         IKSettings(damping=DampingMode.MANIPULABILITY, damping_threshold=1.0,
+                                    rest_pose=q - 0.1, pullback_gain=5.0),
+                         IKSettings(damping=DampingMode.SINGULAR_VALUE, damping_threshold=0.01,
+                                    rest_pose=q - 0.1, pullback_gain=5.0)):
+            step = solve_step(jacobian, delta_r, q, 0.001, settings,
+                              lower=arm7.limits.lower, upper=arm7.limits.upper)
+            expected = reference_solve_step(jacobian, delta_r, q, 0.001, settings,
+                                            arm7.limits.lower, arm7.limits.upper)
+            assert_same_step(step, expected, tolerance=1e-12)
+    assert svd_calls == []
+
+
+@pytest.mark.parametrize('arm, rows', [('planar2', [0, 1, 2]), ('planar3', [0, 1, 2]),
+                                       ('planar3', [0, 2]), ('planar2', [0, 2])])
+def test_fast_step_on_planar_and_rank_deficient_jacobians(arm, rows):
+    """Planar arms: a zero row (rank-deficient), or square and redundant plane Jacobians."""
+    model = RobotModel.from_file(bundled.urdf_path(arm))
+    rng = np.random.default_rng(5)
+    for trial in range(100):
+        q = rng.uniform(np.maximum(model.limits.lower, -2.5), np.minimum(model.limits.upper, 2.5))
+        jacobian = model.jacobian(q)[rows]
+        delta_r = rng.normal(size=len(rows)) * 1e-3
+        settings = IKSettings(epsilon=float(rng.choice([0.0, 0.02])),
+                              damping=list(DampingMode)[trial % 3], damping_threshold=0.05,
+                              rest_pose=rng.uniform(-1.0, 1.0, model.dof), pullback_gain=2.0)
+        step = solve_step(jacobian, delta_r, q, 0.001, settings)
+        expected = reference_solve_step(jacobian, delta_r, q, 0.001, settings)
+        assert np.all(np.isfinite(step.delta_theta))
+        assert_same_step(step, expected)
+
+
+def test_fast_step_at_singularities_matches_the_svd_form(arm7):
+    """Stretched out (σ_min = 0) and nearly so: the result is the SVD form's, damped or not."""
+    stretched = np.zeros(arm7.dof)
+    for offset in (0.0, 1e-9, 1e-6, 1e-3):
+        q = stretched + offset
+        for rows in (3, 6):
+            jacobian = arm7.jacobian(q)[:rows]
+            for settings in (IKSettings(epsilon=0.02, rest_pose=q + 0.3, pullback_gain=1.0),
+                             IKSettings(epsilon=0.02),
+                             IKSettings(epsilon=0.05, damping=DampingMode.SINGULAR_VALUE,
+                                        damping_threshold=0.05),
+                             IKSettings(epsilon=0.05, damping=DampingMode.MANIPULABILITY,
+                                        damping_threshold=0.05)):
+                delta_r = np.full(rows, 1e-4)
+                step = solve_step(jacobian, delta_r, q, 0.001, settings)
+                expected = reference_solve_step(jacobian, delta_r, q, 0.001, settings)
+                assert_same_step(step, expected)
+
+
+def test_fast_step_accepts_what_the_plain_one_accepts(arm7):
+    """Lists, float32 Jacobians, weights as lists, string damping modes: same results."""
+    q = np.array(bundled.READY_POSES['arm7'])
+    jacobian = arm7.jacobian(q)[:3]
+    delta_r = np.array([1e-3, -2e-3, 5e-4])
+    settings = IKSettings(damping='manipulability', damping_threshold=1.0,
+                          joint_weights=[1.0, 2.0, 1.0, 3.0, 1.0, 1.0, 0.5],
+                          rest_pose=q + 0.1, pullback_gain=1.0)
+    expected = reference_solve_step(jacobian, delta_r, q, 0.001, replace_weights(settings))
+    for j, r in ((jacobian, delta_r), (jacobian.tolist(), delta_r),
+                 (jacobian, delta_r.tolist()), (jacobian.astype(np.float32), delta_r)):
+        step = solve_step(j, r, q, 0.001, settings)
+        tolerance = 1e-6 if getattr(j, 'dtype', None) == np.float32 else 1e-12
+        np.testing.assert_allclose(step.delta_theta, expected[0], rtol=tolerance, atol=1e-18)
+
+
+def replace_weights(settings):
+    from dataclasses import replace
+    return replace(settings, joint_weights=np.asarray(settings.joint_weights, dtype=float))
+
+
+def test_fast_step_result_is_its_own(arm7):
+    """Δθ does not alias the inputs; mutating the weights afterwards changes the next step."""
+    q = np.array(bundled.READY_POSES['arm7'])
+    jacobian = arm7.jacobian(q)[:3]
+    weights = np.ones(arm7.dof)
+    settings = IKSettings(joint_weights=weights, rest_pose=q + 0.1, pullback_gain=1.0)
+    first = solve_step(jacobian, np.full(3, 1e-3), q, 0.001, settings)
+    kept = first.delta_theta.copy()
+    weights[0] = 50.0   # in place: the cached D² must not be reused
+    second = solve_step(jacobian, np.full(3, 1e-3), q, 0.001, settings)
+    np.testing.assert_array_equal(first.delta_theta, kept)
+    expected = reference_solve_step(jacobian, np.full(3, 1e-3), q, 0.001, settings)
+    assert_same_step(second, expected, tolerance=1e-12)
+    assert not np.allclose(first.delta_theta, second.delta_theta)
+
+
+@pytest.mark.parametrize('m', [1, 2, 3, 4, 5, 6])
+def test_generated_kernels_solve_like_lapack(m):
+    from trajectory_ik.differential_ik import _kernels
+    step, damped = _kernels(m)
+    rng = np.random.default_rng(m)
+    for _ in range(50):
+        a = rng.normal(size=(m, m + 3))
+        gram = a @ a.T
+        r, p = rng.normal(size=m), rng.normal(size=m)
+        solved = step(gram.tolist(), r.tolist(), p.tolist(), 0.01, 0, 0.1, 0.0)
+        if solved is None:   # only where κ may exceed the limit
+            assert np.linalg.cond(gram) * m > 1e3
+            continue
+        x, damping = solved
+        expected = (np.linalg.solve(gram + 0.01 * np.eye(m), r)
+                    - 0.01 * np.linalg.solve(gram, p))
+        np.testing.assert_allclose(x[:m], expected, rtol=1e-10, atol=1e-12)
+        assert x[m] == 0.01 and damping == 0.1
+        shifted = damped(gram.tolist(), r.tolist(), 1.0)
+        if shifted is not None:
+            np.testing.assert_allclose(shifted, np.linalg.solve(gram + np.eye(m), r),
+                                       rtol=1e-10, atol=1e-12)
+    # Not positive definite: refused.
+    assert step((-np.eye(m)).tolist(), [1.0] * m, [0.0] * m, 0.0, 0, 0.1, 0.0) is None
+
+
+def test_velocity_helpers_equal_their_plain_forms():
+    rng = np.random.default_rng(3)
+    specials = [0.0, -0.0, np.inf, np.nan, 1e300]
+    for _ in range(300):
+        velocity = rng.normal(size=7) * 3.0
+        limits = rng.uniform(0.5, 3.0, size=7)
+        if rng.random() < 0.3:
+            limits[rng.integers(7)] = rng.choice([0.0, np.inf])
+        if rng.random() < 0.2:
+            velocity[rng.integers(7)] = rng.choice(specials)
+        with np.errstate(divide='ignore', invalid='ignore'):
+            ratio = np.abs(velocity) / limits
+        worst = float(np.max(ratio, initial=0.0))
+        scaled, factor = scale_to_velocity_limits(velocity, limits)
+        if not np.isfinite(worst) or worst <= 1.0:
+            assert scaled is velocity and factor == 1.0
+        else:
+            np.testing.assert_array_equal(scaled, velocity / worst)
+            assert factor == 1.0 / worst
+        position = rng.uniform(-1.5, 1.5, size=7)
+        lower, upper = -np.ones(7), np.ones(7)
+        lower[0], upper[0] = -np.inf, np.inf
+        plain = np.clip(velocity, np.minimum(0.0, (lower - position) / 0.001),
+                        np.maximum(0.0, (upper - position) / 0.001))
+        np.testing.assert_array_equal(
+            position_safe_velocity(velocity, position, 0.001, lower, upper), plain)
+    assert scale_to_velocity_limits(np.zeros(0), np.zeros(0)) == (pytest.approx([]), 1.0)

@@ -191,6 +191,7 @@ class IKControllerNode(Node):
         self._reference_msg = JointState(name=list(self.model.joint_names))
         self._reference_pose_msg = PoseStamped()
         self._current_pose_msg = PoseStamped()
+        self._error_msg = Float64()
         self._reference_pose_msg.header.frame_id = self.model.base_frame
         self._current_pose_msg.header.frame_id = self.model.base_frame
         if self.lockstep:
@@ -536,15 +537,21 @@ class IKControllerNode(Node):
         reference.position = result.theta.tolist()
         reference.velocity = result.omega.tolist()
         self.reference_pub.publish(reference)
-        self._reference_pose_msg.header.stamp = target_stamp
-        fill_pose(self._reference_pose_msg.pose, result.reference.position,
-                  result.reference.orientation)
-        self.reference_pose_pub.publish(self._reference_pose_msg)
-        self._current_pose_msg.header.stamp = stamp
-        fill_pose(self._current_pose_msg.pose, result.measured_pose.translation,
-                  quaternion_from_rotation(result.measured_pose.rotation))
-        self.current_pose_pub.publish(self._current_pose_msg)
-        self.error_pub.publish(Float64(data=result.tracking_error))
+        # The pose and error topics are built and published only while someone listens
+        # (building and publishing one costs 5–20 µs, a good part of a 1 kHz tick).
+        if self.reference_pose_pub.get_subscription_count():
+            self._reference_pose_msg.header.stamp = target_stamp
+            fill_pose(self._reference_pose_msg.pose, result.reference.position,
+                      result.reference.orientation)
+            self.reference_pose_pub.publish(self._reference_pose_msg)
+        if self.current_pose_pub.get_subscription_count():
+            self._current_pose_msg.header.stamp = stamp
+            fill_pose(self._current_pose_msg.pose, result.measured_pose.translation,
+                      quaternion_from_rotation(result.measured_pose.rotation))
+            self.current_pose_pub.publish(self._current_pose_msg)
+        if self.error_pub.get_subscription_count():
+            self._error_msg.data = result.tracking_error
+            self.error_pub.publish(self._error_msg)
 
     def publish_zero(self) -> None:
         """Command the arm to stop: zero velocity (or, on a position interface, to hold)."""

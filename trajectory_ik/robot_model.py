@@ -23,6 +23,7 @@ import pinocchio as pin
 import yourdfpy
 
 MOVABLE_TYPES = ('revolute', 'continuous', 'prismatic')
+_LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 # Speed limits for joints whose URDF gives none (a continuous joint may omit <limit>): no
 # command is ever unbounded [rad/s, m/s].
 FALLBACK_VELOCITY_LIMIT = {'revolute': 2.0, 'continuous': 2.0, 'prismatic': 0.5}
@@ -51,7 +52,8 @@ class JointLimits:
 
     def clip(self, q: np.ndarray) -> np.ndarray:
         """Return ``q`` clipped into the position limits."""
-        return np.clip(q, self.lower, self.upper)
+        # What np.clip computes (NaN and signed zeros included), without its Python wrapper.
+        return np.minimum(np.maximum(q, self.lower), self.upper)
 
     def contains(self, q: np.ndarray, tolerance: float = 0.0) -> np.ndarray:
         """Per joint: whether ``q`` is inside the position limits (widened by ``tolerance``)."""
@@ -255,6 +257,7 @@ class RobotModel:
         self.tip_frame_id = self.model.getFrameId(self.tip_frame)
         self.data = self.model.createData()
         self._q_pin = np.zeros(self.dof)
+        self._identity_order = bool(np.array_equal(self._pin_index, np.arange(self.dof)))
 
     @classmethod
     def from_file(cls, path: str, **kwargs) -> 'RobotModel':
@@ -298,15 +301,18 @@ class RobotModel:
     # -- conversions between command order and Pinocchio order ---------------------------------
 
     def _to_pin(self, q: np.ndarray) -> np.ndarray:
-        self._q_pin[self._pin_index] = q
+        if self._identity_order:
+            self._q_pin[:] = q
+        else:
+            self._q_pin[self._pin_index] = q
         return self._q_pin
 
     # -- kinematics ---------------------------------------------------------------------------
 
     def forward_kinematics(self, q: np.ndarray) -> pin.SE3:
         """Pose of ``tip_frame`` in ``base_frame`` at joint positions ``q`` (a copy)."""
-        pin.framesForwardKinematics(self.model, self.data, self._to_pin(q))
-        return pin.SE3(self.data.oMf[self.tip_frame_id])
+        pin.forwardKinematics(self.model, self.data, self._to_pin(q))
+        return pin.updateFramePlacement(self.model, self.data, self.tip_frame_id).copy()
 
     def frame_pose(self, q: np.ndarray, frame: str) -> pin.SE3:
         """Pose of any link ``frame`` of the model in ``base_frame`` at ``q`` (a copy)."""
@@ -320,12 +326,11 @@ class RobotModel:
         and rows 3–5 the angular velocity, both in ``base_frame`` axes; columns in command
         order. Returns ``(pose, jacobian)``.
         """
-        q_pin = self._to_pin(q)
-        pin.computeJointJacobians(self.model, self.data, q_pin)
-        pin.updateFramePlacement(self.model, self.data, self.tip_frame_id)
-        jacobian = pin.getFrameJacobian(self.model, self.data, self.tip_frame_id,
-                                        pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        return pin.SE3(self.data.oMf[self.tip_frame_id]), jacobian[:, self._pin_index]
+        # One call: forward kinematics along the chain, the tip placement and its Jacobian.
+        jacobian = pin.computeFrameJacobian(self.model, self.data, self._to_pin(q),
+                                            self.tip_frame_id, _LOCAL_WORLD_ALIGNED)
+        pose = self.data.oMf[self.tip_frame_id].copy()
+        return pose, jacobian if self._identity_order else jacobian[:, self._pin_index]
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """The 6×n tip Jacobian at ``q`` (see :meth:`tip_pose_and_jacobian`)."""

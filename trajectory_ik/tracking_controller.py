@@ -26,6 +26,7 @@ import pinocchio as pin
 
 from .differential_ik import DampingMode
 from .differential_ik import IKSettings
+from .differential_ik import IKStep
 from .differential_ik import position_safe_velocity
 from .differential_ik import scale_to_velocity_limits
 from .differential_ik import solve_step
@@ -35,9 +36,18 @@ from .trajectory import HandTrajectory
 from .trajectory import PoseTargetFollower
 
 
+_IDENTITY = np.eye(3)   # shared and read-only: "no orientation offset"
+_IDENTITY.flags.writeable = False
+
+
+def _norm(vector: np.ndarray) -> float:
+    """|v| of a 1-D float array: what np.linalg.norm computes (√(v·v)), without its wrapper."""
+    return math.sqrt(vector.dot(vector))
+
+
 def _clamp_norm(vector: np.ndarray, largest: float) -> None:
     """Scale ``vector`` in place down to norm ``largest`` if it is longer."""
-    norm = float(np.linalg.norm(vector))
+    norm = _norm(vector)
     if norm > largest:
         vector *= largest / norm
 
@@ -119,12 +129,21 @@ class TickResult:
     measured_pose: pin.SE3
     tracking_error: float
     damping: float
-    smallest_singular_value: float
-    manipulability: float
+    ik: IKStep = field(repr=False)
     velocity_scale: float = 1.0
     locked_joints: list = field(default_factory=list)
     reference_residual: float = 0.0
     step_shortfall: float = 0.0
+
+    @property
+    def smallest_singular_value(self) -> float:
+        """σ_min of the weighted Jacobian (an SVD, computed on first read)."""
+        return self.ik.smallest_singular_value
+
+    @property
+    def manipulability(self) -> float:
+        """Manipulability of the weighted Jacobian (computed on first read)."""
+        return self.ik.manipulability
 
 
 class TrackingController:
@@ -151,7 +170,7 @@ class TrackingController:
         self._previous_reference: Optional[HandState] = None
         # Rotation applied to the reference orientation (world frame): set when orientation
         # tracking is switched on, so it starts from the hand's present orientation.
-        self._orientation_offset = np.eye(3)
+        self._orientation_offset = _IDENTITY
         self._blend_from: Optional[ControllerSettings] = None   # settings being faded out
         self._blend_start = 0.0
         self.time: Optional[float] = None         # time of the last tick [s]
@@ -192,7 +211,7 @@ class TrackingController:
                                  quaternion_from_rotation(pose.rotation))
 
     def _with_offset(self, state: HandState) -> HandState:
-        if np.array_equal(self._orientation_offset, np.eye(3)):
+        if self._orientation_offset is _IDENTITY:
             return state
         rotation = self._orientation_offset @ state.rotation()
         return HandState(state.position, quaternion_from_rotation(rotation),
@@ -201,7 +220,7 @@ class TrackingController:
     def _install(self, source) -> None:
         """Make ``source`` the reference (it was built from the effective reference)."""
         self.reference_source = source
-        self._orientation_offset = np.eye(3)
+        self._orientation_offset = _IDENTITY
 
     def hold(self, t: float) -> None:
         """Stop where the virtual hand is now: the reference becomes a fixed pose."""
@@ -228,7 +247,8 @@ class TrackingController:
             hand = self.model.forward_kinematics(self.theta).rotation
             reference = (self._previous_reference or self.hand_state_now(self.time)).rotation()
             raw = self._orientation_offset.T @ reference
-            self._orientation_offset = hand @ raw.T
+            offset = hand @ raw.T
+            self._orientation_offset = _IDENTITY if np.array_equal(offset, _IDENTITY) else offset
         if self.seeded and self.time is not None and settings.settings_blend_time > 0.0:
             # Fade from what is in force now (itself perhaps a mix: restart from the new end).
             self._blend_from = self.settings
@@ -295,7 +315,7 @@ class TrackingController:
     def set_target_pose(self, t: float, position: np.ndarray,
                         orientation: Optional[np.ndarray] = None) -> None:
         """Stream a single target pose, approached at the configured speed limits."""
-        offset = not np.array_equal(self._orientation_offset, np.eye(3))
+        offset = self._orientation_offset is not _IDENTITY
         if offset or not isinstance(self.reference_source, PoseTargetFollower):
             self._install(PoseTargetFollower(
                 self.hand_state_now(t), t,
@@ -324,7 +344,7 @@ class TrackingController:
             # from, v ≤ √(2 a d): no overshoot under the joint acceleration limit, and each
             # linearised step stays small. Near the reference this is the dead-beat step.
             error = previous.position - pose.translation
-            distance = float(np.linalg.norm(error))
+            distance = _norm(error)
             speed = min(s.max_hand_speed,
                         math.sqrt(2.0 * s.max_hand_acceleration * distance))
             _clamp_norm(error, speed * self.dt)
@@ -341,8 +361,8 @@ class TrackingController:
             damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
             rest_pose=s.rest_pose, pullback_gain=s.pullback_gain),
             lower=lower, upper=upper)
-        wanted = float(np.linalg.norm(delta_r[:3]))
-        missed = float(np.linalg.norm(delta_r[:3] - jacobian[:3] @ ik.delta_theta))
+        wanted = _norm(delta_r[:3])
+        missed = _norm(delta_r[:3] - jacobian[:3] @ ik.delta_theta)
         return ik, (missed / wanted if wanted > 1e-12 else 0.0)
 
     def _step_bounds(self, s: ControllerSettings) -> tuple:
@@ -355,9 +375,9 @@ class TrackingController:
         room_up = np.maximum(limits.upper - self.theta, 0.0)
         room_down = np.maximum(self.theta - limits.lower, 0.0)
         brake = 2.0 * s.max_joint_acceleration
-        with np.errstate(invalid='ignore'):
-            step_up = np.minimum(room_up, np.sqrt(brake * room_up) * self.dt)
-            step_down = np.minimum(room_down, np.sqrt(brake * room_down) * self.dt)
+        # room ≥ 0 (or NaN, which does not warn): no invalid square roots to silence.
+        step_up = np.minimum(room_up, np.sqrt(brake * room_up) * self.dt)
+        step_down = np.minimum(room_down, np.sqrt(brake * room_down) * self.dt)
         return self.theta - step_down, self.theta + step_up
 
     def _blend_weight(self, t: float) -> float:
@@ -405,7 +425,7 @@ class TrackingController:
 
         # Keep the virtual trajectory itself within the velocity limits (direction kept).
         omega, scale = scale_to_velocity_limits(ik.delta_theta / self.dt, limits.velocity)
-        if not np.all(np.isfinite(omega)):
+        if not np.isfinite(omega).all():
             omega = np.zeros_like(omega)
             scale = 0.0
         # And within the acceleration limit: the change of ω is scaled as a whole, so ω stays
@@ -419,18 +439,18 @@ class TrackingController:
         omega = (theta_next - self.theta) / self.dt
         # How far the virtual hand stays from the reference after this step (linear
         # prediction): large and not velocity-limited means out of reach or at a limit.
-        residual = float(np.linalg.norm(reference.position - pose.translation
-                                        - jacobian[:3] @ (omega * self.dt)))
+        residual = _norm(reference.position - pose.translation
+                         - jacobian[:3] @ (omega * self.dt))
 
         command = omega + feedback_gain * (self.theta - q)
         command, _ = scale_to_velocity_limits(command, limits.velocity)
         command = position_safe_velocity(command, q, self.dt, limits.lower, limits.upper)
-        if not np.all(np.isfinite(command)):
+        if not np.isfinite(command).all():
             command = np.zeros_like(command)
 
         measured = self.model.forward_kinematics(q)
         error_reference = self._previous_reference or reference
-        tracking_error = float(np.linalg.norm(error_reference.position - measured.translation))
+        tracking_error = _norm(error_reference.position - measured.translation)
 
         self.theta = theta_next
         self.omega = omega
@@ -439,7 +459,6 @@ class TrackingController:
         return TickResult(command=command, theta=theta_next.copy(), omega=omega.copy(),
                           reference=reference, measured_pose=measured,
                           tracking_error=tracking_error, damping=ik.damping,
-                          smallest_singular_value=ik.smallest_singular_value,
-                          manipulability=ik.manipulability, velocity_scale=scale,
+                          ik=ik, velocity_scale=scale,
                           locked_joints=ik.locked_joints, reference_residual=residual,
                           step_shortfall=shortfall)
