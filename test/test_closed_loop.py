@@ -142,8 +142,36 @@ def test_retuning_mid_motion_is_cross_faded(arm7, change):
         sim.close()
         jumps = np.abs(np.diff(record.commands, axis=0)).max(axis=1)
         steps[blend_time] = jumps[995:1300].max()
-        assert record.max_error() < 1e-4
+        assert record.max_error() < 3e-4   # on its path (0.3 mm) through the change
         for key, value in change.items():
             assert np.all(getattr(controller.settings, key) == value)
     assert steps[0.25] < 0.1                   # rad/s per tick, through the change
     assert steps[0.0] > 3 * steps[0.25]        # an instant switch would jump
+
+
+def test_late_and_irregular_ticks_still_track(arm7):
+    """Ticks every 1–4 simulator steps (real time on a busy machine) still track.
+
+    The arm keeps each command until the next one; the virtual trajectory follows the time
+    that really passed, so tracking stays about as good as in lock-step.
+    """
+    sim = ArmSimulation(arm7, time_step=0.001)
+    controller = TrackingController(arm7, 0.001)
+    start = arm7.forward_kinematics(sim.joint_positions()).translation
+    times, positions, velocities = paths.circle(start, radius=0.1, speed=0.2)
+    rng = np.random.default_rng(0)
+    controller.tick(0.0, sim.joint_positions())
+    controller.set_trajectory(0.0, times, positions, linear_velocities=velocities)
+    command, next_tick, errors, hand_errors = None, 0, [], []
+    while sim.time < times[-1]:
+        if sim.steps >= next_tick:
+            result = controller.tick(sim.time, sim.joint_positions())
+            command = result.command
+            errors.append(result.tracking_error)
+            next_tick = sim.steps + int(rng.integers(1, 5))
+        sim.step(command)
+        reference = controller.hand_state_now(sim.time).position
+        hand_errors.append(np.linalg.norm(reference - sim.tip_pose()[0]))
+    sim.close()
+    assert np.sqrt(np.mean(np.square(errors))) < 1e-4
+    assert np.sqrt(np.mean(np.square(hand_errors))) < 5e-4   # between ticks too

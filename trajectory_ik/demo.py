@@ -57,50 +57,49 @@ def stop_nodes(processes: list) -> list:
 
 
 class DemoClient:
-    """Sends the trajectories and records what the controller and the simulator report."""
+    """Sends the trajectories and records the hand paths the controller reports.
+
+    It listens only to ``~/reference_path`` and ``~/executed_path`` (10 Hz, the RViz outputs),
+    so it hardly loads the machine: pairs of r_n and the measured hand f(q_n) every 10 ms.
+    """
 
     def __init__(self, context):
-        from geometry_msgs.msg import PoseStamped
+        from nav_msgs.msg import Path
         import rclpy
-        from std_msgs.msg import Float64
         from trajectory_msgs.msg import MultiDOFJointTrajectory
 
         self.node = rclpy.create_node('trajectory_ik_demo', context=context)
-        self.reference = []   # (controller time, position)
-        self.actual = []      # (sim time, position) from PyBullet
-        self.errors = []      # (controller time, error [m])
-        self.current = None
-        self.node.create_subscription(PoseStamped, '/ik_controller/reference_pose',
-                                      self._on_reference, 100)
-        self.node.create_subscription(PoseStamped, '/ik_controller/current_pose',
-                                      self._on_current, 100)
-        self.node.create_subscription(PoseStamped, '/arm_sim/end_effector_pose',
-                                      self._on_actual, 100)
-        self.node.create_subscription(Float64, '/ik_controller/tracking_error',
-                                      self._on_error, 100)
+        self.reference = {}   # stamp [s] -> reference position r_n
+        self.executed = {}    # stamp [s] -> measured hand position f(q_n)
+        self.node.create_subscription(Path, '/ik_controller/reference_path',
+                                      lambda m: self._on_path(m, self.reference), 10)
+        self.node.create_subscription(Path, '/ik_controller/executed_path',
+                                      lambda m: self._on_path(m, self.executed), 10)
         self.publisher = self.node.create_publisher(MultiDOFJointTrajectory,
                                                     '/ik_controller/trajectory', 10)
-        self.recording = False
 
     @staticmethod
-    def _position(msg):
-        p = msg.pose.position
-        return np.array([p.x, p.y, p.z])
+    def _on_path(msg, into: dict) -> None:
+        for pose in msg.poses:
+            p = pose.pose.position
+            stamp = round(pose.header.stamp.sec + 1e-9 * pose.header.stamp.nanosec, 6)
+            into[stamp] = np.array([p.x, p.y, p.z])
 
-    def _on_reference(self, msg):
-        if self.recording:
-            self.reference.append(self._position(msg))
+    @property
+    def latest(self) -> float:
+        """The newest instant both paths have reached [controller time, s]."""
+        common = self.reference.keys() & self.executed.keys()
+        return max(common) if common else -1.0
 
-    def _on_current(self, msg):
-        self.current = self._position(msg)
+    def hand(self) -> np.ndarray:
+        """The latest measured hand position."""
+        return self.executed[max(self.executed)]
 
-    def _on_actual(self, msg):
-        if self.recording:
-            self.actual.append(self._position(msg))
-
-    def _on_error(self, msg):
-        if self.recording:
-            self.errors.append((time.monotonic(), msg.data))
+    def pairs(self, since: float) -> tuple:
+        """(stamps, reference, executed) from ``since`` on, in time order."""
+        stamps = sorted(t for t in self.reference.keys() & self.executed.keys() if t >= since)
+        return (np.array(stamps), np.array([self.reference[t] for t in stamps]),
+                np.array([self.executed[t] for t in stamps]))
 
     def send(self, times, positions, velocities):
         from builtin_interfaces.msg import Duration
@@ -151,45 +150,43 @@ def run_demo(output: str, lockstep: bool, speed: float) -> int:
     executor.add_node(client.node)
     results = {}
     try:
-        ready = spin_for(executor, 30.0, lambda: client.current is not None
+        ready = spin_for(executor, 30.0, lambda: client.latest > 0.0
                          and client.publisher.get_subscription_count() > 0)
         if not ready or any(p.poll() is not None for p in processes):
             print('the nodes did not come up; see the logs', file=sys.stderr)
             return 1
         spin_for(executor, 0.5)
         for shape in SHAPES:
-            start = client.current.copy()
+            start = client.hand().copy()
             if shape == 'circle':
                 times, positions, velocities = paths.circle(start, radius=0.1, speed=speed)
             else:
                 times, positions, velocities = paths.figure_eight(start, size=0.12,
                                                                   speed=speed)
-            client.reference, client.actual, client.errors = [], [], []
-            client.recording = True
+            began = client.latest   # the controller's own time (simulated in lock-step)
             client.send(times, positions, velocities)
-            began = time.monotonic()
+            wall = time.monotonic()
             duration = times[-1] + 0.3
             next_report = 0.0
-            # Lock-step runs at its own pace: follow the reference count, not the wall clock.
-            while True:
-                elapsed = (len(client.reference) * 0.001 if lockstep
-                           else time.monotonic() - began)
-                if elapsed >= duration:
-                    break
-                if time.monotonic() - began > 20 * duration + 30:
+            while client.latest - began < duration:
+                if time.monotonic() - wall > 20 * duration + 30:
                     print('the loop stalled', file=sys.stderr)
                     return 1
+                elapsed = client.latest - began
                 if elapsed >= next_report:
-                    error = client.errors[-1][1] if client.errors else 0.0
+                    _, reference, executed = client.pairs(client.latest - 0.05)
+                    error = (np.linalg.norm(reference[-1] - executed[-1])
+                             if len(reference) else 0.0)
                     print(f'  {shape:>12}: {100 * min(elapsed / duration, 1):5.1f}%  '
                           f'hand error {1e3 * error:7.3f} mm', flush=True)
                     next_report += 0.5
-                spin_for(executor, 0.02)
-            client.recording = False
-            errors = np.array([e for _, e in client.errors])
+                spin_for(executor, 0.05)
+            stamps, reference, executed = client.pairs(began)
+            keep = stamps <= began + duration
             results[shape] = dict(
-                reference=np.array(client.reference), actual=np.array(client.actual),
-                errors=errors, duration=times[-1], length=_path_length(positions))
+                reference=reference[keep], actual=executed[keep],
+                errors=np.linalg.norm(reference[keep] - executed[keep], axis=1),
+                duration=times[-1], length=_path_length(positions))
             spin_for(executor, 0.3)
     finally:
         client.node.destroy_node()
@@ -231,7 +228,7 @@ def write_plot(results: dict, path: str) -> None:
         top.plot(r['reference'][:, 1], r['reference'][:, 2], '--', lw=2.5, color='0.6',
                  label='reference traj(t)')
         top.plot(r['actual'][:, 1], r['actual'][:, 2], '-', lw=1.0, color='tab:orange',
-                 label='hand (PyBullet)')
+                 label='hand (measured)')
         top.set_title(f'{shape}: hand path')
         top.set_xlabel('y [m]')
         top.set_ylabel('z [m]')

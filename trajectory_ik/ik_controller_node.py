@@ -106,6 +106,10 @@ def controller_specs(dof: int) -> dict:
                                         low=0.0, high=1000.0, check=positive),
         'max_angular_speed': Spec(1.0, 'rotation speed limit for ~/target_pose [rad/s]',
                                   low=0.0, high=100.0, check=positive),
+        'correction_gain': Spec(0.5, "share of the virtual hand's distance to the reference "
+                                'closed each tick (1: dead-beat; < 1 tolerates late ticks)',
+                                low=0.0, high=1.0, check=ros_params.finite_at_least(
+                                    0.0, strict=True)),
         'max_joint_acceleration': Spec(20.0, 'largest change of the joint velocity targets '
                                        '[rad/s²]', low=0.0, high=1e6, check=positive),
         'max_hand_speed': Spec(1.5, 'the hand closes its distance to the reference at no '
@@ -161,6 +165,7 @@ class IKControllerNode(Node):
         # waiting | holding | tracking | velocity_limited | out_of_reach | stale | fault
         self.state = 'waiting'
         self.last_result = None
+        self.last_result_before = None
         self._tick_times: list = []
         self._last_log: dict = {}
         self.warnings = collections.deque(maxlen=50)   # the latest, for diagnostics and tests
@@ -239,6 +244,7 @@ class IKControllerNode(Node):
             max_angular_speed=value('max_angular_speed').value,
             settings_blend_time=value('settings_blend_time').value,
             max_hand_speed=value('max_hand_speed').value,
+            correction_gain=value('correction_gain').value,
             max_hand_acceleration=value('max_hand_acceleration').value,
             max_joint_acceleration=value('max_joint_acceleration').value,
             max_hand_angular_speed=value('max_hand_angular_speed').value)
@@ -505,14 +511,16 @@ class IKControllerNode(Node):
                                                [float(v) for v in self.controller.theta])])
                 self._settings_dirty = False
         self.state = self._state_after(result, now)
-        self.last_result = result
+        self.last_result_before, self.last_result = self.last_result, result
         self._command_msg.data = (result.theta if self.position_interface
                                   else result.command).tolist()
         self.command_pub.publish(self._command_msg)
         self._ticks += 1
-        if self._ticks % PATH_EVERY == 0:
-            self._reference_path.append(self._path_pose(now, result.reference.position,
-                                                        result.reference.orientation))
+        previous = self.last_result_before
+        if self._ticks % PATH_EVERY == 0 and previous is not None:
+            # Pairs at one instant: r_n (the last tick's target) and the hand f(q_n).
+            self._reference_path.append(self._path_pose(now, previous.reference.position,
+                                                        previous.reference.orientation))
             hand = result.measured_pose
             self._executed_path.append(self._path_pose(
                 now, hand.translation, quaternion_from_rotation(hand.rotation)))

@@ -45,6 +45,11 @@ def _norm(vector: np.ndarray) -> float:
     return math.sqrt(vector.dot(vector))
 
 
+# Past this many periods since the last tick the arm is taken to have stopped (the node
+# commands zero when joint states go stale; the simulator holds after command_timeout).
+MAX_ELAPSED_PERIODS = 20.0
+
+
 def _clamp_norm(vector: np.ndarray, largest: float) -> None:
     """Scale ``vector`` in place down to norm ``largest`` if it is longer."""
     norm = _norm(vector)
@@ -75,6 +80,8 @@ class ControllerSettings:
             target poses [m/s, m/s², rad/s].
         settings_blend_time: new settings are cross-faded in over this time [s], so the
             command never jumps when they change (0: at once).
+        correction_gain: the share (0–1] of the virtual hand's distance to the reference
+            closed each tick, on top of the reference's own motion (1: dead-beat).
         max_joint_acceleration: largest change of the target joint velocities [rad/s²]
             (URDFs carry no acceleration limits): no command spikes, whatever the input.
         max_hand_speed, max_hand_angular_speed: Δr is clamped to these times Δt [m/s,
@@ -97,6 +104,7 @@ class ControllerSettings:
     max_angular_speed: float = 1.0
     settings_blend_time: float = 0.25
     max_hand_speed: float = 1.5
+    correction_gain: float = 0.5
     max_hand_acceleration: float = 5.0
     max_joint_acceleration: float = 20.0
     max_hand_angular_speed: float = 3.0
@@ -326,14 +334,13 @@ class TrackingController:
         self.reference_source.set_target(position, orientation)
 
     def _ik_step(self, s: ControllerSettings, reference: HandState, pose: pin.SE3,
-                 jacobian: np.ndarray):
-        """Δr for ``reference`` and the IK step under settings ``s``.
+                 jacobian: np.ndarray, previous: HandState):
+        """Δr from r_n (``previous``) to r_{n+1} (``reference``); the IK step under ``s``.
 
         Returns ``(IKStep, shortfall)``, the part of Δr's position the step cannot make.
         """
         rows = 6 if s.track_orientation else 3
         delta_r = np.empty(rows)
-        previous = self._previous_reference or reference
         # Δr = the reference's own motion this tick (feed-forward) + the virtual hand's
         # distance from the reference (model correction; the literal note form has none).
         feedforward = reference.position - previous.position
@@ -343,17 +350,20 @@ class TrackingController:
             # A far reference (out of reach, after a jump) is closed at a speed it can brake
             # from, v ≤ √(2 a d): no overshoot under the joint acceleration limit, and each
             # linearised step stays small. Near the reference this is the dead-beat step.
-            error = previous.position - pose.translation
+            # Only a share of the distance is closed per tick (correction_gain; 1 is dead-beat):
+            # a command held for k periods by a late tick multiplies it by k, and the loop
+            # stays stable while k·gain < 2.
+            error = s.correction_gain * (previous.position - pose.translation)
             distance = _norm(error)
             speed = min(s.max_hand_speed,
                         math.sqrt(2.0 * s.max_hand_acceleration * distance))
             _clamp_norm(error, speed * self.dt)
             delta_r[:3] += error
         if rows == 6:
+            delta_r[3:] = pin.log3(reference.rotation() @ previous.rotation().T)
             if s.model_correction:
-                delta_r[3:] = pin.log3(reference.rotation() @ pose.rotation.T)
-            else:
-                delta_r[3:] = pin.log3(reference.rotation() @ previous.rotation().T)
+                delta_r[3:] += s.correction_gain * pin.log3(previous.rotation()
+                                                            @ pose.rotation.T)
             _clamp_norm(delta_r[3:], s.max_hand_angular_speed * self.dt)
         lower, upper = self._step_bounds(s)
         ik = solve_step(jacobian[:rows], delta_r, self.theta, self.dt, IKSettings(
@@ -404,20 +414,33 @@ class TrackingController:
             self.seed(q, t)
         s = self.settings
         limits = self.model.limits
+        if self.time is not None:
+            # A tick that comes late (or early) on a busy machine: the arm kept the last
+            # velocity command for the time that really passed, so the virtual trajectory
+            # does too (in lock-step, elapsed == Δt and this does nothing).
+            extra = min(t - self.time, MAX_ELAPSED_PERIODS * self.dt) - self.dt
+            if extra != 0.0 and extra > -self.dt:
+                self.theta = limits.clip(self.theta + self.omega * extra)
         target_time = t + self.dt
         if self._pending is not None and target_time >= self._pending[0]:
             start, build = self._pending
             self._install(build(start, self.hand_state_now(start)))
             self._pending = None
         reference = self.hand_state_now(target_time)
+        # r_n: the reference now. Normally last tick's target; after a late or early tick,
+        # sampled afresh, so Δr splits into the motion still to come and the distance to close.
+        previous = self._previous_reference
+        if previous is None or self.time is None or abs(t - self.time - self.dt) > 1e-9:
+            previous = self.hand_state_now(t)
         pose, jacobian = self.model.tip_pose_and_jacobian(self.theta)
-        ik, shortfall = self._ik_step(s, reference, pose, jacobian)
+        ik, shortfall = self._ik_step(s, reference, pose, jacobian, previous)
         feedback_gain = s.joint_feedback_gain
         blend = self._blend_weight(t)
         if blend < 1.0:
             # Settings changed a moment ago: cross-fade the old step into the new one. Both
             # move the hand by (about) Δr, so any mix of them does too (J is linear).
-            old, old_shortfall = self._ik_step(self._blend_from, reference, pose, jacobian)
+            old, old_shortfall = self._ik_step(self._blend_from, reference, pose, jacobian,
+                                               previous)
             ik.delta_theta = blend * ik.delta_theta + (1.0 - blend) * old.delta_theta
             shortfall = blend * shortfall + (1.0 - blend) * old_shortfall
             feedback_gain = (blend * feedback_gain
@@ -449,8 +472,7 @@ class TrackingController:
             command = np.zeros_like(command)
 
         measured = self.model.forward_kinematics(q)
-        error_reference = self._previous_reference or reference
-        tracking_error = _norm(error_reference.position - measured.translation)
+        tracking_error = _norm(previous.position - measured.translation)
 
         self.theta = theta_next
         self.omega = omega
