@@ -288,3 +288,18 @@ def test_adaptive_damping_is_exact_away_from_singularities(ros_context):
     assert rms[('constant', 0.2)] > 5 * small + 1e-7           # a big constant ε lags
     assert rms[('manipulability', 0.2)] < 2 * small + 1e-7     # the adaptive ones do not
     assert rms[('singular_value', 0.2)] < 2 * small + 1e-7
+
+
+def test_bursts_of_joint_states_use_the_latest(rig):
+    rig.node.lockstep = False          # the timer-driven node: states and ticks are apart
+    rig.node._now = lambda: rig.t
+    q = rig.sim.joint_positions()
+    count = len(rig.commands)
+    for k in range(200):               # a burst between two control ticks
+        rig.node._on_joint_state(rig.joint_state(q + 1e-6 * k, stamp=rig.t + 1e-6 * k))
+    assert len(rig.commands) == count  # no tick per message
+    np.testing.assert_allclose(rig.node._q, q + 1e-6 * 199)
+    rig.t += 0.001
+    rig.run(5)
+    assert len(rig.commands) == count + 5
+    assert_safe(rig.model, rig.commands)

@@ -80,11 +80,9 @@ def prefix(workspace):
 
 @pytest.fixture(scope='module')
 def sourced_environment(workspace):
-    """Return the environment after ``source install/setup.bash`` (or setup.sh) in bash."""
-    install = workspace / 'install'
-    # colcon-core writes setup.sh; setup.bash only comes with the colcon-bash extension.
-    script = next(path for path in (install / 'setup.bash', install / 'setup.sh')
-                  if path.exists())
+    """Return the environment after ``source install/setup.bash`` in bash."""
+    script = workspace / 'install' / 'setup.bash'   # written by colcon-bash, as on Jazzy
+    assert script.exists(), 'colcon wrote no install/setup.bash'
     dump = 'import json, os; print(json.dumps(dict(os.environ)))'
     result = subprocess.run(
         ['bash', '-c', 'source "$1" && exec "$2" -c "$3"', 'bash', str(script),
