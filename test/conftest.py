@@ -1,12 +1,15 @@
 """Shared test fixtures: ROS kept on this machine, a fresh context and domain per test."""
 import itertools
 import os
+import tempfile
 import time
 
 import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 90))
+# Converted meshes go to a cache of the test run's own, not the user's home.
+os.environ['XDG_CACHE_HOME'] = tempfile.mkdtemp(prefix='trajectory_ik-test-cache-')
 
 _domains = itertools.count()
 

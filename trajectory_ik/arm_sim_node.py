@@ -52,6 +52,7 @@ from . import bundled
 from . import ros_params
 from .node_main import run_node
 from .pliant import PliantDrive
+from .robot_model import RobotModelError
 from .ros_conversions import fill_pose
 from .ros_conversions import seconds_to_time
 from .ros_conversions import time_to_seconds
@@ -186,11 +187,15 @@ class ArmSimNode(Node):
         value = self.get_parameter
         self.time_step = value('time_step').value
         self.lockstep = value('lockstep').value
-        self.sim = ArmSimulation(
-            self.model, time_step=self.time_step, gravity=value('gravity').value,
-            solver_iterations=value('solver_iterations').value, solver=value('solver').value,
-            gui=value('gui').value, urdf_directory=self._urdf_directory(),
-            initial_positions=np.array(value('initial_positions').value, dtype=float))
+        try:
+            self.sim = ArmSimulation(
+                self.model, time_step=self.time_step, gravity=value('gravity').value,
+                solver_iterations=value('solver_iterations').value,
+                solver=value('solver').value, gui=value('gui').value,
+                urdf_directory=self._urdf_directory(),
+                initial_positions=np.array(value('initial_positions').value, dtype=float))
+        except SimulationError as exc:   # e.g. a mesh missing: one sentence, no traceback
+            raise RobotModelError(str(exc)) from None
         self.drive = PliantDrive(
             self.sim, stiffness=value('stiffness').value, damping=value('damping_gain').value,
             offset_source=value('offset_source').value,

@@ -276,7 +276,10 @@ class PliantDrive:
         if self._test is None:
             self._test = ArmSimulation(self.model, time_step=self._dt, gravity=sim.gravity,
                                        solver_iterations=self.test_iterations,
-                                       solver=sim.solver, initial_positions=sim.initial_positions)
+                                       solver=sim.solver,
+                                       initial_positions=sim.initial_positions,
+                                       urdf_directory=sim.urdf_directory,
+                                       mesh_cache_dir=sim.mesh_cache_dir)
             self._test_gravity = sim._gravity
         elif self._test_gravity is not sim._gravity:   # set_gravity makes a new array
             self._test.set_gravity(sim._gravity)

@@ -119,7 +119,10 @@ def default_tip_frame(urdf: yourdfpy.URDF, base_frame: str) -> str:
 
     From the base, follow the only child; where the tree branches, follow the one branch that
     still has movable joints (an arm next to a fixed sensor mount); stop where several branches
-    have movable joints (the fingers of a hand) or none do.
+    have movable joints (the fingers of a hand). Past the last movable joint, where only fixed
+    frames branch off, follow the deepest chain of them (a flange and its tool0, not the
+    force-torque sensor frame beside them, as in UR descriptions); stop where two are equally
+    deep.
     """
     children: dict = {}
     for joint in urdf.robot.joints:
@@ -128,6 +131,9 @@ def default_tip_frame(urdf: yourdfpy.URDF, base_frame: str) -> str:
     def has_movable(link: str) -> bool:
         return any(j.type in MOVABLE_TYPES or has_movable(j.child)
                    for j in children.get(link, []))
+
+    def depth(link: str) -> int:
+        return max((1 + depth(j.child) for j in children.get(link, [])), default=0)
 
     link = base_frame
     while True:
@@ -139,6 +145,11 @@ def default_tip_frame(urdf: yourdfpy.URDF, base_frame: str) -> str:
         if len(below) > 1 and len(moving) == 1:
             link = moving[0].child
             continue
+        if len(below) > 1 and not moving:
+            depths = [depth(j.child) for j in below]
+            if depths.count(max(depths)) == 1:
+                link = below[depths.index(max(depths))].child
+                continue
         return link
 
 

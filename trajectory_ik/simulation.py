@@ -63,6 +63,8 @@ import numpy as np
 import pybullet as p
 
 from . import bundled
+from .meshes import MeshError
+from .meshes import prepare_for_pybullet
 from .robot_model import RobotModel
 
 #: Motor torque [N·m] or force [N] used for joints whose URDF gives no effort limit.
@@ -225,25 +227,34 @@ class ArmSimulation:
             ranges. Must be finite and within the joint limits.
         urdf_directory: directory of the original URDF file, against which relative mesh
             filenames are resolved (default: the current working directory).
+        mesh_cache_dir: where meshes PyBullet cannot read as they are (COLLADA, ASCII STL,
+            PLY, glTF...) are kept once converted to OBJ (default:
+            :func:`.meshes.default_cache_dir`); see :func:`.meshes.prepare_for_pybullet`.
 
     Attributes:
         model: the :class:`RobotModel` given.
         joint_names: controlled joints, in command order (``model.joint_names``).
         link_names: every link PyBullet knows, root first.
         initial_positions: the positions :meth:`reset` returns to by default.
+        urdf_directory, mesh_cache_dir: as given (a second simulation of the same model,
+            such as pliant mode's test simulation, is made with the same).
         time: simulated time [s] since construction or the last :meth:`reset`.
         steps: physics steps since construction or the last :meth:`reset`.
 
     Raises:
-        SimulationError: on invalid options, or if PyBullet cannot load the URDF.
+        SimulationError: on invalid options, or if PyBullet cannot load the URDF (a mesh that
+            is missing or cannot be converted, a package not in the ament index: one
+            sentence naming the mesh, its link and its package).
     """
 
     def __init__(self, model: RobotModel, *, time_step: float = 0.001,
                  gravity: Sequence[float] = (0.0, 0.0, -9.81), solver_iterations: int = 50,
                  solver: str = 'iterative', gui: bool = False,
                  initial_positions: Optional[Sequence[float]] = None,
-                 urdf_directory: Optional[str] = None):
+                 urdf_directory: Optional[str] = None, mesh_cache_dir: Optional[str] = None):
         self._client: Optional[int] = None
+        self.urdf_directory = urdf_directory
+        self.mesh_cache_dir = mesh_cache_dir
         self.model = model
         self.joint_names = list(model.joint_names)
         self.dof = len(self.joint_names)
@@ -273,7 +284,10 @@ class ArmSimulation:
         self._applied_torque: Optional[np.ndarray] = None   # of the last torque step
         self._pliant = None            # the PliantDrive of step_pliant, made on first use
 
-        urdf_xml = resolve_resource_uris(model.urdf_xml, urdf_directory)
+        try:
+            urdf_xml = prepare_for_pybullet(model.urdf_xml, urdf_directory, mesh_cache_dir)
+        except MeshError as exc:
+            raise SimulationError(str(exc)) from None
         try:
             client = p.connect(p.GUI if gui else p.DIRECT)
         except p.error:

@@ -1,0 +1,316 @@
+"""The meshes of a URDF, made loadable by PyBullet: resolved to files, converted where needed.
+
+Real robot descriptions name their meshes ``package://pkg/meshes/...`` (found through the ament
+index, ``AMENT_PREFIX_PATH``), sometimes ``file:///...`` or a path relative to the URDF file,
+and ship them as COLLADA (.dae), STL (binary or ASCII), OBJ and now and then PLY or glTF.
+:func:`prepare_for_pybullet` turns such a URDF into one PyBullet loads as its authors meant:
+every mesh filename an absolute path to a file PyBullet reads correctly.
+
+What PyBullet 3.2.7 reads, as checked by loading each into a link and reading back its
+collision shape and bounding box:
+
+* OBJ and binary STL: correctly, with the URDF ``scale``.
+* COLLADA: simple files correctly (node matrices and ``<unit meter>`` applied, ``up_axis``
+  ignored, as RViz does), but a file whose geometry sits under an ``<instance_node>`` (common
+  in CAD exports) loads with no geometry at all, silently.
+* ASCII STL: no geometry, silently.
+* PLY, glTF/GLB and the rest: refused ("invalid mesh filename extension"), so the whole URDF
+  fails to load.
+
+So OBJ and binary STL are used as they are, and every other mesh is converted to OBJ with
+trimesh (which yourdfpy already brings; pycollada reads COLLADA for it) into a cache
+directory, under a name made from a hash of the file's content, so each file is converted
+once and the result reused by every later load. A COLLADA file's ``<unit meter>`` is applied
+in the conversion (trimesh reads the vertices as they are written); its ``up_axis`` is
+ignored, as by RViz and PyBullet. The URDF's own ``scale`` attribute stays in the URDF, and
+PyBullet applies it to the converted file as it would to the original. Converted files hold
+geometry only (no colours or textures: the URDF ``<material>`` still colours them in the GUI).
+
+``<gazebo>``, ``<transmission>`` and ``<ros2_control>`` elements are removed from the result:
+neither PyBullet nor yourdfpy minds them, but they mean nothing to PyBullet and name files of
+their own (plugin libraries, controller parameters) that are no meshes.
+
+Pure Python, no rclpy; the ament index is read through ``ament_index_python``.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import struct
+import tempfile
+from typing import Dict, Optional
+
+from lxml import etree
+
+from . import bundled
+
+#: Mesh formats PyBullet reads correctly as they are (STL only when binary).
+NATIVE_EXTENSIONS = ('.obj', '.stl')
+#: Elements of a URDF that PyBullet has no use for; removed from what it is given.
+IGNORED_ELEMENTS = ('gazebo', 'transmission', 'ros2_control')
+#: Part of every cache key: bump it when the conversion changes, so old files are not reused.
+CONVERSION_VERSION = b'trajectory_ik-meshes-1'
+
+_XML_DECLARATION = re.compile(r'^\s*<\?xml[^>]*\?>')
+
+
+class MeshError(RuntimeError):
+    """A mesh of the robot description that cannot be used, with one sentence saying which."""
+
+
+def default_cache_dir() -> str:
+    """Where converted meshes are kept: ``$XDG_CACHE_HOME/trajectory_ik/meshes``.
+
+    ``~/.cache`` when ``XDG_CACHE_HOME`` is not set.
+    """
+    base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
+    return os.path.join(base, 'trajectory_ik', 'meshes')
+
+
+def _share_directory(package: str) -> Optional[str]:
+    """A package's share directory through the ament index, or None if it is not there."""
+    if package == bundled.PACKAGE:
+        return bundled.share_directory()
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        return get_package_share_directory(package, print_warning=False)
+    except Exception:  # PackageNotFoundError, ValueError (a bad name): not in the index
+        return None
+
+
+def resolve_uri(uri: str, urdf_directory: Optional[str] = None, *,
+                what: str = 'the mesh') -> str:
+    """The absolute path of a URDF resource ``uri``, checked to exist.
+
+    ``package://pkg/rest`` is ``<share directory of pkg>/rest`` (ament index), ``file:///path``
+    is ``/path``, an absolute path stays, and a relative path is taken relative to
+    ``urdf_directory`` (the URDF file's directory) or, when that is None, to the current
+    working directory.
+
+    Args:
+        uri: the ``filename`` attribute.
+        urdf_directory: where relative paths start.
+        what: what the file is, for the error sentence ("the visual mesh of link 'x'").
+
+    Raises:
+        MeshError: one sentence naming the URI, ``what`` and, for package:// URIs, the
+            package, when the package is unknown, the file does not exist or the URI is of a
+            kind that cannot be read (http://, an unexpanded xacro expression).
+    """
+    uri = uri.strip()
+    if not uri:
+        raise MeshError(f'{what} has an empty filename')
+    if '$(' in uri:
+        raise MeshError(f"cannot resolve '{uri}' ({what}): it is an unexpanded xacro "
+                        'expression; give the nodes the output of xacro')
+    package = None
+    if uri.startswith('package://'):
+        package, _, rest = uri[len('package://'):].partition('/')
+        share = _share_directory(package)
+        if share is None:
+            raise MeshError(f"cannot resolve {uri} ({what}): package '{package}' is not in "
+                            'the ament index (is its workspace sourced, so that it is on '
+                            'AMENT_PREFIX_PATH?)')
+        path = os.path.join(share, rest)
+    elif uri.startswith('file://'):
+        path = uri[len('file://'):]
+        if not os.path.isabs(path):
+            path = os.path.join(urdf_directory or os.getcwd(), path)
+    elif '://' in uri:
+        raise MeshError(f"cannot fetch '{uri}' ({what}): only package://, file:// and file "
+                        'paths are supported')
+    elif os.path.isabs(uri):
+        path = uri
+    else:
+        path = os.path.join(os.path.abspath(urdf_directory) if urdf_directory else os.getcwd(),
+                            uri)
+    path = os.path.normpath(path)
+    if not os.path.isfile(path):
+        where = f", package '{package}'" if package else ''
+        raise MeshError(f'mesh file missing: {uri} ({what}{where}) is {path}, which does not '
+                        'exist')
+    return path
+
+
+def _is_binary_stl(path: str) -> bool:
+    """Whether an STL file is binary: 80-byte header, triangle count, 50 bytes a triangle."""
+    size = os.path.getsize(path)
+    if size < 84:
+        return False
+    with open(path, 'rb') as handle:
+        count = struct.unpack('<I', handle.read(84)[80:84])[0]
+    return count > 0 and size == 84 + 50 * count
+
+
+def needs_conversion(path: str) -> bool:
+    """Whether PyBullet needs the mesh file ``path`` converted to OBJ (see the module notes)."""
+    extension = os.path.splitext(path)[1].lower()
+    if extension == '.obj':
+        return False
+    if extension == '.stl':
+        return not _is_binary_stl(path)
+    return True
+
+
+def _collada_unit(path: str) -> float:
+    """The ``<asset><unit meter="...">`` of a COLLADA file (1.0 when it gives none)."""
+    try:
+        for _, element in etree.iterparse(path, events=('end',), tag='{*}unit'):
+            meter = float(element.get('meter', '1'))
+            return meter if meter > 0.0 else 1.0
+    except (etree.XMLSyntaxError, ValueError, OSError):
+        pass
+    return 1.0
+
+
+def convert_to_obj(path: str, cache_dir: Optional[str] = None, *,
+                   what: str = 'the mesh') -> str:
+    """Convert a mesh file to an OBJ file PyBullet reads, once; return the OBJ's path.
+
+    The OBJ goes into ``cache_dir`` (default :func:`default_cache_dir`) under a name made from
+    the file name and a SHA-256 of its content, and is reused when it is already there. All
+    the file's triangle meshes are joined, each placed by its scene transform; a COLLADA
+    file's unit is applied, so the OBJ is in metres.
+
+    Raises:
+        MeshError: if trimesh cannot read the file or it holds no triangles (one sentence,
+            naming ``what``).
+    """
+    import trimesh
+
+    with open(path, 'rb') as handle:
+        content = handle.read()
+    extension = os.path.splitext(path)[1].lower()
+    digest = hashlib.sha256(CONVERSION_VERSION + extension.encode() + b'\0' + content)
+    stem = re.sub(r'[^A-Za-z0-9_.-]', '_', os.path.splitext(os.path.basename(path))[0])
+    directory = _usable_cache_dir(cache_dir)
+    target = os.path.join(directory, f'{stem}-{digest.hexdigest()[:24]}.obj')
+    if os.path.isfile(target):
+        return target
+    try:
+        scene = trimesh.load(path, file_type=extension.lstrip('.'), force='scene',
+                             process=False)
+        parts = [trimesh.Trimesh(vertices=geometry.vertices, faces=geometry.faces,
+                                 process=False)
+                 for geometry in scene.dump() if isinstance(geometry, trimesh.Trimesh)
+                 and len(geometry.faces)]
+    except Exception as exc:  # trimesh and its readers raise many types; all mean "unreadable"
+        raise MeshError(f'cannot convert {what} for PyBullet: trimesh cannot read {path} '
+                        f'({type(exc).__name__}: {exc})') from None
+    if not parts:
+        raise MeshError(f'{what} has no triangles for PyBullet to load ({path})')
+    mesh = trimesh.util.concatenate(parts) if len(parts) > 1 else parts[0]
+    if extension == '.dae':
+        unit = _collada_unit(path)
+        if unit != 1.0:
+            mesh.apply_scale(unit)
+    text = trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_color=False,
+                                           include_texture=False)
+    # Written under a temporary name and renamed: another process converting the same file at
+    # the same time never sees half a file.
+    handle, temporary = tempfile.mkstemp(dir=directory, prefix=f'.{stem}-', suffix='.obj')
+    try:
+        with os.fdopen(handle, 'w', encoding='utf-8') as stream:
+            stream.write(text)
+        os.chmod(temporary, 0o644)   # mkstemp makes it private; a cache file need not be
+        os.replace(temporary, target)
+    except BaseException:
+        try:
+            os.remove(temporary)
+        except OSError:
+            pass
+        raise
+    return target
+
+
+def _usable_cache_dir(cache_dir: Optional[str]) -> str:
+    """``cache_dir`` (or the default) created; a per-user temporary one if that fails."""
+    directory = cache_dir or default_cache_dir()
+    try:
+        os.makedirs(directory, exist_ok=True)
+        if os.access(directory, os.W_OK):
+            return directory
+    except OSError:
+        if cache_dir:
+            raise MeshError(f"cannot create the mesh cache directory '{cache_dir}'") from None
+    fallback = os.path.join(tempfile.gettempdir(), f'trajectory_ik_meshes_{os.getuid()}')
+    os.makedirs(fallback, exist_ok=True)
+    return fallback
+
+
+def _local(element) -> str:
+    """An element's tag without its namespace ('' for comments and processing instructions)."""
+    return etree.QName(element).localname if isinstance(element.tag, str) else ''
+
+
+def _describe(element) -> str:
+    """'the visual mesh of link 'x'' for a <mesh> (or <texture>) element."""
+    role, link = None, None
+    parent = element.getparent()
+    while parent is not None:
+        if _local(parent) in ('visual', 'collision') and role is None:
+            role = _local(parent)
+        if _local(parent) == 'link':
+            link = parent.get('name')
+            break
+        parent = parent.getparent()
+    kind = _local(element)
+    if link is None:
+        return f'a {kind} of the robot description'
+    return f"the {role + ' ' if role else ''}{kind} of link '{link}'"
+
+
+def prepare_for_pybullet(urdf_xml: str, urdf_directory: Optional[str] = None,
+                         cache_dir: Optional[str] = None) -> str:
+    """URDF XML whose meshes PyBullet loads as they are meant (see the module notes).
+
+    Every ``<mesh filename>`` becomes an absolute path (:func:`resolve_uri`), to the file
+    itself when PyBullet reads it correctly (OBJ, binary STL) and else to an OBJ converted
+    from it (:func:`convert_to_obj`, kept in ``cache_dir``). Textures are resolved too (and
+    dropped if they cannot be found: they only colour the GUI). ``<gazebo>``,
+    ``<transmission>`` and ``<ros2_control>`` elements are removed. Applied to its own result
+    it changes nothing.
+
+    Args:
+        urdf_xml: the URDF text.
+        urdf_directory: the directory of the URDF file, where relative filenames start
+            (default: the current working directory).
+        cache_dir: where converted meshes are kept (default :func:`default_cache_dir`).
+
+    Returns:
+        The URDF text for PyBullet.
+
+    Raises:
+        MeshError: one sentence, naming the mesh, its link and its package, for a package
+            that is not in the ament index, a missing file or a file that cannot be
+            converted; or if the text is not URDF XML.
+    """
+    try:
+        root = etree.fromstring(_XML_DECLARATION.sub('', urdf_xml, count=1))
+    except (etree.XMLSyntaxError, ValueError) as exc:
+        raise MeshError(f'the robot description is not valid XML: {exc}') from None
+    if _local(root) != 'robot':
+        raise MeshError(f"the robot description's root element is <{_local(root)}>, not "
+                        '<robot>')
+    for element in [child for child in root if _local(child) in IGNORED_ELEMENTS]:
+        root.remove(element)
+    converted: Dict[str, str] = {}
+    for mesh in root.iter('{*}mesh'):
+        uri = mesh.get('filename')
+        what = _describe(mesh)
+        if uri is None:
+            raise MeshError(f'{what} has no filename')
+        path = resolve_uri(uri, urdf_directory, what=what)
+        if path not in converted:
+            converted[path] = (convert_to_obj(path, cache_dir, what=f"{what}, '{uri}',")
+                               if needs_conversion(path) else path)
+        mesh.set('filename', converted[path])
+    for texture in list(root.iter('{*}texture')):
+        uri = texture.get('filename')
+        try:
+            texture.set('filename', resolve_uri(uri or '', urdf_directory,
+                                                what=_describe(texture)))
+        except MeshError:
+            texture.getparent().remove(texture)
+    return etree.tostring(root, encoding='unicode')
