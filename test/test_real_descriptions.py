@@ -517,6 +517,14 @@ def test_five_dof_arm_where_a_6d_task_is_impossible(prefix, cache):
         times, positions, velocities = paths.circle(start, radius=0.08, speed=0.2)
         sideways, sideways_orientation = track(model, sim, times, positions, velocities,
                                                track_orientation=True)
+        # With orientation weighed less than position, the trade goes the other way.
+        sim.reset()
+        favoured, favoured_orientation = track(model, sim, times, positions, velocities,
+                                               track_orientation=True,
+                                               orientation_weight=0.01)
+    assert favoured.rms_error() < 2e-3 < sideways.rms_error()
+    assert favoured_orientation.max() > 10 * sideways_orientation.max()
+    assert_within_limits(model, favoured)
     assert in_plane.rms_error() < 1e-3 and in_plane_orientation.max() < 2e-3
     # The impossible task: no crash, every command finite and within the limits, the hand
     # never further from the reference than the circle is wide, the errors measured.

@@ -106,6 +106,9 @@ def controller_specs(dof: int) -> dict:
                                         low=0.0, high=1000.0, check=positive),
         'max_angular_speed': Spec(1.0, 'rotation speed limit for ~/target_pose [rad/s]',
                                   low=0.0, high=100.0, check=positive),
+        'orientation_weight': Spec(1.0, 'weight of orientation against position errors when '
+                                   'both cannot be met [m/rad]; < 1 favours position',
+                                   low=0.0, high=1000.0, check=positive),
         'correction_gain': Spec(0.5, "share of the virtual hand's distance to the reference "
                                 'closed each tick (1: dead-beat; < 1 tolerates late ticks)',
                                 low=0.0, high=1.0, check=ros_params.finite_at_least(
@@ -245,6 +248,7 @@ class IKControllerNode(Node):
             settings_blend_time=value('settings_blend_time').value,
             max_hand_speed=value('max_hand_speed').value,
             correction_gain=value('correction_gain').value,
+            orientation_weight=value('orientation_weight').value,
             max_hand_acceleration=value('max_hand_acceleration').value,
             max_joint_acceleration=value('max_joint_acceleration').value,
             max_hand_angular_speed=value('max_hand_angular_speed').value)

@@ -80,6 +80,9 @@ class ControllerSettings:
             target poses [m/s, m/s², rad/s].
         settings_blend_time: new settings are cross-faded in over this time [s], so the
             command never jumps when they change (0: at once).
+        orientation_weight: weight [m/rad] of the orientation rows against the position rows
+            when ``track_orientation`` is on; below 1 favours position where both cannot be
+            met (it changes nothing where they can, without damping).
         correction_gain: the share (0–1] of the virtual hand's distance to the reference
             closed each tick, on top of the reference's own motion (1: dead-beat).
         max_joint_acceleration: largest change of the target joint velocities [rad/s²]
@@ -104,6 +107,7 @@ class ControllerSettings:
     max_angular_speed: float = 1.0
     settings_blend_time: float = 0.25
     max_hand_speed: float = 1.5
+    orientation_weight: float = 1.0
     correction_gain: float = 0.5
     max_hand_acceleration: float = 5.0
     max_joint_acceleration: float = 20.0
@@ -365,8 +369,15 @@ class TrackingController:
                 delta_r[3:] += s.correction_gain * pin.log3(previous.rotation()
                                                             @ pose.rotation.T)
             _clamp_norm(delta_r[3:], s.max_hand_angular_speed * self.dt)
+        task_jacobian = jacobian[:rows]
+        if rows == 6 and s.orientation_weight != 1.0:
+            # Metres and radians in one least-squares task: the weight [m/rad] sets the trade
+            # when both cannot be had (an arm with fewer than six joints, near a singularity).
+            task_jacobian = task_jacobian.copy()
+            task_jacobian[3:] *= s.orientation_weight
+            delta_r[3:] *= s.orientation_weight
         lower, upper = self._step_bounds(s)
-        ik = solve_step(jacobian[:rows], delta_r, self.theta, self.dt, IKSettings(
+        ik = solve_step(task_jacobian, delta_r, self.theta, self.dt, IKSettings(
             epsilon=s.epsilon, damping=DampingMode(s.damping),
             damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
             rest_pose=s.rest_pose, pullback_gain=s.pullback_gain),
