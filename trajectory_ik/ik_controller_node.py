@@ -390,7 +390,8 @@ class IKControllerNode(Node):
         self.state = 'tracking'
         self._publish_waypoint_markers(waypoints)
         self.get_logger().info(f'new trajectory: {len(waypoints.times)} points over '
-                               f'{waypoints.times[-1]:.2f} s')
+                               f'{waypoints.times[-1]:.2f} s',
+                               throttle_duration_sec=LOG_THROTTLE_S)
 
     def _collect_background_trajectory(self) -> None:
         done = self._loader.poll()
@@ -499,7 +500,8 @@ class IKControllerNode(Node):
             self._resync_reason = self._resync_reason or 'joint states are back'
         if self._resync_reason is not None and self.controller.seeded:
             # Restart from where the arm is, holding still: no jump.
-            self.get_logger().info(f'{self._resync_reason}: holding at the measured pose')
+            self.get_logger().info(f'{self._resync_reason}: holding at the measured pose',
+                                   throttle_duration_sec=LOG_THROTTLE_S)
             self.controller.seed(self._q, now)
             self.state = 'holding'
         self._resync_reason = None
