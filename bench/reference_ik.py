@@ -4,7 +4,7 @@ This is ``trajectory_ik.differential_ik.solve_step`` as it was before it was opt
 7ee9856), kept verbatim in its maths: one full SVD of the weighted Jacobian per solve, the
 damped inverse V diag(σ/(σ² + λ²)) Uᵀ, the exact null-space projector from the SVD's range
 basis, and Springhead's clamp-and-resolve at joint limits. The benchmarks time it as the
-straightforward baseline, and ``test/test_differential_ik.py`` holds a copy of it to check that
+straightforward baseline, and ``test/test_differential_ik.py`` loads it to check that
 the fast path gives the same results.
 
 It reads the settings by attribute (``epsilon``, ``damping``, ``damping_threshold``,

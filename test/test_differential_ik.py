@@ -1,4 +1,7 @@
 """The IK step of §3–§6: damped inverse, weights, exact null-space pullback, limits."""
+import importlib.util
+import os
+
 import numpy as np
 import pytest
 
@@ -186,51 +189,24 @@ def test_position_safe_velocity_never_crosses_a_limit():
 
 
 # -- the fast path against the plain SVD implementation ------------------------------------------
-# A verbatim copy (in its maths) of solve_step before it was optimised, as bench/reference_ik.py
-# keeps it: one SVD of JD per solve, the exact projector from the SVD's range basis.
+# bench/reference_ik.py keeps solve_step as it was before it was optimised (one SVD of JD per
+# solve, the exact projector from the SVD's range basis): the fast path must reproduce it.
 
-def _reference_solve(jacobian, delta_r, scale, pull, settings):
-    weighted = jacobian * scale
-    u, s, vt = np.linalg.svd(weighted, full_matrices=True)
-    k = min(weighted.shape)
-    s_task = s[:k]
-    damping = damping_in_use(settings.damping, settings.epsilon, s_task,
-                             settings.damping_threshold)
-    denominator = s_task * s_task + damping * damping
-    safe = np.where(denominator > 0.0, denominator, 1.0)
-    reciprocal = np.where(denominator > 0.0, s_task / safe, 0.0)
-    step = vt[:k].T @ (reciprocal * (u[:, :k].T @ delta_r))
-    if pull is not None:
-        rank = int(np.sum(s_task > 1e-9 * max(1.0, s_task[0] if k else 0.0)))
-        range_basis = vt[:rank].T
-        free_pull = np.where(scale > 0.0, pull / np.where(scale > 0.0, scale, 1.0), 0.0)
-        step = step + free_pull - range_basis @ (range_basis.T @ free_pull)
-    return scale * step, damping, float(s_task[-1]) if k else 0.0, float(np.prod(s_task))
+def _load_reference():
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                        'bench', 'reference_ik.py')
+    spec = importlib.util.spec_from_file_location('reference_ik', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+_REFERENCE = _load_reference()
 
 
 def reference_solve_step(jacobian, delta_r, theta, dt, settings, lower=None, upper=None):
-    n = jacobian.shape[1]
-    weights = settings.joint_weights if settings.joint_weights is not None else np.ones(n)
-    scale = 1.0 / np.sqrt(weights)
-    pull = None
-    if settings.rest_pose is not None and settings.pullback_gain > 0.0:
-        pull = settings.pullback_gain * (settings.rest_pose - theta) * dt
-    delta, damping, sigma_min, manipulability = _reference_solve(
-        jacobian, delta_r, scale, pull, settings)
-    locked = []
-    if lower is not None and upper is not None:
-        target = theta + delta
-        outside = (target < lower) | (target > upper)
-        if np.any(outside):
-            locked = list(np.flatnonzero(outside))
-            stop = np.clip(target, lower, upper) - theta
-            stop[~outside] = 0.0
-            scale = np.where(outside, 0.0, scale)
-            delta, damping, sigma_min, manipulability = _reference_solve(
-                jacobian, delta_r - jacobian @ stop, scale, pull, settings)
-            delta = delta + stop
-            delta = np.clip(theta + delta, lower, upper) - theta
-    return delta, damping, sigma_min, manipulability, locked
+    return _REFERENCE.solve_step(jacobian, delta_r, theta, dt, settings, lower=lower,
+                                 upper=upper)
 
 
 @pytest.fixture
