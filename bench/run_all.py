@@ -38,7 +38,6 @@ import json
 import math
 import os
 import platform
-import signal
 import subprocess
 import sys
 import tempfile
@@ -56,6 +55,7 @@ import reference_ik  # noqa: E402  (bench/, on the path above)
 
 from trajectory_ik import bundled  # noqa: E402
 from trajectory_ik import paths  # noqa: E402
+from trajectory_ik.demo import stop_nodes  # noqa: E402
 from trajectory_ik.differential_ik import IKSettings  # noqa: E402
 from trajectory_ik.differential_ik import solve_step  # noqa: E402
 from trajectory_ik.robot_model import RobotModel  # noqa: E402
@@ -141,17 +141,8 @@ def node_command(module: str, *params: str) -> list:
 
 def stop_processes(processes) -> list:
     """SIGINT our processes (the nodes exit cleanly on it), then wait; kill what hangs."""
+    codes = stop_nodes(processes)
     for process in processes:
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-    codes = []
-    for process in processes:
-        try:
-            codes.append(process.wait(timeout=15))
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-            codes.append('killed')
         process.log.close()
     return codes
 

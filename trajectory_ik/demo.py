@@ -52,6 +52,7 @@ def stop_nodes(processes: list) -> list:
             codes.append(process.wait(timeout=15))
         except subprocess.TimeoutExpired:
             process.kill()
+            process.wait()
             codes.append('killed')
     return codes
 
