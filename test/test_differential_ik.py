@@ -209,6 +209,23 @@ def reference_solve_step(jacobian, delta_r, theta, dt, settings, lower=None, upp
                                  upper=upper)
 
 
+@pytest.fixture(params=['compiled', 'python'])
+def fast_path(request, monkeypatch):
+    """Run a test on the compiled fast path (Numba) and on the Python one."""
+    from trajectory_ik import differential_ik
+    if request.param == 'python':
+        monkeypatch.setattr(differential_ik, '_COMPILED', None)
+    elif differential_ik._COMPILED is None:
+        pytest.skip('Numba is not installed (or TRAJECTORY_IK_JIT=0)')
+    return request.param
+
+
+def test_the_compiled_path_is_the_one_used_where_numba_is():
+    from trajectory_ik import differential_ik
+    from trajectory_ik import jit
+    assert (differential_ik._COMPILED is not None) == jit.AVAILABLE
+
+
 @pytest.fixture
 def svd_calls(monkeypatch):
     """Count how often solve_step falls back to the SVD form."""
@@ -234,6 +251,7 @@ def assert_same_step(step, expected, tolerance=2e-11):
     assert step.locked_joints == locked
 
 
+@pytest.mark.usefixtures('fast_path')
 @pytest.mark.parametrize('rows', [3, 6])
 def test_fast_step_equals_the_plain_svd_step(arm7, rows, svd_calls):
     """Random poses, weights, damping modes, ε (0 too), pullback on and off, locked joints."""
@@ -268,6 +286,7 @@ def test_fast_step_equals_the_plain_svd_step(arm7, rows, svd_calls):
     assert len(svd_calls) < 0.5 * count   # the fast path did most of them
 
 
+@pytest.mark.usefixtures('fast_path')
 def test_fast_step_at_the_ready_pose_takes_the_fast_path_and_is_exact(arm7, svd_calls):
     q = np.array(bundled.READY_POSES['arm7'])
     for rows in (3, 6):
@@ -288,6 +307,7 @@ def test_fast_step_at_the_ready_pose_takes_the_fast_path_and_is_exact(arm7, svd_
     assert svd_calls == []
 
 
+@pytest.mark.usefixtures('fast_path')
 @pytest.mark.parametrize('arm, rows', [('planar2', [0, 1, 2]), ('planar3', [0, 1, 2]),
                                        ('planar3', [0, 2]), ('planar2', [0, 2])])
 def test_fast_step_on_planar_and_rank_deficient_jacobians(arm, rows):
@@ -307,6 +327,7 @@ def test_fast_step_on_planar_and_rank_deficient_jacobians(arm, rows):
         assert_same_step(step, expected)
 
 
+@pytest.mark.usefixtures('fast_path')
 def test_fast_step_at_singularities_matches_the_svd_form(arm7):
     """Stretched out (σ_min = 0) and nearly so: the result is the SVD form's, damped or not."""
     stretched = np.zeros(arm7.dof)
@@ -326,6 +347,7 @@ def test_fast_step_at_singularities_matches_the_svd_form(arm7):
                 assert_same_step(step, expected)
 
 
+@pytest.mark.usefixtures('fast_path')
 def test_fast_step_accepts_what_the_plain_one_accepts(arm7):
     """Lists, float32 Jacobians, weights as lists, string damping modes: same results."""
     q = np.array(bundled.READY_POSES['arm7'])
@@ -347,6 +369,7 @@ def replace_weights(settings):
     return replace(settings, joint_weights=np.asarray(settings.joint_weights, dtype=float))
 
 
+@pytest.mark.usefixtures('fast_path')
 def test_fast_step_result_is_its_own(arm7):
     """Δθ does not alias the inputs; mutating the weights afterwards changes the next step."""
     q = np.array(bundled.READY_POSES['arm7'])

@@ -22,7 +22,9 @@ condition number provably below :data:`FAST_CONDITION_LIMIT` (κ ≤ tr G · tr 
 within about 1e-12 of the SVD form; everywhere else (near singularities, rank-deficient
 Jacobians, ε = 0 there, other row counts) it computes the SVD form itself. The small factorisations
 are straight-line Python generated once per row count m (:func:`_kernels`): for m ≤ 6 that is
-faster than any call into LAPACK. The smallest singular value and the manipulability reported in
+faster than any call into LAPACK. Where Numba is installed, the whole fast path (clamp-and-resolve
+included) runs instead as one compiled call, :func:`compiled_ik.solve_fast`, with the same
+arithmetic. The smallest singular value and the manipulability reported in
 :class:`IKStep` come from the SVD of JD, computed when first read.
 
 Units: Δr in metres (position rows) and radians (orientation rows); θ in radians (or metres for
@@ -37,11 +39,14 @@ from typing import Optional
 
 import numpy as np
 
+from trajectory_ik import compiled_ik
+from trajectory_ik import jit
+
 # Singular values below this (relative to 1) count as zero for the null-space projector.
 RANK_TOLERANCE = 1e-9
 # The Cholesky path is used only where the m×m matrix it factorises provably has a condition
 # number below this (κ ≤ tr·tr⁻¹); its results then agree with the SVD form to about 1e-12.
-FAST_CONDITION_LIMIT = 1e4
+FAST_CONDITION_LIMIT = compiled_ik.FAST_CONDITION_LIMIT   # 1e4, shared with the compiled path
 # Row counts m with a generated Cholesky kernel; other m always take the SVD form.
 FAST_ROWS = (1, 2, 3, 4, 5, 6)
 
@@ -153,11 +158,13 @@ class IKStep:
         self.locked_joints = [] if locked_joints is None else locked_joints
         self._sigma_min = smallest_singular_value
         self._manipulability = manipulability
-        # (J D², D²): the weighted Jacobian JD is (J D²)·D⁻¹ where D > 0, 0 where locked.
+        # (rows, first, last, D²) with J D² = rows[first:last]: the weighted Jacobian JD is
+        # (J D²)·D⁻¹ where D > 0, 0 where locked.
         self._source = weighted_source
 
     def _diagnose(self) -> None:
-        jw, w_inv = self._source
+        rows, first, last, w_inv = self._source
+        jw = rows[first:last]
         scale = np.sqrt(w_inv)
         weighted = np.divide(jw, scale, out=np.zeros_like(jw), where=scale > 0.0)
         s = np.linalg.svd(weighted, compute_uv=False)
@@ -416,6 +423,35 @@ def solve_step(jacobian: np.ndarray, delta_r: np.ndarray, theta: np.ndarray, dt:
             and the step solved once more without it.
         upper: highest joint positions, likewise.
     """
+    if _COMPILED is not None:
+        # The compiled fast path takes plain float64 arrays only; anything else (lists, other
+        # dtypes, strides, unknown damping modes) goes on to the Python path below.
+        try:
+            m, n = jacobian.shape
+            weights = settings.joint_weights
+            w_inv = (_WEIGHTS.get(n if weights is None else weights.tobytes())
+                     or _weights(weights, n))[0]
+            rest = settings.rest_pose
+            gain = settings.pullback_gain
+            use_pull = rest is not None and gain > 0.0
+            use_limits = lower is not None and upper is not None
+            out = np.empty((m + 2, n))
+            status, damping = _COMPILED(
+                jacobian, delta_r, theta, w_inv, rest if use_pull else theta, use_pull,
+                gain * dt if use_pull else 0.0,
+                0 if settings.damping_threshold <= 0.0 else _MODES[settings.damping],
+                settings.epsilon, settings.damping_threshold, lower if use_limits else theta,
+                upper if use_limits else theta, use_limits, out)
+        except (AttributeError, TypeError, ValueError, KeyError):
+            status = compiled_ik.INVALID
+        if status == compiled_ik.SOLVED:
+            return IKStep(out[0], damping, weighted_source=(out, 1, m + 1, w_inv))
+        if status == compiled_ik.SOLVED_LOCKED:
+            locked = out[m + 1] != 0.0
+            return IKStep(out[0], damping, locked_joints=np.flatnonzero(locked).tolist(),
+                          weighted_source=(out, 1, m + 1, np.where(locked, 0.0, w_inv)))
+        if status == compiled_ik.REFUSED:
+            return _solve_step_svd(jacobian, delta_r, theta, dt, settings, lower, upper)
     try:
         m, n = jacobian.shape
         kernels = _KERNELS[m]
@@ -443,13 +479,13 @@ def solve_step(jacobian: np.ndarray, delta_r: np.ndarray, theta: np.ndarray, dt:
         return _solve_step_svd(jacobian, delta_r, theta, dt, settings, lower, upper)
     delta, damping, jw = fast
     if lower is None or upper is None:
-        return IKStep(delta, damping, weighted_source=(jw, w_inv))
+        return IKStep(delta, damping, weighted_source=(jw, 0, len(jw), w_inv))
     target = theta + delta
     for t, low, high in zip(target.tolist(), lower.tolist(), upper.tolist()):
         if t < low or t > high:
             break
     else:
-        return IKStep(delta, damping, weighted_source=(jw, w_inv))
+        return IKStep(delta, damping, weighted_source=(jw, 0, len(jw), w_inv))
     # Springhead's clamp-and-resolve: lock the joints that would cross a limit just at it, and
     # let the others make up the rest of Δr.
     outside = (target < lower) | (target > upper)
@@ -464,12 +500,16 @@ def solve_step(jacobian: np.ndarray, delta_r: np.ndarray, theta: np.ndarray, dt:
         return _solve_step_svd(jacobian, delta_r, theta, dt, settings, lower, upper)
     delta, damping, jw = fast
     delta = np.clip(theta + (delta + stop), lower, upper) - theta
-    return IKStep(delta, damping, locked_joints=locked, weighted_source=(jw, w_free))
+    return IKStep(delta, damping, locked_joints=locked, weighted_source=(jw, 0, len(jw), w_free))
 
 
 for _m in FAST_ROWS:
     _kernels(_m)
 del _m
+
+
+# The compiled fast path (Numba), where it is available; else the Python one below it is used.
+_COMPILED = compiled_ik.solve_fast if jit.AVAILABLE else None
 
 
 def scale_to_velocity_limits(velocity: np.ndarray, limits: np.ndarray) -> tuple:

@@ -262,8 +262,9 @@ class RobotModel:
         self._pin_index = np.array([pin_names.index(name) for name in self.joint_names])
         by_name = {j.name: j for j in self.urdf.robot.joints}
         rows = np.array([_limits_of(by_name[name]) for name in self.joint_names], dtype=float)
-        self.limits = JointLimits(lower=rows[:, 0], upper=rows[:, 1], velocity=rows[:, 2],
-                                  effort=rows[:, 3])
+        # Contiguous copies: the compiled IK step takes them as they are.
+        lower, upper, velocity, effort = (np.ascontiguousarray(column) for column in rows.T)
+        self.limits = JointLimits(lower=lower, upper=upper, velocity=velocity, effort=effort)
         self.joint_types = [by_name[name].type for name in self.joint_names]
         self.tip_frame_id = self.model.getFrameId(self.tip_frame)
         self.data = self.model.createData()

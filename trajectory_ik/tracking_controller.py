@@ -24,11 +24,13 @@ from typing import Optional
 import numpy as np
 import pinocchio as pin
 
+from .controller_kernels import hand_displacement
+from .controller_kernels import joint_motion
+from .controller_kernels import step_bounds
+from .controller_kernels import step_shortfall
 from .differential_ik import DampingMode
 from .differential_ik import IKSettings
 from .differential_ik import IKStep
-from .differential_ik import position_safe_velocity
-from .differential_ik import scale_to_velocity_limits
 from .differential_ik import solve_step
 from .robot_model import RobotModel
 from .trajectory import HandState
@@ -347,22 +349,14 @@ class TrackingController:
         delta_r = np.empty(rows)
         # Δr = the reference's own motion this tick (feed-forward) + the virtual hand's
         # distance from the reference (model correction; the literal note form has none).
-        feedforward = reference.position - previous.position
-        _clamp_norm(feedforward, s.max_hand_speed * self.dt)
-        delta_r[:3] = feedforward
-        if s.model_correction:
-            # A far reference (out of reach, after a jump) is closed at a speed it can brake
-            # from, v ≤ √(2 a d): no overshoot under the joint acceleration limit, and each
-            # linearised step stays small. Near the reference this is the dead-beat step.
-            # Only a share of the distance is closed per tick (correction_gain; 1 is dead-beat):
-            # a command held for k periods by a late tick multiplies it by k, and the loop
-            # stays stable while k·gain < 2.
-            error = s.correction_gain * (previous.position - pose.translation)
-            distance = _norm(error)
-            speed = min(s.max_hand_speed,
-                        math.sqrt(2.0 * s.max_hand_acceleration * distance))
-            _clamp_norm(error, speed * self.dt)
-            delta_r[:3] += error
+        # A far reference (out of reach, after a jump) is closed at a speed it can brake from,
+        # v ≤ √(2 a d): no overshoot under the joint acceleration limit, and each linearised
+        # step stays small. Only a share of the distance is closed per tick (correction_gain;
+        # 1 is dead-beat): a command held for k periods by a late tick multiplies it by k, and
+        # the loop stays stable while k·gain < 2.
+        hand_displacement(reference.position, previous.position, pose.translation, self.dt,
+                          s.max_hand_speed, s.model_correction, s.correction_gain,
+                          s.max_hand_acceleration, delta_r)
         if rows == 6:
             delta_r[3:] = pin.log3(reference.rotation() @ previous.rotation().T)
             if s.model_correction:
@@ -382,9 +376,7 @@ class TrackingController:
             damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
             rest_pose=s.rest_pose, pullback_gain=s.pullback_gain),
             lower=lower, upper=upper)
-        wanted = _norm(delta_r[:3])
-        missed = _norm(delta_r[:3] - jacobian[:3] @ ik.delta_theta)
-        return ik, (missed / wanted if wanted > 1e-12 else 0.0)
+        return ik, step_shortfall(delta_r, jacobian, ik.delta_theta)
 
     def _step_bounds(self, s: ControllerSettings) -> tuple:
         """Return how far each joint may go this tick, as (lower, upper) positions.
@@ -393,13 +385,11 @@ class TrackingController:
         (v ≤ √(2 a d)); joints that would go further are locked and the others take over.
         """
         limits = self.model.limits
-        room_up = np.maximum(limits.upper - self.theta, 0.0)
-        room_down = np.maximum(self.theta - limits.lower, 0.0)
-        brake = 2.0 * s.max_joint_acceleration
-        # room ≥ 0 (or NaN, which does not warn): no invalid square roots to silence.
-        step_up = np.minimum(room_up, np.sqrt(brake * room_up) * self.dt)
-        step_down = np.minimum(room_down, np.sqrt(brake * room_down) * self.dt)
-        return self.theta - step_down, self.theta + step_up
+        lower = np.empty(self.model.dof)
+        upper = np.empty(self.model.dof)
+        step_bounds(self.theta, limits.lower, limits.upper, s.max_joint_acceleration, self.dt,
+                    lower, upper)
+        return lower, upper
 
     def _blend_weight(self, t: float) -> float:
         """How far the cross-fade to the latest settings has come: 0 → 1 (smoothstep)."""
@@ -457,30 +447,19 @@ class TrackingController:
             feedback_gain = (blend * feedback_gain
                              + (1.0 - blend) * self._blend_from.joint_feedback_gain)
 
-        # Keep the virtual trajectory itself within the velocity limits (direction kept).
-        omega, scale = scale_to_velocity_limits(ik.delta_theta / self.dt, limits.velocity)
-        if not np.isfinite(omega).all():
-            omega = np.zeros_like(omega)
-            scale = 0.0
-        # And within the acceleration limit: the change of ω is scaled as a whole, so ω stays
-        # between the last ω and the wanted one (inside the velocity limits too).
-        change = omega - self.omega
-        worst = float(np.max(np.abs(change))) / (s.max_joint_acceleration * self.dt)
-        if worst > 1.0:
-            omega = self.omega + change / worst
-            scale = min(scale, 1.0 - 1e-12)   # limited: say so
-        theta_next = limits.clip(self.theta + omega * self.dt)
-        omega = (theta_next - self.theta) / self.dt
-        # How far the virtual hand stays from the reference after this step (linear
-        # prediction): large and not velocity-limited means out of reach or at a limit.
-        residual = _norm(reference.position - pose.translation
-                         - jacobian[:3] @ (omega * self.dt))
-
-        command = omega + feedback_gain * (self.theta - q)
-        command, _ = scale_to_velocity_limits(command, limits.velocity)
-        command = position_safe_velocity(command, q, self.dt, limits.lower, limits.upper)
-        if not np.isfinite(command).all():
-            command = np.zeros_like(command)
+        # Keep the virtual trajectory itself within the velocity and acceleration limits (each
+        # scaled as a whole: the direction is kept); the command within the velocity limits, and
+        # one period of it short of the position limits. ``residual``: how far the virtual hand
+        # stays from the reference after this step (linear prediction); large and not
+        # velocity-limited means out of reach or at a limit.
+        n = self.model.dof
+        omega = np.empty(n)
+        theta_next = np.empty(n)
+        command = np.empty(n)
+        scale, residual = joint_motion(
+            ik.delta_theta, self.omega, self.theta, q, limits.lower, limits.upper,
+            limits.velocity, self.dt, s.max_joint_acceleration, feedback_gain,
+            reference.position - pose.translation, jacobian, omega, theta_next, command)
 
         measured = self.model.forward_kinematics(q)
         tracking_error = _norm(previous.position - measured.translation)

@@ -1,0 +1,172 @@
+"""The tick's compiled loops against the NumPy forms the controller used before them.
+
+Each kernel is checked compiled (where Numba is installed) and as plain Python (``py_func``),
+on random inputs with limits hit, infinite limits, NaN and zero limits mixed in.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from trajectory_ik import controller_kernels
+from trajectory_ik import jit
+from trajectory_ik.differential_ik import position_safe_velocity
+from trajectory_ik.differential_ik import scale_to_velocity_limits
+
+FORMS = ['compiled', 'python']
+
+
+def kernel(name, form):
+    function = getattr(controller_kernels, name)
+    return function if form == 'compiled' else function.py_func
+
+
+def norm(v):
+    return math.sqrt(v.dot(v))
+
+
+def clamp_norm(v, largest):
+    n = norm(v)
+    if n > largest:
+        v *= largest / n
+
+
+def plain_hand_displacement(reference, previous, hand, dt, max_speed, correction, gain,
+                            max_acceleration):
+    feedforward = reference - previous
+    clamp_norm(feedforward, max_speed * dt)
+    if correction:
+        error = gain * (previous - hand)
+        speed = min(max_speed, math.sqrt(2.0 * max_acceleration * norm(error)))
+        clamp_norm(error, speed * dt)
+        feedforward = feedforward + error
+    return feedforward
+
+
+def plain_joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity, dt,
+                       max_acceleration, gain, reach, jacobian):
+    omega, scale = scale_to_velocity_limits(delta_theta / dt, velocity)
+    if not np.isfinite(omega).all():
+        omega, scale = np.zeros_like(omega), 0.0
+    change = omega - omega_before
+    worst = float(np.max(np.abs(change))) / (max_acceleration * dt)
+    if worst > 1.0:
+        omega = omega_before + change / worst
+        scale = min(scale, 1.0 - 1e-12)
+    theta_next = np.clip(theta + omega * dt, lower, upper)
+    omega = (theta_next - theta) / dt
+    residual = norm(reach - jacobian[:3] @ (omega * dt))
+    command = omega + gain * (theta - q)
+    command, _ = scale_to_velocity_limits(command, velocity)
+    command = position_safe_velocity(command, q, dt, lower, upper)
+    if not np.isfinite(command).all():
+        command = np.zeros_like(command)
+    return omega, theta_next, command, scale, residual
+
+
+def test_numba_is_used_where_installed():
+    """Where Numba is installed (make test installs it), the kernels are really compiled."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        pytest.skip('Numba is not installed')
+    if jit.ENABLED:
+        assert jit.AVAILABLE
+        assert controller_kernels.joint_motion is not controller_kernels.joint_motion.py_func
+
+
+@pytest.mark.parametrize('form', FORMS)
+def test_hand_displacement_equals_its_plain_form(form):
+    rng = np.random.default_rng(1)
+    function = kernel('hand_displacement', form)
+    for trial in range(400):
+        reference, previous, hand = (rng.normal(size=3) * 10.0 ** rng.uniform(-6, 0)
+                                     for _ in range(3))
+        args = (0.001, float(rng.choice([0.01, 1.5])), bool(trial % 3), float(rng.uniform(0, 1)),
+                float(rng.choice([0.5, 5.0])))
+        out = np.empty(6)
+        function(reference, previous, hand, *args, out)
+        expected = plain_hand_displacement(reference, previous, hand, *args)
+        np.testing.assert_allclose(out[:3], expected, rtol=1e-13, atol=1e-18)
+
+
+@pytest.mark.parametrize('form', FORMS)
+def test_step_bounds_brake_before_the_limits(form):
+    rng = np.random.default_rng(2)
+    function = kernel('step_bounds', form)
+    lower = np.array([-1.0, -2.0, -np.inf, 0.0, -0.5])
+    upper = np.array([1.0, 2.0, np.inf, 0.3, 0.5])
+    for _ in range(200):
+        theta = rng.uniform(-2.5, 2.5, 5)
+        step_lower, step_upper = np.empty(5), np.empty(5)
+        function(theta, lower, upper, 20.0, 0.001, step_lower, step_upper)
+        room_up = np.maximum(upper - theta, 0.0)
+        room_down = np.maximum(theta - lower, 0.0)
+        expected_up = theta + np.minimum(room_up, np.sqrt(40.0 * room_up) * 0.001)
+        expected_down = theta - np.minimum(room_down, np.sqrt(40.0 * room_down) * 0.001)
+        np.testing.assert_array_equal(step_upper, expected_up)
+        np.testing.assert_array_equal(step_lower, expected_down)
+        assert np.all(step_lower <= theta) and np.all(step_upper >= theta)
+
+
+@pytest.mark.parametrize('form', FORMS)
+def test_step_shortfall_equals_its_plain_form(form):
+    rng = np.random.default_rng(3)
+    function = kernel('step_shortfall', form)
+    for _ in range(200):
+        jacobian = rng.normal(size=(6, 7))
+        delta_theta = rng.normal(size=7) * 1e-3
+        delta_r = jacobian[:3] @ delta_theta + rng.normal(size=3) * 1e-4
+        expected = norm(delta_r - jacobian[:3] @ delta_theta) / norm(delta_r)
+        assert function(np.r_[delta_r, 1.0, 2.0, 3.0], jacobian, delta_theta) == pytest.approx(
+            expected, rel=1e-12)
+    assert function(np.zeros(3), np.ones((3, 7)), np.ones(7)) == 0.0
+
+
+@pytest.mark.parametrize('form', FORMS)
+def test_joint_motion_equals_its_plain_form(form):
+    """Velocity, acceleration and position limits hit or not, NaN steps, odd limits."""
+    rng = np.random.default_rng(4)
+    function = kernel('joint_motion', form)
+    n = 7
+    limited = {'velocity': 0, 'acceleration': 0, 'position': 0, 'nan': 0}
+    for trial in range(1500):
+        lower = rng.uniform(-3.0, -0.5, n)
+        upper = rng.uniform(0.5, 3.0, n)
+        velocity = rng.uniform(0.5, 3.0, n)
+        if trial % 7 == 0:
+            lower[rng.integers(n)], upper[rng.integers(n)] = -np.inf, np.inf
+        if trial % 11 == 0:
+            velocity[rng.integers(n)] = rng.choice([0.0, np.inf])
+        theta = rng.uniform(lower.clip(-3.0), upper.clip(max=3.0))
+        if trial % 5 == 0:   # near a limit
+            joint = rng.integers(n)
+            theta[joint] = upper[joint] - abs(rng.normal()) * 1e-4 if np.isfinite(
+                upper[joint]) else theta[joint]
+        q = theta + rng.normal(size=n) * 1e-3
+        if trial % 13 == 0:   # the measured arm outside its range
+            q[rng.integers(n)] = 3.5
+        delta_theta = rng.normal(size=n) * 10.0 ** rng.uniform(-6, -2)
+        if trial % 17 == 0:
+            delta_theta[rng.integers(n)] = rng.choice([np.nan, np.inf])
+        omega_before = rng.normal(size=n) * rng.choice([0.0, 0.5])
+        jacobian = rng.normal(size=(6, n))
+        reach = rng.normal(size=3) * 1e-3
+        args = (delta_theta, omega_before, theta, q, lower, upper, velocity, 0.001,
+                float(rng.choice([1.0, 20.0, 1e6])), float(rng.choice([0.0, 10.0])), reach,
+                jacobian)
+        omega, theta_next, command = np.empty(n), np.empty(n), np.empty(n)
+        scale, residual = function(*args, omega, theta_next, command)
+        expected = plain_joint_motion(*args)
+        np.testing.assert_allclose(omega, expected[0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(theta_next, expected[1], rtol=1e-15, atol=1e-15)
+        np.testing.assert_allclose(command, expected[2], rtol=1e-12, atol=1e-12)
+        assert scale == pytest.approx(expected[3], rel=1e-13)
+        assert residual == pytest.approx(expected[4], rel=1e-9, abs=1e-15)
+        assert np.all(np.isfinite(command))
+        assert np.all(theta_next >= lower) and np.all(theta_next <= upper)
+        limited['velocity'] += 0.0 < scale < 1.0 - 1e-12
+        limited['acceleration'] += scale == 1.0 - 1e-12
+        limited['position'] += bool(np.any((theta_next == lower) | (theta_next == upper)))
+        limited['nan'] += scale == 0.0
+    assert min(limited.values()) > 10, limited   # every branch was exercised

@@ -1,0 +1,206 @@
+"""The per-joint arithmetic of a controller tick, as loops compiled where Numba is installed.
+
+These are the inner steps of a
+:class:`~trajectory_ik.tracking_controller.TrackingController` tick, compiled by
+:mod:`trajectory_ik.jit`. Each function is what the controller did before in a handful of
+NumPy operations (a test keeps those forms and compares), done in one pass: compiled, a call
+costs about half a microsecond instead of several per operation. NaN propagates as it does
+through NumPy's ``minimum`` and ``maximum``, so the controller's finiteness guards see the same
+values.
+
+Units: positions [m or rad], velocities [per s], Δt [s], accelerations [per s²].
+"""
+from __future__ import annotations
+
+import math
+
+from .jit import compiled
+from .jit import helper
+
+
+@helper
+def _clamped(x, y, z, largest):
+    """(x, y, z) scaled down to length ``largest`` if it is longer."""
+    norm = math.sqrt(x * x + y * y + z * z)
+    if norm > largest:
+        ratio = largest / norm
+        return x * ratio, y * ratio, z * ratio
+    return x, y, z
+
+
+@compiled('void(float64[:], float64[:], float64[:], float64, float64, boolean, float64, '
+          'float64, float64[:])')
+def hand_displacement(reference, previous, hand, dt, max_hand_speed, model_correction,
+                      correction_gain, max_hand_acceleration, out):
+    """The position rows of Δr into ``out[:3]``.
+
+    Δr = (r_{n+1} − r_n) clamped to max_hand_speed·Δt (feed-forward), plus, with model
+    correction, correction_gain·(r_n − f(θ_n)) clamped to v·Δt with v = min(max_hand_speed,
+    √(2·a·d)): a far reference is closed at a speed the hand can brake from.
+
+    Args:
+        reference: r_{n+1}, the reference position this tick aims at [m] (3,).
+        previous: r_n, the reference position now [m] (3,).
+        hand: f(θ_n), the virtual hand's position [m] (3,).
+        dt: Δt [s].
+        max_hand_speed: the largest hand speed [m/s].
+        model_correction: add the correction term (False: the note's literal form).
+        correction_gain: the share of the distance closed per tick, (0, 1].
+        max_hand_acceleration: the deceleration the approach can brake at [m/s²].
+        out: receives Δr's position rows in ``out[:3]``.
+    """
+    x, y, z = _clamped(reference[0] - previous[0], reference[1] - previous[1],
+                       reference[2] - previous[2], max_hand_speed * dt)
+    if model_correction:
+        ex = correction_gain * (previous[0] - hand[0])
+        ey = correction_gain * (previous[1] - hand[1])
+        ez = correction_gain * (previous[2] - hand[2])
+        distance = math.sqrt(ex * ex + ey * ey + ez * ez)
+        speed = min(max_hand_speed, math.sqrt(2.0 * max_hand_acceleration * distance))
+        ex, ey, ez = _clamped(ex, ey, ez, speed * dt)
+        x += ex
+        y += ey
+        z += ez
+    out[0] = x
+    out[1] = y
+    out[2] = z
+
+
+@compiled('void(float64[:], float64[:], float64[:], float64, float64, float64[:], float64[:])')
+def step_bounds(theta, lower, upper, max_joint_acceleration, dt, step_lower, step_upper):
+    """How far each joint may go this tick, as positions, into ``step_lower``/``step_upper``.
+
+    Up to its limit, but no faster near it than it can brake from at the acceleration limit:
+    a step of at most min(d, √(2·a·d)·Δt) for a distance d to the limit.
+    """
+    brake = 2.0 * max_joint_acceleration
+    for k in range(theta.shape[0]):
+        room_up = upper[k] - theta[k]
+        if room_up < 0.0:
+            room_up = 0.0
+        room_down = theta[k] - lower[k]
+        if room_down < 0.0:
+            room_down = 0.0
+        up = math.sqrt(brake * room_up) * dt
+        down = math.sqrt(brake * room_down) * dt
+        step_upper[k] = theta[k] + (room_up if room_up < up else up)
+        step_lower[k] = theta[k] - (room_down if room_down < down else down)
+
+
+@compiled('float64(float64[:], float64[:, :], float64[:])')
+def step_shortfall(delta_r, jacobian, delta_theta):
+    """|Δr_p − J_p Δθ| / |Δr_p| for the position rows p (0 where Δr_p is about zero)."""
+    wanted = 0.0
+    missed = 0.0
+    for i in range(3):
+        reached = 0.0
+        for k in range(delta_theta.shape[0]):
+            reached += jacobian[i, k] * delta_theta[k]
+        wanted += delta_r[i] * delta_r[i]
+        missed += (delta_r[i] - reached) * (delta_r[i] - reached)
+    wanted = math.sqrt(wanted)
+    return math.sqrt(missed) / wanted if wanted > 1e-12 else 0.0
+
+
+@helper
+def _maximum(a, b):
+    """np.maximum for two floats (NaN wins)."""
+    if a != a or b != b:
+        return a + b
+    return a if a >= b else b
+
+
+@helper
+def _minimum(a, b):
+    """np.minimum for two floats (NaN wins)."""
+    if a != a or b != b:
+        return a + b
+    return a if a <= b else b
+
+
+@helper
+def _limit_speed(velocity, limits):
+    """Divide ``velocity`` in place by its worst ratio |v|/limit where that exceeds 1.
+
+    The vector is scaled as a whole, so its direction is kept. Where any ratio is not finite
+    (a NaN, a zero limit), it is left alone for the caller's finiteness guard. Returns the
+    scale applied, in (0, 1].
+    """
+    total = 0.0
+    worst = 0.0
+    for k in range(velocity.shape[0]):
+        ratio = abs(velocity[k]) / limits[k] if limits[k] != 0.0 else math.inf
+        total += ratio
+        if ratio > worst:
+            worst = ratio
+    if not math.isfinite(total) or worst <= 1.0:
+        return 1.0
+    for k in range(velocity.shape[0]):
+        velocity[k] = velocity[k] / worst
+    return 1.0 / worst
+
+
+@compiled('UniTuple(float64, 2)(float64[:], float64[:], float64[:], float64[:], float64[:], '
+          'float64[:], float64[:], float64, float64, float64, float64[:], float64[:, :], '
+          'float64[:], float64[:], float64[:])')
+def joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity_limits, dt,
+                 max_joint_acceleration, feedback_gain, reach, jacobian, omega, theta_next,
+                 command):
+    """From the IK step to the target motion and the command: ``(velocity scale, residual)``.
+
+    ω = Δθ/Δt scaled as a whole into the velocity limits (0 if not finite), then its change
+    from ``omega_before`` scaled as a whole to max_joint_acceleration·Δt; θ_{n+1} = θ_n + ω·Δt
+    clipped into the position limits, and ω recomputed from it. The command is
+    ω + K_q (θ_n − q), scaled into the velocity limits and clipped so one period of it cannot
+    carry a joint past a position limit; 0 if not finite. Fills ``omega``, ``theta_next`` and
+    ``command``.
+
+    Returns the velocity scale (1 unlimited, < 1 limited, 0 not finite) and the virtual hand's
+    remaining distance |reach − J_p ω Δt| from the reference, ``reach`` being r_{n+1} − f(θ_n)
+    (J_p: the first three rows of ``jacobian``).
+    """
+    n = theta.shape[0]
+    for k in range(n):
+        omega[k] = delta_theta[k] / dt
+    scale = _limit_speed(omega, velocity_limits)
+    finite = True
+    for k in range(n):
+        if not math.isfinite(omega[k]):
+            finite = False
+    if not finite:
+        scale = 0.0
+        for k in range(n):
+            omega[k] = 0.0
+    # The change of ω, scaled as a whole: ω stays between the last ω and the wanted one.
+    worst = 0.0
+    for k in range(n):
+        worst = _maximum(worst, abs(omega[k] - omega_before[k]))
+    worst = worst / (max_joint_acceleration * dt)
+    if worst > 1.0:
+        for k in range(n):
+            omega[k] = omega_before[k] + (omega[k] - omega_before[k]) / worst
+        scale = min(scale, 1.0 - 1e-12)   # limited: say so
+    for k in range(n):
+        theta_next[k] = _minimum(_maximum(theta[k] + omega[k] * dt, lower[k]), upper[k])
+        omega[k] = (theta_next[k] - theta[k]) / dt
+        command[k] = omega[k] + feedback_gain * (theta[k] - q[k])
+    residual = 0.0
+    for i in range(3):
+        reached = 0.0
+        for k in range(n):
+            reached += jacobian[i, k] * (omega[k] * dt)
+        residual += (reach[i] - reached) * (reach[i] - reached)
+    _limit_speed(command, velocity_limits)
+    finite = True
+    for k in range(n):
+        # One period of the command never carries a joint past a limit (from outside, only
+        # back toward it).
+        most_down = _minimum(0.0, (lower[k] - q[k]) / dt)
+        most_up = _maximum(0.0, (upper[k] - q[k]) / dt)
+        command[k] = _minimum(_maximum(command[k], most_down), most_up)
+        if not math.isfinite(command[k]):
+            finite = False
+    if not finite:
+        for k in range(n):
+            command[k] = 0.0
+    return scale, math.sqrt(residual)
