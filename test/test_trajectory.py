@@ -542,3 +542,35 @@ def test_follower_rejects_bad_limits_and_targets():
         follower.set_target([0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0])
     with pytest.raises(TrajectoryError):
         follower.sample(math.inf)
+
+
+@pytest.mark.parametrize('form', ['compiled', 'python'])
+def test_segment_sample_equals_the_pinocchio_form(form):
+    """The compiled sample against p, φ from the polynomial and exp3/Jexp3 from Pinocchio."""
+    from trajectory_ik.trajectory import _quat_exp
+    from trajectory_ik.trajectory import _quat_multiply_one
+    from trajectory_ik.trajectory_kernels import sample_segment
+    function = sample_segment if form == 'compiled' else sample_segment.py_func
+    rng = np.random.default_rng(9)
+    for trial in range(600):
+        # Tangents from 0 (exactly) through the series ranges up to large angles.
+        scale = 0.0 if trial == 0 else 10.0 ** rng.uniform(-9, 0.3)
+        coefficients = rng.normal(size=(4, 6))
+        coefficients[:, 3:] *= scale
+        tau = float(rng.uniform())
+        h = float(rng.uniform(0.01, 2.0))
+        rotation = pin.exp3(rng.normal(size=3))
+        quaternion = np.array(pin.Quaternion(rotation).coeffs())
+        out = np.empty(13)
+        function(coefficients, tau, h, rotation, quaternion, out)
+        basis = np.array([[1.0, tau, tau ** 2, tau ** 3],
+                          [0.0, 1.0 / h, 2 * tau / h, 3 * tau ** 2 / h]])
+        values = basis @ coefficients
+        tangent, tangent_rate = values[0, 3:], values[1, 3:]
+        expected_omega = rotation @ pin.exp3(tangent) @ (pin.Jexp3(tangent) @ tangent_rate)
+        expected_q = _quat_multiply_one(quaternion, _quat_exp(tangent))
+        np.testing.assert_allclose(out[0:3], values[0, :3], rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(out[7:10], values[1, :3], rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(out[3:7], expected_q, rtol=0, atol=1e-15)
+        size = np.abs(expected_omega).max() + np.abs(tangent_rate).max() * 1e-3
+        np.testing.assert_allclose(out[10:13], expected_omega, rtol=0, atol=1e-12 * size)

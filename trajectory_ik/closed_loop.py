@@ -51,7 +51,8 @@ def run_lockstep(controller: TrackingController, sim: ArmSimulation, duration: f
 
     The controller ticks every simulator step (their periods must match). ``on_tick(k, t)``,
     if given, is called before tick ``k`` at time ``t`` (to send trajectories, change
-    settings...).
+    settings, push the arm; not to move the simulated joints themselves: they are read once per
+    step).
     """
     if abs(controller.dt - sim.time_step) > 1e-12:
         raise ValueError('controller period and simulator time step differ')
@@ -60,15 +61,17 @@ def run_lockstep(controller: TrackingController, sim: ArmSimulation, duration: f
     record = TrackingRecord(times=np.empty(steps), reference=np.empty((steps, 3)),
                             actual=np.empty((steps, 3)), commands=np.empty((steps, n)),
                             positions=np.empty((steps, n)))
+    q = sim.joint_positions()
     for k in range(steps):
         t = sim.time
         if on_tick is not None:
             on_tick(k, t)
-        result = controller.tick(t, sim.joint_positions())
+        result = controller.tick(t, q)
         sim.step(result.command)
+        q = sim.joint_positions()   # what the next tick measures, read once
         record.times[k] = sim.time
         record.reference[k] = result.reference.position
         record.actual[k] = sim.tip_pose()[0]
         record.commands[k] = result.command
-        record.positions[k] = sim.joint_positions()
+        record.positions[k] = q
     return record

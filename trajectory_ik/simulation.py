@@ -543,7 +543,9 @@ class ArmSimulation:
             if not np.all(np.isfinite(command)):
                 raise SimulationError('the velocity command has non-finite values: '
                                       f'{command.tolist()}')
-            omega = np.clip(command, -self._velocity_limit, self._velocity_limit).tolist()
+            # (np.clip's result, without its wrapper: this runs every step)
+            omega = np.minimum(np.maximum(command, -self._velocity_limit),
+                               self._velocity_limit).tolist()
         p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
                                     targetVelocities=omega, forces=self._max_force,
                                     physicsClientId=client)

@@ -410,7 +410,7 @@ class TrackingController:
 
         Seeds itself from ``q`` on the first call. Returns a :class:`TickResult`.
         """
-        q = np.asarray(q, dtype=float)
+        q = np.array(q, dtype=float)   # our own (writeable) copy: the compiled steps take it
         if not self.seeded:
             self.seed(q, t)
         s = self.settings

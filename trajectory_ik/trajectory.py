@@ -20,7 +20,8 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
-import pinocchio as pin
+
+from .trajectory_kernels import sample_segment
 
 _POSE_MATCH_TOLERANCE = 1e-9   # [m] and [rad]: a first waypoint at time 0 must equal the start
 _SMALL_ANGLE = 1e-6            # [rad]: below this, series expansions replace the exact formulas
@@ -416,17 +417,10 @@ class HandTrajectory:
             return self._end_state.copy()
         index = bisect.bisect_right(self._knot_times, t) - 1
         h = self._durations[index]
-        tau = (t - self._knot_times[index]) / h
-
-        basis = np.array([[1.0, tau, tau * tau, tau * tau * tau],
-                          [0.0, 1.0 / h, 2.0 * tau / h, 3.0 * tau * tau / h]])
-        values = basis @ self._coefficients[index]
-        position, tangent = values[0, :3].copy(), values[0, 3:]
-        linear_velocity, tangent_rate = values[1, :3].copy(), values[1, 3:]
-        rotation = self._rotations[index] @ pin.exp3(tangent)
-        angular_velocity = rotation @ (pin.Jexp3(tangent) @ tangent_rate)
-        orientation = _quat_multiply_one(self._quaternions[index], _quat_exp(tangent))
-        return HandState._trusted(position, orientation, linear_velocity, angular_velocity)
+        out = np.empty(13)
+        sample_segment(self._coefficients[index], (t - self._knot_times[index]) / h, h,
+                       self._rotations[index], self._quaternions[index], out)
+        return HandState._trusted(out[0:3], out[3:7], out[7:10], out[10:13])
 
 
 class PoseTargetFollower:
