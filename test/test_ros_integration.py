@@ -15,6 +15,8 @@ from rig import trajectory_message
 from trajectory_ik import bundled
 from trajectory_ik.arm_sim_node import ArmSimNode
 from trajectory_ik.ik_controller_node import IKControllerNode
+from trajectory_ik.ik_controller_node import PATH_EVERY
+from trajectory_ik.ik_controller_node import PATH_LENGTH
 from trajectory_ik.ros_conversions import time_to_seconds
 
 
@@ -92,9 +94,26 @@ def test_rviz_paths_and_waypoint_markers(ros_context, executor):
         for name in ('reference_path', 'executed_path'):
             path = paths[name]
             assert path.header.frame_id == 'base_link'
-            assert 50 < len(path.poses) <= 1000                 # bounded
+            # One pose per PATH_EVERY ticks, at most PATH_LENGTH of them.
+            assert abs(len(path.poses) - 1000 // PATH_EVERY) <= 1
+            assert len(path.poses) <= PATH_LENGTH
         end = paths['executed_path'].poses[-1].pose.position
         np.testing.assert_allclose([end.x, end.y, end.z], targets[-1], atol=1e-3)
+    finally:
+        rig.close()
+
+
+def test_rviz_paths_are_built_only_for_subscribers(ros_context):
+    """A Path of hundreds of poses costs milliseconds to convert: not for nobody."""
+    rig = Rig(ros_context)
+    published = []
+    try:
+        rig.run(100)
+        for publisher in (rig.node.reference_path_pub, rig.node.executed_path_pub):
+            publisher.publish = published.append
+        rig.node._publish_paths()
+        assert rig.node._reference_path and rig.node._executed_path   # poses were kept
+        assert published == []
     finally:
         rig.close()
 

@@ -224,8 +224,9 @@ class ArmSimNode(Node):
                           if value('publish_clock').value else None)
         self.pose_pub = self.create_publisher(PoseStamped, '~/end_effector_pose', 10)
         self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, RELIABLE)
-        self.create_subscription(JointState, REFERENCE_TOPIC, self._on_joint_reference,
-                                 RELIABLE)
+        # The joint reference only matters in pliant mode: subscribed on first use, so that in
+        # velocity mode the controller's 1 kHz reference costs neither process anything.
+        self._reference_subscription = None
         self.create_subscription(WrenchStamped, '~/external_wrench', self._on_wrench, 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._state_msg = JointState(name=list(self.model.joint_names))
@@ -308,6 +309,9 @@ class ArmSimNode(Node):
             return
         self.control_mode = mode
         if mode == 'pliant':
+            if self._reference_subscription is None:
+                self._reference_subscription = self.create_subscription(
+                    JointState, REFERENCE_TOPIC, self._on_joint_reference, RELIABLE)
             # Start by holding where the arm is; a fresh reference is then followed (it
             # comes from a controller whose θ tracks the arm), never an old one.
             self._start_holding(self.sim.joint_positions())

@@ -60,8 +60,8 @@ def stop_nodes(processes: list) -> list:
 class DemoClient:
     """Sends the trajectories and records the hand paths the controller reports.
 
-    It listens only to ``~/reference_path`` and ``~/executed_path`` (10 Hz, the RViz outputs),
-    so it hardly loads the machine: pairs of r_n and the measured hand f(q_n) every 10 ms.
+    It listens only to ``~/reference_path`` and ``~/executed_path`` (2 Hz, the RViz outputs),
+    so it hardly loads the machine: pairs of r_n and the measured hand f(q_n) every 20 ms.
     """
 
     def __init__(self, context):

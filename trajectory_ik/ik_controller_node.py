@@ -48,8 +48,12 @@ from .trajectory_messages import waypoints_from_message
 
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 POSITION_COMMAND_TOPIC = '/forward_position_controller/commands'
-PATH_LENGTH = 1000            # poses kept in each RViz path (one per PATH_EVERY ticks)
-PATH_EVERY = 10
+# The RViz paths: one pose per PATH_EVERY ticks, the last PATH_LENGTH of them (10 s at 1 kHz),
+# published every PATH_PERIOD_S to subscribers only. rclpy converts a Path of 500 poses in about
+# 3.5 ms; more often or longer, that would cost a 1 kHz loop periods.
+PATH_LENGTH = 500
+PATH_EVERY = 20
+PATH_PERIOD_S = 0.5
 MARKER_POINTS = 500           # waypoints shown at most (evenly picked)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LOG_THROTTLE_S = 2.0
@@ -209,7 +213,7 @@ class IKControllerNode(Node):
         else:
             self.timer = self.create_timer(1.0 / rate, self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
-        self.create_timer(0.1, self._publish_paths)
+        self.create_timer(PATH_PERIOD_S, self._publish_paths)
         self.get_logger().info(
             f'controlling {self.model.robot_name}: joints {self.model.joint_names}, '
             f'{self.model.base_frame} -> {self.model.tip_frame}, {rate:g} Hz'
@@ -546,13 +550,14 @@ class IKControllerNode(Node):
         # θ_{n+1} and r_{n+1} are targets for the end of this period: stamp them so.
         stamp = seconds_to_time(now)
         target_stamp = seconds_to_time(now + self.controller.dt)
-        reference = self._reference_msg
-        reference.header.stamp = target_stamp
-        reference.position = result.theta.tolist()
-        reference.velocity = result.omega.tolist()
-        self.reference_pub.publish(reference)
-        # The pose and error topics are built and published only while someone listens
-        # (building and publishing one costs 5–20 µs, a good part of a 1 kHz tick).
+        # These topics are built and published only while someone listens (building and
+        # publishing one costs 15–20 µs, a good part of a 1 kHz tick).
+        if self.reference_pub.get_subscription_count():
+            reference = self._reference_msg
+            reference.header.stamp = target_stamp
+            reference.position = result.theta.tolist()
+            reference.velocity = result.omega.tolist()
+            self.reference_pub.publish(reference)
         if self.reference_pose_pub.get_subscription_count():
             self._reference_pose_msg.header.stamp = target_stamp
             fill_pose(self._reference_pose_msg.pose, result.reference.position,
@@ -595,7 +600,7 @@ class IKControllerNode(Node):
     def _publish_paths(self) -> None:
         for publisher, poses in ((self.reference_path_pub, self._reference_path),
                                  (self.executed_path_pub, self._executed_path)):
-            if poses:
+            if poses and publisher.get_subscription_count():
                 path = Path(poses=list(poses))
                 path.header = poses[-1].header
                 publisher.publish(path)
