@@ -148,14 +148,13 @@ def stop_processes(processes) -> list:
 
 
 @contextlib.contextmanager
-def ros_context(domain: int):
-    """An rclpy context of this process in ``domain`` and a node on it."""
+def ros_context(domain: int, kind: str = 'single'):
+    """An rclpy context of this process in ``domain``, a node on it and an executor."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
     node = rclpy.create_node('bench', context=context)
-    executor = SingleThreadedExecutor(context=context)
+    executor = make_executor(kind, context)
     executor.add_node(node)
     try:
         yield context, node, executor
@@ -552,7 +551,9 @@ def node_processes(model, domain: int, duration: float, log_dir: str) -> dict:
     processes = [start_process(node_command('ik_controller_node'), domain, log_dir,
                                'ik_controller_rate')]
     try:
-        with ros_context(domain) as (_, node, executor):
+        # The receiver on the events executor too: it costs a third of the CPU time per message,
+        # which the two nodes need on a 2-core machine.
+        with ros_context(domain, 'events') as (_, node, executor):
             arrivals, diagnostics = [], []
             node.create_subscription(Float64MultiArray, COMMAND_TOPIC,
                                      lambda _: arrivals.append(time.perf_counter()),
@@ -603,8 +604,9 @@ def node_processes(model, domain: int, duration: float, log_dir: str) -> dict:
 def bench_latency(model, quick: bool, log_dir: str) -> dict:
     pings = 60 if quick else 3000
     domain_floor, domain_node = domain_id(30), domain_id(31)
-    floor = start_process([sys.executable, os.path.join(HERE, 'echo_node.py')], domain_floor,
-                          log_dir, 'echo')
+    # The floor on the executor the nodes spin (node_main.py): the same rclpy costs as ours.
+    floor = start_process([sys.executable, os.path.join(HERE, 'echo_node.py'),
+                           '--executor', 'events'], domain_floor, log_dir, 'echo')
     controller = start_process(node_command('ik_controller_node', 'lockstep:=true'),
                                domain_node, log_dir, 'ik_controller_latency')
     result = {'pings': pings, 'note': 'round trip measured in the bench process: JointState '

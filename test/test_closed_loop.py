@@ -175,3 +175,40 @@ def test_late_and_irregular_ticks_still_track(arm7):
     sim.close()
     assert np.sqrt(np.mean(np.square(errors))) < 1e-4
     assert np.sqrt(np.mean(np.square(hand_errors))) < 5e-4   # between ticks too
+
+
+def test_without_numba_the_same_loop_tracks_the_same(arm7, tmp_path):
+    """TRAJECTORY_IK_JIT=0 runs every kernel as plain Python: the same commands, to rounding."""
+    import json
+    import os
+    import subprocess
+    import sys
+    script = (
+        'import json, sys, numpy as np\n'
+        'from trajectory_ik import bundled, jit, paths\n'
+        'from trajectory_ik.closed_loop import run_lockstep\n'
+        'from trajectory_ik.robot_model import RobotModel\n'
+        'from trajectory_ik.simulation import ArmSimulation\n'
+        'from trajectory_ik.tracking_controller import ControllerSettings, TrackingController\n'
+        'model = RobotModel.from_file(bundled.urdf_path("arm7"))\n'
+        'start = model.forward_kinematics(bundled.ready_pose("arm7", 7)).translation\n'
+        'times, positions, velocities = paths.circle(start, radius=0.1, speed=0.2, turns=0.5)\n'
+        'sim = ArmSimulation(model, time_step=0.001)\n'
+        'controller = TrackingController(model, 0.001, ControllerSettings())\n'
+        'def send(k, t):\n'
+        '    if k == 1:\n'
+        '        controller.set_trajectory(t, times, positions, linear_velocities=velocities)\n'
+        'record = run_lockstep(controller, sim, 1.0, on_tick=send)\n'
+        'json.dump({"jit": jit.AVAILABLE, "commands": record.commands.tolist(),\n'
+        '           "rms": record.rms_error()}, open(sys.argv[1], "w"))\n')
+    results = {}
+    for flag in ('1', '0'):
+        out = tmp_path / f'jit{flag}.json'
+        subprocess.run([sys.executable, '-c', script, str(out)], check=True, timeout=120,
+                       env={**os.environ, 'TRAJECTORY_IK_JIT': flag}, capture_output=True)
+        results[flag] = json.loads(out.read_text())
+    assert results['0']['jit'] is False
+    compiled, plain = (np.array(results[f]['commands']) for f in ('1', '0'))
+    assert np.max(np.abs(compiled - plain)) < 1e-9 * np.max(np.abs(compiled))
+    assert results['0']['rms'] < 1e-3 and results['0']['rms'] == pytest.approx(
+        results['1']['rms'], rel=1e-6)

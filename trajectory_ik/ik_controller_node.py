@@ -547,23 +547,27 @@ class IKControllerNode(Node):
         return 'tracking' if self.controller.reference_moving(now) else 'holding'
 
     def _publish_reference(self, now: float, result) -> None:
-        # θ_{n+1} and r_{n+1} are targets for the end of this period: stamp them so.
-        stamp = seconds_to_time(now)
-        target_stamp = seconds_to_time(now + self.controller.dt)
         # These topics are built and published only while someone listens (building and
         # publishing one costs 15–20 µs, a good part of a 1 kHz tick).
-        if self.reference_pub.get_subscription_count():
+        listening = (self.reference_pub.get_subscription_count(),
+                     self.reference_pose_pub.get_subscription_count(),
+                     self.current_pose_pub.get_subscription_count())
+        if any(listening):
+            # θ_{n+1} and r_{n+1} are targets for the end of this period: stamp them so.
+            stamp = seconds_to_time(now)
+            target_stamp = seconds_to_time(now + self.controller.dt)
+        if listening[0]:
             reference = self._reference_msg
             reference.header.stamp = target_stamp
             reference.position = result.theta.tolist()
             reference.velocity = result.omega.tolist()
             self.reference_pub.publish(reference)
-        if self.reference_pose_pub.get_subscription_count():
+        if listening[1]:
             self._reference_pose_msg.header.stamp = target_stamp
             fill_pose(self._reference_pose_msg.pose, result.reference.position,
                       result.reference.orientation)
             self.reference_pose_pub.publish(self._reference_pose_msg)
-        if self.current_pose_pub.get_subscription_count():
+        if listening[2]:
             self._current_pose_msg.header.stamp = stamp
             fill_pose(self._current_pose_msg.pose, result.measured_pose.translation,
                       quaternion_from_rotation(result.measured_pose.rotation))
