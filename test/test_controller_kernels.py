@@ -170,3 +170,22 @@ def test_joint_motion_equals_its_plain_form(form):
         limited['position'] += bool(np.any((theta_next == lower) | (theta_next == upper)))
         limited['nan'] += scale == 0.0
     assert min(limited.values()) > 10, limited   # every branch was exercised
+
+
+def test_a_compiler_failure_leaves_the_plain_function(monkeypatch):
+    """No cache directory, a Numba that cannot compile: the package still imports and runs."""
+    if not jit.AVAILABLE:
+        pytest.skip('Numba is not installed')
+    attempts = []
+
+    def failing_njit(*args, **kwargs):
+        attempts.append(kwargs['cache'])
+        raise RuntimeError('cannot cache function: no locator available')
+    monkeypatch.setattr(jit.numba, 'njit', failing_njit)
+
+    def plain(x):
+        return x + 1.0
+    with pytest.warns(RuntimeWarning, match='plain Python'):
+        function = jit.compiled('float64(float64)')(plain)
+    assert function is plain and function.py_func is plain and function(1.0) == 2.0
+    assert attempts == [True, False]   # with the cache, then without it

@@ -12,6 +12,7 @@ else the user's cache directory), so only the first process on a machine pays fo
 from __future__ import annotations
 
 import os
+import warnings
 
 ENABLED = os.environ.get('TRAJECTORY_IK_JIT', '1').strip().lower() not in (
     '0', 'false', 'no', 'off')
@@ -33,18 +34,27 @@ def compiled(signature: str):
     ``.py_func`` either way.
     """
     def decorate(function):
-        if not AVAILABLE:
-            function.py_func = function
-            return function
-        # error_model='numpy': float division by zero gives inf/NaN as in NumPy, not an
-        # exception the plain-Python form would not raise at the same place.
-        return numba.njit(signature, cache=True, nogil=True, error_model='numpy')(function)
+        return _njit(function, signature)
     return decorate
 
 
 def helper(function):
     """Compile a function called only from :func:`compiled` ones (typed at their compile)."""
-    if not AVAILABLE:
-        function.py_func = function
-        return function
-    return numba.njit(cache=True, nogil=True, error_model='numpy')(function)
+    return _njit(function, None)
+
+
+def _njit(function, signature):
+    # error_model='numpy': float division by zero gives inf/NaN as in NumPy, not an exception
+    # the plain-Python form would not raise at the same place.
+    if AVAILABLE:
+        args = () if signature is None else (signature,)
+        for cache in (True, False):   # no writable cache directory: compile every start
+            try:
+                return numba.njit(*args, cache=cache, nogil=True,
+                                  error_model='numpy')(function)
+            except Exception as exc:  # never let the accelerator stop the package importing
+                failure = exc
+        warnings.warn(f'trajectory_ik: Numba could not compile {function.__name__} '
+                      f'({failure!r}); running it as plain Python', RuntimeWarning)
+    function.py_func = function
+    return function
