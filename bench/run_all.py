@@ -22,7 +22,8 @@ Sections (each measured in this one run, next to the baseline it is compared wit
    speeds: default settings vs. the note's literal form vs. no pullback.
 6. ``startup``: from process start to the first command.
 
-Timings are medians over interleaved rounds (the machine is shared and noisy), and every ratio
+Sections run in :data:`RUN_ORDER` (the 60 s sustained-rate run last). Timings are medians over
+interleaved rounds (the machine is shared and noisy), and every ratio
 is the median of per-round ratios. ``--quick`` runs everything on tiny sizes (the smoke test
 uses it); its numbers mean nothing. Output: ``DIR/results.json``, ``DIR/results.md`` (the table
 printed at the end) and ``DIR/*.png``.
@@ -63,6 +64,10 @@ from trajectory_ik.robot_model import RobotModel  # noqa: E402
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 BASE_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 90)))
 SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup')
+# The order they run in: the short, timing-sensitive ones first, the 60 s sustained rate last.
+# On this shared VM, a minute or more of both cores busy slowed what ran after it by up to 1.5×
+# (the closed loop: 7.5× real time after it, 10–11× before it, in the same session).
+RUN_ORDER = ('ik_step', 'closed_loop', 'latency', 'accuracy', 'startup', 'controller_tick')
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 ARM = 'arm7'
 
@@ -981,7 +986,7 @@ def main(argv=None) -> int:
         'accuracy': lambda: bench_accuracy(model, args.quick),
         'startup': lambda: bench_startup(model, args.quick, log_dir)}
     failures = {}
-    for name in SECTIONS:
+    for name in RUN_ORDER:
         if name not in chosen:
             continue
         print(f'[bench] {name} ...', flush=True)
