@@ -10,6 +10,8 @@ from geometry_msgs.msg import Transform
 import numpy as np
 import rclpy
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
+from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -37,6 +39,8 @@ class Rig:
         publish = self.node.command_pub.publish
 
         def record(msg):
+            if isinstance(msg, bytes):   # the node publishes commands serialized
+                msg = deserialize_message(msg, Float64MultiArray)
             self.commands.append(np.array(msg.data, dtype=float))
             q = self.node._q
             self.sent_at.append(None if q is None else np.array(q))
@@ -72,7 +76,8 @@ class Rig:
             if on_tick is not None:
                 on_tick(k)
             before = len(self.commands)
-            self.node._on_joint_state(self.joint_state())
+            # As the subscription hands it over: serialized (the node's fast path).
+            self.node._on_serialized_joint_state(serialize_message(self.joint_state()))
             if not self.node.lockstep:   # a timer node: tick it as its timer would
                 self.node._tick(self.t)
             command = self.commands[-1] if len(self.commands) > before else None

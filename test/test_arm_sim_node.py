@@ -75,3 +75,20 @@ def test_joint_states_are_stamped_in_simulation_time(ros_context, executor):
     assert np.all(steps >= 1) and np.median(steps) == 1      # one time_step per state
     clock_times = {round(time_to_seconds(c.clock), 6) for c in clocks}
     assert {round(t, 6) for t in stamps[-50:]} <= clock_times
+
+
+def test_commands_in_any_wire_form_apply(ros_context, executor):
+    """A command with a layout (dimensions) is read by rclpy's conversion, the same."""
+    from std_msgs.msg import MultiArrayDimension
+    sim, commands, states, _ = start(ros_context, executor, command_timeout=1.0)
+    assert sim._read_commands_fast and sim._state_writer is not None   # the fast forms agree
+    command = Float64MultiArray(data=[0.0, 0.0, 0.3] + [0.0] * 4)
+    command.layout.dim.append(MultiArrayDimension(label='joints', size=7, stride=7))
+    commands.publish(command)
+    spin_for(executor, 0.1)
+    assert states[-1].velocity[2] > 0.25
+    np.testing.assert_allclose(sim._command, command.data)
+    commands.publish(Float64MultiArray(data=[0.0] * 6 + [-0.2]))   # the plain form
+    spin_for(executor, 0.1)
+    np.testing.assert_allclose(sim._command, [0.0] * 6 + [-0.2])
+    assert states[-1].velocity[6] < -0.15

@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+from rclpy.serialization import serialize_message
 
 from rig import assert_safe
 from rig import Rig
@@ -122,7 +123,7 @@ def feed(rig, action, draw_data):
         msg = rig.joint_state(np.zeros(len(names)), names=names)
         msg.position = [float(v) for v in q]
         msg.velocity = velocity
-        node._on_joint_state(msg)
+        node._on_serialized_joint_state(serialize_message(msg))   # as the subscription does
     elif kind == 'trajectory':
         times, offsets, quaternions, stamp, frame = draw_data
         hand = rig.hand()

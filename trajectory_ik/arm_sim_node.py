@@ -43,6 +43,7 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -50,6 +51,8 @@ from std_srvs.srv import Trigger
 
 from . import bundled
 from . import ros_params
+from . import serialized_io
+from .cdr import float64_array_values
 from .node_main import run_node
 from .pliant import PliantDrive
 from .robot_model import RobotModelError
@@ -223,7 +226,12 @@ class ArmSimNode(Node):
         self.clock_pub = (self.create_publisher(Clock, '/clock', 10)
                           if value('publish_clock').value else None)
         self.pose_pub = self.create_publisher(PoseStamped, '~/end_effector_pose', 10)
-        self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, RELIABLE)
+        # Commands and states go as bytes, read and written straight from and into arrays
+        # (serialized_io), where rclpy agrees with that; otherwise through rclpy's conversion.
+        self._read_commands_fast = serialized_io.float64_array_reading_agrees(self.model.dof)
+        self._state_writer = serialized_io.joint_state_writer(self.model.joint_names)
+        self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_serialized_command,
+                                 RELIABLE, raw=True)
         # The joint reference only matters in pliant mode: subscribed on first use, so that in
         # velocity mode the controller's 1 kHz reference costs neither process anything.
         self._reference_subscription = None
@@ -335,11 +343,17 @@ class ArmSimNode(Node):
             self._last_log[key] = now
             self.get_logger().warning(text)
 
-    def _on_command(self, msg: Float64MultiArray) -> None:
-        command = np.asarray(msg.data, dtype=float)
-        if command.shape != (self.model.dof,) or not np.all(np.isfinite(command)):
+    def _on_serialized_command(self, data: bytes) -> None:
+        values = float64_array_values(data) if self._read_commands_fast else None
+        if values is None:   # a layout with dimensions, or another wire form
+            values = deserialize_message(data, Float64MultiArray).data
+        self._use_command(values)
+
+    def _use_command(self, values) -> None:
+        command = np.array(values, dtype=float)
+        if command.shape != (self.model.dof,) or not np.isfinite(command).all():
             self._warn('command', f'command ignored: need {self.model.dof} finite values in '
-                       f'joints order {self.model.joint_names}, got {list(msg.data)}')
+                       f'joints order {self.model.joint_names}, got {list(values)}')
             command = None
         self._command = command
         self._command_received = time.monotonic()
@@ -499,20 +513,25 @@ class ArmSimNode(Node):
     def publish_state(self) -> None:
         """Publish /joint_states, /clock and the tip pose, stamped in simulation time."""
         stamp = seconds_to_time(self.sim.time)
-        state = self._state_msg
-        state.header.stamp = stamp
         position, velocity, effort = self.sim.joint_state()
-        state.position = position.tolist()
-        state.velocity = velocity.tolist()
-        state.effort = effort.tolist()
         if self.clock_pub is not None:
             self._clock_msg.clock = stamp
             self.clock_pub.publish(self._clock_msg)
-        self.state_pub.publish(state)
-        position, orientation = self.sim.tip_pose()
-        self._pose_msg.header.stamp = stamp
-        fill_pose(self._pose_msg.pose, position, orientation)
-        self.pose_pub.publish(self._pose_msg)
+        if self._state_writer is not None:
+            self.state_pub.publish(self._state_writer.serialize(
+                stamp.sec, stamp.nanosec, position, velocity, effort))
+        else:
+            state = self._state_msg
+            state.header.stamp = stamp
+            state.position = position.tolist()
+            state.velocity = velocity.tolist()
+            state.effort = effort.tolist()
+            self.state_pub.publish(state)
+        if self.pose_pub.get_subscription_count():   # converting it costs; only for listeners
+            position, orientation = self.sim.tip_pose()
+            self._pose_msg.header.stamp = stamp
+            fill_pose(self._pose_msg.pose, position, orientation)
+            self.pose_pub.publish(self._pose_msg)
 
     def shutdown(self) -> None:
         """Hold still and release PyBullet."""

@@ -25,6 +25,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
@@ -33,6 +34,7 @@ from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
 from . import ros_params
+from . import serialized_io
 from .node_main import run_node
 from .ros_conversions import fill_pose
 from .ros_conversions import pose_arrays
@@ -193,13 +195,20 @@ class IKControllerNode(Node):
         self.current_pose_pub = self.create_publisher(PoseStamped, '~/current_pose', 10)
         self.error_pub = self.create_publisher(Float64, '~/tracking_error', 10)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        # Joint states come as bytes: the usual ones are read straight into an array
+        # (serialized_io), anything else through rclpy's conversion.
+        self._state_reader = None
+        self._state_order: Optional[np.ndarray] = None
         self.create_subscription(JointState, '/joint_states',
-                                 self._guarded(self._on_joint_state), RELIABLE)
+                                 self._guarded(self._on_serialized_joint_state), RELIABLE,
+                                 raw=True)
         self.create_subscription(MultiDOFJointTrajectory, '~/trajectory',
                                  self._guarded(self._on_trajectory), RELIABLE)
         self.create_subscription(PoseStamped, '~/target_pose',
                                  self._guarded(self._on_target_pose), RELIABLE)
         self._command_msg = Float64MultiArray()
+        # Commands go out as bytes written in place; None: the RMW wants rclpy's conversion.
+        self._command_writer = serialized_io.float64_array_writer(dof)
         self._reference_msg = JointState(name=list(self.model.joint_names))
         self._reference_pose_msg = PoseStamped()
         self._current_pose_msg = PoseStamped()
@@ -288,39 +297,62 @@ class IKControllerNode(Node):
             self._last_log[key] = now
             self.get_logger().warning(text)
 
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _on_serialized_joint_state(self, data: bytes) -> None:
+        reader = self._state_reader
+        read = reader.read(data) if reader is not None else None
+        if read is not None:
+            sec, nanosec, position, velocity_count, effort_count = read
+            count = reader.count
+            if (len(position) == count and velocity_count in (0, count)
+                    and effort_count in (0, count)):
+                self._use_joint_positions(position[self._state_order], sec + nanosec * 1e-9)
+                return
+        # Another form, other names, or something to complain about: the full path.
+        msg = deserialize_message(data, JointState)
+        if self._on_joint_state(msg):
+            self._state_reader = serialized_io.joint_state_reader(msg, data)
+            self._state_order = self._order_cache[tuple(msg.name)]
+
+    def _on_joint_state(self, msg: JointState) -> bool:
+        """Take a joint state; True if it was whole and used, False if not (and said why)."""
         names = tuple(msg.name)
         order = self._order_cache.get(names)
         if order is None:
             missing = [n for n in self.model.joint_names if n not in names]
             if missing:
                 self._warn('joint_state', f'joint state ignored: it lacks joints {missing}')
-                return
+                return False
             if len(set(names)) != len(names):
                 self._warn('joint_state', 'joint state ignored: a joint name appears twice')
-                return
+                return False
             order = np.array([names.index(n) for n in self.model.joint_names])
             self._order_cache[names] = order
         if len(msg.position) != len(names):
             self._warn('joint_state', f'joint state ignored: {len(names)} names but '
                        f'{len(msg.position)} positions')
-            return
-        if len(msg.velocity) not in (0, len(names)) or len(msg.effort) not in (0, len(names)):
+            return False
+        arrays_ok = (len(msg.velocity) in (0, len(names))
+                     and len(msg.effort) in (0, len(names)))
+        if not arrays_ok:
             # Only positions are used; say once in a while that the rest was malformed.
             self._warn('joint_state_arrays', 'joint state velocity/effort arrays do not match '
                        'its names: ignored (positions are used)')
-        q = np.asarray(msg.position, dtype=float)[order]
-        if not np.all(np.isfinite(q)):
+        used = self._use_joint_positions(np.asarray(msg.position, dtype=float)[order],
+                                         time_to_seconds(msg.header.stamp))
+        return used and arrays_ok
+
+    def _use_joint_positions(self, q: np.ndarray, stamp: float) -> bool:
+        """Take measured joints (model order) stamped ``stamp`` [s]; False if rejected."""
+        if not np.isfinite(q).all():
             self._warn('joint_state', 'joint state ignored: non-finite positions')
-            return
-        stamp = time_to_seconds(msg.header.stamp)
+            return False
         if not self.lockstep and stamp > 0.0 and self._q_stamp and stamp < self._q_stamp:
             if self._q_stamp - stamp < RESYNC_TIME_JUMP_S:
                 self._warn('joint_state_order', 'joint state ignored: older than the last one')
-                return
+                return False
             self._resync_reason = 'joint state time went backwards'
         if self.controller.seeded and self._resync_reason is None:
-            jump = float(np.max(np.abs(q - self.controller.theta)))
+            jump = float(np.abs(q - self.controller.theta).max())
             if jump > RESYNC_JOINT_JUMP_RAD:
                 self._resync_reason = f'the measured joints jumped {jump:.2f} rad'
         self._q = q
@@ -328,6 +360,7 @@ class IKControllerNode(Node):
         self._q_received = time.monotonic()
         if self.lockstep:
             self._lockstep_tick()
+        return True
 
     def _now(self) -> float:
         if self.lockstep and self._q_stamp is not None:
@@ -522,9 +555,7 @@ class IKControllerNode(Node):
                 self._settings_dirty = False
         self.state = self._state_after(result, now)
         self.last_result_before, self.last_result = self.last_result, result
-        self._command_msg.data = (result.theta if self.position_interface
-                                  else result.command).tolist()
-        self.command_pub.publish(self._command_msg)
+        self._publish_command(result.theta if self.position_interface else result.command)
         self._ticks += 1
         previous = self.last_result_before
         if self._ticks % PATH_EVERY == 0 and previous is not None:
@@ -582,10 +613,16 @@ class IKControllerNode(Node):
             hold = self.controller.theta if self.controller.seeded else self._q
             if hold is None:
                 return   # nothing known to hold yet
-            self._command_msg.data = [float(v) for v in self.model.limits.clip(hold)]
+            self._publish_command(self.model.limits.clip(hold))
         else:
-            self._command_msg.data = [0.0] * self.model.dof
-        self.command_pub.publish(self._command_msg)
+            self._publish_command(np.zeros(self.model.dof))
+
+    def _publish_command(self, values: np.ndarray) -> None:
+        if self._command_writer is not None:
+            self.command_pub.publish(self._command_writer.serialize(values))
+        else:
+            self._command_msg.data = values.tolist()
+            self.command_pub.publish(self._command_msg)
 
     def shutdown(self) -> None:
         """Send the final stop command and give DDS a moment to deliver it."""

@@ -1,0 +1,212 @@
+"""The serialized (CDR) forms of the two messages a 1 kHz loop exchanges, without rclpy.
+
+Each period, ``ik_controller`` takes a ``sensor_msgs/JointState`` and sends a
+``std_msgs/Float64MultiArray``, and ``arm_sim`` the other way round. rclpy turns every message
+into a Python object field by field and back (about 25 µs each way per message here, more than
+the IK step); these readers and writers go straight between the bytes DDS carries and NumPy
+arrays. They handle the common form only (little-endian plain CDR, the layout ROS 2 sends) and
+say so by returning ``None`` for anything else, so the caller falls back to rclpy's own
+conversion: they are a shortcut, never a second parser to trust. The nodes also check them
+against rclpy's serializer once at start-up (``serialized_io.py``) and use them only if both
+read each other's bytes back as the same message.
+
+The form (OMG XCDR version 1, as Fast DDS and Cyclone DDS send ROS 2 messages): a 4-byte
+encapsulation header, then the fields in order, each aligned to its size counted from the end
+of the header; a string is a uint32 length (with the terminating NUL) and its bytes; a sequence
+is a uint32 count and its elements; an empty sequence of doubles is not aligned. Padding bytes
+may hold anything, and the serializer may leave a few bytes after the message.
+"""
+from __future__ import annotations
+
+import struct
+from typing import Optional
+from typing import Sequence
+
+import numpy as np
+
+#: The encapsulation header of little-endian plain CDR (kind CDR_LE, no options).
+CDR_LE = b'\x00\x01\x00\x00'
+HEADER_BYTES = len(CDR_LE)
+
+_UINT32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')        # builtin_interfaces/Time: int32 sec, uint32 nanosec
+_FLOAT64 = np.dtype('<f8')
+
+
+def _padding(offset: int, size: int) -> int:
+    """Bytes to skip at ``offset`` (counted from the buffer start) to align to ``size``."""
+    return -(offset - HEADER_BYTES) % size
+
+
+def _string(text: str) -> bytes:
+    encoded = text.encode('utf-8') + b'\x00'
+    return _UINT32.pack(len(encoded)) + encoded
+
+
+class _Builder:
+    """Appends CDR fields with their alignment (zero padding); records value offsets."""
+
+    def __init__(self):
+        self.buffer = bytearray(CDR_LE)
+
+    def align(self, size: int) -> None:
+        self.buffer += bytes(_padding(len(self.buffer), size))
+
+    def uint32(self, value: int) -> None:
+        self.align(4)
+        self.buffer += _UINT32.pack(value)
+
+    def string(self, text: str) -> None:
+        self.align(4)
+        self.buffer += _string(text)
+
+    def doubles(self, count: int) -> int:
+        """Append a sequence of ``count`` zero floats; return the offset of the first."""
+        self.uint32(count)
+        if count:
+            self.align(8)
+        offset = len(self.buffer)
+        self.buffer += bytes(8 * count)
+        return offset
+
+
+# -- std_msgs/Float64MultiArray -------------------------------------------------------------------
+
+class Float64ArrayWriter:
+    """Serialized ``std_msgs/Float64MultiArray`` messages of ``count`` values, empty layout.
+
+    ``serialize(values)`` returns the bytes ``Publisher.publish`` sends as they are.
+    """
+
+    def __init__(self, count: int):
+        builder = _Builder()
+        builder.uint32(0)            # layout.dim: no dimensions
+        builder.uint32(0)            # layout.data_offset
+        self._values_at = builder.doubles(count)
+        self.count = count
+        self._prefix = bytes(builder.buffer[:self._values_at])
+
+    def serialize(self, values: np.ndarray) -> bytes:
+        """The message carrying ``values`` (``count`` floats) [bytes]."""
+        values = np.asarray(values, dtype=_FLOAT64)
+        if values.shape != (self.count,):
+            raise ValueError(f'need {self.count} values, got shape {values.shape}')
+        return self._prefix + values.tobytes()
+
+
+def float64_array_values(data: bytes) -> Optional[np.ndarray]:
+    """The values of a serialized ``std_msgs/Float64MultiArray`` with an empty layout.
+
+    A read-only view into ``data``; ``None`` when the message is in another form (a layout with
+    dimensions, another encapsulation, too short), which rclpy's deserializer then reads.
+    """
+    if len(data) < 16 or not data.startswith(CDR_LE):
+        return None
+    dimensions, = _UINT32.unpack_from(data, 4)
+    if dimensions != 0:
+        return None
+    count, = _UINT32.unpack_from(data, 12)
+    start = 16 + (_padding(16, 8) if count else 0)
+    if start + 8 * count > len(data):
+        return None
+    return np.frombuffer(data, dtype=_FLOAT64, count=count, offset=start)
+
+
+# -- sensor_msgs/JointState -----------------------------------------------------------------------
+
+class JointStateWriter:
+    """Serialized ``sensor_msgs/JointState`` messages for fixed joint names and frame.
+
+    All three arrays carry one value per joint. ``serialize`` fills a buffer built once and
+    returns a copy of it.
+    """
+
+    def __init__(self, names: Sequence[str], frame_id: str = ''):
+        builder = _Builder()
+        builder.buffer += bytes(_STAMP.size)            # header.stamp, filled per message
+        builder.string(frame_id)
+        builder.uint32(len(names))
+        for name in names:
+            builder.string(name)
+        count = len(names)
+        offsets = [builder.doubles(count) for _ in range(3)]
+        self.count = count
+        self._buffer = builder.buffer
+        self._arrays = [np.frombuffer(self._buffer, dtype=_FLOAT64, count=count, offset=at)
+                        for at in offsets]
+
+    def serialize(self, sec: int, nanosec: int, position, velocity, effort) -> bytes:
+        """The message with this stamp and these arrays (one value per joint each) [bytes]."""
+        _STAMP.pack_into(self._buffer, HEADER_BYTES, sec, nanosec)
+        for array, values in zip(self._arrays, (position, velocity, effort)):
+            array[:] = values
+        return bytes(self._buffer)
+
+
+class JointStateReader:
+    """Reads the stamp and arrays of serialized ``sensor_msgs/JointState`` messages.
+
+    Only messages with exactly this ``frame_id`` and these joint names, in this order, are
+    read (compared byte for byte, padding excepted); for any other, ``read`` returns ``None``
+    and the caller deserializes the message the usual way.
+    """
+
+    def __init__(self, names: Sequence[str], frame_id: str = ''):
+        self.names = tuple(names)
+        self.frame_id = frame_id
+        self.count = len(self.names)
+        # The bytes that must match, as (offset, bytes) pieces between padding.
+        pieces = []
+        offset = HEADER_BYTES + _STAMP.size
+        for text in [frame_id, None] + list(self.names):
+            offset += _padding(offset, 4)
+            piece = _UINT32.pack(self.count) if text is None else _string(text)
+            pieces.append((offset, offset + len(piece), piece))
+            offset += len(piece)
+        merged = [pieces[0]]
+        for start, end, piece in pieces[1:]:
+            if start == merged[-1][1]:        # no padding between: one comparison
+                first, _, bytes_ = merged[-1]
+                merged[-1] = (first, end, bytes_ + piece)
+            else:
+                merged.append((start, end, piece))
+        self._pieces = tuple(merged)
+        self._arrays_at = offset + _padding(offset, 4)   # where the position count sits
+
+    def read(self, data: bytes):
+        """Read the stamp and positions; ``None`` for a message of another form.
+
+        Returns ``(sec, nanosec, position, velocity_count, effort_count)``.
+
+        ``position`` is a read-only view into ``data`` of the message's length (the caller
+        checks the three lengths against the names).
+        """
+        if not data.startswith(CDR_LE):
+            return None
+        for start, end, piece in self._pieces:
+            if data[start:end] != piece:
+                return None
+        size = len(data)
+        offset = self._arrays_at
+        count, = _UINT32.unpack_from(data, offset)
+        offset += 4
+        if count:
+            offset += _padding(offset, 8)
+        if offset + 8 * count + 4 > size:
+            return None
+        position = np.frombuffer(data, dtype=_FLOAT64, count=count, offset=offset)
+        offset += 8 * count
+        velocity_count, = _UINT32.unpack_from(data, offset)
+        offset += 4
+        if velocity_count:
+            offset += _padding(offset, 8) + 8 * velocity_count
+        if offset + 4 > size:
+            return None
+        effort_count, = _UINT32.unpack_from(data, offset)
+        offset += 4
+        if effort_count:
+            offset += _padding(offset, 8) + 8 * effort_count
+        if offset > size:
+            return None
+        sec, nanosec = _STAMP.unpack_from(data, HEADER_BYTES)
+        return sec, nanosec, position, velocity_count, effort_count
