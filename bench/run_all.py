@@ -462,9 +462,12 @@ def timer_statistics(starts, durations, period: float, elapsed: float) -> dict:
 
 
 def spin_timed(executor, duration: float) -> float:
+    """Spin for ``duration`` [s] as the nodes' ``main()`` does (node_main.py); the time taken."""
+    from rclpy.task import Future
+    never = Future()
     started = time.monotonic()
-    while time.monotonic() - started < duration:
-        executor.spin_once(timeout_sec=0.1)
+    while (left := duration - (time.monotonic() - started)) > 0.0:
+        executor.spin_until_future_complete(never, timeout_sec=min(left, 0.1))
     return time.monotonic() - started
 
 

@@ -8,6 +8,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
 
 from .robot_model import RobotModelError
 
@@ -42,11 +43,13 @@ def run_node(node_class, args=None) -> int:
         # The events executor: about a third of the CPU time per callback of the
         # SingleThreadedExecutor (measured here: 92 µs against 320 µs per 1 kHz subscription
         # message, 71 µs against 200 µs per timer period), which a 1 kHz node on two cores needs.
-        # Spun once at a time with a timeout, so the signal flag above is seen.
+        # Spun 0.1 s at a time (until a future nobody completes), so the signal flag above is
+        # seen; within those 0.1 s the executor runs callbacks without coming back to Python.
         executor = EventsExecutor()
         executor.add_node(node)
+        never = Future()
         while rclpy.ok() and not stop_requested:
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_until_future_complete(never, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RobotModelError, ValueError) as exc:
