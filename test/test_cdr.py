@@ -120,7 +120,15 @@ def test_joint_state_reader_reads_only_its_names_and_frame():
         assert reader.read(data[:cut]) is None                # truncated: never an exception
 
 
+def test_clock_message_is_read_back_by_rclpy():
+    from rosgraph_msgs.msg import Clock
+    for sec, nanosec in [(0, 0), (1, 999_999_999), (2**31 - 1, 5), (1797200000, 123456789)]:
+        back = deserialize_message(cdr.clock_message(sec, nanosec), Clock)
+        assert (back.clock.sec, back.clock.nanosec) == (sec, nanosec)
+
+
 def test_serialized_io_accepts_the_forms_rclpy_agrees_with():
+    assert serialized_io.clock_writing_agrees()
     assert serialized_io.float64_array_reading_agrees(7)
     assert serialized_io.float64_array_writer(7) is not None
     assert serialized_io.joint_state_writer(names(7)) is not None

@@ -52,6 +52,7 @@ from std_srvs.srv import Trigger
 from . import bundled
 from . import ros_params
 from . import serialized_io
+from .cdr import clock_message
 from .cdr import float64_array_values
 from .node_main import run_node
 from .pliant import PliantDrive
@@ -230,6 +231,7 @@ class ArmSimNode(Node):
         # (serialized_io), where rclpy agrees with that; otherwise through rclpy's conversion.
         self._read_commands_fast = serialized_io.float64_array_reading_agrees(self.model.dof)
         self._state_writer = serialized_io.joint_state_writer(self.model.joint_names)
+        self._clock_bytes = serialized_io.clock_writing_agrees()
         self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_serialized_command,
                                  RELIABLE, raw=True)
         # The joint reference only matters in pliant mode: subscribed on first use, so that in
@@ -514,9 +516,12 @@ class ArmSimNode(Node):
         """Publish /joint_states, /clock and the tip pose, stamped in simulation time."""
         stamp = seconds_to_time(self.sim.time)
         position, velocity, effort = self.sim.joint_state()
-        if self.clock_pub is not None:
-            self._clock_msg.clock = stamp
-            self.clock_pub.publish(self._clock_msg)
+        if self.clock_pub is not None and self.clock_pub.get_subscription_count():
+            if self._clock_bytes:
+                self.clock_pub.publish(clock_message(stamp.sec, stamp.nanosec))
+            else:
+                self._clock_msg.clock = stamp
+                self.clock_pub.publish(self._clock_msg)
         if self._state_writer is not None:
             self.state_pub.publish(self._state_writer.serialize(
                 stamp.sec, stamp.nanosec, position, velocity, effort))

@@ -112,6 +112,13 @@ def float64_array_values(data: bytes) -> Optional[np.ndarray]:
     return np.frombuffer(data, dtype=_FLOAT64, count=count, offset=start)
 
 
+# -- rosgraph_msgs/Clock -------------------------------------------------------------------------
+
+def clock_message(sec: int, nanosec: int) -> bytes:
+    """A serialized ``rosgraph_msgs/Clock`` at ``sec`` s + ``nanosec`` ns [bytes]."""
+    return CDR_LE + _STAMP.pack(sec, nanosec)
+
+
 # -- sensor_msgs/JointState -----------------------------------------------------------------------
 
 class JointStateWriter:

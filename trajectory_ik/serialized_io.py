@@ -12,9 +12,11 @@ from typing import Sequence
 import numpy as np
 from rclpy.serialization import deserialize_message
 from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from .cdr import clock_message
 from .cdr import float64_array_values
 from .cdr import Float64ArrayWriter
 from .cdr import JointStateReader
@@ -51,6 +53,15 @@ def float64_array_writer(count: int) -> Optional[Float64ArrayWriter]:
     if not _same(back.data, sample) or back.layout.dim or back.layout.data_offset != 0:
         return None
     return writer
+
+
+def clock_writing_agrees() -> bool:
+    """Whether rclpy reads ``clock_message``'s bytes back as the time meant."""
+    try:
+        back = deserialize_message(clock_message(1234567, 890123456), Clock)
+    except Exception:  # whatever the RMW objects to: use its own conversion
+        return False
+    return (back.clock.sec, back.clock.nanosec) == (1234567, 890123456)
 
 
 def joint_state_writer(names: Sequence[str]) -> Optional[JointStateWriter]:
