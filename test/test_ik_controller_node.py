@@ -191,3 +191,28 @@ def test_bad_joints_parameter_fails_with_one_sentence(ros_context, joints):
     with pytest.raises(RobotModelError, match='not movable joints'):
         IKControllerNode(context=ros_context,
                          parameter_overrides=[Parameter('joints', value=joints)])
+
+
+def test_diagnostics_and_paths_follow_a_control_tick_one_per_period(ros_context):
+    """On the control timer, after the command: never stacked onto one period."""
+    node = IKControllerNode(context=ros_context)
+    try:
+        published = []
+        for name, publisher in (('command', node.command_pub),
+                                ('diagnostics', node.diagnostics_pub)):
+            publisher.publish = lambda msg, name=name: published.append(name)
+        paths = []
+        node._publish_paths = lambda: paths.append(len(published))
+        node._housekeeping[1][2] = node._publish_paths
+        node._use_joint_positions(READY.copy(), 0.0)
+        for job in node._housekeeping:
+            job[0] = 0.0                        # both due now
+        node._on_timer()
+        assert published == ['command', 'diagnostics'] and paths == []
+        node._on_timer()
+        assert published == ['command', 'diagnostics', 'command'] and paths == [3]
+        node._on_timer()                        # neither is due again for a while
+        assert published[3:] == ['command'] and paths == [3]
+        assert all(job[0] > 0.0 for job in node._housekeeping)
+    finally:
+        node.destroy_node()

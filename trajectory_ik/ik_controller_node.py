@@ -175,7 +175,8 @@ class IKControllerNode(Node):
         self.state = 'waiting'
         self.last_result = None
         self.last_result_before = None
-        self._tick_times: list = []
+        # Tick durations since the last diagnostics: count, sum and max [s].
+        self._tick_count, self._tick_sum, self._tick_max = 0, 0.0, 0.0
         self._last_log: dict = {}
         self.warnings = collections.deque(maxlen=50)   # the latest, for diagnostics and tests
 
@@ -221,8 +222,17 @@ class IKControllerNode(Node):
                               clock=RosClock(clock_type=ClockType.STEADY_TIME))
         else:
             self.timer = self.create_timer(1.0 / rate, self._on_timer)
-        self.create_timer(1.0, self._publish_diagnostics)
-        self.create_timer(PATH_PERIOD_S, self._publish_paths)
+        self._housekeeping: list = []          # [due, period, publish] run by _on_timer
+        if self.lockstep:
+            self.create_timer(1.0, self._publish_diagnostics)
+            self.create_timer(PATH_PERIOD_S, self._publish_paths)
+        else:
+            # On the control timer, right after a tick: the slack before the next period
+            # absorbs them (diagnostics take about 0.4 ms here, cold, once a second; on a
+            # timer of their own they made the control tick after them late).
+            started = time.monotonic()
+            self._housekeeping = [[started + 1.0, 1.0, self._publish_diagnostics],
+                                  [started + PATH_PERIOD_S, PATH_PERIOD_S, self._publish_paths]]
         self.get_logger().info(
             f'controlling {self.model.robot_name}: joints {self.model.joint_names}, '
             f'{self.model.base_frame} -> {self.model.tip_frame}, {rate:g} Hz'
@@ -486,12 +496,17 @@ class IKControllerNode(Node):
                 self.missed_periods += int(round(late)) - 1
         self._last_timer = now
         self.timer_ticks += 1
-        if self._q is None:
-            return
-        if self._stale():
-            self._go_stale()
-            return
-        self._tick(self._now())
+        if self._q is not None:
+            if self._stale():
+                self._go_stale()
+            else:
+                self._tick(self._now())
+        for job in self._housekeeping:     # at most one per period: spread, not stacked
+            due, period, publish = job
+            if now >= due:
+                job[0] = due + period if due + period > now else now + period
+                publish()
+                break
 
     def _watchdog(self) -> None:
         # Lock-step: a slow round trip on a loaded machine is not a lost simulator; only a
@@ -529,7 +544,11 @@ class IKControllerNode(Node):
             self._resync_reason = f'an internal error ({exc!r})'
             self.get_logger().error(f'control tick failed, commanding zero: {exc!r}',
                                     throttle_duration_sec=LOG_THROTTLE_S)
-        self._tick_times.append(time.perf_counter() - started)
+        duration = time.perf_counter() - started
+        self._tick_count += 1
+        self._tick_sum += duration
+        if duration > self._tick_max:
+            self._tick_max = duration
 
     def _tick_unguarded(self, now: float) -> None:
         if self.state == 'fault' or (self.state == 'stale' and not self.lockstep):
@@ -673,8 +692,8 @@ class IKControllerNode(Node):
         status = DiagnosticStatus(name='ik_controller: tracking',
                                   hardware_id=self.model.robot_name)
         result = self.last_result
-        ticks = np.array(self._tick_times) if self._tick_times else np.zeros(1)
-        self._tick_times = []
+        count, total, longest = self._tick_count, self._tick_sum, self._tick_max
+        self._tick_count, self._tick_sum, self._tick_max = 0, 0.0, 0.0
         level, message = {
             'waiting': (DiagnosticStatus.WARN, 'waiting for /joint_states'),
             'stale': (DiagnosticStatus.ERROR, f'no joint state for more than '
@@ -691,8 +710,8 @@ class IKControllerNode(Node):
         status.level, status.message = level, message
         values = {'state': self.state,
                   'last_warning': self.warnings[-1] if self.warnings else '',
-                  'tick_time_mean_ms': f'{1e3 * ticks.mean():.4f}',
-                  'tick_time_max_ms': f'{1e3 * ticks.max():.4f}',
+                  'tick_time_mean_ms': f'{1e3 * total / max(count, 1):.4f}',
+                  'tick_time_max_ms': f'{1e3 * longest:.4f}',
                   'timer_ticks': str(self.timer_ticks),
                   'missed_periods': str(self.missed_periods)}
         if result is not None:
