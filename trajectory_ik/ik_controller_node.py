@@ -375,7 +375,11 @@ class IKControllerNode(Node):
     def _now(self) -> float:
         if self.lockstep and self._q_stamp is not None:
             return self._q_stamp
-        return self.get_clock().now().nanoseconds * 1e-9
+        clock = self.get_clock()
+        if clock.ros_time_is_active:        # use_sim_time: /clock
+            return clock.now().nanoseconds * 1e-9
+        # Otherwise the ROS clock reads the system time: the same, without building a Time.
+        return time.time()
 
     def _on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
         receipt = self._now()

@@ -125,8 +125,10 @@ class TickResult:
         theta: θ_{n+1}, the new target joint angles [rad].
         omega: (θ_{n+1} − θ_n)/Δt, the target joint velocities [rad/s].
         reference: the hand reference r_{n+1} (a HandState).
-        measured_pose: hand pose f(q_n) from the measured joints (pin.SE3).
-        tracking_error: |r_n − f(q_n)| [m], reference vs measured hand position.
+        measured_joints: q_n, the measured joint angles the tick started from [rad].
+        measured_pose: hand pose f(q_n) from the measured joints (pin.SE3; computed on
+            first read).
+        tracking_error: |r_n − f(q_n)| [m], reference vs measured hand position (likewise).
         damping: λ used; smallest_singular_value, manipulability: of the weighted Jacobian.
         velocity_scale: factor (≤ 1) applied to keep within velocity limits.
         locked_joints: joints held at a position limit this tick.
@@ -140,14 +142,31 @@ class TickResult:
     theta: np.ndarray
     omega: np.ndarray
     reference: HandState
-    measured_pose: pin.SE3
-    tracking_error: float
+    measured_joints: np.ndarray
     damping: float
     ik: IKStep = field(repr=False)
     velocity_scale: float = 1.0
     locked_joints: list = field(default_factory=list)
     reference_residual: float = 0.0
     step_shortfall: float = 0.0
+    # What measured_pose and tracking_error are computed from: the model and r_n's position.
+    model: Optional[RobotModel] = field(default=None, repr=False, compare=False)
+    reference_now: Optional[np.ndarray] = field(default=None, repr=False, compare=False)
+
+    @property
+    def measured_pose(self) -> pin.SE3:
+        """Hand pose f(q_n) from the measured joints (forward kinematics on first read)."""
+        pose = self.__dict__.get('_measured_pose')
+        if pose is None:
+            # Only when asked: a node publishes it a few times a second, not every tick.
+            pose = self.__dict__['_measured_pose'] = self.model.forward_kinematics(
+                self.measured_joints)
+        return pose
+
+    @property
+    def tracking_error(self) -> float:
+        """|r_n − f(q_n)| [m]: the reference now vs the measured hand position."""
+        return _norm(self.reference_now - self.measured_pose.translation)
 
     @property
     def smallest_singular_value(self) -> float:
@@ -461,16 +480,13 @@ class TrackingController:
             limits.velocity, self.dt, s.max_joint_acceleration, feedback_gain,
             reference.position - pose.translation, jacobian, omega, theta_next, command)
 
-        measured = self.model.forward_kinematics(q)
-        tracking_error = _norm(previous.position - measured.translation)
-
         self.theta = theta_next
         self.omega = omega
         self._previous_reference = reference
         self.time = t
         return TickResult(command=command, theta=theta_next.copy(), omega=omega.copy(),
-                          reference=reference, measured_pose=measured,
-                          tracking_error=tracking_error, damping=ik.damping,
+                          reference=reference, measured_joints=q, model=self.model,
+                          reference_now=previous.position, damping=ik.damping,
                           ik=ik, velocity_scale=scale,
                           locked_joints=ik.locked_joints, reference_residual=residual,
                           step_shortfall=shortfall)
