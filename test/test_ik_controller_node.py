@@ -216,3 +216,30 @@ def test_diagnostics_and_paths_follow_a_control_tick_one_per_period(ros_context)
         assert all(job[0] > 0.0 for job in node._housekeeping)
     finally:
         node.destroy_node()
+
+
+def test_optional_topics_look_for_listeners_every_tenth_of_a_second_on_the_timer(ros_context):
+    """Four lookups a tick cost ~10 µs: the timer looks every 0.1 s (lock-step: every tick)."""
+    import time
+    from trajectory_ik.ik_controller_node import LISTENERS_CHECK_S
+    node = IKControllerNode(context=ros_context)
+    try:
+        lookups = []
+        count = node.current_pose_pub.get_subscription_count
+        node.current_pose_pub.get_subscription_count = lambda: lookups.append(1) or count()
+        node._use_joint_positions(READY.copy(), 0.0)
+        started = time.monotonic()
+        ticks = 0
+        while time.monotonic() - started < 0.8 * LISTENERS_CHECK_S:
+            node._on_timer()
+            ticks += 1
+        assert ticks > 20 and len(lookups) == 1
+        node._listeners_checked -= LISTENERS_CHECK_S       # a tenth of a second later
+        node._on_timer()
+        assert len(lookups) == 2
+        node.lockstep = True
+        for _ in range(3):
+            node._publish_reference(0.0, node.last_result)
+        assert len(lookups) == 5
+    finally:
+        node.destroy_node()

@@ -56,6 +56,7 @@ POSITION_COMMAND_TOPIC = '/forward_position_controller/commands'
 PATH_LENGTH = 500
 PATH_EVERY = 20
 PATH_PERIOD_S = 0.5
+LISTENERS_CHECK_S = 0.1       # how often the timer looks up who listens to the optional topics
 MARKER_POINTS = 500           # waypoints shown at most (evenly picked)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LOG_THROTTLE_S = 2.0
@@ -208,6 +209,7 @@ class IKControllerNode(Node):
         self.create_subscription(PoseStamped, '~/target_pose',
                                  self._guarded(self._on_target_pose), RELIABLE)
         self._command_msg = Float64MultiArray()
+        self._listeners, self._listeners_checked = (0, 0, 0, 0), -math.inf
         # Commands go out as bytes written in place; None: the RMW wants rclpy's conversion.
         self._command_writer = serialized_io.float64_array_writer(dof)
         self._reference_msg = JointState(name=list(self.model.joint_names))
@@ -603,9 +605,7 @@ class IKControllerNode(Node):
     def _publish_reference(self, now: float, result) -> None:
         # These topics are built and published only while someone listens (building and
         # publishing one costs 15–20 µs, a good part of a 1 kHz tick).
-        listening = (self.reference_pub.get_subscription_count(),
-                     self.reference_pose_pub.get_subscription_count(),
-                     self.current_pose_pub.get_subscription_count())
+        listening = self._listening()
         if any(listening):
             # θ_{n+1} and r_{n+1} are targets for the end of this period: stamp them so.
             stamp = seconds_to_time(now)
@@ -626,9 +626,22 @@ class IKControllerNode(Node):
             fill_pose(self._current_pose_msg.pose, result.measured_pose.translation,
                       quaternion_from_rotation(result.measured_pose.rotation))
             self.current_pose_pub.publish(self._current_pose_msg)
-        if self.error_pub.get_subscription_count():
+        if listening[3]:
             self._error_msg.data = result.tracking_error
             self.error_pub.publish(self._error_msg)
+
+    def _listening(self) -> tuple:
+        """Subscriber counts of joint_reference, reference_pose, current_pose, tracking_error."""
+        now = time.monotonic()
+        # On the timer, looked up every LISTENERS_CHECK_S (four lookups cost about 10 µs a
+        # tick): a new listener hears within that. In lock-step every tick: arm_sim's
+        # pliant mode waits for the joint reference of each step.
+        if self.lockstep or now >= self._listeners_checked + LISTENERS_CHECK_S:
+            self._listeners_checked = now
+            self._listeners = tuple(publisher.get_subscription_count() for publisher in (
+                self.reference_pub, self.reference_pose_pub, self.current_pose_pub,
+                self.error_pub))
+        return self._listeners
 
     def publish_zero(self) -> None:
         """Command the arm to stop: zero velocity (or, on a position interface, to hold)."""
