@@ -92,3 +92,17 @@ def test_commands_in_any_wire_form_apply(ros_context, executor):
     spin_for(executor, 0.1)
     np.testing.assert_allclose(sim._command, [0.0] * 6 + [-0.2])
     assert states[-1].velocity[6] < -0.15
+
+
+def test_undecodable_command_bytes_are_ignored(ros_context):
+    sim = ArmSimNode(context=ros_context)
+    try:
+        sim._on_serialized_command(b'\x00\x01\x00\x00' + b'\x07' * 30)
+        assert sim._command is None      # held still, not crashed
+        sim._on_serialized_command(
+            b'\x00\x01\x00\x00' + bytes(8) + b'\x07\x00\x00\x00' + bytes(4)
+            + np.full(7, 0.25).tobytes())
+        np.testing.assert_array_equal(sim._command, np.full(7, 0.25))
+    finally:
+        sim.shutdown()
+        sim.destroy_node()

@@ -210,3 +210,45 @@ def test_commands_are_the_same_without_the_serialized_writer(ros_context):
             rig.close()
     np.testing.assert_array_equal(runs[0], runs[1])
     assert np.abs(runs[0]).max() > 1e-3               # the arm moved: a real comparison
+
+
+def test_readers_never_raise_and_agree_with_rclpy_on_damaged_bytes():
+    """Truncated, extended or corrupted bytes: ``None``, or exactly what rclpy reads."""
+    joint_names = names(7)
+    reader = cdr.JointStateReader(joint_names, 'base')
+    read_any = 0
+    for case in range(3000):
+        msg = joint_state(joint_names, 'base', [(7, 7, 7), (7, 0, 0), (7, 0, 7)][case % 3])
+        data = bytearray(serialize_message(msg))
+        kind = case % 4
+        if kind == 0:
+            data = data[:int(RNG.integers(0, len(data)))]
+        elif kind == 1:
+            data += bytes(RNG.integers(0, 256, size=int(RNG.integers(1, 40)), dtype=np.uint8))
+        else:
+            for _ in range(int(RNG.integers(1, 4))):
+                data[int(RNG.integers(0, len(data)))] = int(RNG.integers(0, 256))
+        data = bytes(data)
+        ours = reader.read(data)
+        values = cdr.float64_array_values(data)    # another type's reader: must not raise
+        assert values is None or values.ndim == 1
+        if ours is None:
+            continue
+        read_any += 1
+        theirs = deserialize_message(data, JointState)
+        sec, nanosec, position, velocity_count, effort_count = ours
+        assert (sec, nanosec) == (theirs.header.stamp.sec, theirs.header.stamp.nanosec)
+        assert same(position, theirs.position)
+        assert (velocity_count, effort_count) == (len(theirs.velocity), len(theirs.effort))
+    assert read_any > 500      # plenty of damaged-but-readable messages were compared
+
+
+def test_undecodable_joint_state_bytes_are_dropped_with_a_warning(rig):
+    rig.run(3)
+    count = len(rig.commands)
+    guarded = rig.node._guarded(rig.node._on_serialized_joint_state, 'JointState')
+    guarded(b'\x00\x01\x00\x00' + b'\xff' * 40)       # counts far beyond the bytes
+    assert len(rig.commands) == count
+    assert rig.node.warnings[-1].startswith('JointState ignored')
+    rig.run(3)
+    assert len(rig.commands) == count + 3              # and the loop goes on

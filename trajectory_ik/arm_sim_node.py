@@ -348,7 +348,11 @@ class ArmSimNode(Node):
     def _on_serialized_command(self, data: bytes) -> None:
         values = float64_array_values(data) if self._read_commands_fast else None
         if values is None:   # a layout with dimensions, or another wire form
-            values = deserialize_message(data, Float64MultiArray).data
+            try:
+                values = deserialize_message(data, Float64MultiArray).data
+            except Exception as exc:  # bytes nobody can read: like any bad command
+                self._warn('command', f'command ignored: cannot read it ({exc})')
+                values = ()
         self._use_command(values)
 
     def _use_command(self, values) -> None:

@@ -195,6 +195,8 @@ class JointStateReader:
                 return None
         size = len(data)
         offset = self._arrays_at
+        if offset + 4 > size:
+            return None
         count, = _UINT32.unpack_from(data, offset)
         offset += 4
         if count:

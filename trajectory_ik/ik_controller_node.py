@@ -202,8 +202,8 @@ class IKControllerNode(Node):
         self._state_reader = None
         self._state_order: Optional[np.ndarray] = None
         self.create_subscription(JointState, '/joint_states',
-                                 self._guarded(self._on_serialized_joint_state), RELIABLE,
-                                 raw=True)
+                                 self._guarded(self._on_serialized_joint_state, 'JointState'),
+                                 RELIABLE, raw=True)
         self.create_subscription(MultiDOFJointTrajectory, '~/trajectory',
                                  self._guarded(self._on_trajectory), RELIABLE)
         self.create_subscription(PoseStamped, '~/target_pose',
@@ -292,13 +292,14 @@ class IKControllerNode(Node):
 
     # -- inputs ---------------------------------------------------------------------------------
 
-    def _guarded(self, callback):
+    def _guarded(self, callback, what: Optional[str] = None):
         """Wrap an input callback so that no input, however odd, can take the node down."""
         def guarded(msg):
             try:
                 callback(msg)
             except Exception as exc:  # a bug, or input nobody foresaw: drop it, say so
-                self._warn('internal', f'{type(msg).__name__} ignored: internal error {exc!r}')
+                self._warn('internal', f'{what or type(msg).__name__} ignored: internal error '
+                           f'{exc!r}')
         return guarded
 
     def _warn(self, key: str, text: str) -> None:
