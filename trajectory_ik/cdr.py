@@ -151,7 +151,7 @@ class JointStateWriter:
 
 
 class JointStateReader:
-    """Reads the stamp and arrays of serialized ``sensor_msgs/JointState`` messages.
+    """Reads the stamp, positions and array lengths of serialized ``sensor_msgs/JointState``.
 
     Only messages with exactly this ``frame_id`` and these joint names, in this order, are
     read (compared byte for byte, padding excepted); for any other, ``read`` returns ``None``
