@@ -252,3 +252,20 @@ def test_undecodable_joint_state_bytes_are_dropped_with_a_warning(rig):
     assert rig.node.warnings[-1].startswith('JointState ignored')
     rig.run(3)
     assert len(rig.commands) == count + 3              # and the loop goes on
+
+
+def test_a_reader_is_built_once_per_kind_of_joint_state(rig, monkeypatch):
+    """Where no reader fits (another RMW's bytes), the full path is used without retrying."""
+    built = []
+    monkeypatch.setattr(serialized_io, 'joint_state_reader',
+                        lambda msg, data: built.append(tuple(msg.name)))   # "does not fit"
+    rig.node._state_reader = rig.node._state_reader_key = None
+    rig.run(20)
+    assert built == [tuple(rig.model.joint_names)] and rig.node._state_reader is None
+    assert len(rig.commands) == 20                       # the full path kept the loop going
+    order = [3, 0, 6, 1, 5, 2, 4]
+    rig.t += 0.001
+    q = rig.sim.joint_positions()
+    rig.node._on_serialized_joint_state(serialize_message(
+        rig.joint_state(q[order], names=[rig.model.joint_names[i] for i in order])))
+    assert len(built) == 2                               # other names: tried once more

@@ -359,7 +359,7 @@ class ArmSimNode(Node):
         command = np.array(values, dtype=float)
         if command.shape != (self.model.dof,) or not np.isfinite(command).all():
             self._warn('command', f'command ignored: need {self.model.dof} finite values in '
-                       f'joints order {self.model.joint_names}, got {list(values)}')
+                       f'joints order {self.model.joint_names}, got {command.tolist()}')
             command = None
         self._command = command
         self._command_received = time.monotonic()

@@ -200,6 +200,7 @@ class IKControllerNode(Node):
         # Joint states come as bytes: the usual ones are read straight into an array
         # (serialized_io), anything else through rclpy's conversion.
         self._state_reader = None
+        self._state_reader_key: Optional[tuple] = None   # (names, frame_id) it was built for
         self._state_order: Optional[np.ndarray] = None
         self.create_subscription(JointState, '/joint_states',
                                  self._guarded(self._on_serialized_joint_state, 'JointState'),
@@ -322,9 +323,12 @@ class IKControllerNode(Node):
                 return
         # Another form, other names, or something to complain about: the full path.
         msg = deserialize_message(data, JointState)
-        if self._on_joint_state(msg):
+        key = (tuple(msg.name), msg.header.frame_id)
+        if self._on_joint_state(msg) and key != self._state_reader_key:
+            # Once per kind of message: where no reader fits, the full path stays in use.
+            self._state_reader_key = key
             self._state_reader = serialized_io.joint_state_reader(msg, data)
-            self._state_order = self._order_cache[tuple(msg.name)]
+            self._state_order = self._order_cache[key[0]]
 
     def _on_joint_state(self, msg: JointState) -> bool:
         """Take a joint state; True if it was whole and used, False if not (and said why)."""
