@@ -25,8 +25,8 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'ik_controller = trajectory_ik.ik_controller_node:main',
-            'arm_sim = trajectory_ik.arm_sim_node:main',
+            'ik_controller = trajectory_ik.ros.ik_controller:main',
+            'arm_sim = trajectory_ik.ros.arm_sim:main',
         ],
     },
 )

@@ -40,12 +40,12 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from trajectory_ik import bundled  # noqa: E402
-from trajectory_ik import paths  # noqa: E402
-from trajectory_ik.pliant import PliantDrive  # noqa: E402
-from trajectory_ik.robot_model import RobotModel  # noqa: E402
-from trajectory_ik.simulation import ArmSimulation  # noqa: E402
-from trajectory_ik.tracking_controller import TrackingController  # noqa: E402
+from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
+from trajectory_ik.core.robot_model import RobotModel  # noqa: E402
+from trajectory_ik.core.tracking_controller import TrackingController  # noqa: E402
+from trajectory_ik.demo import example_paths as paths  # noqa: E402
+from trajectory_ik.sim.arm_simulation import ArmSimulation  # noqa: E402
+from trajectory_ik.sim.pliant_drive import PliantDrive  # noqa: E402
 
 ITERATIONS = (1, 5, 15, 50, 100)
 SOFT = (50.0, 20.0)

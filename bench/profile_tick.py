@@ -28,17 +28,17 @@ ROOT = os.path.dirname(HERE)
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from trajectory_ik import bundled  # noqa: E402
-from trajectory_ik import paths  # noqa: E402
-from trajectory_ik.robot_model import RobotModel  # noqa: E402
+from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
+from trajectory_ik.core.robot_model import RobotModel  # noqa: E402
+from trajectory_ik.demo import example_paths as paths  # noqa: E402
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 
 def controller_loop(model):
     """A function running ``count`` controller ticks on a circle, and its hot functions."""
-    from trajectory_ik.tracking_controller import ControllerSettings
-    from trajectory_ik.tracking_controller import TrackingController
+    from trajectory_ik.core.tracking_controller import ControllerSettings
+    from trajectory_ik.core.tracking_controller import TrackingController
     q0 = bundled.ready_pose(model.robot_name, model.dof)
     controller = TrackingController(model, 0.001, ControllerSettings())
     controller.tick(0.0, q0)
@@ -52,8 +52,8 @@ def controller_loop(model):
             state['t'] += 0.001
             result = controller.tick(state['t'], state['q'])
             state['q'] = state['q'] + result.command * 0.001
-    import trajectory_ik.differential_ik as dik
-    import trajectory_ik.tracking_controller as tc
+    import trajectory_ik.core.differential_ik as dik
+    import trajectory_ik.core.tracking_controller as tc
     hot = [tc.TrackingController.tick, tc.TrackingController._ik_step, dik.solve_step,
            dik._fast_solve]
     hot += [getattr(tc.TrackingController, name) for name in ('_step_bounds', 'hand_state_now',
@@ -66,8 +66,8 @@ def node_loop(model):
     """A function running ``count`` node periods (joint state in, timer tick), and hot code."""
     import rclpy
     from sensor_msgs.msg import JointState
-    from trajectory_ik import ik_controller_node
-    from trajectory_ik.ros_conversions import seconds_to_time
+    from trajectory_ik.ros import ik_controller as ik_controller_node
+    from trajectory_ik.ros.conversions import seconds_to_time
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '77')))
     node = ik_controller_node.IKControllerNode(context=context)

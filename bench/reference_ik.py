@@ -1,6 +1,6 @@
 """The plain reference IK step: the NumPy SVD implementation the fast path must reproduce.
 
-This is ``trajectory_ik.differential_ik.solve_step`` as it was before it was optimised (commit
+This is ``trajectory_ik.core.differential_ik.solve_step`` as it was before it was optimised (commit
 7ee9856), kept verbatim in its maths: one full SVD of the weighted Jacobian per solve, the
 damped inverse V diag(σ/(σ² + λ²)) Uᵀ, the exact null-space projector from the SVD's range
 basis, and Springhead's clamp-and-resolve at joint limits. The benchmarks time it as the

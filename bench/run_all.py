@@ -54,12 +54,12 @@ if ROOT not in sys.path:
 
 import reference_ik  # noqa: E402  (bench/, on the path above)
 
-from trajectory_ik import bundled  # noqa: E402
-from trajectory_ik import paths  # noqa: E402
-from trajectory_ik.demo import stop_nodes  # noqa: E402
-from trajectory_ik.differential_ik import IKSettings  # noqa: E402
-from trajectory_ik.differential_ik import solve_step  # noqa: E402
-from trajectory_ik.robot_model import RobotModel  # noqa: E402
+from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
+from trajectory_ik.core.differential_ik import IKSettings  # noqa: E402
+from trajectory_ik.core.differential_ik import solve_step  # noqa: E402
+from trajectory_ik.core.robot_model import RobotModel  # noqa: E402
+from trajectory_ik.demo import example_paths as paths  # noqa: E402
+from trajectory_ik.demo.run import stop_nodes  # noqa: E402
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 BASE_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 90)))
@@ -138,7 +138,7 @@ def start_process(command: list, domain: int, log_dir: str, name: str) -> subpro
 
 def node_command(module: str, *params: str) -> list:
     """``python -m trajectory_ik.<module> --ros-args -p ...``."""
-    command = [sys.executable, '-m', f'trajectory_ik.{module}']
+    command = [sys.executable, '-m', f'trajectory_ik.ros.{module}']
     if params:
         command += ['--ros-args'] + [arg for p in params for arg in ('-p', p)]
     return command
@@ -345,7 +345,7 @@ def bench_ik_step(model, quick: bool) -> dict:
 
 def identity_check(model, count: int) -> dict:
     """Ours against the plain SVD implementation on random poses and settings."""
-    from trajectory_ik import differential_ik
+    from trajectory_ik.core import differential_ik
     rng = np.random.default_rng(7)
     low = np.maximum(model.limits.lower, -2.8)
     high = np.minimum(model.limits.upper, 2.8)
@@ -406,7 +406,7 @@ def bench_controller_tick(model, quick: bool, log_dir: str) -> dict:
                             for name in ('single', 'events')}
     # One simulator (paced to the wall clock at 1 kHz) for the whole section.
     domain = domain_id(21)
-    sim = start_process(node_command('arm_sim_node'), domain, log_dir, 'arm_sim_tick')
+    sim = start_process(node_command('arm_sim'), domain, log_dir, 'arm_sim_tick')
     try:
         result['node_in_process'] = node_in_process(model, domain, duration, 'single')
         result['node_in_process_events_executor'] = node_in_process(model, domain, short,
@@ -419,8 +419,8 @@ def bench_controller_tick(model, quick: bool, log_dir: str) -> dict:
 
 def controller_tick(model, ticks: int) -> dict:
     """TrackingController.tick on a circle, no ROS: what the IK side of a tick costs [µs]."""
-    from trajectory_ik.tracking_controller import ControllerSettings
-    from trajectory_ik.tracking_controller import TrackingController
+    from trajectory_ik.core.tracking_controller import ControllerSettings
+    from trajectory_ik.core.tracking_controller import TrackingController
     q = bundled.ready_pose(model.robot_name, model.dof)
     controller = TrackingController(model, 0.001, ControllerSettings())
     controller.tick(0.0, q)
@@ -505,7 +505,7 @@ def circle_for(model, seconds: float):
 
 def node_in_process(model, domain: int, duration: float, kind: str) -> dict:
     """ik_controller in this process on its own 1 kHz timer (arm_sim a process), tracking."""
-    from trajectory_ik.ik_controller_node import IKControllerNode
+    from trajectory_ik.ros.ik_controller import IKControllerNode
     from trajectory_msgs.msg import MultiDOFJointTrajectory
     import rclpy
     context = rclpy.Context()
@@ -556,7 +556,7 @@ def node_processes(model, domain: int, duration: float, log_dir: str) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float64MultiArray
     from trajectory_msgs.msg import MultiDOFJointTrajectory
-    processes = [start_process(node_command('ik_controller_node'), domain, log_dir,
+    processes = [start_process(node_command('ik_controller'), domain, log_dir,
                                'ik_controller_rate')]
     try:
         # The receiver on the events executor too: it costs a third of the CPU time per message,
@@ -615,7 +615,7 @@ def bench_latency(model, quick: bool, log_dir: str) -> dict:
     # The floor on the executor the nodes spin (node_main.py): the same rclpy costs as ours.
     floor = start_process([sys.executable, os.path.join(HERE, 'echo_node.py'),
                            '--executor', 'events'], domain_floor, log_dir, 'echo')
-    controller = start_process(node_command('ik_controller_node', 'lockstep:=true'),
+    controller = start_process(node_command('ik_controller', 'lockstep:=true'),
                                domain_node, log_dir, 'ik_controller_latency')
     result = {'pings': pings, 'note': 'round trip measured in the bench process: JointState '
               'published -> Float64MultiArray received; ik_controller in lock-step (one tick '
@@ -644,7 +644,7 @@ def ping_pong(model, domain: int, count: int, key: str) -> list:
     """Round trips [s]: publish a joint state, wait for the command it causes."""
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
-    from trajectory_ik.ros_conversions import seconds_to_time
+    from trajectory_ik.ros.conversions import seconds_to_time
     with ros_context(domain) as (_, node, executor):
         replies = []
         node.create_subscription(Float64MultiArray, COMMAND_TOPIC,
@@ -680,10 +680,10 @@ def ping_pong(model, domain: int, count: int, key: str) -> list:
 # -- 4. closed loop in-process --------------------------------------------------------------------
 
 def bench_closed_loop(model, quick: bool) -> dict:
-    from trajectory_ik.closed_loop import run_lockstep
-    from trajectory_ik.simulation import ArmSimulation
-    from trajectory_ik.tracking_controller import ControllerSettings
-    from trajectory_ik.tracking_controller import TrackingController
+    from trajectory_ik.sim.lockstep_harness import run_lockstep
+    from trajectory_ik.sim.arm_simulation import ArmSimulation
+    from trajectory_ik.core.tracking_controller import ControllerSettings
+    from trajectory_ik.core.tracking_controller import TrackingController
     duration = 0.3 if quick else 10.0
     sim = ArmSimulation(model, time_step=0.001)
     controller = TrackingController(model, 0.001, ControllerSettings())
@@ -724,10 +724,10 @@ def bench_closed_loop(model, quick: bool) -> dict:
 # -- 5. tracking accuracy -------------------------------------------------------------------------
 
 def bench_accuracy(model, quick: bool) -> dict:
-    from trajectory_ik.closed_loop import run_lockstep
-    from trajectory_ik.simulation import ArmSimulation
-    from trajectory_ik.tracking_controller import ControllerSettings
-    from trajectory_ik.tracking_controller import TrackingController
+    from trajectory_ik.sim.lockstep_harness import run_lockstep
+    from trajectory_ik.sim.arm_simulation import ArmSimulation
+    from trajectory_ik.core.tracking_controller import ControllerSettings
+    from trajectory_ik.core.tracking_controller import TrackingController
     speeds = (0.4,) if quick else (0.1, 0.2, 0.4)
     size = 0.02 if quick else 0.1
     variants = {'default': {}, 'literal_note_form': {'model_correction': False},
@@ -777,7 +777,7 @@ def bench_startup(model, quick: bool, log_dir: str) -> dict:
         node.create_subscription(Float64MultiArray, COMMAND_TOPIC,
                                  lambda _: commands.append(time.monotonic()), reliable())
         started = time.monotonic()
-        sim = start_process(node_command('arm_sim_node'), domain, log_dir, 'arm_sim_startup')
+        sim = start_process(node_command('arm_sim'), domain, log_dir, 'arm_sim_startup')
         try:
             if not spin_until(executor, lambda: states, 60.0):
                 raise RuntimeError('no joint states from arm_sim')
@@ -785,7 +785,7 @@ def bench_startup(model, quick: bool, log_dir: str) -> dict:
             for k in range(repeats):
                 commands.clear()
                 started = time.monotonic()
-                process = start_process(node_command('ik_controller_node'), domain, log_dir,
+                process = start_process(node_command('ik_controller'), domain, log_dir,
                                         f'ik_controller_startup_{k}')
                 try:
                     if not spin_until(executor, lambda: commands, 60.0):
@@ -802,7 +802,7 @@ def bench_startup(model, quick: bool, log_dir: str) -> dict:
         imports = []
         for _ in range(3):
             started = time.perf_counter()
-            subprocess.run([sys.executable, '-c', 'import trajectory_ik.ik_controller_node'],
+            subprocess.run([sys.executable, '-c', 'import trajectory_ik.ros.ik_controller'],
                            env=ros_env(domain), check=True, cwd=ROOT)
             imports.append(time.perf_counter() - started)
         result['python_import_ik_controller_node_s'] = summary(imports)

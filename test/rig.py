@@ -17,9 +17,9 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
-from trajectory_ik.ik_controller_node import IKControllerNode
-from trajectory_ik.ros_conversions import seconds_to_time
-from trajectory_ik.simulation import ArmSimulation
+from trajectory_ik.ros.conversions import seconds_to_time
+from trajectory_ik.ros.ik_controller import IKControllerNode
+from trajectory_ik.sim.arm_simulation import ArmSimulation
 
 
 class Rig:

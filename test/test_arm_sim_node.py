@@ -9,8 +9,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from conftest import spin_until
-from trajectory_ik.arm_sim_node import ArmSimNode
-from trajectory_ik.ros_conversions import time_to_seconds
+from trajectory_ik.ros.arm_sim import ArmSimNode
+from trajectory_ik.ros.conversions import time_to_seconds
 
 
 def start(ros_context, executor, **parameters):

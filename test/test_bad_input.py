@@ -13,7 +13,7 @@ import pytest
 from rig import assert_safe
 from rig import Rig
 from rig import trajectory_message
-from trajectory_ik import paths
+from trajectory_ik.demo import example_paths as paths
 
 
 @pytest.fixture

@@ -15,9 +15,9 @@ from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import MultiArrayDimension
 
 from rig import Rig
-from trajectory_ik import cdr
-from trajectory_ik import serialized_io
-from trajectory_ik.ros_conversions import time_to_seconds
+from trajectory_ik.ros import cdr
+from trajectory_ik.ros import serialized_io
+from trajectory_ik.ros.conversions import time_to_seconds
 
 RNG = np.random.default_rng(7)
 SPECIAL = [0.0, -0.0, math.inf, -math.inf, 5e-324, 1.7976931348623157e308]

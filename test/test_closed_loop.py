@@ -2,13 +2,13 @@
 import numpy as np
 import pytest
 
-from trajectory_ik import bundled
-from trajectory_ik import paths
-from trajectory_ik.closed_loop import run_lockstep
-from trajectory_ik.robot_model import RobotModel
-from trajectory_ik.simulation import ArmSimulation
-from trajectory_ik.tracking_controller import ControllerSettings
-from trajectory_ik.tracking_controller import TrackingController
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.tracking_controller import ControllerSettings
+from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.demo import example_paths as paths
+from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.lockstep_harness import run_lockstep
 
 
 @pytest.fixture(scope='module')
@@ -185,11 +185,14 @@ def test_without_numba_the_same_loop_tracks_the_same(arm7, tmp_path):
     import sys
     script = (
         'import json, sys, numpy as np\n'
-        'from trajectory_ik import bundled, jit, paths\n'
-        'from trajectory_ik.closed_loop import run_lockstep\n'
-        'from trajectory_ik.robot_model import RobotModel\n'
-        'from trajectory_ik.simulation import ArmSimulation\n'
-        'from trajectory_ik.tracking_controller import ControllerSettings, TrackingController\n'
+        'from trajectory_ik.core import bundled_robots as bundled\n'
+        'from trajectory_ik.core.kernels import jit\n'
+        'from trajectory_ik.demo import example_paths as paths\n'
+        'from trajectory_ik.sim.lockstep_harness import run_lockstep\n'
+        'from trajectory_ik.core.robot_model import RobotModel\n'
+        'from trajectory_ik.sim.arm_simulation import ArmSimulation\n'
+        'from trajectory_ik.core.tracking_controller import ControllerSettings\n'
+        'from trajectory_ik.core.tracking_controller import TrackingController\n'
         'model = RobotModel.from_file(bundled.urdf_path("arm7"))\n'
         'start = model.forward_kinematics(bundled.ready_pose("arm7", 7)).translation\n'
         'times, positions, velocities = paths.circle(start, radius=0.1, speed=0.2, turns=0.5)\n'

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from trajectory_ik import controller_kernels
-from trajectory_ik import jit
-from trajectory_ik.differential_ik import position_safe_velocity
-from trajectory_ik.differential_ik import scale_to_velocity_limits
+from trajectory_ik.core.differential_ik import position_safe_velocity
+from trajectory_ik.core.differential_ik import scale_to_velocity_limits
+from trajectory_ik.core.kernels import jit
+from trajectory_ik.core.kernels import tick as controller_kernels
 
 FORMS = ['compiled', 'python']
 

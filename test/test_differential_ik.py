@@ -5,17 +5,17 @@ import os
 import numpy as np
 import pytest
 
-from trajectory_ik import bundled
-from trajectory_ik.differential_ik import damped_pseudo_inverse
-from trajectory_ik.differential_ik import damped_pseudo_inverse_svd
-from trajectory_ik.differential_ik import damping_in_use
-from trajectory_ik.differential_ik import DampingMode
-from trajectory_ik.differential_ik import IKSettings
-from trajectory_ik.differential_ik import null_space_projector
-from trajectory_ik.differential_ik import position_safe_velocity
-from trajectory_ik.differential_ik import scale_to_velocity_limits
-from trajectory_ik.differential_ik import solve_step
-from trajectory_ik.robot_model import RobotModel
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.differential_ik import damped_pseudo_inverse
+from trajectory_ik.core.differential_ik import damped_pseudo_inverse_svd
+from trajectory_ik.core.differential_ik import damping_in_use
+from trajectory_ik.core.differential_ik import DampingMode
+from trajectory_ik.core.differential_ik import IKSettings
+from trajectory_ik.core.differential_ik import null_space_projector
+from trajectory_ik.core.differential_ik import position_safe_velocity
+from trajectory_ik.core.differential_ik import scale_to_velocity_limits
+from trajectory_ik.core.differential_ik import solve_step
+from trajectory_ik.core.robot_model import RobotModel
 
 RNG = np.random.default_rng(7)
 
@@ -212,7 +212,7 @@ def reference_solve_step(jacobian, delta_r, theta, dt, settings, lower=None, upp
 @pytest.fixture(params=['compiled', 'python'])
 def fast_path(request, monkeypatch):
     """Run a test on the compiled fast path (Numba) and on the Python one."""
-    from trajectory_ik import differential_ik
+    from trajectory_ik.core import differential_ik
     if request.param == 'python':
         monkeypatch.setattr(differential_ik, '_COMPILED', None)
     elif differential_ik._COMPILED is None:
@@ -221,15 +221,15 @@ def fast_path(request, monkeypatch):
 
 
 def test_the_compiled_path_is_the_one_used_where_numba_is():
-    from trajectory_ik import differential_ik
-    from trajectory_ik import jit
+    from trajectory_ik.core import differential_ik
+    from trajectory_ik.core.kernels import jit
     assert (differential_ik._COMPILED is not None) == jit.AVAILABLE
 
 
 @pytest.fixture
 def svd_calls(monkeypatch):
     """Count how often solve_step falls back to the SVD form."""
-    from trajectory_ik import differential_ik
+    from trajectory_ik.core import differential_ik
     calls = []
     original = differential_ik._solve_step_svd
 
@@ -388,7 +388,7 @@ def test_fast_step_result_is_its_own(arm7):
 
 @pytest.mark.parametrize('m', [1, 2, 3, 4, 5, 6])
 def test_generated_kernels_solve_like_lapack(m):
-    from trajectory_ik.differential_ik import _kernels
+    from trajectory_ik.core.differential_ik import _kernels
     step, damped = _kernels(m)
     rng = np.random.default_rng(m)
     for _ in range(50):

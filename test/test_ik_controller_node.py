@@ -14,9 +14,9 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
 from conftest import spin_until
-from trajectory_ik import bundled
-from trajectory_ik.ik_controller_node import IKControllerNode
-from trajectory_ik.robot_model import RobotModel
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.ros.ik_controller import IKControllerNode
 
 READY = np.array(bundled.READY_POSES['arm7'])
 NAMES = [f'joint_a{i}' for i in range(1, 8)]
@@ -187,7 +187,7 @@ def test_stale_joint_states_give_zero_commands(ros_context, executor):
 
 @pytest.mark.parametrize('joints', [['joint_a1', 'nope']])
 def test_bad_joints_parameter_fails_with_one_sentence(ros_context, joints):
-    from trajectory_ik.robot_model import RobotModelError
+    from trajectory_ik.core.robot_model import RobotModelError
     with pytest.raises(RobotModelError, match='not movable joints'):
         IKControllerNode(context=ros_context,
                          parameter_overrides=[Parameter('joints', value=joints)])
@@ -221,7 +221,7 @@ def test_diagnostics_and_paths_follow_a_control_tick_one_per_period(ros_context)
 def test_optional_topics_look_for_listeners_every_tenth_of_a_second_on_the_timer(ros_context):
     """Four lookups a tick cost ~10 µs: the timer looks every 0.1 s (lock-step: every tick)."""
     import time
-    from trajectory_ik.ik_controller_node import LISTENERS_CHECK_S
+    from trajectory_ik.ros.ik_controller import LISTENERS_CHECK_S
     node = IKControllerNode(context=ros_context)
     try:
         lookups = []

@@ -106,7 +106,7 @@ LOOKUP = """
 import json, os
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 import trajectory_ik
-from trajectory_ik import bundled
+from trajectory_ik.core import bundled_robots as bundled
 print(json.dumps({
     'prefix': get_package_prefix('trajectory_ik'),
     'share': get_package_share_directory('trajectory_ik'),

@@ -16,19 +16,19 @@ from test_ros_closed_loop import trajectory_message
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from conftest import spin_until
-from trajectory_ik import bundled
-from trajectory_ik import paths
-from trajectory_ik.arm_sim_node import ArmSimNode
-from trajectory_ik.closed_loop import run_lockstep
-from trajectory_ik.ik_controller_node import IKControllerNode
-from trajectory_ik.pliant import PliantDrive
-from trajectory_ik.pliant import run_lockstep_pliant
-from trajectory_ik.robot_model import RobotModel
-from trajectory_ik.ros_conversions import seconds_to_time
-from trajectory_ik.simulation import ArmSimulation
-from trajectory_ik.simulation import JointSnapshot
-from trajectory_ik.simulation import SimulationError
-from trajectory_ik.tracking_controller import TrackingController
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.demo import example_paths as paths
+from trajectory_ik.ros.arm_sim import ArmSimNode
+from trajectory_ik.ros.conversions import seconds_to_time
+from trajectory_ik.ros.ik_controller import IKControllerNode
+from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.arm_simulation import JointSnapshot
+from trajectory_ik.sim.arm_simulation import SimulationError
+from trajectory_ik.sim.lockstep_harness import run_lockstep
+from trajectory_ik.sim.pliant_drive import PliantDrive
+from trajectory_ik.sim.pliant_drive import run_lockstep_pliant
 
 DT = 0.001
 PUSH = np.array([0.0, 10.0, 0.0])      # 10 N sideways on the hand

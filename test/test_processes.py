@@ -31,8 +31,8 @@ from conftest import spin_until
 from conftest import test_domain_id
 
 ROOT = Path(__file__).resolve().parents[1]
-MODULES = {'ik_controller': 'trajectory_ik.ik_controller_node',
-           'arm_sim': 'trajectory_ik.arm_sim_node'}
+MODULES = {'ik_controller': 'trajectory_ik.ros.ik_controller',
+           'arm_sim': 'trajectory_ik.ros.arm_sim'}
 READY_LINES = {'ik_controller': 'controlling', 'arm_sim': 'simulating'}
 CLASS_NAMES = {'ik_controller': 'IKControllerNode', 'arm_sim': 'ArmSimNode'}
 COMMAND_TOPIC = '/forward_velocity_controller/commands'

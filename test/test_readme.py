@@ -1,7 +1,7 @@
 """The README stays true to the code: its parameter tables are the nodes' declarations."""
 import os
 
-from trajectory_ik.parameter_docs import refresh
+from trajectory_ik.ros.parameter_docs import refresh
 
 README = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'README.md')
 
@@ -11,7 +11,7 @@ def test_parameter_tables_match_the_declarations():
         text = handle.read()
     assert refresh(text) == text, (
         'README parameter tables are stale: run '
-        '`.venv/bin/python -m trajectory_ik.parameter_docs --write README.md`')
+        '`.venv/bin/python -m trajectory_ik.ros.parameter_docs --write README.md`')
 
 
 def test_readme_starts_with_the_two_commands():

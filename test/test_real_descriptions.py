@@ -26,19 +26,19 @@ import pytest
 import trimesh
 import yaml
 
-from trajectory_ik import paths
-from trajectory_ik.arm_sim_node import sim_specs
-from trajectory_ik.closed_loop import run_lockstep
-from trajectory_ik.ik_controller_node import controller_specs
-from trajectory_ik.meshes import MeshError
-from trajectory_ik.meshes import needs_conversion
-from trajectory_ik.meshes import prepare_for_pybullet
-from trajectory_ik.robot_model import RobotModel
-from trajectory_ik.ros_params import robot_specs
-from trajectory_ik.simulation import ArmSimulation
-from trajectory_ik.simulation import resolve_resource_uris
-from trajectory_ik.tracking_controller import ControllerSettings
-from trajectory_ik.tracking_controller import TrackingController
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.tracking_controller import ControllerSettings
+from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.demo import example_paths as paths
+from trajectory_ik.ros.arm_sim import sim_specs
+from trajectory_ik.ros.ik_controller import controller_specs
+from trajectory_ik.ros.parameters import robot_specs
+from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.arm_simulation import resolve_resource_uris
+from trajectory_ik.sim.lockstep_harness import run_lockstep
+from trajectory_ik.sim.meshes import MeshError
+from trajectory_ik.sim.meshes import needs_conversion
+from trajectory_ik.sim.meshes import prepare_for_pybullet
 
 HERE = Path(__file__).resolve().parent
 DESCRIPTIONS = HERE / 'descriptions'
@@ -569,8 +569,8 @@ def test_both_nodes_start_on_a_description_package(prefix, ros_context, tmp_path
     from rclpy.parameter import Parameter
     from rclpy.parameter import parameter_dict_from_yaml_file
 
-    from trajectory_ik.arm_sim_node import ArmSimNode
-    from trajectory_ik.ik_controller_node import IKControllerNode
+    from trajectory_ik.ros.arm_sim import ArmSimNode
+    from trajectory_ik.ros.ik_controller import IKControllerNode
 
     monkeypatch.setenv('XDG_CACHE_HOME', str(tmp_path))   # where arm_sim converts meshes
     if arm == 'six':    # the example configuration as it is

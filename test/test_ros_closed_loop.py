@@ -10,10 +10,10 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
 from conftest import spin_until
-from trajectory_ik import paths
-from trajectory_ik.arm_sim_node import ArmSimNode
-from trajectory_ik.ik_controller_node import IKControllerNode
-from trajectory_ik.ros_conversions import time_to_seconds
+from trajectory_ik.demo import example_paths as paths
+from trajectory_ik.ros.arm_sim import ArmSimNode
+from trajectory_ik.ros.conversions import time_to_seconds
+from trajectory_ik.ros.ik_controller import IKControllerNode
 
 
 def trajectory_message(times, positions, velocities):

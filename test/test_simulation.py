@@ -1,4 +1,4 @@
-"""Tests of trajectory_ik.simulation: the PyBullet arm against Pinocchio and the note's claims.
+"""Tests of sim.arm_simulation: the PyBullet arm against Pinocchio and the note's claims.
 
 No ROS is needed. Every test builds its own simulations (each has its own physics client) and
 is deterministic: random configurations come from seeded generators.
@@ -11,11 +11,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from trajectory_ik import bundled
-from trajectory_ik.robot_model import RobotModel
-from trajectory_ik.simulation import ArmSimulation
-from trajectory_ik.simulation import resolve_resource_uris
-from trajectory_ik.simulation import SimulationError
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.arm_simulation import resolve_resource_uris
+from trajectory_ik.sim.arm_simulation import SimulationError
 
 ARMS = ('arm7', 'planar2', 'planar3')
 # Two arm7 poses: at the first, 50 iterations of PyBullet's iterative solver converge to 1e-11;

@@ -1,4 +1,4 @@
-"""Tests of trajectory_ik.trajectory: waypoint interpolation and the streamed-target follower."""
+"""Tests of core.trajectory: waypoint interpolation and the streamed-target follower."""
 import math
 import time
 
@@ -8,10 +8,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.spatial.transform import Slerp
 
-from trajectory_ik.trajectory import HandState
-from trajectory_ik.trajectory import HandTrajectory
-from trajectory_ik.trajectory import PoseTargetFollower
-from trajectory_ik.trajectory import TrajectoryError
+from trajectory_ik.core.trajectory import HandState
+from trajectory_ik.core.trajectory import HandTrajectory
+from trajectory_ik.core.trajectory import PoseTargetFollower
+from trajectory_ik.core.trajectory import TrajectoryError
 
 DELTA = 1e-6   # [s] finite-difference step
 
@@ -547,9 +547,9 @@ def test_follower_rejects_bad_limits_and_targets():
 @pytest.mark.parametrize('form', ['compiled', 'python'])
 def test_segment_sample_equals_the_pinocchio_form(form):
     """The compiled sample against p, φ from the polynomial and exp3/Jexp3 from Pinocchio."""
-    from trajectory_ik.trajectory import _quat_exp
-    from trajectory_ik.trajectory import _quat_multiply_one
-    from trajectory_ik.trajectory_kernels import sample_segment
+    from trajectory_ik.core.trajectory import _quat_exp
+    from trajectory_ik.core.trajectory import _quat_multiply_one
+    from trajectory_ik.core.kernels.trajectory_sample import sample_segment
     function = sample_segment if form == 'compiled' else sample_segment.py_func
     rng = np.random.default_rng(9)
     for trial in range(600):

@@ -28,7 +28,7 @@ def share_directory() -> str:
     installed = os.path.join(sys.prefix, 'share', PACKAGE)
     if os.path.isdir(os.path.join(installed, 'urdf')):
         return installed
-    return os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def urdf_path(arm: str = DEFAULT_ARM) -> str:

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from .trajectory_kernels import sample_segment
+from trajectory_ik.core.kernels.trajectory_sample import sample_segment
 
 _POSE_MATCH_TOLERANCE = 1e-9   # [m] and [rad]: a first waypoint at time 0 must equal the start
 _SMALL_ANGLE = 1e-6            # [rad]: below this, series expansions replace the exact formulas

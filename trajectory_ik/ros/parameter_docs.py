@@ -1,7 +1,7 @@
 """The README's parameter tables, generated from the nodes' own declarations.
 
-    python -m trajectory_ik.parameter_docs            # print the tables
-    python -m trajectory_ik.parameter_docs --write README.md   # refresh them in place
+    python -m trajectory_ik.ros.parameter_docs            # print the tables
+    python -m trajectory_ik.ros.parameter_docs --write README.md   # refresh them in place
 
 A test fails when the README's tables and the declarations drift apart.
 """
@@ -13,9 +13,9 @@ import sys
 
 from rclpy.parameter import Parameter
 
-from .arm_sim_node import sim_specs
-from .ik_controller_node import controller_specs
-from .ros_params import robot_specs
+from trajectory_ik.ros.arm_sim import sim_specs
+from trajectory_ik.ros.ik_controller import controller_specs
+from trajectory_ik.ros.parameters import robot_specs
 
 ARM7_DOF = 7
 # Defaults that depend on the robot, in words.

@@ -33,20 +33,20 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
-from . import ros_params
-from . import serialized_io
-from .node_main import run_node
-from .ros_conversions import fill_pose
-from .ros_conversions import pose_arrays
-from .ros_conversions import seconds_to_time
-from .ros_conversions import time_to_seconds
-from .ros_params import Spec
-from .tracking_controller import ControllerSettings
-from .tracking_controller import quaternion_from_rotation
-from .tracking_controller import TrackingController
-from .trajectory import TrajectoryError
-from .trajectory_messages import BackgroundLoader
-from .trajectory_messages import waypoints_from_message
+from trajectory_ik.core.tracking_controller import ControllerSettings
+from trajectory_ik.core.tracking_controller import quaternion_from_rotation
+from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.core.trajectory import TrajectoryError
+from trajectory_ik.ros import parameters as ros_params
+from trajectory_ik.ros import serialized_io
+from trajectory_ik.ros.conversions import fill_pose
+from trajectory_ik.ros.conversions import pose_arrays
+from trajectory_ik.ros.conversions import seconds_to_time
+from trajectory_ik.ros.conversions import time_to_seconds
+from trajectory_ik.ros.parameters import Spec
+from trajectory_ik.ros.process import run_node
+from trajectory_ik.ros.trajectory_intake import BackgroundLoader
+from trajectory_ik.ros.trajectory_intake import waypoints_from_message
 
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 POSITION_COMMAND_TOPIC = '/forward_position_controller/commands'

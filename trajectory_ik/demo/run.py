@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from . import paths
+from trajectory_ik.demo import example_paths as paths
 
 SHAPES = ('circle', 'figure-eight')
 
@@ -31,12 +31,12 @@ def start_nodes(lockstep: bool, log_dir: str) -> list:
     common = ['--ros-args', '-p', f'lockstep:={str(lockstep).lower()}']
     # The controller runs on the simulator's /clock, so a simulator that falls behind the
     # wall clock slows the reference with it instead of leaving the arm behind.
-    extra = {'arm_sim_node': [], 'ik_controller_node': ['-p', 'use_sim_time:=true']}
+    extra = {'arm_sim': [], 'ik_controller': ['-p', 'use_sim_time:=true']}
     processes = []
-    for module in ('arm_sim_node', 'ik_controller_node'):
+    for module in ('arm_sim', 'ik_controller'):
         log = open(os.path.join(log_dir, module + '.log'), 'w')
         processes.append(subprocess.Popen(
-            [sys.executable, '-m', f'trajectory_ik.{module}'] + common + extra[module],
+            [sys.executable, '-m', f'trajectory_ik.ros.{module}'] + common + extra[module],
             env=env, stdout=log, stderr=subprocess.STDOUT))
     return processes
 

@@ -14,8 +14,8 @@ from typing import Optional
 
 import numpy as np
 
-from .ros_conversions import time_to_seconds
-from .trajectory import TrajectoryError
+from trajectory_ik.core.trajectory import TrajectoryError
+from trajectory_ik.ros.conversions import time_to_seconds
 
 # A quaternion this far from unit length is worth a word in the log (it is normalised anyway).
 QUATERNION_NORM_TOLERANCE = 1e-3

@@ -1,4 +1,4 @@
-"""One sample of a :class:`~trajectory_ik.trajectory.HandTrajectory` segment, as one compiled call.
+"""One sample of a :class:`~..trajectory.HandTrajectory` segment, as one compiled call.
 
 The segment's position and rotation-vector tangent are cubic Hermite polynomials in τ; this
 evaluates them and their rates, and maps the tangent φ onto SO(3) about the segment's start
@@ -8,13 +8,13 @@ rotation R_i (quaternion q_i):
     J_l(φ) = I + (1 − cos θ)/θ² [φ]× + (θ − sin θ)/θ³ [φ]×²      (θ = |φ|)
 
 (R_i exp3(φ) Jexp3(φ) = R_i J_l(φ): the left Jacobian of SO(3)). Compiled by
-:mod:`trajectory_ik.jit` where Numba is installed; a test compares it with the Pinocchio form.
+:mod:`.jit` where Numba is installed; a test compares it with the Pinocchio form.
 """
 from __future__ import annotations
 
 import math
 
-from .jit import compiled
+from trajectory_ik.core.kernels.jit import compiled
 
 # Below this angle [rad] series expansions replace the exact formulas (their error is ~θ⁴).
 SMALL_ANGLE = 1e-4

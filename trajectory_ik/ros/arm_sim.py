@@ -49,21 +49,21 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from . import bundled
-from . import ros_params
-from . import serialized_io
-from .cdr import clock_message
-from .cdr import float64_array_values
-from .node_main import run_node
-from .pliant import PliantDrive
-from .robot_model import RobotModelError
-from .ros_conversions import fill_pose
-from .ros_conversions import seconds_to_time
-from .ros_conversions import time_to_seconds
-from .ros_conversions import vector_array
-from .ros_params import Spec
-from .simulation import ArmSimulation
-from .simulation import SimulationError
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.robot_model import RobotModelError
+from trajectory_ik.ros import parameters as ros_params
+from trajectory_ik.ros import serialized_io
+from trajectory_ik.ros.cdr import clock_message
+from trajectory_ik.ros.cdr import float64_array_values
+from trajectory_ik.ros.conversions import fill_pose
+from trajectory_ik.ros.conversions import seconds_to_time
+from trajectory_ik.ros.conversions import time_to_seconds
+from trajectory_ik.ros.conversions import vector_array
+from trajectory_ik.ros.parameters import Spec
+from trajectory_ik.ros.process import run_node
+from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.arm_simulation import SimulationError
+from trajectory_ik.sim.pliant_drive import PliantDrive
 
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 REFERENCE_TOPIC = '/ik_controller/joint_reference'

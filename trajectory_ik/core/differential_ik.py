@@ -39,8 +39,8 @@ from typing import Optional
 
 import numpy as np
 
-from trajectory_ik import compiled_ik
-from trajectory_ik import jit
+from trajectory_ik.core.kernels import ik_step as compiled_ik
+from trajectory_ik.core.kernels import jit
 
 # Singular values below this (relative to 1) count as zero for the null-space projector.
 RANK_TOLERANCE = 1e-9

@@ -24,18 +24,18 @@ from typing import Optional
 import numpy as np
 import pinocchio as pin
 
-from .controller_kernels import hand_displacement
-from .controller_kernels import joint_motion
-from .controller_kernels import step_bounds
-from .controller_kernels import step_shortfall
-from .differential_ik import DampingMode
-from .differential_ik import IKSettings
-from .differential_ik import IKStep
-from .differential_ik import solve_step
-from .robot_model import RobotModel
-from .trajectory import HandState
-from .trajectory import HandTrajectory
-from .trajectory import PoseTargetFollower
+from trajectory_ik.core.differential_ik import DampingMode
+from trajectory_ik.core.differential_ik import IKSettings
+from trajectory_ik.core.differential_ik import IKStep
+from trajectory_ik.core.differential_ik import solve_step
+from trajectory_ik.core.kernels.tick import hand_displacement
+from trajectory_ik.core.kernels.tick import joint_motion
+from trajectory_ik.core.kernels.tick import step_bounds
+from trajectory_ik.core.kernels.tick import step_shortfall
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.trajectory import HandState
+from trajectory_ik.core.trajectory import HandTrajectory
+from trajectory_ik.core.trajectory import PoseTargetFollower
 
 
 _IDENTITY = np.eye(3)   # shared and read-only: "no orientation offset"

@@ -43,7 +43,7 @@ from typing import Dict, Optional
 
 from lxml import etree
 
-from . import bundled
+from trajectory_ik.core import bundled_robots as bundled
 
 #: Mesh formats PyBullet reads correctly as they are (STL only when binary).
 NATIVE_EXTENSIONS = ('.obj', '.stl')

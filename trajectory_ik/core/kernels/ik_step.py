@@ -1,6 +1,6 @@
 """The IK step's fast path compiled to machine code with Numba (optional).
 
-:func:`solve_fast` is the Cholesky path of :mod:`trajectory_ik.differential_ik`, operation for
+:func:`solve_fast` is the Cholesky path of :mod:`trajectory_ik.core.differential_ik`, operation for
 operation, with clamp-and-resolve included, in one compiled call: a whole step costs about 3 µs
 from Python on a 7-DOF arm, against about 8 µs (3-D) and 13 µs (6-D) for the same arithmetic in
 NumPy and straight-line Python. The
@@ -8,7 +8,7 @@ math and its refusals are the same as the Python path's (same factorisations, sa
 bound κ ≤ tr G · tr G⁻¹ ≤ FAST_CONDITION_LIMIT, same damping rules); where it refuses, the caller
 takes the SVD form.
 
-Numba is optional (:mod:`trajectory_ik.jit`): without it, :mod:`differential_ik` uses its own
+Numba is optional (:mod:`.jit`): without it, :mod:`differential_ik` uses its own
 Python path rather than these loops uncompiled, which would be slower than that.
 
 :func:`solve_fast` takes C-contiguous float64 arrays only (anything else raises TypeError) and
@@ -20,8 +20,8 @@ import math
 
 import numpy as np
 
-from .jit import compiled
-from .jit import helper
+from trajectory_ik.core.kernels.jit import compiled
+from trajectory_ik.core.kernels.jit import helper
 
 # The fast path is taken only where κ(G) ≤ tr G · tr G⁻¹ stays below this (see differential_ik).
 FAST_CONDITION_LIMIT = 1e4

@@ -10,7 +10,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from .robot_model import RobotModelError
+from trajectory_ik.core.robot_model import RobotModelError
 
 # Signals seen by run_node's handlers; code that blocks during start-up (waiting for a robot
 # description) checks it and gives up, so Ctrl-C works there too.

@@ -16,11 +16,11 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from .cdr import clock_message
-from .cdr import float64_array_values
-from .cdr import Float64ArrayWriter
-from .cdr import JointStateReader
-from .cdr import JointStateWriter
+from trajectory_ik.ros.cdr import clock_message
+from trajectory_ik.ros.cdr import float64_array_values
+from trajectory_ik.ros.cdr import Float64ArrayWriter
+from trajectory_ik.ros.cdr import JointStateReader
+from trajectory_ik.ros.cdr import JointStateWriter
 
 
 def _sample(count: int, offset: float = 0.0) -> np.ndarray:

@@ -9,8 +9,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .simulation import ArmSimulation
-from .tracking_controller import TrackingController
+from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.sim.arm_simulation import ArmSimulation
 
 
 @dataclass

@@ -1,8 +1,8 @@
 """The per-joint arithmetic of a controller tick, as loops compiled where Numba is installed.
 
 These are the inner steps of a
-:class:`~trajectory_ik.tracking_controller.TrackingController` tick, compiled by
-:mod:`trajectory_ik.jit`. Each function is what the controller did before in a handful of
+:class:`~trajectory_ik.core.tracking_controller.TrackingController` tick, compiled by
+:mod:`.jit`. Each function is what the controller did before in a handful of
 NumPy operations (a test keeps those forms and compares), done in one pass: compiled, a call
 costs about half a microsecond instead of several per operation. NaN propagates as it does
 through NumPy's ``minimum`` and ``maximum``, so the controller's finiteness guards see the same
@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import math
 
-from .jit import compiled
-from .jit import helper
+from trajectory_ik.core.kernels.jit import compiled
+from trajectory_ik.core.kernels.jit import helper
 
 
 @helper

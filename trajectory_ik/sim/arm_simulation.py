@@ -1,6 +1,6 @@
 """PyBullet simulation of a serial arm driven by joint velocity commands (the ``arm_sim`` core).
 
-:class:`ArmSimulation` loads the URDF of a :class:`~trajectory_ik.robot_model.RobotModel` into a
+:class:`ArmSimulation` loads the URDF of a :class:`~..core.robot_model.RobotModel` into a
 physics client of its own (never PyBullet's global default client), with a fixed base and an
 explicit time step, and steps it in velocity mode: each controlled joint has a velocity motor
 whose target is the command (clipped to the URDF velocity limit) and whose largest torque is the
@@ -62,10 +62,10 @@ import weakref
 import numpy as np
 import pybullet as p
 
-from . import bundled
-from .meshes import MeshError
-from .meshes import prepare_for_pybullet
-from .robot_model import RobotModel
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.sim.meshes import MeshError
+from trajectory_ik.sim.meshes import prepare_for_pybullet
 
 #: Motor torque [N·m] or force [N] used for joints whose URDF gives no effort limit.
 DEFAULT_MAX_EFFORT = 1e4
@@ -727,7 +727,7 @@ class ArmSimulation:
             The :class:`.pliant.PliantStep` (offset, spring-damper and applied torques).
         """
         if self._pliant is None:
-            from .pliant import PliantDrive
+            from trajectory_ik.sim.pliant_drive import PliantDrive
             self._pliant = PliantDrive(self)
         drive = self._pliant
         drive.configure(stiffness=stiffness, damping=damping, offset_source=offset_source,

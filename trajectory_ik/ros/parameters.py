@@ -13,10 +13,10 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
 
-from . import bundled
-from .robot_model import read_urdf_file
-from .robot_model import RobotModel
-from .robot_model import RobotModelError
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.robot_model import read_urdf_file
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.robot_model import RobotModelError
 
 BIG = 1.0e9
 
@@ -176,7 +176,7 @@ def wait_for_robot_description(node, *, log_period_s: float = 5.0) -> str:
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import String
 
-    from .node_main import STOP_REQUESTED
+    from trajectory_ik.ros.process import STOP_REQUESTED
 
     qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
                      reliability=ReliabilityPolicy.RELIABLE)

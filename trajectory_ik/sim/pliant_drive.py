@@ -92,10 +92,10 @@ import numpy as np
 import pinocchio as pin
 import pybullet as p
 
-from .closed_loop import TrackingRecord
-from .simulation import ArmSimulation
-from .simulation import SimulationError
-from .tracking_controller import TrackingController
+from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.arm_simulation import SimulationError
+from trajectory_ik.sim.lockstep_harness import TrackingRecord
 
 #: Where the offset torque comes from (``'none'``: the soft spring-damper alone, to compare).
 OFFSET_SOURCES = ('test_simulation', 'inverse_dynamics', 'none')
