@@ -1,9 +1,12 @@
 """Shared test fixtures: ROS kept on this machine, a fresh context and domain per test."""
+import contextlib
 import itertools
 import os
+import random
 import tempfile
 import time
 
+import domain_coordinator
 import pytest
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -11,16 +14,30 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 90))
 # Converted meshes go to a cache of the test run's own, not the user's home.
 os.environ['XDG_CACHE_HOME'] = tempfile.mkdtemp(prefix='trajectory_ik-test-cache-')
 
-_domains = itertools.count()
+# Domain ids are reserved machine-wide (domain_coordinator binds a port per id), so test runs
+# in parallel (several checkouts, CI beside a developer) never share one; each test's
+# reservations are released when it ends.
+_reservations = contextlib.ExitStack()
+_start = random.Random(os.getpid()).randrange(100)
+
+
+def _selector():
+    count = itertools.count(_start)
+    return lambda: next(count) % 100 + 1
 
 
 def test_domain_id() -> int:
-    """A domain for one test: the run's own range, a new id each time."""
-    base = int(os.environ['ROS_DOMAIN_ID'])
-    return 1 + (base + next(_domains)) % 200
+    """A ROS domain id no other process on this machine uses while the current test runs."""
+    return _reservations.enter_context(domain_coordinator.domain_id(_selector()))
 
 
 test_domain_id.__test__ = False  # a helper, not a test
+
+
+@pytest.fixture(autouse=True)
+def _release_domain_ids():
+    yield
+    _reservations.close()
 
 
 @pytest.fixture
