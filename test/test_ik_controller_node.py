@@ -187,7 +187,7 @@ def test_stale_joint_states_give_zero_commands(ros_context, executor):
 
 @pytest.mark.parametrize('joints', [['joint_a1', 'nope']])
 def test_bad_joints_parameter_fails_with_one_sentence(ros_context, joints):
-    from trajectory_ik.core.robot_model import RobotModelError
+    from trajectory_ik.core.errors import RobotModelError
     with pytest.raises(RobotModelError, match='not movable joints'):
         IKControllerNode(context=ros_context,
                          parameter_overrides=[Parameter('joints', value=joints)])

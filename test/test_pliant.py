@@ -17,6 +17,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from conftest import spin_until
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.demo import example_paths as paths
@@ -25,7 +26,6 @@ from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.ik_controller import IKControllerNode
 from trajectory_ik.sim.arm_simulation import ArmSimulation
 from trajectory_ik.sim.arm_simulation import JointSnapshot
-from trajectory_ik.sim.arm_simulation import SimulationError
 from trajectory_ik.sim.lockstep_harness import run_lockstep
 from trajectory_ik.sim.pliant_drive import PliantDrive
 from trajectory_ik.sim.pliant_drive import run_lockstep_pliant

@@ -26,6 +26,7 @@ import pytest
 import trimesh
 import yaml
 
+from trajectory_ik.core.errors import MeshError
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import ControllerSettings
 from trajectory_ik.core.tracking_controller import TrackingController
@@ -36,7 +37,6 @@ from trajectory_ik.ros.parameters import robot_specs
 from trajectory_ik.sim.arm_simulation import ArmSimulation
 from trajectory_ik.sim.arm_simulation import resolve_resource_uris
 from trajectory_ik.sim.lockstep_harness import run_lockstep
-from trajectory_ik.sim.meshes import MeshError
 from trajectory_ik.sim.meshes import needs_conversion
 from trajectory_ik.sim.meshes import prepare_for_pybullet
 

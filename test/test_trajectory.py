@@ -8,10 +8,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.spatial.transform import Slerp
 
+from trajectory_ik.core.errors import TrajectoryError
 from trajectory_ik.core.trajectory import HandState
 from trajectory_ik.core.trajectory import HandTrajectory
 from trajectory_ik.core.trajectory import PoseTargetFollower
-from trajectory_ik.core.trajectory import TrajectoryError
 
 DELTA = 1e-6   # [s] finite-difference step
 

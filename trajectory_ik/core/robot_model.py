@@ -22,15 +22,13 @@ import numpy as np
 import pinocchio as pin
 import yourdfpy
 
+from trajectory_ik.core.errors import RobotModelError
+
 MOVABLE_TYPES = ('revolute', 'continuous', 'prismatic')
 _LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 # Speed limits for joints whose URDF gives none (a continuous joint may omit <limit>): no
 # command is ever unbounded [rad/s, m/s].
 FALLBACK_VELOCITY_LIMIT = {'revolute': 2.0, 'continuous': 2.0, 'prismatic': 0.5}
-
-
-class RobotModelError(ValueError):
-    """A robot description that cannot be used, with one sentence saying why."""
 
 
 @dataclass(frozen=True)

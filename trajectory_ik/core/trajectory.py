@@ -21,14 +21,11 @@ import math
 
 import numpy as np
 
+from trajectory_ik.core.errors import TrajectoryError
 from trajectory_ik.core.kernels.trajectory_sample import sample_segment
 
 _POSE_MATCH_TOLERANCE = 1e-9   # [m] and [rad]: a first waypoint at time 0 must equal the start
 _SMALL_ANGLE = 1e-6            # [rad]: below this, series expansions replace the exact formulas
-
-
-class TrajectoryError(ValueError):
-    """A trajectory, target or limit that cannot be used, with one sentence saying why."""
 
 
 # ---------------------------------------------------------------------------------------------

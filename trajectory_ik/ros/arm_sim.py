@@ -50,7 +50,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.robot_model import RobotModelError
+from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.ros import parameters as ros_params
 from trajectory_ik.ros import serialized_io
 from trajectory_ik.ros.cdr import clock_message
@@ -62,7 +62,6 @@ from trajectory_ik.ros.conversions import vector_array
 from trajectory_ik.ros.parameters import Spec
 from trajectory_ik.ros.process import run_node
 from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.arm_simulation import SimulationError
 from trajectory_ik.sim.pliant_drive import PliantDrive
 
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
@@ -191,15 +190,12 @@ class ArmSimNode(Node):
         value = self.get_parameter
         self.time_step = value('time_step').value
         self.lockstep = value('lockstep').value
-        try:
-            self.sim = ArmSimulation(
-                self.model, time_step=self.time_step, gravity=value('gravity').value,
-                solver_iterations=value('solver_iterations').value,
-                solver=value('solver').value, gui=value('gui').value,
-                urdf_directory=self._urdf_directory(),
-                initial_positions=np.array(value('initial_positions').value, dtype=float))
-        except SimulationError as exc:   # e.g. a mesh missing: one sentence, no traceback
-            raise RobotModelError(str(exc)) from None
+        self.sim = ArmSimulation(
+            self.model, time_step=self.time_step, gravity=value('gravity').value,
+            solver_iterations=value('solver_iterations').value,
+            solver=value('solver').value, gui=value('gui').value,
+            urdf_directory=self._urdf_directory(),
+            initial_positions=np.array(value('initial_positions').value, dtype=float))
         self.drive = PliantDrive(
             self.sim, stiffness=value('stiffness').value, damping=value('damping_gain').value,
             offset_source=value('offset_source').value,

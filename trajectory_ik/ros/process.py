@@ -10,7 +10,7 @@ from rclpy.experimental import EventsExecutor
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
-from trajectory_ik.core.robot_model import RobotModelError
+from trajectory_ik.core.errors import TrajectoryIKError
 
 # Signals seen by run_node's handlers; code that blocks during start-up (waiting for a robot
 # description) checks it and gives up, so Ctrl-C works there too.
@@ -52,7 +52,7 @@ def run_node(node_class, args=None) -> int:
             executor.spin_until_future_complete(never, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (RobotModelError, ValueError) as exc:
+    except TrajectoryIKError as exc:
         print(f'{node_class.__name__}: {exc}', file=sys.stderr)
         code = 1
     finally:

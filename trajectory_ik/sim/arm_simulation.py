@@ -63,8 +63,9 @@ import numpy as np
 import pybullet as p
 
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.errors import MeshError
+from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.sim.meshes import MeshError
 from trajectory_ik.sim.meshes import prepare_for_pybullet
 
 #: Motor torque [N·m] or force [N] used for joints whose URDF gives no effort limit.
@@ -97,10 +98,6 @@ class JointSnapshot:
     velocities: np.ndarray
     held_positions: tuple = ()
     held_velocities: tuple = ()
-
-
-class SimulationError(RuntimeError):
-    """The simulation cannot do what was asked, with one sentence saying why."""
 
 
 # -- URDF resources ---------------------------------------------------------------------------

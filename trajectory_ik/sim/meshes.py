@@ -44,6 +44,7 @@ from typing import Dict, Optional
 from lxml import etree
 
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.errors import MeshError
 
 #: Mesh formats PyBullet reads correctly as they are (STL only when binary).
 NATIVE_EXTENSIONS = ('.obj', '.stl')
@@ -53,10 +54,6 @@ IGNORED_ELEMENTS = ('gazebo', 'transmission', 'ros2_control')
 CONVERSION_VERSION = b'trajectory_ik-meshes-1'
 
 _XML_DECLARATION = re.compile(r'^\s*<\?xml[^>]*\?>')
-
-
-class MeshError(RuntimeError):
-    """A mesh of the robot description that cannot be used, with one sentence saying which."""
 
 
 def default_cache_dir() -> str:

@@ -92,9 +92,9 @@ import numpy as np
 import pinocchio as pin
 import pybullet as p
 
+from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.arm_simulation import SimulationError
 from trajectory_ik.sim.lockstep_harness import TrackingRecord
 
 #: Where the offset torque comes from (``'none'``: the soft spring-damper alone, to compare).
