@@ -1,4 +1,4 @@
-"""The CDR shortcuts (cdr.py, serialized_io.py) against rclpy's own serializer.
+"""The CDR shortcuts (cdr.py, cdr.py) against rclpy's own serializer.
 
 And the nodes' use of them: the same message either way, or ``None`` and rclpy's path.
 """
@@ -16,7 +16,6 @@ from std_msgs.msg import MultiArrayDimension
 
 from rig import Rig
 from trajectory_ik.ros import cdr
-from trajectory_ik.ros import serialized_io
 from trajectory_ik.ros.conversions import time_to_seconds
 
 RNG = np.random.default_rng(7)
@@ -128,15 +127,15 @@ def test_clock_message_is_read_back_by_rclpy():
 
 
 def test_serialized_io_accepts_the_forms_rclpy_agrees_with():
-    assert serialized_io.clock_writing_agrees()
-    assert serialized_io.float64_array_reading_agrees(7)
-    assert serialized_io.float64_array_writer(7) is not None
-    assert serialized_io.joint_state_writer(names(7)) is not None
+    assert cdr.clock_writing_agrees()
+    assert cdr.float64_array_reading_agrees(7)
+    assert cdr.float64_array_writer(7) is not None
+    assert cdr.joint_state_writer(names(7)) is not None
     msg = joint_state(names(7), 'base_link', (7, 0, 7))
-    assert serialized_io.joint_state_reader(msg, serialize_message(msg)) is not None
+    assert cdr.joint_state_reader(msg, serialize_message(msg)) is not None
     # A reader that would misread the bytes (here: built for a message they do not carry).
     other = joint_state(list(msg.name), 'base_link', (7, 7, 7))
-    assert serialized_io.joint_state_reader(other, serialize_message(msg)) is None
+    assert cdr.joint_state_reader(other, serialize_message(msg)) is None
 
 
 # -- ik_controller on its serialized path ---------------------------------------------------------

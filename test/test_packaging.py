@@ -107,11 +107,12 @@ import json, os
 from ament_index_python.packages import get_package_prefix, get_package_share_directory
 import trajectory_ik
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.resources import own_share_directory
 print(json.dumps({
     'prefix': get_package_prefix('trajectory_ik'),
     'share': get_package_share_directory('trajectory_ik'),
     'module': trajectory_ik.__file__,
-    'bundled_share': bundled.share_directory(),
+    'bundled_share': own_share_directory(),
     'default_urdf': bundled.urdf_path(),
 }))
 """

@@ -274,7 +274,7 @@ def failure_cases(tmp):
     missing = tmp / 'no_such_robot.urdf'
     return {
         'missing urdf_path': (['-p', f'urdf_path:={missing}'],
-                              ['cannot read URDF file', str(missing), 'No such file']),
+                              ['urdf_path', str(missing), 'does not exist']),
         'malformed robot_description': (['-p', 'robot_description:=<robot name="x"><link'],
                                         ['robot description', 'XML']),
         'unknown tip_frame': (['-p', 'tip_frame:=nope'], ['tip_frame', "'nope'"]),

@@ -1,17 +1,19 @@
-"""The README stays true to the code: its parameter tables are the nodes' declarations."""
+"""The docs stay true to the code: the parameter tables are the nodes' declarations."""
 import os
 
 from trajectory_ik.ros.parameter_docs import refresh
 
-README = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'README.md')
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+README = os.path.join(ROOT, 'README.md')
+PARAMETERS = os.path.join(ROOT, 'docs', 'parameters.md')
 
 
 def test_parameter_tables_match_the_declarations():
-    with open(README, encoding='utf-8') as handle:
+    with open(PARAMETERS, encoding='utf-8') as handle:
         text = handle.read()
     assert refresh(text) == text, (
-        'README parameter tables are stale: run '
-        '`.venv/bin/python -m trajectory_ik.ros.parameter_docs --write README.md`')
+        'docs/parameters.md is stale: run '
+        '`.venv/bin/python -m trajectory_ik.ros.parameter_docs --write docs/parameters.md`')
 
 
 def test_readme_starts_with_the_two_commands():

@@ -26,16 +26,16 @@ import pytest
 import trimesh
 import yaml
 
+from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.errors import MeshError
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import ControllerSettings
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.demo import example_paths as paths
-from trajectory_ik.ros.arm_sim import sim_specs
-from trajectory_ik.ros.ik_controller import controller_specs
-from trajectory_ik.ros.parameters import robot_specs
+from trajectory_ik.ros.arm_sim_options import ArmSimOptions
+from trajectory_ik.ros.controller_options import ControllerNodeOptions
+from trajectory_ik.ros.robot_description import RobotDescription
 from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.arm_simulation import resolve_resource_uris
 from trajectory_ik.sim.lockstep_harness import run_lockstep
 from trajectory_ik.sim.meshes import needs_conversion
 from trajectory_ik.sim.meshes import prepare_for_pybullet
@@ -391,7 +391,7 @@ def test_pybullet_alone_misses_or_refuses_these_meshes(prefix):
                 <inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial>
               <collision><geometry><mesh filename="{mesh}"/></geometry></collision></link>
             </robot>"""
-        for text, native in ((resolve_resource_uris(xml), True),
+        for text, native in ((xml, True),
                              (prepare_for_pybullet(xml, cache_dir=str(prefix / 'c')), False)):
             client = p.connect(p.DIRECT)
             try:
@@ -549,13 +549,14 @@ def test_example_config_names_only_parameters_the_nodes_declare():
     document = yaml.safe_load(EXAMPLE.read_text())
     assert set(document) == {'/**', 'ik_controller', 'arm_sim'}
     shared = document['/**']['ros__parameters']
-    robot = set(robot_specs())
+    robot = set(declarations(RobotDescription))
     assert set(shared) <= robot
     assert shared['urdf_path'] == 'package://my_robot_description/urdf/my_robot.urdf'
     assert shared['joints'] and shared['base_frame'] and shared['tip_frame']
     dof = len(shared['joints'])
-    declared = {'ik_controller': robot | set(controller_specs(7)),
-                'arm_sim': robot | set(sim_specs(7, [0.0] * 7))}
+    declared = {'ik_controller': robot | set(declarations(ControllerNodeOptions))
+                | set(declarations(ControllerSettings)),
+                'arm_sim': robot | set(declarations(ArmSimOptions))}
     for node, names in declared.items():
         parameters = document[node]['ros__parameters']
         assert set(parameters) <= names, set(parameters) - names

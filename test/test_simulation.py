@@ -12,10 +12,11 @@ import pinocchio as pin
 import pytest
 
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.core.resources import resolve_uri
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.arm_simulation import resolve_resource_uris
 
 ARMS = ('arm7', 'planar2', 'planar3')
 # Two arm7 poses: at the first, 50 iterations of PyBullet's iterative solver converge to 1e-11;
@@ -491,18 +492,18 @@ def with_mesh(xml, filename):
     return xml.replace('<link name="tool"/>', tool)
 
 
-def test_resolve_resource_uris(tmp_path, monkeypatch):
+def test_resolve_uri_finds_package_relative_file_and_absolute_paths(tmp_path, monkeypatch):
     mesh = fake_ament_prefix(tmp_path / 'prefix', 'fake_arm_description')
     monkeypatch.setenv('AMENT_PREFIX_PATH', str(tmp_path / 'prefix'))
-    xml = ('<mesh filename="package://fake_arm_description/meshes/tip.stl"/>'
-           "<mesh filename='meshes/tip.stl'/>"
-           '<mesh filename="file:///abs/tip.stl"/><mesh filename="/abs/tip.dae"/>')
-    resolved = resolve_resource_uris(xml, urdf_directory='/robots/fake')
-    assert resolved == (f'<mesh filename="{mesh}"/>'
-                        "<mesh filename='/robots/fake/meshes/tip.stl'/>"
-                        '<mesh filename="/abs/tip.stl"/><mesh filename="/abs/tip.dae"/>')
-    with pytest.raises(SimulationError, match='cannot resolve package://no_such_package'):
-        resolve_resource_uris('<mesh filename="package://no_such_package/m.stl"/>')
+    directory = os.path.dirname(os.path.dirname(str(mesh)))
+    assert resolve_uri('package://fake_arm_description/meshes/tip.stl') == str(mesh)
+    assert resolve_uri('meshes/tip.stl', base_directory=directory) == str(mesh)
+    assert resolve_uri(f'file://{mesh}') == str(mesh)
+    assert resolve_uri(str(mesh), base_directory='/elsewhere') == str(mesh)
+    with pytest.raises(RobotModelError, match="package 'no_such_package' is not in the ament"):
+        resolve_uri('package://no_such_package/m.stl')
+    with pytest.raises(SimulationError, match='file missing: meshes/none.stl'):
+        resolve_uri('meshes/none.stl', base_directory=directory, error=SimulationError)
 
 
 def test_loads_urdf_with_package_and_relative_meshes(tmp_path, monkeypatch):

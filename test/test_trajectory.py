@@ -9,9 +9,9 @@ from scipy.spatial.transform import Rotation
 from scipy.spatial.transform import Slerp
 
 from trajectory_ik.core.errors import TrajectoryError
+from trajectory_ik.core.pose_target import PoseTargetFollower
 from trajectory_ik.core.trajectory import HandState
 from trajectory_ik.core.trajectory import HandTrajectory
-from trajectory_ik.core.trajectory import PoseTargetFollower
 
 DELTA = 1e-6   # [s] finite-difference step
 
@@ -547,8 +547,6 @@ def test_follower_rejects_bad_limits_and_targets():
 @pytest.mark.parametrize('form', ['compiled', 'python'])
 def test_segment_sample_equals_the_pinocchio_form(form):
     """The compiled sample against p, φ from the polynomial and exp3/Jexp3 from Pinocchio."""
-    from trajectory_ik.core.trajectory import _quat_exp
-    from trajectory_ik.core.trajectory import _quat_multiply_one
     from trajectory_ik.core.kernels.trajectory_sample import sample_segment
     function = sample_segment if form == 'compiled' else sample_segment.py_func
     rng = np.random.default_rng(9)
@@ -568,9 +566,10 @@ def test_segment_sample_equals_the_pinocchio_form(form):
         values = basis @ coefficients
         tangent, tangent_rate = values[0, 3:], values[1, 3:]
         expected_omega = rotation @ pin.exp3(tangent) @ (pin.Jexp3(tangent) @ tangent_rate)
-        expected_q = _quat_multiply_one(quaternion, _quat_exp(tangent))
+        expected_q = (pin.Quaternion(quaternion)
+                      * pin.Quaternion(pin.exp3_quat(tangent))).coeffs()
         np.testing.assert_allclose(out[0:3], values[0, :3], rtol=1e-14, atol=1e-15)
         np.testing.assert_allclose(out[7:10], values[1, :3], rtol=1e-14, atol=1e-15)
-        np.testing.assert_allclose(out[3:7], expected_q, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(out[3:7], expected_q, rtol=0, atol=1e-14)
         size = np.abs(expected_omega).max() + np.abs(tangent_rate).max() * 1e-3
         np.testing.assert_allclose(out[10:13], expected_omega, rtol=0, atol=1e-12 * size)

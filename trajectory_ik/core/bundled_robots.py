@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import os
-import sys
 from typing import Optional
 
 import numpy as np
 
-PACKAGE = 'trajectory_ik'
+from trajectory_ik.core.resources import own_share_directory
+
 DEFAULT_ARM = 'arm7'
 
 # Non-singular ready poses [rad], command order, keyed by the URDF's robot name.
@@ -18,27 +18,9 @@ READY_POSES = {
 }
 
 
-def share_directory() -> str:
-    """The package's share directory: the ament index if it knows us, else this source tree."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return get_package_share_directory(PACKAGE)
-    except Exception:  # not installed the ROS way (e.g. an editable venv install)
-        pass
-    installed = os.path.join(sys.prefix, 'share', PACKAGE)
-    if os.path.isdir(os.path.join(installed, 'urdf')):
-        return installed
-    return os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-
 def urdf_path(arm: str = DEFAULT_ARM) -> str:
     """Path of a bundled arm's URDF (``arm7``, ``planar2`` or ``planar3``)."""
-    return os.path.join(share_directory(), 'urdf', arm + '.urdf')
-
-
-def config_path(arm: str = DEFAULT_ARM) -> str:
-    """Path of a bundled arm's parameter file."""
-    return os.path.join(share_directory(), 'config', arm + '.yaml')
+    return os.path.join(own_share_directory(), 'urdf', arm + '.urdf')
 
 
 def ready_pose(robot_name: str, dof: int) -> Optional[np.ndarray]:

@@ -15,8 +15,6 @@ No ROS here: the node feeds it measurements and times and publishes what it retu
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from dataclasses import field
 from dataclasses import replace
 import math
 from typing import Optional
@@ -24,22 +22,23 @@ from typing import Optional
 import numpy as np
 import pinocchio as pin
 
+from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.differential_ik import DampingMode
 from trajectory_ik.core.differential_ik import IKSettings
-from trajectory_ik.core.differential_ik import IKStep
 from trajectory_ik.core.differential_ik import solve_step
+from trajectory_ik.core.hand_reference import fold_first_waypoint
+from trajectory_ik.core.hand_reference import HandReference
+from trajectory_ik.core.hand_reference import Waypoints
 from trajectory_ik.core.kernels.tick import hand_displacement
 from trajectory_ik.core.kernels.tick import joint_motion
 from trajectory_ik.core.kernels.tick import step_bounds
 from trajectory_ik.core.kernels.tick import step_shortfall
 from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.rotations import quaternion_from_rotation
+from trajectory_ik.core.tick_result import TickResult
 from trajectory_ik.core.trajectory import HandState
 from trajectory_ik.core.trajectory import HandTrajectory
-from trajectory_ik.core.trajectory import PoseTargetFollower
-
-
-_IDENTITY = np.eye(3)   # shared and read-only: "no orientation offset"
-_IDENTITY.flags.writeable = False
+from trajectory_ik.core.twist_jog import TwistJog
 
 
 def _norm(vector: np.ndarray) -> float:
@@ -50,6 +49,9 @@ def _norm(vector: np.ndarray) -> float:
 # Past this many periods since the last tick the arm is taken to have stopped (the node
 # commands zero when joint states go stale; the simulator holds after command_timeout).
 MAX_ELAPSED_PERIODS = 20.0
+# A jog keeps its reference within this of the virtual hand, so a hand held back (a joint
+# limit, the workspace's edge) is not left behind and does not jump once free [m].
+JOG_LEAD_M = 0.002
 
 
 def _clamp_norm(vector: np.ndarray, largest: float) -> None:
@@ -59,126 +61,6 @@ def _clamp_norm(vector: np.ndarray, largest: float) -> None:
         vector *= largest / norm
 
 
-def quaternion_from_rotation(rotation: np.ndarray) -> np.ndarray:
-    """Unit quaternion (x, y, z, w) of a rotation matrix."""
-    return np.asarray(pin.Quaternion(rotation).normalized().coeffs(), dtype=float)
-
-
-@dataclass
-class ControllerSettings:
-    """Run-time settings of :class:`TrackingController` (the node's dynamic parameters).
-
-    Attributes:
-        epsilon: ε of §4 (≥ 0).
-        damping: 'constant', 'manipulability' or 'singular_value'.
-        damping_threshold: w₀ / σ₀ of the adaptive damping modes (> 0).
-        joint_weights: W_ii of §6, per joint (> 0); None = all 1.
-        rest_pose: θ_normal of §5 [rad]; None = the first measured pose.
-        pullback_gain: k_pb [1/s] (≥ 0).
-        model_correction: True: Δr against f(θ_n) (no drift); False: the note's r_{n+1} − r_n.
-        joint_feedback_gain: K_q [1/s] (≥ 0), pulls the measured arm onto θ_n.
-        track_orientation: also track the hand orientation (6 task rows).
-        max_linear_speed, max_linear_acceleration, max_angular_speed: limits for streamed
-            target poses [m/s, m/s², rad/s].
-        settings_blend_time: new settings are cross-faded in over this time [s], so the
-            command never jumps when they change (0: at once).
-        orientation_weight: weight [m/rad] of the orientation rows against the position rows
-            when ``track_orientation`` is on; below 1 favours position where both cannot be
-            met (it changes nothing where they can, without damping).
-        correction_gain: the share (0–1] of the virtual hand's distance to the reference
-            closed each tick, on top of the reference's own motion (1: dead-beat).
-        max_joint_acceleration: largest change of the target joint velocities [rad/s²]
-            (URDFs carry no acceleration limits): no command spikes, whatever the input.
-        max_hand_speed, max_hand_angular_speed: Δr is clamped to these times Δt [m/s,
-            rad/s]: a far reference is approached in small, well-linearised steps.
-        max_hand_acceleration: a far reference is approached at a speed the hand can brake
-            from at this deceleration [m/s²] (no overshoot).
-    """
-
-    epsilon: float = 0.02
-    damping: str = 'constant'
-    damping_threshold: float = 0.01
-    joint_weights: Optional[np.ndarray] = None
-    rest_pose: Optional[np.ndarray] = None
-    pullback_gain: float = 1.0
-    model_correction: bool = True
-    joint_feedback_gain: float = 10.0
-    track_orientation: bool = False
-    max_linear_speed: float = 0.25
-    max_linear_acceleration: float = 2.0
-    max_angular_speed: float = 1.0
-    settings_blend_time: float = 0.25
-    max_hand_speed: float = 1.5
-    orientation_weight: float = 1.0
-    correction_gain: float = 0.5
-    max_hand_acceleration: float = 5.0
-    max_joint_acceleration: float = 20.0
-    max_hand_angular_speed: float = 3.0
-
-
-@dataclass
-class TickResult:
-    """What one tick produced.
-
-    Attributes:
-        command: ω to send [rad/s], command order; finite, within limits.
-        theta: θ_{n+1}, the new target joint angles [rad].
-        omega: (θ_{n+1} − θ_n)/Δt, the target joint velocities [rad/s].
-        reference: the hand reference r_{n+1} (a HandState).
-        measured_joints: q_n, the measured joint angles the tick started from [rad].
-        measured_pose: hand pose f(q_n) from the measured joints (pin.SE3; computed on
-            first read).
-        tracking_error: |r_n − f(q_n)| [m], reference vs measured hand position (likewise).
-        damping: λ used; smallest_singular_value, manipulability: of the weighted Jacobian.
-        velocity_scale: factor (≤ 1) applied to keep within velocity limits.
-        locked_joints: joints held at a position limit this tick.
-        reference_residual: |r_{n+1} − f(θ_{n+1})| predicted to first order [m]: how far
-            the virtual hand stays from the reference (out of reach, at a limit).
-        step_shortfall: the part (0–1) of this tick's wanted hand step Δr the IK step itself
-            cannot make, before speed limits: near 1 at the edge of the workspace.
-    """
-
-    command: np.ndarray
-    theta: np.ndarray
-    omega: np.ndarray
-    reference: HandState
-    measured_joints: np.ndarray
-    damping: float
-    ik: IKStep = field(repr=False)
-    velocity_scale: float = 1.0
-    locked_joints: list = field(default_factory=list)
-    reference_residual: float = 0.0
-    step_shortfall: float = 0.0
-    # What measured_pose and tracking_error are computed from: the model and r_n's position.
-    model: Optional[RobotModel] = field(default=None, repr=False, compare=False)
-    reference_now: Optional[np.ndarray] = field(default=None, repr=False, compare=False)
-
-    @property
-    def measured_pose(self) -> pin.SE3:
-        """Hand pose f(q_n) from the measured joints (forward kinematics on first read)."""
-        pose = self.__dict__.get('_measured_pose')
-        if pose is None:
-            # Only when asked: a node publishes it a few times a second, not every tick.
-            pose = self.__dict__['_measured_pose'] = self.model.forward_kinematics(
-                self.measured_joints)
-        return pose
-
-    @property
-    def tracking_error(self) -> float:
-        """|r_n − f(q_n)| [m]: the reference now vs the measured hand position."""
-        return _norm(self.reference_now - self.measured_pose.translation)
-
-    @property
-    def smallest_singular_value(self) -> float:
-        """σ_min of the weighted Jacobian (an SVD, computed on first read)."""
-        return self.ik.smallest_singular_value
-
-    @property
-    def manipulability(self) -> float:
-        """Manipulability of the weighted Jacobian (computed on first read)."""
-        return self.ik.manipulability
-
-
 class TrackingController:
     """Differential-IK tracking of a hand reference (see the module docstring).
 
@@ -186,6 +68,13 @@ class TrackingController:
         model: the :class:`RobotModel` of the arm.
         control_period: Δt [s].
         settings: initial :class:`ControllerSettings`.
+
+    Attributes:
+        theta: θ_n, the virtual trajectory [rad] (None until seeded).
+        omega: ω_n [rad/s].
+        reference: the :class:`~.hand_reference.HandReference` traj(t) comes from.
+        time: the time of the last tick [s].
+        measured_joints: q_n of the last tick (None before it).
     """
 
     def __init__(self, model: RobotModel, control_period: float,
@@ -196,17 +85,14 @@ class TrackingController:
         self.model = model
         self.dt = float(control_period)
         self.settings = settings or ControllerSettings()
-        self.theta: Optional[np.ndarray] = None   # θ_n; None until seeded
+        self.theta: Optional[np.ndarray] = None
         self.omega = np.zeros(model.dof)
-        self.reference_source = None              # HandTrajectory or PoseTargetFollower
-        self._pending = None                      # (start_time, builder) of a future trajectory
+        self.reference = HandReference(self.dt)
+        self.measured_joints: Optional[np.ndarray] = None
         self._previous_reference: Optional[HandState] = None
-        # Rotation applied to the reference orientation (world frame): set when orientation
-        # tracking is switched on, so it starts from the hand's present orientation.
-        self._orientation_offset = _IDENTITY
         self._blend_from: Optional[ControllerSettings] = None   # settings being faded out
         self._blend_start = 0.0
-        self.time: Optional[float] = None         # time of the last tick [s]
+        self.time: Optional[float] = None
 
     # -- state ----------------------------------------------------------------------------------
 
@@ -214,6 +100,11 @@ class TrackingController:
     def seeded(self) -> bool:
         """Whether θ_n has been seeded from a measurement."""
         return self.theta is not None
+
+    @property
+    def reference_source(self):
+        """Where the reference comes from: a HandTrajectory, PoseTargetFollower or TwistJog."""
+        return self.reference.source
 
     def seed(self, q: np.ndarray, t: float) -> None:
         """Start the virtual trajectory at the measured angles ``q`` and hold the hand there."""
@@ -223,45 +114,30 @@ class TrackingController:
             self.settings = replace(self.settings, rest_pose=self.theta.copy())
         self.hold(t)
 
+    def virtual_hand(self) -> HandState:
+        """The virtual hand f(θ_n) at rest."""
+        pose = self.model.forward_kinematics(self.theta)
+        return HandState.at_rest(pose.translation.copy(), quaternion_from_rotation(pose.rotation))
+
+    def measured_hand(self) -> Optional[HandState]:
+        """The measured hand f(q_n) of the last tick at rest (None before the first)."""
+        if self.measured_joints is None:
+            return None
+        pose = self.model.forward_kinematics(self.measured_joints)
+        return HandState.at_rest(pose.translation.copy(), quaternion_from_rotation(pose.rotation))
+
     def reference_moving(self, t: float) -> bool:
         """Whether the reference still moves at ``t`` (or a trajectory waits to start)."""
-        source = self.reference_source
-        if self._pending is not None:
-            return True
-        if isinstance(source, PoseTargetFollower):
-            return not source.reached()
-        return source is not None and not source.finished(t)
+        return self.reference.moving(t)
 
     def hand_state_now(self, t: float) -> HandState:
-        """The reference at time ``t``, or the virtual hand at rest when there is none."""
-        source = self.reference_source
-        if source is not None:
-            if isinstance(source, PoseTargetFollower):
-                t = max(t, source.time)   # a follower integrates forward only
-            return self._with_offset(source.sample(t))
-        pose = self.model.forward_kinematics(self.theta)
-        return HandState.at_rest(pose.translation.copy(),
-                                 quaternion_from_rotation(pose.rotation))
-
-    def _with_offset(self, state: HandState) -> HandState:
-        if self._orientation_offset is _IDENTITY:
-            return state
-        rotation = self._orientation_offset @ state.rotation()
-        return HandState(state.position, quaternion_from_rotation(rotation),
-                         state.linear_velocity, self._orientation_offset @ state.angular_velocity)
-
-    def _install(self, source) -> None:
-        """Make ``source`` the reference (it was built from the effective reference)."""
-        self.reference_source = source
-        self._orientation_offset = _IDENTITY
+        """The reference at time ``t``."""
+        return self.reference.sample(t)
 
     def hold(self, t: float) -> None:
         """Stop where the virtual hand is now: the reference becomes a fixed pose."""
-        pose = self.model.forward_kinematics(self.theta)
-        rest = HandState.at_rest(pose.translation.copy(), quaternion_from_rotation(pose.rotation))
-        self._install(HandTrajectory(rest, t, [self.dt], rest.position[None, :],
-                                     rest.orientation[None, :]))
-        self._pending = None
+        rest = self.virtual_hand()
+        self.reference.hold(t, rest)
         self._previous_reference = rest
         self.time = t
 
@@ -269,52 +145,68 @@ class TrackingController:
         """Apply new settings (call between ticks)."""
         if self.seeded and settings.rest_pose is None:
             settings = replace(settings, rest_pose=self.settings.rest_pose)
-        if isinstance(self.reference_source, PoseTargetFollower):
-            self.reference_source.set_limits(
-                max_linear_speed=settings.max_linear_speed,
-                max_linear_acceleration=settings.max_linear_acceleration,
-                max_angular_speed=settings.max_angular_speed)
+        self.reference.set_limits(self._follower_limits(settings), self._jog_limits(settings))
         if settings.track_orientation and not self.settings.track_orientation and self.seeded:
             # Start orientation tracking from where the hand points now, not from whatever
             # orientation the (position-only) reference happened to carry.
-            hand = self.model.forward_kinematics(self.theta).rotation
-            reference = (self._previous_reference or self.hand_state_now(self.time)).rotation()
-            raw = self._orientation_offset.T @ reference
-            offset = hand @ raw.T
-            self._orientation_offset = _IDENTITY if np.array_equal(offset, _IDENTITY) else offset
+            previous = self._previous_reference
+            self.reference.align_orientation(
+                self.time, self.model.forward_kinematics(self.theta).rotation,
+                None if previous is None else previous.rotation())
         if self.seeded and self.time is not None and settings.settings_blend_time > 0.0:
             # Fade from what is in force now (itself perhaps a mix: restart from the new end).
             self._blend_from = self.settings
             self._blend_start = self.time
         self.settings = settings
 
+    @staticmethod
+    def _follower_limits(s: ControllerSettings) -> dict:
+        return dict(max_linear_speed=s.max_linear_speed,
+                    max_linear_acceleration=s.max_linear_acceleration,
+                    max_angular_speed=s.max_angular_speed)
+
+    @staticmethod
+    def _jog_limits(s: ControllerSettings) -> dict:
+        return dict(max_linear_speed=s.max_hand_speed, max_angular_speed=s.max_hand_angular_speed,
+                    max_linear_acceleration=s.max_linear_acceleration,
+                    max_angular_acceleration=s.max_angular_acceleration, timeout=s.twist_timeout)
+
     # -- references -----------------------------------------------------------------------------
+
+    def _waypoints(self, now: float, times, positions, orientations, linear_velocities,
+                   angular_velocities) -> Waypoints:
+        """The waypoints checked, a first one at time 0 folded into the first segment."""
+        waypoints = Waypoints(times, positions, orientations, linear_velocities,
+                              angular_velocities)
+        if not self.seeded:
+            return waypoints
+        return fold_first_waypoint(waypoints, self.hand_state_now(now), self.measured_hand(),
+                                   self.settings.start_tolerance)
 
     def set_trajectory(self, start_time: float, times, positions, orientations=None, *,
                        linear_velocities=None, angular_velocities=None) -> float:
         """Replace the reference with timed waypoints (times relative to ``start_time``).
 
         The new trajectory begins from the reference's own state at ``start_time`` (pose and
-        velocity), so the switch is smooth. A start in the past starts now (with the same
-        relative times). Returns the start time used. Raises
-        :class:`trajectory.TrajectoryError` on bad waypoints.
+        velocity), so the switch is smooth; a first waypoint at time 0 within
+        ``start_tolerance`` of the reference or of the measured hand is folded into the first
+        segment. A start in the past starts now (with the same relative times). Returns the
+        start time used.
+
+        Raises:
+            TrajectoryError: bad waypoints (one sentence).
         """
         now = self.time if self.time is not None else start_time
         start = max(float(start_time), now)
-
-        def build(at: float, state: HandState):
-            return HandTrajectory(state, at, times, positions, orientations,
-                                  linear_velocities=linear_velocities,
-                                  angular_velocities=angular_velocities)
-
+        waypoints = self._waypoints(now, times, positions, orientations, linear_velocities,
+                                    angular_velocities)
         # Validate now (against the present reference) so the caller hears of errors at once.
-        build(start, self.hand_state_now(now) if self.seeded else HandState.at_rest(
-            np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])))
+        waypoints.build(self.hand_state_now(now) if self.seeded else HandState.at_rest(
+            np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])), start)
         if start <= now + 1e-12 and self.seeded:
-            self._install(build(start, self.hand_state_now(start)))
-            self._pending = None
+            self.reference.install(waypoints.build(self.hand_state_now(start), start))
         else:
-            self._pending = (start, build)
+            self.reference.schedule(start, lambda at, state: waypoints.build(state, at))
         return start
 
     def prepare_trajectory(self, start_time: float, times, positions, orientations=None, *,
@@ -322,16 +214,18 @@ class TrackingController:
                            angular_velocities=None) -> Optional[HandTrajectory]:
         """Build ahead of time the trajectory :meth:`set_trajectory` would start.
 
-        Returns None if the present reference cannot be sampled ahead (a streamed target).
-        Safe to call from another thread while ticks go on; hand the result to
+        Returns None if the present reference cannot be sampled ahead (a streamed target or a
+        jog). Safe to call from another thread while ticks go on; hand the result to
         :meth:`install_trajectory`.
+
+        Raises:
+            TrajectoryError: bad waypoints (one sentence).
         """
         if not self.seeded or not isinstance(self.reference_source, HandTrajectory):
             return None
-        state = self.hand_state_now(start_time)
-        return HandTrajectory(state, start_time, times, positions, orientations,
-                              linear_velocities=linear_velocities,
-                              angular_velocities=angular_velocities)
+        waypoints = self._waypoints(self.time, times, positions, orientations,
+                                    linear_velocities, angular_velocities)
+        return waypoints.build(self.hand_state_now(start_time), start_time)
 
     def install_trajectory(self, start_time: float, trajectory: HandTrajectory) -> None:
         """Switch to a trajectory from :meth:`prepare_trajectory` at ``start_time``.
@@ -340,23 +234,31 @@ class TrackingController:
         velocity at ``start_time``, so the step is only second order in the delay.
         """
         if self.time is not None and start_time <= self.time + 1e-12:
-            self._install(trajectory)
-            self._pending = None
+            self.reference.install(trajectory)
         else:
-            self._pending = (start_time, lambda at, state: trajectory)
+            self.reference.schedule(start_time, lambda at, state: trajectory)
 
     def set_target_pose(self, t: float, position: np.ndarray,
                         orientation: Optional[np.ndarray] = None) -> None:
         """Stream a single target pose, approached at the configured speed limits."""
-        offset = self._orientation_offset is not _IDENTITY
-        if offset or not isinstance(self.reference_source, PoseTargetFollower):
-            self._install(PoseTargetFollower(
-                self.hand_state_now(t), t,
-                max_linear_speed=self.settings.max_linear_speed,
-                max_linear_acceleration=self.settings.max_linear_acceleration,
-                max_angular_speed=self.settings.max_angular_speed))
-        self._pending = None
-        self.reference_source.set_target(position, orientation)
+        self.reference.follow_pose(t, position, orientation,
+                                   self._follower_limits(self.settings))
+
+    def set_target_twist(self, t: float, linear, angular, *, in_tip_frame: bool = False) -> None:
+        """Jog the hand at a twist from ``t`` on, until it goes stale (``twist_timeout``).
+
+        Args:
+            t: now [s].
+            linear: hand velocity [m/s].
+            angular: angular velocity [rad/s] about the hand's origin.
+            in_tip_frame: both are in the hand's own axes (else the base frame's).
+        """
+        linear = np.asarray(linear, dtype=float)
+        angular = np.asarray(angular, dtype=float)
+        if in_tip_frame:
+            rotation = self.model.forward_kinematics(self.theta).rotation
+            linear, angular = rotation @ linear, rotation @ angular
+        self.reference.jog(t, linear, angular, self._jog_limits(self.settings))
 
     def _ik_step(self, s: ControllerSettings, reference: HandState, pose: pin.SE3,
                  jacobian: np.ndarray, previous: HandState):
@@ -442,10 +344,8 @@ class TrackingController:
             if extra != 0.0 and extra > -self.dt:
                 self.theta = limits.clip(self.theta + self.omega * extra)
         target_time = t + self.dt
-        if self._pending is not None and target_time >= self._pending[0]:
-            start, build = self._pending
-            self._install(build(start, self.hand_state_now(start)))
-            self._pending = None
+        self.measured_joints = q
+        self.reference.start_due(target_time)
         reference = self.hand_state_now(target_time)
         # r_n: the reference now. Normally last tick's target; after a late or early tick,
         # sampled afresh, so Δr splits into the motion still to come and the distance to close.
@@ -483,6 +383,8 @@ class TrackingController:
         self.theta = theta_next
         self.omega = omega
         self._previous_reference = reference
+        if isinstance(self.reference.source, TwistJog) and residual > JOG_LEAD_M:
+            self.reference.source.restrain(pose.translation, JOG_LEAD_M)
         self.time = t
         return TickResult(command=command, theta=theta_next.copy(), omega=omega.copy(),
                           reference=reference, measured_joints=q, model=self.model,

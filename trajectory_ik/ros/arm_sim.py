@@ -28,7 +28,6 @@ limits.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import time
 from typing import Optional
@@ -36,13 +35,9 @@ from typing import Optional
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
-from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -50,23 +45,29 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.errors import SimulationError
-from trajectory_ik.ros import parameters as ros_params
-from trajectory_ik.ros import serialized_io
+from trajectory_ik.ros import names
+from trajectory_ik.ros.arm_sim_options import ArmSimOptions
 from trajectory_ik.ros.cdr import clock_message
+from trajectory_ik.ros.cdr import clock_writing_agrees
+from trajectory_ik.ros.cdr import float64_array_reading_agrees
 from trajectory_ik.ros.cdr import float64_array_values
+from trajectory_ik.ros.cdr import joint_state_writer
 from trajectory_ik.ros.conversions import fill_pose
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.conversions import time_to_seconds
 from trajectory_ik.ros.conversions import vector_array
-from trajectory_ik.ros.parameters import Spec
+from trajectory_ik.ros.parameters import ParameterTable
 from trajectory_ik.ros.process import run_node
+from trajectory_ik.ros.robot_description import load_robot_model
+from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
+from trajectory_ik.ros.robot_description import resolved_robot_values
+from trajectory_ik.ros.robot_description import RobotDescription
+from trajectory_ik.ros.robot_description import urdf_directory
 from trajectory_ik.sim.arm_simulation import ArmSimulation
 from trajectory_ik.sim.pliant_drive import PliantDrive
 
-COMMAND_TOPIC = '/forward_velocity_controller/commands'
-REFERENCE_TOPIC = '/ik_controller/joint_reference'
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # Lockstep: re-offer the current state this often until the first command comes (start-up
 # handshake), and after a long silence (a controller that restarted) [s]. Never sooner: a
 # repeated state must not make a working controller answer twice.
@@ -80,69 +81,6 @@ REFERENCE_JUMP_RAD = 0.5
 MAX_ACCELERATION_PER_VELOCITY_LIMIT = 50.0
 # Consecutive references further apart than this are not differentiated [s].
 MAX_REFERENCE_GAP_S = 0.1
-GAINS = ('stiffness', 'damping_gain')
-
-
-MAX_GAIN = 1e6
-
-
-def gain_check(dof: int):
-    """A check: one number in [0, MAX_GAIN], or ``dof`` of them (one per joint)."""
-    def check(value):
-        wrong = f'must be one number or {dof} (one per joint), each in [0, {MAX_GAIN:g}]'
-        if isinstance(value, (bool, str, bytes)):
-            return f'{wrong}, not {value!r}'
-        values = [value] if isinstance(value, (int, float)) else list(value)
-        if len(values) not in (1, dof) or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
-            return f'{wrong}, got {values}'
-        if not all(math.isfinite(v) and 0.0 <= v <= MAX_GAIN for v in values):
-            return f'{wrong}, got {values}'
-        return None
-    return check
-
-
-def sim_specs(dof: int, default_positions) -> dict:
-    """The simulator's parameters (after the robot is known)."""
-    positive = ros_params.finite_at_least(0.0, strict=True)
-    non_negative = ros_params.finite_at_least(0.0)
-    return {
-        'time_step': Spec(0.001, 'physics time step [s]', read_only=True, low=1e-5, high=0.1,
-                          check=positive),
-        'real_time_factor': Spec(1.0, 'simulated seconds per wall second; 0: as fast as '
-                                 'possible', low=0.0, high=1000.0, check=non_negative),
-        'lockstep': Spec(False, 'step once per received command (deterministic closed loops)',
-                         read_only=True),
-        'solver_iterations': Spec(50, 'constraint solver iterations per step', low=1,
-                                  high=10000),
-        'solver': Spec('iterative', "iterative (PyBullet's default, solver_iterations apply) | "
-                       'direct (exact MLCP solve per step)', read_only=True,
-                       check=ros_params.one_of('iterative', 'direct')),
-        'gravity': Spec([0.0, 0.0, -9.81], 'gravity [m/s²], world frame',
-                        check=ros_params.finite_array(3)),
-        'gui': Spec(False, 'open a PyBullet window', read_only=True),
-        'publish_clock': Spec(True, 'publish simulation time on /clock', read_only=True),
-        'initial_positions': Spec([float(v) for v in default_positions],
-                                  'joint positions at start and after ~/reset [rad]',
-                                  check=ros_params.finite_array(dof)),
-        'command_timeout': Spec(0.1, 'hold still when no command (pliant mode: no joint '
-                                'reference) came for this long (wall time) [s]', low=0.0,
-                                high=3600.0, check=positive),
-        'control_mode': Spec('velocity', 'velocity (stiff servos take the commands) | pliant '
-                             '(soft joints follow /ik_controller/joint_reference plus an offset '
-                             'torque)', check=ros_params.one_of('velocity', 'pliant')),
-        'stiffness': Spec(50.0, 'pliant mode: joint spring [N·m/rad], one number or one per '
-                          'joint', low=0.0, high=MAX_GAIN, check=gain_check(dof)),
-        'damping_gain': Spec(20.0, 'pliant mode: joint damper [N·m·s/rad], one number or one '
-                             'per joint', low=0.0, high=MAX_GAIN, check=gain_check(dof)),
-        'test_solver_iterations': Spec(100, 'pliant mode: solver iterations of the test '
-                                       'simulation', low=1, high=10000),
-        'test_warm_start': Spec(True, 'pliant mode: start the test solver from the previous '
-                                'offset (false: from zero, as the note)'),
-        'offset_source': Spec('test_simulation', 'pliant mode: test_simulation | '
-                              'inverse_dynamics (Pinocchio RNEA)',
-                              check=ros_params.one_of('test_simulation', 'inverse_dynamics')),
-    }
 
 
 class JointReference:
@@ -167,40 +105,32 @@ class ArmSimNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('arm_sim', **kwargs)
-        ros_params.declare(self, ros_params.robot_specs())
-        self.model = ros_params.load_robot_model(self)
+        robot = ParameterTable(self, declarations(RobotDescription),
+                               resolved_later=RESOLVED_ROBOT_PARAMETERS)
+        robot_values = robot.declare()
+        self.model = load_robot_model(self, robot_values)
+        robot.resolve(resolved_robot_values(self.model))
         dof = self.model.dof
         ready = bundled.ready_pose(self.model.robot_name, dof)
         default_positions = ready if ready is not None else self.model.middle_of_range()
-        self.specs = sim_specs(dof, default_positions)
-        self.add_on_set_parameters_callback(ros_params.validator(self.specs, self._check_batch))
-        ros_params.declare(self, {name: spec for name, spec in self.specs.items()
-                                  if name not in GAINS})
-        for name in GAINS:
-            # A number for every joint, or one per joint: the type may change (and an
-            # integer such as `stiffness: 500` in a parameter file is taken too).
-            spec = self.specs[name]
-            self.declare_parameter(name, spec.default, ParameterDescriptor(
-                description=spec.description, dynamic_typing=True,
-                floating_point_range=[FloatingPointRange(from_value=0.0, to_value=MAX_GAIN,
-                                                         step=0.0)],
-                additional_constraints=f'one number, or {dof} (one per joint), each in '
-                                       f'[0, {MAX_GAIN:g}]'))
+        self.parameters = ParameterTable(self, declarations(ArmSimOptions), dof,
+                                         checks={'initial_positions': self._positions_error})
+        self.parameters.declare({'initial_positions': [float(v) for v in default_positions]})
         self.add_post_set_parameters_callback(self._on_parameters_set)
-        value = self.get_parameter
-        self.time_step = value('time_step').value
-        self.lockstep = value('lockstep').value
+        values = self.parameters.values
+        self.time_step = values['time_step']
+        self.lockstep = values['lockstep']
         self.sim = ArmSimulation(
-            self.model, time_step=self.time_step, gravity=value('gravity').value,
-            solver_iterations=value('solver_iterations').value,
-            solver=value('solver').value, gui=value('gui').value,
-            urdf_directory=self._urdf_directory(),
-            initial_positions=np.array(value('initial_positions').value, dtype=float))
+            self.model, time_step=self.time_step, gravity=values['gravity'],
+            solver_iterations=values['solver_iterations'],
+            solver=values['solver'], gui=values['gui'],
+            urdf_directory=urdf_directory(robot_values),
+            initial_positions=np.array(values['initial_positions'], dtype=float))
         self.drive = PliantDrive(
-            self.sim, stiffness=value('stiffness').value, damping=value('damping_gain').value,
-            offset_source=value('offset_source').value,
-            test_iterations=value('test_solver_iterations').value,
-            warm_start=value('test_warm_start').value)
+            self.sim, stiffness=values['stiffness'], damping=values['damping_gain'],
+            offset_source=values['offset_source'],
+            test_iterations=values['test_solver_iterations'],
+            warm_start=values['test_warm_start'])
         self.drive.prepare()     # the test client: loaded now, not in the first pliant step
         self.control_mode = 'velocity'
         self._command: Optional[np.ndarray] = None
@@ -219,17 +149,18 @@ class ArmSimNode(Node):
         self._reference_seen = False
         self._command_owed = False
 
-        self.state_pub = self.create_publisher(JointState, '/joint_states', RELIABLE)
-        self.clock_pub = (self.create_publisher(Clock, '/clock', 10)
-                          if value('publish_clock').value else None)
+        self.state_pub = self.create_publisher(JointState, names.JOINT_STATES_TOPIC,
+                                               names.RELIABLE)
+        self.clock_pub = (self.create_publisher(Clock, names.CLOCK_TOPIC, 10)
+                          if values['publish_clock'] else None)
         self.pose_pub = self.create_publisher(PoseStamped, '~/end_effector_pose', 10)
         # Commands and states go as bytes, read and written straight from and into arrays
-        # (serialized_io), where rclpy agrees with that; otherwise through rclpy's conversion.
-        self._read_commands_fast = serialized_io.float64_array_reading_agrees(self.model.dof)
-        self._state_writer = serialized_io.joint_state_writer(self.model.joint_names)
-        self._clock_bytes = serialized_io.clock_writing_agrees()
-        self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_serialized_command,
-                                 RELIABLE, raw=True)
+        # (ros.cdr), where rclpy agrees with that; otherwise through rclpy's conversion.
+        self._read_commands_fast = float64_array_reading_agrees(self.model.dof)
+        self._state_writer = joint_state_writer(self.model.joint_names)
+        self._clock_bytes = clock_writing_agrees()
+        self.create_subscription(Float64MultiArray, names.COMMAND_TOPIC,
+                                 self._on_serialized_command, names.RELIABLE, raw=True)
         # The joint reference only matters in pliant mode: subscribed on first use, so that in
         # velocity mode the controller's 1 kHz reference costs neither process anything.
         self._reference_subscription = None
@@ -247,8 +178,8 @@ class ArmSimNode(Node):
         if self.lockstep:
             self.create_timer(HANDSHAKE_PERIOD_S, self._offer_state, clock=self._wall_clock)
         else:
-            self.timer = self._pacing_timer(value('real_time_factor').value)
-        if value('control_mode').value == 'pliant':
+            self.timer = self._pacing_timer(values['real_time_factor'])
+        if values['control_mode'] == 'pliant':
             self._switch_mode('pliant')
         self.publish_state()
         self.get_logger().info(
@@ -256,23 +187,12 @@ class ArmSimNode(Node):
             f'{1.0 / self.time_step:g} Hz' + (' in lockstep' if self.lockstep else '')
             + f', {self.control_mode} mode')
 
-    def _urdf_directory(self) -> Optional[str]:
-        """Where relative mesh paths of a URDF read from a file are resolved."""
-        if self.get_parameter('robot_description').value.strip():
-            return None
-        path = ros_params.resolve_package_uri(self.get_parameter('urdf_path').value)
-        return os.path.dirname(os.path.abspath(path))
-
     # -- parameters -----------------------------------------------------------------------------
 
-    def _check_batch(self, parameters) -> Optional[str]:
-        for parameter in parameters:
-            if parameter.name == 'initial_positions':
-                pose = np.asarray(parameter.value, dtype=float)
-                if pose.shape == (self.model.dof,) and not np.all(
-                        self.model.limits.contains(pose, tolerance=1e-9)):
-                    return 'initial_positions: outside the joint limits'
-        return None
+    def _positions_error(self, positions) -> Optional[str]:
+        inside = self.model.limits.contains(np.asarray(positions, dtype=float), tolerance=1e-9)
+        outside = [self.model.joint_names[i] for i in np.flatnonzero(~inside)]
+        return f'outside the joint limits of {outside}' if outside else None
 
     def _on_parameters_set(self, parameters) -> None:
         self._pending_changes.extend(parameters)
@@ -285,29 +205,28 @@ class ArmSimNode(Node):
         return self.control_mode
 
     def _apply_changes(self) -> None:
+        appliers = {
+            'solver_iterations': self.sim.set_solver_iterations,
+            'gravity': self.sim.set_gravity,
+            'real_time_factor': self._repace,
+            'control_mode': self._switch_mode,
+            'stiffness': lambda value: self.drive.configure(stiffness=value),
+            'damping_gain': lambda value: self.drive.configure(damping=value),
+            'test_solver_iterations': lambda value: self.drive.configure(test_iterations=value),
+            'test_warm_start': lambda value: self.drive.configure(warm_start=value),
+            'offset_source': lambda value: self.drive.configure(offset_source=value),
+        }
         for parameter in self._pending_changes:
-            name, new = parameter.name, parameter.value
-            if name == 'solver_iterations':
-                self.sim.set_solver_iterations(new)
-            elif name == 'gravity':
-                self.sim.set_gravity(new)
-            elif name == 'real_time_factor' and not self.lockstep:
-                self.destroy_timer(self.timer)
-                self.timer = self._pacing_timer(new)
-                self._wall_start, self._steps_at_start = time.monotonic(), self.sim.steps
-            elif name == 'control_mode':
-                self._switch_mode(new)
-            elif name == 'stiffness':
-                self.drive.configure(stiffness=new)
-            elif name == 'damping_gain':
-                self.drive.configure(damping=new)
-            elif name == 'test_solver_iterations':
-                self.drive.configure(test_iterations=new)
-            elif name == 'test_warm_start':
-                self.drive.configure(warm_start=new)
-            elif name == 'offset_source':
-                self.drive.configure(offset_source=new)
+            apply = appliers.get(parameter.name)
+            if apply is not None:
+                apply(self.parameters.table[parameter.name].coerce(parameter.value))
         self._pending_changes = []
+
+    def _repace(self, real_time_factor: float) -> None:
+        if not self.lockstep:
+            self.destroy_timer(self.timer)
+            self.timer = self._pacing_timer(real_time_factor)
+            self._wall_start, self._steps_at_start = time.monotonic(), self.sim.steps
 
     def _switch_mode(self, mode: str) -> None:
         """Change the control mode between steps, without a jump in torque."""
@@ -317,7 +236,8 @@ class ArmSimNode(Node):
         if mode == 'pliant':
             if self._reference_subscription is None:
                 self._reference_subscription = self.create_subscription(
-                    JointState, REFERENCE_TOPIC, self._on_joint_reference, RELIABLE)
+                    JointState, names.JOINT_REFERENCE_TOPIC, self._on_joint_reference,
+                    names.RELIABLE)
             # Start by holding where the arm is; a fresh reference is then followed (it
             # comes from a controller whose θ tracks the arm), never an old one.
             self._start_holding(self.sim.joint_positions())
@@ -432,7 +352,7 @@ class ArmSimNode(Node):
             self._warn('wrench', f'external wrench ignored: {exc}')
 
     def _on_reset(self, request, response):
-        self.sim.reset(np.array(self.get_parameter('initial_positions').value, dtype=float))
+        self.sim.reset(np.array(self.parameters.values['initial_positions'], dtype=float))
         self._command = None
         self.joint_reference = None
         self._start_holding(self.sim.joint_positions())
@@ -441,13 +361,13 @@ class ArmSimNode(Node):
         self._wall_start, self._steps_at_start = time.monotonic(), self.sim.steps
         self.publish_state()
         response.success = True
-        response.message = f'reset to {self.get_parameter("initial_positions").value}'
+        response.message = f'reset to {self.parameters.values["initial_positions"]}'
         return response
 
     # -- stepping -------------------------------------------------------------------------------
 
     def _active_command(self) -> Optional[np.ndarray]:
-        timeout = self.get_parameter('command_timeout').value
+        timeout = self.parameters.values['command_timeout']
         if self._command is None or time.monotonic() - self._command_received > timeout:
             return None
         return self._command
@@ -457,7 +377,7 @@ class ArmSimNode(Node):
         reference = self.joint_reference
         fresh = reference is not None and (
             self.lockstep or time.monotonic() - reference.received
-            <= self.get_parameter('command_timeout').value)
+            <= self.parameters.values['command_timeout'])
         if fresh and not self._reference_checked:
             jump = float(np.abs(reference.theta - self.sim.joint_positions()).max())
             if jump > REFERENCE_JUMP_RAD:
@@ -495,7 +415,7 @@ class ArmSimNode(Node):
         self.publish_state()
 
     def _on_timer(self) -> None:
-        rtf = self.get_parameter('real_time_factor').value
+        rtf = self.parameters.values['real_time_factor']
         if rtf <= 0.0:
             self.step()
             return

@@ -1,30 +1,20 @@
 """Conversions between ROS messages and the numpy arrays of the method modules."""
 from __future__ import annotations
 
-from builtin_interfaces.msg import Duration
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose
 import numpy as np
 
 
 def time_to_seconds(stamp: Time) -> float:
-    """A builtin_interfaces Time (or Duration) as float seconds."""
+    """A builtin_interfaces Time or Duration as float seconds."""
     return stamp.sec + stamp.nanosec * 1e-9
-
-
-duration_to_seconds = time_to_seconds
 
 
 def seconds_to_time(seconds: float) -> Time:
     """Float seconds (≥ 0) as a builtin_interfaces Time."""
     nanoseconds = int(round(seconds * 1e9))
     return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
-
-
-def seconds_to_duration(seconds: float) -> Duration:
-    """Float seconds (≥ 0) as a builtin_interfaces Duration."""
-    stamp = seconds_to_time(seconds)
-    return Duration(sec=stamp.sec, nanosec=stamp.nanosec)
 
 
 def fill_pose(pose: Pose, position, quaternion_xyzw) -> Pose:

@@ -1,9 +1,9 @@
-"""The README's parameter tables, generated from the nodes' own declarations.
+"""docs/parameters.md's tables, generated from the parameter declarations.
 
-    python -m trajectory_ik.ros.parameter_docs            # print the tables
-    python -m trajectory_ik.ros.parameter_docs --write README.md   # refresh them in place
+    python -m trajectory_ik.ros.parameter_docs                       # print the tables
+    python -m trajectory_ik.ros.parameter_docs --write docs/parameters.md   # refresh in place
 
-A test fails when the README's tables and the declarations drift apart.
+A test fails when the page and the declarations drift apart.
 """
 from __future__ import annotations
 
@@ -11,73 +11,63 @@ import argparse
 import re
 import sys
 
-from rclpy.parameter import Parameter
-
-from trajectory_ik.ros.arm_sim import sim_specs
-from trajectory_ik.ros.ik_controller import controller_specs
-from trajectory_ik.ros.parameters import robot_specs
-
-ARM7_DOF = 7
-# Defaults that depend on the robot, in words.
-DEFAULT_NOTES = {
-    'initial_positions': 'ready pose of a bundled arm, else mid-range',
-    'joint_weights': '[1.0 × n]',
-}
+from trajectory_ik.core.controller_settings import ControllerSettings
+from trajectory_ik.core.declarations import Declaration
+from trajectory_ik.core.declarations import declarations
+from trajectory_ik.core.declarations import merged
+from trajectory_ik.core.declarations import PerJoint
+from trajectory_ik.ros.arm_sim_options import ArmSimOptions
+from trajectory_ik.ros.controller_options import ControllerNodeOptions
+from trajectory_ik.ros.robot_description import RobotDescription
 
 
-def _default_text(name: str, spec) -> str:
-    if name in DEFAULT_NOTES:
-        return DEFAULT_NOTES[name]
-    if isinstance(spec.default, Parameter.Type):
+def _default_text(declaration: Declaration) -> str:
+    if declaration.default_text:
+        return declaration.default_text
+    value = declaration.default
+    if value is None:
         return '(unset)'
-    if isinstance(spec.default, bool):
-        return str(spec.default).lower()
-    if isinstance(spec.default, (list, tuple)):
-        values = list(spec.default)
-        if len(values) > 3 and len(set(values)) == 1:
-            return f'[{values[0]!r} × n]'
-        return '[' + ', '.join(f'{v:g}' if isinstance(v, float) else repr(v)
-                               for v in values) + ']'
-    if isinstance(spec.default, str):
-        if '/' in spec.default:
-            return 'the bundled 7-DOF arm'
-        return f"'{spec.default}'" if spec.default else "''"
-    return repr(spec.default)
-
-
-def _type_text(spec) -> str:
-    if isinstance(spec.default, Parameter.Type):
-        return {Parameter.Type.STRING_ARRAY: 'string[]',
-                Parameter.Type.DOUBLE_ARRAY: 'double[]'}[spec.default]
-    value = spec.default
+    if isinstance(value, PerJoint):
+        return f'[{value.value!r} × n]'
     if isinstance(value, bool):
-        return 'bool'
-    if isinstance(value, int):
-        return 'int'
-    if isinstance(value, float):
-        return 'double'
+        return str(value).lower()
+    if isinstance(value, (list, tuple)):
+        return '[' + ', '.join(f'{v:g}' for v in value) + ']'
     if isinstance(value, str):
-        return 'string'
-    return 'double[]' if all(isinstance(v, float) for v in value) else 'string[]'
+        return f"'{value}'"
+    return repr(value)
 
 
-def markdown_table(specs: dict) -> str:
-    """One markdown table: name, type, default, changeable at run time, description."""
-    rows = ['| parameter | type | default | run time | description |',
-            '|---|---|---|---|---|']
-    for name, spec in specs.items():
-        description = spec.description.replace('|', '\\|')
-        rows.append(f'| `{name}` | {_type_text(spec)} | {_default_text(name, spec)} | '
-                    f"{'read-only' if spec.read_only else 'yes'} | {description} |")
+def _range_text(declaration: Declaration) -> str:
+    if declaration.choices:
+        return ' \\| '.join(declaration.choices)
+    low, high = declaration.low, declaration.high
+    if low is None and high is None:
+        return ''
+    left = '' if low is None else f"{low:g} {'<' if declaration.strict_low else '≤'} "
+    right = '' if high is None else f' ≤ {high:g}'
+    return f'{left}x{right}'
+
+
+def markdown_table(table: dict) -> str:
+    """One markdown table: name, type, default, range, run time, description."""
+    rows = ['| parameter | type | default | range | run time | description |',
+            '|---|---|---|---|---|---|']
+    for name, declaration in table.items():
+        description = declaration.description.replace('|', '\\|')
+        rows.append(f'| `{name}` | {declaration.kind} | {_default_text(declaration)} | '
+                    f'{_range_text(declaration)} | '
+                    f"{'read-only' if declaration.read_only else 'yes'} | {description} |")
     return '\n'.join(rows)
 
 
 def tables() -> dict:
-    """The README's tables by marker name."""
+    """The page's tables by marker name."""
     return {
-        'shared parameters': markdown_table(robot_specs()),
-        'ik_controller parameters': markdown_table(controller_specs(ARM7_DOF)),
-        'arm_sim parameters': markdown_table(sim_specs(ARM7_DOF, [0.0] * ARM7_DOF)),
+        'shared parameters': markdown_table(declarations(RobotDescription)),
+        'ik_controller parameters': markdown_table(merged(
+            declarations(ControllerNodeOptions), declarations(ControllerSettings))),
+        'arm_sim parameters': markdown_table(declarations(ArmSimOptions)),
     }
 
 
@@ -98,7 +88,7 @@ def refresh(text: str) -> str:
 
 def main(argv=None) -> None:
     """Print the tables, or refresh them in a file."""
-    parser = argparse.ArgumentParser(description='README parameter tables')
+    parser = argparse.ArgumentParser(description='parameter tables')
     parser.add_argument('--write', metavar='FILE', help='refresh the tables in FILE')
     args = parser.parse_args(argv)
     if args.write:

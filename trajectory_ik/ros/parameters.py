@@ -1,10 +1,26 @@
-"""Parameter helpers shared by the nodes: declaration with descriptors, checks, URDF loading."""
+"""ROS parameters from declarations: declared once, checked alike at start-up and at run time.
+
+:class:`ParameterTable` turns a table of :class:`~trajectory_ik.core.declarations.Declaration`
+into a node's parameters:
+
+- users write values as they are used to: integers for doubles (``-p control_rate:=1000``,
+  ``joint_weights: [1, 1, 2]``) are converted exactly, at start-up and through the parameter
+  service;
+- a value that cannot be used stops the node at start-up with one sentence naming the
+  parameter, the value and what is expected (:class:`~trajectory_ik.core.errors.
+  ParameterError`; the process exits 1), and is refused at run time with that sentence as the
+  reason, the old value staying in force;
+- every parameter reads back the value the node uses, defaults it resolved included
+  (:meth:`ParameterTable.resolve`): ``ros2 param get /ik_controller joints`` lists the joints.
+
+How: each parameter is first declared with dynamic typing, so that any override is taken
+(rclpy would raise on an integer for a double), then checked, converted, undeclared and
+declared again with its static type, range, description and read-only flag and the converted
+value. Run-time sets pass a pre-set callback (conversion) and an on-set callback (checks).
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass
-import math
-import os
-from typing import Callable, Optional, Sequence
+from typing import Callable, Dict, Optional
 
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
@@ -13,209 +29,182 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterUninitializedException
 from rclpy.parameter import Parameter
 
-from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.robot_model import read_urdf_file
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.core.robot_model import RobotModelError
+from trajectory_ik.core.declarations import Declaration
+from trajectory_ik.core.errors import ParameterError
 
+#: ROS parameter types of the declaration kinds (dynamically typed: None).
+PARAMETER_TYPES = {
+    'bool': Parameter.Type.BOOL, 'int': Parameter.Type.INTEGER,
+    'double': Parameter.Type.DOUBLE, 'string': Parameter.Type.STRING,
+    'double[]': Parameter.Type.DOUBLE_ARRAY, 'string[]': Parameter.Type.STRING_ARRAY,
+    'double or double[]': None,
+}
+#: Where a range has no end, the descriptor advertises this.
 BIG = 1.0e9
 
+#: A check across parameters or against the robot: (name -> value) -> error or None.
+Check = Callable[[object], Optional[str]]
 
-@dataclass
-class Spec:
-    """One parameter: its default (or type if it has none), description and checks.
+
+def descriptor_of(declaration: Declaration) -> ParameterDescriptor:
+    """The ParameterDescriptor users see for a declaration (type, range, flags, words)."""
+    descriptor = ParameterDescriptor(description=declaration.description,
+                                     read_only=declaration.read_only)
+    kind = PARAMETER_TYPES[declaration.kind]
+    if kind is None:
+        descriptor.dynamic_typing = True
+    else:
+        descriptor.type = kind.value
+    constraints = []
+    if declaration.choices:
+        constraints.append('one of ' + ', '.join(declaration.choices))
+    if declaration.per_joint:
+        constraints.append('one value per joint' if declaration.kind == 'double[]'
+                           else 'one value, or one per joint')
+    descriptor.additional_constraints = '; '.join(constraints)
+    if declaration.low is not None or declaration.high is not None:
+        low = declaration.low if declaration.low is not None else -BIG
+        high = declaration.high if declaration.high is not None else BIG
+        if declaration.kind == 'int':
+            descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
+                                                     step=0)]
+        elif declaration.kind == 'double':
+            descriptor.floating_point_range = [FloatingPointRange(
+                from_value=float(low), to_value=float(high), step=0.0)]
+    return descriptor
+
+
+class ParameterTable:
+    """A node's declared parameters, their checks and the values in use.
+
+    Args:
+        node: the rclpy node.
+        table: declarations by name.
+        dof: joints of the robot (for per-joint arrays), if known.
+        checks: further checks by parameter name (against the robot, say), value -> error.
+        resolved_later: parameters whose value in use the node resolves after start-up
+            (:meth:`resolve`); they become read-only only then.
 
     Attributes:
-        default: the default value, or a ``Parameter.Type`` for "no default" (unset).
-        description: one line for ``ros2 param describe``.
-        read_only: fixed after start.
-        low, high: a numeric range the descriptor advertises and rclpy enforces.
-        check: value -> error text or None; run on every set, before the value is taken.
-        constraints: text for the descriptor's additional_constraints.
+        values: the values in use, by name (None for a parameter still unset).
     """
 
-    default: object
-    description: str
-    read_only: bool = False
-    low: Optional[float] = None
-    high: Optional[float] = None
-    check: Optional[Callable] = None
-    constraints: str = ''
+    def __init__(self, node, table: Dict[str, Declaration], dof: Optional[int] = None,
+                 checks: Optional[Dict[str, Check]] = None, resolved_later: tuple = ()):
+        self._node = node
+        self._later = set(resolved_later)
+        self.table = dict(table)
+        self.dof = dof
+        self.checks = dict(checks or {})
+        self.values: dict = {}
+        self._batch_check: Optional[Callable] = None
 
+    # -- start-up ------------------------------------------------------------------------------
 
-def declare(node, specs: dict) -> None:
-    """Declare every parameter of ``specs`` (name -> :class:`Spec`) on ``node``."""
-    for name, spec in specs.items():
-        descriptor = ParameterDescriptor(description=spec.description, read_only=spec.read_only,
-                                         additional_constraints=spec.constraints)
-        if spec.low is not None or spec.high is not None:
-            low = spec.low if spec.low is not None else -BIG
-            high = spec.high if spec.high is not None else BIG
-            if isinstance(spec.default, int) and not isinstance(spec.default, bool):
-                descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high),
-                                                         step=0)]
+    def declare(self, defaults: Optional[dict] = None) -> dict:
+        """Declare every parameter, taking the user's values; return the values in use.
+
+        Args:
+            defaults: defaults that replace the declared ones (resolved from the robot).
+
+        Raises:
+            ParameterError: a value that cannot be used (one sentence).
+        """
+        node = self._node
+        for name, declaration in self.table.items():
+            default = (defaults or {}).get(name, declaration.default_for(self.dof))
+            node.declare_parameter(name, default,
+                                   ParameterDescriptor(dynamic_typing=True))
+            value = self._given(name)
+            if value is not None:
+                value = declaration.coerce(value)
+                error = self.error(name, value)
+                if error:
+                    raise ParameterError(f"parameter '{name}' = {value!r}: {error}")
+            self.values[name] = value
+        self._redeclare({name: declaration for name, declaration in self.table.items()
+                         if name not in self._later})
+        node.add_pre_set_parameters_callback(self._convert)
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._taken)
+        return dict(self.values)
+
+    def resolve(self, values: dict) -> None:
+        """Make parameters resolved later read back what the node uses (joints, frames...)."""
+        for name, value in values.items():
+            self.values[name] = value
+        self._redeclare({name: self.table[name] for name in values})
+
+    def _given(self, name: str):
+        try:
+            return self._node.get_parameter(name).value
+        except ParameterUninitializedException:   # declared without a value, none given
+            return None
+
+    def _redeclare(self, table: Dict[str, Declaration]) -> None:
+        node = self._node
+        parameters = []
+        for name, declaration in table.items():
+            node.undeclare_parameter(name)
+            value = self.values.get(name)
+            kind = PARAMETER_TYPES[declaration.kind]
+            if value is None:
+                parameters.append((name, kind or Parameter.Type.DOUBLE_ARRAY,
+                                   descriptor_of(declaration)))
             else:
-                descriptor.floating_point_range = [FloatingPointRange(
-                    from_value=float(low), to_value=float(high), step=0.0)]
-        node.declare_parameter(name, spec.default, descriptor)
+                parameters.append((name, value, descriptor_of(declaration)))
+        # Our own values, not the overrides again (those were read, checked and converted).
+        node.declare_parameters('', parameters, ignore_override=True)
 
+    # -- run time ------------------------------------------------------------------------------
 
-def value_or_none(node, name: str):
-    """A parameter's value, or None when it was declared without a value and never set."""
-    try:
-        return node.get_parameter(name).value
-    except ParameterUninitializedException:
-        return None
+    def error(self, name: str, value) -> Optional[str]:
+        """Why ``value`` cannot be used for ``name`` (one sentence), or None."""
+        declaration = self.table.get(name)
+        if declaration is None:
+            return None
+        error = declaration.check(value, self.dof)
+        if error is None and name in self.checks:
+            error = self.checks[name](value)
+        return error
 
+    def check_batch_with(self, check: Callable) -> None:
+        """Also run ``check(values_after)`` on every set (checks across parameters)."""
+        self._batch_check = check
 
-def validator(specs: dict, extra: Optional[Callable] = None) -> Callable:
-    """An on-set-parameters callback running each :class:`Spec` check (and ``extra``).
-
-    ``extra(parameters) -> error or None`` sees the whole batch, for checks across values.
-    """
-    def on_set(parameters: Sequence[Parameter]) -> SetParametersResult:
+    def _convert(self, parameters):
+        converted = []
         for parameter in parameters:
-            spec = specs.get(parameter.name)
-            if spec is None or spec.check is None:
+            declaration = self.table.get(parameter.name)
+            if (declaration is not None and 'double' in declaration.kind
+                    and parameter.type_ in (Parameter.Type.INTEGER,
+                                            Parameter.Type.INTEGER_ARRAY)):
+                parameter = Parameter(parameter.name,
+                                      value=declaration.coerce(parameter.value))
+            converted.append(parameter)
+        return converted
+
+    def _on_set(self, parameters) -> SetParametersResult:
+        after = dict(self.values)
+        for parameter in parameters:
+            if parameter.name not in self.table:
                 continue
             if parameter.type_ == Parameter.Type.NOT_SET:
                 return SetParametersResult(successful=False,
                                            reason=f'{parameter.name} cannot be unset')
-            error = spec.check(parameter.value)
+            value = self.table[parameter.name].coerce(parameter.value)
+            error = self.error(parameter.name, value)
             if error:
                 return SetParametersResult(successful=False,
                                            reason=f'{parameter.name}: {error}')
-        if extra is not None:
-            error = extra(parameters)
+            after[parameter.name] = value
+        if self._batch_check is not None:
+            error = self._batch_check(after)
             if error:
                 return SetParametersResult(successful=False, reason=error)
         return SetParametersResult(successful=True)
-    return on_set
 
-
-# -- value checks (return an error sentence or None) --------------------------------------------
-
-def finite_at_least(low: float, *, strict: bool = False) -> Callable:
-    """A check: a finite number ≥ low (> low when ``strict``)."""
-    def check(value):
-        if not math.isfinite(value):
-            return f'must be a finite number, not {value}'
-        if value < low or (strict and value == low):
-            return f"must be {'>' if strict else '≥'} {low}, not {value}"
-        return None
-    return check
-
-
-def one_of(*choices: str) -> Callable:
-    """A check: one of the given strings."""
-    def check(value):
-        return None if value in choices else f"must be one of {', '.join(choices)}, not '{value}'"
-    return check
-
-
-def finite_array(length: int, *, positive: bool = False, allow_empty: bool = False) -> Callable:
-    """A check: ``length`` finite numbers (each > 0 when ``positive``)."""
-    def check(value):
-        values = list(value)
-        if allow_empty and not values:
-            return None
-        if len(values) != length:
-            return f'needs {length} values (one per joint), got {len(values)}'
-        if not all(math.isfinite(v) for v in values):
-            return f'values must be finite, got {values}'
-        if positive and not all(v > 0.0 for v in values):
-            return f'values must all be > 0, got {values}'
-        return None
-    return check
-
-
-# -- the robot description, shared by both nodes ------------------------------------------------
-
-def robot_specs() -> dict:
-    """The read-only robot-description parameters both nodes share (DESIGN.md §3)."""
-    return {
-        'robot_description': Spec('', 'URDF XML of the robot; if empty, urdf_path is read',
-                                  read_only=True),
-        'urdf_path': Spec(bundled.urdf_path(), 'URDF file path (or package://pkg/path) used '
-                          'when robot_description is empty; both empty: wait for the '
-                          'robot_description topic', read_only=True),
-        'joints': Spec(Parameter.Type.STRING_ARRAY, 'controlled joints in command order; '
-                       'unset: the movable joints from base_frame to tip_frame, root first',
-                       read_only=True),
-        'base_frame': Spec('', 'link the hand poses are expressed in; empty: the URDF root',
-                           read_only=True),
-        'tip_frame': Spec('', 'the hand link; empty: the end of the longest serial chain',
-                          read_only=True),
-    }
-
-
-def resolve_package_uri(path: str) -> str:
-    """Turn ``package://pkg/rest`` into a file path through the ament index."""
-    if not path.startswith('package://'):
-        return os.path.expanduser(path)
-    package, _, rest = path[len('package://'):].partition('/')
-    if package == bundled.PACKAGE:
-        return os.path.join(bundled.share_directory(), rest)
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return os.path.join(get_package_share_directory(package), rest)
-    except Exception as exc:
-        raise RobotModelError(f"cannot resolve '{path}': package '{package}' is not in the "
-                              f'ament index ({exc})') from None
-
-
-def wait_for_robot_description(node, *, log_period_s: float = 5.0) -> str:
-    """Wait for the URDF on the ``robot_description`` topic and return it.
-
-    std_msgs/String, transient-local, as robot_state_publisher publishes it; the name is
-    relative, so it follows the node's namespace and remappings.
-    """
-    import time
-
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-    from std_msgs.msg import String
-
-    from trajectory_ik.ros.process import STOP_REQUESTED
-
-    qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
-    received = []
-    subscription = node.create_subscription(String, 'robot_description',
-                                            lambda msg: received.append(msg.data), qos)
-    topic = subscription.topic_name
-    executor = SingleThreadedExecutor(context=node.context)
-    executor.add_node(node)
-    last_log = -log_period_s
-    try:
-        while not received:
-            if STOP_REQUESTED:
-                raise KeyboardInterrupt
-            if time.monotonic() - last_log >= log_period_s:
-                last_log = time.monotonic()
-                node.get_logger().info(f'robot_description and urdf_path are empty: waiting '
-                                       f'for the URDF on {topic} (transient local)')
-            executor.spin_once(timeout_sec=0.1)
-    finally:
-        executor.remove_node(node)
-        node.destroy_subscription(subscription)
-    node.get_logger().info(f'robot description received on {topic}')
-    return received[-1]
-
-
-def load_robot_model(node) -> RobotModel:
-    """Build the :class:`RobotModel` the node's robot parameters describe.
-
-    From ``robot_description``; else the file ``urdf_path``; else, when both are empty, the
-    ``robot_description`` topic (waiting for it).
-    """
-    xml = node.get_parameter('robot_description').value
-    if not xml.strip():
-        path = node.get_parameter('urdf_path').value
-        if path:
-            xml = read_urdf_file(resolve_package_uri(path))
-        else:
-            xml = wait_for_robot_description(node)
-    return RobotModel(xml, base_frame=node.get_parameter('base_frame').value,
-                      tip_frame=node.get_parameter('tip_frame').value,
-                      joints=value_or_none(node, 'joints') or ())
+    def _taken(self, parameters) -> None:
+        for parameter in parameters:
+            if parameter.name in self.table:
+                self.values[parameter.name] = self.table[parameter.name].coerce(parameter.value)

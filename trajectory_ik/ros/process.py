@@ -12,43 +12,54 @@ from rclpy.task import Future
 
 from trajectory_ik.core.errors import TrajectoryIKError
 
-# Signals seen by run_node's handlers; code that blocks during start-up (waiting for a robot
-# description) checks it and gives up, so Ctrl-C works there too.
-STOP_REQUESTED: list = []
+# Signals seen by run_node's handlers. Code that blocks during start-up (waiting for a robot
+# description) asks stop_requested() and gives up, so Ctrl-C works there too.
+_STOP_REQUESTS: list = []
+
+
+def stop_requested() -> bool:
+    """Whether SIGINT or SIGTERM came since the node's process started."""
+    return bool(_STOP_REQUESTS)
+
+
+def _start_rclpy(args) -> None:
+    """rclpy.init, with a parameter file it cannot read told in one sentence."""
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # RCLError: rcl's arguments and parameter files
+        detail = str(exc).split(', at ')[0]
+        raise TrajectoryIKError(f'cannot start: {detail}') from None
 
 
 def run_node(node_class, args=None) -> int:
     """Spin a node until Ctrl-C or SIGTERM and return the exit status.
 
     0 after Ctrl-C or SIGTERM (no traceback); 1 with one sentence on stderr when the node
-    cannot start (a bad robot description or parameter). The node's ``shutdown()`` runs
-    before the context ends, so its last messages (zero velocity) still go out.
+    cannot start (a bad robot description, parameter or parameter file). The node's
+    ``shutdown()`` runs before the context ends, so its last messages (zero velocity) still
+    go out.
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-
     # Our own handlers, so the node can still publish its final zero before the context ends.
     # They only note the request: an exception raised from a handler can surface inside
     # rclpy's C++ code (e.g. while it converts a message it takes) as a RuntimeError.
-    stop_requested = STOP_REQUESTED
-
     def request_stop(signum, _frame):
-        stop_requested.append(signum)
+        _STOP_REQUESTS.append(signum)
 
     signal.signal(signal.SIGINT, request_stop)
     signal.signal(signal.SIGTERM, request_stop)
     node = None
     code = 0
     try:
+        _start_rclpy(args)
         node = node_class()
-        # The events executor: about a third of the CPU time per callback of the
-        # SingleThreadedExecutor (measured here: 92 µs against 320 µs per 1 kHz subscription
-        # message, 71 µs against 200 µs per timer period), which a 1 kHz node on two cores needs.
-        # Spun 0.1 s at a time (until a future nobody completes), so the signal flag above is
-        # seen; within those 0.1 s the executor runs callbacks without coming back to Python.
+        # The events executor: a fraction of the Python work per callback of the
+        # SingleThreadedExecutor, which a 1 kHz node on two cores needs. Spun 0.1 s at a time
+        # (until a future nobody completes), so the stop request above is seen; within those
+        # 0.1 s the executor runs callbacks without coming back to Python.
         executor = EventsExecutor()
         executor.add_node(node)
         never = Future()
-        while rclpy.ok() and not stop_requested:
+        while rclpy.ok() and not _STOP_REQUESTS:
             executor.spin_until_future_complete(never, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -54,7 +54,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 import os
-import re
 import tempfile
 from typing import Dict, Optional, Sequence, Tuple
 import weakref
@@ -76,7 +75,6 @@ MIN_JOINT_VELOCITY_CLAMP = 1000.0
 NEGLIGIBLE_MASS = 1e-6
 NEGLIGIBLE_INERTIA = 1e-9
 
-_FILENAME_ATTRIBUTE = re.compile(r"""(\bfilename\s*=\s*)(["'])(.*?)\2""")
 _SINGLE_DOF_TYPES = (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)
 #: The ``solver`` choices and the PyBullet constraint solvers behind them.
 SOLVERS = {'iterative': p.CONSTRAINT_SOLVER_LCP_SI, 'direct': p.CONSTRAINT_SOLVER_LCP_DANTZIG}
@@ -98,45 +96,6 @@ class JointSnapshot:
     velocities: np.ndarray
     held_positions: tuple = ()
     held_velocities: tuple = ()
-
-
-# -- URDF resources ---------------------------------------------------------------------------
-
-
-def _package_directory(package: str) -> str:
-    """Share directory of a ROS package, found through the ament index."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return get_package_share_directory(package)
-    except Exception as exc:  # PackageNotFoundError, ValueError, ImportError: all mean "no"
-        raise SimulationError(f'cannot resolve package://{package}: {exc}') from None
-
-
-def resolve_resource_uris(urdf_xml: str, urdf_directory: Optional[str] = None) -> str:
-    """Rewrite the ``filename`` attributes of a URDF (meshes, textures) as absolute paths.
-
-    ``package://pkg/rest`` becomes ``<share directory of pkg>/rest`` (through the ament index),
-    ``file:///path`` becomes ``/path``, and a relative path is taken relative to
-    ``urdf_directory`` (the directory of the original URDF file) or, if that is None, to the
-    current working directory. Absolute paths are kept. Raises :class:`SimulationError` if a
-    package cannot be found.
-    """
-    base = os.path.abspath(urdf_directory) if urdf_directory else os.getcwd()
-
-    def replace(match: re.Match) -> str:
-        uri = match.group(3)
-        if uri.startswith('package://'):
-            package, _, rest = uri[len('package://'):].partition('/')
-            path = os.path.join(_package_directory(package), rest)
-        elif uri.startswith('file://'):
-            path = uri[len('file://'):]
-        elif '://' in uri or os.path.isabs(uri):
-            path = uri
-        else:
-            path = os.path.join(base, uri)
-        return f'{match.group(1)}{match.group(2)}{path}{match.group(2)}'
-
-    return _FILENAME_ATTRIBUTE.sub(replace, urdf_xml)
 
 
 # -- quaternion algebra (x, y, z, w) on plain floats: in double precision (pybullet's

@@ -43,11 +43,9 @@ from typing import Dict, Optional
 
 from lxml import etree
 
-from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.errors import MeshError
+from trajectory_ik.core.resources import resolve_uri
 
-#: Mesh formats PyBullet reads correctly as they are (STL only when binary).
-NATIVE_EXTENSIONS = ('.obj', '.stl')
 #: Elements of a URDF that PyBullet has no use for; removed from what it is given.
 IGNORED_ELEMENTS = ('gazebo', 'transmission', 'ros2_control')
 #: Part of every cache key: bump it when the conversion changes, so old files are not reused.
@@ -63,71 +61,6 @@ def default_cache_dir() -> str:
     """
     base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
     return os.path.join(base, 'trajectory_ik', 'meshes')
-
-
-def _share_directory(package: str) -> Optional[str]:
-    """A package's share directory through the ament index, or None if it is not there."""
-    if package == bundled.PACKAGE:
-        return bundled.share_directory()
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return get_package_share_directory(package, print_warning=False)
-    except Exception:  # PackageNotFoundError, ValueError (a bad name): not in the index
-        return None
-
-
-def resolve_uri(uri: str, urdf_directory: Optional[str] = None, *,
-                what: str = 'the mesh') -> str:
-    """The absolute path of a URDF resource ``uri``, checked to exist.
-
-    ``package://pkg/rest`` is ``<share directory of pkg>/rest`` (ament index), ``file:///path``
-    is ``/path``, an absolute path stays, and a relative path is taken relative to
-    ``urdf_directory`` (the URDF file's directory) or, when that is None, to the current
-    working directory.
-
-    Args:
-        uri: the ``filename`` attribute.
-        urdf_directory: where relative paths start.
-        what: what the file is, for the error sentence ("the visual mesh of link 'x'").
-
-    Raises:
-        MeshError: one sentence naming the URI, ``what`` and, for package:// URIs, the
-            package, when the package is unknown, the file does not exist or the URI is of a
-            kind that cannot be read (http://, an unexpanded xacro expression).
-    """
-    uri = uri.strip()
-    if not uri:
-        raise MeshError(f'{what} has an empty filename')
-    if '$(' in uri:
-        raise MeshError(f"cannot resolve '{uri}' ({what}): it is an unexpanded xacro "
-                        'expression; give the nodes the output of xacro')
-    package = None
-    if uri.startswith('package://'):
-        package, _, rest = uri[len('package://'):].partition('/')
-        share = _share_directory(package)
-        if share is None:
-            raise MeshError(f"cannot resolve {uri} ({what}): package '{package}' is not in "
-                            'the ament index (is its workspace sourced, so that it is on '
-                            'AMENT_PREFIX_PATH?)')
-        path = os.path.join(share, rest)
-    elif uri.startswith('file://'):
-        path = uri[len('file://'):]
-        if not os.path.isabs(path):
-            path = os.path.join(urdf_directory or os.getcwd(), path)
-    elif '://' in uri:
-        raise MeshError(f"cannot fetch '{uri}' ({what}): only package://, file:// and file "
-                        'paths are supported')
-    elif os.path.isabs(uri):
-        path = uri
-    else:
-        path = os.path.join(os.path.abspath(urdf_directory) if urdf_directory else os.getcwd(),
-                            uri)
-    path = os.path.normpath(path)
-    if not os.path.isfile(path):
-        where = f", package '{package}'" if package else ''
-        raise MeshError(f'mesh file missing: {uri} ({what}{where}) is {path}, which does not '
-                        'exist')
-    return path
 
 
 def _is_binary_stl(path: str) -> bool:
@@ -298,7 +231,7 @@ def prepare_for_pybullet(urdf_xml: str, urdf_directory: Optional[str] = None,
         what = _describe(mesh)
         if uri is None:
             raise MeshError(f'{what} has no filename')
-        path = resolve_uri(uri, urdf_directory, what=what)
+        path = resolve_uri(uri, urdf_directory, what=what, error=MeshError)
         if path not in converted:
             converted[path] = (convert_to_obj(path, cache_dir, what=f"{what}, '{uri}',")
                                if needs_conversion(path) else path)
@@ -307,7 +240,7 @@ def prepare_for_pybullet(urdf_xml: str, urdf_directory: Optional[str] = None,
         uri = texture.get('filename')
         try:
             texture.set('filename', resolve_uri(uri or '', urdf_directory,
-                                                what=_describe(texture)))
+                                                what=_describe(texture), error=MeshError))
         except MeshError:
             texture.getparent().remove(texture)
     return etree.tostring(root, encoding='unicode')

@@ -1,0 +1,115 @@
+"""What became of each trajectory, as a client can wait on it: ``~/trajectory_status``.
+
+Every trajectory message gets a diagnostic_msgs/DiagnosticStatus when it is *accepted* or
+*rejected* (with the reason), and an accepted one a second when it has *finished* (the
+reference reached its last waypoint) or was *aborted* (with the reason: a newer trajectory, a
+streamed target or jog took over, joint states went stale, the arm was reset, an internal
+fault). The topic is reliable and transient local, ten deep, so a client that subscribes after
+sending still gets the news.
+
+A status names its trajectory by the header stamp the client gave it: ``values`` holds
+``stamp`` ("sec.nanosec", exact), ``stamp_sec``, ``stamp_nanosec``, ``status`` (the word
+above, also the ``message``), ``reason``, ``sequence`` (the count of trajectories received,
+for clients that send zero stamps), ``points``, and from acceptance on ``max_tracking_error_m``
+(the largest |reference − measured hand| since it was accepted) and ``start_time``. The level
+is OK for accepted and finished, WARN for aborted, ERROR for rejected.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import KeyValue
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+
+#: The status topic, relative to the node: ``/ik_controller/trajectory_status``.
+STATUS_TOPIC = '~/trajectory_status'
+#: Statuses kept for late subscribers.
+STATUS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+LEVELS = {'accepted': DiagnosticStatus.OK, 'finished': DiagnosticStatus.OK,
+          'aborted': DiagnosticStatus.WARN, 'rejected': DiagnosticStatus.ERROR}
+
+
+def status_message(stamp: tuple, status: str, *, sequence: int, reason: str = '',
+                   points: Optional[int] = None, start: Optional[float] = None,
+                   max_error: Optional[float] = None) -> DiagnosticStatus:
+    """One trajectory status (see the module docstring for its fields)."""
+    sec, nanosec = stamp
+    values = {'stamp': f'{sec}.{nanosec:09d}', 'stamp_sec': str(sec),
+              'stamp_nanosec': str(nanosec), 'status': status, 'reason': reason,
+              'sequence': str(sequence)}
+    if points is not None:
+        values['points'] = str(points)
+    if start is not None:
+        values['start_time'] = f'{start:.9f}'
+    if max_error is not None:
+        values['max_tracking_error_m'] = f'{max_error:.9g}'
+    return DiagnosticStatus(level=LEVELS[status], name='trajectory', message=status,
+                            hardware_id=f'{sec}.{nanosec:09d}',
+                            values=[KeyValue(key=k, value=v) for k, v in values.items()])
+
+
+@dataclass
+class _Active:
+    stamp: tuple
+    sequence: int
+    points: int
+    start: float
+    max_error: float = 0.0
+
+
+class TrajectoryProgress:
+    """The trajectory being followed, and the statuses its life produces.
+
+    Each method returns the status messages to publish, in order.
+    """
+
+    def __init__(self):
+        self.active: Optional[_Active] = None
+        self.received = 0
+
+    def count(self) -> int:
+        """Count one more trajectory received; return its sequence number."""
+        self.received += 1
+        return self.received
+
+    def accepted(self, stamp: tuple, sequence: int, points: int, start: float) -> list:
+        """A trajectory was accepted; one before it that still runs is aborted."""
+        out = self.aborted('replaced by a newer trajectory')
+        self.active = _Active(stamp, sequence, points, start)
+        out.append(status_message(stamp, 'accepted', sequence=sequence, points=points,
+                                  start=start, max_error=0.0))
+        return out
+
+    @staticmethod
+    def rejected(stamp: tuple, sequence: int, reason: str) -> list:
+        """A trajectory was rejected, with ``reason``."""
+        return [status_message(stamp, 'rejected', sequence=sequence, reason=reason)]
+
+    def observe(self, tracking_error: float, now: float, finished: bool) -> list:
+        """After a tick: the tracking error [m] it measured, and whether the reference ended."""
+        active = self.active
+        if active is None or now < active.start:
+            return []
+        if tracking_error > active.max_error:
+            active.max_error = tracking_error
+        if not finished:
+            return []
+        self.active = None
+        return [self._status(active, 'finished')]
+
+    def aborted(self, reason: str) -> list:
+        """The running trajectory (if any) was given up, with ``reason``."""
+        active, self.active = self.active, None
+        return [] if active is None else [self._status(active, 'aborted', reason)]
+
+    @staticmethod
+    def _status(active: _Active, status: str, reason: str = '') -> DiagnosticStatus:
+        return status_message(active.stamp, status, sequence=active.sequence, reason=reason,
+                              points=active.points, start=active.start,
+                              max_error=active.max_error)
