@@ -25,10 +25,9 @@ from trajectory_ik.ros.arm_sim import ArmSimNode
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.ik_controller import IKControllerNode
 from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.arm_simulation import JointSnapshot
 from trajectory_ik.sim.lockstep_harness import run_lockstep
+from trajectory_ik.sim.lockstep_harness import run_lockstep_pliant
 from trajectory_ik.sim.pliant_drive import PliantDrive
-from trajectory_ik.sim.pliant_drive import run_lockstep_pliant
 
 DT = 0.001
 PUSH = np.array([0.0, 10.0, 0.0])      # 10 N sideways on the hand
@@ -116,7 +115,7 @@ def test_converged_test_simulation_agrees_with_rnea(arm7):
                             .test_offset(target) - exact).max()
         assert cold_error > 1e-4
         warm = PliantDrive(sim, test_iterations=100)
-        warm._last_offset = exact + 0.01
+        warm.warm_start_from(exact + 0.01)
         assert np.abs(warm.test_offset(target) - exact).max() < cold_error / 20.0
 
 
@@ -168,7 +167,9 @@ def test_circle_with_soft_gains_tracks_like_stiff_servos(arm7):
     assert pliant.rms_error() < 2.0 * stiff.rms_error(), (pliant.rms_error(),
                                                           stiff.rms_error())
     assert np.ptp(pliant.actual[:, 1]) > 0.19 and np.ptp(pliant.actual[:, 2]) > 0.19
-    assert np.all(np.abs(pliant.torques) <= arm7.limits.effort)
+    # What the drive asked for, before the clip to the effort limits: it never needed to clip.
+    assert np.all(np.abs(pliant.wanted) < arm7.limits.effort)
+    np.testing.assert_array_equal(pliant.torques, pliant.wanted)
 
 
 def push_and_release(model, stepper, sim):
@@ -232,7 +233,8 @@ def test_an_obstacle_stops_the_pliant_arm_with_a_small_force(arm7):
             if mode == 'pliant':
                 drive = PliantDrive(sim, stiffness=500.0, damping=50.0)
                 record = run_lockstep_pliant(controller, drive, 2.0, on_tick=send)
-                assert np.all(np.abs(record.torques) <= arm7.limits.effort)
+                # Pressing gently: asked for well within the limits, never clipped.
+                assert np.all(np.abs(record.wanted) < 0.5 * arm7.limits.effort)
             else:
                 record = run_lockstep(controller, sim, 2.0, on_tick=send)
             contacts = p.getContactPoints(sim.body, table, physicsClientId=sim.client)
@@ -276,7 +278,7 @@ def test_implicit_spring_damper_is_stable_for_every_gain(arm7, stiffness, dampin
         theta = sim.joint_positions()
         start = theta + min(0.02, 0.2 * 40.0 / max(stiffness, 1e-9)) * np.array(
             [1, -1, 1, -1, 1, -1, 1])
-        sim.restore(JointSnapshot(start, np.full(7, 0.05), (), ()))
+        sim.set_movable_state((list(start), [0.05] * 7))
         k = np.full(7, stiffness)
         energy = []
         for _ in range(400):
@@ -295,7 +297,7 @@ def test_an_explicit_spring_damper_on_the_same_offset_diverges(arm7):
     with ArmSimulation(arm7) as sim:
         drive = PliantDrive(sim, offset_source='inverse_dynamics')
         theta = sim.joint_positions()
-        sim.restore(JointSnapshot(theta, np.full(7, 0.01), (), ()))
+        sim.set_movable_state((list(theta), [0.01] * 7))
         for _ in range(50):
             q, v, _ = sim.joint_state()
             offset = drive.inverse_dynamics_offset(v, q, v)
@@ -303,7 +305,7 @@ def test_an_explicit_spring_damper_on_the_same_offset_diverges(arm7):
         explicit = np.abs(sim.joint_velocities()).max()
     with ArmSimulation(arm7) as sim:
         drive = PliantDrive(sim, offset_source='inverse_dynamics')
-        sim.restore(JointSnapshot(theta, np.full(7, 0.01), (), ()))
+        sim.set_movable_state((list(theta), [0.01] * 7))
         for _ in range(50):
             drive.step(theta, np.zeros(7))
         implicit = np.abs(sim.joint_velocities()).max()
@@ -330,15 +332,16 @@ def test_switching_modes_and_resetting_keep_torques_within_limits(arm7):
                 steps_at_switch.append(len(efforts))
             if k == 1600:
                 sim.reset()
+                drive.restart()          # the drive follows a new trajectory from here
                 controller.seed(sim.joint_positions(), sim.time)
             result = controller.tick(sim.time, sim.joint_positions())
-            if pliant:
-                drive.step(result.theta, result.omega)
-            else:
+            if pliant:          # what the drive asked for, before the clip to the limits
+                efforts.append(drive.step(result.theta, result.omega).wanted)
+            else:               # what PyBullet's servos applied (plus gravity compensation)
                 sim.step(result.command)
-            efforts.append(sim.joint_efforts())
+                efforts.append(sim.joint_efforts())
         efforts = np.array(efforts)
-        assert np.all(np.abs(efforts) <= limit + 1e-9)
+        assert np.all(np.abs(efforts) < 0.5 * limit)
         # Not even close to them: the switches are smooth (a few % of the limits).
         jumps = np.abs(np.diff(efforts, axis=0)) / limit
         for at in steps_at_switch:
@@ -363,7 +366,8 @@ def test_drive_validates_its_inputs(arm7):
         with pytest.raises(SimulationError, match='target velocities has non-finite'):
             drive.step(np.zeros(7), [0.0] * 6 + [math.nan])
         assert sim.steps == 0
-        applied = sim.step_pliant(sim.joint_positions(), np.zeros(7), stiffness=[100.0] * 7)
+        drive.configure(stiffness=[100.0] * 7)
+        applied = drive.step(sim.joint_positions(), np.zeros(7))
         assert sim.steps == 1
         np.testing.assert_array_equal(sim.joint_efforts(), applied.torque)
 

@@ -16,6 +16,7 @@ from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.resources import resolve_uri
 from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.rotations import rotation_from_quaternion
 from trajectory_ik.sim.arm_simulation import ArmSimulation
 
 ARMS = ('arm7', 'planar2', 'planar3')
@@ -102,8 +103,10 @@ def test_link_poses_match_pinocchio_after_moving(arm):
     model = load(arm)
     rng = np.random.default_rng(7)
     with ArmSimulation(model) as sim:
-        for _ in range(50):
-            sim.step(rng.uniform(-0.5, 0.5, model.dof))
+        for _ in range(5):
+            command = rng.uniform(-0.5, 0.5, model.dof)
+            for _ in range(20):
+                sim.step(command)
         q = sim.joint_positions()
         assert np.abs(q - sim.initial_positions).max() > 1e-3  # it did move
         assert_poses_agree(model, sim, q)
@@ -223,16 +226,25 @@ def test_set_gravity_changes_the_holding_torques(solver):
 
 
 def test_solver_iterations_decide_how_still_the_arm_is_held():
+    """The servos alone hold the arm as exactly as the solver iterations allow.
+
+    With gravity compensation (the default) they have nothing left to find, even with 5.
+    """
     model = load('planar3')
     drift = {}
     for iterations in (5, 50):
-        with ArmSimulation(model, solver_iterations=iterations) as sim:
-            assert sim.solver_iterations == iterations
-            for _ in range(500):
-                sim.step()
-            drift[iterations] = np.abs(sim.joint_positions() - sim.initial_positions).max()
-    assert drift[5] > 100 * drift[50]
-    with ArmSimulation(model, solver_iterations=5) as sim:
+        for compensated in (False, True):
+            with ArmSimulation(model, solver_iterations=iterations,
+                               gravity_compensation=compensated) as sim:
+                assert sim.solver_iterations == iterations
+                for _ in range(500):
+                    sim.step()
+                drift[iterations, compensated] = np.abs(sim.joint_positions()
+                                                        - sim.initial_positions).max()
+    assert drift[5, False] > 100 * drift[50, False]
+    assert drift[5, True] < drift[5, False] / 100 and drift[5, True] < 1e-6, drift
+    drift[50] = drift[50, False]
+    with ArmSimulation(model, solver_iterations=5, gravity_compensation=False) as sim:
         sim.set_solver_iterations(50)
         assert sim.solver_iterations == 50
         for _ in range(500):
@@ -272,14 +284,25 @@ def test_urdf_velocity_limits_not_pybullets_100_rad_per_s_clamp_decide():
         assert sim.joint_velocities()[0] == pytest.approx(150.0, abs=1e-6)
 
 
-def test_joint_limits_are_held_by_pybullets_limit_constraint():
-    """Documented behaviour: driven into a limit, a joint stops there (the motor saturates)."""
+@pytest.mark.parametrize('compensated', [False, True])
+def test_joint_limits_are_held_by_pybullets_limit_constraint(compensated):
+    """Documented behaviour: driven into a limit, a joint stops there (the servo saturates).
+
+    Without gravity compensation the servo pushes with the whole effort limit; with it, the
+    gravity torque plus a servo of what is left of the effort: never more than the limit.
+    """
     model = load('arm7')
-    with ArmSimulation(model, initial_positions=EASY_POSE) as sim:
+    with ArmSimulation(model, initial_positions=EASY_POSE,
+                       gravity_compensation=compensated) as sim:
         for _ in range(1000):  # joint_a4 from -1.5 toward its lower limit -2.0944 at -1 rad/s
             sim.step([0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0])
         assert sim.joint_positions()[3] == pytest.approx(model.limits.lower[3], abs=1e-4)
-        assert sim.joint_efforts()[3] == pytest.approx(-model.limits.effort[3])
+        limit = model.limits.effort[3]
+        gravity = gravity_torques(model, sim.joint_positions())[3]
+        expected = -limit if not compensated else gravity - (limit - abs(gravity))
+        assert abs(gravity) > 1.0          # (the compensation is not nothing)
+        assert sim.joint_efforts()[3] == pytest.approx(expected)
+        assert abs(sim.joint_efforts()[3]) <= limit
 
 
 def test_reset_restores_positions_velocities_time_and_efforts():
@@ -553,8 +576,8 @@ def test_step_drive_is_a_velocity_step_that_keeps_the_clock():
     model = load('arm7')
     target = np.array([0.1, -0.1, 0.2, 0.0, -0.2, 0.1, 0.3])
     with ArmSimulation(model, initial_positions=EASY_POSE) as a, \
-            ArmSimulation(model, initial_positions=EASY_POSE) as b:
-        torques = a.step_drive(target)
+            ArmSimulation(model, initial_positions=EASY_POSE, gravity_compensation=False) as b:
+        torques = a.step_drive(target)     # (a rigid drive: no gravity compensation)
         b.step(target)
         np.testing.assert_array_equal(torques, b.joint_efforts())
         np.testing.assert_array_equal(a.joint_positions(), b.joint_positions())
@@ -567,44 +590,44 @@ def test_step_drive_is_a_velocity_step_that_keeps_the_clock():
             a.step_drive([0.0, 0.0])
 
 
-def test_snapshot_restores_another_simulation_exactly():
+def test_movable_state_restores_another_simulation_exactly():
     joints = ['joint_a1', 'joint_a2', 'joint_a3', 'joint_a5', 'joint_a6', 'joint_a7']
-    model = load('arm7', joints=joints)        # joint_a4 is held: part of the snapshot too
+    model = load('arm7', joints=joints)        # joint_a4 is held: part of the state too
     rng = np.random.default_rng(4)
     with ArmSimulation(model) as first, ArmSimulation(model) as second:
+        assert first.held_joint_names == ['joint_a4']
         for _ in range(30):
             first.step(rng.uniform(-0.5, 0.5, 6))
-        snapshot = first.snapshot()
-        assert len(snapshot.held_positions) == 1
-        second.restore(snapshot)
+        state = first.movable_state()
+        assert len(state[0]) == len(state[1]) == 7
+        second.set_movable_state(state)
         assert second.steps == 0
         for sim in (first, second):
             sim.step(np.full(6, 0.1))
         np.testing.assert_array_equal(first.joint_positions(), second.joint_positions())
         np.testing.assert_array_equal(first.joint_velocities(), second.joint_velocities())
-        with ArmSimulation(load('planar2')) as other:
-            with pytest.raises(SimulationError, match='does not fit'):
-                other.restore(snapshot)
 
 
-def test_external_wrenches_and_gravity_in_base_frame_axes():
-    """With a base that is not the root, Pinocchio needs gravity and wrenches in its axes."""
+def test_holding_torques_with_a_tilted_base_frame_are_the_whole_robots():
+    """A base that is not the root: the holding torques are the chain's RNEA in its axes.
+
+    Wrenches and gravity act in world axes; turned into the base frame's, RNEA and Jᵀ w of the
+    chain give the torques that hold the arm.
+    """
     # arm7 with its shoulder mounted tilted: link_2's axes are not the world's.
     xml = bundled_xml('arm7').replace('<origin xyz="0 0 0.2025" rpy="0 0 0"/>',
                                       '<origin xyz="0 0 0.2025" rpy="0.4 0.3 0"/>', 1)
     model = RobotModel(xml, base_frame='link_2')
     with ArmSimulation(model, solver='direct') as sim:
-        assert sim.external_wrenches() == {}
+        assert sim.wrenches.active == {}
         force, torque = np.array([3.0, -4.0, -10.0]), np.array([1.0, 0.5, 0.0])
         sim.set_external_wrench('tool0', force, torque)
-        (base_force, base_torque), = sim.external_wrenches().values()
         q = sim.initial_positions
         sim.step()
-        # The holding torques are RNEA's with gravity, and Jᵀ w, in base axes.
-        expected = (model.inverse_dynamics(q, np.zeros(5), np.zeros(5), sim.gravity_in_base())
+        root_in_base = rotation_from_quaternion(sim.link_pose(sim.link_names[0])[1])
+        base_force, base_torque = root_in_base @ force, root_in_base @ torque
+        gravity = root_in_base @ sim.gravity
+        assert not np.allclose(gravity, sim.gravity)   # link_2 is tilted
+        expected = (model.inverse_dynamics(q, np.zeros(5), np.zeros(5), gravity)
                     - model.jacobian(q).T @ np.concatenate([base_force, base_torque]))
         np.testing.assert_allclose(sim.joint_efforts(), expected, atol=1e-5)
-        assert np.linalg.norm(base_force) == pytest.approx(np.linalg.norm(force))
-        assert not np.allclose(sim.gravity_in_base(), sim.gravity)   # link_2 is tilted
-    with ArmSimulation(load('arm7')) as sim:     # base = root: world axes
-        np.testing.assert_allclose(sim.gravity_in_base(), sim.gravity, atol=1e-12)

@@ -1,0 +1,70 @@
+"""Pushes on the robot's links that last until changed (a hand pushed aside, a load).
+
+PyBullet clears external forces after every step, so :class:`ExternalWrenches` keeps them and
+applies them again before each one. Forces act at the origin of the link's URDF frame; forces
+and torques are in world axes (the URDF root link's frame).
+"""
+from __future__ import annotations
+
+from typing import Dict, Sequence, Tuple
+
+import numpy as np
+import pybullet as p
+
+from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.sim.link_poses import LinkPoses
+
+
+def finite_vector3(value, what: str) -> np.ndarray:
+    """``value`` as three finite floats, or a :class:`SimulationError` saying why not."""
+    try:
+        vector = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise SimulationError(f'{what} must be three numbers, got {value!r}') from None
+    if vector.shape != (3,) or not np.all(np.isfinite(vector)):
+        raise SimulationError(f'{what} must be three finite numbers, got {value!r}')
+    return vector
+
+
+class ExternalWrenches:
+    """The wrenches in force on the links of one body.
+
+    Args:
+        link_index: PyBullet link index by link name.
+
+    Attributes:
+        active: ``(force, torque)`` lists [N, N·m], world axes, by link name; empty when none.
+    """
+
+    def __init__(self, link_index: Dict[str, int]):
+        self._link_index = link_index
+        self.active: Dict[str, Tuple[list, list]] = {}
+
+    def set(self, link_name: str, force: Sequence[float],
+            torque: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        """Push on ``link_name`` from now on; a zero force and torque removes its wrench.
+
+        Raises:
+            SimulationError: if the link is unknown or the vectors are not three finite numbers.
+        """
+        if link_name not in self._link_index:
+            raise SimulationError(f"cannot apply a wrench to '{link_name}': the robot has no "
+                                  f'such link (links: {", ".join(self._link_index)})')
+        force = finite_vector3(force, 'the external force')
+        torque = finite_vector3(torque, 'the external torque')
+        if not force.any() and not torque.any():
+            self.active.pop(link_name, None)
+        else:
+            self.active[link_name] = (force.tolist(), torque.tolist())
+
+    def clear(self) -> None:
+        """Remove every wrench."""
+        self.active.clear()
+
+    def apply(self, client: int, body: int, poses: LinkPoses) -> None:
+        """Apply the wrenches for the coming step."""
+        for link, (force, torque) in self.active.items():
+            index = self._link_index[link]
+            p.applyExternalForce(body, index, force, poses.world_origin(index), p.WORLD_FRAME,
+                                 physicsClientId=client)
+            p.applyExternalTorque(body, index, torque, p.WORLD_FRAME, physicsClientId=client)

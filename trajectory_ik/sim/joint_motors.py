@@ -1,0 +1,192 @@
+"""The joint drives of the simulated robot: servos, torque mode, a rigid test drive, holding.
+
+Velocity servos, torque mode and the rigid drive of a test step move the controlled joints;
+position motors hold the joints no command group moves.
+
+Real velocity-controlled arms hold themselves up: their drives compensate gravity inside the
+effort limit, and the velocity loop only supplies the rest. :class:`JointMotors` does the same
+(``gravity_compensation``, on by default): before each step it applies the gravity torques of
+the whole robot at its present pose (clipped to the URDF efforts) as joint torques, and gives
+each motor what is left of the effort limit, so that the whole torque stays within the URDF
+effort. The motor then has little to find, which also makes PyBullet's iterative solver exact
+where it would otherwise leave the arm sagging. Without it, the motors alone hold the robot up
+(as far as their iterations allow).
+
+Held joints (movable joints in no command group: the other arm, a torso nobody drives,
+fingers) are held at their target positions by a stiff position motor (one that corrects the
+whole error in one step, at most the joint's URDF effort), gravity-compensated likewise.
+
+PyBullet facts used: ``TORQUE_CONTROL`` torques act once, in the next step, on top of any
+motor, and torques set twice before a step add up (so they are set only right before one); a
+joint's reported motor torque (``getJointState(...)[3]``) is the motor's alone.
+"""
+from __future__ import annotations
+
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+import pybullet as p
+
+from trajectory_ik.sim.robot_dynamics import RobotDynamics
+
+
+class JointMotors:
+    """The motors of one body's controlled and held joints.
+
+    Args:
+        client, body: the PyBullet client and body.
+        controlled: PyBullet joint indices of the controlled joints, command order.
+        held: PyBullet joint indices of the held joints.
+        efforts: the largest torque or force [N·m, N] of each controlled then held joint.
+        dynamics: the whole robot's dynamics, in the order controlled then held.
+        gravity_compensation: compensate gravity inside the effort limits (see above).
+
+    Attributes:
+        held_targets: the positions the held joints are held at [rad or m].
+        gravity_compensation: whether gravity is compensated.
+    """
+
+    def __init__(self, client: int, body: int, controlled: List[int], held: List[int],
+                 efforts: np.ndarray, dynamics: RobotDynamics, gravity_compensation: bool):
+        self._client = client
+        self._body = body
+        self._controlled = list(controlled)
+        self._held = list(held)
+        self._all = self._controlled + self._held
+        self._dof = len(controlled)
+        self._efforts = np.asarray(efforts, dtype=float)
+        self._controlled_efforts = self._efforts[:self._dof].tolist()
+        self._dynamics = dynamics
+        self.gravity_compensation = bool(gravity_compensation)
+        self.held_targets = [0.0] * len(held)
+        self._torque_mode = False
+        # The torques the next (or last) step applies besides the motors, controlled then held.
+        self._applied = np.zeros(len(self._all))
+
+    # -- reading ------------------------------------------------------------------------------
+
+    def states(self) -> Tuple[list, list]:
+        """``([q], [v])`` of every controlled then held joint (lists of floats)."""
+        states = p.getJointStates(self._body, self._all, physicsClientId=self._client)
+        return [state[0] for state in states], [state[1] for state in states]
+
+    def read(self, count: int, stepped: bool) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, velocities and efforts of the first ``count`` joints (controlled first).
+
+        Efforts are what the last step applied: motor plus the torques besides it (gravity
+        compensation, a torque step's torques); zero when nothing was ``stepped`` yet.
+        """
+        states = p.getJointStates(self._body, self._all[:count], physicsClientId=self._client)
+        values = np.array([state[:2] + (state[3],) for state in states])
+        efforts = (values[:, 2] + self._applied[:count]) if stepped else np.zeros(count)
+        return values[:, 0].copy(), values[:, 1].copy(), efforts
+
+    def gravity_torques(self) -> np.ndarray:
+        """Gravity torques of every controlled then held joint at the present pose [N·m, N]."""
+        return self._dynamics.gravity_torques(self.states()[0])
+
+    def shortfalls(self, names: Sequence[str]) -> List[Tuple[str, float, float]]:
+        """Joints whose effort cannot hold the robot up at the present pose.
+
+        Returns:
+            ``(joint, torque needed, effort limit)`` for each, in the order of ``names``
+            (the names of the controlled then held joints).
+        """
+        needed = np.abs(self.gravity_torques())
+        return [(name, float(need), float(effort))
+                for name, need, effort in zip(names, needed, self._efforts)
+                if need > effort * (1.0 + 1e-9)]
+
+    def applied_torques(self) -> np.ndarray:
+        """The torques the last step applied besides the motors, controlled then held joints."""
+        return self._applied
+
+    # -- commanding -----------------------------------------------------------------------------
+
+    def _compensation(self) -> Optional[np.ndarray]:
+        """Gravity torques clipped to the efforts (controlled then held), or None when off."""
+        if not self.gravity_compensation:
+            return None
+        tau = self.gravity_torques()
+        return np.minimum(np.maximum(tau, -self._efforts), self._efforts)
+
+    def hold(self, compensation: Optional[np.ndarray] = None) -> None:
+        """Set the held joints' position motors (and their share of the compensation)."""
+        if not self._held:
+            return
+        count = len(self._held)
+        forces = self._efforts[self._dof:]
+        self._applied[self._dof:] = 0.0
+        if compensation is not None:
+            tau = compensation[self._dof:]
+            p.setJointMotorControlArray(self._body, self._held, p.TORQUE_CONTROL,
+                                        forces=tau.tolist(), physicsClientId=self._client)
+            forces = forces - np.abs(tau)
+            self._applied[self._dof:] = tau
+        p.setJointMotorControlArray(self._body, self._held, p.POSITION_CONTROL,
+                                    targetPositions=self.held_targets,
+                                    targetVelocities=[0.0] * count,
+                                    positionGains=[1.0] * count, velocityGains=[1.0] * count,
+                                    forces=forces.tolist(), physicsClientId=self._client)
+
+    def rest(self) -> None:
+        """Servos at zero velocity with their whole effort, held joints held; no torques.
+
+        (For a reset: torques set now would add to those of the next step.)
+        """
+        p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
+                                    targetVelocities=[0.0] * self._dof,
+                                    forces=self._controlled_efforts,
+                                    physicsClientId=self._client)
+        self._torque_mode = False
+        self._applied[:] = 0.0
+        self.hold()
+
+    def velocity(self, omega: list) -> None:
+        """Velocity servos at ``omega`` [rad/s or m/s] for the next step, gravity compensated."""
+        compensation = self._compensation()
+        forces = self._controlled_efforts
+        if compensation is not None:
+            tau = compensation[:self._dof]
+            p.setJointMotorControlArray(self._body, self._controlled, p.TORQUE_CONTROL,
+                                        forces=tau.tolist(), physicsClientId=self._client)
+            forces = (self._efforts[:self._dof] - np.abs(tau)).tolist()
+            self._applied[:self._dof] = tau
+            self.hold(compensation)
+        else:
+            self._applied[:self._dof] = 0.0
+        p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
+                                    targetVelocities=omega, forces=forces,
+                                    physicsClientId=self._client)
+        self._torque_mode = False
+
+    def torque(self, tau: np.ndarray) -> None:
+        """Joint torques ``tau`` (within the efforts) for the next step, motors off."""
+        if not self._torque_mode:
+            p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
+                                        targetVelocities=[0.0] * self._dof,
+                                        forces=[0.0] * self._dof, physicsClientId=self._client)
+            self._torque_mode = True
+        p.setJointMotorControlArray(self._body, self._controlled, p.TORQUE_CONTROL,
+                                    forces=tau.tolist(), physicsClientId=self._client)
+        self._applied[:self._dof] = tau
+        if self.gravity_compensation:
+            self.hold(self._compensation())
+
+    def rigid(self, targets: list, base: Optional[np.ndarray]) -> None:
+        """Velocity motors at the effort limits driving to ``targets``, plus ``base`` torques."""
+        if base is not None:
+            p.setJointMotorControlArray(self._body, self._controlled, p.TORQUE_CONTROL,
+                                        forces=base.tolist(), physicsClientId=self._client)
+        p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
+                                    targetVelocities=targets, forces=self._controlled_efforts,
+                                    physicsClientId=self._client)
+        self._torque_mode = False
+        self._applied[:self._dof] = 0.0 if base is None else base
+        if self.gravity_compensation:
+            self.hold(self._compensation())
+
+    def motor_torques(self) -> np.ndarray:
+        """What the controlled joints' motors applied in the last step [N·m, N]."""
+        states = p.getJointStates(self._body, self._controlled, physicsClientId=self._client)
+        return np.array([state[3] for state in states])

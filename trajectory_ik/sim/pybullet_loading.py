@@ -1,0 +1,263 @@
+"""A URDF loaded into a PyBullet client of its own: quietly, with the fix-ups physics needs.
+
+:func:`load_robot` connects a physics client (never PyBullet's global default one), sets the
+time step and the solver, loads the URDF with a fixed base at the origin (the world frame is
+the URDF root link's frame) and returns a :class:`LoadedRobot`: the client, the body and the
+name ↔ index tables.
+
+Fix-ups, and why:
+
+* Links without ``<inertial>`` (or with mass 0) get PyBullet's default of 1 kg with unit
+  inertia; here they get none (links on fixed joints: they are frames) or a negligible one
+  (links on movable joints, so that the articulated inertia stays invertible), as the URDF
+  means and as Pinocchio models them.
+* Linear and angular damping are 0 (PyBullet's default 0.04 is not physics); joint damping and
+  the joint-limit constraints from the URDF stay as PyBullet reads them.
+* PyBullet clamps joint speeds at ``maxJointVelocity`` (100 rad/s by default); it is raised well
+  above every URDF velocity limit so that the URDF limits, not the clamp, decide.
+* PyBullet's default ``solverResidualThreshold`` (1e-7) stops the solver early and leaves a
+  velocity error of about 1e-4 rad/s under gravity; it is 0 here, so that
+  ``solver_iterations`` alone decides the accuracy (the note's §7.2 is about that number).
+
+PyBullet's C++ importer prints to the process's standard output and error ("No inertial data
+for link, using mass=1..." for every massless link), which a newcomer reads as an error. The
+load runs with the C-level file descriptors redirected (:func:`quiet_c_output`); what the
+importer said is kept for the error sentence if the load fails, and what the fix-ups changed is
+told in :attr:`LoadedRobot.notes`, once each, in this package's words.
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+from dataclasses import dataclass
+from dataclasses import field
+import os
+import sys
+import tempfile
+from typing import Dict, Iterator, List, Optional
+
+import pybullet as p
+
+from trajectory_ik.core.errors import SimulationError
+
+#: Mass [kg] and principal inertia [kg·m²] given to massless links on movable joints.
+NEGLIGIBLE_MASS = 1e-6
+NEGLIGIBLE_INERTIA = 1e-9
+#: Smallest joint speed clamp [rad/s or m/s] handed to PyBullet's ``maxJointVelocity``.
+MIN_JOINT_VELOCITY_CLAMP = 1000.0
+#: The ``solver`` choices and the PyBullet constraint solvers behind them.
+SOLVERS = {'iterative': p.CONSTRAINT_SOLVER_LCP_SI, 'direct': p.CONSTRAINT_SOLVER_LCP_DANTZIG}
+#: Joint types with one coordinate (revolute, continuous, prismatic in the URDF).
+SINGLE_DOF_TYPES = (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)
+
+try:   # fflush(NULL): C stdio buffers are flushed into the redirected descriptors
+    _LIBC: Optional[ctypes.CDLL] = ctypes.CDLL(None)
+except OSError:   # no C library to load symbols from (not seen on Linux)
+    _LIBC = None
+
+
+@contextlib.contextmanager
+def quiet_c_output() -> Iterator[List[str]]:
+    """Send what C code prints to file descriptors 1 and 2 into a temporary file meanwhile.
+
+    Yields a list that, on leaving, holds the captured text (one string). Python's own
+    ``sys.stdout``/``sys.stderr`` are flushed before, so nothing of ours is swallowed; C stdio
+    buffers are flushed before the descriptors are restored, so nothing of PyBullet's leaks
+    out later (PyBullet's import banner, still buffered, goes with it).
+    """
+    captured: List[str] = []
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (AttributeError, ValueError):   # replaced or closed streams
+            pass
+    with tempfile.TemporaryFile() as sink:
+        saved = [os.dup(1), os.dup(2)]
+        try:
+            os.dup2(sink.fileno(), 1)
+            os.dup2(sink.fileno(), 2)
+            yield captured
+        finally:
+            if _LIBC is not None:
+                _LIBC.fflush(None)
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for descriptor in saved:
+                os.close(descriptor)
+            sink.seek(0)
+            captured.append(sink.read().decode('utf-8', errors='replace'))
+
+
+def _last_words(text: str) -> str:
+    """The importer's last non-empty line, for an error sentence ('' if it said nothing)."""
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    lines = [line for line in lines if not line.startswith(('b3Warning', 'pybullet build'))]
+    return lines[-1] if lines else ''
+
+
+@dataclass
+class LoadedRobot:
+    """A robot body in a physics client of its own, and its name ↔ index tables.
+
+    Attributes:
+        client: the PyBullet physics client id.
+        body: the body id.
+        urdf_file: the temporary URDF file PyBullet read (deleted on release).
+        link_index: PyBullet link index by link name (the root link is −1).
+        link_names: every link, root first.
+        joint_index: PyBullet joint index by joint name (joint i moves link i).
+        movable_joints: joints with one coordinate, in PyBullet's order.
+        notes: what the fix-ups changed, one sentence each (for a node to log once).
+    """
+
+    client: int
+    body: int
+    urdf_file: str
+    link_index: Dict[str, int]
+    link_names: List[str]
+    joint_index: Dict[str, int]
+    movable_joints: List[str]
+    notes: List[str] = field(default_factory=list)
+
+    def joint_info(self, name: str) -> tuple:
+        """Return ``getJointInfo`` of a joint (limits at 8, 9; effort 10; velocity 11)."""
+        return p.getJointInfo(self.body, self.joint_index[name], physicsClientId=self.client)
+
+
+def connect(gui: bool = False) -> int:
+    """Connect a new physics client (GUI or headless), or raise a :class:`SimulationError`."""
+    try:
+        with quiet_c_output():
+            client = p.connect(p.GUI if gui else p.DIRECT)
+    except p.error:
+        client = -1
+    if client < 0:
+        raise SimulationError('cannot connect to a PyBullet '
+                              + ('GUI (is a display available?)' if gui else 'server'))
+    return client
+
+
+def release_file(urdf_file: Optional[str]) -> None:
+    """Delete a temporary URDF file, if there is one, ignoring failures."""
+    if urdf_file:
+        try:
+            os.remove(urdf_file)
+        except OSError:
+            pass
+
+
+def release(client: int, files: List[str]) -> None:
+    """Disconnect a physics client and delete its temporary URDF files, ignoring failures."""
+    try:
+        p.disconnect(physicsClientId=client)
+    except p.error:  # already disconnected (e.g. the GUI window was closed)
+        pass
+    for urdf_file in files:
+        release_file(urdf_file)
+
+
+def configure_physics(client: int, time_step: float, solver_iterations: int,
+                      solver: str) -> None:
+    """Fixed time step, no sub-steps, exactly ``solver_iterations`` iterations (see above)."""
+    p.setTimeStep(time_step, physicsClientId=client)
+    p.setPhysicsEngineParameter(fixedTimeStep=time_step, numSubSteps=0,
+                                numSolverIterations=solver_iterations,
+                                solverResidualThreshold=0.0,
+                                constraintSolverType=SOLVERS[solver], physicsClientId=client)
+
+
+def load_robot(client: int, urdf_xml: str, *, robot_name: str, massless_links: set,
+               velocity_limits: List[float]) -> LoadedRobot:
+    """Load ``urdf_xml`` (meshes already resolved) into ``client`` with the fix-ups above.
+
+    Args:
+        client: a connected physics client, configured (:func:`configure_physics`).
+        urdf_xml: the URDF text, every mesh filename an absolute path PyBullet reads.
+        robot_name: for error sentences.
+        massless_links: links the URDF gives no mass.
+        velocity_limits: the finite URDF velocity limits [rad/s, m/s] (for the speed clamp).
+
+    Raises:
+        SimulationError: if PyBullet cannot load the URDF (one sentence, with the last thing
+            its importer said).
+    """
+    handle, urdf_file = tempfile.mkstemp(prefix='trajectory_ik_', suffix='.urdf')
+    with os.fdopen(handle, 'w', encoding='utf-8') as stream:
+        stream.write(urdf_xml)
+    try:
+        with quiet_c_output() as said:
+            body = p.loadURDF(urdf_file, basePosition=(0.0, 0.0, 0.0),
+                              baseOrientation=(0.0, 0.0, 0.0, 1.0), useFixedBase=True,
+                              flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client)
+    except p.error as exc:
+        os.remove(urdf_file)
+        words = _last_words(said[0] if said else '')
+        raise SimulationError(f"PyBullet cannot load the URDF of '{robot_name}': {exc}"
+                              + (f' (its importer said: {words})' if words else '')) from None
+    robot = _tables(client, body, urdf_file)
+    clamp = max([MIN_JOINT_VELOCITY_CLAMP] + [10.0 * v for v in velocity_limits])
+    fixed_frames, light_links = [], []
+    for name, index in robot.link_index.items():
+        p.changeDynamics(body, index, linearDamping=0.0, angularDamping=0.0,
+                         maxJointVelocity=clamp, physicsClientId=client)
+        if index < 0 or name not in massless_links:
+            continue
+        if p.getJointInfo(body, index, physicsClientId=client)[2] == p.JOINT_FIXED:
+            p.changeDynamics(body, index, mass=0.0, localInertiaDiagonal=(0.0, 0.0, 0.0),
+                             physicsClientId=client)
+            fixed_frames.append(name)
+        else:
+            p.changeDynamics(body, index, mass=NEGLIGIBLE_MASS,
+                             localInertiaDiagonal=(NEGLIGIBLE_INERTIA,) * 3,
+                             physicsClientId=client)
+            light_links.append(name)
+    if fixed_frames:
+        robot.notes.append(f'links without mass on fixed joints are massless frames (PyBullet '
+                           f"would give each 1 kg): {', '.join(fixed_frames)}")
+    if light_links:
+        robot.notes.append(f'links without mass on movable joints get {NEGLIGIBLE_MASS:g} kg '
+                           f"(PyBullet would give each 1 kg): {', '.join(light_links)}")
+    return robot
+
+
+def _tables(client: int, body: int, urdf_file: str) -> LoadedRobot:
+    """Names ↔ PyBullet indices. Link i is the child of joint i; the root link is −1."""
+    root_name = p.getBodyInfo(body, physicsClientId=client)[0].decode()
+    link_index, link_names = {root_name: -1}, [root_name]
+    joint_index, movable = {}, []
+    for i in range(p.getNumJoints(body, physicsClientId=client)):
+        info = p.getJointInfo(body, i, physicsClientId=client)
+        name, link = info[1].decode(), info[12].decode()
+        joint_index[name] = i
+        link_index[link] = i
+        link_names.append(link)
+        if info[2] in SINGLE_DOF_TYPES:
+            movable.append(name)
+    return LoadedRobot(client=client, body=body, urdf_file=urdf_file, link_index=link_index,
+                       link_names=link_names, joint_index=joint_index, movable_joints=movable)
+
+
+def joint_limit_notes(robot: LoadedRobot, controlled: List[str], velocity_limits,
+                      default_effort: float) -> List[str]:
+    """What is assumed for movable joints whose URDF gives no effort or velocity limit.
+
+    Args:
+        robot: the loaded robot.
+        controlled: the controlled joints, in the order of ``velocity_limits``.
+        velocity_limits: the speed limits the controlled joints are clipped to.
+        default_effort: the effort used where the URDF gives none.
+
+    Returns:
+        One sentence per kind of missing limit (none if every limit is given).
+    """
+    no_effort = [name for name in robot.movable_joints if not robot.joint_info(name)[10] > 0.0]
+    no_velocity = [f'{name} ({limit:g})' for name, limit in zip(controlled, velocity_limits)
+                   if not robot.joint_info(name)[11] > 0.0]
+    notes = []
+    if no_effort:
+        notes.append(f'joints without an effort limit in the URDF get {default_effort:g} N·m '
+                     f"(or N): {', '.join(no_effort)}")
+    if no_velocity:
+        notes.append('controlled joints without a velocity limit in the URDF are commanded at '
+                     f"most (rad/s or m/s): {', '.join(no_velocity)}")
+    return notes
