@@ -177,6 +177,12 @@ class Rig:
         return next((s for s in self.statuses if s['sequence'] == str(sequence)
                      and s['status'] == status), None)
 
+    def wait_status(self, sequence: int, status: str) -> dict:
+        """Wait for the status ``status`` of the ``sequence``-th trajectory sent; return it."""
+        wait(self.executor, lambda: self.status_of(sequence, status) is not None,
+             f'{status} status of trajectory {sequence}')
+        return self.status_of(sequence, status)
+
     def send_target(self, position, orientation=(0.0, 0.0, 0.0, 1.0), frame_id=''):
         """Stream a target pose and wait until the controller follows it."""
         msg = PoseStamped()

@@ -118,7 +118,7 @@ def _moves_with(model, frame: str) -> list:
         if pin_model.names[joint] in controlled:
             moving.append(pin_model.names[joint])
         joint = pin_model.parents[joint]
-    return moving
+    return moving[::-1]   # root first
 
 
 def in_base_frame(received: ReceivedTrajectory, model, q: np.ndarray) -> ReceivedTrajectory:
