@@ -211,3 +211,15 @@ def test_a_client_that_subscribes_late_still_gets_the_statuses(rig, ros_context)
     finally:
         rig.executor.remove_node(late)
         late.destroy_node()
+
+
+def test_joint_states_going_stale_abort_the_trajectory_and_refuse_the_next(rig):
+    """In lock-step a simulator silent for a second is gone: the client hears it at once."""
+    hand = rig.hand()
+    assert rig.send(trajectory_message([1.0], [hand + [0.0, 0.02, 0.0]]))['status'] == 'accepted'
+    rig.run(100)
+    aborted = rig.wait_status(1, 'aborted')   # no more joint states: the watchdog
+    assert aborted['reason'].startswith('joint states went stale'), aborted
+    refused = rig.send(trajectory_message([1.0], [hand]))
+    assert refused['status'] == 'rejected' and 'joint states are stale' in refused['reason']
+    np.testing.assert_allclose(rig.commands[-1], 0.0)   # and it commanded zero

@@ -10,7 +10,6 @@ docs/architecture.md for one tick's data flow, docs/topics.md for the topics.
 from __future__ import annotations
 
 from dataclasses import dataclass
-import math
 import sys
 import time
 from typing import Callable, Optional
@@ -27,7 +26,6 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
@@ -36,7 +34,6 @@ from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import from_values
 from trajectory_ik.core.declarations import merged
-from trajectory_ik.core.rotations import quaternion_from_rotation
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros import names
 from trajectory_ik.ros.cdr import float64_array_writer
@@ -47,19 +44,19 @@ from trajectory_ik.ros.controller_messages import TickTimes
 from trajectory_ik.ros.controller_messages import waypoint_markers
 from trajectory_ik.ros.controller_options import ControllerNodeOptions
 from trajectory_ik.ros.controller_state import ControllerState
-from trajectory_ik.ros.conversions import fill_pose
-from trajectory_ik.ros.conversions import pose_arrays
-from trajectory_ik.ros.conversions import seconds_to_time
-from trajectory_ik.ros.conversions import vector_array
 from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
 from trajectory_ik.ros.joint_state_decoding import JointStateError
 from trajectory_ik.ros.measured_joints import MeasuredJoints
 from trajectory_ik.ros.parameters import ParameterTable
 from trajectory_ik.ros.process import run_node
+from trajectory_ik.ros.reference_topics import ReferenceTopics
 from trajectory_ik.ros.robot_description import load_robot_model
 from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
 from trajectory_ik.ros.robot_description import resolved_robot_values
 from trajectory_ik.ros.robot_description import RobotDescription
+from trajectory_ik.ros.streamed_targets import target_pose
+from trajectory_ik.ros.streamed_targets import target_twist
+from trajectory_ik.ros.streamed_targets import TargetError
 from trajectory_ik.ros.throttled_log import LOG_THROTTLE_S
 from trajectory_ik.ros.throttled_log import ThrottledWarnings
 from trajectory_ik.ros.trajectory_intake import IntakeOutcome
@@ -72,8 +69,6 @@ from trajectory_ik.ros.trajectory_status import TrajectoryProgress
 REACH_TOLERANCE_M = 1e-3
 #: Lock-step: joint states missing this long (wall time) mean the simulator is gone [s].
 LOCKSTEP_SILENCE_S = 1.0
-#: How often the timer looks up who listens to the optional topics [s].
-LISTENERS_CHECK_S = 0.1
 PATH_PERIOD_S = 0.5
 DIAGNOSTICS_PERIOD_S = 1.0
 
@@ -126,7 +121,6 @@ class IKControllerNode(Node):
         self._last_tick_stamp: Optional[float] = None
         self.tick_times = TickTimes()
         self.paths = PathRecorder(self.model.base_frame)
-        self._listeners, self._listeners_checked = (0, 0, 0, 0), -math.inf
         self._create_topics()
         if self.lockstep:   # ticks come with joint states; timers only watch and report
             steady = RosClock(clock_type=ClockType.STEADY_TIME)
@@ -154,11 +148,8 @@ class IKControllerNode(Node):
             names.RELIABLE)
         self._command_writer = float64_array_writer(self.model.dof)   # None: rclpy's way
         self._command_msg = Float64MultiArray()
-        self.reference_pub = self.create_publisher(JointState, '~/joint_reference',
-                                                   names.RELIABLE)
-        self.reference_pose_pub = self.create_publisher(PoseStamped, '~/reference_pose', 10)
-        self.current_pose_pub = self.create_publisher(PoseStamped, '~/current_pose', 10)
-        self.error_pub = self.create_publisher(Float64, '~/tracking_error', 10)
+        self.reference_topics = ReferenceTopics(self, self.model.joint_names,
+                                                self.model.base_frame, every_tick=self.lockstep)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS_TOPIC,
                                                      10)
         self.status_pub = self.create_publisher(DiagnosticStatus, STATUS_TOPIC, STATUS_QOS)
@@ -166,10 +157,6 @@ class IKControllerNode(Node):
                           self.create_publisher(Path, '~/executed_path', 1))
         self.markers_pub = self.create_publisher(MarkerArray, '~/waypoint_markers',
                                                  names.LATCHED)
-        self._reference_msg = JointState(name=list(self.model.joint_names))
-        self._pose_msgs = (PoseStamped(), PoseStamped())
-        for msg in self._pose_msgs:
-            msg.header.frame_id = self.model.base_frame
         self.create_subscription(JointState, names.JOINT_STATES_TOPIC,
                                  self._guarded(self._on_joint_state, 'joint state'),
                                  names.RELIABLE, raw=True)
@@ -239,7 +226,7 @@ class IKControllerNode(Node):
         """Why a new reference cannot be taken now (no joint state, stale ones), or None."""
         if not self.controller.seeded:
             return 'no joint state received yet'
-        if self.state in (ControllerState.STALE, ControllerState.FAULT) and not self.lockstep:
+        if self.state in (ControllerState.STALE, ControllerState.FAULT):
             return f'joint states are stale (none for {self.measured.silence():.2f} s)'
         return None
 
@@ -281,47 +268,34 @@ class IKControllerNode(Node):
                                throttle_duration_sec=LOG_THROTTLE_S)
 
     def _on_target_pose(self, msg: PoseStamped) -> None:
-        position, orientation = pose_arrays(msg.pose)
-        norm = float(np.linalg.norm(orientation))
-        problem = self._frame_problem(msg.header.frame_id, 'target pose', tip=False)
-        if problem is None and not (np.all(np.isfinite(position)) and math.isfinite(norm)
-                                    and norm >= 1e-6):
-            problem = 'target pose rejected: non-finite position or zero quaternion'
-        if problem is None and self._usable_now():
-            problem = f'target pose ignored: {self._usable_now()}'
-        if problem:
-            self.warnings.warn('target', problem)
+        try:
+            position, orientation = target_pose(msg, self.model)
+            self._refuse_if_unusable('target pose')
+        except TargetError as exc:
+            self.warnings.warn('target', str(exc))
             return
         # As for trajectories: position-only tracking keeps the hand's orientation.
         track = self.controller.settings.track_orientation
-        self.controller.set_target_pose(self._now(), position,
-                                        orientation / norm if track else None)
+        self.controller.set_target_pose(self._now(), position, orientation if track else None)
         self._streamed('a streamed target pose')
 
     def _on_target_twist(self, msg: TwistStamped) -> None:
-        linear, angular = vector_array(msg.twist.linear), vector_array(msg.twist.angular)
-        problem = self._frame_problem(msg.header.frame_id, 'target twist', tip=True)
-        if problem is None and not (np.all(np.isfinite(linear)) and np.all(np.isfinite(angular))):
-            problem = 'target twist rejected: non-finite values'
-        if problem is None and self._usable_now():
-            problem = f'target twist ignored: {self._usable_now()}'
-        if problem:
-            self.warnings.warn('twist', problem)
+        try:
+            linear, angular, in_tip_frame = target_twist(msg, self.model)
+            self._refuse_if_unusable('target twist')
+        except TargetError as exc:
+            self.warnings.warn('twist', str(exc))
             return
         if not self.controller.settings.track_orientation:
             angular = np.zeros(3)   # position-only: the hand keeps its orientation
         self.controller.set_target_twist(self._now(), linear, angular,
-                                         in_tip_frame=msg.header.frame_id == self.model.tip_frame)
+                                         in_tip_frame=in_tip_frame)
         self._streamed('jogging')
 
-    def _frame_problem(self, frame: str, what: str, *, tip: bool) -> Optional[str]:
-        allowed = ['', self.model.base_frame] + ([self.model.tip_frame] if tip else [])
-        if frame in allowed:
-            return None
-        wanted = "base_frame '%s'" % self.model.base_frame
-        if tip:
-            wanted += f" or tip_frame '{self.model.tip_frame}'"
-        return f"{what} rejected: frame_id '{frame}' is not {wanted}"
+    def _refuse_if_unusable(self, what: str) -> None:
+        problem = self._usable_now()
+        if problem:
+            raise TargetError(f'{what} ignored: {problem}')
 
     def _streamed(self, by: str) -> None:
         self._publish_statuses(self.progress.aborted(f'replaced by {by}'))
@@ -419,7 +393,7 @@ class IKControllerNode(Node):
                 result.tracking_error, now, not controller.reference_moving(now)))
         if self._ticks % PATH_EVERY == 0 and previous is not None:
             self.paths.add(now, previous.reference, result.measured_pose)   # r_n and f(q_n)
-        self._publish_reference(now, result)
+        self.reference_topics.publish(now, self.controller.dt, result)
 
     def _resolve_rest_pose(self) -> None:
         if self.parameters.values['rest_pose'] is None:
@@ -442,46 +416,6 @@ class IKControllerNode(Node):
         return ControllerState.TRACKING if moving else ControllerState.HOLDING
 
     # -- outputs --------------------------------------------------------------------------------
-
-    def _publish_reference(self, now: float, result) -> None:
-        # Built and published only while someone listens: each costs a good part of a tick.
-        listening = self._listening()
-        if not any(listening):
-            return
-        # θ_{n+1} and r_{n+1} are targets for the end of this period: stamped so.
-        target_stamp = seconds_to_time(now + self.controller.dt)
-        if listening[0]:
-            reference = self._reference_msg
-            reference.header.stamp = target_stamp
-            reference.position = result.theta.tolist()
-            reference.velocity = result.omega.tolist()
-            self.reference_pub.publish(reference)
-        reference_pose, current_pose = self._pose_msgs
-        if listening[1]:
-            reference_pose.header.stamp = target_stamp
-            fill_pose(reference_pose.pose, result.reference.position,
-                      result.reference.orientation)
-            self.reference_pose_pub.publish(reference_pose)
-        if listening[2]:
-            hand = result.measured_pose
-            current_pose.header.stamp = seconds_to_time(now)
-            fill_pose(current_pose.pose, hand.translation,
-                      quaternion_from_rotation(hand.rotation))
-            self.current_pose_pub.publish(current_pose)
-        if listening[3]:
-            self.error_pub.publish(Float64(data=result.tracking_error))
-
-    def _listening(self) -> tuple:
-        """Subscriber counts of joint_reference, reference_pose, current_pose, tracking_error."""
-        now = time.monotonic()
-        # On the timer, looked up every LISTENERS_CHECK_S; in lock-step every tick: arm_sim's
-        # pliant mode waits for the joint reference of each step.
-        if self.lockstep or now >= self._listeners_checked + LISTENERS_CHECK_S:
-            self._listeners_checked = now
-            self._listeners = tuple(publisher.get_subscription_count() for publisher in (
-                self.reference_pub, self.reference_pose_pub, self.current_pose_pub,
-                self.error_pub))
-        return self._listeners
 
     def _publish_statuses(self, statuses: list) -> None:
         for status in statuses:
