@@ -1,1 +1,1 @@
-"""trajectory_ik: Cartesian hand-trajectory tracking by damped differential IK (Mitake 2013)."""
+"""Cartesian hand-trajectory tracking for robot arms in ROS 2 (see README.md)."""

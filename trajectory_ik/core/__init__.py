@@ -1,0 +1,35 @@
+"""The method, without ROS or PyBullet: robot model, IK step, hand references, the controller.
+
+Section numbers (§3 … §8) are those of the technical note the package implements (see
+docs/method.md).
+"""
+from trajectory_ik.core.controller_settings import ControllerSettings
+from trajectory_ik.core.declarations import Declaration
+from trajectory_ik.core.declarations import setting
+from trajectory_ik.core.differential_ik import DampingMode
+from trajectory_ik.core.differential_ik import IKSettings
+from trajectory_ik.core.differential_ik import IKStep
+from trajectory_ik.core.differential_ik import solve_step
+from trajectory_ik.core.errors import ParameterError
+from trajectory_ik.core.errors import RobotModelError
+from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.core.errors import TrajectoryError
+from trajectory_ik.core.errors import TrajectoryIKError
+from trajectory_ik.core.hand_reference import HandReference
+from trajectory_ik.core.hand_reference import Waypoints
+from trajectory_ik.core.pose_target import PoseTargetFollower
+from trajectory_ik.core.robot_model import JointLimits
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.tick_result import TickResult
+from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.core.trajectory import HandState
+from trajectory_ik.core.trajectory import HandTrajectory
+from trajectory_ik.core.twist_jog import TwistJog
+
+__all__ = [
+    'ControllerSettings', 'DampingMode', 'Declaration', 'HandReference', 'HandState',
+    'HandTrajectory', 'IKSettings', 'IKStep', 'JointLimits', 'ParameterError',
+    'PoseTargetFollower', 'RobotModel', 'RobotModelError', 'SimulationError', 'TickResult',
+    'TrackingController', 'TrajectoryError', 'TrajectoryIKError', 'TwistJog', 'Waypoints',
+    'setting', 'solve_step',
+]

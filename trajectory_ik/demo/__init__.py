@@ -1,0 +1,6 @@
+"""``make demo``: both nodes as processes, the hand drawing a circle and a figure-eight.
+
+Run it with ``python -m trajectory_ik.demo`` (:mod:`.run`); :mod:`.example_paths` makes the
+paths, which tests and the bench use too.
+"""
+__all__ = ['example_paths', 'run']

@@ -1,0 +1,33 @@
+"""ROS 2: the nodes' parts that know messages, parameters, QoS, bytes and processes.
+
+The two nodes are in :mod:`.ik_controller` and :mod:`.arm_sim`, each imported by its own
+executable (so the controller's process never loads the simulator); this package names the
+parts they are built from, which tests and other programs use directly.
+"""
+from trajectory_ik.ros.controller_messages import controller_diagnostics
+from trajectory_ik.ros.controller_messages import PathRecorder
+from trajectory_ik.ros.controller_messages import waypoint_markers
+from trajectory_ik.ros.controller_state import ControllerState
+from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
+from trajectory_ik.ros.joint_state_decoding import JointStateError
+from trajectory_ik.ros.joint_state_decoding import JointStateReading
+from trajectory_ik.ros.measured_joints import MeasuredJoints
+from trajectory_ik.ros.parameters import ParameterTable
+from trajectory_ik.ros.process import run_node
+from trajectory_ik.ros.robot_description import load_robot_model
+from trajectory_ik.ros.robot_description import RobotDescription
+from trajectory_ik.ros.streamed_targets import target_pose
+from trajectory_ik.ros.streamed_targets import target_twist
+from trajectory_ik.ros.trajectory_intake import in_base_frame
+from trajectory_ik.ros.trajectory_intake import trajectory_from_message
+from trajectory_ik.ros.trajectory_intake import TrajectoryIntake
+from trajectory_ik.ros.trajectory_status import status_message
+from trajectory_ik.ros.trajectory_status import TrajectoryProgress
+
+__all__ = [
+    'ControllerState', 'JointStateDecoder', 'JointStateError', 'JointStateReading',
+    'MeasuredJoints', 'ParameterTable', 'PathRecorder', 'RobotDescription', 'TrajectoryIntake',
+    'TrajectoryProgress', 'controller_diagnostics', 'in_base_frame', 'load_robot_model',
+    'run_node', 'status_message', 'target_pose', 'target_twist', 'trajectory_from_message',
+    'waypoint_markers',
+]
