@@ -2,9 +2,10 @@
 
 Each period, ``ik_controller`` takes a ``sensor_msgs/JointState`` and sends a
 ``std_msgs/Float64MultiArray``, and ``arm_sim`` the other way round. rclpy turns every message
-into a Python object field by field and back, which costs more than the IK step; these readers and writers go straight between the bytes DDS carries and NumPy
-arrays. They handle the common form only (little-endian plain CDR, the layout ROS 2 sends) and
-say so by returning ``None`` for anything else, so the caller falls back to rclpy's own
+into a Python object field by field and back, which costs more than the IK step; these
+readers and writers go straight between the bytes DDS carries and NumPy arrays. They handle
+the common form only (little-endian plain CDR, the layout ROS 2 sends) and say so by
+returning ``None`` for anything else, so the caller falls back to rclpy's own
 conversion: they are a shortcut, never a second parser to trust.
 
 Each ``*_agrees``/``*_writer``/``*_reader`` constructor below checks its shortcut against
