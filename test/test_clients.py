@@ -223,3 +223,18 @@ def test_joint_states_going_stale_abort_the_trajectory_and_refuse_the_next(rig):
     refused = rig.send(trajectory_message([1.0], [hand]))
     assert refused['status'] == 'rejected' and 'joint states are stale' in refused['reason']
     np.testing.assert_allclose(rig.commands[-1], 0.0)   # and it commanded zero
+
+
+def test_switching_between_trajectory_target_and_twist_never_makes_the_command_jump(rig):
+    hand = rig.hand().copy()
+    since = len(rig.commands)
+    rig.send(trajectory_message([0.5, 1.0], [hand + [0.0, 0.03, 0.0], hand + [0.0, 0.06, 0.0]]))
+    rig.run(300)                                      # mid-way, moving at speed
+    jog(rig, 300, linear=(0.05, 0.0, 0.05))           # a twist takes over
+    rig.send_target(hand + [0.02, 0.0, -0.02])        # then a target pose
+    rig.run(300)
+    rig.send(trajectory_message([0.5], [hand]))       # and a trajectory again
+    rig.run(800)
+    assert_no_jump(rig, since)
+    assert np.linalg.norm(rig.hand() - hand) < 1e-4
+    assert rig.wait_status(1, 'aborted')['reason'] == 'replaced by jogging'
