@@ -65,6 +65,7 @@ from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
 from trajectory_ik.ros.robot_description import resolved_robot_values
 from trajectory_ik.ros.robot_description import RobotDescription
 from trajectory_ik.ros.robot_description import urdf_directory
+from trajectory_ik.ros.robot_description import within_joint_limits
 from trajectory_ik.sim.arm_simulation import ArmSimulation
 from trajectory_ik.sim.pliant_drive import PliantDrive
 
@@ -113,8 +114,9 @@ class ArmSimNode(Node):
         dof = self.model.dof
         ready = bundled.ready_pose(self.model.robot_name, dof)
         default_positions = ready if ready is not None else self.model.middle_of_range()
-        self.parameters = ParameterTable(self, declarations(ArmSimOptions), dof,
-                                         checks={'initial_positions': self._positions_error})
+        self.parameters = ParameterTable(
+            self, declarations(ArmSimOptions), dof,
+            checks={'initial_positions': within_joint_limits(self.model)})
         self.parameters.declare({'initial_positions': [float(v) for v in default_positions]})
         self.add_post_set_parameters_callback(self._on_parameters_set)
         values = self.parameters.values
@@ -188,11 +190,6 @@ class ArmSimNode(Node):
             + f', {self.control_mode} mode')
 
     # -- parameters -----------------------------------------------------------------------------
-
-    def _positions_error(self, positions) -> Optional[str]:
-        inside = self.model.limits.contains(np.asarray(positions, dtype=float), tolerance=1e-9)
-        outside = [self.model.joint_names[i] for i in np.flatnonzero(~inside)]
-        return f'outside the joint limits of {outside}' if outside else None
 
     def _on_parameters_set(self, parameters) -> None:
         self._pending_changes.extend(parameters)

@@ -9,10 +9,9 @@ docs/architecture.md for one tick's data flow, docs/topics.md for the topics.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 import sys
 import time
-from typing import Callable, Optional
+from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -37,6 +36,8 @@ from trajectory_ik.core.declarations import merged
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros import names
 from trajectory_ik.ros.cdr import float64_array_writer
+from trajectory_ik.ros.control_timer import ControlTimer
+from trajectory_ik.ros.control_timer import PeriodicJob
 from trajectory_ik.ros.controller_messages import controller_diagnostics
 from trajectory_ik.ros.controller_messages import PATH_EVERY
 from trajectory_ik.ros.controller_messages import PathRecorder
@@ -54,6 +55,7 @@ from trajectory_ik.ros.robot_description import load_robot_model
 from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
 from trajectory_ik.ros.robot_description import resolved_robot_values
 from trajectory_ik.ros.robot_description import RobotDescription
+from trajectory_ik.ros.robot_description import within_joint_limits
 from trajectory_ik.ros.streamed_targets import target_pose
 from trajectory_ik.ros.streamed_targets import target_twist
 from trajectory_ik.ros.streamed_targets import TargetError
@@ -73,15 +75,6 @@ PATH_PERIOD_S = 0.5
 DIAGNOSTICS_PERIOD_S = 1.0
 
 
-@dataclass
-class PeriodicJob:
-    """Work the control timer runs every ``period`` [s], due next at ``due`` (monotonic)."""
-
-    period: float
-    due: float
-    run: Callable
-
-
 class IKControllerNode(Node):
     """Turns timed hand waypoints into joint velocity commands (see docs/topics.md).
 
@@ -89,6 +82,7 @@ class IKControllerNode(Node):
         model: the :class:`~trajectory_ik.core.robot_model.RobotModel` controlled.
         controller: the :class:`TrackingController`.
         state: a :class:`ControllerState`.
+        timer: the control timer (None in lock-step); periods: its bookkeeping.
         last_result: the last tick's :class:`~trajectory_ik.core.tick_result.TickResult`.
     """
 
@@ -100,7 +94,7 @@ class IKControllerNode(Node):
         robot.resolve(resolved_robot_values(self.model))
         self.parameters = ParameterTable(
             self, merged(declarations(ControllerNodeOptions), declarations(ControllerSettings)),
-            self.model.dof, checks={'rest_pose': self._rest_pose_error})
+            self.model.dof, checks={'rest_pose': within_joint_limits(self.model)})
         values = self.parameters.declare()
         self.add_post_set_parameters_callback(lambda _: setattr(self, '_settings_due', True))
         self.options = from_values(ControllerNodeOptions, values)
@@ -116,8 +110,7 @@ class IKControllerNode(Node):
         self.warnings = ThrottledWarnings(self.get_logger())
         self.state = ControllerState.WAITING
         self.last_result = None
-        self.timer_ticks = self.missed_periods = self._ticks = 0
-        self._last_timer: Optional[float] = None
+        self._ticks = 0
         self._last_tick_stamp: Optional[float] = None
         self.tick_times = TickTimes()
         self.paths = PathRecorder(self.model.base_frame)
@@ -127,15 +120,12 @@ class IKControllerNode(Node):
             self.create_timer(0.02, self._watch_lockstep, clock=steady)
             self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=steady)
             self.create_timer(PATH_PERIOD_S, self._publish_paths, clock=steady)
-            self._jobs = []
-        else:
-            # On the control timer, right after a tick, at most one per period: the slack
-            # before the next period absorbs them (on timers of their own they made the next
-            # tick late).
-            now = time.monotonic()
-            self._jobs = [PeriodicJob(DIAGNOSTICS_PERIOD_S, now + 1.0, self._publish_diagnostics),
-                          PeriodicJob(PATH_PERIOD_S, now + PATH_PERIOD_S, self._publish_paths)]
-            self.create_timer(self.controller.dt, self._on_timer)
+        now = time.monotonic()
+        self.periods = ControlTimer(self.controller.dt, [] if self.lockstep else [
+            PeriodicJob(DIAGNOSTICS_PERIOD_S, now + 1.0, self._publish_diagnostics),
+            PeriodicJob(PATH_PERIOD_S, now + PATH_PERIOD_S, self._publish_paths)])
+        self.timer = None if self.lockstep else self.create_timer(self.controller.dt,
+                                                                  self._on_timer)
         self.get_logger().info(
             f'controlling {self.model.robot_name}: joints {self.model.joint_names}, '
             f'{self.model.base_frame} -> {self.model.tip_frame}, '
@@ -170,11 +160,6 @@ class IKControllerNode(Node):
                                  names.RELIABLE)
 
     # -- parameters -----------------------------------------------------------------------------
-
-    def _rest_pose_error(self, pose) -> Optional[str]:
-        inside = self.model.limits.contains(np.asarray(pose, dtype=float), tolerance=1e-9)
-        outside = [self.model.joint_names[i] for i in np.flatnonzero(~inside)]
-        return f'outside the joint limits of {outside}' if outside else None
 
     def _settings(self) -> ControllerSettings:
         values = dict(self.parameters.values)
@@ -305,22 +290,13 @@ class IKControllerNode(Node):
 
     def _on_timer(self) -> None:
         now = time.monotonic()
-        if self._last_timer is not None:   # periods the timer skipped (a busy machine)
-            late = (now - self._last_timer) / self.controller.dt
-            if late > 1.5:
-                self.missed_periods += int(round(late)) - 1
-        self._last_timer = now
-        self.timer_ticks += 1
+        self.periods.count(now)
         if self.measured.q is not None:
             if self.measured.stale(now):
                 self._go_stale()
             else:
                 self._tick(self._now())
-        for job in self._jobs:     # at most one per period: spread, not stacked
-            if now >= job.due:
-                job.due = job.due + job.period if job.due + job.period > now else now + job.period
-                job.run()
-                break
+        self.periods.run_due_job(now)
 
     def _watch_lockstep(self) -> None:
         # A slow round trip on a loaded machine is not a lost simulator; only a long silence
@@ -447,8 +423,8 @@ class IKControllerNode(Node):
         self.diagnostics_pub.publish(controller_diagnostics(
             self.state, self.model.robot_name, stamp=self.get_clock().now().to_msg(),
             joint_state_timeout=self.measured.timeout, last_warning=self.warnings.latest,
-            tick_times=self.tick_times.take(), timer_ticks=self.timer_ticks,
-            missed_periods=self.missed_periods, result=self.last_result))
+            tick_times=self.tick_times.take(), timer_ticks=self.periods.ticks,
+            missed_periods=self.periods.missed_periods, result=self.last_result))
 
     def shutdown(self) -> None:
         """Send the final stop command and give DDS a moment to deliver it."""

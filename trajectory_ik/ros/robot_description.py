@@ -12,6 +12,7 @@ import os
 import time
 from typing import Optional
 
+import numpy as np
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
@@ -84,6 +85,15 @@ def resolved_robot_values(model: RobotModel) -> dict:
     """The robot parameters as the model resolved them, to read back."""
     return {'joints': list(model.joint_names), 'base_frame': model.base_frame,
             'tip_frame': model.tip_frame}
+
+
+def within_joint_limits(model: RobotModel):
+    """A parameter check: a position for each joint, all within the model's joint limits."""
+    def check(positions) -> Optional[str]:
+        inside = model.limits.contains(np.asarray(positions, dtype=float), tolerance=1e-9)
+        outside = [model.joint_names[i] for i in np.flatnonzero(~inside)]
+        return f'outside the joint limits of {outside}' if outside else None
+    return check
 
 
 def wait_for_robot_description(node) -> str:
