@@ -1,108 +1,182 @@
-"""The arm_sim node in-process: command timeout, bad commands, clock and stamps."""
+"""The arm_sim node in-process, through its topics, services and parameters.
+
+Closed loops run in lock-step (one physics step per answer), so they are deterministic; the
+tests of stale commands run paced and wait, with a deadline, for what must happen eventually,
+never for a wall-clock window.
+"""
 import math
-import time
 
 import numpy as np
-from rclpy.parameter import Parameter
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
+import pytest
+from rclpy.serialization import serialize_message
 from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import MultiArrayDimension
 
-from conftest import spin_until
-from trajectory_ik.ros.arm_sim import ArmSimNode
-from trajectory_ik.ros.conversions import time_to_seconds
+from arm_sim_probe import efforts
+from arm_sim_probe import positions
+from arm_sim_probe import SimProbe
+from arm_sim_probe import velocities
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.resources import own_share_directory
 
-
-def start(ros_context, executor, **parameters):
-    import rclpy
-    sim = ArmSimNode(context=ros_context, parameter_overrides=[
-        Parameter(k, value=v) for k, v in parameters.items()])
-    probe = rclpy.create_node('sim_probe', context=ros_context)
-    executor.add_node(sim)
-    executor.add_node(probe)
-    states, clocks = [], []
-    probe.create_subscription(JointState, '/joint_states', states.append, 100)
-    probe.create_subscription(Clock, '/clock', clocks.append, 100)
-    commands = probe.create_publisher(Float64MultiArray,
-                                      '/forward_velocity_controller/commands', 10)
-    spin_until(executor, lambda: commands.get_subscription_count() > 0 and states)
-    return sim, commands, states, clocks
+ARM = [f'joint_a{i}' for i in range(1, 8)]
+LEFT = [f'left_joint_a{i}' for i in range(1, 8)]
+RIGHT = [f'right_joint_a{i}' for i in range(1, 8)]
+HELD = ['torso_lift_joint', 'head_pan_joint', 'left_finger_joint', 'right_finger_joint']
+DT = 0.001
+DUAL_ARM = dict(urdf_path=f'{own_share_directory()}/urdf/dual_arm.urdf.xacro',
+                controllers=['left_arm_controller', 'right_arm_controller'],
+                **{'left_arm_controller.joints': LEFT, 'right_arm_controller.joints': RIGHT})
 
 
-def spin_for(executor, seconds):
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.005)
+@pytest.fixture
+def probe(request, ros_context):
+    made = []
+
+    def make(**parameters):
+        made.append(SimProbe(ros_context, **parameters))
+        return made[-1]
+    yield make
+    for sim in made:
+        sim.close()
 
 
-def test_commands_apply_and_time_out_to_holding_still(ros_context, executor):
-    sim, commands, states, _ = start(ros_context, executor, command_timeout=0.1)
-    command = [0.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
-    end = time.monotonic() + 0.4
-    while time.monotonic() < end:          # a sender at ~100 Hz
-        commands.publish(Float64MultiArray(data=command))
-        spin_for(executor, 0.01)
-    assert states[-1].velocity[0] > 0.35     # the joint moves as commanded
-    spin_for(executor, 0.4)                  # the sender went quiet: past command_timeout
-    held = np.array(states[-1].position)
-    assert np.max(np.abs(states[-1].velocity)) < 1e-3
-    spin_for(executor, 0.3)
-    np.testing.assert_allclose(states[-1].position, held, atol=1e-4)
+def test_each_command_makes_one_step_in_lockstep(probe):
+    sim = probe(lockstep=True, solver='direct')    # exact in every step, from rest too
+    start = positions(sim.states[-1], ARM)
+    np.testing.assert_allclose(start, bundled.ready_pose('arm7', 7))
+    omega = 0.1 * np.array([0.2, -0.1, 0.1, 0.15, -0.2, 0.1, 0.3])   # servos not saturated
+    for k in range(1, 11):
+        state = sim.exchange({'forward_velocity_controller': omega})
+        assert sim.stamp(state) == pytest.approx(k * DT, abs=1e-9)   # one step per command
+        # q_{n+1} = q_n + Δt·ω: the servo reaches its target in one step (footnote *1).
+        np.testing.assert_allclose(positions(state, ARM), start + k * DT * omega, atol=1e-9)
+        np.testing.assert_allclose(velocities(state, ARM), omega, atol=1e-7)
 
 
-def test_bad_commands_are_ignored(ros_context, executor):
-    sim, commands, states, _ = start(ros_context, executor, command_timeout=1.0)
-    spin_for(executor, 0.1)
-    held = np.array(states[-1].position)
-    for bad in ([1.0, 2.0], [math.nan] + [0.0] * 6, [math.inf] * 7, []):
-        commands.publish(Float64MultiArray(data=bad))
-        spin_for(executor, 0.05)
-    assert np.max(np.abs(states[-1].velocity)) < 1e-3
-    np.testing.assert_allclose(states[-1].position, held, atol=1e-4)
-    commands.publish(Float64MultiArray(data=[0.0, 0.3] + [0.0] * 5))
-    spin_for(executor, 0.1)
-    assert states[-1].velocity[1] > 0.25    # and good ones still work after them
+def test_a_stale_command_leaves_the_arm_holding_still(probe):
+    sim = probe(command_timeout=0.2)
+    sim.publish('forward_velocity_controller', [0.3] + [0.0] * 6)
+    sim.wait(lambda: velocities(sim.states[-1], ARM)[0] > 0.29, 'the arm moving')
+    # No command for command_timeout (wall time): every joint holds still, and stays there.
+    sim.wait(lambda: np.abs(velocities(sim.states[-1], ARM)).max() < 1e-6, 'holding still')
+    held, count = positions(sim.states[-1], ARM), len(sim.states)
+    sim.wait(lambda: len(sim.states) > count + 200, '200 more states')
+    np.testing.assert_allclose(positions(sim.states[-1], ARM), held, atol=1e-9)
+    assert positions(sim.states[-1], ARM)[0] > bundled.ready_pose('arm7', 7)[0] + 0.03
 
 
-def test_joint_states_are_stamped_in_simulation_time(ros_context, executor):
-    sim, _, states, clocks = start(ros_context, executor, real_time_factor=0.0)
-    spin_until(executor, lambda: len(clocks) > 200 and len(states) > 200)
-    assert states[-1].name == sim.model.joint_names
-    assert len(states[-1].position) == len(states[-1].velocity) == len(states[-1].effort) == 7
-    stamps = np.array([time_to_seconds(s.header.stamp) for s in states])
-    assert np.all(np.diff(stamps) > 0)                       # simulated time moves on
-    steps = np.round(np.diff(stamps) / 0.001)
-    assert np.all(steps >= 1) and np.median(steps) == 1      # one time_step per state
-    clock_times = {round(time_to_seconds(c.clock), 6) for c in clocks}
-    assert {round(t, 6) for t in stamps[-50:]} <= clock_times
+def test_bad_commands_hold_still_and_any_wire_form_of_a_good_one_applies(probe):
+    sim = probe(lockstep=True, solver='direct')
+    start = positions(sim.states[-1], ARM)
+    garbage = b'\x00\x01\x00\x00' + b'\x07' * 30
+    for bad in ([1.0, 2.0], [math.nan] + [0.0] * 6, [math.inf] * 7, [], garbage):
+        state = sim.exchange({'forward_velocity_controller': bad})    # a step, holding
+        np.testing.assert_allclose(velocities(state, ARM), 0.0, atol=1e-9)
+        np.testing.assert_allclose(positions(state, ARM), start, atol=1e-9)
+    omega = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.3])
+    with_layout = Float64MultiArray(data=omega.tolist())
+    with_layout.layout.dim.append(MultiArrayDimension(label='joints', size=7, stride=7))
+    for form in (with_layout, serialize_message(Float64MultiArray(data=(-omega).tolist())),
+                 omega):
+        state = sim.exchange({'forward_velocity_controller': form})
+        expected = -omega if isinstance(form, bytes) else omega
+        np.testing.assert_allclose(velocities(state, ARM), expected, atol=1e-7)
 
 
-def test_commands_in_any_wire_form_apply(ros_context, executor):
-    """A command with a layout (dimensions) is read by rclpy's conversion, the same."""
-    from std_msgs.msg import MultiArrayDimension
-    sim, commands, states, _ = start(ros_context, executor, command_timeout=1.0)
-    assert sim._read_commands_fast and sim._state_writer is not None   # the fast forms agree
-    command = Float64MultiArray(data=[0.0, 0.0, 0.3] + [0.0] * 4)
-    command.layout.dim.append(MultiArrayDimension(label='joints', size=7, stride=7))
-    commands.publish(command)
-    spin_for(executor, 0.1)
-    assert states[-1].velocity[2] > 0.25
-    np.testing.assert_allclose(sim._command, command.data)
-    commands.publish(Float64MultiArray(data=[0.0] * 6 + [-0.2]))   # the plain form
-    spin_for(executor, 0.1)
-    np.testing.assert_allclose(sim._command, [0.0] * 6 + [-0.2])
-    assert states[-1].velocity[6] < -0.15
+def test_joint_states_carry_every_joint_stamped_in_simulation_time(probe):
+    sim = probe(real_time_factor=0.0, **DUAL_ARM)
+    sim.wait(lambda: len(sim.states) > 300, '300 states')
+    states = sim.states[-200:]
+    assert list(states[-1].name) == LEFT + RIGHT + HELD
+    assert all(len(s.position) == len(s.velocity) == len(s.effort) == 18 for s in states)
+    stamps = np.array([sim.stamp(s) for s in states])
+    np.testing.assert_allclose(np.diff(stamps), DT, atol=1e-9)   # one time_step per state
 
 
-def test_undecodable_command_bytes_are_ignored(ros_context):
-    sim = ArmSimNode(context=ros_context)
-    try:
-        sim._on_serialized_command(b'\x00\x01\x00\x00' + b'\x07' * 30)
-        assert sim._command is None      # held still, not crashed
-        sim._on_serialized_command(
-            b'\x00\x01\x00\x00' + bytes(8) + b'\x07\x00\x00\x00' + bytes(4)
-            + np.full(7, 0.25).tobytes())
-        np.testing.assert_array_equal(sim._command, np.full(7, 0.25))
-    finally:
-        sim.shutdown()
-        sim.destroy_node()
+def test_held_joints_stay_where_they_are_set_and_read_back(probe):
+    sim = probe(lockstep=True, **DUAL_ARM, **{'held_positions.torso_lift_joint': 0.25,
+                                              'held_positions.head_pan_joint': -0.4})
+    assert sim.get('held_positions.torso_lift_joint', 'held_positions.head_pan_joint',
+                   'held_positions.left_finger_joint') == [0.25, -0.4, 0.0]
+    assert sim.get('joints', 'left_arm_controller.joints', 'tip_frame') == [
+        LEFT + RIGHT, LEFT, 'left_tool0']
+    ready = bundled.ready_pose('dual_arm', 7)
+    np.testing.assert_allclose(positions(sim.states[-1], LEFT + RIGHT),
+                               np.concatenate([ready, ready]))
+    zeros = np.zeros(7)
+    for _ in range(200):
+        state = sim.exchange({'left_arm_controller': zeros, 'right_arm_controller': zeros})
+    np.testing.assert_allclose(positions(state, HELD), [0.25, -0.4, 0.0, 0.0], atol=1e-6)
+    # The torso holds up the arms: its effort is their weight and its own (plus the head).
+    assert efforts(state, ['torso_lift_joint'])[0] > 9.81 * 50.0
+
+
+def test_in_lockstep_both_groups_answer_before_a_step(probe):
+    sim = probe(lockstep=True, solver='direct', **DUAL_ARM)
+    left, right = np.full(7, 0.05), np.full(7, -0.05)
+    sim.exchange({'left_arm_controller': left, 'right_arm_controller': right})   # both driven
+    for _ in range(20):
+        before = sim.stamp()
+        state = sim.exchange({'left_arm_controller': left, 'right_arm_controller': right})
+        assert sim.stamp(state) == pytest.approx(before + DT, abs=1e-9)
+        np.testing.assert_allclose(velocities(state, LEFT), left, atol=1e-7)
+        np.testing.assert_allclose(velocities(state, RIGHT), right, atol=1e-7)
+
+
+def test_a_group_whose_commands_go_stale_holds_still_while_the_other_moves(probe):
+    sim = probe(command_timeout=0.2, **DUAL_ARM)
+    sim.publish('right_arm_controller', np.full(7, 0.02))
+    sim.wait(lambda: velocities(sim.states[-1], RIGHT)[0] > 0.019, 'the right arm moving')
+
+    def left_moves_and_right_holds():
+        sim.publish('left_arm_controller', [0.1] + [0.0] * 6)      # fresh, every few states
+        state = sim.states[-1]
+        return (abs(velocities(state, LEFT)[0] - 0.1) < 1e-6
+                and np.abs(velocities(state, RIGHT)).max() < 1e-6)
+    sim.wait(left_moves_and_right_holds, 'left moving while right holds')
+
+
+def test_gravity_compensation_holds_the_arm_with_few_solver_iterations(probe):
+    sim = probe(lockstep=True, solver_iterations=5)
+    assert sim.get('gravity_compensation') == [True]
+
+    def drift(steps=300):
+        start = positions(sim.states[-1], ARM)
+        for _ in range(steps):
+            state = sim.exchange({'forward_velocity_controller': np.zeros(7)})
+        return np.abs(positions(state, ARM) - start).max()
+    compensated = drift()
+    assert sim.set(gravity_compensation=False)[0].successful
+    alone = drift()
+    assert compensated < 1e-5 and alone > 100 * compensated, (compensated, alone)
+
+
+def test_reset_returns_to_the_initial_positions_at_time_zero(probe):
+    sim = probe(lockstep=True)
+    for _ in range(50):
+        sim.exchange({'forward_velocity_controller': np.full(7, 0.2)})
+    assert sim.reset().success
+    sim.wait(lambda: sim.stamp() == 0.0, 'the reset state')
+    np.testing.assert_allclose(positions(sim.states[-1], ARM), bundled.ready_pose('arm7', 7),
+                               atol=1e-12)
+    state = sim.exchange({'forward_velocity_controller': np.zeros(7)})
+    assert sim.stamp(state) == pytest.approx(DT)
+
+
+def test_parameters_are_checked_with_a_reason_and_read_back(probe):
+    sim = probe(lockstep=True, initial_positions=[0, 1, 0, 1, 0, 1, 0])   # integers taken
+    assert sim.get('initial_positions', 'controllers', 'forward_velocity_controller.joints') \
+        == [[0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0], ['forward_velocity_controller'], ARM]
+    for name, value, reason in [('initial_positions', [0.0] * 6, 'expected 7 values'),
+                                ('initial_positions', [0.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                                 "outside the joint limits of ['joint_a2']"),
+                                ('command_timeout', 0.0, 'expected a number > 0'),
+                                ('control_mode', 'torque', 'expected one of velocity, pliant')]:
+        result, = sim.set(**{name: value})
+        assert not result.successful and reason in result.reason, (name, result.reason)
+    for read_only, value in (('controllers', ['x']), ('time_step', 0.002),
+                             ('forward_velocity_controller.joints', ['joint_a1'])):
+        result, = sim.set(**{read_only: value})
+        assert not result.successful and 'read-only' in result.reason, read_only
+    assert sim.get('gravity_compensation', 'stiffness') == [True, 50.0]

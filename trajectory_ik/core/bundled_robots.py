@@ -15,6 +15,7 @@ READY_POSES = {
     'arm7': (0.0, 0.6, 0.0, 1.5, 0.0, 0.9, 0.0),
     'planar2': (-0.6, 1.2),
     'planar3': (-0.5, 0.9, 0.7),
+    'dual_arm': (0.0, 0.6, 0.0, 1.5, 0.0, 0.9, 0.0),    # each arm (urdf/dual_arm.urdf.xacro)
 }
 
 

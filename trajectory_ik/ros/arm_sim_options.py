@@ -1,11 +1,29 @@
-"""The arm_sim node's parameters, each declared once (see core.declarations)."""
+"""The arm_sim node's parameters, each declared once (see core.declarations).
+
+Besides the fixed ones (:class:`ArmSimOptions`), a robot with several command groups has one
+parameter per group, ``<group>.joints`` (string array), and each held joint (in no group) one,
+``held_positions.<joint>`` (double): in a parameter file::
+
+    arm_sim:
+      ros__parameters:
+        controllers: [left_arm_controller, right_arm_controller]
+        left_arm_controller:
+          joints: [left_joint_1, ...]
+        held_positions:
+          torso_lift_joint: 0.2
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass
+import re
+from typing import Dict, Sequence
 
+from trajectory_ik.core.declarations import Declaration
 from trajectory_ik.core.declarations import PerJoint
 from trajectory_ik.core.declarations import setting
+from trajectory_ik.core.declarations import UNSET
 from trajectory_ik.sim.arm_simulation import SOLVERS
+from trajectory_ik.sim.command_groups import DEFAULT_GROUP
 from trajectory_ik.sim.pliant_drive import OFFSET_SOURCES
 
 #: The largest pliant gain accepted [N·m/rad, N·m·s/rad].
@@ -15,7 +33,13 @@ CONTROL_MODES = ('velocity', 'pliant')
 
 @dataclass
 class ArmSimOptions:
-    """Physics, pacing, the drive and pliant tracking of the simulated arm."""
+    """Command groups, physics, pacing, the drive and pliant tracking of the simulated arm."""
+
+    controllers: list = setting(
+        [DEFAULT_GROUP], 'command groups (velocity controllers): each takes '
+        'Float64MultiArray on <group>/commands for its joints <group>.joints; initial_positions '
+        'lists their joints in this order', kind='string[]', read_only=True,
+        default_text=f"['{DEFAULT_GROUP}'] (its joints: joints)")
 
     time_step: float = setting(
         0.001, 'physics time step [s]', read_only=True, low=1e-5, high=0.1)
@@ -37,6 +61,9 @@ class ArmSimOptions:
         PerJoint(0.0), 'joint positions at start and after ~/reset [rad], within the joint '
         'limits', kind='double[]', per_joint=True,
         default_text='ready pose of a bundled arm, else mid-range')
+    gravity_compensation: bool = setting(
+        True, 'velocity mode: the joint drives compensate gravity within the URDF efforts, so '
+        'a commanded-zero arm holds still (false: the servos alone hold it up)')
     command_timeout: float = setting(
         0.1, 'hold still when no command (pliant mode: no joint reference) came for this long '
         '(wall time) [s]', low=0.0, strict_low=True, high=3600.0)
@@ -57,3 +84,28 @@ class ArmSimOptions:
     offset_source: str = setting(
         'test_simulation', 'pliant mode: test_simulation | inverse_dynamics (Pinocchio RNEA)',
         choices=tuple(s for s in OFFSET_SOURCES if s != 'none'))
+
+
+#: What a parameter name may hold of a joint's name (other joints keep their default pose).
+PARAMETER_NAME = re.compile(r'^[A-Za-z_][A-Za-z0-9_]*$')
+
+
+def group_declarations(groups: Sequence[str]) -> Dict[str, Declaration]:
+    """``<group>.joints`` for each command group (read back as the joints in use)."""
+    def declaration(group: str) -> Declaration:
+        default = ' (default: joints)' if group == DEFAULT_GROUP else ''
+        return Declaration(kind='string[]', default=UNSET, read_only=True,
+                           name=f'{group}.joints', description=f'the joints command group '
+                           f'{group} commands, in its command order{default}')
+    return {f'{group}.joints': declaration(group) for group in groups}
+
+
+def held_declarations(joints: Sequence[str]) -> Dict[str, Declaration]:
+    """``held_positions.<joint>`` for each held joint (read back as where it is held)."""
+    def declaration(joint: str) -> Declaration:
+        return Declaration(kind='double', default=UNSET, read_only=True,
+                           name=f'held_positions.{joint}', description=f'where joint {joint}, '
+                           'in no command group, is held [rad or m]; default 0, or the nearest '
+                           'limit')
+    return {f'held_positions.{joint}': declaration(joint) for joint in joints
+            if PARAMETER_NAME.match(joint)}

@@ -1,9 +1,10 @@
 """The robot both nodes load: its parameters, and the model built from them.
 
 The URDF comes from ``robot_description`` (the XML text); else from the file ``urdf_path``
-(a path or ``package://pkg/path``); else, with both empty, from the ``robot_description``
-topic (std_msgs/String, transient local, as robot_state_publisher publishes it; relative, so
-it follows the node's namespace and remappings).
+(a path or ``package://pkg/path``; a ``.xacro`` file is expanded with ``xacro_args``); else,
+with both empty, from the ``robot_description`` topic (std_msgs/String, transient local, as
+robot_state_publisher publishes it; relative, so it follows the node's namespace and
+remappings).
 """
 from __future__ import annotations
 
@@ -25,6 +26,8 @@ from trajectory_ik.core.declarations import UNSET
 from trajectory_ik.core.resources import resolve_uri
 from trajectory_ik.core.robot_model import read_urdf_file
 from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.xacro_description import expand_xacro
+from trajectory_ik.core.xacro_description import is_xacro
 from trajectory_ik.ros.process import stop_requested
 
 #: How often the wait for the robot_description topic says so in the log [s].
@@ -41,6 +44,9 @@ class RobotDescription:
         bundled_robots.urdf_path(), 'URDF file path (or package://pkg/path) used when '
         'robot_description is empty; both empty: wait for the robot_description topic',
         read_only=True, default_text='the bundled 7-DOF arm')
+    xacro_args: list = setting(
+        [], 'arguments (name:=value) of the xacro file urdf_path names', kind='string[]',
+        read_only=True)
     joints: list = setting(
         UNSET, 'controlled joints in command order; unset: the movable joints from '
         'base_frame to tip_frame, root first (reads back the joints in use)',
@@ -60,21 +66,32 @@ def urdf_directory(values: dict) -> Optional[str]:
     return os.path.dirname(resolve_uri(values['urdf_path'], what='urdf_path'))
 
 
+def robot_xml(node, values: dict) -> str:
+    """The URDF text the robot parameter ``values`` name (a xacro file expanded).
+
+    Raises:
+        RobotModelError: a file that cannot be read or expanded (one sentence).
+    """
+    xml = values['robot_description']
+    if xml.strip():
+        return xml
+    path = values['urdf_path']
+    if not path:
+        return wait_for_robot_description(node)
+    path = resolve_uri(path, what='urdf_path')
+    if is_xacro(path):
+        return expand_xacro(path, values['xacro_args'])
+    return read_urdf_file(path)
+
+
 def load_robot_model(node, values: dict) -> RobotModel:
     """Build the :class:`RobotModel` the robot parameter ``values`` describe.
 
     Raises:
         RobotModelError: a description that cannot be used (one sentence).
     """
-    xml = values['robot_description']
-    if not xml.strip():
-        path = values['urdf_path']
-        if path:
-            xml = read_urdf_file(resolve_uri(path, what='urdf_path'))
-        else:
-            xml = wait_for_robot_description(node)
-    return RobotModel(xml, base_frame=values['base_frame'], tip_frame=values['tip_frame'],
-                      joints=values['joints'] or ())
+    return RobotModel(robot_xml(node, values), base_frame=values['base_frame'],
+                      tip_frame=values['tip_frame'], joints=values['joints'] or ())
 
 
 #: The robot parameters whose values in use the model resolves.

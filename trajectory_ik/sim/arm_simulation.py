@@ -115,7 +115,7 @@ class ArmSimulation:
         if chains[0].urdf_xml != model.urdf_xml:
             raise SimulationError('every chain must be of the same robot description')
         self._joints = ControlledJoints(chains)
-        self.chains, self.joint_names = self._joints.chains, self._joints.names
+        self.chains, self.joint_names = self._joints.chains, self._joints.joint_names
         self.dof, self.limits = self._joints.dof, self._joints.limits
         self._time_step = _time_step(time_step)
         self._gravity = finite_vector3(gravity, 'gravity')

@@ -35,7 +35,7 @@ class ControlledJoints:
 
     Attributes:
         chains: as given.
-        names: the joints, command order; dof: their number.
+        joint_names: the joints, command order; dof: their number.
         limits: their :class:`~trajectory_ik.core.robot_model.JointLimits`.
 
     Raises:
@@ -46,10 +46,10 @@ class ControlledJoints:
         self.chains = list(chains)
         if any(chain.urdf_xml != self.chains[0].urdf_xml for chain in self.chains):
             raise SimulationError('every chain must be of the same robot description')
-        self.names = [name for chain in self.chains for name in chain.joint_names]
-        self.dof = len(self.names)
-        if len(set(self.names)) != self.dof:
-            raise SimulationError(f'a joint is in two chains: {self.names}')
+        self.joint_names = [name for chain in self.chains for name in chain.joint_names]
+        self.dof = len(self.joint_names)
+        if len(set(self.joint_names)) != self.dof:
+            raise SimulationError(f'a joint is in two chains: {self.joint_names}')
         self.limits = JointLimits(*(
             np.ascontiguousarray(np.concatenate([getattr(chain.limits, field)
                                                  for chain in self.chains]))
@@ -64,7 +64,7 @@ class ControlledJoints:
             raise SimulationError(f'{what} must be a list of numbers, got {values!r}') from None
         if vector.shape != (self.dof,):
             raise SimulationError(f'{what} has {vector.size} values but the arm has {self.dof} '
-                                  f'joints ({", ".join(self.names)})')
+                                  f'joints ({", ".join(self.joint_names)})')
         # 0·x is 0 for every finite x and NaN for ±inf and NaN: one cheap dot product.
         with np.errstate(invalid='ignore'):
             finite = math.isfinite(vector.dot(self._zeros))
@@ -84,14 +84,14 @@ class ControlledJoints:
             raise SimulationError(f'{what} must be a list of numbers, got {positions!r}') from None
         if q.shape != (self.dof,):
             raise SimulationError(f'{what} has {q.size} values but the arm has {self.dof} '
-                                  f'joints ({", ".join(self.names)})')
-        bad = [name for name, value in zip(self.names, q) if not math.isfinite(value)]
+                                  f'joints ({", ".join(self.joint_names)})')
+        bad = [name for name, value in zip(self.joint_names, q) if not math.isfinite(value)]
         if bad:
             raise SimulationError(f'{what} must be finite, but is not for {", ".join(bad)}')
         outside = ~self.limits.contains(q, tolerance=1e-9)
         if np.any(outside):
             i = int(np.flatnonzero(outside)[0])
             raise SimulationError(
-                f"{what} puts joint '{self.names[i]}' at {q[i]:.6g}, outside its limits "
+                f"{what} puts joint '{self.joint_names[i]}' at {q[i]:.6g}, outside its limits "
                 f'[{self.limits.lower[i]:.6g}, {self.limits.upper[i]:.6g}]')
         return q

@@ -32,6 +32,7 @@ import ctypes
 from dataclasses import dataclass
 from dataclasses import field
 import os
+import re
 import sys
 import tempfile
 from typing import Dict, Iterator, List, Optional
@@ -47,6 +48,7 @@ NEGLIGIBLE_INERTIA = 1e-9
 MIN_JOINT_VELOCITY_CLAMP = 1000.0
 #: The ``solver`` choices and the PyBullet constraint solvers behind them.
 SOLVERS = {'iterative': p.CONSTRAINT_SOLVER_LCP_SI, 'direct': p.CONSTRAINT_SOLVER_LCP_DANTZIG}
+_BETWEEN_ELEMENTS = re.compile(r'>\s*<')
 #: Joint types with one coordinate (revolute, continuous, prismatic in the URDF).
 SINGLE_DOF_TYPES = (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)
 
@@ -160,10 +162,12 @@ def configure_physics(client: int, time_step: float, solver_iterations: int,
                       solver: str) -> None:
     """Fixed time step, no sub-steps, exactly ``solver_iterations`` iterations (see above)."""
     p.setTimeStep(time_step, physicsClientId=client)
-    p.setPhysicsEngineParameter(fixedTimeStep=time_step, numSubSteps=0,
-                                numSolverIterations=solver_iterations,
-                                solverResidualThreshold=0.0,
-                                constraintSolverType=SOLVERS[solver], physicsClientId=client)
+    with quiet_c_output():   # ("switched solver": PyBullet's, on stdout)
+        p.setPhysicsEngineParameter(fixedTimeStep=time_step, numSubSteps=0,
+                                    numSolverIterations=solver_iterations,
+                                    solverResidualThreshold=0.0,
+                                    constraintSolverType=SOLVERS[solver],
+                                    physicsClientId=client)
 
 
 def load_robot(client: int, urdf_xml: str, *, robot_name: str, massless_links: set,
@@ -183,7 +187,9 @@ def load_robot(client: int, urdf_xml: str, *, robot_name: str, massless_links: s
     """
     handle, urdf_file = tempfile.mkstemp(prefix='trajectory_ik_', suffix='.urdf')
     with os.fdopen(handle, 'w', encoding='utf-8') as stream:
-        stream.write(urdf_xml)
+        # One element per line: PyBullet's importer refuses some descriptions written on one
+        # long line ("XML_ERROR_PARSING_ATTRIBUTE") that it reads broken into lines.
+        stream.write(_BETWEEN_ELEMENTS.sub('>\n<', urdf_xml))
     try:
         with quiet_c_output() as said:
             body = p.loadURDF(urdf_file, basePosition=(0.0, 0.0, 0.0),

@@ -67,20 +67,20 @@ class RobotBody:
         self.urdf_file = robot.urdf_file
         self.body, self.link_index, self.link_names = robot.body, robot.link_index, \
             robot.link_names
-        missing = [name for name in joints.names if name not in robot.movable_joints]
+        missing = [name for name in joints.joint_names if name not in robot.movable_joints]
         if missing:
             loading.release_file(robot.urdf_file)
             raise SimulationError(f'PyBullet did not load the joints {missing} as movable')
         self.held_joint_names = [name for name in robot.movable_joints
-                                 if name not in joints.names]
+                                 if name not in joints.joint_names]
         self.held = HeldJoints(robot, self.held_joint_names, held_positions, DEFAULT_MAX_EFFORT)
         self.notes = robot.notes + loading.joint_limit_notes(
-            robot, joints.names, joints.limits.velocity, DEFAULT_MAX_EFFORT)
-        self.controlled = [robot.joint_index[name] for name in joints.names]
-        self.joint_damping = np.array([robot.joint_info(name)[6] for name in joints.names])
+            robot, joints.joint_names, joints.limits.velocity, DEFAULT_MAX_EFFORT)
+        self.controlled = [robot.joint_index[name] for name in joints.joint_names]
+        self.joint_damping = np.array([robot.joint_info(name)[6] for name in joints.joint_names])
         self.effort_limits = np.where(np.isfinite(joints.limits.effort), joints.limits.effort,
                                       DEFAULT_MAX_EFFORT)
-        self.dynamics = RobotDynamics(model.urdf_xml, joints.names + self.held_joint_names,
+        self.dynamics = RobotDynamics(model.urdf_xml, joints.joint_names + self.held_joint_names,
                                       gravity)
         self.motors = JointMotors(client, self.body, self.controlled, self.held.indices,
                                   np.concatenate([self.effort_limits, self.held.efforts]),

@@ -1,0 +1,151 @@
+"""arm_sim's messages: velocity commands and joint references read, joint states written.
+
+Commands come as bytes (a subscription with ``raw=True``) and are read straight into arrays
+where rclpy agrees with that (:mod:`.cdr`), else through rclpy's deserializer. Joint references
+(pliant mode) are matched by name to the command groups whose joints they carry
+(:class:`~.joint_state_decoding.JointStateDecoder`, with velocities). The simulator's state goes
+out as bytes written into a buffer built once, or as a message where rclpy would not read those
+bytes back. Functions and classes here know messages, not nodes: tests call them directly.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import List, Optional, Sequence, Tuple
+
+from geometry_msgs.msg import PoseStamped
+import numpy as np
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from trajectory_ik.ros.cdr import clock_message
+from trajectory_ik.ros.cdr import clock_writing_agrees
+from trajectory_ik.ros.cdr import float64_array_reading_agrees
+from trajectory_ik.ros.cdr import float64_array_values
+from trajectory_ik.ros.cdr import joint_state_writer
+from trajectory_ik.ros.conversions import fill_pose
+from trajectory_ik.ros.conversions import seconds_to_time
+from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
+from trajectory_ik.ros.joint_state_decoding import JointStateError
+from trajectory_ik.sim.command_groups import CommandGroup
+
+
+class CommandReader:
+    """Reads serialized ``std_msgs/Float64MultiArray`` velocity commands.
+
+    Args:
+        count: the values a command of this group has (for the fast path's self-check).
+    """
+
+    def __init__(self, count: int):
+        self._fast = float64_array_reading_agrees(count)
+
+    def read(self, data: bytes) -> Tuple[Sequence[float], Optional[str]]:
+        """``(values, None)``, or ``((), why)`` for bytes nobody can read."""
+        values = float64_array_values(data) if self._fast else None
+        if values is not None:
+            return values, None
+        try:   # a layout with dimensions, or another wire form
+            return deserialize_message(data, Float64MultiArray).data, None
+        except Exception as exc:  # bytes nobody can read: a bad command, held still
+            return (), f'command ignored: cannot read it ({exc})'
+
+
+@dataclass(frozen=True)
+class GroupReference:
+    """A joint reference for one command group.
+
+    Attributes:
+        group: the group's index; stamp: the time it is for [s].
+        theta, omega: target positions [rad] and velocities [rad/s], the group's joint order.
+    """
+
+    group: int
+    stamp: float
+    theta: np.ndarray
+    omega: np.ndarray
+
+
+class ReferenceReader:
+    """Reads ``sensor_msgs/JointState`` joint references for the command groups, by name.
+
+    Args:
+        groups: the command groups.
+    """
+
+    def __init__(self, groups: Sequence[CommandGroup]):
+        self.groups = list(groups)
+        self._decoders = [JointStateDecoder(group.joint_names, with_velocities=True)
+                          for group in self.groups]
+
+    def read(self, msg: JointState) -> Tuple[List[GroupReference], Optional[str]]:
+        """The references a message holds, for every group whose joints it names.
+
+        Returns:
+            ``(references, problem)``: problem says, in one sentence, why the message is not
+            used for some group (or is None).
+        """
+        found: List[GroupReference] = []
+        problem = None
+        for index, decoder in enumerate(self._decoders):
+            try:
+                reading = decoder.decode(msg)
+            except JointStateError as exc:
+                problem = problem or str(exc).replace('joint state', 'joint reference')
+                continue
+            omega = (reading.velocities if reading.velocities is not None
+                     else np.zeros(len(reading.positions)))
+            if not (np.isfinite(reading.positions).all() and np.isfinite(omega).all()):
+                problem = 'joint reference ignored: non-finite values'
+                continue
+            found.append(GroupReference(index, reading.stamp, reading.positions, omega))
+        return found, (None if found else problem or 'joint reference ignored: it names no '
+                       'command group')
+
+
+class StateMessages:
+    """The simulator's outgoing messages for one robot: joint states, clock, hand pose.
+
+    Args:
+        joint_names: every joint ``joint_states`` carries, in order.
+        base_frame: the frame of the hand pose.
+
+    Attributes:
+        bytes_for_states, bytes_for_clock: whether the fast serialized forms are used.
+    """
+
+    def __init__(self, joint_names: Sequence[str], base_frame: str):
+        self._writer = joint_state_writer(list(joint_names))
+        self.bytes_for_states = self._writer is not None
+        self.bytes_for_clock = clock_writing_agrees()
+        self._state = JointState(name=list(joint_names))
+        self._clock = Clock()
+        self._pose = PoseStamped()
+        self._pose.header.frame_id = base_frame
+
+    def joint_state(self, stamp: float, position: np.ndarray, velocity: np.ndarray,
+                    effort: np.ndarray):
+        """A JointState at ``stamp`` [s], as bytes or as a message."""
+        time = seconds_to_time(stamp)
+        if self._writer is not None:
+            return self._writer.serialize(time.sec, time.nanosec, position, velocity, effort)
+        state = self._state
+        state.header.stamp = time
+        state.position, state.velocity, state.effort = (
+            position.tolist(), velocity.tolist(), effort.tolist())
+        return state
+
+    def clock(self, stamp: float):
+        """A Clock at ``stamp`` [s], as bytes or as a message."""
+        time = seconds_to_time(stamp)
+        if self.bytes_for_clock:
+            return clock_message(time.sec, time.nanosec)
+        self._clock.clock = time
+        return self._clock
+
+    def pose(self, stamp: float, position: np.ndarray, orientation: np.ndarray) -> PoseStamped:
+        """The hand's PoseStamped at ``stamp`` [s]."""
+        self._pose.header.stamp = seconds_to_time(stamp)
+        fill_pose(self._pose.pose, position, orientation)
+        return self._pose
