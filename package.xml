@@ -29,6 +29,7 @@
   <exec_depend>pinocchio</exec_depend>
   <exec_depend>python3-yourdfpy-pip</exec_depend>
   <exec_depend>python3-pybullet-pip</exec_depend>
+  <exec_depend>xacro</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

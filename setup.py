@@ -14,7 +14,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
         ('share/' + PACKAGE, ['package.xml']),
         ('share/' + PACKAGE + '/config', sorted(glob('config/*.yaml'))),
-        ('share/' + PACKAGE + '/urdf', sorted(glob('urdf/*.urdf'))),
+        ('share/' + PACKAGE + '/urdf', sorted(glob('urdf/*.urdf') + glob('urdf/*.xacro'))),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -1,28 +1,30 @@
 """Pliant tracking (the note's §7): soft joints, an offset from a test simulation, and arm_sim.
 
 The pure part runs without ROS, in lock-step loops; the node tests spin arm_sim (and the real
-ik_controller) in-process. Every test is deterministic.
+ik_controller) in-process and talk to them through topics, services and parameters, in
+lock-step. Every test is deterministic.
 """
 import math
 
+from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pybullet as p
 import pytest
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import Trigger
 from test_ros_closed_loop import trajectory_message
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from conftest import spin_until
+from arm_sim_probe import efforts
+from arm_sim_probe import positions
+from arm_sim_probe import SimProbe
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.demo import example_paths as paths
-from trajectory_ik.ros.arm_sim import ArmSimNode
-from trajectory_ik.ros.conversions import seconds_to_time
+from trajectory_ik.ros.conversions import vector_array
 from trajectory_ik.ros.ik_controller import IKControllerNode
 from trajectory_ik.sim.arm_simulation import ArmSimulation
 from trajectory_ik.sim.lockstep_harness import run_lockstep
@@ -372,127 +374,115 @@ def test_drive_validates_its_inputs(arm7):
         np.testing.assert_array_equal(sim.joint_efforts(), applied.torque)
 
 
-# -- arm_sim in pliant mode ---------------------------------------------------------------------
+# -- arm_sim in pliant mode, through its topics, services and parameters -----------------------
 
 
-def reference_message(model, theta, omega, stamp):
-    msg = JointState(name=list(reversed(model.joint_names)))   # by name, any order
-    msg.header.stamp = seconds_to_time(stamp)
-    msg.position = [float(x) for x in reversed(theta)]
-    msg.velocity = [float(x) for x in reversed(omega)]
-    return msg
-
-
-def test_node_parameters_for_pliant_mode(ros_context):
-    sim = ArmSimNode(context=ros_context, parameter_overrides=[
-        Parameter('control_mode', value='pliant'), Parameter('stiffness', value=300)])
+def test_pliant_parameters_are_checked_read_back_and_switch_the_mode(ros_context):
+    sim = SimProbe(ros_context, lockstep=True, stiffness=300)     # an integer is taken
     try:
-        assert sim.control_mode == 'pliant'
-        assert np.all(sim.drive.stiffness == 300.0)        # an integer is taken
-        good = [Parameter('stiffness', value=[100.0, 100.0, 80.0, 80.0, 20.0, 10.0, 5.0]),
-                Parameter('damping_gain', value=15.0), Parameter('test_solver_iterations',
-                                                                 value=30),
-                Parameter('offset_source', value='inverse_dynamics'),
-                Parameter('test_warm_start', value=False),
-                Parameter('control_mode', value='velocity')]
-        assert all(r.successful for r in sim.set_parameters(good))
-        for bad in [Parameter('stiffness', value=[1.0, 2.0]),
-                    Parameter('stiffness', value=-5.0), Parameter('damping_gain', value='x'),
-                    Parameter('damping_gain', value=[1.0] * 6 + [math.inf]),
-                    Parameter('control_mode', value='torque'),
-                    Parameter('offset_source', value='guess')]:
-            result = sim.set_parameters([bad])[0]
-            assert not result.successful and result.reason, bad.name
-        sim.step()                                          # the changes apply between steps
-        assert sim.control_mode == 'velocity'
-        assert sim.drive.stiffness.tolist() == [100.0, 100.0, 80.0, 80.0, 20.0, 10.0, 5.0]
-        assert np.all(sim.drive.damping == 15.0) and sim.drive.test_iterations == 30
-        assert sim.drive.offset_source == 'inverse_dynamics' and not sim.drive.warm_start
+        assert sim.get('stiffness', 'control_mode') == [300.0, 'velocity']
+        assert sim.references.get_subscription_count() == 0   # velocity mode: not listening
+        good = dict(stiffness=[100.0, 100.0, 80.0, 80.0, 20.0, 10.0, 5.0], damping_gain=15,
+                    test_solver_iterations=30, offset_source='inverse_dynamics',
+                    test_warm_start=False, control_mode='pliant')
+        assert all(result.successful for result in sim.set(**good))
+        assert sim.get(*good) == [good['stiffness'], 15.0, 30, 'inverse_dynamics', False,
+                                  'pliant']
+        for name, value, reason in [('stiffness', [1.0, 2.0], 'expected 7 values'),
+                                    ('stiffness', -5.0, '≥ 0'),
+                                    ('damping_gain', 'x', 'expected one number or a list'),
+                                    ('damping_gain', [1.0] * 6 + [math.inf], 'finite'),
+                                    ('offset_source', 'guess', 'expected one of')]:
+            result, = sim.set(**{name: value})
+            assert not result.successful and reason in result.reason, (name, result.reason)
+        # The mode applies at the next step: then arm_sim listens to the joint reference.
+        sim.exchange({'forward_velocity_controller': np.zeros(7)})
+        sim.wait(lambda: sim.references.get_subscription_count() == 1, 'the reference heard')
     finally:
-        sim.shutdown()
-        sim.destroy_node()
+        sim.close()
 
 
-def test_node_follows_a_reference_then_holds_when_it_goes_stale(ros_context, executor):
-    import rclpy
-    sim = ArmSimNode(context=ros_context, parameter_overrides=[
-        Parameter('control_mode', value='pliant'), Parameter('real_time_factor', value=0.0),
-        Parameter('stiffness', value=500.0), Parameter('damping_gain', value=50.0)])
-    probe = rclpy.create_node('probe', context=ros_context)
-    executor.add_node(sim)
-    executor.add_node(probe)
-    publisher = probe.create_publisher(JointState, '/ik_controller/joint_reference', 10)
-    spin_until(executor, lambda: publisher.get_subscription_count() > 0)
-    model = sim.model
-    q0 = sim.sim.joint_positions()
-    target = q0 + np.array([0.05, -0.05, 0.05, 0.05, 0.0, 0.0, 0.1])
-    publisher.publish(reference_message(model, target, np.zeros(7), 1.0))
-    spin_until(executor, lambda: sim._following)
-    spin_until(executor, lambda: not sim._following, timeout_s=5.0)   # command_timeout: 0.1 s
-    steps = sim.sim.steps
-    spin_until(executor, lambda: sim.sim.steps > steps + 2000)
-    # It went to the reference and holds there, still and pliant.
-    np.testing.assert_allclose(sim.sim.joint_positions(), target, atol=1e-4)
-    assert np.abs(sim.sim.joint_velocities()).max() < 1e-3
-    assert np.all(np.abs(sim.sim.joint_efforts()) <= model.limits.effort)
-    # A reference far from the arm (a controller that missed a reset) is not followed.
-    publisher.publish(reference_message(model, q0 + 1.0, np.zeros(7), 2.0))
-    steps = sim.sim.steps
-    spin_until(executor, lambda: sim.sim.steps > steps + 200)
-    assert not sim._following
-    np.testing.assert_allclose(sim.sim.joint_positions(), target, atol=1e-4)
+def reference_steps(sim, names, targets, velocities):
+    """Lock-step pliant: one reference per step, stamped for its end; the states after."""
+    states = []
+    for theta, omega in zip(targets, velocities):
+        before = sim.stamp()
+        sim.publish_reference(list(reversed(names)), theta[::-1], omega[::-1],   # by name
+                              before + DT)
+        sim.wait(lambda: sim.stamp() > before, 'the step on the reference')
+        states.append(sim.states[-1])
+    return states
 
 
-def test_lockstep_over_ros_switching_modes_and_resetting(ros_context, executor):
+def test_in_lockstep_the_arm_follows_its_reference_and_ignores_a_far_one(ros_context, arm7):
+    sim = SimProbe(ros_context, lockstep=True, control_mode='pliant', stiffness=500.0,
+                   damping_gain=50.0)
+    try:
+        names = arm7.joint_names
+        q0 = positions(sim.states[-1], names)
+        goal = q0 + np.array([0.05, -0.05, 0.05, 0.05, 0.0, 0.0, 0.1])
+        s = np.linspace(0.0, 1.0, 500)[:, None]
+        ramp = 3 * s ** 2 - 2 * s ** 3                      # a smooth move in 0.5 s
+        targets = q0 + ramp * (goal - q0)
+        speeds = np.gradient(targets, DT, axis=0)
+        states = reference_steps(sim, names, targets, speeds)
+        states += reference_steps(sim, names, [goal] * 300, [np.zeros(7)] * 300)   # hold
+        errors = [np.abs(positions(state, names) - theta).max()
+                  for state, theta in zip(states, list(targets) + [goal] * 300)]
+        assert max(errors) < 2e-3, max(errors)            # it tracks as if stiff
+        np.testing.assert_allclose(positions(states[-1], names), goal, atol=1e-5)
+        # Never near the effort limits (a clipped torque would sit at the limit).
+        assert np.all(np.abs([efforts(state, names) for state in states])
+                      < 0.5 * arm7.limits.effort)
+        # A reference far from the arm (a controller that missed a reset): a step, holding.
+        far = reference_steps(sim, names, [q0 + 1.0] * 50, [np.zeros(7)] * 50)
+        np.testing.assert_allclose(positions(far[-1], names), goal, atol=1e-5)
+    finally:
+        sim.close()
+
+
+def test_lockstep_over_ros_switching_modes_and_resetting(ros_context):
     """The real controller and arm_sim in lock-step: modes switch while the hand circles.
 
     One physics step per controller tick whatever the mode (the command and the reference of
-    a tick never make two steps); torques stay within the effort limits; the hand tracks.
+    a tick never make two steps); the torques stay far from the effort limits; the hand tracks.
     """
-    import rclpy
-    sim = ArmSimNode(context=ros_context, parameter_overrides=[
-        Parameter('lockstep', value=True), Parameter('stiffness', value=200.0),
-        Parameter('damping_gain', value=30.0)])
     controller = IKControllerNode(context=ros_context, parameter_overrides=[
         Parameter('lockstep', value=True)])
-    probe = rclpy.create_node('probe', context=ros_context)
-    for node in (sim, controller, probe):
-        executor.add_node(node)
-    efforts, commands = [], [0]
-    probe.create_subscription(JointState, '/joint_states',
-                              lambda m: efforts.append(np.array(m.effort)), 1000)
-    probe.create_subscription(Float64MultiArray, '/forward_velocity_controller/commands',
-                              lambda m: commands.__setitem__(0, commands[0] + 1), 1000)
-    publisher = probe.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory',
-                                       10)
-    spin_until(executor, lambda: controller.controller.seeded and sim.sim.time > 0.0)
-    spin_until(executor, lambda: publisher.get_subscription_count() > 0)
-    start = controller.controller.hand_state_now(0.0).position
-    times, positions, velocities = paths.circle(start, radius=0.08, speed=0.2, ramp=0.3)
-    publisher.publish(trajectory_message(times, positions, velocities))
-    spin_until(executor, lambda: controller.state == 'tracking')
-    counted = (sim.sim.steps, commands[0])
-    pliant_steps = sim.pliant_steps
-    errors = []
-    for mode in ('pliant', 'velocity', 'pliant'):
-        sim.set_parameters([Parameter('control_mode', value=mode)])
-        begin = sim.sim.time
-        spin_until(executor, lambda: sim.sim.time >= begin + 0.3, timeout_s=60.0)
-        assert sim.control_mode == mode
-        errors.append(controller.last_result.tracking_error)
-    assert sim.pliant_steps - pliant_steps > 400
-    # Exactly one step per controller tick (each tick sends one command).
-    spin_until(executor, lambda: commands[0] - counted[1] >= sim.sim.steps - counted[0])
-    assert sim.sim.steps - counted[0] == commands[0] - counted[1]
-    assert max(errors) < 1e-3, errors
-    # Reset in pliant mode: it holds the reset pose until the controller follows.
-    client = probe.create_client(Trigger, '/arm_sim/reset')
-    assert client.wait_for_service(timeout_sec=5.0)
-    future = client.call_async(Trigger.Request())
-    spin_until(executor, future.done)
-    assert future.result().success
-    spin_until(executor, lambda: sim.sim.time > 0.2, timeout_s=30.0)
-    np.testing.assert_allclose(sim.sim.joint_positions(), sim.sim.initial_positions,
-                               atol=2e-3)
-    spin_until(executor, lambda: len(efforts) > 10)
-    assert np.all(np.abs(np.array(efforts)) <= sim.model.limits.effort + 1e-9)
+    sim = SimProbe(ros_context, lockstep=True, stiffness=200.0, damping_gain=30.0)
+    sim.executor.add_node(controller)
+    try:
+        commands, errors, hands = [], [], []
+        node = sim.probe
+        node.create_subscription(Float64MultiArray, '/forward_velocity_controller/commands',
+                                 lambda m: commands.append(m.data[0]), 10000)
+        node.create_subscription(Float64, '/ik_controller/tracking_error',
+                                 lambda m: errors.append(m.data), 10000)
+        node.create_subscription(PoseStamped, '/ik_controller/current_pose',
+                                 lambda m: hands.append(vector_array(m.pose.position)), 10000)
+        trajectories = node.create_publisher(MultiDOFJointTrajectory,
+                                             '/ik_controller/trajectory', 10)
+        sim.wait(lambda: hands and trajectories.get_subscription_count(), 'the controller up')
+        times, points, speeds = paths.circle(hands[-1], radius=0.08, speed=0.2, ramp=0.3)
+        trajectories.publish(trajectory_message(times, points, speeds))
+        sim.wait(lambda: sim.stamp() > 0.2, 'tracking')
+        for mode in ('pliant', 'velocity', 'pliant'):
+            assert sim.set(control_mode=mode)[0].successful
+            begin, count = sim.stamp(), len(commands)
+            sim.wait(lambda: sim.stamp() >= begin + 0.3, f'0.3 s in {mode} mode', 60.0)
+            assert max(errors[-250:]) < 1e-3, (mode, max(errors[-250:]))
+            # Exactly one step per controller tick (each tick sends one command).
+            sim.wait(lambda: len(commands) - count >= round((sim.stamp() - begin) / DT),
+                     'the commands counted')
+            assert len(commands) - count == round((sim.stamp() - begin) / DT)
+        assert np.ptp(np.array(hands)[:, 1]) > 0.05              # the hand did circle
+        # Reset in pliant mode: it holds the reset pose until the controller follows.
+        assert sim.reset().success
+        sim.wait(lambda: 0.2 < sim.stamp() < 1.0, 'after the reset')
+        np.testing.assert_allclose(positions(sim.states[-1], controller.model.joint_names),
+                                   bundled.ready_pose('arm7', 7), atol=2e-3)
+        assert np.all(np.abs([state.effort for state in sim.states[-500:]])
+                      < 0.5 * controller.model.limits.effort)
+    finally:
+        sim.close()
+        controller.destroy_node()

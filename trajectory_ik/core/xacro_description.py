@@ -112,7 +112,7 @@ def _where(exc: BaseException, path: str) -> str:
     macro = ''
     if xacro.macrostack:
         definition = xacro.macrostack[-1]
-        macro = f" in macro '{definition.body.getAttribute('name')}'"
+        macro = f", in macro '{definition.body.getAttribute('name')}'"
         history = definition.history[-1] if definition.history else []
         files = [f for f in history if f][::-1] + files
     files = files or [path]

@@ -83,8 +83,8 @@ class ReferenceReader:
         """The references a message holds, for every group whose joints it names.
 
         Returns:
-            ``(references, problem)``: problem says, in one sentence, why the message is not
-            used for some group (or is None).
+            ``(references, problem)``: when there are none, problem says why in one sentence
+            (else it is None: a reference for some of the groups is no problem).
         """
         found: List[GroupReference] = []
         problem = None

@@ -54,7 +54,6 @@ class ControlledJoints:
             np.ascontiguousarray(np.concatenate([getattr(chain.limits, field)
                                                  for chain in self.chains]))
             for field in ('lower', 'upper', 'velocity', 'effort')))
-        self._zeros = np.zeros(self.dof)
 
     def vector(self, values, what: str) -> np.ndarray:
         """``values`` as ``dof`` finite floats, or a :class:`SimulationError` saying why not."""
@@ -65,10 +64,7 @@ class ControlledJoints:
         if vector.shape != (self.dof,):
             raise SimulationError(f'{what} has {vector.size} values but the arm has {self.dof} '
                                   f'joints ({", ".join(self.joint_names)})')
-        # 0·x is 0 for every finite x and NaN for ±inf and NaN: one cheap dot product.
-        with np.errstate(invalid='ignore'):
-            finite = math.isfinite(vector.dot(self._zeros))
-        if not finite:
+        if not np.isfinite(vector).all():
             raise SimulationError(f'{what} has non-finite values: {vector.tolist()}')
         return vector
 

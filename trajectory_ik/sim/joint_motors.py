@@ -170,7 +170,7 @@ class JointMotors:
         p.setJointMotorControlArray(self._body, self._controlled, p.TORQUE_CONTROL,
                                     forces=tau.tolist(), physicsClientId=self._client)
         self._applied[:self._dof] = tau
-        if self.gravity_compensation:
+        if self.gravity_compensation and self._held:
             self.hold(self._compensation())
 
     def rigid(self, targets: list, base: Optional[np.ndarray]) -> None:
@@ -183,7 +183,7 @@ class JointMotors:
                                     physicsClientId=self._client)
         self._torque_mode = False
         self._applied[:self._dof] = 0.0 if base is None else base
-        if self.gravity_compensation:
+        if self.gravity_compensation and self._held:
             self.hold(self._compensation())
 
     def motor_torques(self) -> np.ndarray:

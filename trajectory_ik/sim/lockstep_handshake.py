@@ -5,8 +5,8 @@ answers that state with a velocity command (and, for pliant tracking, a joint re
 stamped for the end of the coming step), and the simulator takes one step when every group
 that is being driven has answered. Deterministic whatever the machine's load.
 
-The rules, per group (a group is *driven* once it sent a command, until it has been silent for
-``silence_s``: a controller that stopped is not waited for forever):
+The rules, per group (a group is *driven* once it sent a command or a reference, until it has
+been silent for ``silence_s``: a controller that stopped is not waited for forever):
 
 * velocity mode: the group has answered when its command came;
 * pliant mode: when its reference came, or its command if it never sent a reference (a
@@ -41,7 +41,7 @@ class LockstepHandshake:
         self._count = group_count
         self._silence_s = silence_s
         self._ever_referenced = [False] * group_count
-        self._last_command = [-math.inf] * group_count      # monotonic time [s]
+        self._last_input = [-math.inf] * group_count      # monotonic time [s]
         self.reset()
 
     def reset(self) -> None:
@@ -56,7 +56,7 @@ class LockstepHandshake:
 
     def command(self, group: int, mode: str, now: Optional[float] = None) -> bool:
         """A command of ``group`` came; return whether to step now (in control ``mode``)."""
-        self._last_command[group] = self._now(now)
+        self._last_input[group] = self._now(now)
         if self._command_owed[group]:       # the late partner of a step taken on a reference
             self._command_owed[group] = False
             return False
@@ -65,6 +65,7 @@ class LockstepHandshake:
 
     def reference(self, group: int, mode: str, now: Optional[float] = None) -> bool:
         """A reference of ``group`` for the end of the coming step came; step now?"""
+        self._last_input[group] = self._now(now)
         self._reference_seen[group] = True
         self._ever_referenced[group] = True
         return self.ready(mode, now)
@@ -78,7 +79,7 @@ class LockstepHandshake:
     def ready(self, mode: str, now: Optional[float] = None) -> bool:
         """Whether every driven group has answered, and one at least (then: step)."""
         now = self._now(now)
-        driven = [g for g in range(self._count) if now - self._last_command[g] <= self._silence_s]
+        driven = [g for g in range(self._count) if now - self._last_input[g] <= self._silence_s]
         return bool(driven) and all(self._answered(g, mode) for g in driven)
 
     def stepped(self, mode: str) -> None:
@@ -89,14 +90,14 @@ class LockstepHandshake:
             self._command_seen[g] = self._reference_seen[g] = False
 
     def offer_due(self, silent: float) -> bool:
-        """Whether to publish the present state again, ``silent`` s after the last command.
+        """Whether to publish the present state again, ``silent`` s after the last answer.
 
-        At start-up until a command comes, and after a long silence (a controller that
+        At start-up until an answer comes, and after a long silence (a controller that
         restarted); never sooner: a working controller must not answer twice.
         """
-        started = any(t > -math.inf for t in self._last_command)
+        started = any(t > -math.inf for t in self._last_input)
         return silent > self._silence_s or (not started and silent > HANDSHAKE_PERIOD_S)
 
     def silence(self, now: Optional[float] = None) -> float:
-        """Seconds since the last command of any group (inf before the first)."""
-        return self._now(now) - max(self._last_command)
+        """Seconds since the last command or reference of any group (inf before the first)."""
+        return self._now(now) - max(self._last_input)

@@ -13,9 +13,9 @@ closest to: simulated time (lock-step, or a controller on ``use_sim_time``) or t
 
 :class:`PliantFollower` keeps that per command group and decides, each step, whether a group
 follows its reference or holds still where its target last was: a group holds when its
-reference is stale (none for ``command_timeout``, wall time), and does not take up a stream
-whose first reference is further than :data:`REFERENCE_JUMP_RAD` from the arm (a controller
-that has not yet noticed a reset). ROS-free.
+reference is stale (none for ``command_timeout``, wall time), and does not follow a reference
+further than :data:`REFERENCE_JUMP_RAD` from the arm (a controller that has not yet noticed a
+reset). ROS-free.
 
 Units: radians, seconds.
 """
@@ -29,7 +29,7 @@ import numpy as np
 
 from trajectory_ik.sim.command_groups import CommandGroup
 
-#: A first reference further than this from the arm is not followed [rad].
+#: A reference further than this from the arm is not followed [rad].
 REFERENCE_JUMP_RAD = 0.5
 #: The acceleration fed forward is at most this many times each joint's velocity limit per
 #: second: a jump in ω is not a real acceleration.
@@ -132,7 +132,6 @@ class PliantFollower:
         self._received = [-math.inf] * len(self.groups)      # monotonic time [s]
         self._in_sim_time = [True] * len(self.groups)
         self.following = [False] * len(self.groups)
-        self._checked = [False] * len(self.groups)
         self._hold = np.array(positions, dtype=float)
 
     def take(self, group: int, stamp: float, theta: np.ndarray, omega: np.ndarray, *,
@@ -160,7 +159,6 @@ class PliantFollower:
             self._tracks[g].clear()
             self._received[g] = -math.inf
             self.following[g] = False
-            self._checked[g] = False
 
     def targets(self, *, sim_time: float, wall_time: float, positions: np.ndarray,
                 now: float, timeout: Optional[float]) -> tuple:
@@ -189,15 +187,14 @@ class PliantFollower:
             tau = sim_time if self._in_sim_time[g] else wall_time
             if fresh:
                 target = track.at(tau)
-                if not self._checked[g]:
-                    jump = float(np.abs(target[0] - positions[part]).max())
-                    if jump > REFERENCE_JUMP_RAD:
-                        notes.append(('far', f"joint reference of '{group.name}' ignored: "
-                                      f'{jump:.2f} rad from the arm (a controller not yet '
-                                      'resynchronised?); holding still'))
-                        track.clear()
-                        continue
-                    self._checked[g] = True
+                jump = float(np.abs(target[0] - positions[part]).max())
+                if jump > REFERENCE_JUMP_RAD:
+                    notes.append(('far', f"joint reference of '{group.name}' ignored: "
+                                  f'{jump:.2f} rad from the arm (a controller not yet '
+                                  'resynchronised?); holding still'))
+                    track.clear()
+                    self.following[g] = False
+                    continue
                 if not self.following[g]:
                     self.following[g] = True
                     notes.append(('following',
@@ -208,5 +205,4 @@ class PliantFollower:
                 notes.append(('stale', f"pliant: no fresh joint reference for '{group.name}'; "
                               'holding still'))
                 self.following[g] = False
-                self._checked[g] = False
         return theta, omega, acceleration, notes

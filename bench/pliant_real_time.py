@@ -1,0 +1,159 @@
+"""Pliant tracking in real time against the stiff servos, both nodes as processes at 1 kHz.
+
+    python bench/pliant_real_time.py [--runs N] [--output DIR]
+
+arm_sim and ik_controller run as two processes over DDS on unsynchronised clocks (no
+lock-step), on the bundled 7-DOF arm with default gains. The hand draws a 4 cm circle (2 cm
+radius) in 4 s, once with stiff velocity servos (``control_mode: velocity``) and once pliantly
+(``control_mode: pliant``), in turn, ``runs`` times; between runs arm_sim is reset. The error is
+the controller's own ``~/tracking_error`` (reference vs. measured hand, every tick) while the
+trajectory runs. Reported: the RMS of each run and the median over runs of each mode, and the
+median of the per-pair ratios pliant / stiff (the target: at most 1.5).
+
+Used by ``bench/run_all.py`` (section ``pliant_real_time``) and runnable alone.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from trajectory_ik.demo import example_paths as paths  # noqa: E402
+
+RADIUS_M = 0.02
+DURATION_S = 4.0
+RAMP_S = 0.5
+MODES = ('velocity', 'pliant')
+
+
+def circle(start) -> tuple:
+    """The 4 cm circle through ``start``, taking 4 s with its speed ramps."""
+    speed = 2 * math.pi * RADIUS_M / (DURATION_S - RAMP_S)   # each ramp costs ramp/2 of cruise
+    return paths.circle(start, radius=RADIUS_M, speed=speed, ramp=RAMP_S)
+
+
+def _message(times, positions, velocities):
+    from builtin_interfaces.msg import Duration
+    from geometry_msgs.msg import Transform
+    from geometry_msgs.msg import Twist
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+    from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
+    msg = MultiDOFJointTrajectory()
+    for t, p, v in zip(times, positions, velocities):
+        transform, twist = Transform(), Twist()
+        transform.translation.x, transform.translation.y, transform.translation.z = map(float, p)
+        twist.linear.x, twist.linear.y, twist.linear.z = map(float, v)
+        msg.points.append(MultiDOFJointTrajectoryPoint(
+            transforms=[transform], velocities=[twist],
+            time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1.0) * 1e9)))))
+    return msg
+
+
+def _spin(executor, condition, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        executor.spin_once(timeout_sec=0.01)
+    return True
+
+
+def compare(runs: int, domain: int, log_dir: str) -> dict:
+    """Run the two modes in turn ``runs`` times each; RMS errors [mm] and their ratios."""
+    import rclpy
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.experimental import EventsExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from std_msgs.msg import Float64
+    from std_srvs.srv import Trigger
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    processes = [subprocess.Popen([sys.executable, '-m', f'trajectory_ik.ros.{name}'], env=env,
+                                  stdout=open(os.path.join(log_dir, f'{name}.log'), 'w'),
+                                  stderr=subprocess.STDOUT, cwd=ROOT)
+                 for name in ('arm_sim', 'ik_controller')]
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node('pliant_real_time', context=context)
+    executor = EventsExecutor(context=context)
+    executor.add_node(node)
+    errors, hands, stamps = [], [], []
+    node.create_subscription(Float64, '/ik_controller/tracking_error',
+                             lambda m: errors.append(m.data), 10000)
+    node.create_subscription(PoseStamped, '/ik_controller/current_pose',
+                             lambda m: hands.append(m.pose.position), 10)
+    from sensor_msgs.msg import JointState
+    node.create_subscription(JointState, '/joint_states', lambda m: stamps.append(
+        (time.monotonic(), m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec)), 10000)
+    trajectories = node.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory',
+                                         10)
+    parameters = AsyncParameterClient(node, 'arm_sim')
+    reset = node.create_client(Trigger, '/arm_sim/reset')
+    result = {'radius_m': RADIUS_M, 'duration_s': DURATION_S, 'runs': {m: [] for m in MODES},
+              'real_time_factor': {m: [] for m in MODES}}
+    try:
+        if not _spin(executor, lambda: hands and trajectories.get_subscription_count()
+                     and reset.service_is_ready() and parameters.services_are_ready(), 60.0):
+            raise RuntimeError('the nodes did not come up')
+        for _ in range(runs):
+            for mode in MODES:
+                done = parameters.set_parameters([Parameter('control_mode', value=mode)])
+                _spin(executor, done.done, 10.0)
+                done = reset.call_async(Trigger.Request())
+                _spin(executor, done.done, 10.0)
+                _spin(executor, lambda: False, 1.0)      # the controller takes the arm up
+                start = hands[-1]
+                times, points, speeds = circle((start.x, start.y, start.z))
+                count, first = len(errors), len(stamps)
+                trajectories.publish(_message(times, points, speeds))
+                _spin(executor, lambda: False, times[-1] + 0.3)
+                (w0, s0), (w1, s1) = stamps[first], stamps[-1]
+                result['real_time_factor'][mode].append((s1 - s0) / (w1 - w0))
+                run = np.array(errors[count:])
+                run = run[run > 0.0] if run.size else run
+                result['runs'][mode].append(1e3 * float(np.sqrt(np.mean(run ** 2))))
+        stiff, pliant = (np.array(result['runs'][m]) for m in MODES)
+        result['stiff_rms_mm'] = float(np.median(stiff))
+        result['pliant_rms_mm'] = float(np.median(pliant))
+        result['ratio'] = float(np.median(pliant / stiff))
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()
+        for process in processes:
+            process.terminate()
+        result['exit_codes'] = [process.wait(timeout=20) for process in processes]
+    return result
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--runs', type=int, default=5)
+    parser.add_argument('--output', default=None)
+    args = parser.parse_args(argv)
+    log_dir = tempfile.mkdtemp(prefix='pliant_real_time_')
+    domain = int(os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 90)))
+    result = compare(args.runs, domain, log_dir)
+    print(json.dumps(result, indent=2))
+    if args.output:
+        os.makedirs(args.output, exist_ok=True)
+        with open(os.path.join(args.output, 'pliant_real_time.json'), 'w') as handle:
+            json.dump(result, handle, indent=2)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
