@@ -98,9 +98,10 @@ def line_from_ready(offset):
 def test_two_robots_in_their_own_namespaces_track_independently(context):
     with contextlib.ExitStack() as stack:
         left = start_pair(stack, context.test_domain, namespace='/left')
-        # One simulator publishes /clock for everybody (both would clash).
+        # One simulator publishes /clock for everybody (both would clash). The right arm is
+        # pliant: it follows its own controller's joint reference, found in its namespace.
         right = start_pair(stack, context.test_domain, namespace='/right',
-                           sim_args=['-p', 'publish_clock:=false'])
+                           sim_args=['-p', 'publish_clock:=false', '-p', 'control_mode:=pliant'])
         wait_ready(left + right)
         client = Client(context, ['/left', '/right'])
         try:
@@ -118,7 +119,7 @@ def test_two_robots_in_their_own_namespaces_track_independently(context):
                      for ns, states in client.states.items()}
             start = ARM7.forward_kinematics(READY).translation
             np.testing.assert_allclose(hands['/left'] - start, [0.0, 0.08, 0.0], atol=1e-3)
-            np.testing.assert_allclose(hands['/right'] - start, [0.0, 0.0, -0.06], atol=1e-3)
+            np.testing.assert_allclose(hands['/right'] - start, [0.0, 0.0, -0.06], atol=2e-3)
             assert client.statuses['/left'] == ['accepted', 'finished']
             assert client.statuses['/right'] == ['accepted', 'finished']
         finally:
@@ -173,15 +174,24 @@ def test_integers_for_doubles_from_a_file_and_resolved_values_read_back(context,
                           '    gravity: [0, 0, -9]\n')
     with contextlib.ExitStack() as stack:
         wait_ready([stack.enter_context(NodeProcess.node(
-            name, context.test_domain, '--params-file', str(parameters)))
-            for name in ('arm_sim', 'ik_controller')])
+            name, context.test_domain, '--params-file', str(parameters), '-p',
+            'pullback_gain:=2')) for name in ('arm_sim', 'ik_controller')])
         got = parameters_of(context, 'ik_controller', [
-            'control_rate', 'joint_weights', 'epsilon', 'joints', 'base_frame', 'tip_frame'])
+            'control_rate', 'joint_weights', 'epsilon', 'joints', 'base_frame', 'tip_frame',
+            'pullback_gain'])
         assert got['control_rate'] == 500.0 and isinstance(got['control_rate'], float)
         assert list(got['joint_weights']) == [1.0, 1.0, 1.0, 2.0, 1.0, 1.0, 1.0]
         assert got['epsilon'] == 0.0 and isinstance(got['epsilon'], float)
         assert list(got['joints']) == ARM7.joint_names
         assert (got['base_frame'], got['tip_frame']) == ('base_link', 'tool0')
+        assert got['pullback_gain'] == 2.0 and isinstance(got['pullback_gain'], float)
+        rest = {}
+
+        def rest_pose_set():   # the first measured pose, once the controller has one
+            rest.update(parameters_of(context, 'ik_controller', ['rest_pose']))
+            return rest['rest_pose'] is not None
+        Client(context, []).wait(rest_pose_set)
+        np.testing.assert_allclose(rest['rest_pose'], READY, atol=1e-3)
         sim = parameters_of(context, 'arm_sim', ['stiffness', 'gravity', 'initial_positions',
                                                  'joints'])
         assert sim['stiffness'] == 500.0 and list(sim['gravity']) == [0.0, 0.0, -9.0]
