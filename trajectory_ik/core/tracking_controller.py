@@ -174,13 +174,14 @@ class TrackingController:
     # -- references -----------------------------------------------------------------------------
 
     def _waypoints(self, now: float, times, positions, orientations, linear_velocities,
-                   angular_velocities) -> Waypoints:
+                   angular_velocities, measured: Optional[HandState] = None) -> Waypoints:
         """The waypoints checked, a first one at time 0 folded into the first segment."""
         waypoints = Waypoints(times, positions, orientations, linear_velocities,
                               angular_velocities)
         if not self.seeded:
             return waypoints
-        return fold_first_waypoint(waypoints, self.hand_state_now(now), self.measured_hand(),
+        return fold_first_waypoint(waypoints, self.hand_state_now(now),
+                                   measured or self.measured_hand(),
                                    self.settings.start_tolerance)
 
     def set_trajectory(self, start_time: float, times, positions, orientations=None, *,
@@ -210,12 +211,15 @@ class TrackingController:
         return start
 
     def prepare_trajectory(self, start_time: float, times, positions, orientations=None, *,
-                           linear_velocities=None,
-                           angular_velocities=None) -> Optional[HandTrajectory]:
+                           linear_velocities=None, angular_velocities=None,
+                           measured_hand: Optional[HandState] = None
+                           ) -> Optional[HandTrajectory]:
         """Build ahead of time the trajectory :meth:`set_trajectory` would start.
 
         Returns None if the present reference cannot be sampled ahead (a streamed target or a
-        jog). Safe to call from another thread while ticks go on; hand the result to
+        jog). Safe to call from another thread while ticks go on if ``measured_hand`` (from
+        :meth:`measured_hand`, called in the control thread) is given, since the model's
+        kinematics belong to the control thread; hand the result to
         :meth:`install_trajectory`.
 
         Raises:
@@ -224,7 +228,7 @@ class TrackingController:
         if not self.seeded or not isinstance(self.reference_source, HandTrajectory):
             return None
         waypoints = self._waypoints(self.time, times, positions, orientations,
-                                    linear_velocities, angular_velocities)
+                                    linear_velocities, angular_velocities, measured_hand)
         return waypoints.build(self.hand_state_now(start_time), start_time)
 
     def install_trajectory(self, start_time: float, trajectory: HandTrajectory) -> None:

@@ -1,8 +1,9 @@
 """MultiDOFJointTrajectory messages to checked waypoints, in base_frame, off the control loop.
 
 :func:`trajectory_from_message` checks a message and turns it into arrays;
-:func:`in_base_frame` re-expresses waypoints given in another link of the robot (one fixed to
-the base, or moved only by joints the controller does not command) in ``base_frame``.
+:func:`frame_placement` and :func:`in_base_frame` re-express waypoints given in another link of
+the robot (one fixed to the base, or moved only by joints the controller does not command) in
+``base_frame``.
 :class:`TrajectoryIntake` hands them to the controller: at once for small messages and in
 lock-step, in a worker thread for big ones (turning thousands of points into a curve takes
 tens of milliseconds, which would stall a 1 kHz loop), the result collected by the next tick.
@@ -121,21 +122,20 @@ def _moves_with(model, frame: str) -> list:
     return moving[::-1]   # root first
 
 
-def in_base_frame(received: ReceivedTrajectory, model, q: np.ndarray) -> ReceivedTrajectory:
-    """The waypoints re-expressed in ``base_frame`` (unchanged if they are in it already).
+def frame_placement(model, frame: str, q: np.ndarray):
+    """The pose (pin.SE3) of the link ``frame`` in base_frame; None for base_frame itself.
 
     Args:
-        received: as from :func:`trajectory_from_message`.
         model: the :class:`~trajectory_ik.core.robot_model.RobotModel`.
+        frame: a ``header.frame_id`` ('' = base_frame).
         q: the measured joints (command order), which place the frame.
 
     Raises:
         TrajectoryError: if the frame is not a link of the robot the model knows, or moves
             with the controlled joints (waypoints must be fixed relative to the base).
     """
-    frame = received.frame_id
     if not frame or frame == model.base_frame:
-        return received
+        return None
     if not model.model.existFrame(frame):
         raise TrajectoryError(f"frame_id '{frame}' is not a link of the robot below "
                               f"base_frame '{model.base_frame}'")
@@ -143,7 +143,20 @@ def in_base_frame(received: ReceivedTrajectory, model, q: np.ndarray) -> Receive
     if moving:
         raise TrajectoryError(f"frame_id '{frame}' moves with the controlled joints "
                               f'{moving}: give waypoints in a frame fixed to the base')
-    placement = model.frame_pose(q, frame)
+    return model.frame_pose(q, frame)
+
+
+def in_base_frame(received: ReceivedTrajectory, placement, base_frame: str
+                  ) -> ReceivedTrajectory:
+    """The waypoints re-expressed in ``base_frame`` through ``placement`` (None: as they are).
+
+    Args:
+        received: as from :func:`trajectory_from_message`.
+        placement: the pose of their frame in base_frame, from :func:`frame_placement`.
+        base_frame: its name.
+    """
+    if placement is None:
+        return received
     rotation, origin = placement.rotation, placement.translation
     old = received.waypoints
     orientations = np.array([pin.Quaternion(rotation @ pin.Quaternion(o).matrix()).coeffs()
@@ -154,9 +167,9 @@ def in_base_frame(received: ReceivedTrajectory, model, q: np.ndarray) -> Receive
 
     waypoints = Waypoints(old.times, old.positions @ rotation.T + origin, orientations,
                           rotated(old.linear_velocities), rotated(old.angular_velocities))
-    return ReceivedTrajectory(received.stamp, model.base_frame, waypoints,
-                              received.notes + [f"waypoints given in '{frame}', transformed "
-                                                f"into '{model.base_frame}'"])
+    return ReceivedTrajectory(received.stamp, base_frame, waypoints,
+                              received.notes + [f"waypoints given in '{received.frame_id}', "
+                                                f"transformed into '{base_frame}'"])
 
 
 class BackgroundLoader:
@@ -271,9 +284,14 @@ class TrajectoryIntake:
         stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         controller = self._controller
         track = controller.settings.track_orientation
+        base = controller.model.base_frame
+        try:   # here, not in a worker: the model's kinematics are the control thread's
+            placement = frame_placement(controller.model, msg.header.frame_id, q)
+        except TrajectoryError as exc:
+            return IntakeOutcome(stamp, error=str(exc))
         if immediate or len(msg.points) <= self._background_points:
             try:
-                received = in_base_frame(trajectory_from_message(msg), controller.model, q)
+                received = in_base_frame(trajectory_from_message(msg), placement, base)
                 wanted = start_time(received, receipt, max_start_delay)
                 arrays, velocities = _for_tracking(received.waypoints, track)
                 used = controller.set_trajectory(wanted, *arrays, **velocities)
@@ -282,13 +300,16 @@ class TrajectoryIntake:
             return IntakeOutcome(stamp, trajectory=received, start=used,
                                  late=max(0.0, used - wanted))
 
+        measured = controller.measured_hand()
+
         def convert():
-            # A worker thread: nothing here touches the node, only pure code.
-            received = in_base_frame(trajectory_from_message(msg), controller.model, q)
+            # A worker thread: nothing here touches the node or the model, only pure code.
+            received = in_base_frame(trajectory_from_message(msg), placement, base)
             wanted = start_time(received, receipt, max_start_delay)
             start = max(wanted, receipt + BACKGROUND_MARGIN_S)
             arrays, velocities = _for_tracking(received.waypoints, track)
-            prepared = controller.prepare_trajectory(start, *arrays, **velocities)
+            prepared = controller.prepare_trajectory(start, *arrays, **velocities,
+                                                     measured_hand=measured)
             return received, wanted, start, arrays, velocities, prepared
         self._waiting = stamp
         self._loader.submit(convert)
