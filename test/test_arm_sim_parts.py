@@ -217,11 +217,5 @@ def test_pacing_catches_up_a_little_and_never_spirals():
     assert Pacing(0.001, 0.0).due(5) == 1 and Pacing(0.001, 0.5).timer_period == 0.002
 
 
-def test_a_steps_end_on_the_wall_clock_follows_the_schedule():
-    pacing = Pacing(0.001, 0.5, steps=7)
-    first = pacing.end_of_step(8)
-    assert pacing.end_of_step(18) - first == pytest.approx(0.02)   # 10 steps at half speed
-
-
 def test_the_bundled_dual_arm_has_a_ready_pose_per_arm():
     assert np.array_equal(bundled.ready_pose('dual_arm', 7), bundled.ready_pose('arm7', 7))

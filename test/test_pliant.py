@@ -30,6 +30,8 @@ from trajectory_ik.sim.arm_simulation import ArmSimulation
 from trajectory_ik.sim.lockstep_harness import run_lockstep
 from trajectory_ik.sim.lockstep_harness import run_lockstep_pliant
 from trajectory_ik.sim.pliant_drive import PliantDrive
+from trajectory_ik.sim.unsynchronised_harness import run_unsynchronised
+from trajectory_ik.sim.unsynchronised_harness import WALL_START_S
 
 DT = 0.001
 PUSH = np.array([0.0, 10.0, 0.0])      # 10 N sideways on the hand
@@ -172,6 +174,40 @@ def test_circle_with_soft_gains_tracks_like_stiff_servos(arm7):
     # What the drive asked for, before the clip to the effort limits: it never needed to clip.
     assert np.all(np.abs(pliant.wanted) < arm7.limits.effort)
     np.testing.assert_array_equal(pliant.torques, pliant.wanted)
+
+
+def real_time_rms(model, mode, seed):
+    """RMS hand error [m] of a 4 cm circle in 4 s on two unsynchronised jittery clocks."""
+    with ArmSimulation(model) as sim:
+        controller = TrackingController(model, DT)
+        drive = PliantDrive(sim) if mode == 'pliant' else None
+        started = []
+
+        def send(t, q):
+            if not started and t > WALL_START_S + 0.3:
+                start = model.forward_kinematics(q).translation
+                speed = 2 * math.pi * 0.02 / 3.5          # (the ramps take 0.5 s of it)
+                times, positions, velocities = paths.circle(start, radius=0.02, speed=speed)
+                controller.set_trajectory(t, times, positions, linear_velocities=velocities)
+                started.append(t)
+        errors = run_unsynchronised(controller, sim, 4.5, drive=drive, seed=seed, on_tick=send)
+        if drive is not None:
+            drive.close()
+    moving = errors[300:]                                  # from the trajectory's start on
+    assert moving.max() > 0.0
+    return float(np.sqrt(np.mean(moving ** 2)))
+
+
+def test_in_real_time_pliant_tracks_as_well_as_the_stiff_servos(arm7):
+    """Both sides on their own jittery clocks, a stall now and then, messages in flight.
+
+    The simulator evaluates the reference at each step's own time from the stamped samples
+    (:mod:`trajectory_ik.sim.pliant_reference`); then the pliant hand is within 1.5× of the
+    stiff servos' on the same circle, for the median of three seeded runs.
+    """
+    ratios = [real_time_rms(arm7, 'pliant', seed) / real_time_rms(arm7, 'stiff', seed)
+              for seed in range(3)]
+    assert np.median(ratios) < 1.5, ratios
 
 
 def push_and_release(model, stepper, sim):

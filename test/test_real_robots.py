@@ -21,10 +21,13 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
@@ -326,3 +329,57 @@ class TestArmOnATorso:
         # 10 cm of torso lift notwithstanding.
         hand_now = vector_array(made.simulated[-1].pose.position)
         assert np.linalg.norm(hand_now - points[-1]) < 2e-3, (hand_now, points[-1])
+
+
+# -- pliant tracking in real time, as good as the stiff servos --------------------------------
+
+
+@pytest.fixture(scope='class')
+def real_time_pair():
+    """arm_sim and ik_controller with default parameters: real time, 1 kHz, the 7-DOF arm."""
+    with world() as made:
+        made.start('arm_sim', 'arm_sim')
+        made.start('ik_controller', 'ik_controller')
+        made.hand = Hand(made, 'ik_controller')
+        made.errors = []
+        made.node.create_subscription(Float64, '/ik_controller/tracking_error',
+                                      lambda m: made.errors.append(m.data), 10000)
+        made.parameters = AsyncParameterClient(made.node, 'arm_sim')
+        made.reset = made.node.create_client(Trigger, '/arm_sim/reset')
+        made.wait(lambda: made.hand.poses and made.hand.trajectories.get_subscription_count()
+                  and made.reset.service_is_ready() and made.parameters.services_are_ready(),
+                  'both nodes up')
+        yield made
+
+
+def circle_rms(made, mode: str) -> float:
+    """The hand's RMS error [m] on a 4 cm circle in 4 s, arm_sim in ``mode``."""
+    done = made.parameters.set_parameters([Parameter('control_mode', value=mode)])
+    made.wait(done.done, 'the mode set')
+    done = made.reset.call_async(Trigger.Request())
+    made.wait(done.done, 'the reset')
+    count = len(made.hand.poses)
+    made.wait(lambda: len(made.hand.poses) > count + 5, 'the controller after the reset')
+    speed = 2 * math.pi * 0.02 / 3.5                   # (its ramps take half a second)
+    times, points, speeds = paths.circle(made.hand.position(), radius=0.02, speed=speed)
+    made.hand.statuses.clear()
+    first = len(made.errors)
+    made.hand.send(times, points, speeds)
+    made.wait(lambda: made.hand.status('finished') or made.hand.status('aborted'),
+              'the circle done')
+    errors = np.array(made.errors[first:])
+    return float(np.sqrt(np.mean(errors ** 2)))
+
+
+class TestPliantInRealTime:
+
+    def test_pliant_tracks_within_one_and_a_half_times_the_stiff_servos(self, real_time_pair):
+        """Both nodes as processes on their own clocks; the median of three pairs of runs."""
+        ratios = []
+        for _ in range(3):      # in turn, so that a busy spell of the machine hits both
+            stiff = circle_rms(real_time_pair, 'velocity')
+            pliant = circle_rms(real_time_pair, 'pliant')
+            assert stiff > 0.0
+            ratios.append(pliant / stiff)
+        print(f"pliant / stiff RMS in real time: {np.round(ratios, 2).tolist()}")
+        assert np.median(ratios) < 1.5, ratios

@@ -22,6 +22,7 @@ present pose, and both modes stay within the URDF effort limits.
 """
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -62,8 +63,11 @@ from trajectory_ik.sim.lockstep_handshake import LockstepHandshake
 from trajectory_ik.sim.pacing import Pacing
 from trajectory_ik.sim.pliant_drive import PliantDrive
 from trajectory_ik.sim.pliant_reference import MAX_REFERENCE_GAP_S
+from trajectory_ik.sim.pliant_reference import pliant_step
 from trajectory_ik.sim.pliant_reference import PliantFollower
 
+#: How often arm_sim looks up whether /clock and ~/end_effector_pose have listeners [s].
+LISTENER_CHECK_S = 0.1
 #: The parameters applied through the simulation, the drive or the node, by name.
 DRIVE_SETTINGS = {'stiffness': 'stiffness', 'damping_gain': 'damping',
                   'test_solver_iterations': 'test_iterations', 'test_warm_start': 'warm_start',
@@ -109,7 +113,7 @@ class ArmSimNode(Node):
         self.intake = CommandIntake(self.groups)
         self.handshake = LockstepHandshake(len(self.groups))
         self.follower = PliantFollower(self.groups, self.sim.limits.velocity,
-                                       self.sim.joint_positions())
+                                       self.sim.joint_positions(), self.time_step)
         self.pacing = Pacing(self.time_step, values['real_time_factor'])
         self.control_mode = 'velocity'
         self._create_topics(values['publish_clock'])
@@ -134,6 +138,7 @@ class ArmSimNode(Node):
         self.clock_pub = (self.create_publisher(Clock, names.CLOCK_TOPIC, 10)
                           if publish_clock else None)
         self.pose_pub = self.create_publisher(PoseStamped, '~/end_effector_pose', 10)
+        self._listeners, self._listeners_checked = (False, False), -math.inf
         for index, group in enumerate(self.groups):
             reader = CommandReader(group.dof)
             self.create_subscription(
@@ -154,10 +159,12 @@ class ArmSimNode(Node):
             logger.warning(f"joint '{joint}' cannot hold the robot up at its start pose: it "
                            f'needs {needed:.4g} N·m (or N) against gravity, its URDF effort '
                            f'limit is {effort:.4g}')
-        groups = ', '.join(f'{g.name} ({g.dof})' for g in self.groups)
-        logger.info(f'simulating {self.model.robot_name} ({self.sim.dof} joints in {groups}; '
-                    f'{len(self.sim.held_joint_names)} held) at {1.0 / self.time_step:g} Hz'
-                    + (' in lockstep' if self.lockstep else '') + f', {self.control_mode} mode')
+        groups = ('' if len(self.groups) == 1 and not self.sim.held_joint_names else
+                  ' in ' + ', '.join(f'{g.name} ({g.dof})' for g in self.groups)
+                  + f'; {len(self.sim.held_joint_names)} held')
+        logger.info(f'simulating {self.model.robot_name} ({self.sim.dof} joints{groups}) at '
+                    f'{1.0 / self.time_step:g} Hz' + (' in lockstep' if self.lockstep else '')
+                    + f', {self.control_mode} mode')
 
     # -- parameters -----------------------------------------------------------------------------
 
@@ -264,16 +271,15 @@ class ArmSimNode(Node):
         self._apply_changes()
         timeout = None if self.lockstep else self.parameters.values['command_timeout']
         if self.control_mode == 'pliant':
-            theta, omega, acceleration, notes = self.follower.targets(
-                sim_time=self.sim.time + self.time_step,
-                wall_time=self.pacing.end_of_step(self.sim.steps + 1),
-                positions=self.sim.joint_positions(), now=time.monotonic(), timeout=timeout)
+            # The state this step makes is read by the controller about a period from now: it
+            # is the reference there that the arm should be at (a wall-clock reference's τ).
+            notes = pliant_step(self.drive, self.follower, now=time.monotonic(), timeout=timeout,
+                                wall_time=time.time() + self.time_step)
             for kind, text in notes:
                 if kind == 'following':
                     self.get_logger().info(text)
                 else:
                     self.warnings.warn(kind, text)
-            self.drive.step(theta, omega, acceleration=acceleration)
         else:
             self.sim.step(self.intake.command(timeout))
         self.handshake.stepped(self.control_mode)
@@ -289,14 +295,25 @@ class ArmSimNode(Node):
         elif self.handshake.offer_due(self.handshake.silence()):
             self.publish_state()
 
+    def _listened(self) -> tuple:
+        """Whether /clock and ~/end_effector_pose have listeners (looked up every 0.1 s)."""
+        now = time.monotonic()
+        if now - self._listeners_checked >= LISTENER_CHECK_S:
+            self._listeners_checked = now
+            self._listeners = (self.clock_pub is not None
+                               and self.clock_pub.get_subscription_count() > 0,
+                               self.pose_pub.get_subscription_count() > 0)
+        return self._listeners
+
     def publish_state(self) -> None:
         """Publish joint_states (every joint), /clock and the hand pose, in simulation time."""
         stamp = self.sim.time
         _, position, velocity, effort = self.sim.robot_joint_state()
-        if self.clock_pub is not None and self.clock_pub.get_subscription_count():
+        clock, pose = self._listened()       # (converting them costs: only for listeners)
+        if clock:
             self.clock_pub.publish(self.messages.clock(stamp))
         self.state_pub.publish(self.messages.joint_state(stamp, position, velocity, effort))
-        if self.pose_pub.get_subscription_count():   # converting it costs; only for listeners
+        if pose:
             self.pose_pub.publish(self.messages.pose(stamp, *self.sim.tip_pose()))
 
     def shutdown(self) -> None:

@@ -1,11 +1,9 @@
-"""Pacing the simulation by the wall clock: which steps are due, and when each one ends.
+"""Pacing the simulation by the wall clock: which steps are due now.
 
 The simulator makes simulated time and keeps it in step with the wall clock at a real-time
 factor (1.0: one simulated second per wall second; 0: as fast as it can). A timer calls it
 about once per step; :meth:`Pacing.due` says how many steps to take then, catching up a little
 after a late call and starting the schedule afresh when far behind (never spiralling).
-:meth:`Pacing.end_of_step` says when, by the schedule, a step ends on the wall clock (the system
-clock other processes stamp with): where a real-time joint reference is evaluated.
 """
 from __future__ import annotations
 
@@ -41,11 +39,16 @@ class Pacing:
 
     def restart(self, steps: int, real_time_factor: Optional[float] = None,
                 now: Optional[float] = None) -> None:
-        """Start the schedule afresh at step count ``steps`` (after a reset or a change)."""
+        """Start the schedule afresh at step count ``steps`` (after a reset or a change).
+
+        Args:
+            steps: the simulation's step count now.
+            real_time_factor: a new factor (None: keep it).
+            now: the monotonic time now [s] (default: now).
+        """
         if real_time_factor is not None:
             self._rtf = float(real_time_factor)
         self._start = time.monotonic() if now is None else now
-        self._system_offset = time.time() - time.monotonic()
         self._steps_at_start = steps
 
     def due(self, steps: int, now: Optional[float] = None) -> int:
@@ -57,10 +60,3 @@ class Pacing:
         if behind > MAX_CATCH_UP:
             self.restart(steps + MAX_CATCH_UP, now=now)
         return max(0, min(behind, MAX_CATCH_UP))
-
-    def end_of_step(self, steps: int) -> float:
-        """The wall (system) time [s] at which the step that makes step count ``steps`` ends."""
-        if self._rtf <= 0.0:
-            return time.time() + self._dt
-        return (self._start + self._system_offset
-                + (steps - self._steps_at_start) * self._dt / self._rtf)

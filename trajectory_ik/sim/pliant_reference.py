@@ -4,12 +4,29 @@ The controller publishes its virtual trajectory θ_{n+1}, ω_{n+1}, stamped with
 are for. In lock-step each physics step has its reference, stamped for the end of the step.
 In real time the simulator and the controller tick on two unsynchronised clocks: a step may
 see no new reference, or two. So the simulator does not use "the last one received": each step
-evaluates the reference at its own end time τ from the stamped samples, by the cubic Hermite
-curve through the last two (θ and ω at both ends) when τ lies between their stamps, and by
-extrapolation with the latest ω and acceleration when τ is past the latest (the acceleration,
-from consecutive samples, is fed forward too, bounded). Stamps are read in the clock they are
-closest to: simulated time (lock-step, or a controller on ``use_sim_time``) or the wall clock
-(a controller in real time).
+evaluates the reference at its own end time τ from the stamped samples. Stamps are read in the
+clock they are closest to:
+
+* simulated time (lock-step, or a controller on ``use_sim_time``): τ is the step's end, and
+  the reference there is the sample itself, or the cubic Hermite curve through the last two (θ
+  and ω at both ends) when τ lies between their stamps, or the latest extrapolated with its ω
+  and the acceleration between the last two (fed forward too, bounded);
+* the wall clock (a controller in real time): its ticks come irregularly, and ω and the
+  acceleration between two samples a fraction of a millisecond apart are noise that soft joints
+  would follow (the offset carries M·a). The samples' positions are exact, though: θ, ω and the
+  acceleration at τ come from a least-squares parabola through the θ of the last
+  :data:`FIT_WINDOW_S` of samples (:meth:`ReferenceTrack.fitted`).
+
+On the wall clock, τ advances one time step per step and slews toward the step's end on the
+simulator's wall-clock schedule by at most :data:`MAX_SLEW` of a step (:class:`SlewedClock`):
+a simulator that stalled (a loaded machine) catches up with the controller's reference over
+some steps, faster than real time, instead of seeing it jump.
+
+The drive is given θ at τ, ω scaled by the rate at which τ advances (faster while catching
+up) and, while a group goes on following, the change of that ω per step as the acceleration:
+its targets are then consistent with its own steps, and the feedforward leaves no velocity
+error that the soft joints would only slowly undo. The rate changes gradually for the same
+reason: a jump in the targets' velocity would ask the test simulation for a jump in torque.
 
 :class:`PliantFollower` keeps that per command group and decides, each step, whether a group
 follows its reference or holds still where its target last was: a group holds when its
@@ -28,6 +45,7 @@ from typing import List, Optional, Sequence, Tuple
 import numpy as np
 
 from trajectory_ik.sim.command_groups import CommandGroup
+from trajectory_ik.sim.pliant_drive import PliantDrive
 
 #: A reference further than this from the arm is not followed [rad].
 REFERENCE_JUMP_RAD = 0.5
@@ -38,6 +56,19 @@ MAX_ACCELERATION_PER_VELOCITY_LIMIT = 50.0
 MAX_REFERENCE_GAP_S = 0.1
 #: Where the URDF gives no velocity limit, the bound of the acceleration uses this [rad/s].
 UNLIMITED_VELOCITY = 1e3
+#: How much faster (or slower) than one time step per step the wall-clock τ may advance,
+#: how fast it takes up a lag (a share per step), and how much its rate changes in one step:
+#: a catch-up without a jump in the targets' velocity, which soft joints would keep.
+MAX_SLEW = 2.0
+CATCH_UP_STEPS = 10.0
+RATE_CHANGE_PER_STEP = 0.2
+#: Further past the latest reference than this, the extrapolation is linear [s].
+QUADRATIC_HORIZON_S = 0.01
+#: The wall-clock fit uses the samples within this of τ [s] (or, past the latest, the last
+#: twice this span), three at least over 2 ms; FIT_SAMPLES are kept (at 1 kHz: 64 ms).
+FIT_HALF_WINDOW_S = 0.01
+FIT_MIN_SPAN_S = 0.002
+FIT_SAMPLES = 64
 
 
 @dataclass(frozen=True)
@@ -50,7 +81,7 @@ class Sample:
 
 
 class ReferenceTrack:
-    """The last two references of one group, evaluated at any time.
+    """The recent references of one group, evaluated at any time.
 
     Args:
         acceleration_bound: the largest acceleration fed forward per joint [rad/s²].
@@ -61,10 +92,15 @@ class ReferenceTrack:
         self.previous: Optional[Sample] = None
         self.latest: Optional[Sample] = None
         self._acceleration = np.zeros_like(acceleration_bound)
+        # The recent samples for the fit, in a ring (stamps −inf: empty).
+        self._stamps = np.full(FIT_SAMPLES, -math.inf)
+        self._thetas = np.zeros((FIT_SAMPLES, len(acceleration_bound)))
+        self._next = 0
 
     def clear(self) -> None:
         """Forget the references."""
         self.previous = self.latest = None
+        self._stamps[:] = -math.inf
 
     def add(self, sample: Sample) -> None:
         """Take a new reference; one that goes back in time replaces the others."""
@@ -78,7 +114,37 @@ class ReferenceTrack:
         else:
             self.previous = None
             self._acceleration = np.zeros_like(self._bound)
+            self._stamps[:] = -math.inf
         self.latest = sample
+        self._stamps[self._next] = sample.stamp
+        self._thetas[self._next] = sample.theta
+        self._next = (self._next + 1) % FIT_SAMPLES
+
+    def fitted(self, tau: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """θ, ω and the acceleration at ``tau`` [s] of a parabola fitted to the θ near it.
+
+        The samples within :data:`FIT_HALF_WINDOW_S` of τ (before and after it: a simulator
+        catching up evaluates times already past); past the latest sample by more than
+        :data:`QUADRATIC_HORIZON_S`, the parabola there continued along its tangent. Falls back
+        to :meth:`at` while there are fewer than three samples over 2 ms.
+        """
+        latest = self.latest
+        if latest is None:
+            return self.at(tau)
+        # Past the latest by more than the quadratic horizon: the parabola there, then a line.
+        beyond = max(0.0, tau - latest.stamp - QUADRATIC_HORIZON_S)
+        center = tau - beyond
+        x = self._stamps - center
+        used = np.flatnonzero(np.abs(x) <= FIT_HALF_WINDOW_S)
+        if used.size == 0 or x[used].max() < -FIT_MIN_SPAN_S:   # τ past them all
+            used = np.flatnonzero(x >= x.max() - 2.0 * FIT_HALF_WINDOW_S)
+        x = x[used]
+        if used.size < 3 or x.max() - x.min() < FIT_MIN_SPAN_S:
+            return self.at(tau)
+        powers = np.vander(x, 3, increasing=True)                 # 1, x, x² per sample
+        c0, c1, c2 = _solve3(powers.T @ powers, powers.T @ self._thetas[used])
+        a = np.minimum(np.maximum(2.0 * c2, -self._bound), self._bound)
+        return c0 + beyond * c1, c1, a
 
     def at(self, tau: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """θ, ω and the acceleration of the reference at time ``tau`` [s].
@@ -94,7 +160,22 @@ class ReferenceTrack:
             return (*_hermite(previous, latest, tau), a)
         start = latest if previous is None or tau >= latest.stamp else previous
         h = tau - start.stamp
-        return start.theta + h * start.omega + 0.5 * h * h * a, start.omega + h * a, a
+        near = min(h, QUADRATIC_HORIZON_S)
+        return (start.theta + h * start.omega + (h - 0.5 * near) * near * a,
+                start.omega + near * a, a)
+
+
+def _solve3(m: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve the symmetric positive-definite 3×3 system ``m x = rhs`` by its adjugate.
+
+    (What numpy's solve does, without its overhead on so small a matrix: this runs every
+    pliant step.)
+    """
+    (a, b, c), (_, d, e), (_, _, f) = m.tolist()
+    adjugate = np.array([[d * f - e * e, c * e - b * f, b * e - c * d],
+                         [c * e - b * f, a * f - c * c, b * c - a * e],
+                         [b * e - c * d, b * c - a * e, a * d - b * b]])
+    return adjugate @ rhs / (a * adjugate[0, 0] + b * adjugate[0, 1] + c * adjugate[0, 2])
 
 
 def _hermite(first: Sample, second: Sample, tau: float) -> Tuple[np.ndarray, np.ndarray]:
@@ -111,6 +192,41 @@ def _hermite(first: Sample, second: Sample, tau: float) -> Tuple[np.ndarray, np.
     return theta, omega
 
 
+class SlewedClock:
+    """The wall-clock time of each step's end, for references stamped on the wall clock.
+
+    Args:
+        time_step: the simulator's Δt [s].
+    """
+
+    def __init__(self, time_step: float):
+        self._dt = time_step
+        self.time: Optional[float] = None
+        self.rate = 1.0
+
+    def reset(self) -> None:
+        """Start afresh: the next step's τ is the schedule's."""
+        self.time = None
+        self.rate = 1.0
+
+    def advance(self, wall_end: float) -> float:
+        """τ [s] for the coming step, whose end the schedule puts at ``wall_end`` [s].
+
+        τ advances :attr:`rate` time steps per step; the rate heads for taking up the lag
+        behind the schedule in :data:`CATCH_UP_STEPS` steps, within 1 ± :data:`MAX_SLEW` and
+        by at most :data:`RATE_CHANGE_PER_STEP` a step.
+        """
+        if self.time is None:
+            self.time, self.rate = wall_end, 1.0
+            return wall_end
+        dt = self._dt
+        lag = wall_end - (self.time + dt)
+        wanted = min(max(1.0 + lag / (CATCH_UP_STEPS * dt), 1.0 - MAX_SLEW), 1.0 + MAX_SLEW)
+        self.rate += min(max(wanted - self.rate, -RATE_CHANGE_PER_STEP), RATE_CHANGE_PER_STEP)
+        self.time += self.rate * dt
+        return self.time
+
+
 class PliantFollower:
     """Per command group: follow the reference, or hold still (see the module docstring).
 
@@ -118,21 +234,25 @@ class PliantFollower:
         groups: the command groups, in command order.
         velocity_limits: every controlled joint's speed limit [rad/s], command order.
         positions: where each group holds until it follows a reference [rad].
+        time_step: the simulator's Δt [s].
 
     Attributes:
         following: per group, whether it follows its reference (not holding).
     """
 
     def __init__(self, groups: Sequence[CommandGroup], velocity_limits: np.ndarray,
-                 positions: np.ndarray):
+                 positions: np.ndarray, time_step: float = 0.001):
         self.groups = list(groups)
         limits = np.where(np.isfinite(velocity_limits), velocity_limits, UNLIMITED_VELOCITY)
         bound = MAX_ACCELERATION_PER_VELOCITY_LIMIT * limits
         self._tracks = [ReferenceTrack(bound[g.start:g.stop]) for g in self.groups]
+        self._dt = time_step
         self._received = [-math.inf] * len(self.groups)      # monotonic time [s]
         self._in_sim_time = [True] * len(self.groups)
+        self._clocks = [SlewedClock(time_step) for _ in self.groups]
         self.following = [False] * len(self.groups)
         self._hold = np.array(positions, dtype=float)
+        self._omega = np.zeros_like(self._hold)      # the last targets' ω
 
     def take(self, group: int, stamp: float, theta: np.ndarray, omega: np.ndarray, *,
              sim_time: float, wall_time: float, now: float) -> None:
@@ -155,14 +275,16 @@ class PliantFollower:
     def hold(self, positions: np.ndarray) -> None:
         """Every group holds at ``positions`` and forgets its references (reset, mode switch)."""
         self._hold = np.array(positions, dtype=float)
+        self._omega = np.zeros_like(self._hold)      # the last targets' ω
         for g in range(len(self.groups)):
             self._tracks[g].clear()
+            self._clocks[g].reset()
             self._received[g] = -math.inf
             self.following[g] = False
 
     def targets(self, *, sim_time: float, wall_time: float, positions: np.ndarray,
                 now: float, timeout: Optional[float]) -> tuple:
-        """θ, ω and acceleration for the step ending at ``sim_time`` / ``wall_time``.
+        """θ, ω and the acceleration for the step ending at ``sim_time`` / ``wall_time``.
 
         Args:
             sim_time, wall_time: the end of the coming step, in simulated and wall time [s].
@@ -172,37 +294,73 @@ class PliantFollower:
                 (lock-step).
 
         Returns:
-            ``(theta, omega, acceleration, notes)``, command order; notes: what changed, as
-            ``(kind, sentence)``: ``'following'`` (a group took up its reference), ``'stale'``
-            (it went stale: holding) and ``'far'`` (a first reference too far: not taken).
+            ``(theta, omega, acceleration, notes)``, command order (holding groups: their hold
+            position, at rest). Notes: what changed, as ``(kind, sentence)``: ``'following'``
+            (a group took up its reference), ``'stale'`` (it went stale: holding) and
+            ``'far'`` (a reference too far from the arm: not taken).
         """
         theta, omega = self._hold.copy(), np.zeros_like(self._hold)
         acceleration = np.zeros_like(self._hold)
         notes: List[Tuple[str, str]] = []
         for g, group in enumerate(self.groups):
             part = slice(group.start, group.stop)
-            track = self._tracks[g]
-            fresh = track.latest is not None and (timeout is None
-                                                  or now - self._received[g] <= timeout)
-            tau = sim_time if self._in_sim_time[g] else wall_time
-            if fresh:
-                target = track.at(tau)
-                jump = float(np.abs(target[0] - positions[part]).max())
-                if jump > REFERENCE_JUMP_RAD:
-                    notes.append(('far', f"joint reference of '{group.name}' ignored: "
-                                  f'{jump:.2f} rad from the arm (a controller not yet '
-                                  'resynchronised?); holding still'))
-                    track.clear()
-                    self.following[g] = False
-                    continue
-                if not self.following[g]:
-                    self.following[g] = True
-                    notes.append(('following',
-                                  f"pliant: '{group.name}' follows its joint reference"))
-                theta[part], omega[part], acceleration[part] = target
-                self._hold[part] = target[0]
-            elif self.following[g]:
-                notes.append(('stale', f"pliant: no fresh joint reference for '{group.name}'; "
+            was_following, self.following[g] = self.following[g], False
+            target = self._target(g, sim_time, wall_time, now, timeout)
+            if target is None:
+                if was_following:
+                    notes.append(('stale', 'pliant: no fresh joint reference for '
+                                  f"'{group.name}'; holding still"))
+                continue
+            jump = float(np.abs(target[0] - positions[part]).max())
+            if jump > REFERENCE_JUMP_RAD:
+                notes.append(('far', f"joint reference of '{group.name}' ignored: {jump:.2f} "
+                              'rad from the arm (a controller not yet resynchronised?); '
                               'holding still'))
-                self.following[g] = False
+                self._tracks[g].clear()
+                self._clocks[g].reset()
+                continue
+            self.following[g] = True
+            theta[part], omega[part] = target[0], target[1]
+            if was_following:      # the change of the targets' ω: what the drive feeds forward
+                acceleration[part] = (target[1] - self._omega[part]) / self._dt
+            if not was_following:
+                notes.append(('following', f"pliant: '{group.name}' follows its joint reference"))
+            self._hold[part] = target[0]
+        self._omega = omega
         return theta, omega, acceleration, notes
+
+    def _target(self, g: int, sim_time: float, wall_time: float, now: float,
+                timeout: Optional[float]) -> Optional[tuple]:
+        """Group g's reference (θ, ω, acceleration) at its τ, or None when it is stale."""
+        track = self._tracks[g]
+        if track.latest is None or (timeout is not None and now - self._received[g] > timeout):
+            self._clocks[g].reset()
+            return None
+        if self._in_sim_time[g]:
+            return track.at(sim_time)
+        clock = self._clocks[g]
+        tau = clock.advance(wall_time)
+        theta, omega, acceleration = track.fitted(tau)
+        return theta, clock.rate * omega, clock.rate * clock.rate * acceleration
+
+
+def pliant_step(drive: PliantDrive, follower: PliantFollower, *, wall_time: float, now: float,
+                timeout: Optional[float]) -> List[Tuple[str, str]]:
+    """One pliant step of ``drive``'s simulation toward ``follower``'s targets.
+
+    Args:
+        drive: the pliant drive.
+        follower: the references of its command groups.
+        wall_time: the wall-clock (system) time the step ends at, by the schedule [s].
+        now: the monotonic time now [s].
+        timeout: references older than this are stale [s]; None: never (lock-step).
+
+    Returns:
+        The follower's notes (see :meth:`PliantFollower.targets`).
+    """
+    sim = drive.sim
+    theta, omega, acceleration, notes = follower.targets(
+        sim_time=sim.time + sim.time_step, wall_time=wall_time,
+        positions=sim.joint_positions(), now=now, timeout=timeout)
+    drive.step(theta, omega, acceleration=acceleration)
+    return notes
