@@ -27,3 +27,7 @@ class SimulationError(TrajectoryIKError, RuntimeError):
 
 class MeshError(SimulationError):
     """A mesh of the robot description that cannot be used."""
+
+
+class ObstacleError(TrajectoryIKError, ValueError):
+    """An obstacle that cannot be used (its shape, size, pose or frame)."""

@@ -186,16 +186,20 @@ class TrackingController:
         model: the :class:`RobotModel` of the arm.
         control_period: Δt [s].
         settings: initial :class:`ControllerSettings`.
+        collision_avoidance: an optional
+            :class:`~trajectory_ik.core.collision_avoidance.CollisionAvoidance`, consulted
+            right after each IK step (None: no collision avoidance).
     """
 
     def __init__(self, model: RobotModel, control_period: float,
-                 settings: Optional[ControllerSettings] = None):
+                 settings: Optional[ControllerSettings] = None, collision_avoidance=None):
         if not control_period > 0.0 or not math.isfinite(control_period):
             raise ValueError(f'control_period must be a positive number of seconds, '
                              f'not {control_period}')
         self.model = model
         self.dt = float(control_period)
         self.settings = settings or ControllerSettings()
+        self.collision_avoidance = collision_avoidance
         self.theta: Optional[np.ndarray] = None   # θ_n; None until seeded
         self.omega = np.zeros(model.dof)
         self.reference_source = None              # HandTrajectory or PoseTargetFollower
@@ -390,11 +394,17 @@ class TrackingController:
             task_jacobian[3:] *= s.orientation_weight
             delta_r[3:] *= s.orientation_weight
         lower, upper = self._step_bounds(s)
-        ik = solve_step(task_jacobian, delta_r, self.theta, self.dt, IKSettings(
+        ik_settings = IKSettings(
             epsilon=s.epsilon, damping=DampingMode(s.damping),
             damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
-            rest_pose=s.rest_pose, pullback_gain=s.pullback_gain),
-            lower=lower, upper=upper)
+            rest_pose=s.rest_pose, pullback_gain=s.pullback_gain)
+        ik = solve_step(task_jacobian, delta_r, self.theta, self.dt, ik_settings,
+                        lower=lower, upper=upper)
+        if self.collision_avoidance is not None:
+            # No pair near: the same step object back. Else a step no closer than allowed.
+            ik = self.collision_avoidance.constrain(
+                ik, task_jacobian, delta_r, self.theta, self.dt, ik_settings, lower, upper,
+                self.omega, s.max_joint_acceleration)
         return ik, step_shortfall(delta_r, jacobian, ik.delta_theta)
 
     def _step_bounds(self, s: ControllerSettings) -> tuple:
@@ -475,9 +485,13 @@ class TrackingController:
         omega = np.empty(n)
         theta_next = np.empty(n)
         command = np.empty(n)
+        acceleration = s.max_joint_acceleration
+        if self.collision_avoidance is not None and \
+                self.collision_avoidance.releases_acceleration:
+            acceleration = math.inf   # a collision ahead: stopping short comes first
         scale, residual = joint_motion(
             ik.delta_theta, self.omega, self.theta, q, limits.lower, limits.upper,
-            limits.velocity, self.dt, s.max_joint_acceleration, feedback_gain,
+            limits.velocity, self.dt, acceleration, feedback_gain,
             reference.position - pose.translation, jacobian, omega, theta_next, command)
 
         self.theta = theta_next

@@ -1,0 +1,360 @@
+"""Collision avoidance: the IK step constrained so that no two bodies come closer than d_s.
+
+Each tick, every checked pair (self-collision pairs of :mod:`.collision_pairs`, and every link
+against every obstacle) whose distance d is below the influence distance d_i gets a velocity
+damper (Faverjon & Tournassoud 1987; Kanehiro, Lamiraux, Kanoun, Yoshida & Laumond 2008):
+
+    d' ≥ −ξ (d − d_s) / (d_i − d_s),   on the step:   J_d Δθ ≥ −ξ Δt (d − d_s) / (d_i − d_s),
+
+with J_d = nᵀ (J_b(p_b) − J_a(p_a)) from the witness points (:mod:`.collision_model`) and ξ the
+approach speed allowed at d_i. A pair at d_i may approach at ξ, one at d_s not at all; one
+already inside d_s must move apart (at most at that rate). Since ξ Δt < d_i − d_s, every step
+that meets its rows keeps d − d_s > 0 to first order: the distance decays towards d_s and never
+crosses it (up to the second-order error of one linearised step, ~1e-7 m at these speeds).
+
+The step:
+
+* no pair within d_i (or avoidance off): today's step, the very object
+  :func:`differential_ik.solve_step` returned (bit-identical);
+* pairs within d_i, and today's step meets every row: today's step, unchanged;
+* otherwise the step minimising the same weighted, damped least-squares objective,
+
+      ½ (Δθ − Δθ*)ᵀ (Jᵀ J + λ² W) (Δθ − Δθ*),
+
+  whose unconstrained minimum Δθ* is today's step (without the clamp-and-resolve of the joint
+  limits, which join as bounds instead), subject to the damper rows and to per-joint bounds:
+  the joint limits as the tick approaches them, the velocity limits and the acceleration limit
+  (from the last target velocity). Solved exactly (:mod:`.kernels.least_distance`). The hand
+  slides along an obstacle where the task allows, slows where it cannot, stops at d_s.
+
+If the rows and bounds cannot all hold (an obstacle appeared in front of a fast arm, a pair
+inside d_s), safety wins over smoothness, in this order: the acceleration bound is dropped
+(:attr:`releases_acceleration` tells the controller to skip its acceleration limit for that
+tick); then pairs inside d_s are only kept from coming closer (they cannot separate); then the
+step is zero.
+
+Units: metres, radians, seconds.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from dataclasses import replace
+import math
+from typing import Iterable, List, Optional, Tuple
+
+import numpy as np
+
+from trajectory_ik.core.collision_model import CollisionModel
+from trajectory_ik.core.collision_model import PairDistance
+from trajectory_ik.core.collision_pairs import DEFAULT_SAMPLES
+from trajectory_ik.core.collision_pairs import SelfCollisionPairs
+from trajectory_ik.core.constrained_step import safe_step
+from trajectory_ik.core.constrained_step import StepBounds
+from trajectory_ik.core.differential_ik import IKSettings
+from trajectory_ik.core.differential_ik import IKStep
+from trajectory_ik.core.differential_ik import solve_step
+from trajectory_ik.core.errors import ObstacleError
+from trajectory_ik.core.errors import ParameterError
+from trajectory_ik.core.obstacles import Obstacle
+from trajectory_ik.core.robot_model import RobotModel
+
+# The smallest λ of the QP's metric: with λ = 0 (adaptive damping far from singularities) JᵀJ
+# alone is singular in the null space; this keeps the metric definite there [m/rad].
+MIN_METRIC_DAMPING = 1e-3
+# A row met to within this [m] counts as met (rounding of Δθ* and of the rows).
+ROW_TOLERANCE = 1e-12
+# The acceleration bound is kept this much inside the controller's own limit, so that limit
+# finds nothing left to scale.
+ACCELERATION_MARGIN = 1.0 - 1e-9
+
+
+@dataclass(frozen=True)
+class CollisionSettings:
+    """Collision avoidance settings (the node's run-time parameters).
+
+    Attributes:
+        collision_avoidance: on (default) or off.
+        safety_distance: d_s [m], ≥ 0: no commanded step brings two bodies closer. 2 cm covers
+            the tracking error (< 1 mm), the convex-hull and PyBullet-margin differences (~1 mm)
+            and leaves room for the unmodelled.
+        influence_distance: d_i [m], > d_s: pairs farther apart cost nothing and do not
+            constrain the step. 10 cm: at ξ = 0.5 m/s a pair starts braking over the last
+            8 cm, at most ξ²/(d_i − d_s) ≈ 3 m/s², well within the arm's acceleration.
+        approach_speed: ξ [m/s], > 0: how fast a pair may approach at d_i.
+        disabled_pairs: link pairs (name, name) not to check, beyond the automatic list.
+        enabled_pairs: link pairs to check even though the automatic list disables them.
+    """
+
+    collision_avoidance: bool = True
+    safety_distance: float = 0.02
+    influence_distance: float = 0.10
+    approach_speed: float = 0.5
+    disabled_pairs: Tuple[Tuple[str, str], ...] = ()
+    enabled_pairs: Tuple[Tuple[str, str], ...] = ()
+
+    def __post_init__(self):
+        checks = (('safety_distance', self.safety_distance, 0.0, False),
+                  ('influence_distance', self.influence_distance, 0.0, True),
+                  ('approach_speed', self.approach_speed, 0.0, True))
+        for name, value, low, strict in checks:
+            if not isinstance(value, (int, float)) or isinstance(value, bool) or not (
+                    math.isfinite(value) and (value > low if strict else value >= low)):
+                raise ParameterError(f"{name} must be a finite number {'>' if strict else '≥'} "
+                                     f'{low:g}, got {value!r}')
+        if not self.influence_distance > self.safety_distance:
+            raise ParameterError(f'influence_distance ({self.influence_distance:g} m) must be '
+                                 f'larger than safety_distance ({self.safety_distance:g} m)')
+
+
+@dataclass(frozen=True)
+class ClosestPair:
+    """The closest checked pair of a tick, when one is within the influence distance.
+
+    Attributes:
+        body_a, body_b: the two bodies: link names, or obstacle labels ('namespace/id').
+        distance: their signed distance [m] (negative: overlapping).
+    """
+
+    body_a: str
+    body_b: str
+    distance: float
+
+
+class CollisionAvoidance:
+    """The velocity-damper constraints and the constrained step (see the module docstring).
+
+    Args:
+        model: the robot.
+        settings: the initial :class:`CollisionSettings`.
+        obstacles: the initial obstacles.
+        urdf_directory: where relative collision-mesh filenames start.
+        samples: random configurations for the disabled-pair list.
+
+    Attributes:
+        collision: the :class:`CollisionModel`.
+        self_pairs: the :class:`SelfCollisionPairs` (the disabled-pair list).
+        closest: the closest pair within the influence distance at the last step, or None.
+        active_pairs: how many pairs were within the influence distance at the last step.
+        constrained: whether the last step had to be changed.
+        releases_acceleration: whether the last step needs the controller's acceleration limit
+            skipped (safety before smoothness).
+        rejected: obstacles of the last :meth:`set_obstacles` left out, with the reason.
+
+    Raises:
+        RobotModelError, MeshError: on collision geometry that cannot be used.
+        ParameterError: on pair lists that name unknown links.
+    """
+
+    def __init__(self, model: RobotModel, settings: Optional[CollisionSettings] = None,
+                 obstacles: Iterable[Obstacle] = (), *, urdf_directory: Optional[str] = None,
+                 samples: int = DEFAULT_SAMPLES):
+        self.model = model
+        self.collision = CollisionModel(model, urdf_directory=urdf_directory)
+        self.self_pairs = SelfCollisionPairs(self.collision, samples=samples)
+        self.settings = settings or CollisionSettings()
+        self._link_pairs = self._checked_link_pairs(self.settings)
+        self.closest: Optional[ClosestPair] = None
+        self.active_pairs = 0
+        self.constrained = False
+        self.releases_acceleration = False
+        self.rejected: List[Tuple[Obstacle, str]] = []
+        self._pending = None
+        self._cache_key = None
+        self._tick_theta = None
+        self.set_obstacles(obstacles)
+        self._apply_obstacles()
+
+    # -- configuration --------------------------------------------------------------------------
+
+    def _checked_link_pairs(self, settings: CollisionSettings) -> set:
+        return self.self_pairs.pairs(settings.safety_distance, settings.disabled_pairs,
+                                     settings.enabled_pairs)
+
+    def update_settings(self, settings: CollisionSettings) -> None:
+        """Apply new settings (between ticks). Raises ParameterError on unknown link names."""
+        link_pairs = self._checked_link_pairs(settings)
+        self.settings = settings
+        if link_pairs != self._link_pairs:
+            self._link_pairs = link_pairs
+            self._rebuild_pairs()
+
+    def set_obstacles(self, obstacles: Iterable[Obstacle]) -> None:
+        """Replace the obstacles; they take effect at the next step (safe from any thread)."""
+        self._pending = tuple(obstacles)
+
+    def check_obstacle(self, obstacle: Obstacle) -> None:
+        """Raise :class:`ObstacleError` if ``obstacle``'s frame is not a link of the robot."""
+        self.collision.frame_placement(obstacle.frame_id)
+
+    def _apply_obstacles(self) -> None:
+        pending, self._pending = self._pending, None
+        if pending is None:
+            return
+        usable, self.rejected = [], []
+        for obstacle in pending:
+            try:
+                self.check_obstacle(obstacle)
+                usable.append(obstacle)
+            except ObstacleError as exc:
+                self.rejected.append((obstacle, str(exc)))
+        self.collision.set_obstacles(usable)
+        self._rebuild_pairs()
+
+    def _rebuild_pairs(self) -> None:
+        """The body pairs to check: self pairs, then obstacles against what they can meet."""
+        collision = self.collision
+        pairs = self.self_pairs.body_pairs(self._link_pairs)
+        robot = range(collision.robot_body_count)
+        obstacles = range(collision.robot_body_count, len(collision.bodies))
+        checked = {frozenset(p) for p in self._link_pairs}
+        for k in obstacles:
+            body = collision.bodies[k]
+            for r in robot:
+                link = collision.bodies[r].link
+                # An obstacle fixed in a moving link is part of that link: it meets what the
+                # link meets. One fixed in the base (or a link rigid with it) meets every link.
+                if collision.bodies[r].joint == body.joint:
+                    continue
+                if body.joint != 0 and body.link != link and \
+                        frozenset((body.link, link)) not in checked:
+                    continue
+                pairs.append((r, k))
+            pairs += [(j, k) for j in obstacles
+                      if j < k and collision.bodies[j].joint != body.joint]
+        self._pairs = pairs
+        self._pair_a, self._pair_b = collision.pair_index_arrays(pairs)
+        self._cache_key = None
+
+    @property
+    def checked_pairs(self) -> List[Tuple[str, str]]:
+        """The body pairs checked, by name (link names, obstacle labels)."""
+        bodies = self.collision.bodies
+        return [(bodies[a].name, bodies[b].name) for a, b in self._pairs]
+
+    # -- distances ------------------------------------------------------------------------------
+
+    def close_pairs(self, theta: np.ndarray, reach: float) -> List[Tuple[Tuple[int, int],
+                                                                         PairDistance]]:
+        """Every checked body pair closer than ``reach`` [m] at ``theta``, with its distance."""
+        collision = self.collision
+        collision.update(theta)
+        found, _ = collision.candidates(self._pair_a, self._pair_b, reach)
+        close = []
+        for index in found.tolist():
+            pair = self._pairs[index]
+            distance = collision.distance(*pair)
+            if distance.distance < reach:
+                close.append((pair, distance))
+        return close
+
+    def _rows(self, theta: np.ndarray) -> tuple:
+        """``(pairs, J_d rows, distances)`` of the pairs within d_i at ``theta`` (cached per θ).
+
+        Also sets :attr:`closest`.
+        """
+        key = (theta.tobytes(), self.settings.influence_distance)
+        if key != self._cache_key:
+            close = self.close_pairs(theta, self.settings.influence_distance)
+            pairs = [c[0] for c in close]
+            rows = self.collision.distance_rows(pairs, [c[1] for c in close])
+            distances = np.array([c[1].distance for c in close])
+            closest = None
+            if close:
+                pair, nearest = min(close, key=lambda c: c[1].distance)
+                bodies = self.collision.bodies
+                closest = ClosestPair(bodies[pair[0]].name, bodies[pair[1]].name,
+                                      nearest.distance)
+            self._cached = (pairs, rows, distances, closest)
+            self._cache_key = key
+        self.closest = self._cached[3]
+        return self._cached[:3]
+
+    def _missed(self, theta: np.ndarray, pairs: list, distances: np.ndarray,
+                targets: np.ndarray):
+        """The check of :func:`constrained_step.safe_step`: true distances at θ + Δθ."""
+        collision = self.collision
+
+        def missed(step: np.ndarray, relaxed: bool) -> tuple:
+            wanted = np.minimum(targets, distances) if relaxed else targets
+            collision.pose_bodies(theta + step)
+            short, found = [], []
+            for k, pair in enumerate(pairs):
+                distance = collision.distance(*pair)
+                if distance.distance < wanted[k] - ROW_TOLERANCE:
+                    short.append(k)
+                    found.append(distance)
+            if not short:
+                return np.empty((0, theta.shape[0])), np.empty(0)
+            # d(θ + x) ≈ d(θ + step) + J'(x − step) ≥ wanted, J' at θ + step.
+            rows = collision.distance_rows([pairs[k] for k in short], found)
+            rhs = wanted[short] - np.array([f.distance for f in found]) + rows @ step
+            return rows, rhs
+        return missed
+
+    # -- the step -------------------------------------------------------------------------------
+
+    def constrain(self, ik: IKStep, jacobian: np.ndarray, delta_r: np.ndarray,
+                  theta: np.ndarray, dt: float, ik_settings: IKSettings, lower: np.ndarray,
+                  upper: np.ndarray, omega: np.ndarray, max_acceleration: float) -> IKStep:
+        """Today's step ``ik`` made safe (see the module docstring); returns the same object.
+
+        Args:
+            ik: the step :func:`differential_ik.solve_step` made (its Δθ may be replaced).
+            jacobian: the task Jacobian that step used (m×n, rows weighted as it weighted).
+            delta_r: the wanted hand displacement Δr it used (m,).
+            theta: θ_n [rad].
+            dt: Δt [s].
+            ik_settings: the :class:`IKSettings` it used.
+            lower: how far down each joint may go this tick (positions) [rad].
+            upper: how far up, likewise.
+            omega: the last target joint velocities ω_n [rad/s].
+            max_acceleration: the controller's joint acceleration limit [rad/s²].
+        """
+        key = theta.tobytes()
+        if key != self._tick_theta:
+            # A new tick (a settings cross-fade asks twice per tick, with the same θ_n).
+            self._tick_theta = key
+            self.releases_acceleration = False
+            self.constrained = False
+        if self._pending is not None:
+            self._apply_obstacles()
+        settings = self.settings
+        if not settings.collision_avoidance:
+            self.closest, self.active_pairs = None, 0
+            return ik
+        pairs, rows, distances = self._rows(theta)
+        self.active_pairs = len(pairs)
+        step = ik.delta_theta
+        if not pairs or not np.all(np.isfinite(step)):
+            return ik
+        span = settings.influence_distance - settings.safety_distance
+        targets = distances - settings.approach_speed * dt * (
+            distances - settings.safety_distance) / span
+        missed = self._missed(theta, pairs, distances, targets)
+        if np.all(rows @ step >= targets - distances - ROW_TOLERANCE) and \
+                not len(missed(step, False)[1]):
+            return ik
+        self.constrained = True
+        if ik.locked_joints:
+            # The unconstrained optimum: the joint limits join the QP as bounds instead.
+            step = solve_step(jacobian, delta_r, theta, dt, ik_settings).delta_theta
+        n = theta.shape[0]
+        weights = ik_settings.joint_weights if ik_settings.joint_weights is not None \
+            else np.ones(n)
+        damping = max(ik.damping, MIN_METRIC_DAMPING)
+        metric = jacobian.T @ jacobian + damping * damping * np.diag(weights)
+        reach = self.model.limits.velocity * dt
+        low = np.maximum(lower - theta, -reach)
+        high = np.minimum(upper - theta, reach)
+        change = max_acceleration * dt * dt * ACCELERATION_MARGIN
+        with np.errstate(invalid='ignore'):
+            bounds = StepBounds(low, high, np.maximum(low, omega * dt - change),
+                                np.minimum(high, omega * dt + change))
+        found = safe_step(metric, step, rows, targets - distances, bounds, missed)
+        self.releases_acceleration = self.releases_acceleration or found.releases_acceleration
+        ik.delta_theta = found.delta_theta
+        return ik
+
+    def with_settings(self, **changes) -> CollisionSettings:
+        """The current settings with ``changes`` (validated), for :meth:`update_settings`."""
+        return replace(self.settings, **changes)

@@ -1,0 +1,239 @@
+"""The robot's collision bodies and the obstacles, posed by the joints: distances and their rates.
+
+A :class:`CollisionModel` holds one :class:`Body` per ``<collision>`` element of every link of a
+:class:`~.robot_model.RobotModel` (links below ``base_frame``), and one per obstacle. Each body
+rides on a Pinocchio joint of the model (joint 0: the base, which does not move) at a fixed
+placement. :meth:`CollisionModel.update` poses every body at joint angles q (Pinocchio's forward
+kinematics and WORLD-frame joint Jacobians, once); then, for any pair,
+
+* :meth:`CollisionModel.distance` gives coal's signed distance d (negative when they overlap),
+  the witness points p_a, p_b and the unit normal n from a to b (d = n·(p_b − p_a));
+* :meth:`CollisionModel.distance_rows` gives the row J_d with d' = J_d θ' (first order), from
+  the witness points: J_d = nᵀ (J_b(p_b) − J_a(p_a)).
+
+:meth:`CollisionModel.candidates` is the broad phase: the pairs whose bounding spheres come
+within a given reach, in one compiled call, so the exact (coal) distance is only computed where
+it can matter.
+
+Units: metres, radians; everything is expressed in ``base_frame``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, List, Optional, Tuple
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from trajectory_ik.core.collision_geometry import obstacle_shape
+from trajectory_ik.core.collision_geometry import Shape
+from trajectory_ik.core.collision_geometry import urdf_collision_shapes
+from trajectory_ik.core.errors import ObstacleError
+from trajectory_ik.core.kernels.collision_kernels import broad_phase
+from trajectory_ik.core.kernels.collision_kernels import distance_rows
+from trajectory_ik.core.obstacles import Obstacle
+from trajectory_ik.core.robot_model import RobotModel
+
+# GJK stops when its duality gap is below this [m]: coal's default (1e-6) leaves distances off
+# by up to ~1.5e-6 m; tighter than ~1e-9 makes its penetration (EPA) step fail now and then.
+GJK_TOLERANCE = 1e-9
+
+
+@dataclass
+class Body:
+    """One collision geometry on a joint.
+
+    Attributes:
+        name: the link's name, or the obstacle's label ('namespace/id').
+        link: the link it is fixed to (for an obstacle, its frame).
+        joint: the Pinocchio joint it rides on (0: the base).
+        placement: its pose in that joint's frame (4×4).
+        shape: its :class:`~.collision_geometry.Shape`.
+        obstacle: the :class:`~.obstacles.Obstacle` it is, or None for a link's geometry.
+    """
+
+    name: str
+    link: str
+    joint: int
+    placement: np.ndarray
+    shape: Shape
+    obstacle: Optional[Obstacle] = None
+
+
+@dataclass
+class PairDistance:
+    """The distance between two bodies at the last :meth:`CollisionModel.update`.
+
+    Attributes:
+        distance: signed distance [m] (negative: the bodies overlap by that much).
+        point_a, point_b: the witness points on body a and body b [m] (3,).
+        normal: the unit vector from a to b along which the distance is measured (3,).
+    """
+
+    distance: float
+    point_a: np.ndarray
+    point_b: np.ndarray
+    normal: np.ndarray
+
+
+class CollisionModel:
+    """Collision bodies of a robot and its obstacles (see the module docstring).
+
+    Args:
+        model: the robot.
+        urdf_directory: where relative mesh filenames start (the URDF file's directory).
+
+    Attributes:
+        model: the :class:`RobotModel`.
+        bodies: the links' bodies first (:attr:`robot_body_count` of them), then the
+            obstacles'.
+        robot_body_count: how many bodies are the robot's own.
+
+    Raises:
+        RobotModelError, MeshError: on collision geometry that cannot be used.
+    """
+
+    def __init__(self, model: RobotModel, *, urdf_directory: Optional[str] = None):
+        self.model = model
+        pinocchio = model.model
+        self._data = pinocchio.createData()
+        names = [pinocchio.names[i] for i in range(1, pinocchio.njoints)]
+        # Command order -> Pinocchio order, and each velocity index's command-order column.
+        self._pin_index = np.array([names.index(name) for name in model.joint_names])
+        self._column = np.empty(pinocchio.nv, dtype=np.int64)
+        self._column[self._pin_index] = np.arange(model.dof)
+        self._q_pin = np.zeros(pinocchio.nq)
+        self._supports = np.zeros((pinocchio.njoints, pinocchio.nv), dtype=bool)
+        for joint in range(1, pinocchio.njoints):
+            for support in list(pinocchio.supports[joint])[1:]:
+                self._supports[joint, pinocchio.joints[support].idx_v] = True
+        self.link_names = [frame.name for frame in pinocchio.frames
+                           if frame.type == pin.FrameType.BODY]
+        shapes = urdf_collision_shapes(model.urdf_xml, urdf_directory)
+        self.bodies: List[Body] = []
+        for link in self.link_names:
+            joint, placement = self.frame_placement(link)
+            for shape in shapes.get(link, []):
+                self.bodies.append(Body(link, link, joint, placement @ shape.origin, shape))
+        self.robot_body_count = len(self.bodies)
+        self._rebuild()
+
+    # -- bodies ---------------------------------------------------------------------------------
+
+    def frame_placement(self, frame: str) -> Tuple[int, np.ndarray]:
+        """``(joint, 4×4 pose in that joint's frame)`` of a link ('' = ``base_frame``).
+
+        Raises:
+            ObstacleError: if the model has no such link.
+        """
+        pinocchio = self.model.model
+        name = frame or self.model.base_frame
+        if not pinocchio.existFrame(name, pin.FrameType.BODY):
+            raise ObstacleError(f"frame '{frame}' is not a link of the robot below base_frame "
+                                f"'{self.model.base_frame}'")
+        placed = pinocchio.frames[pinocchio.getFrameId(name, pin.FrameType.BODY)]
+        return int(placed.parentJoint), np.asarray(placed.placement.homogeneous)
+
+    def set_obstacles(self, obstacles: Iterable[Obstacle]) -> None:
+        """Replace the obstacle bodies by ``obstacles`` (each posed in its ``frame_id``).
+
+        Raises:
+            ObstacleError: on an obstacle in a frame the robot does not have (then nothing
+                changes).
+        """
+        added = []
+        for obstacle in obstacles:
+            joint, placement = self.frame_placement(obstacle.frame_id)
+            shape = obstacle_shape(obstacle)
+            added.append(Body(obstacle.label, obstacle.frame_id or self.model.base_frame, joint,
+                              placement @ shape.origin, shape, obstacle))
+        self.bodies = self.bodies[:self.robot_body_count] + added
+        self._rebuild()
+
+    def _rebuild(self) -> None:
+        """Arrays of the bodies for the compiled kernels, and one coal transform each."""
+        count = len(self.bodies)
+        self.body_joint = np.array([b.joint for b in self.bodies], dtype=np.int64)
+        self._placement = np.array([b.placement for b in self.bodies]).reshape(count, 4, 4)
+        self._center = np.array([b.shape.center for b in self.bodies]).reshape(count, 3)
+        self._radius = np.array([b.shape.radius for b in self.bodies], dtype=float)
+        self.body_poses = self._placement.copy()
+        self._transforms = [coal.Transform3s() for _ in self.bodies]
+        self._fresh = [False] * count
+        self._request = coal.DistanceRequest()
+        self._request.gjk_tolerance = GJK_TOLERANCE
+        self._result = coal.DistanceResult()
+
+    def pair_index_arrays(self, pairs: Iterable[Tuple[int, int]]) -> Tuple[np.ndarray, ...]:
+        """``(a, b)`` body index arrays of ``pairs``, as :meth:`candidates` takes them."""
+        pairs = list(pairs)
+        a = np.array([p[0] for p in pairs], dtype=np.int64)
+        b = np.array([p[1] for p in pairs], dtype=np.int64)
+        return a, b
+
+    # -- at a configuration -------------------------------------------------------------------
+
+    def update(self, q: np.ndarray) -> None:
+        """Pose every body at the joint angles ``q`` (command order) [rad or m]."""
+        self._q_pin[self._pin_index] = q
+        pin.computeJointJacobians(self.model.model, self._data, self._q_pin)
+        self._joint_poses = np.array([pose.homogeneous for pose in self._data.oMi.tolist()])
+        self._jacobian = None
+        self._fresh = [False] * len(self.bodies)
+
+    def candidates(self, pair_a: np.ndarray, pair_b: np.ndarray, reach: float) -> tuple:
+        """The pairs whose bounding spheres are within ``reach`` [m], after :meth:`update`.
+
+        Also poses the bodies (:attr:`body_poses`). Returns ``(indices into the pair arrays,
+        every pair's bounding-sphere gap [m], a lower bound of its distance)``.
+        """
+        found = np.empty(pair_a.shape[0], dtype=np.int64)
+        gaps = np.empty(pair_a.shape[0])
+        count = broad_phase(self._joint_poses, self.body_joint, self._placement, self._center,
+                            self._radius, pair_a, pair_b, float(reach), self.body_poses, found,
+                            gaps)
+        self._fresh = [False] * len(self.bodies)
+        return found[:count], gaps
+
+    def _transform(self, index: int) -> coal.Transform3s:
+        transform = self._transforms[index]
+        if not self._fresh[index]:
+            pose = self.body_poses[index]
+            transform.setRotation(pose[:3, :3])
+            transform.setTranslation(pose[:3, 3])
+            self._fresh[index] = True
+        return transform
+
+    def distance(self, a: int, b: int) -> PairDistance:
+        """The signed distance between bodies ``a`` and ``b`` (coal), after :meth:`candidates`."""
+        result = self._result
+        result.clear()
+        coal.distance(self.bodies[a].shape.geometry, self._transform(a),
+                      self.bodies[b].shape.geometry, self._transform(b), self._request, result)
+        # The result's arrays are views into it: copy them before the next query.
+        return PairDistance(float(result.min_distance), result.getNearestPoint1().copy(),
+                            result.getNearestPoint2().copy(), result.normal.copy())
+
+    def distance_rows(self, pairs: List[Tuple[int, int]],
+                      distances: List[PairDistance]) -> np.ndarray:
+        """The rows J_d (K×n, command order) of the pairs' distances, d' = J_d θ'."""
+        count = len(pairs)
+        rows = np.empty((count, self.model.dof))
+        if count:
+            if self._jacobian is None:
+                self._jacobian = np.asarray(self._data.J)
+            joints = self.body_joint
+            distance_rows(self._jacobian, joints[[p[0] for p in pairs]],
+                          joints[[p[1] for p in pairs]],
+                          np.array([d.point_a for d in distances]),
+                          np.array([d.point_b for d in distances]),
+                          np.array([d.normal for d in distances]), self._supports,
+                          self._column, rows)
+        return rows
+
+    def pose_bodies(self, q: np.ndarray) -> None:
+        """Pose every body at ``q``: :meth:`update` and the body poses, without a pair list."""
+        self.update(q)
+        empty = np.empty(0, dtype=np.int64)
+        self.candidates(empty, empty, 0.0)

@@ -1,0 +1,169 @@
+"""The obstacles in the simulator: static PyBullet bodies the simulated arm really collides with.
+
+:class:`SimulatedObstacles` keeps one fixed (mass 0) PyBullet body per
+:class:`~trajectory_ik.core.obstacles.Obstacle` in an :class:`~.arm_simulation.ArmSimulation`'s
+world, so that an arm whose controller fails hits them, and so that tests judge clearance and
+contact from PyBullet (:meth:`SimulatedObstacles.closest` and
+:meth:`SimulatedObstacles.contacts`), not from the controller's own collision model.
+
+Obstacles are posed in a link of the robot (``frame_id``; '' is ``base_frame``). The simulator's
+world is the URDF root link's frame (the arm is loaded there). An obstacle in a link that moves
+is carried along by :meth:`SimulatedObstacles.follow`, called after each step.
+
+Units: metres; quaternions (x, y, z, w).
+"""
+from __future__ import annotations
+
+from typing import Dict, Iterable, List, Optional, Tuple
+
+import numpy as np
+import pybullet as p
+
+from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.core.obstacles import Obstacle
+from trajectory_ik.sim.arm_simulation import ArmSimulation
+
+_RGBA = (0.85, 0.2, 0.2, 0.6)
+
+
+def _compose(first: tuple, second: tuple) -> tuple:
+    return p.multiplyTransforms(first[0], first[1], second[0], second[1])
+
+
+class SimulatedObstacles:
+    """Obstacles as static bodies in ``sim``'s PyBullet world (see the module docstring).
+
+    Args:
+        sim: the simulation to add them to.
+
+    Attributes:
+        bodies: PyBullet body id of each obstacle, by ``(namespace, id)``.
+    """
+
+    def __init__(self, sim: ArmSimulation):
+        self._sim = sim
+        self.bodies: Dict[Tuple[str, int], int] = {}
+        self._obstacles: Dict[Tuple[str, int], Obstacle] = {}
+
+    @property
+    def _client(self) -> int:
+        if self._sim.closed:
+            raise SimulationError('the simulation is closed')
+        return self._sim.client
+
+    def _frame_in_world(self, frame_id: str) -> tuple:
+        """The pose of a robot link in the world (the root link's frame)."""
+        sim = self._sim
+        frame = frame_id or sim.model.base_frame
+        root_in_base = sim.link_pose(sim.link_names[0])
+        frame_in_base = sim.link_pose(frame)
+        base_in_root = p.invertTransform(root_in_base[0], root_in_base[1])
+        return _compose(base_in_root, frame_in_base)
+
+    def _world_pose(self, obstacle: Obstacle) -> tuple:
+        return _compose(self._frame_in_world(obstacle.frame_id),
+                        (obstacle.position, obstacle.orientation))
+
+    def _create(self, obstacle: Obstacle) -> int:
+        client = self._client
+        if obstacle.shape == 'box':
+            options = {'halfExtents': [0.5 * v for v in obstacle.size]}
+            kind = p.GEOM_BOX
+        elif obstacle.shape == 'sphere':
+            options = {'radius': obstacle.size[0]}
+            kind = p.GEOM_SPHERE
+        else:
+            options = {'radius': obstacle.size[0], 'height': obstacle.size[1]}
+            kind = p.GEOM_CYLINDER
+        collision = p.createCollisionShape(kind, physicsClientId=client, **options)
+        visual_options = dict(options)
+        if kind == p.GEOM_CYLINDER:
+            visual_options = {'radius': options['radius'], 'length': options['height']}
+        visual = p.createVisualShape(kind, rgbaColor=_RGBA, physicsClientId=client,
+                                     **visual_options)
+        position, orientation = self._world_pose(obstacle)
+        return p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=collision,
+                                 baseVisualShapeIndex=visual, basePosition=position,
+                                 baseOrientation=orientation, physicsClientId=client)
+
+    def set_obstacles(self, obstacles: Iterable[Obstacle]) -> List[Tuple[Obstacle, str]]:
+        """Make the simulated obstacles exactly ``obstacles``: add, move, reshape, remove.
+
+        Returns the obstacles left out (a frame the robot does not have), with the reason.
+        """
+        client = self._client
+        wanted, rejected = {}, []
+        for obstacle in obstacles:
+            try:
+                self._frame_in_world(obstacle.frame_id)
+            except SimulationError as exc:
+                rejected.append((obstacle, str(exc)))
+                continue
+            wanted[obstacle.key] = obstacle
+        for key in [k for k in self.bodies if k not in wanted]:
+            p.removeBody(self.bodies.pop(key), physicsClientId=client)
+            del self._obstacles[key]
+        for key, obstacle in wanted.items():
+            old = self._obstacles.get(key)
+            if old == obstacle:
+                continue
+            if old is not None and (old.shape, old.size) == (obstacle.shape, obstacle.size):
+                position, orientation = self._world_pose(obstacle)
+                p.resetBasePositionAndOrientation(self.bodies[key], position, orientation,
+                                                  physicsClientId=client)
+            else:
+                if old is not None:
+                    p.removeBody(self.bodies[key], physicsClientId=client)
+                self.bodies[key] = self._create(obstacle)
+            self._obstacles[key] = obstacle
+        return rejected
+
+    def follow(self) -> None:
+        """Move the obstacles fixed in moving links to where those links are now."""
+        client = self._client
+        base = self._sim.model.base_frame
+        for key, obstacle in self._obstacles.items():
+            if obstacle.frame_id and obstacle.frame_id != base:
+                position, orientation = self._world_pose(obstacle)
+                p.resetBasePositionAndOrientation(self.bodies[key], position, orientation,
+                                                  physicsClientId=client)
+
+    def closest(self, within: float = 1.0) -> Optional[Tuple[float, Tuple[str, int], str]]:
+        """The smallest distance PyBullet finds between the arm and any obstacle.
+
+        Returns ``(distance [m], obstacle key, arm link name)`` of the closest pair within
+        ``within`` [m], or None when nothing is that close.
+        """
+        client = self._client
+        best = None
+        names = self._sim.link_names
+        for key, body in self.bodies.items():
+            for point in p.getClosestPoints(self._sim.body, body, within, physicsClientId=client):
+                if best is None or point[8] < best[0]:
+                    best = (float(point[8]), key, names[point[3] + 1])
+        return best
+
+    def contacts(self) -> List[Tuple[Tuple[str, int], str, float]]:
+        """The contacts of the last step between the arm and the obstacles.
+
+        Returns ``(obstacle key, arm link name, contact distance [m])`` for each contact point
+        PyBullet's solver used (distance ≤ 0: touching or penetrating).
+        """
+        client = self._client
+        names = self._sim.link_names
+        out = []
+        for key, body in self.bodies.items():
+            for point in p.getContactPoints(self._sim.body, body, physicsClientId=client):
+                if point[8] <= 0.0:
+                    out.append((key, names[point[3] + 1], float(point[8])))
+        return out
+
+    def clear(self) -> None:
+        """Remove every obstacle from the simulation."""
+        self.set_obstacles(())
+
+    def positions(self) -> Dict[Tuple[str, int], np.ndarray]:
+        """Each obstacle body's position in the world [m], as PyBullet has it."""
+        client = self._client
+        return {key: np.array(p.getBasePositionAndOrientation(body, physicsClientId=client)[0])
+                for key, body in self.bodies.items()}
