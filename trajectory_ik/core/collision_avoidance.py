@@ -63,6 +63,9 @@ from trajectory_ik.core.robot_model import RobotModel
 MIN_METRIC_DAMPING = 1e-3
 # A row met to within this [m] counts as met (rounding of Δθ* and of the rows).
 ROW_TOLERANCE = 1e-12
+# A true distance this close to its allowed value counts as meeting it [m]: above the noise of
+# coal's distances (GJK to 1e-9), far below anything physical.
+DISTANCE_TOLERANCE = 1e-8
 # The acceleration bound is kept this much inside the controller's own limit, so that limit
 # finds nothing left to scale.
 ACCELERATION_MARGIN = 1.0 - 1e-9
@@ -276,11 +279,11 @@ class CollisionAvoidance:
 
         def missed(step: np.ndarray, relaxed: bool) -> tuple:
             wanted = np.minimum(targets, distances) if relaxed else targets
-            collision.pose_bodies(theta + step)
+            collision.update(theta + step, bounds=False)
             short, found = [], []
             for k, pair in enumerate(pairs):
                 distance = collision.distance(*pair)
-                if distance.distance < wanted[k] - ROW_TOLERANCE:
+                if distance.distance < wanted[k] - DISTANCE_TOLERANCE:
                     short.append(k)
                     found.append(distance)
             if not short:
@@ -292,6 +295,40 @@ class CollisionAvoidance:
         return missed
 
     # -- the step -------------------------------------------------------------------------------
+
+    def _step_bounds(self, theta, dt, lower, upper, omega, max_acceleration) -> StepBounds:
+        """The per-joint bounds of the step: position and velocity limits, acceleration."""
+        reach = self.model.limits.velocity * dt
+        low = np.maximum(lower - theta, -reach)
+        high = np.minimum(upper - theta, reach)
+        change = max_acceleration * dt * dt * ACCELERATION_MARGIN
+        with np.errstate(invalid='ignore'):
+            return StepBounds(low, high, np.maximum(low, omega * dt - change),
+                              np.minimum(high, omega * dt + change))
+
+    def _allowed_change(self, rows: np.ndarray, distances: np.ndarray, last_step: np.ndarray,
+                        dt: float, bounds: StepBounds) -> np.ndarray:
+        """Each pair's lowest allowed distance change this step [m]: the damper's.
+
+        A pair inside d_s is asked to separate at the damper's rate, but no faster than its
+        separation speed can grow from the last step at the damper's own deceleration scale
+        ξ²/(d_i − d_s) (no jump in the command), nor than half of what the acceleration bounds
+        reach alone (a pair its joints can hardly separate is only kept from closing).
+        """
+        s = self.settings
+        span = s.influence_distance - s.safety_distance
+        change = -s.approach_speed * dt * (distances - s.safety_distance) / span
+        inside = change > 0.0
+        if np.any(inside):
+            near = rows[inside]
+            ramp = near @ last_step + s.approach_speed ** 2 / span * dt * dt
+            with np.errstate(invalid='ignore'):
+                reachable = np.sum(np.maximum(near * bounds.low_accelerating,
+                                              near * bounds.high_accelerating), axis=1)
+            reachable = np.where(np.isfinite(reachable), reachable, 0.0)
+            change[inside] = np.maximum(np.minimum(np.minimum(change[inside], ramp),
+                                                   0.5 * reachable), 0.0)
+        return change
 
     def constrain(self, ik: IKStep, jacobian: np.ndarray, delta_r: np.ndarray,
                   theta: np.ndarray, dt: float, ik_settings: IKSettings, lower: np.ndarray,
@@ -318,8 +355,7 @@ class CollisionAvoidance:
             self.constrained = False
         if self._pending is not None:
             self._apply_obstacles()
-        settings = self.settings
-        if not settings.collision_avoidance:
+        if not self.settings.collision_avoidance:
             self.closest, self.active_pairs = None, 0
             return ik
         pairs, rows, distances = self._rows(theta)
@@ -327,12 +363,10 @@ class CollisionAvoidance:
         step = ik.delta_theta
         if not pairs or not np.all(np.isfinite(step)):
             return ik
-        span = settings.influence_distance - settings.safety_distance
-        targets = distances - settings.approach_speed * dt * (
-            distances - settings.safety_distance) / span
-        missed = self._missed(theta, pairs, distances, targets)
-        if np.all(rows @ step >= targets - distances - ROW_TOLERANCE) and \
-                not len(missed(step, False)[1]):
+        bounds = self._step_bounds(theta, dt, lower, upper, omega, max_acceleration)
+        change = self._allowed_change(rows, distances, omega * dt, dt, bounds)
+        missed = self._missed(theta, pairs, distances, distances + change)
+        if np.all(rows @ step >= change - ROW_TOLERANCE) and not len(missed(step, False)[1]):
             return ik
         self.constrained = True
         if ik.locked_joints:
@@ -343,14 +377,7 @@ class CollisionAvoidance:
             else np.ones(n)
         damping = max(ik.damping, MIN_METRIC_DAMPING)
         metric = jacobian.T @ jacobian + damping * damping * np.diag(weights)
-        reach = self.model.limits.velocity * dt
-        low = np.maximum(lower - theta, -reach)
-        high = np.minimum(upper - theta, reach)
-        change = max_acceleration * dt * dt * ACCELERATION_MARGIN
-        with np.errstate(invalid='ignore'):
-            bounds = StepBounds(low, high, np.maximum(low, omega * dt - change),
-                                np.minimum(high, omega * dt + change))
-        found = safe_step(metric, step, rows, targets - distances, bounds, missed)
+        found = safe_step(metric, step, rows, change, bounds, missed)
         self.releases_acceleration = self.releases_acceleration or found.releases_acceleration
         ik.delta_theta = found.delta_theta
         return ik

@@ -1,11 +1,11 @@
 """Collision shapes as coal geometry: a URDF's ``<collision>`` elements and the obstacles.
 
 Each ``<collision>`` element of a link becomes one :class:`Shape`: its coal geometry, its pose in
-the link frame (the element's ``<origin>``) and a bounding sphere for the broad phase. Boxes,
+the link frame (the element's ``<origin>``) and a bounding capsule for the broad phase. Boxes,
 cylinders, spheres and capsules are used exactly; meshes are loaded with coal's own loader
-(assimp: STL, OBJ, COLLADA, PLY, glTF...) and replaced by their convex hull
-(:mod:`.convex_hull`), a stated simplification: a concave link (a U-shaped bracket) is treated
-as if filled in, so its distances are never overestimated.
+(assimp: STL, OBJ, COLLADA with its ``<unit>`` applied, PLY, glTF...) and replaced by their
+convex hull (:mod:`.convex_hull`), a stated simplification: a concave link (a U-shaped bracket)
+is treated as if filled in, so its distances are never overestimated.
 
 The URDF is read with the standard library's XML parser; mesh filenames are resolved as the
 simulator resolves them (:func:`trajectory_ik.sim.meshes.resolve_uri`).
@@ -28,7 +28,8 @@ from trajectory_ik.core.convex_hull import convex_hull
 from trajectory_ik.core.errors import MeshError
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.obstacles import Obstacle
-# Until the resolver moves to core (it only reads paths and the ament index; no PyBullet).
+# Until these move to core (they only read files and the ament index; no PyBullet).
+from trajectory_ik.sim.meshes import _collada_unit as collada_unit
 from trajectory_ik.sim.meshes import resolve_uri
 
 
@@ -39,14 +40,15 @@ class Shape:
     Attributes:
         geometry: the coal geometry (centred on its own frame, as URDF shapes are).
         origin: its frame in the frame it is attached to (a link, or an obstacle's frame) (4×4).
-        center: the centre of its bounding sphere in its own frame [m] (3,).
-        radius: the radius of that sphere [m].
+        segment: the two ends of the axis of a capsule around it (the broad phase's bound), in
+            its own frame [m] (2×3).
+        radius: the radius of that capsule [m].
         description: what it is, for messages ('cylinder r=0.07 l=0.2', 'mesh link3.obj').
     """
 
     geometry: coal.CollisionGeometry
     origin: np.ndarray
-    center: np.ndarray
+    segment: np.ndarray
     radius: float
     description: str
 
@@ -89,24 +91,41 @@ def _tag(element) -> str:
     return element.tag.rsplit('}', 1)[-1] if isinstance(element.tag, str) else ''
 
 
+def _axis_segment(axis: int, half_length: float) -> np.ndarray:
+    segment = np.zeros((2, 3))
+    segment[0, axis], segment[1, axis] = -half_length, half_length
+    return segment
+
+
 def primitive_shape(kind: str, size: tuple, origin: np.ndarray) -> Shape:
     """A box (x, y, z), sphere (r,), cylinder or capsule (r, length) as a :class:`Shape`."""
     if kind == 'box':
         geometry = coal.Box(*size)
-        radius = 0.5 * math.sqrt(sum(v * v for v in size))
+        # The capsule along the longest side, as thick as the diagonal of the other two.
+        axis = int(np.argmax(size))
+        others = [v for k, v in enumerate(size) if k != axis]
+        segment, radius = _axis_segment(axis, 0.5 * size[axis]), 0.5 * math.hypot(*others)
     elif kind == 'sphere':
         geometry = coal.Sphere(size[0])
-        radius = size[0]
-    elif kind == 'cylinder':
-        geometry = coal.Cylinder(size[0], size[1])
-        radius = math.hypot(size[0], 0.5 * size[1])
-    elif kind == 'capsule':
-        geometry = coal.Capsule(size[0], size[1])
-        radius = size[0] + 0.5 * size[1]
+        segment, radius = np.zeros((2, 3)), size[0]
+    elif kind in ('cylinder', 'capsule'):
+        geometry = (coal.Cylinder if kind == 'cylinder' else coal.Capsule)(size[0], size[1])
+        segment, radius = _axis_segment(2, 0.5 * size[1]), size[0]
     else:
         raise RobotModelError(f'unknown collision shape {kind!r}')
     text = ' '.join(f'{v:g}' for v in size)
-    return Shape(geometry, origin, np.zeros(3), radius, f'{kind} {text}')
+    return Shape(geometry, origin, segment, radius, f'{kind} {text}')
+
+
+def points_capsule(points: np.ndarray) -> tuple:
+    """``(segment (2×3), radius)`` of a capsule holding ``points``, along their longest extent."""
+    low, high = points.min(axis=0), points.max(axis=0)
+    axis = int(np.argmax(high - low))
+    center = 0.5 * (low + high)
+    segment = np.array([center, center])
+    segment[0, axis], segment[1, axis] = low[axis], high[axis]
+    off_axis = np.delete(points - center, axis, axis=1)
+    return segment, float(np.max(np.linalg.norm(off_axis, axis=1)))
 
 
 class MeshHulls:
@@ -120,6 +139,10 @@ class MeshHulls:
         """The convex hull of the mesh file ``path`` times ``scale``, as a :class:`Shape`."""
         key = (path, scale)
         if key not in self._hulls:
+            if path.lower().endswith('.dae'):
+                # assimp reads COLLADA vertices as written; <unit meter> is applied here, as RViz
+                # and the simulator's conversion apply it (up_axis ignored, as they do).
+                scale = tuple(v * collada_unit(path) for v in scale)
             try:
                 mesh = self._loader.load(path, np.array(scale, dtype=float))
                 points = np.array(mesh.vertices(), dtype=float)
@@ -129,16 +152,14 @@ class MeshHulls:
                               first[-1] if first else 'unreadable')
                 raise MeshError(f'cannot load {what} from {path}: {reason}') from None
             vertices, triangles = convex_hull(points)
-            geometry = coal.Convex(coal.StdVec_Vec3s([v for v in vertices]),
-                                   coal.StdVec_Triangle([coal.Triangle(*map(int, t))
-                                                         for t in triangles]))
-            low, high = vertices.min(axis=0), vertices.max(axis=0)
-            center = 0.5 * (low + high)
-            radius = float(np.max(np.linalg.norm(vertices - center, axis=1)))
-            self._hulls[key] = (geometry, center, radius)
-        geometry, center, radius = self._hulls[key]
+            corners, faces = coal.StdVec_Vec3s(), coal.StdVec_Triangle()
+            corners.extend(list(vertices))
+            faces.extend([coal.Triangle(*map(int, t)) for t in triangles])
+            geometry = coal.Convex(corners, faces)
+            self._hulls[key] = (geometry,) + points_capsule(vertices)
+        geometry, segment, radius = self._hulls[key]
         name = re.split(r'[/\\]', path)[-1]
-        return Shape(geometry, origin, center, radius, f'mesh {name} (convex hull)')
+        return Shape(geometry, origin, segment, radius, f'mesh {name} (convex hull)')
 
 
 def urdf_collision_shapes(urdf_xml: str, urdf_directory: Optional[str] = None,

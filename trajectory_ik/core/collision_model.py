@@ -11,9 +11,10 @@ kinematics and WORLD-frame joint Jacobians, once); then, for any pair,
 * :meth:`CollisionModel.distance_rows` gives the row J_d with d' = J_d θ' (first order), from
   the witness points: J_d = nᵀ (J_b(p_b) − J_a(p_a)).
 
-:meth:`CollisionModel.candidates` is the broad phase: the pairs whose bounding spheres come
-within a given reach, in one compiled call, so the exact (coal) distance is only computed where
-it can matter.
+:meth:`CollisionModel.candidates` is the broad phase: the pairs whose bounding capsules come
+within a given reach, in one compiled call, so the exact distance (coal, through Pinocchio's
+GeometryModel, whose distance functors keep GJK's last guess per pair) is only computed where it
+can matter.
 
 Units: metres, radians; everything is expressed in ``base_frame``.
 """
@@ -22,7 +23,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Iterable, List, Optional, Tuple
 
-import coal
 import numpy as np
 import pinocchio as pin
 
@@ -152,18 +152,30 @@ class CollisionModel:
         self._rebuild()
 
     def _rebuild(self) -> None:
-        """Arrays of the bodies for the compiled kernels, and one coal transform each."""
+        """Pinocchio's geometry model of the bodies (every pair on different joints), and the
+        bodies' bounding capsules in their joints' frames for the broad phase."""
+        geometry = pin.GeometryModel()
+        for k, body in enumerate(self.bodies):
+            geometry.addGeometryObject(pin.GeometryObject(
+                f'{k}:{body.name}', body.joint, pin.SE3(body.placement), body.shape.geometry))
+        self._pair_index = {}
+        for a in range(len(self.bodies)):
+            for b in range(a + 1, len(self.bodies)):
+                if self.bodies[a].joint != self.bodies[b].joint:
+                    self._pair_index[(a, b)] = len(self._pair_index)
+                    geometry.addCollisionPair(pin.CollisionPair(a, b))
+        self._geometry = geometry
+        self._geometry_data = geometry.createData()
+        for request in self._geometry_data.distanceRequests:
+            request.gjk_tolerance = GJK_TOLERANCE
         count = len(self.bodies)
         self.body_joint = np.array([b.joint for b in self.bodies], dtype=np.int64)
-        self._placement = np.array([b.placement for b in self.bodies]).reshape(count, 4, 4)
-        self._center = np.array([b.shape.center for b in self.bodies]).reshape(count, 3)
+        ends = np.zeros((2, count, 3))
+        for k, body in enumerate(self.bodies):
+            for e in (0, 1):
+                ends[e, k] = body.placement[:3, :3] @ body.shape.segment[e] + body.placement[:3, 3]
+        self._segment_start, self._segment_end = ends[0].copy(), ends[1].copy()
         self._radius = np.array([b.shape.radius for b in self.bodies], dtype=float)
-        self.body_poses = self._placement.copy()
-        self._transforms = [coal.Transform3s() for _ in self.bodies]
-        self._fresh = [False] * count
-        self._request = coal.DistanceRequest()
-        self._request.gjk_tolerance = GJK_TOLERANCE
-        self._result = coal.DistanceResult()
 
     def pair_index_arrays(self, pairs: Iterable[Tuple[int, int]]) -> Tuple[np.ndarray, ...]:
         """``(a, b)`` body index arrays of ``pairs``, as :meth:`candidates` takes them."""
@@ -174,45 +186,45 @@ class CollisionModel:
 
     # -- at a configuration -------------------------------------------------------------------
 
-    def update(self, q: np.ndarray) -> None:
-        """Pose every body at the joint angles ``q`` (command order) [rad or m]."""
+    def update(self, q: np.ndarray, *, bounds: bool = True) -> None:
+        """Pose every body at the joint angles ``q`` (command order) [rad or m].
+
+        ``bounds``: also read the joint poses the broad phase (:meth:`candidates`) needs.
+        """
+        model = self.model.model
         self._q_pin[self._pin_index] = q
-        pin.computeJointJacobians(self.model.model, self._data, self._q_pin)
-        self._joint_poses = np.array([pose.homogeneous for pose in self._data.oMi.tolist()])
+        pin.computeJointJacobians(model, self._data, self._q_pin)
+        pin.updateGeometryPlacements(model, self._data, self._geometry, self._geometry_data)
+        if bounds:
+            self._joint_poses = np.array([pose.homogeneous for pose in self._data.oMi.tolist()])
         self._jacobian = None
-        self._fresh = [False] * len(self.bodies)
 
     def candidates(self, pair_a: np.ndarray, pair_b: np.ndarray, reach: float) -> tuple:
-        """The pairs whose bounding spheres are within ``reach`` [m], after :meth:`update`.
+        """The pairs whose bounding capsules are within ``reach`` [m], after :meth:`update`.
 
-        Also poses the bodies (:attr:`body_poses`). Returns ``(indices into the pair arrays,
-        every pair's bounding-sphere gap [m], a lower bound of its distance)``.
+        Returns ``(indices into the pair arrays, every pair's capsule gap [m], a lower bound
+        of its distance)``.
         """
         found = np.empty(pair_a.shape[0], dtype=np.int64)
         gaps = np.empty(pair_a.shape[0])
-        count = broad_phase(self._joint_poses, self.body_joint, self._placement, self._center,
-                            self._radius, pair_a, pair_b, float(reach), self.body_poses, found,
-                            gaps)
-        self._fresh = [False] * len(self.bodies)
+        count = broad_phase(self._joint_poses, self.body_joint, self._segment_start,
+                            self._segment_end, self._radius, pair_a, pair_b, float(reach),
+                            found, gaps)
         return found[:count], gaps
 
-    def _transform(self, index: int) -> coal.Transform3s:
-        transform = self._transforms[index]
-        if not self._fresh[index]:
-            pose = self.body_poses[index]
-            transform.setRotation(pose[:3, :3])
-            transform.setTranslation(pose[:3, 3])
-            self._fresh[index] = True
-        return transform
-
     def distance(self, a: int, b: int) -> PairDistance:
-        """The signed distance between bodies ``a`` and ``b`` (coal), after :meth:`candidates`."""
-        result = self._result
-        result.clear()
-        coal.distance(self.bodies[a].shape.geometry, self._transform(a),
-                      self.bodies[b].shape.geometry, self._transform(b), self._request, result)
+        """The signed distance between bodies ``a`` and ``b`` (coal), after :meth:`update`."""
+        index = self._pair_index.get((a, b))
+        if index is None:
+            if (b, a) not in self._pair_index:
+                raise ValueError(f'bodies {a} and {b} ride on the same joint: their distance '
+                                 'never changes')
+            swapped = self.distance(b, a)
+            return PairDistance(swapped.distance, swapped.point_b, swapped.point_a,
+                                -swapped.normal)
+        result = pin.computeDistance(self._geometry, self._geometry_data, index)
         # The result's arrays are views into it: copy them before the next query.
-        return PairDistance(float(result.min_distance), result.getNearestPoint1().copy(),
+        return PairDistance(result.min_distance, result.getNearestPoint1().copy(),
                             result.getNearestPoint2().copy(), result.normal.copy())
 
     def distance_rows(self, pairs: List[Tuple[int, int]],
@@ -231,9 +243,3 @@ class CollisionModel:
                           np.array([d.normal for d in distances]), self._supports,
                           self._column, rows)
         return rows
-
-    def pose_bodies(self, q: np.ndarray) -> None:
-        """Pose every body at ``q``: :meth:`update` and the body poses, without a pair list."""
-        self.update(q)
-        empty = np.empty(0, dtype=np.int64)
-        self.candidates(empty, empty, 0.0)

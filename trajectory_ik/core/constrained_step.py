@@ -70,14 +70,17 @@ def _solve(metric, x_star, rows, rhs,
     """The QP with its fallbacks: ``(Δθ, acceleration released, rhs used)`` or None."""
     n = x_star.shape[0]
     out = np.empty(n)
-    rows = np.ascontiguousarray(rows)
+    metric, x_star, rows, rhs = (np.ascontiguousarray(a, dtype=float)
+                                 for a in (metric, x_star, rows, rhs))
     relaxed = np.minimum(rhs, 0.0)
     attempts = ((rhs, bounds.low_accelerating, bounds.high_accelerating, False),
                 (rhs, bounds.low, bounds.high, True), (relaxed, bounds.low, bounds.high, True))
     for b, low, high, released in attempts:
         if not np.all(low <= high):
             continue
-        status = least_distance.constrained_step(metric, x_star, rows, b, low, high, out)
+        status = least_distance.constrained_step(metric, x_star, rows, b,
+                                                 np.ascontiguousarray(low),
+                                                 np.ascontiguousarray(high), out)
         if status == least_distance.SOLVED:
             return out.copy(), released, b
     return None

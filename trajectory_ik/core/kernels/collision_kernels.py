@@ -1,7 +1,7 @@
 """The per-tick arithmetic of collision avoidance, compiled where Numba is installed (:mod:`.jit`).
 
-:func:`broad_phase` places every collision body from its joint's pose and keeps the pairs whose
-bounding spheres come within reach of each other; :func:`distance_rows` turns a pair's witness
+:func:`broad_phase` places every body's bounding capsule from its joint's pose and keeps the
+pairs whose capsules come within reach of each other; :func:`distance_rows` turns a pair's witness
 points and normal into the row J_d of d' = J_d θ'. Both are a handful of loops over bodies,
 pairs and joints: compiled, one call costs about a microsecond.
 
@@ -14,58 +14,85 @@ import math
 import numpy as np
 
 from trajectory_ik.core.kernels.jit import compiled
+from trajectory_ik.core.kernels.jit import helper
 
 
-@compiled('int64(float64[:, :, :], int64[:], float64[:, :, :], float64[:, :], float64[:], '
-          'int64[:], int64[:], float64, float64[:, :, :], int64[:], float64[:])')
-def broad_phase(joint_poses, body_joint, body_placement, body_center, body_radius, pair_a,
-                pair_b, reach, body_poses, candidates, gaps):
-    """Pose every body and list the pairs whose bounding spheres are within ``reach``.
+@helper
+def _clamp01(x):
+    return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+
+
+@helper
+def _segment_distance(p, q, r, t):
+    """Distance between the segments p→q and r→t (Ericson, Real-Time Collision Detection)."""
+    d1x, d1y, d1z = q[0] - p[0], q[1] - p[1], q[2] - p[2]
+    d2x, d2y, d2z = t[0] - r[0], t[1] - r[1], t[2] - r[2]
+    rx, ry, rz = p[0] - r[0], p[1] - r[1], p[2] - r[2]
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    if a <= 1e-18 and e <= 1e-18:
+        u, v = 0.0, 0.0
+    elif a <= 1e-18:
+        u, v = 0.0, _clamp01(f / e)
+    else:
+        c = d1x * rx + d1y * ry + d1z * rz
+        if e <= 1e-18:
+            u, v = _clamp01(-c / a), 0.0
+        else:
+            b = d1x * d2x + d1y * d2y + d1z * d2z
+            denominator = a * e - b * b
+            u = _clamp01((b * f - c * e) / denominator) if denominator > 0.0 else 0.0
+            v = (b * u + f) / e
+            if v < 0.0:
+                u, v = _clamp01(-c / a), 0.0
+            elif v > 1.0:
+                u, v = _clamp01((b - c) / a), 1.0
+    dx = rx + d1x * u - d2x * v
+    dy = ry + d1y * u - d2y * v
+    dz = rz + d1z * u - d2z * v
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@compiled('int64(float64[:, :, :], int64[:], float64[:, :], float64[:, :], float64[:], '
+          'int64[:], int64[:], float64, int64[:], float64[:])')
+def broad_phase(joint_poses, body_joint, segment_start, segment_end, body_radius, pair_a,
+                pair_b, reach, candidates, gaps):
+    """The pairs whose bounding capsules come within ``reach`` of each other.
 
     Args:
         joint_poses: the pose of every Pinocchio joint (joint 0: the base) (J×4×4).
         body_joint: the joint each body rides on (B,).
-        body_placement: each body's pose in its joint's frame (B×4×4).
-        body_center: each body's bounding-sphere centre in its own frame [m] (B×3).
-        body_radius: each bounding sphere's radius [m] (B,).
-        pair_a, pair_b: the two bodies of each pair to check (P,).
+        segment_start: one end of each body's capsule axis, in its joint's frame [m] (B×3).
+        segment_end: the other end [m] (B×3).
+        body_radius: each capsule's radius [m] (B,).
+        pair_a: the first body of each pair to check (P,).
+        pair_b: the second body of each pair (P,).
         reach: the distance [m] within which a pair is a candidate.
-        body_poses: receives each body's pose in the base frame (B×4×4).
         candidates: receives the indices of the candidate pairs, in order (P,).
-        gaps: receives every pair's bounding-sphere gap, a lower bound of its distance [m] (P,).
+        gaps: receives every pair's capsule gap, a lower bound of its distance [m] (P,).
 
     Returns:
         How many candidates were written.
     """
     bodies = body_joint.shape[0]
-    centers = np.empty((bodies, 3))
+    ends = np.empty((bodies, 2, 3))
     for b in range(bodies):
         pose = joint_poses[body_joint[b]]
         for i in range(3):
-            for j in range(4):
-                value = pose[i, 3] if j == 3 else 0.0
-                for k in range(3):
-                    value += pose[i, k] * body_placement[b, k, j]
-                body_poses[b, i, j] = value
-        body_poses[b, 3, 0] = 0.0
-        body_poses[b, 3, 1] = 0.0
-        body_poses[b, 3, 2] = 0.0
-        body_poses[b, 3, 3] = 1.0
-        c = body_center[b]
-        for i in range(3):
-            centers[b, i] = (body_poses[b, i, 0] * c[0] + body_poses[b, i, 1] * c[1]
-                             + body_poses[b, i, 2] * c[2] + body_poses[b, i, 3])
+            ends[b, 0, i] = (pose[i, 0] * segment_start[b, 0] + pose[i, 1] * segment_start[b, 1]
+                             + pose[i, 2] * segment_start[b, 2] + pose[i, 3])
+            ends[b, 1, i] = (pose[i, 0] * segment_end[b, 0] + pose[i, 1] * segment_end[b, 1]
+                             + pose[i, 2] * segment_end[b, 2] + pose[i, 3])
     count = 0
-    for p in range(pair_a.shape[0]):
-        a = pair_a[p]
-        b = pair_b[p]
-        dx = centers[a, 0] - centers[b, 0]
-        dy = centers[a, 1] - centers[b, 1]
-        dz = centers[a, 2] - centers[b, 2]
-        gap = math.sqrt(dx * dx + dy * dy + dz * dz) - body_radius[a] - body_radius[b]
-        gaps[p] = gap
+    for k in range(pair_a.shape[0]):
+        a = pair_a[k]
+        b = pair_b[k]
+        gap = _segment_distance(ends[a, 0], ends[a, 1], ends[b, 0], ends[b, 1]) \
+            - body_radius[a] - body_radius[b]
+        gaps[k] = gap
         if gap < reach:
-            candidates[count] = p
+            candidates[count] = k
             count += 1
     return count
 

@@ -10,12 +10,15 @@ G z ≥ h (G = C L⁻ᵀ, h = d − C x* for all rows C x ≥ d), which Lawson a
 Squares Problems, ch. 23) solve through one non-negative least-squares problem on its dual:
 u ≥ 0 minimising ‖[Gᵀ; hᵀ] u − e_{n+1}‖, then z = −r_{1..n} / r_{n+1} from the residual r.
 NNLS is an active-set method that ends in finitely many steps at the exact optimum (up to
-rounding); a zero residual means the constraints cannot all hold.
+rounding); a zero residual means the constraints cannot all hold. Its least-squares
+subproblems are solved by Householder QR.
 
-Plain loops and small NumPy calls that Numba compiles (:mod:`.jit`); without Numba the same code
-runs as Python, slower.
+Plain loops over small arrays, which Numba compiles (:mod:`.jit`): no LAPACK call, no
+allocation in the inner loops. Without Numba the same code runs as Python, much slower.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -24,9 +27,77 @@ from trajectory_ik.core.kernels.jit import helper
 
 SOLVED = 0
 INFEASIBLE = 1
-FAILED = 2       # did not converge, or the result misses a constraint (rounding)
+FAILED = 2       # M not positive definite, no convergence, or a constraint missed (rounding)
 # A constraint row (normalised) may be missed by this much and still count as met.
 FEASIBILITY_TOLERANCE = 1e-9
+# Rows shorter than this are taken as zero (no joint changes them): met by every x or none.
+ZERO_ROW = 1e-12
+
+
+@helper
+def _least_squares(e, passive, f, work, vector, s):
+    """The s minimising ‖e_P s − f‖ over the passive columns P (others 0), by Householder QR.
+
+    Columns that are (numerically) dependent on earlier ones get 0. ``work`` (rows ×
+    columns) and ``vector`` (rows) are scratch space.
+    """
+    rows, columns = e.shape
+    count = 0
+    for j in range(columns):
+        s[j] = 0.0
+        if passive[j]:
+            for i in range(rows):
+                work[i, count] = e[i, j]
+            count += 1
+    for i in range(rows):
+        vector[i] = f[i]
+    rank = min(count, rows)
+    for k in range(rank):
+        norm = 0.0
+        for i in range(k, rows):
+            norm += work[i, k] * work[i, k]
+        norm = math.sqrt(norm)
+        if norm < 1e-14:
+            continue
+        alpha = -norm if work[k, k] > 0.0 else norm
+        # v = x − α e_k, stored in place of the column (v_k apart), β = 2/(vᵀv).
+        vk = work[k, k] - alpha
+        vnorm = vk * vk
+        for i in range(k + 1, rows):
+            vnorm += work[i, k] * work[i, k]
+        if vnorm == 0.0:
+            continue
+        beta = 2.0 / vnorm
+        for j in range(k + 1, count):
+            dot = vk * work[k, j]
+            for i in range(k + 1, rows):
+                dot += work[i, k] * work[i, j]
+            dot *= beta
+            work[k, j] -= dot * vk
+            for i in range(k + 1, rows):
+                work[i, j] -= dot * work[i, k]
+        dot = vk * vector[k]
+        for i in range(k + 1, rows):
+            dot += work[i, k] * vector[i]
+        dot *= beta
+        vector[k] -= dot * vk
+        for i in range(k + 1, rows):
+            vector[i] -= dot * work[i, k]
+        work[k, k] = alpha
+    # Back substitution on R (rank × count); the solution goes to the passive columns.
+    solution = np.zeros(count)
+    for k in range(rank - 1, -1, -1):
+        if abs(work[k, k]) < 1e-12:
+            continue
+        value = vector[k]
+        for j in range(k + 1, rank):
+            value -= work[k, j] * solution[j]
+        solution[k] = value / work[k, k]
+    count = 0
+    for j in range(columns):
+        if passive[j]:
+            s[j] = solution[count]
+            count += 1
 
 
 @helper
@@ -35,137 +106,181 @@ def _nnls(e, f, u, max_iterations):
     rows, columns = e.shape
     passive = np.zeros(columns, dtype=np.bool_)
     blocked = np.zeros(columns, dtype=np.bool_)
+    work = np.empty((rows, columns))
+    vector = np.empty(rows)
+    s = np.empty(columns)
+    residual = np.empty(rows)
     for j in range(columns):
         u[j] = 0.0
-    residual = f.copy()
+    for i in range(rows):
+        residual[i] = f[i]
     for _ in range(max_iterations):
-        gradient = e.T @ residual
         best = -1
         largest = 1e-13
         for j in range(columns):
-            if not passive[j] and not blocked[j] and gradient[j] > largest:
+            if passive[j] or blocked[j]:
+                continue
+            gradient = 0.0
+            for i in range(rows):
+                gradient += e[i, j] * residual[i]
+            if gradient > largest:
                 best = j
-                largest = gradient[j]
+                largest = gradient
         if best < 0:
             return True
         passive[best] = True
         first = True
         while True:
-            count = 0
-            for j in range(columns):
-                if passive[j]:
-                    count += 1
-            index = np.empty(count, dtype=np.int64)
-            sub = np.empty((rows, count))
-            k = 0
-            for j in range(columns):
-                if passive[j]:
-                    index[k] = j
-                    for i in range(rows):
-                        sub[i, k] = e[i, j]
-                    k += 1
-            s = np.linalg.lstsq(sub, f)[0]
+            _least_squares(e, passive, f, work, vector, s)
             if first:
                 first = False
-                entered = 0
-                for k in range(count):
-                    if index[k] == best:
-                        entered = k
-                if s[entered] <= 0.0:
+                if s[best] <= 0.0:
                     # Rounding: the column chosen cannot enter after all; try the next one.
                     passive[best] = False
                     blocked[best] = True
                     break
             smallest = np.inf
-            for k in range(count):
-                if s[k] > 0.0:
-                    continue
-                j = index[k]
-                step = u[j] / (u[j] - s[k])
-                if step < smallest:
-                    smallest = step
+            for j in range(columns):
+                if passive[j] and s[j] <= 0.0:
+                    step = u[j] / (u[j] - s[j])
+                    if step < smallest:
+                        smallest = step
             if smallest == np.inf:
                 for j in range(columns):
-                    u[j] = 0.0
-                for k in range(count):
-                    u[index[k]] = s[k]
-                for j in range(columns):
+                    u[j] = s[j]
                     blocked[j] = False
                 break
-            for k in range(count):
-                j = index[k]
-                u[j] += smallest * (s[k] - u[j])
-                if u[j] <= 1e-15:
-                    u[j] = 0.0
-                    passive[j] = False
-        residual = f - e @ u
+            for j in range(columns):
+                if passive[j]:
+                    u[j] += smallest * (s[j] - u[j])
+                    if u[j] <= 1e-15:
+                        u[j] = 0.0
+                        passive[j] = False
+        for i in range(rows):
+            value = f[i]
+            for j in range(columns):
+                value -= e[i, j] * u[j]
+            residual[i] = value
     return False
 
 
-@compiled('int64(float64[:, :], float64[:], float64[:, :], float64[:], float64[:], float64[:], '
-          'float64[:])')
+@helper
+def _back_transform(m_matrix, back):
+    """L⁻ᵀ of the Cholesky factor L of M into ``back``; False if M is not positive definite."""
+    n = m_matrix.shape[0]
+    lower = np.zeros((n, n))
+    for j in range(n):
+        value = m_matrix[j, j]
+        for k in range(j):
+            value -= lower[j, k] * lower[j, k]
+        if not value > 0.0:
+            return False
+        lower[j, j] = math.sqrt(value)
+        for i in range(j + 1, n):
+            value = m_matrix[i, j]
+            for k in range(j):
+                value -= lower[i, k] * lower[j, k]
+            lower[i, j] = value / lower[j, j]
+    # X = L⁻¹ (lower triangular), then back = Xᵀ.
+    for j in range(n):
+        for i in range(n):
+            back[j, i] = 0.0
+    for i in range(n):
+        back[i, i] = 1.0 / lower[i, i]
+        for j in range(i):
+            value = 0.0
+            for k in range(j, i):
+                value += lower[i, k] * back[j, k]
+            back[j, i] = -value / lower[i, i]
+    return True
+
+
+@compiled('int64(float64[:, ::1], float64[::1], float64[:, ::1], float64[::1], float64[::1], '
+          'float64[::1], float64[::1])')
 def constrained_step(m_matrix, x_star, a_rows, b, lo, hi, out):
     """The x minimising ½ (x − x*)ᵀ M (x − x*) with A x ≥ b and lo ≤ x ≤ hi, into ``out``.
 
-    Infinite bounds are left out. Returns :data:`SOLVED`, :data:`INFEASIBLE` (``out`` is then
-    x*) or :data:`FAILED`.
+    Every array C-contiguous. Infinite bounds are left out. Returns :data:`SOLVED`,
+    :data:`INFEASIBLE` (``out`` is then x*) or :data:`FAILED` (likewise).
     """
     n = x_star.shape[0]
-    lower = np.linalg.cholesky(m_matrix)
-    back = np.linalg.inv(lower).T                       # L⁻ᵀ: x = x* + L⁻ᵀ z
+    for i in range(n):
+        out[i] = x_star[i]
+    back = np.empty((n, n))                  # L⁻ᵀ: x = x* + L⁻ᵀ z
+    if not _back_transform(m_matrix, back):
+        return FAILED
     total = a_rows.shape[0]
     for k in range(n):
         if lo[k] > -np.inf:
             total += 1
         if hi[k] < np.inf:
             total += 1
-    e = np.empty((n + 1, total))        # column j: (g_j, h_j), normalised
-    g_rows = np.empty((total, n))
+    g = np.empty((total, n))                 # the rows G z ≥ h, normalised
     h = np.empty(total)
     row = 0
     for i in range(a_rows.shape[0]):
-        g_rows[row] = a_rows[i] @ back
-        h[row] = b[i] - a_rows[i] @ x_star
+        value = b[i]
+        for k in range(n):
+            value -= a_rows[i, k] * x_star[k]
+            acc = 0.0
+            for j in range(k + 1):           # (A L⁻ᵀ)_ik = Σ_j a_ij back_jk, back upper
+                acc += a_rows[i, j] * back[j, k]
+            g[row, k] = acc
+        h[row] = value
         row += 1
     for k in range(n):
         if lo[k] > -np.inf:
-            g_rows[row] = back[k]
+            for j in range(n):
+                g[row, j] = back[k, j]
             h[row] = lo[k] - x_star[k]
             row += 1
         if hi[k] < np.inf:
-            g_rows[row] = -back[k]
+            for j in range(n):
+                g[row, j] = -back[k, j]
             h[row] = x_star[k] - hi[k]
             row += 1
+    e = np.zeros((n + 1, total))             # column j: (g_j, h_j)
     for j in range(total):
-        norm = np.sqrt(g_rows[j] @ g_rows[j])
-        if norm < 1e-300:
+        norm = 0.0
+        for k in range(n):
+            norm += g[j, k] * g[j, k]
+        norm = math.sqrt(norm)
+        if norm < ZERO_ROW:
             # A row that no x changes: met by every x, or by none.
-            if h[j] > 0.0:
-                out[:] = x_star
+            if h[j] > FEASIBILITY_TOLERANCE:
                 return INFEASIBLE
             h[j] = 0.0
-            for i in range(n + 1):
-                e[i, j] = 0.0
             continue
-        for i in range(n):
-            e[i, j] = g_rows[j, i] / norm
-        e[n, j] = h[j] / norm
-        h[j] = h[j] / norm
-        g_rows[j] = g_rows[j] / norm
+        for k in range(n):
+            g[j, k] /= norm
+            e[k, j] = g[j, k]
+        h[j] /= norm
+        e[n, j] = h[j]
     f = np.zeros(n + 1)
     f[n] = 1.0
     u = np.empty(total)
     if not _nnls(e, f, u, 3 * total + 10):
-        out[:] = x_star
         return FAILED
-    residual = e @ u - f
+    residual = np.empty(n + 1)
+    for i in range(n + 1):
+        value = -f[i]
+        for j in range(total):
+            value += e[i, j] * u[j]
+        residual[i] = value
     if -residual[n] < 1e-12:
-        out[:] = x_star
         return INFEASIBLE
-    z = -residual[:n] / residual[n]
+    z = np.empty(n)
+    for k in range(n):
+        z[k] = -residual[k] / residual[n]
     for j in range(total):
-        if g_rows[j] @ z < h[j] - FEASIBILITY_TOLERANCE:
-            out[:] = x_star
+        value = 0.0
+        for k in range(n):
+            value += g[j, k] * z[k]
+        if value < h[j] - FEASIBILITY_TOLERANCE:
             return FAILED
-    out[:] = x_star + back @ z
+    for i in range(n):
+        value = x_star[i]
+        for k in range(i, n):
+            value += back[i, k] * z[k]
+        out[i] = value
     return SOLVED

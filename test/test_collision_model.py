@@ -1,0 +1,206 @@
+"""Collision geometry and distances: hulls, URDF shapes, coal against PyBullet, rates against FD."""
+import math
+
+from lxml import etree
+import numpy as np
+import pybullet as p
+import pytest
+from scipy.spatial import ConvexHull
+
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.collision_model import CollisionModel
+from trajectory_ik.core.convex_hull import convex_hull
+from trajectory_ik.core.convex_hull import MIN_THICKNESS
+from trajectory_ik.core.errors import ObstacleError
+from trajectory_ik.core.obstacles import Obstacle
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.obstacles import SimulatedObstacles
+
+ARM = RobotModel.from_file(bundled.urdf_path('arm7'))
+OBSTACLES = [Obstacle('box', (0.12, 0.2, 0.08), (0.45, 0.1, 0.5), (0.1, 0.2, 0.0, 0.97), id=1),
+             Obstacle('sphere', (0.06,), (0.3, -0.3, 0.7), id=2),
+             Obstacle('cylinder', (0.05, 0.3), (0.5, -0.1, 0.3), (0.5, 0.0, 0.0, 0.87), id=3)]
+# PyBullet's convex shapes carry a collision margin (about 1 mm each): its distances come out
+# up to this much shorter than the exact ones [m].
+PYBULLET_MARGIN = 2.5e-3
+
+
+def random_poses(model, count, seed):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(model.limits.lower, model.limits.upper, size=(count, model.dof))
+
+
+def volume(vertices, triangles):
+    a, b, c = (vertices[triangles[:, k]] for k in range(3))
+    return float(np.sum(np.einsum('ij,ij->i', a, np.cross(b, c))) / 6.0)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_convex_hull_is_qhulls(seed):
+    rng = np.random.default_rng(seed)
+    points = rng.normal(size=(500, 3)) * [0.1, 0.05, 0.2]
+    if seed == 3:   # a cube's corners with points on its faces: coplanar triangles
+        points = np.vstack([rng.choice([-1.0, 1.0], size=(50, 3)),
+                            np.clip(rng.normal(size=(200, 3)), -1, 1)])
+    vertices, triangles = convex_hull(points)
+    reference = ConvexHull(points)
+    assert volume(vertices, triangles) == pytest.approx(reference.volume, rel=1e-9)
+    # qhull's vertices are the extreme points; ours may add points lying on a face (coplanar).
+    assert {tuple(v) for v in vertices} >= {tuple(points[i]) for i in reference.vertices}
+    on_surface = np.max(reference.equations[:, :3] @ vertices.T
+                        + reference.equations[:, 3:], axis=0)
+    assert np.all(np.abs(on_surface) < 1e-12)
+    # Every face looks outward: all points lie on its inner side.
+    normals = np.cross(vertices[triangles[:, 1]] - vertices[triangles[:, 0]],
+                       vertices[triangles[:, 2]] - vertices[triangles[:, 0]])
+    heights = np.einsum('ij,kj->ik', normals, points) - np.einsum(
+        'ij,ij->i', normals, vertices[triangles[:, 0]])[:, None]
+    assert heights.max() < 1e-12
+
+
+def test_flat_cloud_becomes_a_thin_box():
+    points = np.random.default_rng(0).uniform(-0.1, 0.1, size=(40, 3))
+    points[:, 2] = 0.3
+    vertices, triangles = convex_hull(points)
+    assert len(vertices) == 8
+    assert volume(vertices, triangles) >= 0.9 * MIN_THICKNESS * np.ptp(points[:, 0]) * np.ptp(
+        points[:, 1])
+    assert vertices[:, 2].min() <= 0.3 - 0.5 * MIN_THICKNESS + 1e-12
+
+
+def test_every_collision_element_is_a_body():
+    collision = CollisionModel(ARM)
+    root = etree.fromstring(ARM.urdf_xml.encode())
+    expected = [(link.get('name'), element.find('geometry')[0].tag)
+                for link in root.iter('link') for element in link.iter('collision')]
+    found = [(b.link, b.shape.description.split()[0]) for b in collision.bodies]
+    assert sorted(found) == sorted(expected)
+    assert collision.robot_body_count == len(expected)
+
+
+def test_obstacles_in_unknown_frames_are_refused():
+    collision = CollisionModel(ARM)
+    with pytest.raises(ObstacleError, match="frame 'map' is not a link"):
+        collision.set_obstacles([Obstacle('sphere', (0.1,), frame_id='map')])
+    assert len(collision.bodies) == collision.robot_body_count
+
+
+@pytest.fixture(scope='module')
+def simulation():
+    sim = ArmSimulation(ARM)
+    obstacles = SimulatedObstacles(sim)
+    obstacles.set_obstacles(OBSTACLES)
+    yield sim, obstacles
+    sim.close()
+
+
+def pybullet_distance(sim, obstacles, link, key):
+    index = sim.link_names.index(link) - 1
+    points = p.getClosestPoints(sim.body, obstacles.bodies[key], 5.0, linkIndexA=index,
+                                physicsClientId=sim.client)
+    return min(point[8] for point in points)
+
+
+def test_distances_agree_with_pybullet(simulation):
+    sim, obstacles = simulation
+    collision = CollisionModel(ARM)
+    collision.set_obstacles(OBSTACLES)
+    count = collision.robot_body_count
+    differences = []
+    for q in random_poses(ARM, 30, seed=1):
+        sim.reset(q)
+        collision.update(q)
+        for a in range(1, count):   # the base does not move
+            for b in range(count, len(collision.bodies)):
+                ours = collision.distance(a, b).distance
+                theirs = pybullet_distance(sim, obstacles, collision.bodies[a].link,
+                                           collision.bodies[b].obstacle.key)
+                if ours > 0.0:
+                    differences.append(ours - theirs)
+    differences = np.array(differences)
+    assert len(differences) > 100
+    assert differences.min() > -1e-4 and differences.max() < PYBULLET_MARGIN
+
+
+def test_witness_points_and_normal_make_the_distance():
+    collision = CollisionModel(ARM)
+    collision.set_obstacles(OBSTACLES)
+    for q in random_poses(ARM, 10, seed=2):
+        collision.update(q)
+        for a in range(1, collision.robot_body_count):
+            found = collision.distance(a, len(collision.bodies) - 1)
+            assert np.linalg.norm(found.normal) == pytest.approx(1.0, abs=1e-9)
+            assert found.normal @ (found.point_b - found.point_a) == pytest.approx(
+                found.distance, abs=1e-9)
+            swapped = collision.distance(len(collision.bodies) - 1, a)
+            # GJK to 1e-9 apart, EPA (overlapping shapes) to 1e-6.
+            tolerance = 1e-8 if found.distance > 0.0 else 1e-6
+            assert swapped.distance == pytest.approx(found.distance, abs=tolerance)
+            if found.distance > 1e-3:
+                np.testing.assert_allclose(swapped.normal, -found.normal, atol=1e-3)
+
+
+def test_distance_rows_agree_with_finite_differences():
+    collision = CollisionModel(ARM)
+    collision.set_obstacles(OBSTACLES)
+    bodies = range(len(collision.bodies))
+    pairs = [(a, b) for a in bodies for b in bodies
+             if a < b and collision.bodies[a].joint != collision.bodies[b].joint]
+    h = 1e-4
+    compared = 0
+    for q in random_poses(ARM, 12, seed=3):
+        collision.update(q)
+        found = [collision.distance(*pair) for pair in pairs]
+        rows = collision.distance_rows(pairs, found)
+        step = {}
+        for sign in (1, -1):
+            for k in range(ARM.dof):
+                dq = np.zeros(ARM.dof)
+                dq[k] = sign * h
+                collision.update(q + dq)
+                step[sign, k] = np.array([collision.distance(*pair).distance for pair in pairs])
+        d = np.array([f.distance for f in found])
+        for k in range(ARM.dof):
+            forward, backward = (step[1, k] - d) / h, (d - step[-1, k]) / h
+            # Where the distance has a kink (a witness point that jumps along a flat contact,
+            # overlapping shapes) it has no derivative: compare where it has one.
+            smooth = (np.abs(forward - backward) < 1e-3) & (d > 1e-3)
+            central = (step[1, k] - step[-1, k]) / (2 * h)
+            np.testing.assert_allclose(rows[smooth, k], central[smooth], atol=1e-4)
+            compared += int(np.sum(smooth))
+    assert compared > 0.9 * 12 * ARM.dof * len(pairs) * 0.5
+
+
+def test_broad_phase_never_misses_a_close_pair():
+    collision = CollisionModel(ARM)
+    collision.set_obstacles(OBSTACLES)
+    bodies = range(len(collision.bodies))
+    pairs = [(a, b) for a in bodies for b in bodies
+             if a < b and collision.bodies[a].joint != collision.bodies[b].joint]
+    pair_a, pair_b = collision.pair_index_arrays(pairs)
+    skipped = 0
+    for q in random_poses(ARM, 40, seed=4):
+        collision.update(q)
+        found, gaps = collision.candidates(pair_a, pair_b, 0.1)
+        distances = np.array([collision.distance(*pair).distance for pair in pairs])
+        assert np.all(gaps <= distances + 1e-9)
+        assert set(np.flatnonzero(distances < 0.1)) <= set(found.tolist())
+        skipped += len(pairs) - len(found)
+    assert skipped > 0.3 * 40 * len(pairs)   # and it does leave most far pairs out
+
+
+def test_an_obstacle_in_a_moving_link_rides_with_it():
+    carried = Obstacle('sphere', (0.03,), (0.0, 0.1, 0.05), frame_id='link_7', id=7)
+    collision = CollisionModel(ARM)
+    collision.set_obstacles([carried])
+    fixed = CollisionModel(ARM)
+    for q in random_poses(ARM, 5, seed=5):
+        where = ARM.frame_pose(q, 'link_7').act(np.array(carried.position))
+        fixed.set_obstacles([Obstacle('sphere', (0.03,), tuple(where))])
+        collision.update(q)
+        fixed.update(q)
+        ours = collision.distance(1, collision.robot_body_count).distance
+        assert ours == pytest.approx(fixed.distance(1, fixed.robot_body_count).distance,
+                                     abs=1e-8)
+    assert not math.isnan(ours)

@@ -1,0 +1,217 @@
+"""Obstacles from ROS: visualization_msgs/MarkerArray messages and parameter-file values.
+
+:func:`apply_marker_array` applies a MarkerArray to an
+:class:`~trajectory_ik.core.obstacles.ObstacleSet` the way RViz 2 applies one to its display:
+markers in order, keyed by ``(ns, id)``; ADD (or MODIFY) adds or replaces, DELETE removes,
+DELETEALL removes every marker of its namespace (of every namespace when ``ns`` is empty). Only
+CUBE, SPHERE and CYLINDER markers are obstacles; other types, markers with non-finite numbers
+(RViz drops those too), sizes that are not positive, spheres that are ellipsoids, elliptic
+cylinders and frames the robot does not have are rejected, each with a sentence saying why,
+and leave the set as it was. ``lifetime`` is ignored (an obstacle stays until deleted: the safe
+reading) and so are colours.
+
+Marker sizes are RViz's: CUBE ``scale`` is the side lengths; SPHERE ``scale`` the diameters
+(all three equal); CYLINDER ``scale.x`` = ``scale.y`` the diameter and ``scale.z`` the height.
+
+:func:`obstacles_from_parameters` reads the parameter-file form (see
+``docs/collision_avoidance.md``)::
+
+    obstacles:
+      names: [table, post]
+      table: {type: box, size: [1.0, 0.6, 0.05], position: [0.6, 0.0, -0.03]}
+      post: {type: cylinder, size: [0.04, 0.8], position: [0.4, 0.4, 0.4],
+             orientation: [0.0, 0.0, 0.0, 1.0], frame_id: base_link}
+
+given as the flat names ROS uses (``obstacles.table.type`` ...). ``size`` is ``[x, y, z]``
+for a box, ``[radius]`` for a sphere and ``[radius, length]`` for a cylinder.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Iterable, List, Mapping, Optional
+
+from geometry_msgs.msg import Point
+from geometry_msgs.msg import Quaternion
+from geometry_msgs.msg import Vector3
+from visualization_msgs.msg import Marker
+from visualization_msgs.msg import MarkerArray
+
+from trajectory_ik.core.errors import ObstacleError
+from trajectory_ik.core.obstacles import Obstacle
+from trajectory_ik.core.obstacles import ObstacleSet
+from trajectory_ik.core.obstacles import SIZE_COUNTS
+
+#: Marker types that are obstacles, and the obstacle shape each is.
+MARKER_SHAPES = {Marker.CUBE: 'box', Marker.SPHERE: 'sphere', Marker.CYLINDER: 'cylinder'}
+_TYPE_NAMES = {value: name for name, value in vars(Marker).items()
+               if name.isupper() and isinstance(value, int) and name not in (
+                   'ADD', 'MODIFY', 'DELETE', 'DELETEALL')}
+# Sizes that differ by less than this (relative) count as equal (a sphere's three diameters).
+_EQUAL = 1e-9
+#: The parameters of one obstacle named N: obstacles.N.<field>.
+PARAMETER_FIELDS = ('type', 'size', 'position', 'orientation', 'frame_id')
+
+
+def _label(marker) -> str:
+    return f"marker '{marker.ns}'/{marker.id}"
+
+
+def _frame(frame_id: str, base_frame: str) -> str:
+    frame = frame_id.lstrip('/')
+    return '' if frame == base_frame else frame
+
+
+def _equal(a: float, b: float) -> bool:
+    return abs(a - b) <= _EQUAL * max(abs(a), abs(b))
+
+
+def marker_obstacle(marker, base_frame: str = '') -> Obstacle:
+    """The obstacle an ADD marker describes.
+
+    Raises:
+        ObstacleError: one sentence naming the marker, when it is no obstacle.
+    """
+    shape = MARKER_SHAPES.get(marker.type)
+    if shape is None:
+        kind = _TYPE_NAMES.get(marker.type, str(marker.type))
+        raise ObstacleError(f'{_label(marker)} is of type {kind}: only CUBE, SPHERE and '
+                            'CYLINDER markers are obstacles')
+    scale = (marker.scale.x, marker.scale.y, marker.scale.z)
+    if not all(v > 0.0 for v in scale):
+        raise ObstacleError(f'{_label(marker)} has scale {list(scale)}: every size must be '
+                            '> 0 m')
+    if shape == 'box':
+        size = scale
+    elif shape == 'sphere':
+        if not (_equal(scale[0], scale[1]) and _equal(scale[0], scale[2])):
+            raise ObstacleError(f'{_label(marker)} is an ellipsoid (scale {list(scale)}): a '
+                                'SPHERE obstacle needs three equal diameters')
+        size = (0.5 * scale[0],)
+    else:
+        if not _equal(scale[0], scale[1]):
+            raise ObstacleError(f'{_label(marker)} is an elliptic cylinder (scale.x '
+                                f'{scale[0]} and scale.y {scale[1]} differ): a CYLINDER '
+                                'obstacle needs one diameter')
+        size = (0.5 * scale[0], scale[2])
+    pose = marker.pose
+    try:
+        return Obstacle(shape, size, (pose.position.x, pose.position.y, pose.position.z),
+                        (pose.orientation.x, pose.orientation.y, pose.orientation.z,
+                         pose.orientation.w), _frame(marker.header.frame_id, base_frame),
+                        marker.ns, marker.id)
+    except ObstacleError as exc:
+        raise ObstacleError(f'{_label(marker)}: {exc}') from None
+
+
+def _finite(marker) -> bool:
+    pose, scale = marker.pose, marker.scale
+    numbers = (pose.position.x, pose.position.y, pose.position.z, pose.orientation.x,
+               pose.orientation.y, pose.orientation.z, pose.orientation.w, scale.x, scale.y,
+               scale.z)
+    return all(math.isfinite(v) for v in numbers)
+
+
+def apply_marker_array(obstacles: ObstacleSet, message, *, base_frame: str = '',
+                       frames: Optional[Iterable[str]] = None) -> List[str]:
+    """Apply a MarkerArray to ``obstacles`` (see the module docstring).
+
+    Args:
+        obstacles: the set to change.
+        message: a visualization_msgs/MarkerArray.
+        base_frame: the robot's base frame: a marker in it gets ``frame_id`` ''.
+        frames: the frames obstacles may be in (the robot's links); None: any.
+
+    Returns:
+        One sentence per rejected marker (empty when every marker was applied).
+    """
+    allowed = None if frames is None else set(frames) | {'', base_frame}
+    rejected = []
+    for marker in message.markers:
+        if not _finite(marker):
+            rejected.append(f'{_label(marker)} has numbers that are not finite (NaN or '
+                            'infinite): ignored, as RViz ignores it')
+            continue
+        if marker.action == Marker.DELETEALL:
+            obstacles.delete_all(marker.ns)
+        elif marker.action == Marker.DELETE:
+            obstacles.delete(marker.ns, marker.id)
+        elif marker.action == Marker.ADD:
+            try:
+                obstacle = marker_obstacle(marker, base_frame)
+                if allowed is not None and obstacle.frame_id not in allowed:
+                    raise ObstacleError(f"{_label(marker)} is in frame "
+                                        f"'{marker.header.frame_id}', which is not a link of "
+                                        f"the robot (base_frame '{base_frame}' or below it)")
+            except ObstacleError as exc:
+                rejected.append(str(exc))
+                continue
+            obstacles.add(obstacle)
+        else:
+            rejected.append(f'{_label(marker)} has action {marker.action}, which is none of '
+                            'ADD (0), DELETE (2) and DELETEALL (3)')
+    return rejected
+
+
+def obstacle_markers(obstacles: Iterable[Obstacle], base_frame: str) -> MarkerArray:
+    """A MarkerArray showing ``obstacles`` in RViz (the inverse of :func:`apply_marker_array`)."""
+    shapes = {shape: kind for kind, shape in MARKER_SHAPES.items()}
+    message = MarkerArray()
+    for obstacle in obstacles:
+        marker = Marker(ns=obstacle.namespace, id=obstacle.id, type=shapes[obstacle.shape],
+                        action=Marker.ADD)
+        marker.header.frame_id = obstacle.frame_id or base_frame
+        marker.pose.position = Point(x=obstacle.position[0], y=obstacle.position[1],
+                                     z=obstacle.position[2])
+        x, y, z, w = obstacle.orientation
+        marker.pose.orientation = Quaternion(x=x, y=y, z=z, w=w)
+        size = obstacle.size
+        if obstacle.shape == 'box':
+            marker.scale = Vector3(x=size[0], y=size[1], z=size[2])
+        elif obstacle.shape == 'sphere':
+            marker.scale = Vector3(x=2 * size[0], y=2 * size[0], z=2 * size[0])
+        else:
+            marker.scale = Vector3(x=2 * size[0], y=2 * size[0], z=size[1])
+        marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.85, 0.2, 0.2, 0.6
+        message.markers.append(marker)
+    return message
+
+
+def obstacles_from_parameters(values: Mapping[str, Any], *, base_frame: str = '',
+                              prefix: str = 'obstacles') -> List[Obstacle]:
+    """The obstacles of a parameter file, from its flat parameter names and values.
+
+    Args:
+        values: parameter name -> value, such as ``{'obstacles.names': ['table'],
+            'obstacles.table.type': 'box', 'obstacles.table.size': [1.0, 0.6, 0.05], ...}``.
+        base_frame: the robot's base frame (an obstacle in it gets ``frame_id`` '').
+        prefix: the parameters' common prefix.
+
+    Returns:
+        The obstacles, in ``names`` order, each keyed ``(name, 0)``.
+
+    Raises:
+        ObstacleError: one sentence naming the parameter that is missing or wrong.
+    """
+    names = values.get(f'{prefix}.names') or []
+    if isinstance(names, str) or not all(isinstance(n, str) and n for n in names):
+        raise ObstacleError(f'{prefix}.names must be a list of obstacle names, got {names!r}')
+    if len(set(names)) != len(names):
+        raise ObstacleError(f'{prefix}.names lists a name twice: {list(names)}')
+    out = []
+    for name in names:
+        key = f'{prefix}.{name}'
+        shape = values.get(f'{key}.type')
+        if shape not in SIZE_COUNTS:
+            raise ObstacleError(f"{key}.type must be one of {', '.join(SIZE_COUNTS)}, got "
+                                f'{shape!r}')
+        size = values.get(f'{key}.size')
+        if size is None:
+            raise ObstacleError(f'{key}.size is missing')
+        try:
+            out.append(Obstacle(shape, size, values.get(f'{key}.position', (0.0, 0.0, 0.0)),
+                                values.get(f'{key}.orientation', (0.0, 0.0, 0.0, 1.0)),
+                                _frame(str(values.get(f'{key}.frame_id', '')), base_frame),
+                                name, 0))
+        except ObstacleError as exc:
+            raise ObstacleError(f'obstacle {key}: {exc}') from None
+    return out
