@@ -64,8 +64,10 @@ MIN_METRIC_DAMPING = 1e-3
 # A row met to within this [m] counts as met (rounding of Δθ* and of the rows).
 ROW_TOLERANCE = 1e-12
 # A true distance this close to its allowed value counts as meeting it [m]: above the noise of
-# coal's distances (GJK to 1e-9), far below anything physical.
+# coal's distances (GJK to 1e-9 apart; EPA, for overlapping shapes, to 1e-6), far below
+# anything physical.
 DISTANCE_TOLERANCE = 1e-8
+OVERLAP_TOLERANCE = 2e-6
 # The acceleration bound is kept this much inside the controller's own limit, so that limit
 # finds nothing left to scale.
 ACCELERATION_MARGIN = 1.0 - 1e-9
@@ -283,7 +285,8 @@ class CollisionAvoidance:
             short, found = [], []
             for k, pair in enumerate(pairs):
                 distance = collision.distance(*pair)
-                if distance.distance < wanted[k] - DISTANCE_TOLERANCE:
+                tolerance = DISTANCE_TOLERANCE if distance.distance > 0.0 else OVERLAP_TOLERANCE
+                if distance.distance < wanted[k] - tolerance:
                     short.append(k)
                     found.append(distance)
             if not short:
