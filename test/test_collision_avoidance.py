@@ -194,9 +194,10 @@ def test_a_new_obstacle_in_front_of_a_fast_hand_wins_over_the_acceleration_limit
 
 
 def test_settings_are_checked():
-    for bad, match in (({'safety_distance': -0.01}, 'safety_distance must be'),
-                       ({'influence_distance': math.nan}, 'influence_distance must be'),
-                       ({'approach_speed': 0.0}, 'approach_speed must be'),
+    for bad, match in (({'safety_distance': -0.01}, 'safety_distance: expected a number ≥ 0'),
+                       ({'influence_distance': math.nan}, 'influence_distance: expected a fin'),
+                       ({'approach_speed': 0.0}, 'approach_speed: expected a number > 0'),
+                       ({'disabled_collision_pairs': ['link_1']}, 'two link names'),
                        ({'influence_distance': 0.02, 'safety_distance': 0.02}, 'larger than')):
         with pytest.raises(ParameterError, match=match):
             CollisionSettings(**bad)
@@ -212,7 +213,7 @@ def test_a_larger_safety_distance_at_run_time_checks_fewer_pairs(avoidance):
         avoidance.update_settings(SETTINGS)
     assert set(avoidance.checked_pairs) == before
     with pytest.raises(ParameterError):
-        avoidance.update_settings(CollisionSettings(disabled_pairs=(('link_1', 'nope'),)))
+        avoidance.update_settings(CollisionSettings(disabled_collision_pairs=['link_1 nope']))
     assert set(avoidance.checked_pairs) == before
 
 

@@ -53,7 +53,7 @@ def run(trajectory, obstacles=(), avoidance=True, duration=None, judge=None):
 
 
 def clearance(sim, scene):
-    """PyBullet's view: the arm's closest distance to an obstacle, and whether it touches."""
+    """The arm's closest distance to an obstacle, and whether it touches, says PyBullet."""
     closest = scene.closest(SAFETY + 0.05)
     return {'clearance': closest[0] if closest else np.inf, 'contacts': len(scene.contacts())}
 

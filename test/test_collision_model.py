@@ -1,4 +1,4 @@
-"""Collision geometry and distances: hulls, URDF shapes, coal against PyBullet, rates against FD."""
+"""Collision geometry and distances: hulls, URDF shapes, coal against PyBullet, rates by FD."""
 import math
 
 from lxml import etree

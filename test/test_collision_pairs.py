@@ -16,6 +16,7 @@ from test_real_descriptions import cache  # noqa: F401 (a fixture)
 from test_real_descriptions import prefix  # noqa: F401 (a fixture)
 from test_real_descriptions import simulation_of
 from test_real_descriptions import urdf_of
+
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.collision_model import CollisionModel
 from trajectory_ik.core.collision_pairs import parse_link_pairs

@@ -157,8 +157,8 @@ def flat(tree, prefix=''):
 def test_obstacles_from_a_parameter_file():
     values = flat(yaml.safe_load(PARAMETER_FILE)['ik_controller']['ros__parameters'])
     table, post, ball = obstacles_from_parameters(values, base_frame='base_link')
-    assert (table.shape, table.size, table.position) == ('box', (1.0, 0.6, 0.05),
-                                                          (0.6, 0.0, -0.03))
+    assert (table.shape, table.size) == ('box', (1.0, 0.6, 0.05))
+    assert table.position == (0.6, 0.0, -0.03)
     assert table.key == ('table', 0) and table.frame_id == ''
     assert (post.shape, post.size, post.frame_id) == ('cylinder', (0.04, 0.8), '')
     assert (ball.shape, ball.size, ball.frame_id) == ('sphere', (0.05,), 'link_7')
@@ -221,8 +221,8 @@ def test_the_simulated_arm_really_hits_an_obstacle(sim):
     hand = sim.tip_pose()[0]
     obstacles = SimulatedObstacles(sim)
     # A wall just beside the hand, and the arm swung into it about its first joint.
-    obstacles.set_obstacles([Obstacle('box', (0.4, 0.02, 0.6), (hand[0], hand[1] + 0.08,
-                                                                 hand[2]), id=1)])
+    wall = Obstacle('box', (0.4, 0.02, 0.6), (hand[0], hand[1] + 0.08, hand[2]), id=1)
+    obstacles.set_obstacles([wall])
     touched = False
     for _ in range(500):
         sim.step([0.5, 0, 0, 0, 0, 0, 0])

@@ -38,8 +38,6 @@ Units: metres, radians, seconds.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from dataclasses import replace
-import math
 from typing import Iterable, List, Optional, Tuple
 
 import numpy as np
@@ -47,9 +45,12 @@ import numpy as np
 from trajectory_ik.core.collision_model import CollisionModel
 from trajectory_ik.core.collision_model import PairDistance
 from trajectory_ik.core.collision_pairs import DEFAULT_SAMPLES
+from trajectory_ik.core.collision_pairs import parse_link_pairs
 from trajectory_ik.core.collision_pairs import SelfCollisionPairs
 from trajectory_ik.core.constrained_step import safe_step
 from trajectory_ik.core.constrained_step import StepBounds
+from trajectory_ik.core.declarations import declarations
+from trajectory_ik.core.declarations import setting
 from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import IKStep
 from trajectory_ik.core.differential_ik import solve_step
@@ -73,42 +74,53 @@ OVERLAP_TOLERANCE = 2e-6
 ACCELERATION_MARGIN = 1.0 - 1e-9
 
 
-@dataclass(frozen=True)
+@dataclass
 class CollisionSettings:
-    """Collision avoidance settings (the node's run-time parameters).
+    """Collision avoidance settings; every field is a run-time ROS parameter of ik_controller.
 
-    Attributes:
-        collision_avoidance: on (default) or off.
-        safety_distance: d_s [m], ≥ 0: no commanded step brings two bodies closer. 2 cm covers
-            the tracking error (< 1 mm), the convex-hull and PyBullet-margin differences (~1 mm)
-            and leaves room for the unmodelled.
-        influence_distance: d_i [m], > d_s: pairs farther apart cost nothing and do not
-            constrain the step. 10 cm: at ξ = 0.5 m/s a pair starts braking over the last
-            8 cm, at most ξ²/(d_i − d_s) ≈ 3 m/s², well within the arm's acceleration.
-        approach_speed: ξ [m/s], > 0: how fast a pair may approach at d_i.
-        disabled_pairs: link pairs (name, name) not to check, beyond the automatic list.
-        enabled_pairs: link pairs to check even though the automatic list disables them.
+    Defaults, and why: d_s = 2 cm covers the tracking error (< 1 mm), the differences of convex
+    hulls and of PyBullet's shape margins (~1–2 mm) and leaves room for what is not modelled;
+    d_i = 10 cm and ξ = 0.5 m/s make a pair brake over its last 8 cm at most at
+    ξ²/(d_i − d_s) ≈ 3 m/s², well within the arm's acceleration, and leave pairs farther than
+    10 cm costing nothing.
+
+    Raises:
+        ParameterError: when the influence distance is not beyond the safety distance, or a
+            pair entry is not two names.
     """
 
-    collision_avoidance: bool = True
-    safety_distance: float = 0.02
-    influence_distance: float = 0.10
-    approach_speed: float = 0.5
-    disabled_pairs: Tuple[Tuple[str, str], ...] = ()
-    enabled_pairs: Tuple[Tuple[str, str], ...] = ()
+    collision_avoidance: bool = setting(
+        True, 'keep the arm off itself and the obstacles (self-collision from the URDF '
+        '<collision> geometry, obstacles from ~/obstacles and the obstacles.* parameters)')
+    safety_distance: float = setting(
+        0.02, 'd_s [m]: no commanded step brings two checked bodies closer than this',
+        low=0.0, high=1.0)
+    influence_distance: float = setting(
+        0.10, 'd_i [m], > safety_distance: pairs closer than this constrain the step (velocity '
+        'damper); farther ones cost nothing', low=0.0, strict_low=True, high=2.0)
+    approach_speed: float = setting(
+        0.5, 'ξ [m/s]: how fast a pair may approach at the influence distance (to 0 at the '
+        'safety distance)', low=0.0, strict_low=True, high=10.0)
+    disabled_collision_pairs: list = setting(
+        [], "link pairs 'link_a link_b' not to check, beyond the automatic list (adjacent "
+        'links, links always in contact)', kind='string[]')
+    enabled_collision_pairs: list = setting(
+        [], "link pairs 'link_a link_b' to check although the automatic list leaves them out",
+        kind='string[]')
 
     def __post_init__(self):
-        checks = (('safety_distance', self.safety_distance, 0.0, False),
-                  ('influence_distance', self.influence_distance, 0.0, True),
-                  ('approach_speed', self.approach_speed, 0.0, True))
-        for name, value, low, strict in checks:
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not (
-                    math.isfinite(value) and (value > low if strict else value >= low)):
-                raise ParameterError(f"{name} must be a finite number {'>' if strict else '≥'} "
-                                     f'{low:g}, got {value!r}')
+        for name in ('safety_distance', 'influence_distance', 'approach_speed'):
+            declaration = declarations(CollisionSettings)[name]
+            error = declaration.check(declaration.coerce(getattr(self, name)))
+            if error:
+                raise ParameterError(f'{name}: {error}')
         if not self.influence_distance > self.safety_distance:
             raise ParameterError(f'influence_distance ({self.influence_distance:g} m) must be '
                                  f'larger than safety_distance ({self.safety_distance:g} m)')
+        self.disabled = parse_link_pairs(self.disabled_collision_pairs,
+                                         'disabled_collision_pairs')
+        self.enabled = parse_link_pairs(self.enabled_collision_pairs,
+                                        'enabled_collision_pairs')
 
 
 @dataclass(frozen=True)
@@ -172,8 +184,8 @@ class CollisionAvoidance:
     # -- configuration --------------------------------------------------------------------------
 
     def _checked_link_pairs(self, settings: CollisionSettings) -> set:
-        return self.self_pairs.pairs(settings.safety_distance, settings.disabled_pairs,
-                                     settings.enabled_pairs)
+        return self.self_pairs.pairs(settings.safety_distance, settings.disabled,
+                                     settings.enabled)
 
     def update_settings(self, settings: CollisionSettings) -> None:
         """Apply new settings (between ticks). Raises ParameterError on unknown link names."""
@@ -384,7 +396,3 @@ class CollisionAvoidance:
         self.releases_acceleration = self.releases_acceleration or found.releases_acceleration
         ik.delta_theta = found.delta_theta
         return ik
-
-    def with_settings(self, **changes) -> CollisionSettings:
-        """The current settings with ``changes`` (validated), for :meth:`update_settings`."""
-        return replace(self.settings, **changes)

@@ -8,7 +8,7 @@ convex hull (:mod:`.convex_hull`), a stated simplification: a concave link (a U-
 is treated as if filled in, so its distances are never overestimated.
 
 The URDF is read with the standard library's XML parser; mesh filenames are resolved as the
-simulator resolves them (:func:`trajectory_ik.sim.meshes.resolve_uri`).
+simulator resolves them (:func:`.resources.resolve_uri`).
 
 Units: metres; poses are 4×4 homogeneous matrices.
 """
@@ -28,9 +28,8 @@ from trajectory_ik.core.convex_hull import convex_hull
 from trajectory_ik.core.errors import MeshError
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.obstacles import Obstacle
-# Until these move to core (they only read files and the ament index; no PyBullet).
-from trajectory_ik.sim.meshes import _collada_unit as collada_unit
-from trajectory_ik.sim.meshes import resolve_uri
+from trajectory_ik.core.resources import collada_unit
+from trajectory_ik.core.resources import resolve_uri
 
 
 @dataclass
@@ -216,7 +215,7 @@ def _element_shape(element, placement: np.ndarray, what: str, urdf_directory,
                                       _positive(element, 'length', what)), placement)
     if kind == 'mesh':
         path = resolve_uri(element.get('filename') or '', urdf_directory,
-                           what=f'the mesh of {what}')
+                           what=f'the mesh of {what}', error=MeshError)
         scale = _numbers(element.get('scale'), 3, (1.0, 1.0, 1.0), f'the mesh scale of {what}')
         return meshes.shape(path, scale, placement, f'the mesh of {what}')
     raise RobotModelError(f'{what} has a geometry <{kind}> this package does not know')

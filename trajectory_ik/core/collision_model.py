@@ -152,8 +152,11 @@ class CollisionModel:
         self._rebuild()
 
     def _rebuild(self) -> None:
-        """Pinocchio's geometry model of the bodies (every pair on different joints), and the
-        bodies' bounding capsules in their joints' frames for the broad phase."""
+        """Rebuild Pinocchio's geometry model of the bodies and their bounding capsules.
+
+        Every pair of bodies on different joints is a collision pair; the capsules are kept in
+        their joints' frames, for the broad phase.
+        """
         geometry = pin.GeometryModel()
         for k, body in enumerate(self.bodies):
             geometry.addGeometryObject(pin.GeometryObject(

@@ -139,7 +139,7 @@ def apply_marker_array(obstacles: ObstacleSet, message, *, base_frame: str = '',
             try:
                 obstacle = marker_obstacle(marker, base_frame)
                 if allowed is not None and obstacle.frame_id not in allowed:
-                    raise ObstacleError(f"{_label(marker)} is in frame "
+                    raise ObstacleError(f'{_label(marker)} is in frame '
                                         f"'{marker.header.frame_id}', which is not a link of "
                                         f"the robot (base_frame '{base_frame}' or below it)")
             except ObstacleError as exc:
