@@ -8,6 +8,7 @@ from scipy.optimize import minimize
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance
 from trajectory_ik.core.collision_avoidance import CollisionSettings
+from trajectory_ik.core.collision_avoidance import SAFETY_SLACK
 from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import solve_step
 from trajectory_ik.core.errors import ParameterError
@@ -157,10 +158,10 @@ def test_an_obstacle_through_a_link_never_gets_closer_and_nothing_breaks(avoidan
             q = result.theta
             after = {pair: d.distance for pair, d in avoidance.close_pairs(q, 0.2)}
             for pair, distance in before.items():
-                if distance < SETTINGS.safety_distance:   # overlapping: EPA's accuracy
+                if distance < SETTINGS.safety_distance - SAFETY_SLACK:   # EPA if overlapping
                     assert after[pair] >= distance - (1e-8 if distance > 0 else 2e-6)
                 else:
-                    assert after[pair] >= SETTINGS.safety_distance - 1e-8
+                    assert after[pair] >= SETTINGS.safety_distance - SAFETY_SLACK - 1e-8
     finally:
         avoidance.set_obstacles([])
 
@@ -187,7 +188,7 @@ def test_a_new_obstacle_in_front_of_a_fast_hand_wins_over_the_acceleration_limit
                 after = avoidance.collision
                 after.update(q)
                 assert after.distance(*pair).distance >= min(
-                    distance, SETTINGS.safety_distance) - 1e-8
+                    distance, SETTINGS.safety_distance - SAFETY_SLACK) - 1e-8
         assert released
     finally:
         avoidance.set_obstacles([])

@@ -4,9 +4,9 @@ Each case puts 1–6 random boxes, spheres and cylinders around the 7-DOF arm (i
 a link), starts it at a random configuration, and sends random target poses and trajectories
 while the controller runs (the arm follows its commands exactly). After every tick, judged on
 the collision model: no pair that was at least the safety distance apart is now closer than
-that, no pair already inside it got closer, and the command is finite, within the velocity
-limits and one period short of the position limits. ``make test`` runs ``FUZZ_EXAMPLES`` / 10
-cases (default 200), ``make fuzz`` ten times as many as the node fuzz's count.
+that (to within a few micrometres, ``SAFETY_SLACK``), no pair already inside it got closer,
+and the command is finite, within the velocity limits and one period short of the position
+limits. ``make test`` runs ``FUZZ_EXAMPLES`` / 10 cases (default 200), ``make fuzz`` 10 000.
 """
 import math
 import os
@@ -22,6 +22,7 @@ from rig import assert_safe
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance
 from trajectory_ik.core.collision_avoidance import CollisionSettings
+from trajectory_ik.core.collision_avoidance import SAFETY_SLACK
 from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
@@ -96,8 +97,8 @@ def test_no_step_brings_a_pair_within_the_safety_distance(avoidance, data):
         for pair, distance in before.items():
             now = after[pair]
             tolerance = APART if min(distance, now) > 0.0 else OVERLAPPING
-            if distance >= safety:
-                assert now >= safety - tolerance, (pair, distance, now)
+            if distance >= safety - SAFETY_SLACK:
+                assert now >= safety - SAFETY_SLACK - tolerance, (pair, distance, now)
             else:
                 assert now >= distance - tolerance, (pair, distance, now)
         COUNT['ticks'] += 1

@@ -44,6 +44,7 @@ import numpy as np
 
 from trajectory_ik.core.collision_model import CollisionModel
 from trajectory_ik.core.collision_model import PairDistance
+from trajectory_ik.core.collision_model import PairMemory
 from trajectory_ik.core.collision_pairs import DEFAULT_SAMPLES
 from trajectory_ik.core.collision_pairs import parse_link_pairs
 from trajectory_ik.core.collision_pairs import SelfCollisionPairs
@@ -69,6 +70,14 @@ ROW_TOLERANCE = 1e-12
 # anything physical.
 DISTANCE_TOLERANCE = 1e-8
 OVERLAP_TOLERANCE = 2e-6
+# A step may end a pair this much closer than its damper row asked [m] (checked on the true
+# distances): what one linearised step misses while sliding along a surface is a few
+# micrometres, and correcting that would cost a QP round most ticks of a slide.
+SAFETY_SLACK = 5e-6
+# The rows ask at most this much more than first order, for what the last step lost to
+# curvature [m] (more, as when a witness point jumps along a flat contact, is the check's job).
+MAX_CURVATURE_MARGIN = 2e-5
+AIM = 2.0
 # The acceleration bound is kept this much inside the controller's own limit, so that limit
 # finds nothing left to scale.
 ACCELERATION_MARGIN = 1.0 - 1e-9
@@ -178,6 +187,7 @@ class CollisionAvoidance:
         self._pending = None
         self._cache_key = None
         self._tick_theta = None
+        self._previous = None
         self.set_obstacles(obstacles)
         self._apply_obstacles()
 
@@ -240,6 +250,7 @@ class CollisionAvoidance:
                       if j < k and collision.bodies[j].joint != body.joint]
         self._pairs = pairs
         self._pair_a, self._pair_b = collision.pair_index_arrays(pairs)
+        self._memory = PairMemory(len(pairs), self.model.dof)
         self._cache_key = None
 
     @property
@@ -255,11 +266,12 @@ class CollisionAvoidance:
         """Every checked body pair closer than ``reach`` [m] at ``theta``, with its distance."""
         collision = self.collision
         collision.update(theta)
-        found, _ = collision.candidates(self._pair_a, self._pair_b, reach)
+        found, _ = collision.candidates(self._pair_a, self._pair_b, reach, self._memory)
         close = []
         for index in found.tolist():
             pair = self._pairs[index]
             distance = collision.distance(*pair)
+            self._memory.remember(index, theta, distance.distance)
             if distance.distance < reach:
                 close.append((pair, distance))
         return close
@@ -271,6 +283,8 @@ class CollisionAvoidance:
         """
         key = (theta.tobytes(), self.settings.influence_distance)
         if key != self._cache_key:
+            if self._cache_key is not None:
+                self._previous = (theta.copy(),) + self._cached[:3]
             close = self.close_pairs(theta, self.settings.influence_distance)
             pairs = [c[0] for c in close]
             rows = self.collision.distance_rows(pairs, [c[1] for c in close])
@@ -286,26 +300,60 @@ class CollisionAvoidance:
         self.closest = self._cached[3]
         return self._cached[:3]
 
-    def _missed(self, theta: np.ndarray, pairs: list, distances: np.ndarray,
-                targets: np.ndarray):
-        """The check of :func:`constrained_step.safe_step`: true distances at θ + Δθ."""
-        collision = self.collision
+    def _curvature(self, theta: np.ndarray, pairs: list, distances: np.ndarray) -> np.ndarray:
+        """How much closer each pair came in the last step than its row predicted [m] (≥ 0).
 
-        def missed(step: np.ndarray, relaxed: bool) -> tuple:
-            wanted = np.minimum(targets, distances) if relaxed else targets
+        While a hand slides along a surface this is nearly the same from tick to tick (the
+        surface's, and the joints', curvature): asking that much more of the rows this tick
+        saves re-solving after the check.
+        """
+        previous = self._previous
+        extra = np.zeros(len(pairs))
+        if previous is None:
+            return extra
+        theta_before, pairs_before, rows_before, distances_before = previous
+        index = {pair: k for k, pair in enumerate(pairs_before)}
+        moved = theta - theta_before
+        for k, pair in enumerate(pairs):
+            j = index.get(pair)
+            if j is not None:
+                predicted = distances_before[j] + rows_before[j] @ moved
+                extra[k] = min(max(predicted - distances[k], 0.0), MAX_CURVATURE_MARGIN)
+        return extra
+
+    def _missed(self, theta: np.ndarray, pairs: list, distances: np.ndarray):
+        """The check of :func:`constrained_step.safe_step`: true distances at θ + Δθ.
+
+        Each pair must end the step where its row put it, d + b, to within
+        :data:`SAFETY_SLACK`; a pair already inside d_s must come no closer at all. A pair that
+        cannot miss that in this step (no point of the robot moves more than 2·reach per radian
+        of a joint) is not queried.
+        """
+        collision = self.collision
+        inside = distances < self.settings.safety_distance
+        lever = collision.lever
+
+        def missed(step: np.ndarray, change: np.ndarray) -> tuple:
+            wanted = np.where(inside, np.minimum(distances, distances + change),
+                              distances + change - SAFETY_SLACK)
+            near = np.flatnonzero(distances - lever * np.sum(np.abs(step)) < wanted)
+            if not len(near):
+                return np.empty((0, theta.shape[0])), np.empty(0)
             collision.update(theta + step, bounds=False)
             short, found = [], []
-            for k, pair in enumerate(pairs):
-                distance = collision.distance(*pair)
+            for k in near.tolist():
+                distance = collision.distance(*pairs[k])
                 tolerance = DISTANCE_TOLERANCE if distance.distance > 0.0 else OVERLAP_TOLERANCE
                 if distance.distance < wanted[k] - tolerance:
                     short.append(k)
                     found.append(distance)
             if not short:
                 return np.empty((0, theta.shape[0])), np.empty(0)
-            # d(θ + x) ≈ d(θ + step) + J'(x − step) ≥ wanted, J' at θ + step.
+            # d(θ + x) ≈ d(θ + step) + J'(x − step) ≥ wanted + shortfall, J' at θ + step: where
+            # first order fell short by s, aim s beyond (the next linearisation falls short too).
             rows = collision.distance_rows([pairs[k] for k in short], found)
-            rhs = wanted[short] - np.array([f.distance for f in found]) + rows @ step
+            reached = np.array([f.distance for f in found])
+            rhs = AIM * wanted[short] - AIM * reached + rows @ step
             return rows, rhs
         return missed
 
@@ -316,10 +364,8 @@ class CollisionAvoidance:
         reach = self.model.limits.velocity * dt
         low = np.maximum(lower - theta, -reach)
         high = np.minimum(upper - theta, reach)
-        change = max_acceleration * dt * dt * ACCELERATION_MARGIN
-        with np.errstate(invalid='ignore'):
-            return StepBounds(low, high, np.maximum(low, omega * dt - change),
-                              np.minimum(high, omega * dt + change))
+        return StepBounds(low, high, omega * dt,
+                          max_acceleration * dt * dt * ACCELERATION_MARGIN)
 
     def _allowed_change(self, rows: np.ndarray, distances: np.ndarray, last_step: np.ndarray,
                         dt: float, bounds: StepBounds) -> np.ndarray:
@@ -337,9 +383,9 @@ class CollisionAvoidance:
         if np.any(inside):
             near = rows[inside]
             ramp = near @ last_step + s.approach_speed ** 2 / span * dt * dt
+            low, high = bounds.accelerating()
             with np.errstate(invalid='ignore'):
-                reachable = np.sum(np.maximum(near * bounds.low_accelerating,
-                                              near * bounds.high_accelerating), axis=1)
+                reachable = np.sum(np.maximum(near * low, near * high), axis=1)
             reachable = np.where(np.isfinite(reachable), reachable, 0.0)
             change[inside] = np.maximum(np.minimum(np.minimum(change[inside], ramp),
                                                    0.5 * reachable), 0.0)
@@ -380,8 +426,9 @@ class CollisionAvoidance:
             return ik
         bounds = self._step_bounds(theta, dt, lower, upper, omega, max_acceleration)
         change = self._allowed_change(rows, distances, omega * dt, dt, bounds)
-        missed = self._missed(theta, pairs, distances, distances + change)
-        if np.all(rows @ step >= change - ROW_TOLERANCE) and not len(missed(step, False)[1]):
+        change += self._curvature(theta, pairs, distances)
+        missed = self._missed(theta, pairs, distances)
+        if np.all(rows @ step >= change - ROW_TOLERANCE) and not len(missed(step, change)[1]):
             return ik
         self.constrained = True
         if ik.locked_joints:
@@ -392,7 +439,10 @@ class CollisionAvoidance:
             else np.ones(n)
         damping = max(ik.damping, MIN_METRIC_DAMPING)
         metric = jacobian.T @ jacobian + damping * damping * np.diag(weights)
-        found = safe_step(metric, step, rows, change, bounds, missed)
+        # The least a pair may be asked: not to come closer than d_s (inside it: not closer).
+        floor = np.minimum(self.settings.safety_distance - distances, 0.0)
+        found = safe_step(metric, step, rows, change,
+                          floor, bounds, missed)
         self.releases_acceleration = self.releases_acceleration or found.releases_acceleration
         ik.delta_theta = found.delta_theta
         return ik

@@ -61,6 +61,24 @@ class Body:
     obstacle: Optional[Obstacle] = None
 
 
+class PairMemory:
+    """The last known distance of each pair of a pair list, and the joint angles it was at.
+
+    Attributes:
+        theta: per pair, the joint angles [rad] (P×n).
+        distance: per pair, the distance [m]; −inf where none is known (P,).
+    """
+
+    def __init__(self, count: int, dof: int):
+        self.theta = np.zeros((count, dof))
+        self.distance = np.full(count, -np.inf)
+
+    def remember(self, index: int, q: np.ndarray, distance: float) -> None:
+        """Pair ``index`` was ``distance`` apart at ``q``."""
+        self.theta[index] = q
+        self.distance[index] = distance
+
+
 @dataclass
 class PairDistance:
     """The distance between two bodies at the last :meth:`CollisionModel.update`.
@@ -86,6 +104,9 @@ class CollisionModel:
 
     Attributes:
         model: the :class:`RobotModel`.
+        reach: no point of a moving body is ever farther than this from the base [m].
+        lever: no two points of the bodies move relative to each other by more than this per
+            radian (or metre) of joint motion [m].
         bodies: the links' bodies first (:attr:`robot_body_count` of them), then the
             obstacles'.
         robot_body_count: how many bodies are the robot's own.
@@ -179,6 +200,24 @@ class CollisionModel:
                 ends[e, k] = body.placement[:3, :3] @ body.shape.segment[e] + body.placement[:3, 3]
         self._segment_start, self._segment_end = ends[0].copy(), ends[1].copy()
         self._radius = np.array([b.shape.radius for b in self.bodies], dtype=float)
+        # How far from the base any point of a moving body can be: the joint offsets along its
+        # chain (and a prismatic joint's travel), then its capsule.
+        pinocchio = self.model.model
+        offsets = [0.0]
+        for j in range(1, pinocchio.njoints):
+            offset = float(np.linalg.norm(pinocchio.jointPlacements[j].translation))
+            if pinocchio.joints[j].shortname().startswith('JointModelP'):
+                k = pinocchio.joints[j].idx_q
+                offset += max(abs(pinocchio.lowerPositionLimit[k]),
+                              abs(pinocchio.upperPositionLimit[k]))
+            offsets.append(offset)
+        supports = pinocchio.supports
+        self.reach = max([sum(offsets[j] for j in list(supports[b.joint])[1:])
+                          + float(np.max(np.linalg.norm(ends[:, k], axis=1))) + b.shape.radius
+                          for k, b in enumerate(self.bodies) if b.joint != 0], default=0.0)
+        # A joint turning by 1 rad (or sliding by 1 m) moves no point by more than 2·reach
+        # (or 1 m); two points relative to each other, by twice that.
+        self.lever = 4.0 * max(self.reach, 0.5)
 
     def pair_index_arrays(self, pairs: Iterable[Tuple[int, int]]) -> Tuple[np.ndarray, ...]:
         """``(a, b)`` body index arrays of ``pairs``, as :meth:`candidates` takes them."""
@@ -195,6 +234,7 @@ class CollisionModel:
         ``bounds``: also read the joint poses the broad phase (:meth:`candidates`) needs.
         """
         model = self.model.model
+        self._q_command = np.asarray(q, dtype=float)
         self._q_pin[self._pin_index] = q
         pin.computeJointJacobians(model, self._data, self._q_pin)
         pin.updateGeometryPlacements(model, self._data, self._geometry, self._geometry_data)
@@ -202,17 +242,23 @@ class CollisionModel:
             self._joint_poses = np.array([pose.homogeneous for pose in self._data.oMi.tolist()])
         self._jacobian = None
 
-    def candidates(self, pair_a: np.ndarray, pair_b: np.ndarray, reach: float) -> tuple:
-        """The pairs whose bounding capsules are within ``reach`` [m], after :meth:`update`.
+    def candidates(self, pair_a: np.ndarray, pair_b: np.ndarray, reach: float,
+                   memory: Optional['PairMemory'] = None) -> tuple:
+        """The pairs that may be within ``reach`` [m] at the last :meth:`update`.
 
-        Returns ``(indices into the pair arrays, every pair's capsule gap [m], a lower bound
-        of its distance)``.
+        By their bounding capsules, and by what ``memory`` remembers of their distances.
+        Returns ``(indices into the pair arrays, every pair's lower bound of its distance
+        [m])``.
         """
-        found = np.empty(pair_a.shape[0], dtype=np.int64)
-        gaps = np.empty(pair_a.shape[0])
+        count = pair_a.shape[0]
+        found = np.empty(count, dtype=np.int64)
+        gaps = np.empty(count)
+        if memory is None or memory.distance.shape[0] != count:
+            memory = PairMemory(count, self.model.dof)
         count = broad_phase(self._joint_poses, self.body_joint, self._segment_start,
                             self._segment_end, self._radius, pair_a, pair_b, float(reach),
-                            found, gaps)
+                            self._q_command, memory.theta, memory.distance, self.lever, found,
+                            gaps)
         return found[:count], gaps
 
     def distance(self, a: int, b: int) -> PairDistance:

@@ -10,16 +10,16 @@ linearised at the trial step, and the QP is solved again, a few rounds at most; 
 failing the check is shortened until it passes (Δθ = 0 always does, for pairs not asked to
 separate).
 
-Fallbacks when the constraints cannot all hold, safety before smoothness: the acceleration
-bounds go first, then rows that ask a pair inside the safety distance to separate are relaxed
-to "no closer", then the step is zero.
+Fallbacks when the constraints cannot all hold, safety before smoothness: first the damper's
+rows are relaxed to the safety distance itself (a pair may then close on it faster than the
+damper's profile), then the acceleration bounds go, then the step is zero.
 
 Units: as the rows are given (metres of distance, radians of joint motion).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional, Tuple
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -27,6 +27,8 @@ from trajectory_ik.core.kernels import least_distance
 
 # Rounds of "solve, check the true distances, add the rows that were missed".
 MAX_ROUNDS = 4
+# How far the acceleration bounds are widened, in turn, before they are dropped.
+RELEASE_FACTORS = (4.0, 16.0, 64.0)
 # Shortening factors tried when the rounds do not settle it (the last is a full stop).
 SHORTENING = (0.5, 0.25, 0.125, 0.0625, 0.0)
 
@@ -38,14 +40,20 @@ class StepBounds:
     Attributes:
         low, high: the hard bounds (position limits as the tick approaches them, velocity
             limits times Δt).
-        low_accelerating, high_accelerating: the same, tightened by the acceleration limit
-            around the last step (may be empty: then only the hard bounds are used).
+        last: the last step (ω_n Δt) [rad].
+        change: how much the step may differ from the last one, per joint, at the
+            acceleration limit (a Δt²) [rad].
     """
 
     low: np.ndarray
     high: np.ndarray
-    low_accelerating: np.ndarray
-    high_accelerating: np.ndarray
+    last: np.ndarray
+    change: float
+
+    def accelerating(self, factor: float = 1.0) -> tuple:
+        """``(low, high)``: the hard bounds within ``factor`` times the acceleration limit."""
+        return (np.maximum(self.low, self.last - factor * self.change),
+                np.minimum(self.high, self.last + factor * self.change))
 
 
 @dataclass
@@ -54,8 +62,8 @@ class SafeStep:
 
     Attributes:
         delta_theta: the step [rad].
-        releases_acceleration: the acceleration bounds had to go (the caller must not apply
-            its own acceleration limit to this step either).
+        releases_acceleration: the acceleration bounds had to be widened or dropped (the
+            caller must not apply its own acceleration limit to this step either).
         rounds: QP solves used; shortened: whether the step had to be shortened.
     """
 
@@ -65,57 +73,63 @@ class SafeStep:
     shortened: bool = False
 
 
-def _solve(metric, x_star, rows, rhs,
-           bounds: StepBounds) -> Optional[Tuple[np.ndarray, bool, np.ndarray]]:
-    """The QP with its fallbacks: ``(Δθ, acceleration released, rhs used)`` or None."""
-    n = x_star.shape[0]
-    out = np.empty(n)
-    metric, x_star, rows, rhs = (np.ascontiguousarray(a, dtype=float)
-                                 for a in (metric, x_star, rows, rhs))
-    relaxed = np.minimum(rhs, 0.0)
-    attempts = ((rhs, bounds.low_accelerating, bounds.high_accelerating, False),
-                (rhs, bounds.low, bounds.high, True), (relaxed, bounds.low, bounds.high, True))
-    for b, low, high, released in attempts:
-        if not np.all(low <= high):
-            continue
-        status = least_distance.constrained_step(metric, x_star, rows, b,
-                                                 np.ascontiguousarray(low),
-                                                 np.ascontiguousarray(high), out)
-        if status == least_distance.SOLVED:
-            return out.copy(), released, b
-    return None
+def _solve(metric, x_star, rows, rhs, low, high) -> Optional[np.ndarray]:
+    """The QP's solution, or None when its constraints cannot all hold."""
+    out = np.empty(x_star.shape[0])
+    if not np.all(low <= high):
+        return None
+    status = least_distance.constrained_step(
+        *(np.ascontiguousarray(a, dtype=float) for a in (metric, x_star, rows, rhs, low, high)),
+        out)
+    return out if status == least_distance.SOLVED else None
 
 
 def safe_step(metric: np.ndarray, x_star: np.ndarray, rows: np.ndarray, rhs: np.ndarray,
-              bounds: StepBounds, missed: Callable) -> SafeStep:
+              floor_rhs: np.ndarray, bounds: StepBounds, missed: Callable) -> SafeStep:
     """The step nearest ``x_star`` in ``metric`` meeting the rows, checked by ``missed``.
 
     Args:
         metric: M, symmetric positive definite (n×n).
         x_star: Δθ*, today's step (n,).
         rows: A of the rows A Δθ ≥ b (K×n).
-        rhs: their b (K,).
+        rhs: their b, the damper's (K,).
+        floor_rhs: the least they may be relaxed to: the safety distance itself (K,).
         bounds: the :class:`StepBounds`.
-        missed: ``missed(Δθ, relaxed) -> (rows, rhs)``: the pairs the true distances show
-            coming closer than allowed at θ + Δθ, each as a row linearised there (empty
-            arrays: none); ``relaxed`` says whether pairs inside the safety distance need
-            only not come closer.
+        missed: ``missed(Δθ, b) -> (rows, rhs)``: the pairs whose true distances at θ + Δθ
+            fall short of what the rows' ``b`` asked, each as a row linearised there (empty
+            arrays: none).
+
+    The levels tried, in order: the damper's rows within the acceleration bounds; the rows
+    relaxed to the safety distance, within them; the relaxed rows within 4, 16 and 64 times
+    the acceleration bounds (the smallest jump of the command that keeps the distance), then
+    within the hard bounds only.
     """
     n = x_star.shape[0]
-    solved = None
+    levels = ((rhs,) + bounds.accelerating(), (floor_rhs,) + bounds.accelerating()) + tuple(
+        (floor_rhs,) + bounds.accelerating(factor) for factor in RELEASE_FACTORS) + (
+        (floor_rhs, bounds.low, bounds.high),)
+    level, step = 0, None
+    extra_rows, extra_rhs = np.empty((0, n)), np.empty(0)
     for round_ in range(1, MAX_ROUNDS + 1):
-        solved = _solve(metric, x_star, rows, rhs, bounds)
-        if solved is None:
+        step = None
+        while step is None and level < len(levels):
+            b, low, high = levels[level]
+            step = _solve(metric, x_star, np.vstack([rows, extra_rows]),
+                          np.concatenate([b, extra_rhs]), low, high)
+            if step is None:
+                # A looser level: the rows added for the stricter one no longer apply.
+                level += 1
+                extra_rows, extra_rhs = np.empty((0, n)), np.empty(0)
+        if step is None:
             break
-        step, released, used = solved
-        relaxed = not np.array_equal(used, rhs)
-        extra_rows, extra_rhs = missed(step, relaxed)
-        if not len(extra_rhs):
-            return SafeStep(step, released, round_)
-        rows = np.vstack([rows, extra_rows])
-        rhs = np.concatenate([rhs, extra_rhs])
-    step = solved[0] if solved is not None else np.zeros(n)
-    for factor in SHORTENING:
-        if not len(missed(factor * step, True)[1]):
-            return SafeStep(factor * step, True, MAX_ROUNDS, shortened=True)
+        more_rows, more_rhs = missed(step, levels[level][0])
+        if not len(more_rhs):
+            return SafeStep(step, level >= 2, round_)
+        extra_rows = np.vstack([extra_rows, more_rows])
+        extra_rhs = np.concatenate([extra_rhs, more_rhs])
+    if step is not None:
+        b = levels[min(level, len(levels) - 1)][0]
+        for factor in SHORTENING:
+            if not len(missed(factor * step, b)[1]):
+                return SafeStep(factor * step, True, MAX_ROUNDS, shortened=True)
     return SafeStep(np.zeros(n), True, MAX_ROUNDS, shortened=True)

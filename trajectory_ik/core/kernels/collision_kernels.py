@@ -55,10 +55,15 @@ def _segment_distance(p, q, r, t):
 
 
 @compiled('int64(float64[:, :, :], int64[:], float64[:, :], float64[:, :], float64[:], '
-          'int64[:], int64[:], float64, int64[:], float64[:])')
+          'int64[:], int64[:], float64, float64[:], float64[:, :], float64[:], float64, '
+          'int64[:], float64[:])')
 def broad_phase(joint_poses, body_joint, segment_start, segment_end, body_radius, pair_a,
-                pair_b, reach, candidates, gaps):
-    """The pairs whose bounding capsules come within ``reach`` of each other.
+                pair_b, reach, theta, known_theta, known_distance, lever, candidates, gaps):
+    """The pairs that may be within ``reach``: by their bounding capsules, and by memory.
+
+    A pair whose exact distance d was known at joint angles θ' is at least
+    d − lever·Σ|θ − θ'| apart now (no point moves more than ``lever`` per radian or metre of
+    a joint, relative to another): while that stays beyond ``reach``, it is no candidate.
 
     Args:
         joint_poses: the pose of every Pinocchio joint (joint 0: the base) (J×4×4).
@@ -69,8 +74,12 @@ def broad_phase(joint_poses, body_joint, segment_start, segment_end, body_radius
         pair_a: the first body of each pair to check (P,).
         pair_b: the second body of each pair (P,).
         reach: the distance [m] within which a pair is a candidate.
+        theta: the joint angles now [rad] (n,).
+        known_theta: per pair, the joint angles its distance was last known at (P×n).
+        known_distance: per pair, that distance [m] (−inf: none known) (P,).
+        lever: the relative motion bound [m per rad].
         candidates: receives the indices of the candidate pairs, in order (P,).
-        gaps: receives every pair's capsule gap, a lower bound of its distance [m] (P,).
+        gaps: receives every pair's lower bound of its distance [m] (P,).
 
     Returns:
         How many candidates were written.
@@ -90,6 +99,13 @@ def broad_phase(joint_poses, body_joint, segment_start, segment_end, body_radius
         b = pair_b[k]
         gap = _segment_distance(ends[a, 0], ends[a, 1], ends[b, 0], ends[b, 1]) \
             - body_radius[a] - body_radius[b]
+        if known_distance[k] > gap:
+            moved = 0.0
+            for j in range(theta.shape[0]):
+                moved += abs(theta[j] - known_theta[k, j])
+            remembered = known_distance[k] - lever * moved
+            if remembered > gap:
+                gap = remembered
         gaps[k] = gap
         if gap < reach:
             candidates[count] = k
