@@ -21,6 +21,10 @@ Sections (each measured in this one run, next to the baseline it is compared wit
 5. ``accuracy``: RMS and max hand error for a circle, a figure-eight and a square at three
    speeds: default settings vs. the note's literal form vs. no pullback.
 6. ``startup``: from process start to the first command.
+7. ``collision``: the controller tick with collision avoidance on (self-collision and ten
+   obstacles, some within the influence distance, the hand sliding over one) against the same
+   tick with it off, in alternating blocks; the distance queries' cost per tick beside it
+   (``collision_bench.py``).
 
 Sections run in :data:`RUN_ORDER` (the 60 s sustained-rate run last). Timings are medians over
 interleaved rounds (the machine is shared and noisy), and every ratio
@@ -52,6 +56,7 @@ sys.path.insert(0, HERE)
 if ROOT not in sys.path:
     sys.path.insert(1, ROOT)
 
+from collision_bench import bench_collision  # noqa: E402  (bench/, on the path above)
 import reference_ik  # noqa: E402  (bench/, on the path above)
 
 from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
@@ -63,11 +68,13 @@ from trajectory_ik.demo.run import stop_nodes  # noqa: E402
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 BASE_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 90)))
-SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup')
+SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup',
+            'collision')
 # The order they run in: the short, timing-sensitive ones first, the 60 s sustained rate last.
 # On this shared VM, a minute or more of both cores busy slowed what ran after it by up to 1.5×
 # (the closed loop: 7.5× real time after it, 10–11× before it, in the same session).
-RUN_ORDER = ('ik_step', 'closed_loop', 'latency', 'accuracy', 'startup', 'controller_tick')
+RUN_ORDER = ('ik_step', 'collision', 'closed_loop', 'latency', 'accuracy', 'startup',
+             'controller_tick')
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 ARM = 'arm7'
 
@@ -901,6 +908,15 @@ def table(results: dict) -> str:
             f"arm_sim → first state {fmt(startup['arm_sim_to_first_joint_state_s']['median'])}"
             f" s; importing the node's modules "
             f"{fmt(startup.get('python_import_ik_controller_node_s', {}).get('median'))} s")
+    collision = results.get('collision')
+    if collision:
+        on, off = collision['tick_on_us'], collision['tick_off_us']
+        add('7. tick with collision avoidance', 'median / p99 µs', f"{fmt(on['median'])} / "
+            f"{fmt(on['p99'])}", f"off {fmt(off['median'])} / {fmt(off['p99'])} µs; distance "
+            f"queries {fmt(collision['distance_queries_us']['median'])} µs; "
+            f"{fmt(collision['pairs_within_influence_mean'])} pairs within d_i, constrained "
+            f"{100 * collision['constrained_share']:.0f}% of ticks",
+            f"median ≤ {collision['budget_us']:g} µs")
     head = ['| item | figure | ours | baseline / peers (same run) | target |',
             '| --- | --- | --- | --- | --- |']
     return '\n'.join(head + rows)
@@ -987,7 +1003,8 @@ def main(argv=None) -> int:
         'latency': lambda: bench_latency(model, args.quick, log_dir),
         'closed_loop': lambda: bench_closed_loop(model, args.quick),
         'accuracy': lambda: bench_accuracy(model, args.quick),
-        'startup': lambda: bench_startup(model, args.quick, log_dir)}
+        'startup': lambda: bench_startup(model, args.quick, log_dir),
+        'collision': lambda: bench_collision(model, args.quick)}
     failures = {}
     for name in RUN_ORDER:
         if name not in chosen:

@@ -52,6 +52,7 @@ from trajectory_ik.core.constrained_step import safe_step
 from trajectory_ik.core.constrained_step import StepBounds
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import setting
+from trajectory_ik.core.declarations import UNSET
 from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import IKStep
 from trajectory_ik.core.differential_ik import solve_step
@@ -110,12 +111,12 @@ class CollisionSettings:
     approach_speed: float = setting(
         0.5, 'ξ [m/s]: how fast a pair may approach at the influence distance (to 0 at the '
         'safety distance)', low=0.0, strict_low=True, high=10.0)
-    disabled_collision_pairs: list = setting(
-        [], "link pairs 'link_a link_b' not to check, beyond the automatic list (adjacent "
-        'links, links always in contact)', kind='string[]')
-    enabled_collision_pairs: list = setting(
-        [], "link pairs 'link_a link_b' to check although the automatic list leaves them out",
-        kind='string[]')
+    disabled_collision_pairs: Optional[list] = setting(
+        UNSET, "link pairs 'link_a link_b' not to check, beyond the automatic list (adjacent "
+        'links, links always in contact)', kind='string[]', default_text='[] (none)')
+    enabled_collision_pairs: Optional[list] = setting(
+        UNSET, "link pairs 'link_a link_b' to check although the automatic list leaves them "
+        'out', kind='string[]', default_text='[] (none)')
 
     def __post_init__(self):
         for name in ('safety_distance', 'influence_distance', 'approach_speed'):
@@ -126,9 +127,9 @@ class CollisionSettings:
         if not self.influence_distance > self.safety_distance:
             raise ParameterError(f'influence_distance ({self.influence_distance:g} m) must be '
                                  f'larger than safety_distance ({self.safety_distance:g} m)')
-        self.disabled = parse_link_pairs(self.disabled_collision_pairs,
+        self.disabled = parse_link_pairs(self.disabled_collision_pairs or [],
                                          'disabled_collision_pairs')
-        self.enabled = parse_link_pairs(self.enabled_collision_pairs,
+        self.enabled = parse_link_pairs(self.enabled_collision_pairs or [],
                                         'enabled_collision_pairs')
 
 

@@ -32,10 +32,14 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from trajectory_ik.core.collision_avoidance import CollisionAvoidance
+from trajectory_ik.core.collision_avoidance import CollisionSettings
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import from_values
 from trajectory_ik.core.declarations import merged
+from trajectory_ik.core.errors import ParameterError
+from trajectory_ik.core.obstacles import ObstacleSet
 from trajectory_ik.core.rotations import quaternion_from_rotation
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros import names
@@ -54,12 +58,16 @@ from trajectory_ik.ros.conversions import vector_array
 from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
 from trajectory_ik.ros.joint_state_decoding import JointStateError
 from trajectory_ik.ros.measured_joints import MeasuredJoints
+from trajectory_ik.ros.obstacle_messages import apply_marker_array
+from trajectory_ik.ros.obstacle_messages import avoidance_diagnostics
+from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
 from trajectory_ik.ros.parameters import ParameterTable
 from trajectory_ik.ros.process import run_node
 from trajectory_ik.ros.robot_description import load_robot_model
 from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
 from trajectory_ik.ros.robot_description import resolved_robot_values
 from trajectory_ik.ros.robot_description import RobotDescription
+from trajectory_ik.ros.robot_description import urdf_directory
 from trajectory_ik.ros.throttled_log import LOG_THROTTLE_S
 from trajectory_ik.ros.throttled_log import ThrottledWarnings
 from trajectory_ik.ros.trajectory_intake import IntakeOutcome
@@ -101,17 +109,27 @@ class IKControllerNode(Node):
         super().__init__('ik_controller', **kwargs)
         robot = ParameterTable(self, declarations(RobotDescription),
                                resolved_later=RESOLVED_ROBOT_PARAMETERS)
-        self.model = load_robot_model(self, robot.declare())
+        robot_values = robot.declare()
+        self.model = load_robot_model(self, robot_values)
         robot.resolve(resolved_robot_values(self.model))
         self.parameters = ParameterTable(
-            self, merged(declarations(ControllerNodeOptions), declarations(ControllerSettings)),
+            self, merged(declarations(ControllerNodeOptions), declarations(ControllerSettings),
+                         declarations(CollisionSettings)),
             self.model.dof, checks={'rest_pose': self._rest_pose_error})
         values = self.parameters.declare()
         self.add_post_set_parameters_callback(lambda _: setattr(self, '_settings_due', True))
         self.options = from_values(ControllerNodeOptions, values)
         self.lockstep = self.options.lockstep
+        # Collision avoidance: the obstacles of the parameter file stay; the topic's are kept
+        # apart (a DELETEALL there clears only them).
+        self.fixed_obstacles = declare_obstacle_parameters(self, base_frame=self.model.base_frame)
+        self.topic_obstacles = ObstacleSet()
+        self.collision = CollisionAvoidance(self.model, self._collision_settings(values),
+                                            self.fixed_obstacles,
+                                            urdf_directory=urdf_directory(robot_values))
+        self.parameters.check_batch_with(self._collision_error)
         self.controller = TrackingController(self.model, 1.0 / self.options.control_rate,
-                                             self._settings())
+                                             self._settings(), collision_avoidance=self.collision)
         self._settings_due = False
         self.measured = MeasuredJoints(self.options.joint_state_timeout, self.lockstep)
         self.decoder = JointStateDecoder(self.model.joint_names)
@@ -181,6 +199,8 @@ class IKControllerNode(Node):
         self.create_subscription(TwistStamped, '~/target_twist',
                                  self._guarded(self._on_target_twist, 'target twist'),
                                  names.RELIABLE)
+        self.create_subscription(MarkerArray, '~/obstacles',
+                                 self._guarded(self._on_obstacles, 'obstacles'), names.RELIABLE)
 
     # -- parameters -----------------------------------------------------------------------------
 
@@ -196,11 +216,25 @@ class IKControllerNode(Node):
                 values[name] = np.array(values[name], dtype=float)
         return from_values(ControllerSettings, values)
 
+    def _collision_settings(self, values: dict) -> CollisionSettings:
+        return from_values(CollisionSettings, values)
+
+    def _collision_error(self, values: dict) -> Optional[str]:
+        """Why the collision settings of ``values`` cannot be used together, or None."""
+        try:
+            settings = self._collision_settings(values)
+            self.collision.self_pairs.pairs(settings.safety_distance, settings.disabled,
+                                            settings.enabled)
+        except ParameterError as exc:
+            return str(exc)
+        return None
+
     def _apply_settings(self) -> None:
         if self._settings_due:   # between ticks, never in the middle of one
             self._settings_due = False
             self.measured.timeout = self.parameters.values['joint_state_timeout']
             self.controller.update_settings(self._settings())
+            self.collision.update_settings(self._collision_settings(self.parameters.values))
 
     # -- inputs ---------------------------------------------------------------------------------
 
@@ -313,6 +347,14 @@ class IKControllerNode(Node):
         self.controller.set_target_twist(self._now(), linear, angular,
                                          in_tip_frame=msg.header.frame_id == self.model.tip_frame)
         self._streamed('jogging')
+
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        for reason in apply_marker_array(self.topic_obstacles, msg,
+                                         base_frame=self.model.base_frame,
+                                         frames=self.collision.collision.link_names):
+            self.warnings.warn('obstacles', f'obstacle rejected: {reason}')
+        # Taken at the next tick (the avoidance swaps the new set in between ticks).
+        self.collision.set_obstacles(list(self.fixed_obstacles) + list(self.topic_obstacles))
 
     def _frame_problem(self, frame: str, what: str, *, tip: bool) -> Optional[str]:
         allowed = ['', self.model.base_frame] + ([self.model.tip_frame] if tip else [])
@@ -514,7 +556,8 @@ class IKControllerNode(Node):
             self.state, self.model.robot_name, stamp=self.get_clock().now().to_msg(),
             joint_state_timeout=self.measured.timeout, last_warning=self.warnings.latest,
             tick_times=self.tick_times.take(), timer_ticks=self.timer_ticks,
-            missed_periods=self.missed_periods, result=self.last_result))
+            missed_periods=self.missed_periods, result=self.last_result,
+            extra=avoidance_diagnostics(self.collision)))
 
     def shutdown(self) -> None:
         """Send the final stop command and give DDS a moment to deliver it."""

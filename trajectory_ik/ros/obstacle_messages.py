@@ -215,3 +215,44 @@ def obstacles_from_parameters(values: Mapping[str, Any], *, base_frame: str = ''
         except ObstacleError as exc:
             raise ObstacleError(f'obstacle {key}: {exc}') from None
     return out
+
+
+def declare_obstacle_parameters(node, *, base_frame: str = '',
+                                prefix: str = 'obstacles') -> List[Obstacle]:
+    """Declare ``obstacles.names`` and each named obstacle's parameters on ``node``; read them.
+
+    The values come from the parameter file (overrides); each obstacle's fields are declared
+    once its name is known, read-only.
+
+    Raises:
+        ObstacleError: one sentence naming the parameter that is missing or wrong.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+    from rclpy.parameter import Parameter
+
+    fixed = ParameterDescriptor(read_only=True, dynamic_typing=True)
+    names = node.declare_parameter(f'{prefix}.names', Parameter.Type.STRING_ARRAY,
+                                   ParameterDescriptor(read_only=True)).value or []
+    values = {f'{prefix}.names': list(names)}
+    for name in names if isinstance(names, (list, tuple)) else ():
+        for field in PARAMETER_FIELDS:
+            key = f'{prefix}.{name}.{field}'
+            parameter = node.declare_parameter(key, None, fixed)
+            if parameter.type_ != Parameter.Type.NOT_SET:
+                values[key] = parameter.value
+    return obstacles_from_parameters(values, base_frame=base_frame, prefix=prefix)
+
+
+def avoidance_diagnostics(avoidance) -> dict:
+    """The /diagnostics key-values of a collision avoidance (None: there is none)."""
+    if avoidance is None or not avoidance.settings.collision_avoidance:
+        return {'collision_avoidance': 'off'}
+    closest = avoidance.closest
+    within = f'none within {avoidance.settings.influence_distance:g} m'
+    return {'collision_avoidance': 'on',
+            'closest_collision_pair': f'{closest.body_a} – {closest.body_b}' if closest
+            else within,
+            'closest_collision_distance_m': f'{closest.distance:.6g}' if closest else '',
+            'collision_pairs_within_influence': str(avoidance.active_pairs),
+            'collision_constrained': str(avoidance.constrained).lower()}
+

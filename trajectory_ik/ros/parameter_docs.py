@@ -11,6 +11,7 @@ import argparse
 import re
 import sys
 
+from trajectory_ik.core.collision_avoidance import CollisionSettings
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import Declaration
 from trajectory_ik.core.declarations import declarations
@@ -66,7 +67,8 @@ def tables() -> dict:
     return {
         'shared parameters': markdown_table(declarations(RobotDescription)),
         'ik_controller parameters': markdown_table(merged(
-            declarations(ControllerNodeOptions), declarations(ControllerSettings))),
+            declarations(ControllerNodeOptions), declarations(ControllerSettings),
+            declarations(CollisionSettings))),
         'arm_sim parameters': markdown_table(declarations(ArmSimOptions)),
     }
 

@@ -1,0 +1,103 @@
+"""ik_controller's collision avoidance over ROS: obstacle parameters, ~/obstacles, /diagnostics.
+
+The real node in lock-step on an in-process PyBullet arm (``rig.Rig``); obstacles go in as a
+parameter file would give them and as MarkerArrays on the node's topic, the same obstacles are
+put into PyBullet, and clearance is judged there.
+"""
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from visualization_msgs.msg import Marker
+from visualization_msgs.msg import MarkerArray
+
+from rig import Rig
+from rig import wait
+from trajectory_ik.core.obstacles import Obstacle
+from trajectory_ik.ros import names
+from trajectory_ik.ros.obstacle_messages import obstacle_markers
+from trajectory_ik.sim.obstacles import SimulatedObstacles
+
+SAFETY = 0.02
+PYBULLET_MARGIN = 2.5e-3
+
+
+@pytest.fixture
+def rig(ros_context):
+    r = Rig(ros_context, **{'obstacles.names': ['post'], 'obstacles.post.type': 'cylinder',
+                            'obstacles.post.size': [0.03, 0.6],
+                            'obstacles.post.position': [-0.4, 0.4, 0.3]})
+    yield r
+    r.close()
+
+
+def diagnostics_of(rig):
+    """The next /diagnostics values of ik_controller, as a dict."""
+    got = []
+    sub = rig.client.create_subscription(
+        DiagnosticArray, names.DIAGNOSTICS_TOPIC,
+        lambda m: got.extend(s for s in m.status if s.name.startswith('ik_controller')), 10)
+    try:
+        wait(rig.executor, lambda: got, '/diagnostics')
+    finally:
+        rig.client.destroy_subscription(sub)
+    return {kv.key: kv.value for kv in got[-1].values}
+
+
+def test_obstacles_from_parameters_and_the_topic_keep_the_hand_off(rig):
+    assert [o.key for o in rig.node.fixed_obstacles] == [('post', 0)]
+    rig.run(5)
+    hand = rig.hand()
+    box = Obstacle('box', (0.3, 0.3, 0.05), (hand[0], hand[1], hand[2] - 0.12), namespace='box',
+                   id=1)
+    publisher = rig.client.create_publisher(MarkerArray, '/ik_controller/obstacles',
+                                            names.RELIABLE)
+    wait(rig.executor, lambda: publisher.get_subscription_count(), 'obstacles topic matched')
+    bad = Marker(ns='box', id=2, type=Marker.ARROW)
+    message = obstacle_markers([box], rig.model.base_frame)
+    message.markers.append(bad)
+    publisher.publish(message)
+    wait(rig.executor, lambda: len(rig.node.topic_obstacles) == 1, 'obstacle taken')
+    assert "marker 'box'/2 is of type ARROW" in rig.node.warnings.latest   # and said why
+    scene = SimulatedObstacles(rig.sim)
+    scene.set_obstacles(list(rig.node.fixed_obstacles) + [box])
+    target = PoseStamped()
+    target.header.frame_id = rig.model.base_frame
+    target.pose.position.x, target.pose.position.y, target.pose.position.z = (
+        float(hand[0]), float(hand[1]), float(hand[2] - 0.2))   # down, through the box
+    target.pose.orientation.w = 1.0
+    rig.targets.publish(target)
+    clearance = []
+    rig.run(1500, on_tick=lambda k: clearance.append(scene.closest(0.1)))
+    gaps = [c[0] for c in clearance if c is not None]
+    assert gaps and min(gaps) >= SAFETY - PYBULLET_MARGIN
+    assert not scene.contacts()
+    assert rig.hand()[2] > box.position[2] + 0.025 + SAFETY - 0.005   # stopped above it
+    values = diagnostics_of(rig)
+    assert values['collision_avoidance'] == 'on'
+    assert values['closest_collision_pair'] == 'link_7 – box/1'
+    assert float(values['closest_collision_distance_m']) == pytest.approx(SAFETY, abs=1e-3)
+    # Deleting it on the topic frees the way: the hand goes on down to the target.
+    publisher.publish(MarkerArray(markers=[Marker(ns='box', action=Marker.DELETEALL)]))
+    scene.set_obstacles(rig.node.fixed_obstacles)
+    wait(rig.executor, lambda: len(rig.node.topic_obstacles) == 0, 'obstacle deleted')
+    rig.run(1500)
+    assert np.linalg.norm(rig.hand() - np.array([hand[0], hand[1], hand[2] - 0.2])) < 1e-3
+
+
+def test_collision_parameters_change_at_run_time_and_are_checked(rig):
+    rig.run(3)
+    node = rig.node
+    result, = node.set_parameters([Parameter('safety_distance', value=0.05)])
+    assert result.successful
+    rig.run(2)
+    assert node.collision.settings.safety_distance == 0.05
+    result, = node.set_parameters([Parameter('influence_distance', value=0.04)])
+    assert not result.successful and 'larger than safety_distance' in result.reason
+    result, = node.set_parameters([Parameter('disabled_collision_pairs', value=['link_1 foo'])])
+    assert not result.successful and "'foo' is not a link" in result.reason
+    result, = node.set_parameters([Parameter('collision_avoidance', value=False)])
+    assert result.successful
+    rig.run(2)
+    assert diagnostics_of(rig)['collision_avoidance'] == 'off'
