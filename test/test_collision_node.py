@@ -9,6 +9,7 @@ from geometry_msgs.msg import PoseStamped
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
@@ -101,3 +102,40 @@ def test_collision_parameters_change_at_run_time_and_are_checked(rig):
     assert result.successful
     rig.run(2)
     assert diagnostics_of(rig)['collision_avoidance'] == 'off'
+
+
+def test_arm_sim_loads_the_same_obstacles_and_the_arm_hits_them(ros_context, executor):
+    import rclpy
+
+    from conftest import spin_until
+    from trajectory_ik.ros.arm_sim import ArmSimNode
+    sim = ArmSimNode(context=ros_context, parameter_overrides=[
+        Parameter('obstacles.names', value=['ball']),
+        Parameter('obstacles.ball.type', value='sphere'),
+        Parameter('obstacles.ball.size', value=[0.03]),
+        Parameter('obstacles.ball.frame_id', value='link_7'),
+        Parameter('command_timeout', value=10.0)])
+    probe = rclpy.create_node('obstacle_probe', context=ros_context)
+    executor.add_node(sim)
+    executor.add_node(probe)
+    assert set(sim.scene.bodies) == {('ball', 0)}     # from the parameters, in link_7
+    hand = sim.sim.tip_pose()[0]
+    wall = Obstacle('box', (0.4, 0.02, 0.6), (hand[0], hand[1] + 0.1, hand[2]), namespace='w')
+    markers = probe.create_publisher(MarkerArray, '/ik_controller/obstacles', names.RELIABLE)
+    commands = probe.create_publisher(Float64MultiArray, '/forward_velocity_controller/commands',
+                                      10)
+    spin_until(executor, lambda: markers.get_subscription_count() > 0
+               and commands.get_subscription_count() > 0)
+    markers.publish(obstacle_markers([wall], 'base_link'))
+    spin_until(executor, lambda: ('w', 0) in sim.scene.bodies)
+    hits = []
+
+    def pushing():   # swing the arm about its first joint, into the wall
+        commands.publish(Float64MultiArray(data=[0.5, 0, 0, 0, 0, 0, 0]))
+        hits.extend(c for c in sim.scene.contacts() if c[0] == ('w', 0))
+        return bool(hits)
+    spin_until(executor, pushing)
+    assert sim.sim.tip_pose()[0][1] < wall.position[1]   # the wall stopped it
+    markers.publish(MarkerArray(markers=[Marker(ns='w', action=Marker.DELETEALL)]))
+    spin_until(executor, lambda: ('w', 0) not in sim.scene.bodies)
+    assert ('ball', 0) in sim.scene.bodies            # the file's obstacles stay

@@ -43,10 +43,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.core.obstacles import ObstacleSet
 from trajectory_ik.ros import names
 from trajectory_ik.ros.arm_sim_options import ArmSimOptions
 from trajectory_ik.ros.cdr import clock_message
@@ -58,6 +60,8 @@ from trajectory_ik.ros.conversions import fill_pose
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.conversions import time_to_seconds
 from trajectory_ik.ros.conversions import vector_array
+from trajectory_ik.ros.obstacle_messages import apply_marker_array
+from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
 from trajectory_ik.ros.parameters import ParameterTable
 from trajectory_ik.ros.process import run_node
 from trajectory_ik.ros.robot_description import load_robot_model
@@ -66,6 +70,7 @@ from trajectory_ik.ros.robot_description import resolved_robot_values
 from trajectory_ik.ros.robot_description import RobotDescription
 from trajectory_ik.ros.robot_description import urdf_directory
 from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.obstacles import SimulatedObstacles
 from trajectory_ik.sim.pliant_drive import PliantDrive
 
 # Lockstep: re-offer the current state this often until the first command comes (start-up
@@ -116,6 +121,7 @@ class ArmSimNode(Node):
         self.parameters = ParameterTable(self, declarations(ArmSimOptions), dof,
                                          checks={'initial_positions': self._positions_error})
         self.parameters.declare({'initial_positions': [float(v) for v in default_positions]})
+        self.fixed_obstacles = declare_obstacle_parameters(self, base_frame=self.model.base_frame)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         values = self.parameters.values
         self.time_step = values['time_step']
@@ -132,6 +138,11 @@ class ArmSimNode(Node):
             test_iterations=values['test_solver_iterations'],
             warm_start=values['test_warm_start'])
         self.drive.prepare()     # the test client: loaded now, not in the first pliant step
+        # The obstacles the controller avoids, as static bodies the simulated arm hits: those
+        # of the parameter file, and those on the controller's obstacle topic.
+        self.topic_obstacles = ObstacleSet()
+        self.scene = SimulatedObstacles(self.sim)
+        self._place_obstacles()
         self.control_mode = 'velocity'
         self._command: Optional[np.ndarray] = None
         self._command_received = -math.inf     # monotonic time of the last command
@@ -165,6 +176,8 @@ class ArmSimNode(Node):
         # velocity mode the controller's 1 kHz reference costs neither process anything.
         self._reference_subscription = None
         self.create_subscription(WrenchStamped, '~/external_wrench', self._on_wrench, 10)
+        self.create_subscription(MarkerArray, names.OBSTACLES_TOPIC, self._on_obstacles,
+                                 names.RELIABLE)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._state_msg = JointState(name=list(self.model.joint_names))
         self._pose_msg = PoseStamped()
@@ -351,6 +364,18 @@ class ArmSimNode(Node):
         except SimulationError as exc:
             self._warn('wrench', f'external wrench ignored: {exc}')
 
+    def _place_obstacles(self) -> None:
+        for obstacle, reason in self.scene.set_obstacles(list(self.fixed_obstacles)
+                                                         + list(self.topic_obstacles)):
+            self._warn('obstacles', f'obstacle {obstacle.label} left out: {reason}')
+
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        for reason in apply_marker_array(self.topic_obstacles, msg,
+                                         base_frame=self.model.base_frame,
+                                         frames=self.sim.link_names):
+            self._warn('obstacle_marker', f'obstacle rejected: {reason}')
+        self._place_obstacles()
+
     def _on_reset(self, request, response):
         self.sim.reset(np.array(self.parameters.values['initial_positions'], dtype=float))
         self._command = None
@@ -411,6 +436,7 @@ class ArmSimNode(Node):
         else:
             command = self._command if self.lockstep else self._active_command()
             self.sim.step(command)
+        self.scene.follow()   # obstacles fixed in moving links ride along
         self._command_seen = self._reference_seen = False
         self.publish_state()
 

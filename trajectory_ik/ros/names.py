@@ -17,6 +17,8 @@ POSITION_COMMAND_TOPIC = 'forward_position_controller/commands'
 JOINT_STATES_TOPIC = 'joint_states'
 #: The controller's virtual trajectory θ_n, ω_n (arm_sim's pliant mode follows it).
 JOINT_REFERENCE_TOPIC = 'ik_controller/joint_reference'
+#: The controller's obstacles (visualization_msgs/MarkerArray; arm_sim loads them too).
+OBSTACLES_TOPIC = 'ik_controller/obstacles'
 CLOCK_TOPIC = '/clock'
 DIAGNOSTICS_TOPIC = '/diagnostics'
 

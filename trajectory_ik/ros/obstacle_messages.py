@@ -255,4 +255,3 @@ def avoidance_diagnostics(avoidance) -> dict:
             'closest_collision_distance_m': f'{closest.distance:.6g}' if closest else '',
             'collision_pairs_within_influence': str(avoidance.active_pairs),
             'collision_constrained': str(avoidance.constrained).lower()}
-

@@ -44,6 +44,7 @@ class SimulatedObstacles:
         self._sim = sim
         self.bodies: Dict[Tuple[str, int], int] = {}
         self._obstacles: Dict[Tuple[str, int], Obstacle] = {}
+        self._carried: List[Tuple[str, int]] = []   # obstacles in links other than the base
 
     @property
     def _client(self) -> int:
@@ -116,17 +117,20 @@ class SimulatedObstacles:
                     p.removeBody(self.bodies[key], physicsClientId=client)
                 self.bodies[key] = self._create(obstacle)
             self._obstacles[key] = obstacle
+        base = self._sim.model.base_frame
+        self._carried = [key for key, o in self._obstacles.items()
+                         if o.frame_id and o.frame_id != base]
         return rejected
 
     def follow(self) -> None:
-        """Move the obstacles fixed in moving links to where those links are now."""
+        """Move the obstacles fixed in links other than the base to where those links are now."""
+        if not self._carried:
+            return
         client = self._client
-        base = self._sim.model.base_frame
-        for key, obstacle in self._obstacles.items():
-            if obstacle.frame_id and obstacle.frame_id != base:
-                position, orientation = self._world_pose(obstacle)
-                p.resetBasePositionAndOrientation(self.bodies[key], position, orientation,
-                                                  physicsClientId=client)
+        for key in self._carried:
+            position, orientation = self._world_pose(self._obstacles[key])
+            p.resetBasePositionAndOrientation(self.bodies[key], position, orientation,
+                                              physicsClientId=client)
 
     def closest(self, within: float = 1.0) -> Optional[Tuple[float, Tuple[str, int], str]]:
         """The smallest distance PyBullet finds between the arm and any obstacle.
