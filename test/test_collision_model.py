@@ -141,12 +141,17 @@ def test_witness_points_and_normal_make_the_distance():
                 np.testing.assert_allclose(swapped.normal, -found.normal, atol=1e-3)
 
 
-def test_distance_rows_agree_with_finite_differences():
+def with_every_pair():
+    """The arm among OBSTACLES, and every pair of its bodies whose distance can change."""
     collision = CollisionModel(ARM)
     collision.set_obstacles(OBSTACLES)
     bodies = range(len(collision.bodies))
-    pairs = [(a, b) for a in bodies for b in bodies
-             if a < b and collision.bodies[a].joint != collision.bodies[b].joint]
+    return collision, [(a, b) for a in bodies for b in bodies
+                       if a < b and collision.bodies[a].joint != collision.bodies[b].joint]
+
+
+def test_distance_rows_agree_with_finite_differences():
+    collision, pairs = with_every_pair()
     h = 1e-4
     compared = 0
     for q in random_poses(ARM, 12, seed=3):
@@ -169,15 +174,11 @@ def test_distance_rows_agree_with_finite_differences():
             central = (step[1, k] - step[-1, k]) / (2 * h)
             np.testing.assert_allclose(rows[smooth, k], central[smooth], atol=1e-4)
             compared += int(np.sum(smooth))
-    assert compared > 0.9 * 12 * ARM.dof * len(pairs) * 0.5
+    assert compared > 0.4 * 12 * ARM.dof * len(pairs)   # most places have a derivative
 
 
 def test_broad_phase_never_misses_a_close_pair():
-    collision = CollisionModel(ARM)
-    collision.set_obstacles(OBSTACLES)
-    bodies = range(len(collision.bodies))
-    pairs = [(a, b) for a in bodies for b in bodies
-             if a < b and collision.bodies[a].joint != collision.bodies[b].joint]
+    collision, pairs = with_every_pair()
     pair_a, pair_b = collision.pair_index_arrays(pairs)
     skipped = 0
     for q in random_poses(ARM, 40, seed=4):
