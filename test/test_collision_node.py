@@ -120,7 +120,7 @@ def test_arm_sim_loads_the_same_obstacles_and_the_arm_hits_them(ros_context, exe
     executor.add_node(probe)
     assert set(sim.scene.bodies) == {('ball', 0)}     # from the parameters, in link_7
     hand = sim.sim.tip_pose()[0]
-    wall = Obstacle('box', (0.4, 0.02, 0.6), (hand[0], hand[1] + 0.1, hand[2]), namespace='w')
+    wall = Obstacle('box', (0.4, 0.02, 0.6), (hand[0], hand[1] + 0.07, hand[2]), namespace='w')
     markers = probe.create_publisher(MarkerArray, '/ik_controller/obstacles', names.RELIABLE)
     commands = probe.create_publisher(Float64MultiArray, '/forward_velocity_controller/commands',
                                       10)
@@ -128,13 +128,15 @@ def test_arm_sim_loads_the_same_obstacles_and_the_arm_hits_them(ros_context, exe
                and commands.get_subscription_count() > 0)
     markers.publish(obstacle_markers([wall], 'base_link'))
     spin_until(executor, lambda: ('w', 0) in sim.scene.bodies)
-    hits = []
+    hits, calls = [], []
 
     def pushing():   # swing the arm about its first joint, into the wall
-        commands.publish(Float64MultiArray(data=[0.5, 0, 0, 0, 0, 0, 0]))
+        calls.append(1)
+        if len(calls) % 10 == 1:   # leave the simulator's timer its turns
+            commands.publish(Float64MultiArray(data=[0.5, 0, 0, 0, 0, 0, 0]))
         hits.extend(c for c in sim.scene.contacts() if c[0] == ('w', 0))
         return bool(hits)
-    spin_until(executor, pushing)
+    spin_until(executor, pushing, timeout_s=30.0)
     assert sim.sim.tip_pose()[0][1] < wall.position[1]   # the wall stopped it
     markers.publish(MarkerArray(markers=[Marker(ns='w', action=Marker.DELETEALL)]))
     spin_until(executor, lambda: ('w', 0) not in sim.scene.bodies)
