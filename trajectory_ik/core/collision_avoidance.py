@@ -9,8 +9,10 @@ damper (Faverjon & Tournassoud 1987; Kanehiro, Lamiraux, Kanoun, Yoshida & Laumo
 with J_d = nᵀ (J_b(p_b) − J_a(p_a)) from the witness points (:mod:`.collision_model`) and ξ the
 approach speed allowed at d_i. A pair at d_i may approach at ξ, one at d_s not at all; one
 already inside d_s must move apart (at most at that rate). Since ξ Δt < d_i − d_s, every step
-that meets its rows keeps d − d_s > 0 to first order: the distance decays towards d_s and never
-crosses it (up to the second-order error of one linearised step, ~1e-7 m at these speeds).
+that meets its rows keeps d − d_s > 0 to first order: the distance decays towards d_s. Every
+step is then checked on the true distances (:func:`constrained_step.safe_step`), which is what
+makes the promise hold where first order does not (curved surfaces, a witness point jumping
+along a flat contact): no pair ends closer than its row allowed, less :data:`SAFETY_SLACK`.
 
 The step:
 
@@ -28,10 +30,10 @@ The step:
   slides along an obstacle where the task allows, slows where it cannot, stops at d_s.
 
 If the rows and bounds cannot all hold (an obstacle appeared in front of a fast arm, a pair
-inside d_s), safety wins over smoothness, in this order: the acceleration bound is dropped
-(:attr:`releases_acceleration` tells the controller to skip its acceleration limit for that
-tick); then pairs inside d_s are only kept from coming closer (they cannot separate); then the
-step is zero.
+inside d_s that cannot separate), safety wins over smoothness, in this order: the damper's rows
+are relaxed to the safety distance itself (inside it: "no closer"); then the acceleration bound
+is widened, then dropped (:attr:`releases_acceleration` tells the controller to skip its
+acceleration limit for that tick); then the step is zero.
 
 Units: metres, radians, seconds.
 """
