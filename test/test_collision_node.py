@@ -120,7 +120,7 @@ def test_arm_sim_loads_the_same_obstacles_and_the_arm_hits_them(ros_context, exe
     executor.add_node(probe)
     assert set(sim.scene.bodies) == {('ball', 0)}     # from the parameters, in link_7
     hand = sim.sim.tip_pose()[0]
-    wall = Obstacle('box', (0.4, 0.02, 0.6), (hand[0], hand[1] + 0.07, hand[2]), namespace='w')
+    wall = Obstacle('box', (0.3, 0.02, 0.2), (hand[0], hand[1] + 0.1, hand[2]), namespace='w')
     markers = probe.create_publisher(MarkerArray, '/ik_controller/obstacles', names.RELIABLE)
     commands = probe.create_publisher(Float64MultiArray, '/forward_velocity_controller/commands',
                                       10)

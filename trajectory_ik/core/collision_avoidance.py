@@ -80,6 +80,8 @@ SAFETY_SLACK = 5e-6
 # The rows ask at most this much more than first order, for what the last step lost to
 # curvature [m] (more, as when a witness point jumps along a flat contact, is the check's job).
 MAX_CURVATURE_MARGIN = 2e-5
+# A row added after the check aims this many times the shortfall beyond where first order fell
+# short: the next linearisation falls short too, and aiming beyond settles it in one round.
 AIM = 2.0
 # The acceleration bound is kept this much inside the controller's own limit, so that limit
 # finds nothing left to scale.
@@ -253,7 +255,9 @@ class CollisionAvoidance:
                       if j < k and collision.bodies[j].joint != body.joint]
         self._pairs = pairs
         self._pair_a, self._pair_b = collision.pair_index_arrays(pairs)
-        self._memory = PairMemory(len(pairs), self.model.dof)
+        levers = collision.pair_levers(pairs)
+        self._memory = PairMemory(len(pairs), self.model.dof, levers)
+        self._levers = dict(zip(pairs, levers))
         self._cache_key = None
 
     @property
@@ -324,22 +328,25 @@ class CollisionAvoidance:
                 extra[k] = min(max(predicted - distances[k], 0.0), MAX_CURVATURE_MARGIN)
         return extra
 
-    def _missed(self, theta: np.ndarray, pairs: list, distances: np.ndarray):
+    def _missed(self, theta: np.ndarray, pairs: list, rows: np.ndarray, distances: np.ndarray):
         """The check of :func:`constrained_step.safe_step`: true distances at θ + Δθ.
 
         Each pair must end the step where its row put it, d + b, to within
         :data:`SAFETY_SLACK`; a pair already inside d_s must come no closer at all. A pair that
-        cannot miss that in this step (no point of the robot moves more than 2·reach per radian
-        of a joint) is not queried.
+        cannot miss that in this step is not queried: its distance changes by at most
+        m = Σ_k lever_k·|Δθ_k| (:meth:`CollisionModel.pair_levers`), and by its row's J_d·Δθ
+        to within 2m.
         """
         collision = self.collision
         inside = distances < self.settings.safety_distance
-        lever = collision.lever
+        levers = np.array([self._levers[pair] for pair in pairs])
 
         def missed(step: np.ndarray, change: np.ndarray) -> tuple:
             wanted = np.where(inside, np.minimum(distances, distances + change),
                               distances + change - SAFETY_SLACK)
-            near = np.flatnonzero(distances - lever * np.sum(np.abs(step)) < wanted)
+            most = levers @ np.abs(step)
+            lowest = np.maximum(distances - most, distances + rows @ step - 2.0 * most)
+            near = np.flatnonzero(lowest < wanted)
             if not len(near):
                 return np.empty((0, theta.shape[0])), np.empty(0)
             collision.update(theta + step, bounds=False)
@@ -352,12 +359,11 @@ class CollisionAvoidance:
                     found.append(distance)
             if not short:
                 return np.empty((0, theta.shape[0])), np.empty(0)
-            # d(θ + x) ≈ d(θ + step) + J'(x − step) ≥ wanted + shortfall, J' at θ + step: where
-            # first order fell short by s, aim s beyond (the next linearisation falls short too).
-            rows = collision.distance_rows([pairs[k] for k in short], found)
+            # d(θ + x) ≈ d(θ + step) + J'(x − step) ≥ wanted + (AIM − 1)·shortfall, J' at
+            # θ + step.
+            there = collision.distance_rows([pairs[k] for k in short], found)
             reached = np.array([f.distance for f in found])
-            rhs = AIM * wanted[short] - AIM * reached + rows @ step
-            return rows, rhs
+            return there, AIM * wanted[short] - AIM * reached + there @ step
         return missed
 
     # -- the step -------------------------------------------------------------------------------
@@ -430,7 +436,7 @@ class CollisionAvoidance:
         bounds = self._step_bounds(theta, dt, lower, upper, omega, max_acceleration)
         change = self._allowed_change(rows, distances, omega * dt, dt, bounds)
         change += self._curvature(theta, pairs, distances)
-        missed = self._missed(theta, pairs, distances)
+        missed = self._missed(theta, pairs, rows, distances)
         if np.all(rows @ step >= change - ROW_TOLERANCE) and not len(missed(step, change)[1]):
             return ik
         self.constrained = True

@@ -67,11 +67,13 @@ class PairMemory:
     Attributes:
         theta: per pair, the joint angles [rad] (P×n).
         distance: per pair, the distance [m]; −inf where none is known (P,).
+        levers: per pair, :meth:`CollisionModel.pair_levers` (P×n; zeros: none given).
     """
 
-    def __init__(self, count: int, dof: int):
+    def __init__(self, count: int, dof: int, levers: Optional[np.ndarray] = None):
         self.theta = np.zeros((count, dof))
         self.distance = np.full(count, -np.inf)
+        self.levers = np.zeros((count, dof)) if levers is None else levers
 
     def remember(self, index: int, q: np.ndarray, distance: float) -> None:
         """Pair ``index`` was ``distance`` apart at ``q``."""
@@ -104,9 +106,8 @@ class CollisionModel:
 
     Attributes:
         model: the :class:`RobotModel`.
-        reach: no point of a moving body is ever farther than this from the base [m].
-        lever: no two points of the bodies move relative to each other by more than this per
-            radian (or metre) of joint motion [m].
+        levers: per body and joint (command order), how far a point of the body moves at most
+            per radian (or metre) of that joint [m] (0: the joint does not carry it).
         bodies: the links' bodies first (:attr:`robot_body_count` of them), then the
             obstacles'.
         robot_body_count: how many bodies are the robot's own.
@@ -211,13 +212,32 @@ class CollisionModel:
                 offset += max(abs(pinocchio.lowerPositionLimit[k]),
                               abs(pinocchio.upperPositionLimit[k]))
             offsets.append(offset)
-        supports = pinocchio.supports
-        self.reach = max([sum(offsets[j] for j in list(supports[b.joint])[1:])
-                          + float(np.max(np.linalg.norm(ends[:, k], axis=1))) + b.shape.radius
-                          for k, b in enumerate(self.bodies) if b.joint != 0], default=0.0)
-        # A joint turning by 1 rad (or sliding by 1 m) moves no point by more than 2·reach
-        # (or 1 m); two points relative to each other, by twice that.
-        self.lever = 4.0 * max(self.reach, 0.5)
+        # levers[b, k]: joint k (command order) turning by 1 rad moves no point of body b by
+        # more than this [m]: the joint offsets from k down to b's joint, then b's capsule
+        # (sliding by 1 m moves it by 1 m); 0 for joints that do not carry b.
+        self.levers = np.zeros((count, self.model.dof))
+        for b, body in enumerate(self.bodies):
+            chain = list(pinocchio.supports[body.joint])[1:]
+            extent = float(np.max(np.linalg.norm(ends[:, b], axis=1))) + body.shape.radius
+            for position, joint in enumerate(chain):
+                prismatic = pinocchio.joints[joint].shortname().startswith('JointModelP')
+                column = self._column[pinocchio.joints[joint].idx_v]
+                self.levers[b, column] = 1.0 if prismatic else (
+                    sum(offsets[i] for i in chain[position + 1:]) + extent)
+
+    def pair_levers(self, pairs: Iterable[Tuple[int, int]]) -> np.ndarray:
+        """Per pair and joint, how fast the pair's distance can change [m per rad or m] (P×n).
+
+        A joint that carries both bodies moves them rigidly together: it changes nothing. So
+        |Δd| ≤ Σ_k levers[k]·|Δθ_k|, whatever the geometry.
+        """
+        pairs = list(pairs)
+        out = np.zeros((len(pairs), self.model.dof))
+        for row, (a, b) in enumerate(pairs):
+            carried_a, carried_b = self.levers[a] > 0.0, self.levers[b] > 0.0
+            out[row] = np.where(carried_a & ~carried_b, self.levers[a], 0.0) + np.where(
+                carried_b & ~carried_a, self.levers[b], 0.0)
+        return out
 
     def pair_index_arrays(self, pairs: Iterable[Tuple[int, int]]) -> Tuple[np.ndarray, ...]:
         """``(a, b)`` body index arrays of ``pairs``, as :meth:`candidates` takes them."""
@@ -257,8 +277,8 @@ class CollisionModel:
             memory = PairMemory(count, self.model.dof)
         count = broad_phase(self._joint_poses, self.body_joint, self._segment_start,
                             self._segment_end, self._radius, pair_a, pair_b, float(reach),
-                            self._q_command, memory.theta, memory.distance, self.lever, found,
-                            gaps)
+                            self._q_command, memory.theta, memory.distance, memory.levers,
+                            found, gaps)
         return found[:count], gaps
 
     def distance(self, a: int, b: int) -> PairDistance:

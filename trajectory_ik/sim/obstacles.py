@@ -8,7 +8,8 @@ contact from PyBullet (:meth:`SimulatedObstacles.closest` and
 
 Obstacles are posed in a link of the robot (``frame_id``; '' is ``base_frame``). The simulator's
 world is the URDF root link's frame (the arm is loaded there). An obstacle in a link that moves
-is carried along by :meth:`SimulatedObstacles.follow`, called after each step.
+is carried along by :meth:`SimulatedObstacles.follow`, called after each step, and never
+collides with the link carrying it or the links next to it.
 
 Units: metres; quaternions (x, y, z, w).
 """
@@ -83,9 +84,28 @@ class SimulatedObstacles:
         visual = p.createVisualShape(kind, rgbaColor=_RGBA, physicsClientId=client,
                                      **visual_options)
         position, orientation = self._world_pose(obstacle)
-        return p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=collision,
+        body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=collision,
                                  baseVisualShapeIndex=visual, basePosition=position,
                                  baseOrientation=orientation, physicsClientId=client)
+        if obstacle.frame_id and obstacle.frame_id != self._sim.model.base_frame:
+            # Part of the link that carries it (a tool, a held part): never in contact with it
+            # or the links next to it, as the controller does not check those pairs.
+            for link in self._neighbours(self._sim.link_names.index(obstacle.frame_id) - 1):
+                p.setCollisionFilterPair(self._sim.body, body, link, -1, 0,
+                                         physicsClientId=client)
+        return body
+
+    def _neighbours(self, link: int) -> set:
+        """A PyBullet link index, its parent's and its children's."""
+        arm, client = self._sim.body, self._sim.client
+        found = {link}
+        for joint in range(p.getNumJoints(arm, physicsClientId=client)):
+            parent = p.getJointInfo(arm, joint, physicsClientId=client)[16]
+            if joint == link:
+                found.add(parent)
+            if parent == link:
+                found.add(joint)
+        return found
 
     def set_obstacles(self, obstacles: Iterable[Obstacle]) -> List[Tuple[Obstacle, str]]:
         """Make the simulated obstacles exactly ``obstacles``: add, move, reshape, remove.

@@ -55,15 +55,15 @@ def _segment_distance(p, q, r, t):
 
 
 @compiled('int64(float64[:, :, :], int64[:], float64[:, :], float64[:, :], float64[:], '
-          'int64[:], int64[:], float64, float64[:], float64[:, :], float64[:], float64, '
+          'int64[:], int64[:], float64, float64[:], float64[:, :], float64[:], float64[:, :], '
           'int64[:], float64[:])')
 def broad_phase(joint_poses, body_joint, segment_start, segment_end, body_radius, pair_a,
-                pair_b, reach, theta, known_theta, known_distance, lever, candidates, gaps):
+                pair_b, reach, theta, known_theta, known_distance, levers, candidates, gaps):
     """The pairs that may be within ``reach``: by their bounding capsules, and by memory.
 
     A pair whose exact distance d was known at joint angles θ' is at least
-    d − lever·Σ|θ − θ'| apart now (no point moves more than ``lever`` per radian or metre of
-    a joint, relative to another): while that stays beyond ``reach``, it is no candidate.
+    d − Σ_j levers_j·|θ_j − θ'_j| apart now (its distance changes by at most levers_j per
+    radian or metre of joint j): while that stays beyond ``reach``, it is no candidate.
 
     Args:
         joint_poses: the pose of every Pinocchio joint (joint 0: the base) (J×4×4).
@@ -77,7 +77,7 @@ def broad_phase(joint_poses, body_joint, segment_start, segment_end, body_radius
         theta: the joint angles now [rad] (n,).
         known_theta: per pair, the joint angles its distance was last known at (P×n).
         known_distance: per pair, that distance [m] (−inf: none known) (P,).
-        lever: the relative motion bound [m per rad].
+        levers: per pair and joint, how fast its distance can change [m per rad] (P×n).
         candidates: receives the indices of the candidate pairs, in order (P,).
         gaps: receives every pair's lower bound of its distance [m] (P,).
 
@@ -102,8 +102,8 @@ def broad_phase(joint_poses, body_joint, segment_start, segment_end, body_radius
         if known_distance[k] > gap:
             moved = 0.0
             for j in range(theta.shape[0]):
-                moved += abs(theta[j] - known_theta[k, j])
-            remembered = known_distance[k] - lever * moved
+                moved += levers[k, j] * abs(theta[j] - known_theta[k, j])
+            remembered = known_distance[k] - moved
             if remembered > gap:
                 gap = remembered
         gaps[k] = gap
