@@ -27,3 +27,7 @@ class SimulationError(TrajectoryIKError, RuntimeError):
 
 class MeshError(SimulationError):
     """A mesh of the robot description that cannot be used."""
+
+
+class RecordingError(TrajectoryIKError):
+    """A recording that cannot be written or read."""

@@ -4,25 +4,38 @@ arm_sim and ik_controller run as two processes over DDS; the 7-DOF arm's hand fo
 and a figure-eight; a table of hand errors and a plot come out. It exits by itself.
 
     python -m trajectory_ik.demo [--output DIR] [--realtime] [--speed M_PER_S]
+                                 [--record RUN.mcap] [--view [--port PORT]] [--no-animation]
 
 By default the two processes run in lock-step (one physics step per command, exchanged over
 DDS), so the numbers are the method's own and the same on any machine. ``--realtime`` paces
 the simulator to the wall clock at 1 kHz and runs the controller on its timer and /clock.
+
+A recorder process records the run (``--record``: every topic of the loop, into a rosbag2
+MCAP recording that ``ros2 bag`` and Foxglove open; otherwise only what the animation needs,
+into ``DIR/animation.mcap``), and after the run ``DIR/demo.gif`` is rendered from it: the arm
+drawing the two paths. ``--view`` also starts ``arm_view`` and prints the address of its 3-D
+view.
 """
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 import os
 import signal
 import subprocess
 import sys
 import time
+from typing import Optional
 
 import numpy as np
 
+from trajectory_ik.core.errors import TrajectoryIKError
 from trajectory_ik.demo import example_paths as paths
+from trajectory_ik.demo.recording import ANIMATION_TOPICS
+from trajectory_ik.demo.recording import start_recorder
 
 SHAPES = ('circle', 'figure-eight')
+EXECUTED_PATH = '/ik_controller/executed_path'
 
 
 def start_nodes(lockstep: bool, log_dir: str) -> list:
@@ -132,72 +145,177 @@ def spin_for(executor, seconds: float, condition=None) -> bool:
     return condition is None
 
 
-def run_demo(output: str, lockstep: bool, speed: float) -> int:
+@dataclass
+class DemoOptions:
+    """What ``python -m trajectory_ik.demo`` was asked for (see the module docstring).
+
+    Attributes:
+        output: folder for the table's plot, the animation, the logs.
+        lockstep: run the two nodes in lock-step (else real time at 1 kHz).
+        speed: hand speed [m/s].
+        record: where to record every topic (a ``.mcap`` file or a bag folder), or None.
+        view: start ``arm_view`` on ``port`` (localhost).
+        animation: render ``output/demo.gif`` after the run.
+    """
+
+    output: str = 'demo_output'
+    lockstep: bool = True
+    speed: float = 0.2
+    record: Optional[str] = None
+    view: bool = False
+    port: int = 8080
+    animation: bool = True
+
+    @property
+    def recording(self) -> Optional[str]:
+        """The recording the run goes to: ``record``, else the animation's own, else none."""
+        if self.record:
+            return self.record
+        return os.path.join(self.output, 'animation.mcap') if self.animation else None
+
+
+def start_view(port: int, log_dir: str) -> subprocess.Popen:
+    """Start ``arm_view`` serving its page on localhost:``port``."""
+    log = open(os.path.join(log_dir, 'arm_view.log'), 'w')
+    return subprocess.Popen([sys.executable, '-m', 'trajectory_ik.ros.arm_view', '--ros-args',
+                             '-p', f'port:={port}'], stdout=log, stderr=subprocess.STDOUT)
+
+
+def run_demo(options: DemoOptions) -> int:
     """Run the whole demo; return the process exit status."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
+    output = options.output
     os.makedirs(output, exist_ok=True)
     # Stay on this machine, in a domain of our own unless the caller chose one.
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+    recording = options.recording
+    if options.record and os.path.exists(options.record):
+        print(f'{options.record} exists already: record to a new name', file=sys.stderr)
+        return 2
+    if recording and not options.record and os.path.exists(recording):
+        os.remove(recording)   # the animation's recording of an earlier run
     print(f'trajectory_ik demo: starting arm_sim and ik_controller '
-          f"({'lock-step' if lockstep else 'real time, 1 kHz'}); logs in {output}/", flush=True)
-    processes = start_nodes(lockstep, output)
+          f"({'lock-step' if options.lockstep else 'real time, 1 kHz'}); logs in {output}/",
+          flush=True)
+    processes = start_nodes(options.lockstep, output)
+    helpers = []   # stopped after the nodes, so the recording holds their last messages
+    if recording:
+        helpers.append(start_recorder(recording, output, None if options.record
+                                      else ANIMATION_TOPICS))
+    if options.view:
+        helpers.append(start_view(options.port, output))
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(os.environ['ROS_DOMAIN_ID']))
     executor = SingleThreadedExecutor(context=context)
     client = DemoClient(context)
     executor.add_node(client.node)
-    results = {}
+    listeners = 1 + bool(recording) + options.view   # of the paths: us, recorder, view
+    results = None
     try:
         ready = spin_for(executor, 30.0, lambda: client.latest > 0.0
-                         and client.publisher.get_subscription_count() > 0)
-        if not ready or any(p.poll() is not None for p in processes):
+                         and client.publisher.get_subscription_count() > 0
+                         and client.node.count_subscribers(EXECUTED_PATH) >= listeners)
+        if not ready or any(p.poll() is not None for p in processes + helpers):
             print('the nodes did not come up; see the logs', file=sys.stderr)
             return 1
+        if options.view:
+            _announce_view(options.port)
         spin_for(executor, 0.5)
-        for shape in SHAPES:
-            start = client.hand().copy()
-            if shape == 'circle':
-                times, positions, velocities = paths.circle(start, radius=0.1, speed=speed)
-            else:
-                times, positions, velocities = paths.figure_eight(start, size=0.12,
-                                                                  speed=speed)
-            began = client.latest   # the controller's own time (simulated in lock-step)
-            client.send(times, positions, velocities)
-            wall = time.monotonic()
-            duration = times[-1] + 0.3
-            next_report = 0.0
-            while client.latest - began < duration:
-                if time.monotonic() - wall > 20 * duration + 30:
-                    print('the loop stalled', file=sys.stderr)
-                    return 1
-                elapsed = client.latest - began
-                if elapsed >= next_report:
-                    _, reference, executed = client.pairs(client.latest - 0.05)
-                    error = (np.linalg.norm(reference[-1] - executed[-1])
-                             if len(reference) else 0.0)
-                    print(f'  {shape:>12}: {100 * min(elapsed / duration, 1):5.1f}%  '
-                          f'hand error {1e3 * error:7.3f} mm', flush=True)
-                    next_report += 0.5
-                spin_for(executor, 0.05)
-            stamps, reference, executed = client.pairs(began)
-            keep = stamps <= began + duration
-            results[shape] = dict(
-                reference=reference[keep], actual=executed[keep],
-                errors=np.linalg.norm(reference[keep] - executed[keep], axis=1),
-                duration=times[-1], length=_path_length(positions))
-            spin_for(executor, 0.3)
+        results = run_shapes(executor, client, options.speed)
+        if options.view:
+            _hold_view()
     finally:
         client.node.destroy_node()
         context.try_shutdown()
         codes = stop_nodes(processes)
+        helper_codes = stop_nodes(helpers)
+    if results is None:
+        return 1
     print_table(results)
     plot = os.path.join(output, 'demo.png')
     write_plot(results, plot)
     print(f'plot written to {plot}; nodes exited with {codes}')
+    if options.record:
+        print(f'recording written to {options.record}')
+    if helper_codes and any(code != 0 for code in helper_codes):
+        print(f'the recorder or the view exited with {helper_codes}; see the logs',
+              file=sys.stderr)
+        return 1
+    if options.animation:
+        _write_animation(recording, os.path.join(output, 'demo.gif'), results)
     return 0 if all(code == 0 for code in codes) else 1
+
+
+def run_shapes(executor, client: 'DemoClient', speed: float) -> Optional[dict]:
+    """Send the circle, then the figure-eight; return their results (None: the loop stalled).
+
+    Each result: reference and measured hand paths, errors, duration, length and ``began``,
+    the controller time [s] the trajectory was sent at.
+    """
+    results = {}
+    for shape in SHAPES:
+        start = client.hand().copy()
+        if shape == 'circle':
+            times, positions, velocities = paths.circle(start, radius=0.1, speed=speed)
+        else:
+            times, positions, velocities = paths.figure_eight(start, size=0.12, speed=speed)
+        began = client.latest   # the controller's own time (simulated in lock-step)
+        client.send(times, positions, velocities)
+        wall = time.monotonic()
+        duration = times[-1] + 0.3
+        next_report = 0.0
+        while client.latest - began < duration:
+            if time.monotonic() - wall > 20 * duration + 30:
+                print('the loop stalled', file=sys.stderr)
+                return None
+            elapsed = client.latest - began
+            if elapsed >= next_report:
+                _, reference, executed = client.pairs(client.latest - 0.05)
+                error = (np.linalg.norm(reference[-1] - executed[-1])
+                         if len(reference) else 0.0)
+                print(f'  {shape:>12}: {100 * min(elapsed / duration, 1):5.1f}%  '
+                      f'hand error {1e3 * error:7.3f} mm', flush=True)
+                next_report += 0.5
+            spin_for(executor, 0.05)
+        stamps, reference, executed = client.pairs(began)
+        keep = stamps <= began + duration
+        results[shape] = dict(
+            reference=reference[keep], actual=executed[keep],
+            errors=np.linalg.norm(reference[keep] - executed[keep], axis=1),
+            duration=times[-1], length=_path_length(positions), began=began)
+        spin_for(executor, 0.3)
+    return results
+
+
+def _announce_view(port: int) -> None:
+    print(f'arm_view: the 3-D view is at http://127.0.0.1:{port} (open it in a browser)',
+          flush=True)
+    if sys.stdin.isatty():
+        input('press Enter to start the trajectories ')
+
+
+def _hold_view() -> None:
+    if sys.stdin.isatty():
+        try:
+            input('done: press Enter (or Ctrl-C) to close the view ')
+        except EOFError:
+            pass
+
+
+def _write_animation(recording: str, path: str, results: dict) -> None:
+    """The animation of the run, rendered from its recording (one segment per shape)."""
+    from trajectory_ik.demo.animation import animate
+    from trajectory_ik.demo.animation import Segment
+
+    segments = [Segment(shape, r['began'], r['began'] + r['duration'] + 0.3)
+                for shape, r in results.items()]
+    started = time.monotonic()
+    frames = animate(recording, path, segments=segments)
+    print(f'animation written to {path} ({frames} frames, '
+          f'{os.path.getsize(path) / 1e6:.1f} MB, rendered in {time.monotonic() - started:.1f} s)')
 
 
 def _path_length(positions: np.ndarray) -> float:
@@ -255,11 +373,25 @@ def main(argv=None) -> None:
     parser.add_argument('--realtime', action='store_true',
                         help='pace the simulator to the wall clock instead of lock-step')
     parser.add_argument('--speed', type=float, default=0.2, help='hand speed [m/s]')
+    parser.add_argument('--record', metavar='PATH',
+                        help='record every topic into a rosbag2 MCAP recording (PATH.mcap: '
+                        'one file; else a bag folder)')
+    parser.add_argument('--view', action='store_true',
+                        help='start arm_view and print the address of its 3-D view')
+    parser.add_argument('--port', type=int, default=8080, help="arm_view's port (--view)")
+    parser.add_argument('--no-animation', dest='animation', action='store_false',
+                        help='do not render DIR/demo.gif')
     args = parser.parse_args(argv)
+    options = DemoOptions(output=args.output, lockstep=not args.realtime, speed=args.speed,
+                          record=args.record, view=args.view, port=args.port,
+                          animation=args.animation)
     try:
-        sys.exit(run_demo(args.output, not args.realtime, args.speed))
+        sys.exit(run_demo(options))
     except KeyboardInterrupt:
         sys.exit(130)
+    except TrajectoryIKError as exc:
+        print(f'trajectory_ik demo: {exc}', file=sys.stderr)
+        sys.exit(1)
 
 
 if __name__ == '__main__':

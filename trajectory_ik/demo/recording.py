@@ -1,0 +1,118 @@
+"""The demo's recordings: started beside the nodes, read back as arrays afterwards.
+
+The recorder (:mod:`trajectory_ik.ros.recorder`) runs as a process of its own, like
+``ros2 bag record``. ``--record`` records every topic of the loop; without it, the demo still
+records what its animation is drawn from (joint states, the controller's two paths, the robot),
+so the animation shows what really ran, rendered after the run, off the control loop.
+:class:`RecordedRun` reads a recording (any rosbag2 MCAP with those topics, so another demo's
+too) with rosbags.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import os
+from pathlib import Path
+import subprocess
+import sys
+from typing import Dict, List, Tuple
+
+import numpy as np
+
+from trajectory_ik.core.errors import RecordingError
+
+#: What the animation needs: the robot, its joints, what the hand should do and what it did.
+ANIMATION_TOPICS = ('robot_description', 'joint_states', 'ik_controller/reference_path',
+                    'ik_controller/executed_path')
+JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
+PATH_TYPE = 'nav_msgs/msg/Path'
+DESCRIPTION_TOPIC_SUFFIX = 'robot_description'
+
+
+def start_recorder(path: str, log_dir: str, topics=None, env=None) -> subprocess.Popen:
+    """Start the recorder process, writing to ``path`` (``topics``: default all it knows)."""
+    command = [sys.executable, '-m', 'trajectory_ik.ros.recorder', '--ros-args',
+               '-p', f'path:={path}']
+    if topics is not None:
+        command += ['-p', f"topics:=[{', '.join(topics)}]"]
+    log = open(os.path.join(log_dir, 'recorder.log'), 'w')
+    return subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
+
+
+def _stamp(header) -> float:
+    return header.stamp.sec + 1e-9 * header.stamp.nanosec
+
+
+@dataclass
+class RecordedRun:
+    """A run read from a recording, by message stamp (the loop's own time).
+
+    Attributes:
+        urdf_xml: the robot (the first ``robot_description`` message).
+        joint_times: stamps of the joint states [s], increasing, (N,).
+        joint_names: the joint names of each joint state (one list when they never change).
+        joint_positions: positions of each joint state [rad or m], (N, J).
+        paths: per Path topic (``/ik_controller/reference_path``, a namespaced controller's
+            too), the union of its poses: (stamps (M,) [s], positions (M, 3) [m]).
+    """
+
+    urdf_xml: str
+    joint_times: np.ndarray
+    joint_names: List[str]
+    joint_positions: np.ndarray
+    paths: Dict[str, Tuple[np.ndarray, np.ndarray]]
+
+    @classmethod
+    def read(cls, path: str) -> 'RecordedRun':
+        """Read a recording (a ``.mcap`` file or a bag directory).
+
+        Raises:
+            RecordingError: if it cannot be read or lacks the robot or its joint states.
+        """
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import get_typestore
+        from rosbags.typesys import Stores
+
+        urdf_xml, stamps, names, positions = None, [], None, []
+        paths: Dict[str, Dict[float, np.ndarray]] = {}
+        try:
+            with AnyReader([Path(path)],
+                           default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+                for connection, _, raw in reader.messages():
+                    topic, kind = connection.topic, connection.msgtype
+                    if kind == JOINT_STATE_TYPE and topic.endswith('/joint_states'):
+                        msg = reader.deserialize(raw, kind)
+                        if names is None:
+                            names = list(msg.name)
+                        if list(msg.name) == names and len(msg.position) == len(names):
+                            stamps.append(_stamp(msg.header))
+                            positions.append(np.asarray(msg.position, dtype=float))
+                    elif kind == PATH_TYPE:
+                        poses = paths.setdefault(topic, {})
+                        for pose in reader.deserialize(raw, kind).poses:
+                            position = pose.pose.position
+                            poses[round(_stamp(pose.header), 6)] = np.array(
+                                [position.x, position.y, position.z])
+                    elif topic.endswith(DESCRIPTION_TOPIC_SUFFIX) and urdf_xml is None:
+                        urdf_xml = reader.deserialize(raw, connection.msgtype).data
+        except Exception as exc:   # rosbags' errors and unreadable files alike
+            raise RecordingError(f'cannot read the recording {path}: {exc}') from None
+        if urdf_xml is None or not stamps:
+            raise RecordingError(f'{path} holds no robot_description or no joint states: '
+                                 'record them to animate the run')
+        order = np.argsort(stamps, kind='stable')
+        return cls(urdf_xml=urdf_xml, joint_times=np.asarray(stamps)[order], joint_names=names,
+                   joint_positions=np.asarray(positions)[order],
+                   paths={topic: (np.array(sorted(poses)),
+                                  np.array([poses[t] for t in sorted(poses)]).reshape(-1, 3))
+                          for topic, poses in paths.items()})
+
+    def joints_at(self, t: float) -> Dict[str, float]:
+        """The newest joint positions stamped at or before ``t`` [s] (the first, before it)."""
+        index = max(int(np.searchsorted(self.joint_times, t, side='right')) - 1, 0)
+        return dict(zip(self.joint_names, self.joint_positions[index].tolist()))
+
+    def path_between(self, topic: str, start: float, end: float) -> np.ndarray:
+        """The poses of a Path topic stamped in [start, end] [s], as positions (K, 3) [m]."""
+        stamps, positions = self.paths.get(topic, (np.zeros(0), np.zeros((0, 3))))
+        keep = (stamps >= start) & (stamps <= end)
+        return positions[keep]

@@ -1,0 +1,177 @@
+"""A recorder of the loop's topics into a rosbag2 recording (MCAP), for machines without ROS.
+
+    python -m trajectory_ik.ros.recorder --ros-args -p path:=run.mcap [-p topics:=[...]]
+
+What ``ros2 bag record`` would write of the topics of ``ik_controller`` and ``arm_sim``
+(DESIGN.md §3), so ``ros2 bag play``, ``ros2 bag info`` and Foxglove open it on a ROS machine.
+It subscribes to each topic raw and appends the CDR bytes as they arrive (stamped with the
+system time of receipt, as ``ros2 bag record`` stamps them), so it converts no message and
+its callbacks are short: the 1 kHz topics cost it a write each, and the loop nothing but one
+more reader. Each topic's connection is written when its first message comes, with the QoS
+profiles its publishers offer. ``robot_description`` is the URDF of the recorder's own robot
+parameters (as robot_state_publisher would latch it), so a recording shows its robot.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import time
+from typing import Dict
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import String
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+from visualization_msgs.msg import MarkerArray
+
+from trajectory_ik.core.errors import ParameterError
+from trajectory_ik.ros import parameters as ros_params
+from trajectory_ik.ros.bag_writer import BagWriter
+from trajectory_ik.ros.parameters import Spec
+from trajectory_ik.ros.process import run_node
+
+#: Reader queue of the recorder's subscriptions: over a second of a 1 kHz topic, so a slow
+#: disk write or a garbage collection loses nothing.
+QUEUE_DEPTH = 2000
+ROBOT_DESCRIPTION = 'robot_description'
+
+
+@dataclass(frozen=True)
+class RecordedTopic:
+    """A topic the recorder knows: its message type and whether its publisher latches it.
+
+    Attributes:
+        name: relative (resolved in the recorder's namespace) unless it starts with '/'.
+        msg_class: the rclpy message class.
+        latched: the publisher keeps its last message for late joiners (transient local).
+    """
+
+    name: str
+    msg_class: type
+    latched: bool = False
+
+    @property
+    def msgtype(self) -> str:
+        """The type as ROS names it: ``sensor_msgs/msg/JointState``."""
+        return f"{self.msg_class.__module__.split('.')[0]}/msg/{self.msg_class.__name__}"
+
+
+#: Every topic of the loop (DESIGN.md §3), in the order ``ros2 bag info`` lists them.
+TOPICS = {topic.name: topic for topic in (
+    RecordedTopic(ROBOT_DESCRIPTION, String, latched=True),
+    RecordedTopic('joint_states', JointState),
+    RecordedTopic('forward_velocity_controller/commands', Float64MultiArray),
+    RecordedTopic('ik_controller/trajectory', MultiDOFJointTrajectory),
+    RecordedTopic('ik_controller/joint_reference', JointState),
+    RecordedTopic('ik_controller/reference_pose', PoseStamped),
+    RecordedTopic('ik_controller/current_pose', PoseStamped),
+    RecordedTopic('ik_controller/tracking_error', Float64),
+    RecordedTopic('ik_controller/reference_path', Path),
+    RecordedTopic('ik_controller/executed_path', Path),
+    RecordedTopic('ik_controller/waypoint_markers', MarkerArray, latched=True),
+    RecordedTopic('ik_controller/obstacles', MarkerArray),
+    RecordedTopic('arm_sim/end_effector_pose', PoseStamped),
+    RecordedTopic('/diagnostics', DiagnosticArray),
+)}
+
+
+def subscription_qos(topic: RecordedTopic) -> QoSProfile:
+    """Reliable, deep for streams; transient local for latched topics (to get their past)."""
+    if topic.latched:
+        return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    return QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def recorder_specs() -> dict:
+    """The recorder's parameters (with the robot parameters, for ``robot_description``)."""
+    return {
+        'path': Spec('', 'where the recording goes: a .mcap file, else a rosbag2 directory; '
+                     'must not exist', read_only=True),
+        'topics': Spec(list(TOPICS), "topics to record, from the loop's own (relative "
+                       'names follow the namespace)', read_only=True),
+        **ros_params.robot_specs(),
+    }
+
+
+class RecorderNode(Node):
+    """Records the loop's topics, as they come, into a rosbag2 MCAP recording.
+
+    Attributes:
+        writer: the :class:`BagWriter`; ``writer.counts`` has the messages written by topic.
+
+    Raises:
+        ParameterError: on an empty ``path`` or a topic it does not know.
+        RecordingError: if the path exists or cannot be written.
+        RobotModelError: on an unusable robot description.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('trajectory_ik_recorder', **kwargs)
+        specs = recorder_specs()
+        ros_params.declare(self, specs)
+        path = self.get_parameter('path').value
+        names = list(self.get_parameter('topics').value)
+        if not path:
+            raise ParameterError('path is empty: give the recording a file (.mcap) or folder')
+        unknown = [name for name in names if name not in TOPICS]
+        if unknown:
+            raise ParameterError(f"topics: cannot record {', '.join(unknown)}: the recorder "
+                                 f"knows {', '.join(TOPICS)}")
+        urdf_xml = (ros_params.load_robot_model(self).urdf_xml
+                    if ROBOT_DESCRIPTION in names else None)
+        self.writer = BagWriter(path)
+        self._connections: Dict[str, object] = {}
+        for name in names:
+            if name == ROBOT_DESCRIPTION:
+                self._write_robot_description(urdf_xml)
+                continue
+            topic = TOPICS[name]
+            self.create_subscription(topic.msg_class, name, self._writer_of(topic),
+                                     subscription_qos(topic), raw=True)
+        self.get_logger().info(f'recording {len(names)} topics to {path}')
+
+    def _writer_of(self, topic: RecordedTopic):
+        resolved = self.resolve_topic_name(topic.name)
+        write = self.writer.write
+        connections = self._connections
+
+        def on_message(data: bytes) -> None:
+            connection = connections.get(resolved)
+            if connection is None:   # the first message: the publishers are there to ask
+                offered = [info.qos_profile
+                           for info in self.get_publishers_info_by_topic(resolved)]
+                connection = connections[resolved] = self.writer.add_topic(
+                    resolved, topic.msgtype, offered)
+            write(connection, time.time_ns(), data)
+        return on_message
+
+    def _write_robot_description(self, urdf_xml: str) -> None:
+        topic = TOPICS[ROBOT_DESCRIPTION]
+        resolved = self.resolve_topic_name(topic.name)
+        connection = self.writer.add_topic(resolved, topic.msgtype, [subscription_qos(topic)])
+        self.writer.write(connection, time.time_ns(), serialize_message(String(data=urdf_xml)))
+
+    def shutdown(self) -> None:
+        """Finish the recording and say what it holds."""
+        self.writer.close()
+        counts = ', '.join(f'{topic} {count}' for topic, count in self.writer.counts.items())
+        self.get_logger().info(f'recorded to {self.writer.path}: {counts}')
+
+
+def main(args=None) -> None:
+    """Entry point: ``python -m trajectory_ik.ros.recorder --ros-args -p path:=run.mcap``."""
+    import sys
+    sys.exit(run_node(RecorderNode, args=args))
+
+
+if __name__ == '__main__':
+    main()
