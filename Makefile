@@ -18,7 +18,7 @@ $(STAMP): requirements.txt setup.py setup.cfg package.xml
 	$(PY) -m pip install --quiet --disable-pip-version-check -r requirements.txt
 	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e .
 	@# setup.cfg puts the executables where `ros2 run` looks (lib/trajectory_ik); link them onto PATH too.
-	@for exe in ik_controller arm_sim; do ln -sf ../lib/trajectory_ik/$$exe $(VENV)/bin/$$exe; done
+	@for exe in ik_controller arm_sim arm_view; do ln -sf ../lib/trajectory_ik/$$exe $(VENV)/bin/$$exe; done
 	@touch $@
 
 demo: $(STAMP)

@@ -27,6 +27,7 @@ setup(
         'console_scripts': [
             'ik_controller = trajectory_ik.ros.ik_controller:main',
             'arm_sim = trajectory_ik.ros.arm_sim:main',
+            'arm_view = trajectory_ik.ros.arm_view:main',
         ],
     },
 )

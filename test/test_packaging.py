@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = 'trajectory_ik'
 SOURCES = ('package.xml', 'setup.py', 'setup.cfg', 'resource', PACKAGE, 'config', 'urdf')
 EXECUTABLES = ('ik_controller', 'arm_sim')
+INSTALLED = EXECUTABLES + ('arm_view',)   # arm_view serves a port: started in test_arm_view
 VENV_BIN = Path(sys.executable).parent      # the venv's bin: colcon and the interpreter
 BUILD_TIMEOUT_S = 120.0
 # What a workspace's environment may carry in from outside; the tests set these themselves.
@@ -151,7 +152,7 @@ def test_ament_index_resolves_the_install_prefix(installed_environment, prefix):
     assert Path(found['default_urdf']) == prefix / 'share' / PACKAGE / 'urdf' / 'arm7.urdf'
 
 
-@pytest.mark.parametrize('executable', EXECUTABLES)
+@pytest.mark.parametrize('executable', INSTALLED)
 def test_executables_are_where_ros2_run_looks(prefix, executable):
     path = prefix / 'lib' / PACKAGE / executable
     assert path.is_file(), sorted(p.name for p in (prefix / 'lib').rglob('*'))

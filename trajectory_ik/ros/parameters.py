@@ -219,3 +219,11 @@ def load_robot_model(node) -> RobotModel:
     return RobotModel(xml, base_frame=node.get_parameter('base_frame').value,
                       tip_frame=node.get_parameter('tip_frame').value,
                       joints=value_or_none(node, 'joints') or ())
+
+
+def urdf_directory(node) -> Optional[str]:
+    """Where relative mesh paths of the robot resolve: the URDF file's folder (None: no file)."""
+    if node.get_parameter('robot_description').value.strip():
+        return None
+    path = node.get_parameter('urdf_path').value
+    return os.path.dirname(os.path.abspath(resolve_package_uri(path))) if path else None

@@ -1,0 +1,140 @@
+"""``arm_view``: the robot in 3-D in a web page, posed live from ``joint_states``.
+
+    arm_view [--ros-args -p port:=8080 -p host:=127.0.0.1 -p urdf_path:=...]
+
+Open ``http://127.0.0.1:8080`` in a browser: the robot's visual geometry (URDF meshes,
+``package://`` resolved through the ament index), the controller's reference and executed
+paths (``ik_controller/reference_path``, ``ik_controller/executed_path``), its waypoints
+(``ik_controller/waypoint_markers``) and the obstacles (``ik_controller/obstacles``,
+MarkerArray). Topic names are relative, so a namespace moves the view with its nodes.
+
+Off the control loop: joint states (1 kHz) are taken best effort, one deep and serialized,
+so the simulator never waits for the view and a message costs the view only a reference to
+its bytes; only the newest is decoded, at ``display_rate``. The paths come twice a second.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Optional
+
+import numpy as np
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from trajectory_ik.ros import parameters as ros_params
+from trajectory_ik.ros.markers import marker_points
+from trajectory_ik.ros.markers import ObstacleMarkers
+from trajectory_ik.ros.parameters import Spec
+from trajectory_ik.ros.process import run_node
+from trajectory_ik.ros.view_scene import ArmScene
+
+#: The newest joint state only, and no acknowledgements the simulator would wait on.
+LATEST_ONLY = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+PATH_KINDS = {'ik_controller/reference_path': 'reference',
+              'ik_controller/executed_path': 'executed'}
+
+
+def view_specs() -> dict:
+    """The parameters of ``arm_view`` (DESIGN.md §3), with the shared robot parameters."""
+    return {
+        'port': Spec(8080, 'TCP port of the web page (and its websocket)', read_only=True,
+                     low=1, high=65535),
+        'host': Spec('127.0.0.1', 'address to serve on: 127.0.0.1 is this machine only, '
+                     '0.0.0.0 every network it is on', read_only=True),
+        'display_rate': Spec(30.0, 'how often the robot is re-posed in the view [Hz]',
+                             read_only=True, low=1.0, high=120.0),
+        **ros_params.robot_specs(),
+    }
+
+
+def path_points(msg: Path) -> np.ndarray:
+    """A nav_msgs/Path's positions (N, 3) [m], non-finite ones left out."""
+    points = np.array([[pose.pose.position.x, pose.pose.position.y, pose.pose.position.z]
+                       for pose in msg.poses], dtype=float).reshape(-1, 3)
+    return points[np.all(np.isfinite(points), axis=1)]
+
+
+class ArmViewNode(Node):
+    """Serves the robot's 3-D view and keeps it posed from the topics.
+
+    Attributes:
+        scene: the :class:`ArmScene` served.
+
+    Raises:
+        RobotModelError: if the robot cannot be loaded or drawn.
+        ParameterError: if the port is in use.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('arm_view', **kwargs)
+        ros_params.declare(self, view_specs())
+        model = ros_params.load_robot_model(self)
+        self.scene = ArmScene(model.urdf_xml, host=self.get_parameter('host').value,
+                              port=self.get_parameter('port').value,
+                              urdf_directory=ros_params.urdf_directory(self))
+        self._joint_bytes: Optional[bytes] = None
+        self._obstacles = ObstacleMarkers(self.scene.link_pose)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_state_bytes,
+                                 LATEST_ONLY, raw=True)
+        for topic, kind in PATH_KINDS.items():
+            self.create_subscription(Path, topic, self._path_callback(kind), RELIABLE)
+        self.create_subscription(MarkerArray, 'ik_controller/waypoint_markers',
+                                 self._on_waypoints, LATCHED)
+        self.create_subscription(MarkerArray, 'ik_controller/obstacles', self._on_obstacles,
+                                 RELIABLE)
+        self.create_timer(1.0 / self.get_parameter('display_rate').value, self._refresh)
+        self.get_logger().info(f'showing {model.robot_name} at {self.scene.url}')
+
+    def _on_joint_state_bytes(self, data: bytes) -> None:
+        self._joint_bytes = data   # decoded at display rate, if still the newest
+
+    def _refresh(self) -> None:
+        data, self._joint_bytes = self._joint_bytes, None
+        if data is None:
+            return
+        try:
+            msg = deserialize_message(data, JointState)
+        except Exception:   # truncated or foreign bytes: wait for the next state
+            self.get_logger().warning('unreadable joint state dropped',
+                                      throttle_duration_sec=2.0)
+            return
+        if len(msg.position) != len(msg.name):
+            self.get_logger().warning(f'joint state with {len(msg.name)} names and '
+                                      f'{len(msg.position)} positions dropped',
+                                      throttle_duration_sec=2.0)
+            return
+        self.scene.set_joints(msg.name, msg.position)
+
+    def _path_callback(self, kind: str):
+        return lambda msg: self.scene.set_path(kind, path_points(msg))
+
+    def _on_waypoints(self, msg: MarkerArray) -> None:
+        self.scene.set_waypoints(marker_points(msg, self.scene.link_pose))
+
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        for sentence in self._obstacles.apply(msg):
+            self.get_logger().warning(f'obstacle ignored: {sentence}',
+                                      throttle_duration_sec=2.0)
+        self.scene.set_obstacles(self._obstacles.shapes)
+
+    def shutdown(self) -> None:
+        """Stop serving the page."""
+        self.scene.close()
+
+
+def main(args=None) -> None:
+    """Entry point of the ``arm_view`` executable."""
+    sys.exit(run_node(ArmViewNode, args=args))
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,199 @@
+"""The 3-D scene ``arm_view`` serves: the robot, its paths, waypoints and obstacles (viser).
+
+A viser server (a web page with a three.js view, over a websocket) on ``host:port``. The
+robot is the URDF's visual geometry (meshes through yourdfpy and trimesh, ``package://`` URIs
+resolved through the ament index), posed by joint name; the controller's reference and
+executed paths are lines, the waypoints points, the obstacles boxes, spheres and cylinders.
+Every call sends only what changed; the browser draws at its own rate. No rclpy here: the
+node (:mod:`trajectory_ik.ros.arm_view`) feeds it.
+"""
+from __future__ import annotations
+
+import io
+import re
+from typing import Dict, Mapping, Optional, Sequence
+
+import numpy as np
+
+from trajectory_ik.core.errors import ParameterError
+from trajectory_ik.core.errors import RobotModelError
+from trajectory_ik.core.errors import TrajectoryIKError
+from trajectory_ik.ros.markers import Shape
+
+REFERENCE_RGB = (120, 120, 120)
+EXECUTED_RGB = (20, 90, 220)
+WAYPOINT_RGB = (150, 60, 200)   # not the bundled arm's orange, which the browser test looks for
+LINE_PX = 3.0
+WAYPOINT_M = 0.004
+
+
+def load_visual_urdf(urdf_xml: str, urdf_directory: Optional[str] = None):
+    """The URDF with its visual meshes loaded (yourdfpy), as the view draws it.
+
+    Raises:
+        RobotModelError: if the URDF cannot be read or a mesh cannot be found (one sentence
+            naming the mesh and, for ``package://`` URIs, its package).
+    """
+    import yourdfpy
+
+    from trajectory_ik.sim.meshes import resolve_uri
+
+    def resolve(fname: str) -> str:
+        return resolve_uri(fname, urdf_directory, what='a visual mesh')
+
+    text = re.sub(r'^\s*<\?xml[^>]*\?>', '', urdf_xml, count=1)   # lxml refuses it in str
+    try:
+        return yourdfpy.URDF.load(io.StringIO(text), build_scene_graph=True, load_meshes=True,
+                                  build_collision_scene_graph=False, filename_handler=resolve)
+    except TrajectoryIKError as exc:
+        raise RobotModelError(str(exc)) from None
+    except Exception as exc:   # lxml, yourdfpy and trimesh raise many types
+        raise RobotModelError(f'the robot description cannot be drawn: {exc}') from None
+
+
+def polyline_segments(points: np.ndarray) -> np.ndarray:
+    """A polyline (N, 3) as the (N-1, 2, 3) segments viser draws."""
+    points = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    return np.stack([points[:-1], points[1:]], axis=1)
+
+
+class ArmScene:
+    """A robot and its paths in a viser web view.
+
+    Args:
+        urdf_xml: the robot.
+        host: the address to listen on (``127.0.0.1``: this machine only).
+        port: the TCP port of the page and its websocket.
+        urdf_directory: where relative mesh filenames start.
+
+    Attributes:
+        url: where the page is (``http://host:port``).
+        joint_names: the joints the scene poses (the URDF's actuated joints), in its order.
+
+    Raises:
+        RobotModelError: if the robot cannot be drawn.
+        ParameterError: if the port is taken.
+    """
+
+    def __init__(self, urdf_xml: str, *, host: str = '127.0.0.1', port: int = 8080,
+                 urdf_directory: Optional[str] = None):
+        import viser
+        from viser.extras import ViserUrdf
+
+        urdf = load_visual_urdf(urdf_xml, urdf_directory)
+        self._server = viser.ViserServer(host=host, port=port, verbose=False)
+        if self._server.get_port() != port:   # viser moves on to the next free port
+            self._server.stop()
+            raise ParameterError(f'port {port} is in use on {host}: give arm_view another')
+        self.url = f'http://{host}:{port}'
+        # No share button (it would tunnel the page out through viser's servers), and the
+        # control panel folded away: the page is the robot.
+        self._server.gui.configure_theme(show_share_button=False)
+        self._server.gui.main_panel.minimize()
+        self._server.scene.set_up_direction('+z')
+        self._server.scene.add_grid('/floor', width=4.0, height=4.0, cell_size=0.1,
+                                    section_size=0.5)
+        self._urdf = urdf
+        self._robot = ViserUrdf(self._server, urdf, root_node_name='/robot')
+        self.joint_names = list(self._robot.get_actuated_joint_names())
+        self._configuration = np.zeros(len(self.joint_names))
+        self._index = {name: k for k, name in enumerate(self.joint_names)}
+        self._robot.update_cfg(self._configuration)
+        self._aim_camera(urdf)
+        self._obstacles: Dict[tuple, object] = {}
+
+    def _aim_camera(self, urdf) -> None:
+        """Look at the robot from the front right, from about its size away."""
+        low, high = np.asarray(urdf.scene.bounds, dtype=float)
+        size = max(float(np.max(high - low)), 0.3)
+        # Below the middle of the zero pose's box: arms are tall at zero and work lower down.
+        centre = np.array([0.5 * (low[0] + high[0]), 0.5 * (low[1] + high[1]),
+                           low[2] + 0.4 * (high[2] - low[2])])
+        camera = self._server.initial_camera
+        camera.look_at = tuple(centre)
+        camera.position = tuple(centre + size * np.array([0.85, -0.7, 0.3]))
+
+    def set_joints(self, names: Sequence[str], positions: Sequence[float]) -> int:
+        """Pose the robot: joints by name [rad or m]; others keep their values.
+
+        Returns:
+            How many of the names the robot has.
+        """
+        used = 0
+        for name, value in zip(names, positions):
+            index = self._index.get(name)
+            if index is not None and np.isfinite(value):
+                self._configuration[index] = value
+                used += 1
+        if used:
+            self._robot.update_cfg(self._configuration)
+        return used
+
+    @property
+    def configuration(self) -> np.ndarray:
+        """The joint values shown [rad or m], in :attr:`joint_names` order (a copy)."""
+        return self._configuration.copy()
+
+    def link_pose(self, link: str) -> Optional[np.ndarray]:
+        """The 4×4 pose of a link ('' is the root) in the root frame as shown, or None."""
+        urdf = self._urdf   # ViserUrdf poses this same object
+        if not link:
+            return np.eye(4)
+        if link not in urdf.link_map:
+            return None
+        return np.asarray(urdf.get_transform(link, urdf.base_link), dtype=float)
+
+    def set_path(self, kind: str, points: np.ndarray) -> None:
+        """Draw the ``'reference'`` or ``'executed'`` path (N, 3) [m] (fewer than 2: none)."""
+        name = f'/paths/{kind}'
+        if len(points) < 2:
+            self._server.scene.remove_by_name(name)
+            return
+        colour = REFERENCE_RGB if kind == 'reference' else EXECUTED_RGB
+        self._server.scene.add_line_segments(name, polyline_segments(points), colour,
+                                             thickness=LINE_PX, thickness_units='screen')
+
+    def set_waypoints(self, points: np.ndarray) -> None:
+        """Draw the waypoints (N, 3) [m] as points (none: remove them)."""
+        if len(points) == 0:
+            self._server.scene.remove_by_name('/waypoints')
+            return
+        self._server.scene.add_point_cloud('/waypoints', np.asarray(points, dtype=np.float32),
+                                           WAYPOINT_RGB, point_size=WAYPOINT_M,
+                                           point_shape='circle')
+
+    def set_obstacles(self, shapes: Mapping[tuple, Shape]) -> None:
+        """Show exactly ``shapes`` (keyed by marker namespace and id), in the root frame."""
+        for key in list(self._obstacles):
+            if key not in shapes:
+                self._obstacles.pop(key).remove()
+        for key, shape in shapes.items():
+            self._obstacles[key] = self._add_shape(f'/obstacles/{key[0] or "_"}/{key[1]}',
+                                                   shape)
+
+    def _add_shape(self, name: str, shape: Shape):
+        import trimesh
+
+        if shape.kind == 'box':
+            mesh = trimesh.creation.box(extents=shape.size)
+        elif shape.kind == 'sphere':
+            mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+            mesh.apply_scale(shape.size)
+        else:   # along its local z, as a ROS CYLINDER marker (and trimesh's cylinder) is
+            mesh = trimesh.creation.cylinder(radius=0.5, height=1.0, sections=32)
+            mesh.apply_scale(shape.size)
+        rgb = tuple(int(round(255 * c)) for c in shape.rgba[:3])
+        return self._server.scene.add_mesh_simple(
+            name, np.asarray(mesh.vertices, dtype=np.float32), np.asarray(mesh.faces),
+            color=rgb, opacity=float(shape.rgba[3]), wxyz=tuple(shape.wxyz),
+            position=tuple(shape.position))
+
+    @property
+    def clients(self) -> int:
+        """How many browsers are connected."""
+        return len(self._server.get_clients())
+
+    def close(self) -> None:
+        """Stop serving."""
+        self._server.stop()
+
