@@ -5,7 +5,6 @@ Chromium opens the page; once the robot is drawn a circle is sent, and two scree
 second apart, while the hand goes round, must show the robot in different places. Skipped,
 saying so, where Debian's ``chromium`` is not installed (``.ci/run`` installs it).
 """
-import os
 import socket
 import time
 
@@ -22,7 +21,7 @@ from trajectory_ik.demo.run import stop_nodes
 
 pytestmark = pytest.mark.skipif(
     not headless_browser.available(),
-    reason='chromium is missing: the browser test needs Debian\'s chromium package '
+    reason="chromium is missing: the browser test needs Debian's chromium package "
            '(apt-get install chromium; .ci/run installs it)')
 
 WIDTH, HEIGHT = 640, 480

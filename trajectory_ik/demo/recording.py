@@ -5,13 +5,12 @@ The recorder (:mod:`trajectory_ik.ros.recorder`) runs as a process of its own, l
 records what its animation is drawn from (joint states, the controller's two paths, the robot),
 so the animation shows what really ran, rendered after the run, off the control loop.
 :class:`RecordedRun` reads a recording (any rosbag2 MCAP with those topics, so another demo's
-too) with rosbags.
+too).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 import os
-from pathlib import Path
 import subprocess
 import sys
 from typing import Dict, List, Tuple
@@ -36,6 +35,16 @@ def start_recorder(path: str, log_dir: str, topics=None, env=None) -> subprocess
         command += ['-p', f"topics:=[{', '.join(topics)}]"]
     log = open(os.path.join(log_dir, 'recorder.log'), 'w')
     return subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
+
+
+def _mcap_file(path: str) -> str:
+    """The MCAP file of a recording: the path itself, or the one in a bag directory."""
+    if os.path.isdir(path):
+        files = sorted(name for name in os.listdir(path) if name.endswith('.mcap'))
+        if len(files) != 1:
+            raise RecordingError(f'{path} is a folder with {len(files)} .mcap files, not one')
+        return os.path.join(path, files[0])
+    return path
 
 
 def _stamp(header) -> float:
@@ -63,24 +72,29 @@ class RecordedRun:
 
     @classmethod
     def read(cls, path: str) -> 'RecordedRun':
-        """Read a recording (a ``.mcap`` file or a bag directory).
+        """Read a recording (a ``.mcap`` file or a bag directory holding one).
+
+        Decoded with mcap-ros2-support, which, like ROS itself, reads messages followed by
+        the few spare bytes rclpy's serializer can leave (rosbags refuses those).
 
         Raises:
             RecordingError: if it cannot be read or lacks the robot or its joint states.
         """
-        from rosbags.highlevel import AnyReader
-        from rosbags.typesys import get_typestore
-        from rosbags.typesys import Stores
+        from mcap.reader import make_reader
+        from mcap_ros2.decoder import DecoderFactory
 
         urdf_xml, stamps, names, positions = None, [], None, []
         paths: Dict[str, Dict[float, np.ndarray]] = {}
         try:
-            with AnyReader([Path(path)],
-                           default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-                for connection, _, raw in reader.messages():
-                    topic, kind = connection.topic, connection.msgtype
-                    if kind == JOINT_STATE_TYPE and topic.endswith('/joint_states'):
-                        msg = reader.deserialize(raw, kind)
+            with open(_mcap_file(path), 'rb') as stream:
+                reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+                summary = reader.get_summary()
+                wanted = [c.topic for c in summary.channels.values()
+                          if c.topic.endswith(('joint_states', DESCRIPTION_TOPIC_SUFFIX))
+                          or summary.schemas[c.schema_id].name == PATH_TYPE]
+                for schema, channel, _, msg in reader.iter_decoded_messages(topics=wanted):
+                    topic, kind = channel.topic, schema.name
+                    if kind == JOINT_STATE_TYPE and topic.endswith('joint_states'):
                         if names is None:
                             names = list(msg.name)
                         if list(msg.name) == names and len(msg.position) == len(names):
@@ -88,13 +102,12 @@ class RecordedRun:
                             positions.append(np.asarray(msg.position, dtype=float))
                     elif kind == PATH_TYPE:
                         poses = paths.setdefault(topic, {})
-                        for pose in reader.deserialize(raw, kind).poses:
-                            position = pose.pose.position
-                            poses[round(_stamp(pose.header), 6)] = np.array(
-                                [position.x, position.y, position.z])
+                        for pose in msg.poses:
+                            p = pose.pose.position
+                            poses[round(_stamp(pose.header), 6)] = np.array([p.x, p.y, p.z])
                     elif topic.endswith(DESCRIPTION_TOPIC_SUFFIX) and urdf_xml is None:
-                        urdf_xml = reader.deserialize(raw, connection.msgtype).data
-        except Exception as exc:   # rosbags' errors and unreadable files alike
+                        urdf_xml = msg.data
+        except Exception as exc:   # OSError, the mcap libraries' errors: all unreadable
             raise RecordingError(f'cannot read the recording {path}: {exc}') from None
         if urdf_xml is None or not stamps:
             raise RecordingError(f'{path} holds no robot_description or no joint states: '

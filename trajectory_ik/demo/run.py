@@ -36,6 +36,7 @@ from trajectory_ik.demo.recording import start_recorder
 
 SHAPES = ('circle', 'figure-eight')
 EXECUTED_PATH = '/ik_controller/executed_path'
+JOINT_STATES = '/joint_states'
 
 
 def start_nodes(lockstep: bool, log_dir: str) -> list:
@@ -212,12 +213,15 @@ def run_demo(options: DemoOptions) -> int:
     executor = SingleThreadedExecutor(context=context)
     client = DemoClient(context)
     executor.add_node(client.node)
-    listeners = 1 + bool(recording) + options.view   # of the paths: us, recorder, view
+    # Who must be listening before the trajectories go: to the paths, us, the recorder and
+    # the view; to the joint states, the controller and the same two.
+    listeners = 1 + bool(recording) + options.view
     results = None
     try:
         ready = spin_for(executor, 30.0, lambda: client.latest > 0.0
                          and client.publisher.get_subscription_count() > 0
-                         and client.node.count_subscribers(EXECUTED_PATH) >= listeners)
+                         and client.node.count_subscribers(EXECUTED_PATH) >= listeners
+                         and client.node.count_subscribers(JOINT_STATES) >= listeners)
         if not ready or any(p.poll() is not None for p in processes + helpers):
             print('the nodes did not come up; see the logs', file=sys.stderr)
             return 1

@@ -17,8 +17,8 @@ from __future__ import annotations
 import sys
 from typing import Optional
 
-import numpy as np
 from nav_msgs.msg import Path
+import numpy as np
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile

@@ -3,8 +3,9 @@
 Obstacles (DESIGN.md §3, ``ik_controller/obstacles``): CUBE, SPHERE and CYLINDER markers,
 kept by (namespace, id) through ADD (and MODIFY, the same value), DELETE and DELETEALL, as
 RViz keeps them (DELETEALL with a namespace deletes only that namespace's). Waypoints
-(``ik_controller/waypoint_markers``): the points of SPHERE_LIST and POINTS markers. Poses are taken in the frame each marker names,
-turned into the robot's root frame by a ``frame_pose`` look-up the caller gives.
+(``ik_controller/waypoint_markers``): the points of SPHERE_LIST and POINTS markers. Poses are
+taken in the frame each marker names, turned into the robot's root frame by a ``frame_pose``
+look-up the caller gives.
 """
 from __future__ import annotations
 

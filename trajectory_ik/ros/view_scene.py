@@ -69,6 +69,9 @@ class ArmScene:
     Attributes:
         url: where the page is (``http://host:port``).
         joint_names: the joints the scene poses (the URDF's actuated joints), in its order.
+        paths: the paths shown, by kind (``'reference'``, ``'executed'``): (N, 3) [m].
+        waypoints: the waypoints shown, (N, 3) [m].
+        obstacles: the obstacles shown, by marker (namespace, id).
 
     Raises:
         RobotModelError: if the robot cannot be drawn.
@@ -100,7 +103,10 @@ class ArmScene:
         self._index = {name: k for k, name in enumerate(self.joint_names)}
         self._robot.update_cfg(self._configuration)
         self._aim_camera(urdf)
-        self._obstacles: Dict[tuple, object] = {}
+        self.paths: Dict[str, np.ndarray] = {}
+        self.waypoints = np.zeros((0, 3))
+        self.obstacles: Dict[tuple, Shape] = {}
+        self._obstacle_handles: Dict[tuple, object] = {}
 
     def _aim_camera(self, urdf) -> None:
         """Look at the robot from the front right, from about its size away."""
@@ -146,6 +152,7 @@ class ArmScene:
     def set_path(self, kind: str, points: np.ndarray) -> None:
         """Draw the ``'reference'`` or ``'executed'`` path (N, 3) [m] (fewer than 2: none)."""
         name = f'/paths/{kind}'
+        self.paths[kind] = np.asarray(points, dtype=float).reshape(-1, 3)
         if len(points) < 2:
             self._server.scene.remove_by_name(name)
             return
@@ -155,6 +162,7 @@ class ArmScene:
 
     def set_waypoints(self, points: np.ndarray) -> None:
         """Draw the waypoints (N, 3) [m] as points (none: remove them)."""
+        self.waypoints = np.asarray(points, dtype=float).reshape(-1, 3)
         if len(points) == 0:
             self._server.scene.remove_by_name('/waypoints')
             return
@@ -164,12 +172,14 @@ class ArmScene:
 
     def set_obstacles(self, shapes: Mapping[tuple, Shape]) -> None:
         """Show exactly ``shapes`` (keyed by marker namespace and id), in the root frame."""
-        for key in list(self._obstacles):
+        for key in list(self._obstacle_handles):
             if key not in shapes:
-                self._obstacles.pop(key).remove()
+                self._obstacle_handles.pop(key).remove()
         for key, shape in shapes.items():
-            self._obstacles[key] = self._add_shape(f'/obstacles/{key[0] or "_"}/{key[1]}',
-                                                   shape)
+            if self.obstacles.get(key) is not shape:   # new or changed: (re)sent
+                self._obstacle_handles[key] = self._add_shape(
+                    f'/obstacles/{key[0] or "_"}/{key[1]}', shape)
+        self.obstacles = dict(shapes)
 
     def _add_shape(self, name: str, shape: Shape):
         import trimesh
@@ -196,4 +206,3 @@ class ArmScene:
     def close(self) -> None:
         """Stop serving."""
         self._server.stop()
-

@@ -1,0 +1,168 @@
+"""arm_view's node and scene: parameters, the topics it draws, the markers it understands."""
+import math
+import socket
+import urllib.request
+
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+import numpy as np
+import pytest
+import rclpy
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker
+from visualization_msgs.msg import MarkerArray
+
+from conftest import spin_until
+from trajectory_ik.core.errors import ParameterError
+from trajectory_ik.core.errors import RobotModelError
+from trajectory_ik.ros.arm_view import ArmViewNode
+from trajectory_ik.ros.markers import marker_points
+from trajectory_ik.ros.markers import ObstacleMarkers
+
+RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+ROOT_FRAME = {'': np.eye(4), 'base_link': np.eye(4)}
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]
+
+
+@pytest.fixture
+def view(ros_context, executor):
+    node = ArmViewNode(context=ros_context,
+                       parameter_overrides=[Parameter('port', value=free_port())])
+    executor.add_node(node)
+    yield node
+    node.shutdown()
+
+
+@pytest.fixture
+def talker(ros_context, executor):
+    node = rclpy.create_node('view_talker', context=ros_context)
+    executor.add_node(node)
+    return node
+
+
+def marker(kind, action=Marker.ADD, ns='box', marker_id=0, scale=(0.2, 0.1, 0.3), frame=''):
+    m = Marker(type=kind, action=action, ns=ns, id=marker_id)
+    m.header.frame_id = frame
+    m.pose.position.x, m.pose.position.y, m.pose.position.z = 0.5, -0.2, 0.1
+    m.pose.orientation.z, m.pose.orientation.w = math.sin(0.25), math.cos(0.25)
+    m.scale.x, m.scale.y, m.scale.z = scale
+    m.color.r, m.color.a = 1.0, 0.5
+    return m
+
+
+def test_parameters_read_back_and_the_page_is_served(view):
+    port = view.get_parameter('port').value
+    assert view.get_parameter('host').value == '127.0.0.1'
+    assert view.get_parameter('display_rate').value == 30.0
+    assert view.scene.url == f'http://127.0.0.1:{port}'
+    with urllib.request.urlopen(view.scene.url, timeout=30) as response:
+        assert response.status == 200 and b'<html' in response.read(4096).lower()
+    assert view.scene.joint_names == [f'joint_a{k}' for k in range(1, 8)]
+
+
+def test_joint_states_pose_the_robot_and_bad_ones_are_ignored(view, talker, executor):
+    publisher = talker.create_publisher(JointState, 'joint_states', RELIABLE)
+    spin_until(executor, lambda: publisher.get_subscription_count() == 1)
+    names = ['joint_a3', 'joint_a1', 'gripper_finger']   # any order, unknown names ignored
+    publisher.publish(JointState(name=names, position=[0.3, -0.7, 0.01]))
+    spin_until(executor, lambda: view.scene.configuration[0] == pytest.approx(-0.7))
+    assert view.scene.configuration[2] == pytest.approx(0.3)
+    # NaN positions and name/position mismatches change nothing.
+    publisher.publish(JointState(name=['joint_a1'], position=[math.nan]))
+    publisher.publish(JointState(name=['joint_a1', 'joint_a2'], position=[0.1]))
+    publisher.publish(JointState(name=['joint_a2'], position=[0.4]))
+    spin_until(executor, lambda: view.scene.configuration[1] == pytest.approx(0.4))
+    assert view.scene.configuration[0] == pytest.approx(-0.7)
+
+
+def test_paths_waypoints_and_obstacles_are_drawn(view, talker, executor):
+    path_pub = talker.create_publisher(Path, 'ik_controller/executed_path', RELIABLE)
+    waypoint_pub = talker.create_publisher(MarkerArray, 'ik_controller/waypoint_markers',
+                                           LATCHED)
+    obstacle_pub = talker.create_publisher(MarkerArray, 'ik_controller/obstacles', RELIABLE)
+    spin_until(executor, lambda: all(p.get_subscription_count() == 1
+                                     for p in (path_pub, waypoint_pub, obstacle_pub)))
+    path = Path()
+    for k in range(5):
+        pose = PoseStamped()
+        pose.pose.position.x, pose.pose.position.z = 0.6, 0.3 + 0.01 * k
+        path.poses.append(pose)
+    path_pub.publish(path)
+    points = marker(Marker.SPHERE_LIST, ns='waypoints')
+    points.pose.orientation.z, points.pose.orientation.w = 0.0, 1.0
+    points.points = [type(points.pose.position)(x=0.1 * k) for k in range(4)]
+    waypoint_pub.publish(MarkerArray(markers=[points]))
+    obstacle_pub.publish(MarkerArray(markers=[marker(Marker.CUBE),
+                                              marker(Marker.CYLINDER, ns='pole')]))
+    spin_until(executor, lambda: 'executed' in view.scene.paths
+               and len(view.scene.waypoints) == 4 and len(view.scene.obstacles) == 2)
+    assert view.scene.paths['executed'][:, 2] == pytest.approx([0.3, 0.31, 0.32, 0.33, 0.34])
+    assert view.scene.waypoints[:, 0] == pytest.approx([0.5, 0.6, 0.7, 0.8])   # + marker x
+    obstacle_pub.publish(MarkerArray(markers=[marker(Marker.CUBE, action=Marker.DELETE)]))
+    spin_until(executor, lambda: list(view.scene.obstacles) == [('pole', 0)])
+
+
+def test_a_taken_port_is_refused_with_a_sentence(ros_context):
+    with socket.socket() as taken:
+        taken.bind(('127.0.0.1', 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        with pytest.raises(ParameterError, match=f'port {port} is in use'):
+            ArmViewNode(context=ros_context, parameter_overrides=[Parameter('port', value=port)])
+
+
+def test_a_missing_mesh_is_one_sentence(ros_context, tmp_path):
+    urdf = ('<robot name="r"><link name="a"/><link name="b"><visual><geometry>'
+            '<mesh filename="package://no_such_package/meshes/b.stl"/></geometry></visual>'
+            '</link><joint name="j" type="revolute"><parent link="a"/><child link="b"/>'
+            '<axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/>'
+            '</joint></robot>')
+    overrides = [Parameter('robot_description', value=urdf),
+                 Parameter('port', value=free_port())]
+    with pytest.raises(RobotModelError, match="package 'no_such_package' is not in the ament"):
+        ArmViewNode(context=ros_context, parameter_overrides=overrides)
+
+
+def test_obstacle_markers_follow_add_delete_and_deleteall():
+    obstacles = ObstacleMarkers(ROOT_FRAME.get)
+    ignored = obstacles.apply(MarkerArray(markers=[
+        marker(Marker.CUBE), marker(Marker.SPHERE, ns='ball', marker_id=3),
+        marker(Marker.CYLINDER, ns='ball', marker_id=4), marker(Marker.ARROW, ns='x'),
+        marker(Marker.CUBE, ns='flat', scale=(0.1, 0.0, 0.1)),
+        marker(Marker.CUBE, ns='far', frame='the_moon')]))
+    assert sorted(obstacles.shapes) == [('ball', 3), ('ball', 4), ('box', 0)]
+    assert len(ignored) == 3 and 'the_moon' in ignored[2] and '> 0' in ignored[1]
+    box = obstacles.shapes[('box', 0)]
+    assert box.kind == 'box' and box.size == pytest.approx([0.2, 0.1, 0.3])
+    assert box.position == pytest.approx([0.5, -0.2, 0.1])
+    assert box.wxyz == pytest.approx([math.cos(0.25), 0.0, 0.0, math.sin(0.25)])
+    assert box.rgba == pytest.approx([1.0, 0.0, 0.0, 0.5])
+    obstacles.apply(MarkerArray(markers=[marker(Marker.CUBE, action=Marker.DELETEALL,
+                                                ns='ball')]))
+    assert sorted(obstacles.shapes) == [('box', 0)]
+    obstacles.apply(MarkerArray(markers=[marker(Marker.CUBE, action=Marker.DELETEALL, ns='')]))
+    assert obstacles.shapes == {}
+
+
+def test_marker_points_are_moved_into_the_root_frame():
+    shifted = np.eye(4)
+    shifted[:3, 3] = (0.0, 0.0, 1.0)
+    frames = {'': np.eye(4), 'table': shifted}
+    points = marker(Marker.POINTS, frame='table')
+    points.pose.orientation.z, points.pose.orientation.w = 0.0, 1.0
+    points.points = [type(points.pose.position)(x=1.0), type(points.pose.position)(y=1.0)]
+    lines = marker(Marker.LINE_STRIP)   # the same waypoints as a line: not counted twice
+    lines.points = list(points.points)
+    got = marker_points(MarkerArray(markers=[points, lines]), frames.get)
+    assert got == pytest.approx(np.array([[1.5, -0.2, 1.1], [0.5, 0.8, 1.1]]))
