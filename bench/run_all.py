@@ -21,6 +21,8 @@ Sections (each measured in this one run, next to the baseline it is compared wit
 5. ``accuracy``: RMS and max hand error for a circle, a figure-eight and a square at three
    speeds: default settings vs. the note's literal form vs. no pullback.
 6. ``startup``: from process start to the first command.
+7. ``view``: section 2's 1 kHz processes alone, with ``arm_view`` serving a client beside
+   them, and with the recorder beside them, in interleaved rounds (``view_load.py``).
 
 Sections run in :data:`RUN_ORDER` (the 60 s sustained-rate run last). Timings are medians over
 interleaved rounds (the machine is shared and noisy), and every ratio
@@ -53,6 +55,7 @@ if ROOT not in sys.path:
     sys.path.insert(1, ROOT)
 
 import reference_ik  # noqa: E402  (bench/, on the path above)
+import view_load  # noqa: E402
 
 from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
 from trajectory_ik.core.differential_ik import IKSettings  # noqa: E402
@@ -63,11 +66,13 @@ from trajectory_ik.demo.run import stop_nodes  # noqa: E402
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 BASE_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 90)))
-SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup')
+SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup',
+            'view')
 # The order they run in: the short, timing-sensitive ones first, the 60 s sustained rate last.
 # On this shared VM, a minute or more of both cores busy slowed what ran after it by up to 1.5×
 # (the closed loop: 7.5× real time after it, 10–11× before it, in the same session).
-RUN_ORDER = ('ik_step', 'closed_loop', 'latency', 'accuracy', 'startup', 'controller_tick')
+RUN_ORDER = ('ik_step', 'closed_loop', 'latency', 'accuracy', 'startup', 'controller_tick',
+             'view')
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 ARM = 'arm7'
 
@@ -901,6 +906,8 @@ def table(results: dict) -> str:
             f"arm_sim → first state {fmt(startup['arm_sim_to_first_joint_state_s']['median'])}"
             f" s; importing the node's modules "
             f"{fmt(startup.get('python_import_ik_controller_node_s', {}).get('median'))} s")
+    if results.get('view'):
+        view_load.table_rows(results['view'], add, fmt)
     head = ['| item | figure | ours | baseline / peers (same run) | target |',
             '| --- | --- | --- | --- | --- |']
     return '\n'.join(head + rows)
@@ -987,7 +994,8 @@ def main(argv=None) -> int:
         'latency': lambda: bench_latency(model, args.quick, log_dir),
         'closed_loop': lambda: bench_closed_loop(model, args.quick),
         'accuracy': lambda: bench_accuracy(model, args.quick),
-        'startup': lambda: bench_startup(model, args.quick, log_dir)}
+        'startup': lambda: bench_startup(model, args.quick, log_dir),
+        'view': lambda: view_load.bench_view(model, args.quick, log_dir, sys.modules[__name__])}
     failures = {}
     for name in RUN_ORDER:
         if name not in chosen:

@@ -13,6 +13,7 @@ from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from viewer_client import ViewerClient
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
@@ -45,6 +46,14 @@ def view(ros_context, executor):
 
 
 @pytest.fixture
+def watched(view, executor):
+    """The view with a browser (a stand-in: the websocket without the drawing) connected."""
+    with ViewerClient(view.get_parameter('port').value):
+        spin_until(executor, lambda: view.scene.clients == 1)
+        yield view
+
+
+@pytest.fixture
 def talker(ros_context, executor):
     node = rclpy.create_node('view_talker', context=ros_context)
     executor.add_node(node)
@@ -71,7 +80,18 @@ def test_parameters_read_back_and_the_page_is_served(view):
     assert view.scene.joint_names == [f'joint_a{k}' for k in range(1, 8)]
 
 
-def test_joint_states_pose_the_robot_and_bad_ones_are_ignored(view, talker, executor):
+def test_unwatched_view_does_nothing_and_listens_to_no_path(view, talker, executor):
+    publisher = talker.create_publisher(JointState, 'joint_states', RELIABLE)
+    spin_until(executor, lambda: publisher.get_subscription_count() == 1)
+    publisher.publish(JointState(name=['joint_a1'], position=[0.5]))
+    deadline = view.get_clock().now().nanoseconds + 300_000_000   # ten display periods
+    spin_until(executor, lambda: view.get_clock().now().nanoseconds > deadline)
+    assert view.scene.configuration[0] == 0.0
+    assert talker.count_subscribers('/ik_controller/executed_path') == 0
+
+
+def test_joint_states_pose_the_robot_and_bad_ones_are_ignored(watched, talker, executor):
+    view = watched
     publisher = talker.create_publisher(JointState, 'joint_states', RELIABLE)
     spin_until(executor, lambda: publisher.get_subscription_count() == 1)
     names = ['joint_a3', 'joint_a1', 'gripper_finger']   # any order, unknown names ignored
@@ -86,7 +106,8 @@ def test_joint_states_pose_the_robot_and_bad_ones_are_ignored(view, talker, exec
     assert view.scene.configuration[0] == pytest.approx(-0.7)
 
 
-def test_paths_waypoints_and_obstacles_are_drawn(view, talker, executor):
+def test_paths_waypoints_and_obstacles_are_drawn(watched, talker, executor):
+    view = watched
     path_pub = talker.create_publisher(Path, 'ik_controller/executed_path', RELIABLE)
     waypoint_pub = talker.create_publisher(MarkerArray, 'ik_controller/waypoint_markers',
                                            LATCHED)

@@ -53,8 +53,9 @@ def loop(ros_context, executor, tmp_path, monkeypatch):
     client = DemoClient(ros_context)
     executor.add_node(client.node)
     try:
+        # Up: the loop runs (we hear its paths) and arm_view has joined its joint states.
         spin_until(executor, lambda: client.latest > 0.0
-                   and client.node.count_subscribers('/ik_controller/executed_path') >= 2,
+                   and client.node.count_subscribers('/joint_states') >= 2,
                    timeout_s=START_TIMEOUT_S)
         yield client, port, tmp_path
     finally:

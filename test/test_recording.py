@@ -177,7 +177,8 @@ def test_demo_recording_holds_the_run(demo_recording):
     # (counted from the first trajectory on: before it, the recorder was still being met).
     stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
                        for m in messages['/joint_states']])
-    assert np.allclose(np.diff(stamps), 0.001, atol=1e-6), 'joint states were lost'
+    stepped = stamps[stamps > 0.0]   # arm_sim repeats its first state until a command comes
+    assert np.allclose(np.diff(stepped), 0.001, atol=1e-6), 'joint states were lost'
     since = log_times['/ik_controller/trajectory'][0]
     states, commands = (sum(t >= since for t in log_times[topic]) for topic in (
         '/joint_states', '/forward_velocity_controller/commands'))

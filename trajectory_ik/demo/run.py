@@ -213,15 +213,17 @@ def run_demo(options: DemoOptions) -> int:
     executor = SingleThreadedExecutor(context=context)
     client = DemoClient(context)
     executor.add_node(client.node)
-    # Who must be listening before the trajectories go: to the paths, us, the recorder and
-    # the view; to the joint states, the controller and the same two.
-    listeners = 1 + bool(recording) + options.view
+    # Who must be listening before the trajectories go: to the paths, us and the recorder (the
+    # view listens to them only while a browser is connected); to the joint states, the
+    # controller, the recorder and the view.
+    path_listeners = 1 + bool(recording)
+    state_listeners = 1 + bool(recording) + options.view
     results = None
     try:
         ready = spin_for(executor, 30.0, lambda: client.latest > 0.0
                          and client.publisher.get_subscription_count() > 0
-                         and client.node.count_subscribers(EXECUTED_PATH) >= listeners
-                         and client.node.count_subscribers(JOINT_STATES) >= listeners)
+                         and client.node.count_subscribers(EXECUTED_PATH) >= path_listeners
+                         and client.node.count_subscribers(JOINT_STATES) >= state_listeners)
         if not ready or any(p.poll() is not None for p in processes + helpers):
             print('the nodes did not come up; see the logs', file=sys.stderr)
             return 1

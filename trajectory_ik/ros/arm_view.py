@@ -8,14 +8,15 @@ paths (``ik_controller/reference_path``, ``ik_controller/executed_path``), its w
 (``ik_controller/waypoint_markers``) and the obstacles (``ik_controller/obstacles``,
 MarkerArray). Topic names are relative, so a namespace moves the view with its nodes.
 
-Off the control loop: joint states (1 kHz) are taken best effort, one deep and serialized,
-so the simulator never waits for the view and a message costs the view only a reference to
-its bytes; only the newest is decoded, at ``display_rate``. The paths come twice a second.
+Off the control loop: joint states (1 kHz) are taken best effort, one deep, serialized and
+without a callback (:mod:`.polled_subscriptions`), so the simulator never waits for the view
+and the view wakes up only at ``display_rate``, to decode the newest. While no browser is
+connected it does nothing, and only then does it listen to the controller's paths (which the
+controller builds only for listeners).
 """
 from __future__ import annotations
 
 import sys
-from typing import Optional
 
 from nav_msgs.msg import Path
 import numpy as np
@@ -31,12 +32,14 @@ from trajectory_ik.ros import parameters as ros_params
 from trajectory_ik.ros.markers import marker_points
 from trajectory_ik.ros.markers import ObstacleMarkers
 from trajectory_ik.ros.parameters import Spec
+from trajectory_ik.ros.polled_subscriptions import PolledSubscriptions
 from trajectory_ik.ros.process import run_node
 from trajectory_ik.ros.view_scene import ArmScene
 
 #: The newest joint state only, and no acknowledgements the simulator would wait on.
 LATEST_ONLY = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+LATEST_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 PATH_KINDS = {'ik_controller/reference_path': 'reference',
@@ -81,12 +84,10 @@ class ArmViewNode(Node):
         self.scene = ArmScene(model.urdf_xml, host=self.get_parameter('host').value,
                               port=self.get_parameter('port').value,
                               urdf_directory=ros_params.urdf_directory(self))
-        self._joint_bytes: Optional[bytes] = None
         self._obstacles = ObstacleMarkers(self.scene.link_pose)
-        self.create_subscription(JointState, 'joint_states', self._on_joint_state_bytes,
-                                 LATEST_ONLY, raw=True)
-        for topic, kind in PATH_KINDS.items():
-            self.create_subscription(Path, topic, self._path_callback(kind), RELIABLE)
+        self._polled = PolledSubscriptions(self)
+        self._joint_states = self._polled.add(JointState, 'joint_states', LATEST_ONLY)
+        self._path_subscriptions: list = []
         self.create_subscription(MarkerArray, 'ik_controller/waypoint_markers',
                                  self._on_waypoints, LATCHED)
         self.create_subscription(MarkerArray, 'ik_controller/obstacles', self._on_obstacles,
@@ -94,12 +95,12 @@ class ArmViewNode(Node):
         self.create_timer(1.0 / self.get_parameter('display_rate').value, self._refresh)
         self.get_logger().info(f'showing {model.robot_name} at {self.scene.url}')
 
-    def _on_joint_state_bytes(self, data: bytes) -> None:
-        self._joint_bytes = data   # decoded at display rate, if still the newest
-
     def _refresh(self) -> None:
-        data, self._joint_bytes = self._joint_bytes, None
-        if data is None:
+        watched = self.scene.clients > 0
+        if watched != bool(self._path_subscriptions):
+            self._listen_to_paths(watched)
+        data = self._joint_states.take_latest()
+        if data is None or not watched:
             return
         try:
             msg = deserialize_message(data, JointState)
@@ -113,6 +114,14 @@ class ArmViewNode(Node):
                                       throttle_duration_sec=2.0)
             return
         self.scene.set_joints(msg.name, msg.position)
+
+    def _listen_to_paths(self, listen: bool) -> None:
+        """Subscribe to the controller's paths (latest only), or stop."""
+        for subscription in self._path_subscriptions:
+            self.destroy_subscription(subscription)
+        self._path_subscriptions = [
+            self.create_subscription(Path, topic, self._path_callback(kind), LATEST_RELIABLE)
+            for topic, kind in PATH_KINDS.items()] if listen else []
 
     def _path_callback(self, kind: str):
         return lambda msg: self.scene.set_path(kind, path_points(msg))
@@ -129,6 +138,7 @@ class ArmViewNode(Node):
     def shutdown(self) -> None:
         """Stop serving the page."""
         self.scene.close()
+        self._polled.destroy()
 
 
 def main(args=None) -> None:

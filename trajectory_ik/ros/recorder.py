@@ -4,22 +4,25 @@
 
 What ``ros2 bag record`` would write of the topics of ``ik_controller`` and ``arm_sim``
 (DESIGN.md §3), so ``ros2 bag play``, ``ros2 bag info`` and Foxglove open it on a ROS machine.
-It subscribes to each topic raw and appends the CDR bytes as they arrive (stamped with the
-system time of receipt, as ``ros2 bag record`` stamps them), so it converts no message and
-its callbacks are short: the 1 kHz topics cost it a write each, and the loop nothing but one
-more reader. Each topic's connection is written when its first message comes, with the QoS
-profiles its publishers offer. ``robot_description`` is the URDF of the recorder's own robot
-parameters (as robot_state_publisher would latch it), so a recording shows its robot.
+It converts no message: every DRAIN_PERIOD_S it takes what each topic's queue holds, as the
+CDR bytes DDS delivered (:mod:`.polled_subscriptions`: no callback per message, so the 1 kHz
+topics cost it a few µs a message and the loop next door one more reader), and appends them
+stamped with their receive time, as ``ros2 bag record`` stamps them. Each topic's connection
+is written when its first message comes, with the QoS profiles its publishers offer.
+``robot_description`` is the URDF of the recorder's own robot parameters (as
+robot_state_publisher would latch it), so a recording shows its robot.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 import time
-from typing import Dict
+from typing import Dict, List
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
+from rclpy.clock import Clock
+from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
@@ -36,11 +39,13 @@ from trajectory_ik.core.errors import ParameterError
 from trajectory_ik.ros import parameters as ros_params
 from trajectory_ik.ros.bag_writer import BagWriter
 from trajectory_ik.ros.parameters import Spec
+from trajectory_ik.ros.polled_subscriptions import PolledSubscriptions
 from trajectory_ik.ros.process import run_node
 
-#: Reader queue of the recorder's subscriptions: over a second of a 1 kHz topic, so a slow
-#: disk write or a garbage collection loses nothing.
+#: Reader queue of the recorder's subscriptions: two seconds of a 1 kHz topic, so a slow
+#: disk write or a garbage collection loses nothing between two drains.
 QUEUE_DEPTH = 2000
+DRAIN_PERIOD_S = 0.02
 ROBOT_DESCRIPTION = 'robot_description'
 
 
@@ -130,29 +135,37 @@ class RecorderNode(Node):
                     if ROBOT_DESCRIPTION in names else None)
         self.writer = BagWriter(path)
         self._connections: Dict[str, object] = {}
+        self._polled = PolledSubscriptions(self)
+        self._queues: List[tuple] = []
         for name in names:
             if name == ROBOT_DESCRIPTION:
                 self._write_robot_description(urdf_xml)
                 continue
             topic = TOPICS[name]
-            self.create_subscription(topic.msg_class, name, self._writer_of(topic),
-                                     subscription_qos(topic), raw=True)
+            self._queues.append((topic, self._polled.add(topic.msg_class, name,
+                                                         subscription_qos(topic))))
+        # On the steady clock: a simulated /clock that stops must not stop the recording.
+        self.create_timer(DRAIN_PERIOD_S, self.drain,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'recording {len(names)} topics to {path}')
 
-    def _writer_of(self, topic: RecordedTopic):
-        resolved = self.resolve_topic_name(topic.name)
-        write = self.writer.write
-        connections = self._connections
-
-        def on_message(data: bytes) -> None:
-            connection = connections.get(resolved)
-            if connection is None:   # the first message: the publishers are there to ask
-                offered = [info.qos_profile
-                           for info in self.get_publishers_info_by_topic(resolved)]
-                connection = connections[resolved] = self.writer.add_topic(
-                    resolved, topic.msgtype, offered)
-            write(connection, time.time_ns(), data)
-        return on_message
+    def drain(self) -> int:
+        """Write every message waiting, in order of receipt; return how many there were."""
+        batch = []
+        for topic, queue in self._queues:
+            messages = queue.take_all()
+            if not messages:
+                continue
+            connection = self._connections.get(queue.topic)
+            if connection is None:   # the first message: its publishers are there to ask
+                connection = self._connections[queue.topic] = self.writer.add_topic(
+                    queue.topic, topic.msgtype, queue.publisher_qos())
+            batch += [(received_ns, index, connection, data)
+                      for index, (data, received_ns) in enumerate(messages)]
+        batch.sort(key=lambda item: item[:2])
+        for received_ns, _, connection, data in batch:
+            self.writer.write(connection, received_ns, data)
+        return len(batch)
 
     def _write_robot_description(self, urdf_xml: str) -> None:
         topic = TOPICS[ROBOT_DESCRIPTION]
@@ -161,8 +174,10 @@ class RecorderNode(Node):
         self.writer.write(connection, time.time_ns(), serialize_message(String(data=urdf_xml)))
 
     def shutdown(self) -> None:
-        """Finish the recording and say what it holds."""
+        """Write what is still waiting, finish the recording and say what it holds."""
+        self.drain()
         self.writer.close()
+        self._polled.destroy()
         counts = ', '.join(f'{topic} {count}' for topic, count in self.writer.counts.items())
         self.get_logger().info(f'recorded to {self.writer.path}: {counts}')
 

@@ -125,13 +125,13 @@ class ArmScene:
         Returns:
             How many of the names the robot has.
         """
-        used = 0
+        used, before = 0, self._configuration.copy()
         for name, value in zip(names, positions):
             index = self._index.get(name)
             if index is not None and np.isfinite(value):
                 self._configuration[index] = value
                 used += 1
-        if used:
+        if not np.array_equal(before, self._configuration):   # a still arm costs nothing
             self._robot.update_cfg(self._configuration)
         return used
 
