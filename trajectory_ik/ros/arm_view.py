@@ -21,42 +21,32 @@ import sys
 from nav_msgs.msg import Path
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
-from trajectory_ik.ros import parameters as ros_params
+from trajectory_ik.core.declarations import declarations
+from trajectory_ik.ros import names
+from trajectory_ik.ros.arm_view_options import ArmViewOptions
 from trajectory_ik.ros.markers import marker_points
 from trajectory_ik.ros.markers import ObstacleMarkers
-from trajectory_ik.ros.parameters import Spec
+from trajectory_ik.ros.parameters import ParameterTable
 from trajectory_ik.ros.polled_subscriptions import PolledSubscriptions
 from trajectory_ik.ros.process import run_node
+from trajectory_ik.ros.robot_description import load_robot_model
+from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
+from trajectory_ik.ros.robot_description import resolved_robot_values
+from trajectory_ik.ros.robot_description import RobotDescription
+from trajectory_ik.ros.robot_description import urdf_directory
 from trajectory_ik.ros.view_scene import ArmScene
 
 #: The newest joint state only, and no acknowledgements the simulator would wait on.
 LATEST_ONLY = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATEST_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 PATH_KINDS = {'ik_controller/reference_path': 'reference',
               'ik_controller/executed_path': 'executed'}
-
-
-def view_specs() -> dict:
-    """The parameters of ``arm_view`` (DESIGN.md §3), with the shared robot parameters."""
-    return {
-        'port': Spec(8080, 'TCP port of the web page (and its websocket)', read_only=True,
-                     low=1, high=65535),
-        'host': Spec('127.0.0.1', 'address to serve on: 127.0.0.1 is this machine only, '
-                     '0.0.0.0 every network it is on', read_only=True),
-        'display_rate': Spec(30.0, 'how often the robot is re-posed in the view [Hz]',
-                             read_only=True, low=1.0, high=120.0),
-        **ros_params.robot_specs(),
-    }
 
 
 def path_points(msg: Path) -> np.ndarray:
@@ -79,20 +69,23 @@ class ArmViewNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('arm_view', **kwargs)
-        ros_params.declare(self, view_specs())
-        model = ros_params.load_robot_model(self)
-        self.scene = ArmScene(model.urdf_xml, host=self.get_parameter('host').value,
-                              port=self.get_parameter('port').value,
-                              urdf_directory=ros_params.urdf_directory(self))
+        robot = ParameterTable(self, declarations(RobotDescription),
+                               resolved_later=RESOLVED_ROBOT_PARAMETERS)
+        robot_values = robot.declare()
+        model = load_robot_model(self, robot_values)
+        robot.resolve(resolved_robot_values(model))
+        values = ParameterTable(self, declarations(ArmViewOptions)).declare()
+        self.scene = ArmScene(model.urdf_xml, host=values['host'], port=values['port'],
+                              urdf_directory=urdf_directory(robot_values))
         self._obstacles = ObstacleMarkers(self.scene.link_pose)
         self._polled = PolledSubscriptions(self)
-        self._joint_states = self._polled.add(JointState, 'joint_states', LATEST_ONLY)
+        self._joint_states = self._polled.add(JointState, names.JOINT_STATES_TOPIC, LATEST_ONLY)
         self._path_subscriptions: list = []
         self.create_subscription(MarkerArray, 'ik_controller/waypoint_markers',
-                                 self._on_waypoints, LATCHED)
+                                 self._on_waypoints, names.LATCHED)
         self.create_subscription(MarkerArray, 'ik_controller/obstacles', self._on_obstacles,
-                                 RELIABLE)
-        self.create_timer(1.0 / self.get_parameter('display_rate').value, self._refresh)
+                                 names.RELIABLE)
+        self.create_timer(1.0 / values['display_rate'], self._refresh)
         self.get_logger().info(f'showing {model.robot_name} at {self.scene.url}')
 
     def _refresh(self) -> None:

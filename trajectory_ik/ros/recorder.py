@@ -35,12 +35,16 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from trajectory_ik.core.declarations import declarations
+from trajectory_ik.core.declarations import setting
 from trajectory_ik.core.errors import ParameterError
-from trajectory_ik.ros import parameters as ros_params
+from trajectory_ik.ros import names
 from trajectory_ik.ros.bag_writer import BagWriter
-from trajectory_ik.ros.parameters import Spec
+from trajectory_ik.ros.parameters import ParameterTable
 from trajectory_ik.ros.polled_subscriptions import PolledSubscriptions
 from trajectory_ik.ros.process import run_node
+from trajectory_ik.ros.robot_description import load_robot_model
+from trajectory_ik.ros.robot_description import RobotDescription
 
 #: Reader queue of the recorder's subscriptions: two seconds of a 1 kHz topic, so a slow
 #: disk write or a garbage collection loses nothing between two drains.
@@ -72,10 +76,10 @@ class RecordedTopic:
 #: Every topic of the loop (DESIGN.md §3), in the order ``ros2 bag info`` lists them.
 TOPICS = {topic.name: topic for topic in (
     RecordedTopic(ROBOT_DESCRIPTION, String, latched=True),
-    RecordedTopic('joint_states', JointState),
-    RecordedTopic('forward_velocity_controller/commands', Float64MultiArray),
+    RecordedTopic(names.JOINT_STATES_TOPIC, JointState),
+    RecordedTopic(names.COMMAND_TOPIC, Float64MultiArray),
     RecordedTopic('ik_controller/trajectory', MultiDOFJointTrajectory),
-    RecordedTopic('ik_controller/joint_reference', JointState),
+    RecordedTopic(names.JOINT_REFERENCE_TOPIC, JointState),
     RecordedTopic('ik_controller/reference_pose', PoseStamped),
     RecordedTopic('ik_controller/current_pose', PoseStamped),
     RecordedTopic('ik_controller/tracking_error', Float64),
@@ -84,7 +88,7 @@ TOPICS = {topic.name: topic for topic in (
     RecordedTopic('ik_controller/waypoint_markers', MarkerArray, latched=True),
     RecordedTopic('ik_controller/obstacles', MarkerArray),
     RecordedTopic('arm_sim/end_effector_pose', PoseStamped),
-    RecordedTopic('/diagnostics', DiagnosticArray),
+    RecordedTopic(names.DIAGNOSTICS_TOPIC, DiagnosticArray),
 )}
 
 
@@ -96,15 +100,16 @@ def subscription_qos(topic: RecordedTopic) -> QoSProfile:
     return QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def recorder_specs() -> dict:
-    """The recorder's parameters (with the robot parameters, for ``robot_description``)."""
-    return {
-        'path': Spec('', 'where the recording goes: a .mcap file, else a rosbag2 directory; '
-                     'must not exist', read_only=True),
-        'topics': Spec(list(TOPICS), "topics to record, from the loop's own (relative "
-                       'names follow the namespace)', read_only=True),
-        **ros_params.robot_specs(),
-    }
+@dataclass
+class RecorderOptions:
+    """Where the recording goes and what it holds."""
+
+    path: str = setting(
+        '', 'where the recording goes: a .mcap file, else a rosbag2 directory; must not '
+        'exist', read_only=True)
+    topics: list = setting(
+        list(TOPICS), "topics to record, from the loop's own (relative names follow the "
+        'namespace)', kind='string[]', read_only=True)
 
 
 class RecorderNode(Node):
@@ -121,23 +126,22 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('trajectory_ik_recorder', **kwargs)
-        specs = recorder_specs()
-        ros_params.declare(self, specs)
-        path = self.get_parameter('path').value
-        names = list(self.get_parameter('topics').value)
+        robot_values = ParameterTable(self, declarations(RobotDescription)).declare()
+        values = ParameterTable(self, declarations(RecorderOptions)).declare()
+        path, topics = values['path'], list(values['topics'])
         if not path:
             raise ParameterError('path is empty: give the recording a file (.mcap) or folder')
-        unknown = [name for name in names if name not in TOPICS]
+        unknown = [name for name in topics if name not in TOPICS]
         if unknown:
             raise ParameterError(f"topics: cannot record {', '.join(unknown)}: the recorder "
                                  f"knows {', '.join(TOPICS)}")
-        urdf_xml = (ros_params.load_robot_model(self).urdf_xml
-                    if ROBOT_DESCRIPTION in names else None)
+        urdf_xml = (load_robot_model(self, robot_values).urdf_xml
+                    if ROBOT_DESCRIPTION in topics else None)
         self.writer = BagWriter(path)
         self._connections: Dict[str, object] = {}
         self._polled = PolledSubscriptions(self)
         self._queues: List[tuple] = []
-        for name in names:
+        for name in topics:
             if name == ROBOT_DESCRIPTION:
                 self._write_robot_description(urdf_xml)
                 continue
@@ -147,7 +151,7 @@ class RecorderNode(Node):
         # On the steady clock: a simulated /clock that stops must not stop the recording.
         self.create_timer(DRAIN_PERIOD_S, self.drain,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self.get_logger().info(f'recording {len(names)} topics to {path}')
+        self.get_logger().info(f'recording {len(topics)} topics to {path}')
 
     def drain(self) -> int:
         """Write every message waiting, in order of receipt; return how many there were."""

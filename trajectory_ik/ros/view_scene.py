@@ -36,7 +36,7 @@ def load_visual_urdf(urdf_xml: str, urdf_directory: Optional[str] = None):
     """
     import yourdfpy
 
-    from trajectory_ik.sim.meshes import resolve_uri
+    from trajectory_ik.core.resources import resolve_uri
 
     def resolve(fname: str) -> str:
         return resolve_uri(fname, urdf_directory, what='a visual mesh')
