@@ -25,7 +25,11 @@ from typing import Dict, List, Optional, Sequence
 import numpy as np
 
 from trajectory_ik.demo.recording import RecordedRun
-from trajectory_ik.sim.rendering import CameraView
+from trajectory_ik.sim.quiet import quiet_c_output
+
+with quiet_c_output():   # PyBullet prints its build banner when it is first imported
+    from trajectory_ik.sim.rendering import ArmRenderer
+    from trajectory_ik.sim.rendering import CameraView
 
 #: The camera of each robot's demo animation, by the name of the demo's robot.
 CAMERAS: Dict[str, CameraView] = {
@@ -147,7 +151,6 @@ def animate(recording: str, output: str, *, segments: Optional[Sequence[Segment]
     from PIL import ImageFont
 
     from trajectory_ik.core.robot_model import RobotModel
-    from trajectory_ik.sim.rendering import ArmRenderer
 
     run = RecordedRun.read(recording)
     if segments is None:

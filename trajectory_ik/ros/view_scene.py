@@ -117,7 +117,7 @@ class ArmScene:
                            low[2] + 0.4 * (high[2] - low[2])])
         camera = self._server.initial_camera
         camera.look_at = tuple(centre)
-        camera.position = tuple(centre + size * np.array([0.85, -0.7, 0.3]))
+        camera.position = tuple(centre + size * np.array([0.95, -0.45, 0.3]))
 
     def set_joints(self, names: Sequence[str], positions: Sequence[float]) -> int:
         """Pose the robot: joints by name [rad or m]; others keep their values.
