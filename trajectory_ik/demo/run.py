@@ -311,15 +311,20 @@ def _hold_view() -> None:
             pass
 
 
-def _write_animation(recording: str, path: str, results: dict) -> None:
-    """The animation of the run, rendered from its recording (one segment per shape)."""
+def _write_animation(recording: str, path: str, results: dict, robot: str = 'arm7') -> None:
+    """The animation of the run, rendered from its recording (one segment per shape).
+
+    ``robot`` names the demo's camera in :data:`trajectory_ik.demo.animation.CAMERAS`: a demo
+    of another robot (``--robot dual_arm``) adds its camera there and passes its name.
+    """
     from trajectory_ik.demo.animation import animate
+    from trajectory_ik.demo.animation import CAMERAS
     from trajectory_ik.demo.animation import Segment
 
     segments = [Segment(shape, r['began'], r['began'] + r['duration'] + 0.3)
                 for shape, r in results.items()]
     started = time.monotonic()
-    frames = animate(recording, path, segments=segments)
+    frames = animate(recording, path, segments=segments, camera=CAMERAS[robot])
     print(f'animation written to {path} ({frames} frames, '
           f'{os.path.getsize(path) / 1e6:.1f} MB, rendered in {time.monotonic() - started:.1f} s)')
 
