@@ -11,11 +11,13 @@ MarkerArray). Topic names are relative, so a namespace moves the view with its n
 Off the control loop: joint states (1 kHz) are taken best effort, one deep, serialized and
 without a callback (:mod:`.polled_subscriptions`), so the simulator never waits for the view
 and the view wakes up only at ``display_rate``, to decode the newest. While no browser is
-connected it does nothing, and only then does it listen to the controller's paths (which the
-controller builds only for listeners).
+connected it decodes nothing, and it listens to the controller's paths (which the controller
+builds only for listeners) only while one is. Its process runs at a lower priority than the
+loop's (``nice``), so when they compete for the CPU the view drops a frame, not the loop.
 """
 from __future__ import annotations
 
+import os
 import sys
 
 from nav_msgs.msg import Path
@@ -134,8 +136,17 @@ class ArmViewNode(Node):
         self._polled.destroy()
 
 
+#: How much lower than the loop's the view's scheduling priority is (``nice``): a display
+#: yields the CPU to the 1 kHz nodes when they compete for it, and drops a frame instead.
+NICENESS = 10
+
+
 def main(args=None) -> None:
     """Entry point of the ``arm_view`` executable."""
+    try:
+        os.nice(NICENESS)
+    except OSError:   # not allowed here: the view still works, at the usual priority
+        pass
     sys.exit(run_node(ArmViewNode, args=args))
 
 
