@@ -24,8 +24,8 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
+from trajectory_ik.demo.quiet import quiet_c_output
 from trajectory_ik.demo.recording import RecordedRun
-from trajectory_ik.sim.quiet import quiet_c_output
 
 with quiet_c_output():   # PyBullet prints its build banner when it is first imported
     from trajectory_ik.sim.rendering import ArmRenderer
@@ -156,7 +156,9 @@ def animate(recording: str, output: str, *, segments: Optional[Sequence[Segment]
     if segments is None:
         segments = [Segment('', float(run.joint_times[0]), float(run.joint_times[-1]))]
     font = ImageFont.load_default(size=15)
-    with ArmRenderer(RobotModel(run.urdf_xml), camera) as renderer:
+    with quiet_c_output():   # PyBullet's warnings while it loads (links without inertia)
+        renderer = ArmRenderer(RobotModel(run.urdf_xml), camera)
+    with renderer:
         frames = [render_frame(renderer, run, segment, t, font)
                   for segment, t in frame_times(segments, fps)]
     write_gif(frames, output, fps)

@@ -19,7 +19,6 @@ import pybullet as p
 
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.quiet import quiet_c_output
 
 SKY_RGB = (255, 255, 255)
 FLOOR_RGB = (232, 232, 228)
@@ -87,9 +86,7 @@ class ArmRenderer:
                  urdf_directory: Optional[str] = None):
         self.camera = camera
         # No gravity and never stepped: the simulation is only a posable, drawable body.
-        with quiet_c_output():
-            self._sim = ArmSimulation(model, gravity=(0.0, 0.0, 0.0),
-                                      urdf_directory=urdf_directory)
+        self._sim = ArmSimulation(model, gravity=(0.0, 0.0, 0.0), urdf_directory=urdf_directory)
         client, body = self._sim.client, self._sim.body
         self._joint_index = {}
         for index in range(p.getNumJoints(body, physicsClientId=client)):

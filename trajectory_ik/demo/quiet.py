@@ -1,7 +1,8 @@
 """Silencing what PyBullet's C++ prints (its build banner, inertia warnings while loading).
 
 For programs with output of their own (the demo's table): PyBullet writes straight to the
-process's file descriptors, which only a redirection at that level stops.
+process's file descriptors, which only a redirection at that level stops. Here, not in
+``trajectory_ik.sim``, whose import loads PyBullet.
 """
 from __future__ import annotations
 
