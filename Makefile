@@ -25,7 +25,7 @@ demo: $(STAMP)
 	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) -m trajectory_ik.demo --output demo_output
 
 test: $(STAMP)
-	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) -m pytest -q -rs test
+	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) -m pytest -q -rfEs test
 
 fuzz: $(STAMP)
 	ROS_DOMAIN_ID=$(DOMAIN_ID) FUZZ_EXAMPLES=$${FUZZ_EXAMPLES:-100000} FUZZ_RANDOM=1 \

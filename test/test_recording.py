@@ -173,14 +173,15 @@ def test_demo_recording_holds_the_run(demo_recording):
     assert {topic: kind for topic, (kind, _, _) in channels.items()} == expected
     for topic, times in log_times.items():
         assert times == sorted(times), f'{topic}: receipt times out of order'
-    # Lock-step: one joint state per physics step, 1 ms apart, none lost; a command for each
-    # (counted from the first trajectory on: before it, the recorder was still being met).
+    # Lock-step: one joint state per physics step, 1 ms apart, none lost; a command for each,
+    # counted from the first trajectory (before it, the recorder was still being met) to the
+    # last joint state (after it, the stopping controller sends zeros on its own).
     stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
                        for m in messages['/joint_states']])
     stepped = stamps[stamps > 0.0]   # arm_sim repeats its first state until a command comes
     assert np.allclose(np.diff(stepped), 0.001, atol=1e-6), 'joint states were lost'
-    since = log_times['/ik_controller/trajectory'][0]
-    states, commands = (sum(t >= since for t in log_times[topic]) for topic in (
+    since, until = log_times['/ik_controller/trajectory'][0], log_times['/joint_states'][-1]
+    states, commands = (sum(since <= t <= until for t in log_times[topic]) for topic in (
         '/joint_states', '/forward_velocity_controller/commands'))
     assert states > 7000 and abs(commands - states) <= 3, (states, commands)
     assert len(messages['/ik_controller/tracking_error']) == len(
