@@ -415,9 +415,10 @@ class IKControllerNode(Node):
 
     def _publish_paths(self) -> None:
         for publisher, poses in zip(self.path_pubs, (self.paths.reference, self.paths.executed)):
-            path = PathRecorder.path(poses)
-            if path is not None and publisher.get_subscription_count():
-                publisher.publish(path)
+            if publisher.get_subscription_count():   # building a Path costs: listeners only
+                path = PathRecorder.path(poses)
+                if path is not None:
+                    publisher.publish(path)
 
     def _publish_diagnostics(self) -> None:
         self.diagnostics_pub.publish(controller_diagnostics(
