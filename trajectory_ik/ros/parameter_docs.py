@@ -18,6 +18,7 @@ from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import merged
 from trajectory_ik.core.declarations import PerJoint
 from trajectory_ik.ros.arm_sim_options import ArmSimOptions
+from trajectory_ik.ros.arm_view_options import ArmViewOptions
 from trajectory_ik.ros.controller_options import ControllerNodeOptions
 from trajectory_ik.ros.robot_description import RobotDescription
 
@@ -70,6 +71,7 @@ def tables() -> dict:
             declarations(ControllerNodeOptions), declarations(ControllerSettings),
             declarations(CollisionSettings))),
         'arm_sim parameters': markdown_table(declarations(ArmSimOptions)),
+        'arm_view parameters': markdown_table(declarations(ArmViewOptions)),
     }
 
 
