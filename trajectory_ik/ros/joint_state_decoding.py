@@ -86,7 +86,11 @@ class JointStateDecoder:
                     positions=position[order], stamp=sec + nanosec * 1e-9,
                     optional={name: float(position[i]) for name, i in optional} or None)
         # Another form, other names, or something to complain about: the full path.
-        msg = deserialize_message(data, JointState)
+        try:
+            msg = deserialize_message(data, JointState)
+        except RuntimeError:   # rclpy's RMWError: bytes from the wire, not our fault
+            raise JointStateError('joint state ignored: its bytes are not a sensor_msgs/'
+                                  'JointState (they cannot be deserialized)') from None
         reading = self.decode(msg)
         key = (tuple(msg.name), msg.header.frame_id)
         if not reading.note and key != self._reader_key:
