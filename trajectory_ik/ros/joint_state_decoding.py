@@ -93,8 +93,9 @@ class JointStateDecoder:
                                   'JointState (they cannot be deserialized)') from None
         reading = self.decode(msg)
         key = (tuple(msg.name), msg.header.frame_id)
-        if not reading.note and key != self._reader_key:
+        if not reading.note and key != self._reader_key and not self._with_velocities:
             # Once per kind of message: where no reader fits, the full path stays in use.
+            # (The reader skips velocities: a decoder that wants them keeps the full path.)
             self._reader_key = key
             self._reader = joint_state_reader(msg, data)
             self._reader_order = self._order(key[0])
