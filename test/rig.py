@@ -253,8 +253,9 @@ class Rig(_NodeRig):
         Asserts that it got no answer, and that the next good state is answered.
         """
         warnings = self.state_warnings(msg)
-        self.t += self.dt
+        self.t += self.dt      # its own stamp: were the bad one taken, this is answered too
         self.exchange(self.joint_state())
+        self.t += self.dt
         return warnings
 
     def offer(self, msg: JointState, q) -> np.ndarray:

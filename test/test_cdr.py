@@ -1,4 +1,4 @@
-"""The CDR shortcuts (cdr.py, cdr.py) against rclpy's own serializer.
+"""The CDR shortcuts (cdr.py) against rclpy's own serializer, and the decoder built on them.
 
 And the nodes' use of them: the same message either way, or ``None`` and rclpy's path.
 """
@@ -16,7 +16,12 @@ from std_msgs.msg import MultiArrayDimension
 
 from rig import Rig
 from trajectory_ik.ros import cdr
+from trajectory_ik.ros import ik_controller
+from trajectory_ik.ros import joint_state_decoding
+from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.conversions import time_to_seconds
+from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
+from trajectory_ik.ros.joint_state_decoding import JointStateError
 
 RNG = np.random.default_rng(7)
 SPECIAL = [0.0, -0.0, math.inf, -math.inf, 5e-324, 1.7976931348623157e308]
@@ -138,7 +143,126 @@ def test_serialized_io_accepts_the_forms_rclpy_agrees_with():
     assert cdr.joint_state_reader(other, serialize_message(msg)) is None
 
 
-# -- ik_controller on its serialized path ---------------------------------------------------------
+# -- the joint-state decoder: the serialized fast path and rclpy's ----------------------------
+
+class ReaderSpy:
+    """Stands in for ``cdr.joint_state_reader`` in the decoder: counts what is built and read.
+
+    With ``fits`` False it builds nothing (as for an RMW whose bytes the reader does not take).
+    """
+
+    def __init__(self, fits=True):
+        self.fits = fits
+        self.built, self.reads = [], 0
+
+    def __call__(self, msg, data):
+        self.built.append(tuple(msg.name))
+        reader = cdr.joint_state_reader(msg, data) if self.fits else None
+        return None if reader is None else CountingReader(reader, self)
+
+
+class CountingReader:
+    """A JointStateReader that counts the messages it read."""
+
+    def __init__(self, reader, spy):
+        self.reader, self.spy, self.count = reader, spy, reader.count
+
+    def read(self, data):
+        read = self.reader.read(data)
+        self.spy.reads += read is not None
+        return read
+
+
+@pytest.fixture
+def spy(monkeypatch):
+    found = ReaderSpy()
+    monkeypatch.setattr(joint_state_decoding, 'joint_state_reader', found)
+    return found
+
+
+ARM = [f'joint_a{i}' for i in range(1, 8)]
+
+
+def arm_state(positions, joint_names=ARM, stamp=1.25):
+    msg = JointState(name=list(joint_names), position=[float(v) for v in positions])
+    msg.header.stamp = seconds_to_time(stamp)
+    return msg
+
+
+def test_serialized_joint_states_give_what_messages_give(spy):
+    """The fast path and rclpy's conversion agree, shuffled names and extra joints included."""
+    decoder = JointStateDecoder(ARM, optional_names=['finger'])
+    q = RNG.normal(size=7)
+    order = [3, 0, 6, 1, 5, 2, 4]
+    kinds = [(ARM, q), ([ARM[i] for i in order] + ['finger'], list(q[order]) + [0.01])]
+    for kind, (joint_names, positions) in enumerate(kinds):
+        for k in range(3):        # the first builds the reader, the next two use it
+            msg = arm_state(positions, joint_names, stamp=2.0 + 0.001 * k)
+            fast = decoder.decode_bytes(serialize_message(msg))
+            slow = JointStateDecoder(ARM, optional_names=['finger']).decode(msg)
+            np.testing.assert_array_equal(fast.positions, q)
+            np.testing.assert_array_equal(slow.positions, q)
+            assert fast.stamp == slow.stamp == time_to_seconds(msg.header.stamp)
+            assert fast.optional == slow.optional == ({'finger': 0.01} if kind else None)
+            assert fast.note == slow.note == ''
+        assert spy.built == [tuple(names) for names, _ in kinds[:kind + 1]]
+        assert spy.reads == 2 * (kind + 1)
+
+
+def test_serialized_joint_state_problems_are_still_reported(spy):
+    decoder = JointStateDecoder(ARM)
+    q = RNG.normal(size=7)
+    decoder.decode_bytes(serialize_message(arm_state(q)))    # the reader is built
+    bad = arm_state(q)
+    bad.velocity = [1.0, 2.0]                                 # positions used, complaint made
+    reading = decoder.decode_bytes(serialize_message(bad))
+    np.testing.assert_array_equal(reading.positions, q)
+    assert 'velocity/effort' in reading.note
+    nan = q.copy()
+    nan[4] = math.nan                                         # passed on, for the caller
+    reads = spy.reads
+    reading = decoder.decode_bytes(serialize_message(arm_state(nan)))
+    assert spy.reads == reads + 1 and np.isnan(reading.positions[4])   # on the fast path
+    short = arm_state(q)
+    short.position = short.position[:5]
+    with pytest.raises(JointStateError, match='7 names but 5 positions'):
+        decoder.decode_bytes(serialize_message(short))
+    twice = arm_state(list(q) + [0.5], ARM + ['joint_a3'])
+    with pytest.raises(JointStateError, match=r"appear twice: \['joint_a3'\]"):
+        decoder.decode_bytes(serialize_message(twice))
+    with pytest.raises(JointStateError, match=r"lacks joints \['joint_a7'\]"):
+        decoder.decode_bytes(serialize_message(arm_state(q[:6], ARM[:6])))
+    with pytest.raises(JointStateError, match='cannot be deserialized'):
+        decoder.decode_bytes(b'\x00\x01\x00\x00' + b'\xff' * 40)
+    np.testing.assert_array_equal(decoder.decode_bytes(serialize_message(arm_state(q))).positions,
+                                  q)                          # and the good ones still read
+
+
+def test_a_reader_is_built_once_per_kind_of_joint_state(monkeypatch):
+    """Where no reader fits (another RMW's bytes), the full path is used without retrying."""
+    spy = ReaderSpy(fits=False)
+    monkeypatch.setattr(joint_state_decoding, 'joint_state_reader', spy)
+    decoder = JointStateDecoder(ARM)
+    for k in range(20):
+        q = RNG.normal(size=7)
+        reading = decoder.decode_bytes(serialize_message(arm_state(q, stamp=1.0 + k)))
+        np.testing.assert_array_equal(reading.positions, q)   # the full path kept going
+    assert spy.built == [tuple(ARM)]
+    order = [3, 0, 6, 1, 5, 2, 4]
+    decoder.decode_bytes(serialize_message(arm_state(q[order], [ARM[i] for i in order])))
+    assert len(spy.built) == 2                                # other names: tried once more
+
+
+def test_velocities_are_read_on_every_path_when_asked_for():
+    decoder = JointStateDecoder(ARM, with_velocities=True)
+    for k in range(3):
+        msg = arm_state(RNG.normal(size=7), stamp=1.0 + k)
+        msg.velocity = [0.1 * i for i in range(7)]
+        reading = decoder.decode_bytes(serialize_message(msg))
+        np.testing.assert_allclose(reading.velocities, msg.velocity)
+
+
+# -- ik_controller on its serialized path --------------------------------------------------------
 
 @pytest.fixture
 def rig(ros_context):
@@ -147,66 +271,52 @@ def rig(ros_context):
     r.close()
 
 
-def test_serialized_joint_states_give_what_messages_give(rig):
-    """The fast path and rclpy's conversion agree, shuffled names and extra joints included."""
-    node = rig.node
-    rig.run(5)
-    assert node._state_reader is not None          # the rig's states take the fast path
-    q = rig.sim.joint_positions() + 1e-4
-    order = [3, 0, 6, 1, 5, 2, 4]
-    for joint_names, positions in [(rig.model.joint_names, q),
-                                   ([rig.model.joint_names[i] for i in order] + ['finger'],
-                                    list(q[order]) + [0.01])]:
-        for path in ('message', 'serialized', 'serialized'):   # build the reader, then use it
-            rig.t += 0.001
-            msg = rig.joint_state(positions, names=joint_names)
-            if path == 'message':
-                node._on_joint_state(msg)
-            else:
-                node._on_serialized_joint_state(serialize_message(msg))
-            np.testing.assert_array_equal(node._q, q)
-            assert node._q_stamp == time_to_seconds(msg.header.stamp)
-        assert node._state_reader.names == tuple(joint_names)
-
-
-def test_serialized_joint_state_problems_are_still_reported(rig):
-    rig.run(5)
-    node = rig.node
-    count = len(rig.commands)
+def test_node_rejects_bad_serialized_joint_states_and_goes_on(rig):
+    rig.run(5)                     # the node's reader for the rig's states is built
     q = rig.sim.joint_positions()
-    rig.t += 0.001
+    rig.t += rig.dt
     bad = rig.joint_state(q)
     bad.velocity = [1.0, 2.0]                           # positions used, complaint made
-    node._on_serialized_joint_state(serialize_message(bad))
-    assert len(rig.commands) == count + 1 and 'velocity/effort' in node.warnings[-1]
-    rig.t += 0.001
+    assert 'velocity/effort' in ' '.join(rig.state_warnings(bad))
+    rig.take_commands(1, 'the answer to the sanitised state')
+    rig.t += rig.dt
     nan = q.copy()
     nan[4] = math.nan
-    node._on_serialized_joint_state(serialize_message(rig.joint_state(nan)))
-    assert len(rig.commands) == count + 1 and 'non-finite' in node.warnings[-1]
+    assert 'non-finite' in ' '.join(rig.publish_ignored(rig.joint_state(nan)))
     short = rig.joint_state(q)
     short.position = short.position[:5]
-    node._on_serialized_joint_state(serialize_message(short))
-    assert len(rig.commands) == count + 1 and '5 positions' in node.warnings[-1]
+    assert '5 positions' in ' '.join(rig.publish_ignored(short))
+    rig.run(3)                                          # and the loop goes on
 
 
-def test_commands_are_the_same_without_the_serialized_writer(ros_context):
+def test_undecodable_joint_state_bytes_are_dropped_with_a_warning(rig):
+    rig.run(3)
+    warnings = rig.publish_ignored(b'\x00\x01\x00\x00' + b'\xff' * 40)   # counts too big
+    assert warnings == ['joint state ignored: its bytes are not a sensor_msgs/JointState '
+                        '(they cannot be deserialized)']
+    rig.run(3)                                          # and the loop goes on
+
+
+def test_commands_are_the_same_without_the_serialized_writer(ros_context, monkeypatch):
     """Without the writer (an RMW that disagreed) the node publishes the same commands.
 
     It then publishes rclpy messages; closed loop, the commands are identical.
     """
-    runs = []
+    runs, asked = [], []
     for fast in (True, False):
+        def writer(count, fast=fast):
+            asked.append((count, fast))
+            return cdr.float64_array_writer(count) if fast else None
+        monkeypatch.setattr(ik_controller, 'float64_array_writer', writer)
         rig = Rig(ros_context, rest_pose=[0.0, 0.4, 0.0, -1.2, 0.0, 0.9, 0.0])
         try:
-            assert rig.node._command_writer is not None
-            if not fast:
-                rig.node._command_writer = None
-            rig.node.set_parameters([Parameter('epsilon', value=0.03)])
+            assert all(r.successful for r in rig.set_parameters(
+                [Parameter('epsilon', value=0.03)]))
             rig.run(200)
             runs.append(np.array(rig.commands))
         finally:
             rig.close()
+    assert asked == [(7, True), (7, False)]
     np.testing.assert_array_equal(runs[0], runs[1])
     assert np.abs(runs[0]).max() > 1e-3               # the arm moved: a real comparison
 
@@ -242,29 +352,3 @@ def test_readers_never_raise_and_agree_with_rclpy_on_damaged_bytes():
     assert read_any > 500      # plenty of damaged-but-readable messages were compared
 
 
-def test_undecodable_joint_state_bytes_are_dropped_with_a_warning(rig):
-    rig.run(3)
-    count = len(rig.commands)
-    guarded = rig.node._guarded(rig.node._on_serialized_joint_state, 'JointState')
-    guarded(b'\x00\x01\x00\x00' + b'\xff' * 40)       # counts far beyond the bytes
-    assert len(rig.commands) == count
-    assert rig.node.warnings[-1].startswith('JointState ignored')
-    rig.run(3)
-    assert len(rig.commands) == count + 3              # and the loop goes on
-
-
-def test_a_reader_is_built_once_per_kind_of_joint_state(rig, monkeypatch):
-    """Where no reader fits (another RMW's bytes), the full path is used without retrying."""
-    built = []
-    monkeypatch.setattr(serialized_io, 'joint_state_reader',
-                        lambda msg, data: built.append(tuple(msg.name)))   # "does not fit"
-    rig.node._state_reader = rig.node._state_reader_key = None
-    rig.run(20)
-    assert built == [tuple(rig.model.joint_names)] and rig.node._state_reader is None
-    assert len(rig.commands) == 20                       # the full path kept the loop going
-    order = [3, 0, 6, 1, 5, 2, 4]
-    rig.t += 0.001
-    q = rig.sim.joint_positions()
-    rig.node._on_serialized_joint_state(serialize_message(
-        rig.joint_state(q[order], names=[rig.model.joint_names[i] for i in order])))
-    assert len(built) == 2                               # other names: tried once more
