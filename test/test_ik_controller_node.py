@@ -1,245 +1,356 @@
-"""The ik_controller node, spun in-process: topics, parameters, stale input."""
+"""The ik_controller node, spun in-process: topics, parameters, stale input, diagnostics."""
 import math
+import time
 
-from builtin_interfaces.msg import Duration
-from geometry_msgs.msg import Transform
+from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticStatus
+from nav_msgs.msg import Path
 import numpy as np
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-from trajectory_msgs.msg import MultiDOFJointTrajectory
-from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
+from std_msgs.msg import Float64
 
-from conftest import spin_until
+from rig import ClockedRig
+from rig import Rig
+from rig import target_pose
+from rig import trajectory_message
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.ros.controller_messages import controller_diagnostics
+from trajectory_ik.ros.controller_messages import PATH_EVERY
+from trajectory_ik.ros.controller_state import ControllerState
+from trajectory_ik.ros.conversions import seconds_to_time
+from trajectory_ik.ros.conversions import time_to_seconds
+from trajectory_ik.ros.ik_controller import DIAGNOSTICS_PERIOD_S
 from trajectory_ik.ros.ik_controller import IKControllerNode
+from trajectory_ik.ros.ik_controller import LISTENERS_CHECK_S
 
 READY = np.array(bundled.READY_POSES['arm7'])
 NAMES = [f'joint_a{i}' for i in range(1, 8)]
 
 
-class Probe:
-    """A test-side node: publishes joint states and trajectories, records commands."""
-
-    def __init__(self, context, executor):
-        import rclpy
-        self.node = rclpy.create_node('probe', context=context)
-        executor.add_node(self.node)
-        self.commands = []
-        self.states = self.node.create_publisher(JointState, '/joint_states', 10)
-        self.trajectories = self.node.create_publisher(MultiDOFJointTrajectory,
-                                                       '/ik_controller/trajectory', 10)
-        self.node.create_subscription(Float64MultiArray, '/forward_velocity_controller/commands',
-                                      lambda m: self.commands.append(np.array(m.data)), 10)
-
-    def publish_state(self, q, names=NAMES, stamp_s=0.0):
-        msg = JointState(name=list(names), position=[float(v) for v in q])
-        msg.header.stamp.sec = int(stamp_s)
-        msg.header.stamp.nanosec = int(round((stamp_s % 1.0) * 1e9))
-        self.states.publish(msg)
-
-    def publish_line(self, start, offset, duration_s):
-        msg = MultiDOFJointTrajectory()
-        for k in range(1, 5):
-            point = MultiDOFJointTrajectoryPoint()
-            p = start + offset * k / 4
-            point.transforms = [Transform()]
-            point.transforms[0].translation.x, point.transforms[0].translation.y, \
-                point.transforms[0].translation.z = (float(v) for v in p)
-            t = duration_s * k / 4
-            point.time_from_start = Duration(sec=int(t), nanosec=int(round((t % 1) * 1e9)))
-            msg.points.append(point)
-        self.trajectories.publish(msg)
+def line(rig, offset, duration_s):
+    """A trajectory of four points along ``offset`` [m] from the hand, over ``duration_s``."""
+    start = rig.node.controller.hand_state_now(rig.t).position
+    return trajectory_message([duration_s * k / 4 for k in range(1, 5)],
+                              [start + np.asarray(offset) * k / 4 for k in range(1, 5)])
 
 
-def make_controller(executor, context, **overrides):
-    params = [Parameter(k, value=v) for k, v in overrides.items()]
-    node = IKControllerNode(context=context, parameter_overrides=params)
-    executor.add_node(node)
-    return node
+def open_loop(rig, q, ticks):
+    """Exchange ``ticks`` joint states all at ``q`` (the arm not moving); return the commands."""
+    commands = []
+    for _ in range(ticks):
+        commands.append(rig.exchange(rig.joint_state(q)))
+        rig.t += rig.dt
+    return np.array(commands)
 
 
-def hand_of(q):
-    return RobotModel.from_file(bundled.urdf_path('arm7')).forward_kinematics(q).translation
-
-
-def test_trajectory_in_gives_finite_commands_in_joints_order(ros_context, executor):
+def test_trajectory_in_gives_finite_commands_in_joints_order(ros_context):
     """Two controllers, the second with the joints listed in reverse: same motion, reversed."""
-    forward = make_controller(executor, ros_context, lockstep=True)
-    probe = Probe(ros_context, executor)
-    spin_until(executor, lambda: probe.states.get_subscription_count() > 0
-               and forward.command_pub.get_subscription_count() > 0)
-    shuffled = [NAMES[i] for i in (3, 0, 6, 1, 5, 2, 4)]   # any order: matched by name
-    probe.publish_state(READY[[3, 0, 6, 1, 5, 2, 4]], names=shuffled, stamp_s=1.0)
-    spin_until(executor, lambda: len(probe.commands) >= 1)
-    np.testing.assert_allclose(probe.commands[-1], 0.0, atol=1e-12)   # holding still
-    spin_until(executor, lambda: probe.trajectories.get_subscription_count() > 0)
-    probe.publish_line(hand_of(READY), np.array([0.05, 0.0, -0.05]), 0.5)
-    spin_until(executor, lambda: forward.state == 'tracking')
-    for k in range(2, 40):
-        probe.publish_state(READY, stamp_s=1.0 + k * 0.001)
-        spin_until(executor, lambda: len(probe.commands) >= k)
-    commands = np.array(probe.commands[1:])
-    assert commands.shape[1] == 7 and np.all(np.isfinite(commands))
-    assert np.max(np.abs(commands)) > 1e-3                      # it is moving
-    forward_last = commands[-1]
-    executor.remove_node(forward)
-    forward.destroy_node()
-
-    reverse = make_controller(executor, ros_context, lockstep=True, joints=NAMES[::-1])
-    probe.commands.clear()
-    spin_until(executor, lambda: reverse.command_pub.get_subscription_count() > 0)
-    probe.publish_state(READY, stamp_s=1.0)
-    spin_until(executor, lambda: len(probe.commands) >= 1)
-    spin_until(executor, lambda: probe.trajectories.get_subscription_count() > 0)
-    probe.publish_line(hand_of(READY), np.array([0.05, 0.0, -0.05]), 0.5)
-    spin_until(executor, lambda: reverse.state == 'tracking')
-    for k in range(2, 40):
-        probe.publish_state(READY, stamp_s=1.0 + k * 0.001)
-        spin_until(executor, lambda: len(probe.commands) >= k)
-    np.testing.assert_allclose(probe.commands[-1], forward_last[::-1], atol=1e-9)
+    shuffled = [3, 0, 6, 1, 5, 2, 4]   # any order: matched by name
+    last = {}
+    for joints in (NAMES, NAMES[::-1]):
+        rig = Rig(ros_context, joints=joints)
+        try:
+            order = [NAMES.index(name) for name in rig.model.joint_names]
+            q = READY[order]
+            first = rig.exchange(rig.joint_state(q[shuffled], names=[
+                rig.model.joint_names[i] for i in shuffled]))
+            np.testing.assert_allclose(first, 0.0, atol=1e-12)        # holding still
+            rig.t += rig.dt
+            assert rig.send(line(rig, [0.05, 0.0, -0.05], 0.5))['status'] == 'accepted'
+            commands = open_loop(rig, q, 38)
+            assert commands.shape == (38, 7) and np.all(np.isfinite(commands))
+            assert np.max(np.abs(commands)) > 1e-3                     # it is moving
+            last[tuple(joints)] = commands[-1]
+        finally:
+            rig.close()
+    np.testing.assert_allclose(last[tuple(NAMES[::-1])], last[tuple(NAMES)][::-1], atol=1e-9)
 
 
-def call_set(executor, client, parameters):
-    future = client.set_parameters(parameters)
-    spin_until(executor, future.done)
-    return future.result().results
+def test_parameters_applied_or_rejected_with_reason(ros_context):
+    rig = Rig(ros_context)
+    try:
+        ok = rig.set_parameters([Parameter('epsilon', value=0.05),
+                                 Parameter('joint_weights', value=[2.0] * 7),
+                                 Parameter('damping', value='singular_value')])
+        assert all(r.successful for r in ok)
+        # Applied between ticks: the next tick uses them.
+        rig.run(1)
+        settings = rig.node.controller.settings
+        assert settings.epsilon == 0.05 and settings.damping == 'singular_value'
+        np.testing.assert_array_equal(settings.joint_weights, [2.0] * 7)
+        # The first measured pose became the rest pose, visible as the parameter.
+        np.testing.assert_allclose(rig.node.get_parameter('rest_pose').value,
+                                   rig.sent_at[0])
+
+        rejected = {
+            'epsilon': (Parameter('epsilon', value=-1.0), 'out of range Min: 0.0'),
+            'epsilon_nan': (Parameter('epsilon', value=math.nan), 'nan'),
+            'weights_length': (Parameter('joint_weights', value=[1.0] * 3), '7 values'),
+            'weights_zero': (Parameter('joint_weights', value=[1.0] * 6 + [0.0]), '> 0'),
+            'weights_type': (Parameter('joint_weights', value=['a'] * 7), 'parameter type'),
+            'rest_outside': (Parameter('rest_pose', value=[0.0, 3.0] + [0.0] * 5),
+                             'joint_a2'),
+            'damping': (Parameter('damping', value='magic'), 'one of'),
+            'control_rate': (Parameter('control_rate', value=10.0), 'read-only'),
+        }
+        for key, (parameter, reason) in rejected.items():
+            result, = rig.set_parameters([parameter])
+            assert not result.successful, key
+            assert reason in result.reason, (key, result.reason)
+        # The old values stay in force.
+        assert rig.node.get_parameter('epsilon').value == 0.05
+        assert list(rig.node.get_parameter('joint_weights').value) == [2.0] * 7
+        assert rig.node.get_parameter('damping').value == 'singular_value'
+        # Integers for doubles are taken, exactly (users write -p joint_weights:=[1, 2, ...]).
+        assert all(r.successful for r in rig.set_parameters(
+            [Parameter('joint_weights', value=[1, 2, 3, 4, 5, 6, 7])]))
+        # Types are what the contract says.
+        future = rig.parameter_client.get_parameters(['epsilon', 'joint_weights',
+                                                      'track_orientation'])
+        rig.wait(future.done, 'the parameter service answered')
+        values = future.result().values
+        assert [v.type for v in values] == [ParameterType.PARAMETER_DOUBLE,
+                                            ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                            ParameterType.PARAMETER_BOOL]
+        assert list(values[1].double_array_value) == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
+        rig.run(1)
+        np.testing.assert_array_equal(rig.node.controller.settings.joint_weights,
+                                      [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0])
+    finally:
+        rig.close()
 
 
-def test_parameters_applied_or_rejected_with_reason(ros_context, executor):
-    controller = make_controller(executor, ros_context, lockstep=True)
-    probe = Probe(ros_context, executor)
-    client = AsyncParameterClient(probe.node, 'ik_controller')
-    assert client.wait_for_services(timeout_sec=10.0)
-
-    ok = call_set(executor, client, [Parameter('epsilon', value=0.05),
-                                     Parameter('joint_weights', value=[2.0] * 7),
-                                     Parameter('damping', value='singular_value')])
-    assert all(r.successful for r in ok)
-    # Applied between ticks: the next tick uses them.
-    spin_until(executor, lambda: controller.command_pub.get_subscription_count() > 0)
-    probe.publish_state(READY, stamp_s=2.0)
-    spin_until(executor, lambda: len(probe.commands) >= 1)
-    settings = controller.controller.settings
-    assert settings.epsilon == 0.05 and settings.damping == 'singular_value'
-    np.testing.assert_array_equal(settings.joint_weights, [2.0] * 7)
-    # The first measured pose became the rest pose, visible as the parameter.
-    np.testing.assert_allclose(controller.get_parameter('rest_pose').value, READY)
-
-    rejected = {
-        'epsilon': (Parameter('epsilon', value=-1.0), ''),
-        'epsilon_nan': (Parameter('epsilon', value=math.nan), 'nan'),
-        'weights_length': (Parameter('joint_weights', value=[1.0] * 3), '7 values'),
-        'weights_zero': (Parameter('joint_weights', value=[1.0] * 6 + [0.0]), '> 0'),
-        'weights_type': (Parameter('joint_weights', value=[1, 2, 3, 4, 5, 6, 7]), 'type'),
-        'rest_outside': (Parameter('rest_pose', value=[0.0, 3.0] + [0.0] * 5),
-                         'joint_a2'),
-        'damping': (Parameter('damping', value='magic'), 'one of'),
-        'control_rate': (Parameter('control_rate', value=10.0), 'read-only'),
-    }
-    for key, (parameter, reason) in rejected.items():
-        result, = call_set(executor, client, [parameter])
-        assert not result.successful, key
-        assert result.reason and reason in result.reason, (key, result.reason)
-    # The old values stay in force.
-    assert controller.get_parameter('epsilon').value == 0.05
-    assert controller.get_parameter('joint_weights').value.tolist() == [2.0] * 7
-    assert controller.get_parameter('damping').value == 'singular_value'
-    # Types are what the contract says.
-    future = client.get_parameters(['epsilon', 'joint_weights', 'track_orientation'])
-    spin_until(executor, future.done)
-    types = [v.type for v in future.result().values]
-    assert types == [ParameterType.PARAMETER_DOUBLE, ParameterType.PARAMETER_DOUBLE_ARRAY,
-                     ParameterType.PARAMETER_BOOL]
-
-
-def test_stale_joint_states_give_zero_commands(ros_context, executor):
-    controller = make_controller(executor, ros_context, joint_state_timeout=0.05,
-                                 control_rate=200.0)
-    probe = Probe(ros_context, executor)
-    spin_until(executor, lambda: probe.states.get_subscription_count() > 0
-               and controller.command_pub.get_subscription_count() > 0
-               and probe.trajectories.get_subscription_count() > 0)
-    q = READY.copy()
-    probe.publish_state(q)
-    spin_until(executor, lambda: controller.controller.seeded)
-    probe.publish_line(hand_of(READY), np.array([0.1, 0.0, -0.1]), 2.0)
-    spin_until(executor, lambda: controller.state == 'tracking')
-    for _ in range(30):   # keep states coming while it moves
-        probe.publish_state(q)
-        executor.spin_once(timeout_sec=0.005)
-    assert any(np.max(np.abs(c)) > 1e-3 for c in probe.commands)
-    spin_until(executor, lambda: controller.state == 'stale', timeout_s=5.0)
-    count = len(probe.commands)
-    spin_until(executor, lambda: len(probe.commands) >= count + 5)
-    for command in probe.commands[count:]:
-        np.testing.assert_array_equal(command, np.zeros(7))
-    # States come back: it resumes from the measured pose, without a jump.
-    probe.commands.clear()
-    probe.publish_state(q)
-    spin_until(executor, lambda: controller.state != 'stale' and len(probe.commands) > 0)
-    assert np.max(np.abs(probe.commands[0])) < 1e-6
+def test_stale_joint_states_give_zero_commands_within_two_periods(ros_context):
+    """On the timer node (200 Hz here): counted in periods of the node's own clock."""
+    rig = ClockedRig(ros_context, control_rate=200.0, pullback_gain=0.0)   # nothing but Δr
+    try:
+        rig.run(3)
+        rig.send(line(rig, [0.1, 0.0, -0.1], 2.0))
+        rig.run(30)                        # states keep coming while it moves
+        assert np.max(np.abs(rig.commands[-1])) > 1e-3
+        timeout = 1.0
+        assert all(r.successful for r in rig.set_parameters(
+            [Parameter('joint_state_timeout', value=timeout)]))
+        rig.run(1)                         # applied between ticks
+        rig.wait(lambda: rig.node.measured.silence() > timeout, 'the joint states aged')
+        # Stale now, and no period has passed since: the next two must stop the arm.
+        stopped = [rig.tick() for _ in range(2)]
+        assert any(np.array_equal(c, np.zeros(7)) for c in stopped)
+        assert rig.node.state == 'stale'
+        for _ in range(5):                 # and it stays stopped, period after period
+            np.testing.assert_array_equal(rig.tick(), np.zeros(7))
+        # States come back, the arm moved meanwhile: it resumes from the measured pose.
+        rig.sim.reset(rig.sim.joint_positions() + 0.01)
+        q = rig.sim.joint_positions()
+        rig.publish_state(rig.joint_state(q))
+        resumed = rig.tick()
+        np.testing.assert_array_equal(rig.node.last_result.measured_joints, q)   # a real tick
+        assert np.max(np.abs(resumed)) < 1e-6                                    # no jump
+        rig.run(1)
+        assert rig.node.state == 'holding'
+    finally:
+        rig.close()
 
 
 @pytest.mark.parametrize('joints', [['joint_a1', 'nope']])
 def test_bad_joints_parameter_fails_with_one_sentence(ros_context, joints):
     from trajectory_ik.core.errors import RobotModelError
-    with pytest.raises(RobotModelError, match='not movable joints'):
+    with pytest.raises(RobotModelError, match='nope'):
         IKControllerNode(context=ros_context,
                          parameter_overrides=[Parameter('joints', value=joints)])
 
 
+def until_received(rig, messages, what):
+    """Close the loop period by period until ``messages`` is not empty."""
+    deadline = time.monotonic() + 30.0
+    while not messages:
+        assert time.monotonic() < deadline, f'no {what}'
+        rig.run(1)
+
+
+def diagnostics_of_one_tick(rig, diagnostics):
+    """Let the diagnostics fall due (wall time, no tick meanwhile), tick once: its message."""
+    since = time.monotonic()
+    rig.wait(lambda: time.monotonic() > since + DIAGNOSTICS_PERIOD_S + 0.1, 'diagnostics due')
+    diagnostics.clear()
+    rig.run(1)
+    rig.wait(lambda: diagnostics, '/diagnostics')
+    return diagnostics[-1].status[0]
+
+
 def test_diagnostics_and_paths_follow_a_control_tick_one_per_period(ros_context):
-    """On the control timer, after the command: never stacked onto one period."""
-    node = IKControllerNode(context=ros_context)
+    """On the control timer, after the tick: both due at once go out on two periods."""
+    rig = ClockedRig(ros_context)
+    diagnostics, paths = [], []
+    rig.client.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
+    rig.client.create_subscription(Path, '/ik_controller/executed_path', paths.append, 10)
     try:
-        published = []
-        for name, publisher in (('command', node.command_pub),
-                                ('diagnostics', node.diagnostics_pub)):
-            publisher.publish = lambda msg, name=name: published.append(name)
-        paths = []
-        node._publish_paths = lambda: paths.append(len(published))
-        node._housekeeping[1][2] = node._publish_paths
-        node._use_joint_positions(READY.copy(), 0.0)
-        for job in node._housekeeping:
-            job[0] = 0.0                        # both due now
-        node._on_timer()
-        assert published == ['command', 'diagnostics'] and paths == []
-        node._on_timer()
-        assert published == ['command', 'diagnostics', 'command'] and paths == [3]
-        node._on_timer()                        # neither is due again for a while
-        assert published[3:] == ['command'] and paths == [3]
-        assert all(job[0] > 0.0 for job in node._housekeeping)
+        rig.run(3)
+        until_received(rig, paths, 'executed path')   # its poses were recorded at ticks...
+        recorded = time_to_seconds(paths[-1].poses[-1].header.stamp)
+        period = PATH_EVERY * rig.dt                   # ...one every PATH_EVERY
+        # Up to the tick before a recording one, then no tick until both jobs are due.
+        def recording(t):
+            k = (t - recorded) / period
+            return abs(k - round(k)) < 1e-6
+        while not recording(rig.t + 2 * rig.dt):
+            rig.run(1)
+        paths.clear()
+        status = diagnostics_of_one_tick(rig, diagnostics)   # tick N: built from that tick
+        values = {kv.key: kv.value for kv in status.values}
+        assert values['timer_ticks'] == str(rig.node.timer_ticks)
+        assert values['tracking_error_m'] == f'{rig.node.last_result.tracking_error:.6g}'
+        rig.run(1)             # tick N + 1 (a recording one): the path, not stacked onto N
+        rig.wait(lambda: paths, 'the executed path')
+        assert time_to_seconds(paths[-1].poses[-1].header.stamp) == pytest.approx(rig.t)
+        assert len(diagnostics) == 1
     finally:
-        node.destroy_node()
+        rig.close()
 
 
-def test_optional_topics_look_for_listeners_every_tenth_of_a_second_on_the_timer(ros_context):
-    """Four lookups a tick cost ~10 µs: the timer looks every 0.1 s (lock-step: every tick)."""
-    import time
-    from trajectory_ik.ros.ik_controller import LISTENERS_CHECK_S
-    node = IKControllerNode(context=ros_context)
+def test_optional_topics_find_new_listeners(ros_context):
+    """Lock-step looks for listeners every tick; the timer node within LISTENERS_CHECK_S."""
+    for make in (Rig, ClockedRig):
+        rig = make(ros_context)
+        errors = []
+        try:
+            rig.run(3)
+            rig.client.create_subscription(Float64, '/ik_controller/tracking_error',
+                                           errors.append, 10)
+            rig.wait(lambda: rig.node.error_pub.get_subscription_count() > 0, 'matched')
+            if make is ClockedRig:   # let the node's next look-up be due (wall time)
+                since = time.monotonic()
+                rig.wait(lambda: time.monotonic() > since + LISTENERS_CHECK_S, 'look-up due')
+            rig.run(1)               # one tick: it publishes to the new listener
+            rig.wait(lambda: errors, 'the tracking error')
+            assert errors[-1].data == rig.node.last_result.tracking_error
+        finally:
+            rig.close()
+
+
+def tick_result():
+    model = RobotModel.from_file(bundled.urdf_path('arm7'))
+    controller = TrackingController(model, 0.001, ControllerSettings())
+    return controller.tick(0.0, READY)
+
+
+def test_diagnostics_content():
+    result = tick_result()
+    array = controller_diagnostics(
+        ControllerState.TRACKING, 'arm7', stamp=seconds_to_time(12.5), joint_state_timeout=0.1,
+        last_warning='trajectory rejected: it has no points', tick_times=(2.5e-5, 1.25e-4),
+        timer_ticks=1234, missed_periods=3, result=result, extra={'closest_pair': 'a/b'})
+    status, = array.status
+    assert (array.header.stamp.sec, array.header.stamp.nanosec) == (12, 500_000_000)
+    assert status.hardware_id == 'arm7' and status.level == DiagnosticStatus.OK
+    values = {kv.key: kv.value for kv in status.values}
+    assert values == {
+        'state': 'tracking', 'last_warning': 'trajectory rejected: it has no points',
+        'tick_time_mean_ms': '0.0250', 'tick_time_max_ms': '0.1250', 'timer_ticks': '1234',
+        'missed_periods': '3',
+        'smallest_singular_value': f'{result.smallest_singular_value:.6g}',
+        'manipulability': f'{result.manipulability:.6g}',
+        'damping_in_use': f'{result.damping:.6g}',
+        'tracking_error_m': f'{result.tracking_error:.6g}',
+        'velocity_scale': f'{result.velocity_scale:.4f}',
+        'reference_residual_m': f'{result.reference_residual:.6g}', 'closest_pair': 'a/b'}
+    assert 0.0 < result.smallest_singular_value and 0.0 < result.manipulability
+    stale, = controller_diagnostics(
+        ControllerState.STALE, 'arm7', stamp=seconds_to_time(0.0), joint_state_timeout=0.1,
+        last_warning='', tick_times=(0.0, 0.0), timer_ticks=0, missed_periods=0).status
+    assert stale.level == DiagnosticStatus.ERROR and 'no joint state for more than 0.1 s' in (
+        stale.message)
+    assert {kv.key for kv in stale.values} == {'state', 'last_warning', 'tick_time_mean_ms',
+                                               'tick_time_max_ms', 'timer_ticks',
+                                               'missed_periods'}
+
+
+def test_diagnostics_topic_reports_the_node(ros_context):
+    rig = ClockedRig(ros_context)
+    diagnostics = []
+    rig.client.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
     try:
-        lookups = []
-        count = node.current_pose_pub.get_subscription_count
-        node.current_pose_pub.get_subscription_count = lambda: lookups.append(1) or count()
-        node._use_joint_positions(READY.copy(), 0.0)
-        started = time.monotonic()
-        ticks = 0
-        while time.monotonic() - started < 0.8 * LISTENERS_CHECK_S:
-            node._on_timer()
-            ticks += 1
-        assert ticks > 20 and len(lookups) == 1
-        node._listeners_checked -= LISTENERS_CHECK_S       # a tenth of a second later
-        node._on_timer()
-        assert len(lookups) == 2
-        node.lockstep = True
-        for _ in range(3):
-            node._publish_reference(0.0, node.last_result)
-        assert len(lookups) == 5
+        rig.run(3)
+        rig.send(trajectory_message([1.0], [[0.0, 0.0, 0.0]], frame_id='map'))   # a warning
+        status = diagnostics_of_one_tick(rig, diagnostics)
+        values = {kv.key: kv.value for kv in status.values}
+        result = rig.node.last_result
+        assert status.name == 'ik_controller: tracking' and status.hardware_id == 'arm7'
+        assert values['state'] == 'holding' and status.level == DiagnosticStatus.OK
+        assert values['last_warning'].startswith("trajectory rejected: frame_id 'map'")
+        assert values['timer_ticks'] == str(rig.node.timer_ticks)   # every period counted
+        assert int(values['missed_periods']) >= 0
+        assert float(values['tick_time_mean_ms']) > 0.0
+        assert float(values['tick_time_max_ms']) >= float(values['tick_time_mean_ms'])
+        for key, value in (('smallest_singular_value', result.smallest_singular_value),
+                           ('manipulability', result.manipulability),
+                           ('damping_in_use', result.damping)):
+            assert values[key] == f'{value:.6g}', key
     finally:
-        node.destroy_node()
+        rig.close()
+
+
+FALLBACK_URDF = """<?xml version="1.0"?>
+<robot name="cylindrical">
+  <link name="base_link"/>
+  <link name="column"><inertial><mass value="1"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="carriage"><inertial><mass value="1"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="tool0"><inertial><mass value="0.5"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="turn" type="continuous">
+    <parent link="base_link"/><child link="column"/><axis xyz="0 0 1"/>
+  </joint>
+  <joint name="lift" type="prismatic">
+    <parent link="column"/><child link="carriage"/><origin xyz="0 0 0.5"/><axis xyz="0 0 1"/>
+    <limit lower="-0.4" upper="0.4" effort="100" velocity="0"/>
+  </joint>
+  <joint name="reach" type="prismatic">
+    <parent link="carriage"/><child link="tool0"/><origin xyz="0.5 0 0"/><axis xyz="1 0 0"/>
+    <limit lower="-0.3" upper="0.3" effort="100" velocity="0"/>
+  </joint>
+</robot>
+"""
+
+
+def test_joints_without_velocity_limits_get_the_fallback_limits(ros_context, tmp_path):
+    """No URDF velocity limit: 2 rad/s for a revolute joint, 0.5 m/s for a prismatic one."""
+    urdf = tmp_path / 'cylindrical.urdf'
+    urdf.write_text(FALLBACK_URDF)
+    rig = Rig(ros_context, urdf_path=str(urdf), max_linear_speed=10.0,
+              max_linear_acceleration=1000.0, max_hand_speed=100.0,
+              max_hand_acceleration=1000.0, max_joint_acceleration=1000.0)
+    try:
+        rig.run(3)
+        x, _, z = rig.hand()
+        # A quarter turn round the column (in a straight line: in, then out), then up: the
+        # reference far faster than the joints can go.
+        rig.send_target([0.0, x, z])
+        rig.run(1500)
+        rig.send_target([0.0, x, z + 0.3])
+        rig.run(1500)
+        commands = np.abs(np.array(rig.commands))
+        limits = np.array([2.0, 0.5, 0.5])
+        assert np.all(commands <= limits * (1 + 1e-9))
+        assert np.all(commands.max(axis=0) > 0.99 * limits)   # each joint ran at its limit
+    finally:
+        rig.close()
+
+
+def test_target_pose_streamed_is_followed(ros_context):
+    rig = Rig(ros_context)
+    try:
+        rig.run(3)
+        goal = rig.hand() + np.array([0.0, -0.03, 0.02])
+        rig.targets.publish(target_pose(goal, frame_id='base_link'))
+        rig.wait(lambda: rig.node.state == 'tracking', 'the target taken')
+        rig.run(1500)
+        assert np.linalg.norm(rig.hand() - goal) < 1e-3
+    finally:
+        rig.close()
