@@ -21,6 +21,7 @@ value. Run-time sets pass a pre-set callback (conversion) and an on-set callback
 from __future__ import annotations
 
 from typing import Callable, Dict, Optional
+import weakref
 
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
@@ -44,6 +45,25 @@ BIG = 1.0e9
 
 #: A check across parameters or against the robot: (name -> value) -> error or None.
 Check = Callable[[object], Optional[str]]
+
+#: The tables of each node (weakly). rclpy concatenates the lists its pre-set callbacks
+#: return, so a node with two tables (robot description, node options) gets one callback
+#: converting for both: a callback per table listed each parameter twice, once unconverted.
+_TABLES_OF_NODE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _converter(tables: list) -> Callable:
+    """The pre-set callback of a node: integers for doubles, by whichever table declares them."""
+    def convert(parameters):
+        converted = []
+        for parameter in parameters:
+            for table in filter(None, (ref() for ref in tables)):
+                if parameter.name in table.table:
+                    parameter = table.converted(parameter)
+                    break
+            converted.append(parameter)
+        return converted
+    return convert
 
 
 def descriptor_of(declaration: Declaration) -> ParameterDescriptor:
@@ -124,7 +144,11 @@ class ParameterTable:
             self.values[name] = value
         self._redeclare({name: declaration for name, declaration in self.table.items()
                          if name not in self._later})
-        node.add_pre_set_parameters_callback(self._convert)
+        tables = _TABLES_OF_NODE.get(node)
+        if tables is None:
+            tables = _TABLES_OF_NODE[node] = []
+            node.add_pre_set_parameters_callback(_converter(tables))
+        tables.append(weakref.ref(self))
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._taken)
         return dict(self.values)
@@ -172,17 +196,13 @@ class ParameterTable:
         """Also run ``check(values_after)`` on every set (checks across parameters)."""
         self._batch_check = check
 
-    def _convert(self, parameters):
-        converted = []
-        for parameter in parameters:
-            declaration = self.table.get(parameter.name)
-            if (declaration is not None and 'double' in declaration.kind
-                    and parameter.type_ in (Parameter.Type.INTEGER,
-                                            Parameter.Type.INTEGER_ARRAY)):
-                parameter = Parameter(parameter.name,
-                                      value=declaration.coerce(parameter.value))
-            converted.append(parameter)
-        return converted
+    def converted(self, parameter: Parameter) -> Parameter:
+        """``parameter`` with integers for a double converted exactly (else unchanged)."""
+        declaration = self.table.get(parameter.name)
+        if (declaration is not None and 'double' in declaration.kind
+                and parameter.type_ in (Parameter.Type.INTEGER, Parameter.Type.INTEGER_ARRAY)):
+            return Parameter(parameter.name, value=declaration.coerce(parameter.value))
+        return parameter
 
     def _on_set(self, parameters) -> SetParametersResult:
         after = dict(self.values)
