@@ -168,7 +168,7 @@ class _NodeRig:
         """Publish a joint state (or its bytes) bracketed by sentinels; return its warnings.
 
         In lock-step, an accepted state is answered: take that command with
-        :meth:`take_commands`.
+        :meth:`take_answer`.
         """
         data = serialize_message(msg) if isinstance(msg, JointState) else msg
         return self._bracketed(self._sentinel_state, lambda: self.states.publish(data),
@@ -231,7 +231,7 @@ class Rig(_NodeRig):
         node: the IKControllerNode (read its public state only).
         sim: the in-process ArmSimulation.
         commands: every command the node published, in order (arrays).
-        sent_at: the joints published before each command :meth:`run` took.
+        sent_at: the joints (command order) each answered state carried, in order.
         errors: the node's tracking error after each tick of :meth:`run` [m].
         omegas: the velocity targets ω after each tick of :meth:`run` [rad/s].
         statuses: every trajectory status received (dicts of its values, plus 'level').
@@ -245,7 +245,14 @@ class Rig(_NodeRig):
     def exchange(self, msg: JointState):
         """Publish a joint state; return the command that answers it (the only one)."""
         self.states.publish(serialize_message(msg))
-        return self.take_commands(1, 'the answer to a joint state')[0]
+        return self.take_answer(msg)
+
+    def take_answer(self, msg: JointState):
+        """Wait for the one command answering ``msg`` (published); note what it answered."""
+        command = self.take_commands(1, 'the answer to a joint state')[0]
+        self.sent_at.append(np.array([msg.position[list(msg.name).index(name)]
+                                      for name in self.model.joint_names]))
+        return command
 
     def publish_ignored(self, msg) -> list:
         """Publish a joint state the node must reject; return the warnings it gave.
@@ -258,17 +265,17 @@ class Rig(_NodeRig):
         self.t += self.dt
         return warnings
 
-    def offer(self, msg: JointState, q) -> np.ndarray:
-        """Publish a joint state the node may take or not; return the one answer.
+    def offer(self, msg: JointState, q) -> tuple:
+        """Publish a joint state the node may take or not; return the one answer, warnings.
 
         A good state of joints ``q`` with the same stamp follows it: if the node took the
         first, it answered it and the second is the same moment again (not answered); if
         not, the second is answered. Either way exactly one command, for joints ``q``
         (so ``q`` must be what the first says, where the node could take it).
         """
-        self.states.publish(serialize_message(msg))
+        warnings = self.state_warnings(msg)
         stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-        return self.exchange(self.joint_state(q, stamp=stamp))
+        return self.exchange(self.joint_state(q, stamp=stamp)), warnings
 
     def run(self, ticks: int, on_tick=None):
         """Close the loop for ``ticks`` periods; return the hand positions (PyBullet)."""
@@ -276,9 +283,7 @@ class Rig(_NodeRig):
         for k in range(ticks):
             if on_tick is not None:
                 on_tick(k)
-            q = self.sim.joint_positions()
-            command = self.exchange(self.joint_state(q))
-            self.sent_at.append(q)
+            command = self.exchange(self.joint_state())
             result = self.node.last_result   # this tick's: the command came at its end
             self.errors.append(result.tracking_error)
             self.omegas.append(result.omega)

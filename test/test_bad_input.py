@@ -268,7 +268,7 @@ def test_joint_state_problems(rig):
     msg = rig.joint_state(q)
     msg.velocity = [0.0, 1.0]
     assert 'velocity/effort' in ' '.join(rig.state_warnings(msg))
-    rig.take_commands(1, 'the answer to the sanitised state')
+    rig.take_answer(msg)
     rig.t += rig.dt
     # Extra joints, any order: matched by name.
     order = [3, 0, 6, 1, 5, 2, 4]
@@ -279,7 +279,7 @@ def test_joint_state_problems(rig):
     np.testing.assert_allclose(rig.node.measured.q, q)
     rig.t += rig.dt
     rig.run(20)
-    assert_safe(rig.model, rig.commands[-20:], rig.sent_at[-20:])
+    assert_safe(rig.model, rig.commands, rig.sent_at)   # every answer, bad input between
 
 
 def test_time_going_backwards_restarts_from_the_measured_pose(rig):

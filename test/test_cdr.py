@@ -278,7 +278,7 @@ def test_node_rejects_bad_serialized_joint_states_and_goes_on(rig):
     bad = rig.joint_state(q)
     bad.velocity = [1.0, 2.0]                           # positions used, complaint made
     assert 'velocity/effort' in ' '.join(rig.state_warnings(bad))
-    rig.take_commands(1, 'the answer to the sanitised state')
+    rig.take_answer(bad)
     rig.t += rig.dt
     nan = q.copy()
     nan[4] = math.nan

@@ -1,8 +1,10 @@
-"""Both nodes as separate processes, started the way users start them (DESIGN.md §3).
+"""Both nodes as separate processes, started the way users start them.
 
 Each test runs ``python -m trajectory_ik.<node>`` (what the ``ik_controller`` and ``arm_sim``
 executables run) in a ROS domain of its own, talks to it from a helper node in this process
-(its own rclpy context, same domain), and kills whatever is left in the end.
+(its own rclpy context, same domain), and kills whatever is left in the end. Every wait is
+for an event (a line printed, messages counted, a status or a diagnostic state) with a
+deadline generous for a loaded machine; none asserts how long something took.
 """
 import contextlib
 import math
@@ -16,6 +18,8 @@ import threading
 import time
 
 from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import Transform
 import pytest
@@ -29,6 +33,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
 from conftest import spin_until
 from conftest import test_domain_id
+from trajectory_ik.ros.trajectory_status import STATUS_QOS
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = {'ik_controller': 'trajectory_ik.ros.ik_controller',
@@ -37,8 +42,11 @@ READY_LINES = {'ik_controller': 'controlling', 'arm_sim': 'simulating'}
 CLASS_NAMES = {'ik_controller': 'IKControllerNode', 'arm_sim': 'ArmSimNode'}
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 RELIABLE = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-START_TIMEOUT_S = 30.0     # generous: imports and DDS start-up on a loaded 2-core machine
-EXIT_TIMEOUT_S = 15.0
+START_TIMEOUT_S = 90.0     # generous: imports and DDS start-up on a loaded 2-core machine
+EXIT_TIMEOUT_S = 30.0
+EVENT_TIMEOUT_S = 30.0     # for messages of running nodes
+#: The controller's joint_state_timeout here: a loaded machine's pauses are no stale states.
+PATIENT = ('-p', 'joint_state_timeout:=1.0')
 PYBULLET_BANNER = 'pybullet build time:'   # what importing pybullet prints, not ours
 
 
@@ -117,8 +125,7 @@ class NodeProcess:
                 if text in line:
                     return line
             if self.process.poll() is not None:
-                for reader in self._readers:
-                    reader.join(timeout=2.0)
+                self._join_readers()
                 if any(text in line for line in self.stderr_lines + self.stdout_lines):
                     continue
                 raise AssertionError(f'exited before printing {text!r}:\n{self.describe()}')
@@ -132,9 +139,15 @@ class NodeProcess:
             code = self.process.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             raise AssertionError(f'still running after {timeout_s} s:\n{self.describe()}')
-        for reader in self._readers:
-            reader.join(timeout=5.0)
+        self._join_readers()
         return code
+
+    def _join_readers(self):
+        """Wait until both pipes are read to their end (the process has exited)."""
+        for reader in self._readers:
+            reader.join(timeout=EXIT_TIMEOUT_S)
+            assert not reader.is_alive(), f'output not closed:\n{self.describe()}'
+
 
     def stop(self, signum=signal.SIGINT, timeout_s: float = EXIT_TIMEOUT_S) -> int:
         """Send ``signum`` and wait for the exit; return the status."""
@@ -152,14 +165,18 @@ def is_zero(values) -> bool:
     return all(v == 0.0 for v in values)
 
 
-def trajectory_from(pose: PoseStamped, offset=(0.0, 0.05, 0.0), duration_s=2.0, step_s=0.1):
-    """Move the hand by ``offset`` [m] over ``duration_s``, smoothly, keeping its orientation."""
+def trajectory_from(pose: PoseStamped, offset=(0.0, 0.05, 0.0), duration_s=2.0, step_s=0.1,
+                    smooth=True):
+    """Move the hand by ``offset`` [m] over ``duration_s``, keeping its orientation.
+
+    Smooth: at rest at both ends (a cosine profile); else at one speed all along.
+    """
     msg = MultiDOFJointTrajectory()   # zero stamp: start on receipt; empty frame: base_frame
     start = pose.pose.position
     count = int(round(duration_s / step_s))
     for i in range(1, count + 1):
         t = i * step_s
-        s = 0.5 * (1.0 - math.cos(math.pi * t / duration_s))   # 0 -> 1, at rest at both ends
+        s = 0.5 * (1.0 - math.cos(math.pi * t / duration_s)) if smooth else t / duration_s
         transform = Transform()
         transform.translation.x = start.x + s * offset[0]
         transform.translation.y = start.y + s * offset[1]
@@ -169,6 +186,36 @@ def trajectory_from(pose: PoseStamped, offset=(0.0, 0.05, 0.0), duration_s=2.0, 
         point.time_from_start = Duration(sec=int(t), nanosec=int(round((t % 1.0) * 1e9)))
         msg.points.append(point)
     return msg
+
+
+class Statuses:
+    """The controller's ~/trajectory_status messages, as dicts of their values."""
+
+    def __init__(self, node):
+        self.messages = []
+        node.create_subscription(DiagnosticStatus, '/ik_controller/trajectory_status',
+                                 self._on_status, STATUS_QOS)
+
+    def _on_status(self, msg):
+        self.messages.append({kv.key: kv.value for kv in msg.values})
+
+    def words(self):
+        """The status words received, in order."""
+        return [m['status'] for m in self.messages]
+
+
+class ControllerDiagnostics:
+    """The controller's /diagnostics statuses (arm_sim publishes there too)."""
+
+    def __init__(self, node):
+        self.states = []
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._on_array, 10)
+
+    def _on_array(self, msg):
+        for status in msg.status:
+            if status.name.startswith('ik_controller'):
+                values = {kv.key: kv.value for kv in status.values}
+                self.states.append(values['state'])
 
 
 @pytest.fixture
@@ -216,14 +263,24 @@ def test_each_node_exits_cleanly_on_signal(signum, domain, probe, executor):
 
 # -- the last command is zero ---------------------------------------------------------------------
 
-def test_controller_stopped_mid_trajectory_leaves_zero_velocity_last(domain, probe, executor):
+def wait_for_last_zero(executor, probe, commands, controller):
+    """After the controller exited: its final command in, and it gone from the graph."""
+    spin_until(executor, lambda: commands.messages and is_zero(commands.messages[-1][1].data)
+               and probe.count_publishers(COMMAND_TOPIC) == 0, timeout_s=EVENT_TIMEOUT_S)
+    assert controller.process.poll() is not None
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_controller_stopped_mid_trajectory_leaves_zero_velocity_last(signum, domain, probe,
+                                                                     executor):
     commands = Recorder(probe, Float64MultiArray, COMMAND_TOPIC)
     poses = Recorder(probe, PoseStamped, '/ik_controller/current_pose', 10)
+    statuses = Statuses(probe)
     publisher = probe.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory',
                                        QoSProfile(depth=10,
                                                   reliability=ReliabilityPolicy.RELIABLE))
     with NodeProcess.node('arm_sim', domain) as sim, \
-            NodeProcess.node('ik_controller', domain) as controller:
+            NodeProcess.node('ik_controller', domain, *PATIENT) as controller:
         sim.wait_for_line('simulating')
         controller.wait_for_line('controlling')
         spin_until(executor, lambda: poses.messages and publisher.get_subscription_count() > 0,
@@ -232,37 +289,27 @@ def test_controller_stopped_mid_trajectory_leaves_zero_velocity_last(domain, pro
         pose = poses.messages[-1][1]
         assert pose.header.frame_id == 'base_link'
 
-        sent = time.monotonic()
-        publisher.publish(trajectory_from(pose))
-        controller.wait_for_line('new trajectory', timeout_s=10.0)
-
-        def moving():   # commands since the trajectory went out that move the arm
-            return sum(1 for t, m in commands.messages[seen:]
-                       if t > sent and max(abs(v) for v in m.data) > 1e-3)
+        # Slow and long (30 s at one speed): still under way when stopped, however loaded.
+        publisher.publish(trajectory_from(pose, offset=(0.0, 0.15, 0.0), duration_s=30.0,
+                                          smooth=False))
+        spin_until(executor, lambda: 'accepted' in statuses.words(),
+                   timeout_s=EVENT_TIMEOUT_S)
         seen = len(commands.messages)
-        spin_until(executor, lambda: len(commands.messages) >= seen + 300, timeout_s=10.0)
-        assert moving() >= 50, 'the controller did not move the arm along the trajectory'
-        spin_until(executor, lambda: time.monotonic() >= sent + 0.8,
-                   timeout_s=5.0)   # well inside the 2 s trajectory
+
+        def moving():   # commands since the trajectory was accepted that move the arm
+            return sum(1 for _, m in commands.messages[seen:]
+                       if max(abs(v) for v in m.data) > 1e-3)
+        spin_until(executor, lambda: moving() >= 50, timeout_s=EVENT_TIMEOUT_S)
+        assert statuses.words() == ['accepted'], statuses.messages   # still under way
         assert controller.process.poll() is None, controller.describe()
 
-        stopped = time.monotonic()
-        controller.process.send_signal(signal.SIGTERM)
+        controller.process.send_signal(signum)
+        before = len(commands.messages)
         assert_clean_exit(controller, controller.wait())
-        # Drain what is still on its way: done once nothing came for 0.5 s (or after 5 s).
-        deadline = time.monotonic() + 5.0
-        quiet_since = time.monotonic()
-        count = len(commands.messages)
-        while time.monotonic() < deadline and time.monotonic() - quiet_since < 0.5:
-            executor.spin_once(timeout_sec=0.05)
-            if len(commands.messages) != count:
-                count, quiet_since = len(commands.messages), time.monotonic()
-
-        received = [(t, list(m.data)) for t, m in commands.messages]
-        assert len(received[-1][1]) == 7, received[-1]
-        assert is_zero(received[-1][1]), f'last command is not zero: {received[-1][1]}'
-        before = [data for t, data in received if stopped - 0.5 <= t <= stopped]
-        assert any(not is_zero(data) for data in before), 'the arm was not moving when stopped'
+        wait_for_last_zero(executor, probe, commands, controller)
+        received = [list(m.data) for _, m in commands.messages]
+        assert len(received[-1]) == 7, received[-1]
+        assert not is_zero(received[before - 1]), 'the arm was not moving when stopped'
         assert sim.process.poll() is None, sim.describe()
         assert_clean_exit(sim, sim.stop(signal.SIGINT))
 
@@ -307,7 +354,7 @@ def error_sentence(name, proc):
 def test_start_up_failure_is_one_sentence_and_non_zero(case, tmp_path):
     args, words = failure_cases(tmp_path)[case]
     for name, (proc, code) in start_and_fail(args).items():
-        assert code != 0, proc.describe()
+        assert code == 1, proc.describe()   # the README: exit status 1
         assert 'Traceback' not in proc.output, proc.describe()
         sentence = error_sentence(name, proc)
         assert proc.stderr_lines[-1] == sentence, proc.describe()   # the last word is said
@@ -319,7 +366,7 @@ def test_start_up_failure_is_one_sentence_and_non_zero(case, tmp_path):
 def test_malformed_xml_says_where_and_nothing_else(tmp_path):
     args, _ = failure_cases(tmp_path)['malformed robot_description']
     for name, (proc, code) in start_and_fail(args).items():
-        assert code != 0
+        assert code == 1, proc.describe()
         sentence = error_sentence(name, proc)
         said = [line for line in proc.stderr_lines if not line.startswith(PYBULLET_BANNER)]
         assert said == [sentence], proc.describe()
@@ -385,34 +432,34 @@ def test_restarting_either_node_recovers_without_a_jump(domain, probe, executor)
     commands = Recorder(probe, Float64MultiArray, COMMAND_TOPIC)
     states = Recorder(probe, JointState, '/joint_states', 10)
     poses = Recorder(probe, PoseStamped, '/ik_controller/current_pose', 10)
+    statuses = Statuses(probe)
+    diagnostics = ControllerDiagnostics(probe)
     publisher = probe.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory',
                                        QoSProfile(depth=10,
                                                   reliability=ReliabilityPolicy.RELIABLE))
 
-    def settle(seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            executor.spin_once(timeout_sec=0.01)
+    def more(recorder, count):
+        """Wait for ``count`` more messages; return them."""
+        seen = len(recorder.messages)
+        spin_until(executor, lambda: len(recorder.messages) >= seen + count,
+                   timeout_s=EVENT_TIMEOUT_S)
+        return recorder.messages[seen:]
 
     with NodeProcess.node('arm_sim', domain) as sim:
         sim.wait_for_line('simulating')
         for _ in range(2):   # the controller comes and goes while the simulator runs
-            with NodeProcess.node('ik_controller', domain) as controller:
+            with NodeProcess.node('ik_controller', domain, *PATIENT) as controller:
                 controller.wait_for_line('controlling')
-                seen = len(commands.messages)
-                spin_until(executor, lambda: len(commands.messages) >= seen + 50,
-                           timeout_s=START_TIMEOUT_S)
                 # A fresh controller starts from the arm where it is: it holds, no jump.
-                assert largest(commands.messages[seen:]) < 1e-2
+                assert largest(more(commands, 50)) < 1e-2
                 assert_clean_exit(controller, controller.stop(signal.SIGTERM))
-            settle(0.4)   # past command_timeout: the simulator holds the arm still
-            assert is_zero(commands.messages[-1][1].data)
-            first = list(states.messages[-1][1].position)
-            settle(0.3)
-            last = list(states.messages[-1][1].position)
+                wait_for_last_zero(executor, probe, commands, controller)
+            # Without commands the simulator holds the arm still (300 of its steps here).
+            held = more(states, 301)
+            first, last = held[0][1].position, held[-1][1].position
             assert max(abs(a - b) for a, b in zip(first, last)) < 1e-3
 
-    with NodeProcess.node('ik_controller', domain) as controller:
+    with NodeProcess.node('ik_controller', domain, *PATIENT) as controller:
         controller.wait_for_line('controlling')
         for attempt in range(2):   # the simulator comes and goes while the controller runs
             with NodeProcess.node('arm_sim', domain) as sim:
@@ -421,17 +468,22 @@ def test_restarting_either_node_recovers_without_a_jump(domain, probe, executor)
                 spin_until(executor, lambda: poses.messages
                            and publisher.get_subscription_count() > 0,
                            timeout_s=START_TIMEOUT_S)
-                seen = len(commands.messages)
-                settle(0.3)
                 # Restarted at its initial pose: the controller resumes from it, no jump.
-                assert largest(commands.messages[seen:]) < 1e-2
+                assert largest(more(commands, 300)) < 1e-2
                 if attempt == 0:   # move the arm away, so the next simulator starts elsewhere
+                    seen = len(commands.messages)
                     publisher.publish(trajectory_from(poses.messages[-1][1],
                                                       offset=(0.0, 0.08, 0.0),
                                                       duration_s=0.6))
-                    settle(1.2)
+                    spin_until(executor, lambda: 'finished' in statuses.words()
+                               or 'aborted' in statuses.words(), timeout_s=EVENT_TIMEOUT_S)
+                    assert statuses.words() == ['accepted', 'finished'], statuses.messages
                     assert largest(commands.messages[seen:]) > 1e-2   # it did move
                 assert_clean_exit(sim, sim.stop(signal.SIGTERM))
-            settle(0.4)   # the controller sees stale joint states: zero velocity
-            assert is_zero(commands.messages[-1][1].data)
+            # The controller sees stale joint states: it says so, and commands zero velocity.
+            diagnostics.states.clear()
+            spin_until(executor, lambda: 'stale' in diagnostics.states,
+                       timeout_s=EVENT_TIMEOUT_S)
+            # (The first of them may have been on their way before: up to a queue's depth.)
+            assert all(is_zero(m.data) for _, m in more(commands, 200)[100:])
         assert_clean_exit(controller, controller.stop(signal.SIGINT))
