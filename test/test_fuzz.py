@@ -72,7 +72,9 @@ def joint_states(draw, names):
         else:
             kind = 'wild_nonfinite'
     elif kind == 'backwards':   # simulation time went back (a reset, in lock-step)
-        offset = -draw(st.floats(1e-3, 0.5))
+        # Not by exactly one period: that is the last state answered, offered again (the
+        # simulator's handshake), which the node rightly leaves unanswered.
+        offset = -draw(st.floats(0.0015, 0.5))
     velocity = draw(st.sampled_from([[], [0.0] * len(joint_names), [1.0, 2.0]]))
     return kind, joint_names, positions, q, velocity, offset
 
