@@ -86,9 +86,9 @@ class _NodeRig:
         self.twists = client.create_publisher(TwistStamped, '/ik_controller/target_twist',
                                               names.RELIABLE)
         client.create_subscription(Float64MultiArray, self.node.command_pub.topic_name,
-                                   self._on_command, names.RELIABLE, raw=True)
+                                   self._record_command, names.RELIABLE, raw=True)
         client.create_subscription(DiagnosticStatus, '/ik_controller/trajectory_status',
-                                   self._on_status, STATUS_QOS)
+                                   self._record_status, STATUS_QOS)
         self.parameter_client = AsyncParameterClient(client, 'ik_controller')
         self.executor = EventsExecutor(context=context)
         self.executor.add_node(self.node)
@@ -108,11 +108,11 @@ class _NodeRig:
         """Spin until ``condition()``; fail after ``timeout`` [s] of wall time."""
         wait(self.executor, condition, what, timeout)
 
-    def _on_command(self, data: bytes):
+    def _record_command(self, data: bytes):
         self.commands.append(np.array(deserialize_message(data, Float64MultiArray).data,
                                       dtype=float))
 
-    def _on_status(self, msg: DiagnosticStatus):
+    def _record_status(self, msg: DiagnosticStatus):
         status = {kv.key: kv.value for kv in msg.values}
         status['level'] = msg.level[0] if isinstance(msg.level, bytes) else msg.level
         self.statuses.append(status)

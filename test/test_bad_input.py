@@ -8,8 +8,8 @@ import threading
 import time
 
 import numpy as np
-from rclpy.parameter import Parameter
 import pytest
+from rclpy.parameter import Parameter
 
 from rig import assert_acceleration_bounded
 from rig import assert_safe

@@ -350,5 +350,3 @@ def test_readers_never_raise_and_agree_with_rclpy_on_damaged_bytes():
         assert same(position, theirs.position)
         assert (velocity_count, effort_count) == (len(theirs.velocity), len(theirs.effort))
     assert read_any > 500      # plenty of damaged-but-readable messages were compared
-
-

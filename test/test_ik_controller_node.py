@@ -194,10 +194,11 @@ def test_diagnostics_and_paths_follow_a_control_tick_one_per_period(ros_context)
         until_received(rig, paths, 'executed path')   # its poses were recorded at ticks...
         recorded = time_to_seconds(paths[-1].poses[-1].header.stamp)
         period = PATH_EVERY * rig.dt                   # ...one every PATH_EVERY
-        # Up to the tick before a recording one, then no tick until both jobs are due.
+
         def recording(t):
             k = (t - recorded) / period
             return abs(k - round(k)) < 1e-6
+        # Up to the tick before a recording one, then no tick until both jobs are due.
         while not recording(rig.t + 2 * rig.dt):
             rig.run(1)
         paths.clear()

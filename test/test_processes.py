@@ -148,7 +148,6 @@ class NodeProcess:
             reader.join(timeout=EXIT_TIMEOUT_S)
             assert not reader.is_alive(), f'output not closed:\n{self.describe()}'
 
-
     def stop(self, signum=signal.SIGINT, timeout_s: float = EXIT_TIMEOUT_S) -> int:
         """Send ``signum`` and wait for the exit; return the status."""
         self.process.send_signal(signum)
@@ -194,9 +193,9 @@ class Statuses:
     def __init__(self, node):
         self.messages = []
         node.create_subscription(DiagnosticStatus, '/ik_controller/trajectory_status',
-                                 self._on_status, STATUS_QOS)
+                                 self._record_status, STATUS_QOS)
 
-    def _on_status(self, msg):
+    def _record_status(self, msg):
         self.messages.append({kv.key: kv.value for kv in msg.values})
 
     def words(self):
@@ -209,9 +208,9 @@ class ControllerDiagnostics:
 
     def __init__(self, node):
         self.states = []
-        node.create_subscription(DiagnosticArray, '/diagnostics', self._on_array, 10)
+        node.create_subscription(DiagnosticArray, '/diagnostics', self._record_array, 10)
 
-    def _on_array(self, msg):
+    def _record_array(self, msg):
         for status in msg.status:
             if status.name.startswith('ik_controller'):
                 values = {kv.key: kv.value for kv in status.values}
@@ -238,9 +237,9 @@ class Recorder:
 
     def __init__(self, node, msg_type, topic, qos=RELIABLE):
         self.messages = []
-        self.subscription = node.create_subscription(msg_type, topic, self._on_message, qos)
+        self.subscription = node.create_subscription(msg_type, topic, self._record, qos)
 
-    def _on_message(self, msg):
+    def _record(self, msg):
         self.messages.append((time.monotonic(), msg))
 
 

@@ -4,16 +4,33 @@ from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import Transform
 from geometry_msgs.msg import Twist
 import numpy as np
+import pytest
+from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
 from conftest import spin_until
+from rig import assert_acceleration_bounded
+from rig import DEADLINE_S
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.ros.arm_sim import ArmSimNode
 from trajectory_ik.ros.conversions import time_to_seconds
 from trajectory_ik.ros.ik_controller import IKControllerNode
+
+
+@pytest.fixture
+def executor(ros_context):
+    """The events executor the shipped nodes spin; nodes added to it are destroyed after."""
+    ex = EventsExecutor(context=ros_context)
+    yield ex
+    nodes = ex.get_nodes()
+    ex.shutdown()
+    for node in nodes:
+        node.destroy_node()
 
 
 def trajectory_message(times, positions, velocities):
@@ -53,12 +70,13 @@ def test_circle_over_ros_topics_in_lockstep(ros_context, executor):
     probe.create_subscription(PoseStamped, '/arm_sim/end_effector_pose', on_actual, 100)
     publisher = probe.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory', 10)
 
-    spin_until(executor, lambda: controller.controller.seeded and sim.sim.time > 0.0)
-    spin_until(executor, lambda: publisher.get_subscription_count() > 0)
+    spin_until(executor, lambda: controller.controller.seeded and sim.sim.time > 0.0,
+               timeout_s=DEADLINE_S)
+    spin_until(executor, lambda: publisher.get_subscription_count() > 0, timeout_s=DEADLINE_S)
     start = controller.controller.hand_state_now(0.0).position
     times, positions, velocities = paths.circle(start, radius=0.1, speed=0.2, ramp=0.3)
     publisher.publish(trajectory_message(times, positions, velocities))
-    spin_until(executor, lambda: controller.state == 'tracking')
+    spin_until(executor, lambda: controller.state == 'tracking', timeout_s=DEADLINE_S)
     begin = sim.sim.time
     spin_until(executor, lambda: sim.sim.time >= begin + times[-1] + 0.1, timeout_s=120.0)
 
@@ -76,9 +94,10 @@ def test_circle_over_ros_topics_in_lockstep(ros_context, executor):
     client = probe.create_client(Trigger, '/arm_sim/reset')
     assert client.wait_for_service(timeout_sec=5.0)
     future = client.call_async(Trigger.Request())
-    spin_until(executor, future.done)
+    spin_until(executor, future.done, timeout_s=DEADLINE_S)
     assert future.result().success
-    spin_until(executor, lambda: controller.state == 'holding' and sim.sim.time > 0.05)
+    spin_until(executor, lambda: controller.state == 'holding' and sim.sim.time > 0.05,
+               timeout_s=DEADLINE_S)
     assert np.max(np.abs(controller.last_result.command)) < 1e-3   # no jump: it holds
 
 
@@ -93,7 +112,8 @@ def lockstep_pair(ros_context, executor, **controller_parameters):
     probe = rclpy.create_node('probe', context=ros_context)
     for node in (sim, controller, probe):
         executor.add_node(node)
-    spin_until(executor, lambda: controller.controller.seeded and sim.sim.time > 0.0)
+    spin_until(executor, lambda: controller.controller.seeded and sim.sim.time > 0.0,
+               timeout_s=DEADLINE_S)
     return sim, controller, probe
 
 
@@ -103,7 +123,7 @@ def test_target_pose_is_approached_at_max_linear_speed(ros_context, executor):
     probe.create_subscription(PoseStamped, '/ik_controller/reference_pose', lambda m: (
         references.append([m.pose.position.x, m.pose.position.y, m.pose.position.z])), 100)
     publisher = probe.create_publisher(PoseStamped, '/ik_controller/target_pose', 10)
-    spin_until(executor, lambda: publisher.get_subscription_count() > 0)
+    spin_until(executor, lambda: publisher.get_subscription_count() > 0, timeout_s=DEADLINE_S)
     start = controller.controller.hand_state_now(0.0)
     target = PoseStamped()
     target.header.frame_id = 'base_link'
@@ -112,7 +132,7 @@ def test_target_pose_is_approached_at_max_linear_speed(ros_context, executor):
     (target.pose.orientation.x, target.pose.orientation.y, target.pose.orientation.z,
      target.pose.orientation.w) = map(float, start.orientation)
     publisher.publish(target)
-    spin_until(executor, lambda: controller.state == 'tracking')
+    spin_until(executor, lambda: controller.state == 'tracking', timeout_s=DEADLINE_S)
     begin = sim.sim.time
     spin_until(executor, lambda: sim.sim.time > begin + 1.5, timeout_s=60.0)
     path = np.array(references)
@@ -131,11 +151,11 @@ def test_retuning_while_the_arm_moves(ros_context, executor):
     publisher = probe.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory', 10)
     client = AsyncParameterClient(probe, 'ik_controller')
     assert client.wait_for_services(timeout_sec=10.0)
-    spin_until(executor, lambda: publisher.get_subscription_count() > 0)
+    spin_until(executor, lambda: publisher.get_subscription_count() > 0, timeout_s=DEADLINE_S)
     start = controller.controller.hand_state_now(0.0).position
     times, positions, velocities = paths.circle(start, radius=0.08, speed=0.15, ramp=0.3)
     publisher.publish(trajectory_message(times, positions, velocities))
-    spin_until(executor, lambda: controller.state == 'tracking')
+    spin_until(executor, lambda: controller.state == 'tracking', timeout_s=DEADLINE_S)
     changes = [
         [Parameter('epsilon', value=0.1), Parameter('joint_weights', value=[4.0] + [1.0] * 6)],
         [Parameter('rest_pose', value=[0.3, 0.6, 0.0, 1.5, 0.0, 0.9, 0.0]),
@@ -144,21 +164,27 @@ def test_retuning_while_the_arm_moves(ros_context, executor):
          Parameter('damping', value='manipulability')],
         [Parameter('joint_feedback_gain', value=50.0), Parameter('epsilon', value=0.01)],
     ]
-    commands, errors = [], []
+    omegas, errors = {}, []     # ω by the stamp of the period it ends (one message a tick)
+    probe.create_subscription(JointState, '/ik_controller/joint_reference', lambda m: (
+        omegas.__setitem__(round(time_to_seconds(m.header.stamp), 6), np.array(m.velocity))),
+        1000)
+    probe.create_subscription(Float64, '/ik_controller/tracking_error',
+                              lambda m: errors.append(m.data), 1000)
     begin = sim.sim.time
     for k, change in enumerate(changes):
         future = client.set_parameters(change)
-        spin_until(executor, future.done)
+        spin_until(executor, future.done, timeout_s=DEADLINE_S)
         assert all(r.successful for r in future.result().results)
         until = begin + (k + 1) * times[-1] / len(changes)
-        while sim.sim.time < until:
-            executor.spin_once(timeout_sec=0.01)
-            if controller.last_result is not None:
-                commands.append(controller.last_result.command.copy())
-                errors.append(controller.last_result.tracking_error)
+        spin_until(executor, lambda: sim.sim.time >= until, timeout_s=120.0)
     settings = controller.controller.settings
     assert settings.track_orientation and settings.epsilon == 0.01
     np.testing.assert_allclose(settings.rest_pose, [0.3, 0.6, 0.0, 1.5, 0.0, 0.9, 0.0])
-    assert max(errors) < 2e-3
-    steps = np.abs(np.diff(np.array(commands), axis=0))
-    assert steps.max() < 0.05     # rad/s per tick: no spike when settings change
+    assert len(errors) > 0.9 * times[-1] / 0.001 and max(errors) < 2e-3
+    # No spike when settings change: |Δω| ≤ max_joint_acceleration·Δt, tick after tick.
+    stamps = sorted(omegas)
+    pairs = [(a, b) for a, b in zip(stamps, stamps[1:]) if abs(b - a - 0.001) < 1e-7]
+    assert len(pairs) > 0.9 * times[-1] / 0.001
+    for a, b in pairs:
+        assert_acceleration_bounded(controller.model, [omegas[a], omegas[b]],
+                                    settings.max_joint_acceleration)

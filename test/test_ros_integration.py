@@ -1,11 +1,11 @@
 """Fitting a ROS workspace: robot_description topic, position interface, RViz, sim time."""
 from nav_msgs.msg import Path
 import numpy as np
+from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
-from rclpy.experimental import EventsExecutor
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
