@@ -63,40 +63,64 @@ def controller_loop(model):
 
 
 def node_loop(model):
-    """A function running ``count`` node periods (joint state in, timer tick), and hot code."""
+    """A function running ``count`` node periods (joint state in, timer tick), and hot code.
+
+    The node's callbacks are reached the way the executor reaches them: the ``/joint_states``
+    subscription's (serialized bytes, as DDS hands them over), the trajectory subscription's
+    and the control timer's.
+    """
     import rclpy
-    from sensor_msgs.msg import JointState
-    from trajectory_ik.ros import ik_controller as ik_controller_node
-    from trajectory_ik.ros.conversions import seconds_to_time
+    from builtin_interfaces.msg import Duration
+    from geometry_msgs.msg import Transform
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+    from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
+    from trajectory_ik.core.tracking_controller import TrackingController
+    from trajectory_ik.ros.cdr import JointStateWriter
+    from trajectory_ik.ros.ik_controller import IKControllerNode
+    from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
+    from trajectory_ik.ros.measured_joints import MeasuredJoints
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '77')))
-    node = ik_controller_node.IKControllerNode(context=context)
-    q0 = bundled.ready_pose(model.robot_name, model.dof)
-    msg = JointState(name=list(model.joint_names), position=q0.tolist(),
-                     velocity=[0.0] * model.dof, effort=[0.0] * model.dof)
-    node._on_joint_state(msg)
-    node._on_timer()
-    start = model.forward_kinematics(q0).translation
-    times, positions, velocities = paths.circle(start, radius=0.1, speed=0.2, turns=20)
-    node.controller.set_trajectory(node._now(), times, positions, linear_velocities=velocities)
-    node.state = 'tracking'
-    state = {'q': q0, 'stamp': 0.0}
-    on_joint_state = node._on_joint_state
-    on_timer = node.timer.callback
+    node = IKControllerNode(context=context)
+    callbacks = {subscription.topic_name: subscription.callback
+                 for subscription in node.subscriptions}
+    on_joint_state = callbacks['/joint_states']
+    timer, = node.timers     # off lock-step, the control timer is the node's only one
+    on_timer = timer.callback
+    writer = JointStateWriter(model.joint_names)
+    zeros = np.zeros(model.dof)
+    state = {'q': bundled.ready_pose(model.robot_name, model.dof), 'stamp': 0.0}
+
+    def period():
+        state['stamp'] += 0.001
+        sec = int(state['stamp'])
+        on_joint_state(writer.serialize(sec, int(round((state['stamp'] - sec) * 1e9)),
+                                        state['q'], zeros, zeros))
+        on_timer()
+        if node.last_result is not None:
+            state['q'] = state['q'] + node.last_result.command * 0.001
+
+    period()
+    start = model.forward_kinematics(state['q']).translation
+    times, positions, _ = paths.circle(start, radius=0.1, speed=0.2, turns=20)
+    msg = MultiDOFJointTrajectory()
+    for t, p in zip(times, positions):
+        transform = Transform()
+        transform.translation.x, transform.translation.y, transform.translation.z = map(float, p)
+        msg.points.append(MultiDOFJointTrajectoryPoint(transforms=[transform], time_from_start=(
+            Duration(sec=int(t), nanosec=int(round((t % 1.0) * 1e9))))))
+    callbacks['/ik_controller/trajectory'](msg)
+    deadline = time.monotonic() + 30.0
+    while node.state != 'tracking':   # converted in the background, taken up by a tick
+        if time.monotonic() > deadline:
+            raise RuntimeError('ik_controller did not take the circle')
+        period()
 
     def run(count):
         for _ in range(count):
-            state['stamp'] += 0.001
-            msg.header.stamp = seconds_to_time(state['stamp'])
-            msg.position = state['q'].tolist()
-            on_joint_state(msg)
-            on_timer()
-            if node.last_result is not None:
-                state['q'] = state['q'] + node.last_result.command * 0.001
-    hot = [ik_controller_node.IKControllerNode._on_joint_state,
-           ik_controller_node.IKControllerNode._on_timer,
-           ik_controller_node.IKControllerNode._tick_unguarded,
-           ik_controller_node.IKControllerNode._publish_reference]
+            period()
+    hot = [on_timer.__func__, JointStateDecoder.decode_bytes, MeasuredJoints.take,
+           TrackingController.tick]
 
     def close():
         node.destroy_node()

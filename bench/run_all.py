@@ -516,14 +516,15 @@ def node_in_process(model, domain: int, duration: float, kind: str) -> dict:
                                         reliable())
     starts, durations = [], []
     clock = time.perf_counter
-    inner = node.timer.callback
+    timer, = node.timers     # off lock-step, the control timer is the node's only one
+    inner = timer.callback
 
     def timed():
         started = clock()
         inner()
         durations.append(clock() - started)
         starts.append(started)
-    node.timer.callback = timed
+    timer.callback = timed
     executor = make_executor(kind, context)
     executor.add_node(node)
     executor.add_node(helper)
