@@ -537,10 +537,10 @@ def node_in_process(model, domain: int, duration: float, kind: str) -> dict:
         spin_until(executor, lambda: node.state == 'tracking', 5.0)
         starts.clear()
         durations.clear()
-        missed_before = node.missed_periods
+        missed_before = node.periods.missed_periods
         elapsed = spin_timed(executor, duration)
         stats = timer_statistics(starts, durations, 0.001, elapsed)
-        stats['node_missed_periods'] = node.missed_periods - missed_before
+        stats['node_missed_periods'] = node.periods.missed_periods - missed_before
         stats['state_at_end'] = node.state
         stats['executor'] = kind
         return stats

@@ -319,7 +319,7 @@ class ClockedRig(_NodeRig):
         self.clock = self.client.create_publisher(Clock, names.CLOCK_TOPIC, 10)
         self.wait(lambda: self.clock.get_subscription_count() > 0, '/clock matched')
         self._publish_clock()   # the first /clock: the timer's first call, without a state
-        self.wait(lambda: self.node.timer_ticks == 1, 'the node on simulated time')
+        self.wait(lambda: self.node.periods.ticks == 1, 'the node on simulated time')
 
     @property
     def t(self) -> float:

@@ -26,7 +26,7 @@ from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.conversions import time_to_seconds
 from trajectory_ik.ros.ik_controller import DIAGNOSTICS_PERIOD_S
 from trajectory_ik.ros.ik_controller import IKControllerNode
-from trajectory_ik.ros.ik_controller import LISTENERS_CHECK_S
+from trajectory_ik.ros.reference_topics import LISTENERS_CHECK_S
 
 READY = np.array(bundled.READY_POSES['arm7'])
 NAMES = [f'joint_a{i}' for i in range(1, 8)]
@@ -204,7 +204,7 @@ def test_diagnostics_and_paths_follow_a_control_tick_one_per_period(ros_context)
         paths.clear()
         status = diagnostics_of_one_tick(rig, diagnostics)   # tick N: built from that tick
         values = {kv.key: kv.value for kv in status.values}
-        assert values['timer_ticks'] == str(rig.node.timer_ticks)
+        assert values['timer_ticks'] == str(rig.node.periods.ticks)
         assert values['tracking_error_m'] == f'{rig.node.last_result.tracking_error:.6g}'
         rig.run(1)             # tick N + 1 (a recording one): the path, not stacked onto N
         rig.wait(lambda: paths, 'the executed path')
@@ -223,7 +223,7 @@ def test_optional_topics_find_new_listeners(ros_context):
             rig.run(3)
             rig.client.create_subscription(Float64, '/ik_controller/tracking_error',
                                            errors.append, 10)
-            rig.wait(lambda: rig.node.error_pub.get_subscription_count() > 0, 'matched')
+            rig.wait(lambda: rig.node.reference_topics.tracking_error.get_subscription_count() > 0, 'matched')
             if make is ClockedRig:   # let the node's next look-up be due (wall time)
                 since = time.monotonic()
                 rig.wait(lambda: time.monotonic() > since + LISTENERS_CHECK_S, 'look-up due')
@@ -284,7 +284,7 @@ def test_diagnostics_topic_reports_the_node(ros_context):
         assert status.name == 'ik_controller: tracking' and status.hardware_id == 'arm7'
         assert values['state'] == 'holding' and status.level == DiagnosticStatus.OK
         assert values['last_warning'].startswith("trajectory rejected: frame_id 'map'")
-        assert values['timer_ticks'] == str(rig.node.timer_ticks)   # every period counted
+        assert values['timer_ticks'] == str(rig.node.periods.ticks)   # every period counted
         assert int(values['missed_periods']) >= 0
         assert float(values['tick_time_mean_ms']) > 0.0
         assert float(values['tick_time_max_ms']) >= float(values['tick_time_mean_ms'])
