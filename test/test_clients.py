@@ -213,16 +213,22 @@ def test_a_client_that_subscribes_late_still_gets_the_statuses(rig, ros_context)
         late.destroy_node()
 
 
-def test_joint_states_going_stale_abort_the_trajectory_and_refuse_the_next(rig):
+def test_joint_states_going_stale_abort_the_trajectory_and_refuse_the_next(ros_context):
     """In lock-step a simulator silent for a second is gone: the client hears it at once."""
-    hand = rig.hand()
-    assert rig.send(trajectory_message([1.0], [hand + [0.0, 0.02, 0.0]]))['status'] == 'accepted'
-    rig.run(100)
-    aborted = rig.wait_status(1, 'aborted')   # no more joint states: the watchdog
-    assert aborted['reason'].startswith('joint states went stale'), aborted
-    refused = rig.send(trajectory_message([1.0], [hand]))
-    assert refused['status'] == 'rejected' and 'joint states are stale' in refused['reason']
-    np.testing.assert_allclose(rig.commands[-1], 0.0)   # and it commanded zero
+    rig = Rig(ros_context, joint_state_timeout=0.1)   # the node's own, not the rig's patience
+    try:
+        rig.run(20)
+        hand = rig.hand()
+        assert rig.send(trajectory_message([1.0], [hand + [0.0, 0.02, 0.0]]))['status'] == (
+            'accepted')
+        rig.run(100)
+        aborted = rig.wait_status(1, 'aborted')   # no more joint states: the watchdog
+        assert aborted['reason'].startswith('joint states went stale'), aborted
+        refused = rig.send(trajectory_message([1.0], [hand]))
+        assert refused['status'] == 'rejected' and 'joint states are stale' in refused['reason']
+        np.testing.assert_allclose(rig.commands[-1], 0.0)   # and it commanded zero
+    finally:
+        rig.close()
 
 
 def test_switching_between_trajectory_target_and_twist_never_makes_the_command_jump(rig):
