@@ -15,12 +15,12 @@ import subprocess
 import sys
 
 import pytest
+
+from conftest import spin_until
 from test_processes import assert_clean_exit
 from test_processes import get_parameter
 from test_processes import NodeProcess
 from test_processes import READY_LINES
-
-from conftest import spin_until
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = 'trajectory_ik'
