@@ -526,14 +526,15 @@ def node_in_process(model, domain: int, duration: float, kind: str) -> dict:
                                         reliable())
     starts, durations = [], []
     clock = time.perf_counter
-    inner = node.timer.callback
+    timer, = node.timers     # off lock-step, the control timer is the node's only one
+    inner = timer.callback
 
     def timed():
         started = clock()
         inner()
         durations.append(clock() - started)
         starts.append(started)
-    node.timer.callback = timed
+    timer.callback = timed
     executor = make_executor(kind, context)
     executor.add_node(node)
     executor.add_node(helper)
@@ -546,10 +547,10 @@ def node_in_process(model, domain: int, duration: float, kind: str) -> dict:
         spin_until(executor, lambda: node.state == 'tracking', 5.0)
         starts.clear()
         durations.clear()
-        missed_before = node.missed_periods
+        missed_before = node.periods.missed_periods
         elapsed = spin_timed(executor, duration)
         stats = timer_statistics(starts, durations, 0.001, elapsed)
-        stats['node_missed_periods'] = node.missed_periods - missed_before
+        stats['node_missed_periods'] = node.periods.missed_periods - missed_before
         stats['state_at_end'] = node.state
         stats['executor'] = kind
         return stats

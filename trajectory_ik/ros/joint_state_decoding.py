@@ -86,11 +86,16 @@ class JointStateDecoder:
                     positions=position[order], stamp=sec + nanosec * 1e-9,
                     optional={name: float(position[i]) for name, i in optional} or None)
         # Another form, other names, or something to complain about: the full path.
-        msg = deserialize_message(data, JointState)
+        try:
+            msg = deserialize_message(data, JointState)
+        except RuntimeError:   # rclpy's RMWError: bytes from the wire, not our fault
+            raise JointStateError('joint state ignored: its bytes are not a sensor_msgs/'
+                                  'JointState (they cannot be deserialized)') from None
         reading = self.decode(msg)
         key = (tuple(msg.name), msg.header.frame_id)
-        if not reading.note and key != self._reader_key:
+        if not reading.note and key != self._reader_key and not self._with_velocities:
             # Once per kind of message: where no reader fits, the full path stays in use.
+            # (The reader skips velocities: a decoder that wants them keeps the full path.)
             self._reader_key = key
             self._reader = joint_state_reader(msg, data)
             self._reader_order = self._order(key[0])
