@@ -8,6 +8,7 @@ from scipy.optimize import minimize
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance
 from trajectory_ik.core.collision_avoidance import CollisionSettings
+from trajectory_ik.core.collision_avoidance import OVERLAP_TOLERANCE
 from trajectory_ik.core.collision_avoidance import SAFETY_SLACK
 from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import solve_step
@@ -159,7 +160,7 @@ def test_an_obstacle_through_a_link_never_gets_closer_and_nothing_breaks(avoidan
             after = {pair: d.distance for pair, d in avoidance.close_pairs(q, 0.2)}
             for pair, distance in before.items():
                 if distance < SETTINGS.safety_distance - SAFETY_SLACK:   # EPA if overlapping
-                    assert after[pair] >= distance - (1e-8 if distance > 0 else 2e-6)
+                    assert after[pair] >= distance - (1e-8 if distance > 0 else OVERLAP_TOLERANCE)
                 else:
                     assert after[pair] >= SETTINGS.safety_distance - SAFETY_SLACK - 1e-8
     finally:

@@ -22,6 +22,7 @@ from rig import assert_safe
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance
 from trajectory_ik.core.collision_avoidance import CollisionSettings
+from trajectory_ik.core.collision_avoidance import OVERLAP_TOLERANCE
 from trajectory_ik.core.collision_avoidance import SAFETY_SLACK
 from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.core.robot_model import RobotModel
@@ -32,8 +33,8 @@ DERANDOMIZE = os.environ.get('FUZZ_RANDOM', '') == ''
 ARM = RobotModel.from_file(bundled.urdf_path('arm7'))
 LINKS = [''] + [f'link_{k}' for k in range(1, 8)]
 TICKS = 40
-# Distances from coal: GJK to 1e-9 when apart, EPA to 1e-6 when overlapping [m].
-APART, OVERLAPPING = 1e-8, 2e-6
+# Distances from coal: GJK to 1e-9 when apart; EPA, when overlapping, as the controller allows.
+APART, OVERLAPPING = 1e-8, OVERLAP_TOLERANCE
 COUNT = {'cases': 0, 'ticks': 0, 'pairs': 0}
 
 

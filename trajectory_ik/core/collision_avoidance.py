@@ -69,10 +69,11 @@ MIN_METRIC_DAMPING = 1e-3
 # A row met to within this [m] counts as met (rounding of Δθ* and of the rows).
 ROW_TOLERANCE = 1e-12
 # A true distance this close to its allowed value counts as meeting it [m]: above the noise of
-# coal's distances (GJK to 1e-9 apart; EPA, for overlapping shapes, to 1e-6), far below
-# anything physical.
+# coal's distances apart (GJK to 1e-9), far below anything physical. Overlapping shapes get
+# their depth from EPA, whose answer for a deep, degenerate overlap (a link inside a coaxial
+# cylinder) depends on its starting guess by up to ~1e-5 m.
 DISTANCE_TOLERANCE = 1e-8
-OVERLAP_TOLERANCE = 2e-6
+OVERLAP_TOLERANCE = 1e-4
 # A step may end a pair this much closer than its damper row asked [m] (checked on the true
 # distances): what one linearised step misses while sliding along a surface is a few
 # micrometres, and correcting that would cost a QP round most ticks of a slide.
