@@ -116,6 +116,7 @@ class HandReference:
         self.source = None          # HandTrajectory, PoseTargetFollower or TwistJog
         self._pending: Optional[tuple] = None      # (start time, builder) of a trajectory
         self._offset = _IDENTITY    # applied to the source's orientations (world frame)
+        self._holding = False       # the source is a held pose
 
     def sample(self, t: float) -> HandState:
         """The reference at time ``t`` [s]."""
@@ -134,6 +135,8 @@ class HandReference:
         source = self.source
         if self._pending is not None:
             return True
+        if self._holding:
+            return False
         if isinstance(source, (PoseTargetFollower, TwistJog)):
             return not source.reached()
         return source is not None and not source.finished(t)
@@ -143,12 +146,14 @@ class HandReference:
         self.source = source
         self._pending = None
         self._offset = _IDENTITY
+        self._holding = False
 
     def hold(self, t: float, pose: HandState) -> None:
         """The reference becomes the fixed ``pose`` from ``t`` on."""
         rest = HandState.at_rest(pose.position, pose.orientation)
         self.install(HandTrajectory(rest, t, [self.dt], rest.position[None, :],
                                     rest.orientation[None, :]))
+        self._holding = True   # a one-point curve to itself: it never moves
 
     def schedule(self, start_time: float, build: Callable) -> None:
         """Let ``build(start_time, reference then)`` become the reference at ``start_time``."""

@@ -290,7 +290,7 @@ class IKControllerNode(Node):
 
     def _on_timer(self) -> None:
         now = time.monotonic()
-        self.periods.count(now)
+        self.periods.count(self._now())   # in the clock the timer runs on (/clock, or wall)
         if self.measured.q is not None:
             if self.measured.stale(now):
                 self._go_stale()
