@@ -31,3 +31,7 @@ class MeshError(SimulationError):
 
 class RecordingError(TrajectoryIKError):
     """A recording that cannot be written or read."""
+
+
+class ObstacleError(TrajectoryIKError, ValueError):
+    """An obstacle that cannot be used (its shape, size, pose or frame)."""

@@ -1,0 +1,314 @@
+"""The robot's collision bodies and the obstacles, posed by the joints: distances and their rates.
+
+A :class:`CollisionModel` holds one :class:`Body` per ``<collision>`` element of every link of a
+:class:`~.robot_model.RobotModel` (links below ``base_frame``), and one per obstacle. Each body
+rides on a Pinocchio joint of the model (joint 0: the base, which does not move) at a fixed
+placement. :meth:`CollisionModel.update` poses every body at joint angles q (Pinocchio's forward
+kinematics and WORLD-frame joint Jacobians, once); then, for any pair,
+
+* :meth:`CollisionModel.distance` gives coal's signed distance d (negative when they overlap),
+  the witness points p_a, p_b and the unit normal n from a to b (d = n·(p_b − p_a));
+* :meth:`CollisionModel.distance_rows` gives the row J_d with d' = J_d θ' (first order), from
+  the witness points: J_d = nᵀ (J_b(p_b) − J_a(p_a)).
+
+:meth:`CollisionModel.candidates` is the broad phase: the pairs whose bounding capsules come
+within a given reach, in one compiled call, so the exact distance (coal, through Pinocchio's
+GeometryModel, whose distance functors keep GJK's last guess per pair) is only computed where it
+can matter.
+
+Units: metres, radians; everything is expressed in ``base_frame``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterable, List, Optional, Tuple
+
+import numpy as np
+import pinocchio as pin
+
+from trajectory_ik.core.collision_geometry import obstacle_shape
+from trajectory_ik.core.collision_geometry import Shape
+from trajectory_ik.core.collision_geometry import urdf_collision_shapes
+from trajectory_ik.core.errors import ObstacleError
+from trajectory_ik.core.kernels.collision_kernels import broad_phase
+from trajectory_ik.core.kernels.collision_kernels import distance_rows
+from trajectory_ik.core.obstacles import Obstacle
+from trajectory_ik.core.robot_model import RobotModel
+
+# GJK stops when its duality gap is below this [m]: coal's default (1e-6) leaves distances off
+# by up to ~1.5e-6 m; tighter than ~1e-9 makes its penetration (EPA) step fail now and then.
+GJK_TOLERANCE = 1e-9
+
+
+@dataclass
+class Body:
+    """One collision geometry on a joint.
+
+    Attributes:
+        name: the link's name, or the obstacle's label ('namespace/id').
+        link: the link it is fixed to (for an obstacle, its frame).
+        joint: the Pinocchio joint it rides on (0: the base).
+        placement: its pose in that joint's frame (4×4).
+        shape: its :class:`~.collision_geometry.Shape`.
+        obstacle: the :class:`~.obstacles.Obstacle` it is, or None for a link's geometry.
+    """
+
+    name: str
+    link: str
+    joint: int
+    placement: np.ndarray
+    shape: Shape
+    obstacle: Optional[Obstacle] = None
+
+
+class PairMemory:
+    """The last known distance of each pair of a pair list, and the joint angles it was at.
+
+    Attributes:
+        theta: per pair, the joint angles [rad] (P×n).
+        distance: per pair, the distance [m]; −inf where none is known (P,).
+        levers: per pair, :meth:`CollisionModel.pair_levers` (P×n; zeros: none given).
+    """
+
+    def __init__(self, count: int, dof: int, levers: Optional[np.ndarray] = None):
+        self.theta = np.zeros((count, dof))
+        self.distance = np.full(count, -np.inf)
+        self.levers = np.zeros((count, dof)) if levers is None else levers
+
+    def remember(self, index: int, q: np.ndarray, distance: float) -> None:
+        """Pair ``index`` was ``distance`` apart at ``q``."""
+        self.theta[index] = q
+        self.distance[index] = distance
+
+
+@dataclass
+class PairDistance:
+    """The distance between two bodies at the last :meth:`CollisionModel.update`.
+
+    Attributes:
+        distance: signed distance [m] (negative: the bodies overlap by that much).
+        point_a, point_b: the witness points on body a and body b [m] (3,).
+        normal: the unit vector from a to b along which the distance is measured (3,).
+    """
+
+    distance: float
+    point_a: np.ndarray
+    point_b: np.ndarray
+    normal: np.ndarray
+
+
+class CollisionModel:
+    """Collision bodies of a robot and its obstacles (see the module docstring).
+
+    Args:
+        model: the robot.
+        urdf_directory: where relative mesh filenames start (the URDF file's directory).
+
+    Attributes:
+        model: the :class:`RobotModel`.
+        levers: per body and joint (command order), how far a point of the body moves at most
+            per radian (or metre) of that joint [m] (0: the joint does not carry it).
+        bodies: the links' bodies first (:attr:`robot_body_count` of them), then the
+            obstacles'.
+        robot_body_count: how many bodies are the robot's own.
+
+    Raises:
+        RobotModelError, MeshError: on collision geometry that cannot be used.
+    """
+
+    def __init__(self, model: RobotModel, *, urdf_directory: Optional[str] = None):
+        self.model = model
+        pinocchio = model.model
+        self._data = pinocchio.createData()
+        names = [pinocchio.names[i] for i in range(1, pinocchio.njoints)]
+        # Command order -> Pinocchio order, and each velocity index's command-order column.
+        self._pin_index = np.array([names.index(name) for name in model.joint_names])
+        self._column = np.empty(pinocchio.nv, dtype=np.int64)
+        self._column[self._pin_index] = np.arange(model.dof)
+        self._q_pin = np.zeros(pinocchio.nq)
+        self._supports = np.zeros((pinocchio.njoints, pinocchio.nv), dtype=bool)
+        for joint in range(1, pinocchio.njoints):
+            for support in list(pinocchio.supports[joint])[1:]:
+                self._supports[joint, pinocchio.joints[support].idx_v] = True
+        self.link_names = [frame.name for frame in pinocchio.frames
+                           if frame.type == pin.FrameType.BODY]
+        shapes = urdf_collision_shapes(model.urdf_xml, urdf_directory)
+        self.bodies: List[Body] = []
+        for link in self.link_names:
+            joint, placement = self.frame_placement(link)
+            for shape in shapes.get(link, []):
+                self.bodies.append(Body(link, link, joint, placement @ shape.origin, shape))
+        self.robot_body_count = len(self.bodies)
+        self._rebuild()
+
+    # -- bodies ---------------------------------------------------------------------------------
+
+    def frame_placement(self, frame: str) -> Tuple[int, np.ndarray]:
+        """``(joint, 4×4 pose in that joint's frame)`` of a link ('' = ``base_frame``).
+
+        Raises:
+            ObstacleError: if the model has no such link.
+        """
+        pinocchio = self.model.model
+        name = frame or self.model.base_frame
+        if not pinocchio.existFrame(name, pin.FrameType.BODY):
+            raise ObstacleError(f"frame '{frame}' is not a link of the robot below base_frame "
+                                f"'{self.model.base_frame}'")
+        placed = pinocchio.frames[pinocchio.getFrameId(name, pin.FrameType.BODY)]
+        return int(placed.parentJoint), np.asarray(placed.placement.homogeneous)
+
+    def set_obstacles(self, obstacles: Iterable[Obstacle]) -> None:
+        """Replace the obstacle bodies by ``obstacles`` (each posed in its ``frame_id``).
+
+        Raises:
+            ObstacleError: on an obstacle in a frame the robot does not have (then nothing
+                changes).
+        """
+        added = []
+        for obstacle in obstacles:
+            joint, placement = self.frame_placement(obstacle.frame_id)
+            shape = obstacle_shape(obstacle)
+            added.append(Body(obstacle.label, obstacle.frame_id or self.model.base_frame, joint,
+                              placement @ shape.origin, shape, obstacle))
+        self.bodies = self.bodies[:self.robot_body_count] + added
+        self._rebuild()
+
+    def _rebuild(self) -> None:
+        """Rebuild Pinocchio's geometry model of the bodies and their bounding capsules.
+
+        Every pair of bodies on different joints is a collision pair; the capsules are kept in
+        their joints' frames, for the broad phase.
+        """
+        geometry = pin.GeometryModel()
+        for k, body in enumerate(self.bodies):
+            geometry.addGeometryObject(pin.GeometryObject(
+                f'{k}:{body.name}', body.joint, pin.SE3(body.placement), body.shape.geometry))
+        self._pair_index = {}
+        for a in range(len(self.bodies)):
+            for b in range(a + 1, len(self.bodies)):
+                if self.bodies[a].joint != self.bodies[b].joint:
+                    self._pair_index[(a, b)] = len(self._pair_index)
+                    geometry.addCollisionPair(pin.CollisionPair(a, b))
+        self._geometry = geometry
+        self._geometry_data = geometry.createData()
+        for request in self._geometry_data.distanceRequests:
+            request.gjk_tolerance = GJK_TOLERANCE
+        count = len(self.bodies)
+        self.body_joint = np.array([b.joint for b in self.bodies], dtype=np.int64)
+        ends = np.zeros((2, count, 3))
+        for k, body in enumerate(self.bodies):
+            for e in (0, 1):
+                ends[e, k] = body.placement[:3, :3] @ body.shape.segment[e] + body.placement[:3, 3]
+        self._segment_start, self._segment_end = ends[0].copy(), ends[1].copy()
+        self._radius = np.array([b.shape.radius for b in self.bodies], dtype=float)
+        # How far from the base any point of a moving body can be: the joint offsets along its
+        # chain (and a prismatic joint's travel), then its capsule.
+        pinocchio = self.model.model
+        offsets = [0.0]
+        for j in range(1, pinocchio.njoints):
+            offset = float(np.linalg.norm(pinocchio.jointPlacements[j].translation))
+            if pinocchio.joints[j].shortname().startswith('JointModelP'):
+                k = pinocchio.joints[j].idx_q
+                offset += max(abs(pinocchio.lowerPositionLimit[k]),
+                              abs(pinocchio.upperPositionLimit[k]))
+            offsets.append(offset)
+        # levers[b, k]: joint k (command order) turning by 1 rad moves no point of body b by
+        # more than this [m]: the joint offsets from k down to b's joint, then b's capsule
+        # (sliding by 1 m moves it by 1 m); 0 for joints that do not carry b.
+        self.levers = np.zeros((count, self.model.dof))
+        for b, body in enumerate(self.bodies):
+            chain = list(pinocchio.supports[body.joint])[1:]
+            extent = float(np.max(np.linalg.norm(ends[:, b], axis=1))) + body.shape.radius
+            for position, joint in enumerate(chain):
+                prismatic = pinocchio.joints[joint].shortname().startswith('JointModelP')
+                column = self._column[pinocchio.joints[joint].idx_v]
+                self.levers[b, column] = 1.0 if prismatic else (
+                    sum(offsets[i] for i in chain[position + 1:]) + extent)
+
+    def pair_levers(self, pairs: Iterable[Tuple[int, int]]) -> np.ndarray:
+        """Per pair and joint, how fast the pair's distance can change [m per rad or m] (P×n).
+
+        A joint that carries both bodies moves them rigidly together: it changes nothing. So
+        |Δd| ≤ Σ_k levers[k]·|Δθ_k|, whatever the geometry.
+        """
+        pairs = list(pairs)
+        out = np.zeros((len(pairs), self.model.dof))
+        for row, (a, b) in enumerate(pairs):
+            carried_a, carried_b = self.levers[a] > 0.0, self.levers[b] > 0.0
+            out[row] = np.where(carried_a & ~carried_b, self.levers[a], 0.0) + np.where(
+                carried_b & ~carried_a, self.levers[b], 0.0)
+        return out
+
+    def pair_index_arrays(self, pairs: Iterable[Tuple[int, int]]) -> Tuple[np.ndarray, ...]:
+        """``(a, b)`` body index arrays of ``pairs``, as :meth:`candidates` takes them."""
+        pairs = list(pairs)
+        a = np.array([p[0] for p in pairs], dtype=np.int64)
+        b = np.array([p[1] for p in pairs], dtype=np.int64)
+        return a, b
+
+    # -- at a configuration -------------------------------------------------------------------
+
+    def update(self, q: np.ndarray, *, bounds: bool = True) -> None:
+        """Pose every body at the joint angles ``q`` (command order) [rad or m].
+
+        ``bounds``: also read the joint poses the broad phase (:meth:`candidates`) needs.
+        """
+        model = self.model.model
+        self._q_command = np.asarray(q, dtype=float)
+        self._q_pin[self._pin_index] = q
+        pin.computeJointJacobians(model, self._data, self._q_pin)
+        pin.updateGeometryPlacements(model, self._data, self._geometry, self._geometry_data)
+        if bounds:
+            self._joint_poses = np.array([pose.homogeneous for pose in self._data.oMi.tolist()])
+        self._jacobian = None
+
+    def candidates(self, pair_a: np.ndarray, pair_b: np.ndarray, reach: float,
+                   memory: Optional['PairMemory'] = None) -> tuple:
+        """The pairs that may be within ``reach`` [m] at the last :meth:`update`.
+
+        By their bounding capsules, and by what ``memory`` remembers of their distances.
+        Returns ``(indices into the pair arrays, every pair's lower bound of its distance
+        [m])``.
+        """
+        count = pair_a.shape[0]
+        found = np.empty(count, dtype=np.int64)
+        gaps = np.empty(count)
+        if memory is None or memory.distance.shape[0] != count:
+            memory = PairMemory(count, self.model.dof)
+        count = broad_phase(self._joint_poses, self.body_joint, self._segment_start,
+                            self._segment_end, self._radius, pair_a, pair_b, float(reach),
+                            self._q_command, memory.theta, memory.distance, memory.levers,
+                            found, gaps)
+        return found[:count], gaps
+
+    def distance(self, a: int, b: int) -> PairDistance:
+        """The signed distance between bodies ``a`` and ``b`` (coal), after :meth:`update`."""
+        index = self._pair_index.get((a, b))
+        if index is None:
+            if (b, a) not in self._pair_index:
+                raise ValueError(f'bodies {a} and {b} ride on the same joint: their distance '
+                                 'never changes')
+            swapped = self.distance(b, a)
+            return PairDistance(swapped.distance, swapped.point_b, swapped.point_a,
+                                -swapped.normal)
+        result = pin.computeDistance(self._geometry, self._geometry_data, index)
+        # The result's arrays are views into it: copy them before the next query.
+        return PairDistance(result.min_distance, result.getNearestPoint1().copy(),
+                            result.getNearestPoint2().copy(), result.normal.copy())
+
+    def distance_rows(self, pairs: List[Tuple[int, int]],
+                      distances: List[PairDistance]) -> np.ndarray:
+        """The rows J_d (K×n, command order) of the pairs' distances, d' = J_d θ'."""
+        count = len(pairs)
+        rows = np.empty((count, self.model.dof))
+        if count:
+            if self._jacobian is None:
+                self._jacobian = np.asarray(self._data.J)
+            joints = self.body_joint
+            distance_rows(self._jacobian, joints[[p[0] for p in pairs]],
+                          joints[[p[1] for p in pairs]],
+                          np.array([d.point_a for d in distances]),
+                          np.array([d.point_b for d in distances]),
+                          np.array([d.normal for d in distances]), self._supports,
+                          self._column, rows)
+        return rows
