@@ -244,3 +244,15 @@ def test_switching_between_trajectory_target_and_twist_never_makes_the_command_j
     assert_no_jump(rig, since)
     assert np.linalg.norm(rig.hand() - hand) < 1e-4
     assert rig.wait_status(1, 'aborted')['reason'] == 'replaced by jogging'
+
+
+def test_the_status_names_the_closest_collision_pair_of_the_run(rig):
+    """The bundled arm's wrist links are within the influence distance at its ready pose."""
+    hand = rig.hand()
+    rig.send(trajectory_message([0.3], [hand + [0.0, 0.01, 0.0]]))
+    rig.run(500)
+    finished = rig.wait_status(1, 'finished')
+    assert ' – ' in finished['closest_collision_pair'], finished
+    distance = float(finished['closest_collision_distance_m'])
+    safety = rig.node.parameters.values['safety_distance']
+    assert safety < distance < rig.node.parameters.values['influence_distance']

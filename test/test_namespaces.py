@@ -26,7 +26,7 @@ from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.ros.trajectory_status import STATUS_QOS
 
 LOCKSTEP = ['-p', 'lockstep:=true']
-DEADLINE_S = 60.0
+DEADLINE_S = 120.0   # generous: four processes on a loaded 2-core machine
 
 
 def start_pair(stack, domain, *ros_args, namespace=None, sim_args=()):

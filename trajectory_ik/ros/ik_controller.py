@@ -408,7 +408,8 @@ class IKControllerNode(Node):
         self._ticks += 1
         if self.progress.active is not None:
             self._publish_statuses(self.progress.observe(
-                result.tracking_error, now, not controller.reference_moving(now)))
+                result.tracking_error, now, not controller.reference_moving(now),
+                self.collision.closest))
         if self._ticks % PATH_EVERY == 0 and previous is not None:
             self.paths.add(now, previous.reference, result.measured_pose)   # r_n and f(q_n)
         self.reference_topics.publish(now, self.controller.dt, result)

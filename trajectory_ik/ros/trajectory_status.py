@@ -11,8 +11,10 @@ A status names its trajectory by the header stamp the client gave it: ``values``
 ``stamp`` ("sec.nanosec", exact), ``stamp_sec``, ``stamp_nanosec``, ``status`` (the word
 above, also the ``message``), ``reason``, ``sequence`` (the count of trajectories received,
 for clients that send zero stamps), ``points``, and from acceptance on ``max_tracking_error_m``
-(the largest |reference − measured hand| since it was accepted) and ``start_time``. The level
-is OK for accepted and finished, WARN for aborted, ERROR for rejected.
+(the largest |reference − measured hand| since it was accepted) and ``start_time``, and, with
+collision avoidance, ``closest_collision_pair`` and ``closest_collision_distance_m`` (the
+closest a checked pair came while it ran; empty if none came within the influence distance).
+The level is OK for accepted and finished, WARN for aborted, ERROR for rejected.
 """
 from __future__ import annotations
 
@@ -37,7 +39,8 @@ LEVELS = {'accepted': DiagnosticStatus.OK, 'finished': DiagnosticStatus.OK,
 
 def status_message(stamp: tuple, status: str, *, sequence: int, reason: str = '',
                    points: Optional[int] = None, start: Optional[float] = None,
-                   max_error: Optional[float] = None) -> DiagnosticStatus:
+                   max_error: Optional[float] = None,
+                   closest: Optional[tuple] = None) -> DiagnosticStatus:
     """One trajectory status (see the module docstring for its fields)."""
     sec, nanosec = stamp
     values = {'stamp': f'{sec}.{nanosec:09d}', 'stamp_sec': str(sec),
@@ -49,6 +52,10 @@ def status_message(stamp: tuple, status: str, *, sequence: int, reason: str = ''
         values['start_time'] = f'{start:.9f}'
     if max_error is not None:
         values['max_tracking_error_m'] = f'{max_error:.9g}'
+    if closest is not None:
+        pair, distance = closest
+        values['closest_collision_pair'] = pair
+        values['closest_collision_distance_m'] = '' if distance is None else f'{distance:.6g}'
     return DiagnosticStatus(level=LEVELS[status], name='trajectory', message=status,
                             hardware_id=f'{sec}.{nanosec:09d}',
                             values=[KeyValue(key=k, value=v) for k, v in values.items()])
@@ -61,6 +68,8 @@ class _Active:
     points: int
     start: float
     max_error: float = 0.0
+    closest_pair: str = ''
+    closest_distance: Optional[float] = None
 
 
 class TrajectoryProgress:
@@ -91,13 +100,26 @@ class TrajectoryProgress:
         """A trajectory was rejected, with ``reason``."""
         return [status_message(stamp, 'rejected', sequence=sequence, reason=reason)]
 
-    def observe(self, tracking_error: float, now: float, finished: bool) -> list:
-        """After a tick: the tracking error [m] it measured, and whether the reference ended."""
+    def observe(self, tracking_error: float, now: float, finished: bool,
+                closest=None) -> list:
+        """After a tick: its tracking error [m], whether the reference ended, the closest pair.
+
+        Args:
+            tracking_error: |r_n − f(q_n)| of the tick [m].
+            now: its time [s].
+            finished: whether the reference has reached the trajectory's end.
+            closest: the tick's closest collision pair (with ``body_a``, ``body_b``,
+                ``distance`` [m]), or None.
+        """
         active = self.active
         if active is None or now < active.start:
             return []
         if tracking_error > active.max_error:
             active.max_error = tracking_error
+        if closest is not None and (active.closest_distance is None
+                                    or closest.distance < active.closest_distance):
+            active.closest_pair = f'{closest.body_a} – {closest.body_b}'
+            active.closest_distance = closest.distance
         if not finished:
             return []
         self.active = None
@@ -112,4 +134,5 @@ class TrajectoryProgress:
     def _status(active: _Active, status: str, reason: str = '') -> DiagnosticStatus:
         return status_message(active.stamp, status, sequence=active.sequence, reason=reason,
                               points=active.points, start=active.start,
-                              max_error=active.max_error)
+                              max_error=active.max_error,
+                              closest=(active.closest_pair, active.closest_distance))
