@@ -75,6 +75,8 @@ def test_obstacles_from_parameters_and_the_topic_keep_the_hand_off(rig):
     assert gaps and min(gaps) >= SAFETY - PYBULLET_MARGIN
     assert not scene.contacts()
     assert rig.hand()[2] > box.position[2] + 0.025 + SAFETY - 0.005   # stopped above it
+    assert any('held back by collision avoidance (link_7 – box/1' in warning
+               for warning in rig.node.warnings.recent), rig.node.warnings.recent   # and why
     values = diagnostics_of(rig)
     assert values['collision_avoidance'] == 'on'
     assert values['closest_collision_pair'] == 'link_7 – box/1'

@@ -427,9 +427,12 @@ class IKControllerNode(Node):
             if result.step_shortfall < 0.5:
                 return ControllerState.VELOCITY_LIMITED   # it could go there, only not at once
             if self.state != ControllerState.OUT_OF_REACH:
-                self.warnings.warn('reach', 'the reference is out of reach: the hand goes as '
-                                   'close as it can '
-                                   f'({1e3 * result.reference_residual:.1f} mm short)')
+                closest = self.collision.closest if self.collision.constrained else None
+                why = ('held back by collision avoidance '
+                       f'({closest.body_a} – {closest.body_b} {closest.distance:.3f} m apart)'
+                       if closest else 'out of reach')
+                self.warnings.warn('reach', f'the reference is {why}: the hand goes as close '
+                                   f'as it can ({1e3 * result.reference_residual:.1f} mm short)')
             return ControllerState.OUT_OF_REACH
         moving = self.controller.reference_moving(now)
         return ControllerState.TRACKING if moving else ControllerState.HOLDING
