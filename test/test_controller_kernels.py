@@ -1,24 +1,39 @@
 """The tick's compiled loops against the NumPy forms the controller used before them.
 
-Each kernel is checked compiled (where Numba is installed) and as plain Python (``py_func``),
-on random inputs with limits hit, infinite limits, NaN and zero limits mixed in.
+Each kernel is checked in the form in use (ahead-of-time, JIT or plain Python: :mod:`.jit`) and
+in its plain-Python form, on random inputs with limits hit, infinite limits, NaN and zero limits
+mixed in.
 """
 import math
 
 import numpy as np
 import pytest
 
-from trajectory_ik.core.differential_ik import position_safe_velocity
-from trajectory_ik.core.differential_ik import scale_to_velocity_limits
 from trajectory_ik.core.kernels import jit
 from trajectory_ik.core.kernels import tick as controller_kernels
 
-FORMS = ['compiled', 'python']
+FORMS = ['in use', 'python']
 
 
 def kernel(name, form):
     function = getattr(controller_kernels, name)
-    return function if form == 'compiled' else function.py_func
+    return function if form == 'in use' else jit.python_form(function)
+
+
+def scale_to_velocity_limits(velocity, limits):
+    """The whole vector scaled so that no |v_k| exceeds its limit (direction kept)."""
+    with np.errstate(divide='ignore', invalid='ignore'):
+        ratios = np.abs(velocity) / limits
+    worst = float(np.max(ratios, initial=0.0))
+    if not math.isfinite(float(np.sum(ratios))) or worst <= 1.0:
+        return velocity, 1.0
+    return velocity / worst, 1.0 / worst
+
+
+def position_safe_velocity(velocity, position, dt, lower, upper):
+    """Each velocity clipped so one period of it does not carry its joint past a limit."""
+    return np.clip(velocity, np.minimum(0.0, (lower - position) / dt),
+                   np.maximum(0.0, (upper - position) / dt))
 
 
 def norm(v):
@@ -64,15 +79,19 @@ def plain_joint_motion(delta_theta, omega_before, theta, q, lower, upper, veloci
     return omega, theta_next, command, scale, residual
 
 
-def test_numba_is_used_where_installed():
-    """Where Numba is installed (make test installs it), the kernels are really compiled."""
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        pytest.skip('Numba is not installed')
-    if jit.ENABLED:
-        assert jit.AVAILABLE
-        assert controller_kernels.joint_motion is not controller_kernels.joint_motion.py_func
+def test_the_kernels_are_compiled_where_they_can_be():
+    """Ahead of time where make venv built them, else by Numba's JIT where it is installed."""
+    import importlib.util
+    wanted = 'python' if jit.BACKEND_REASON == 'TRAJECTORY_IK_JIT=0' else (
+        'aot' if jit.load_aot(jit.AOT_MODULE, jit.SOURCE_HASH)[0] is not None
+        and jit.BACKEND_REASON != 'TRAJECTORY_IK_JIT=jit' else
+        'jit' if importlib.util.find_spec('numba') else 'python')
+    assert jit.BACKEND == wanted, jit.describe()
+    assert jit.AVAILABLE == (wanted != 'python')
+    if jit.AVAILABLE:
+        python = jit.python_form(controller_kernels.joint_motion)
+        assert controller_kernels.joint_motion is not python
+        assert controller_kernels.joint_motion.py_func.__code__ is python.__code__
 
 
 @pytest.mark.parametrize('form', FORMS)
@@ -174,8 +193,9 @@ def test_joint_motion_equals_its_plain_form(form):
 
 def test_a_compiler_failure_leaves_the_plain_function(monkeypatch):
     """No cache directory, a Numba that cannot compile: the package still imports and runs."""
-    if not jit.AVAILABLE:
-        pytest.skip('Numba is not installed')
+    if jit.BACKEND != 'jit':
+        pytest.skip(f'the kernels are not compiled by Numba here ({jit.describe()}); '
+                    'test_kernel_backends runs this under TRAJECTORY_IK_JIT=jit')
     attempts = []
 
     def failing_njit(*args, **kwargs):
@@ -189,3 +209,46 @@ def test_a_compiler_failure_leaves_the_plain_function(monkeypatch):
         function = jit.compiled('float64(float64)')(plain)
     assert function is plain and function.py_func is plain and function(1.0) == 2.0
     assert attempts == [True, False]   # with the cache, then without it
+
+
+@pytest.mark.parametrize('form', FORMS)
+def test_an_over_limit_step_is_scaled_as_a_whole(form):
+    """Direction kept, the worst joint at its limit, the scale returned; none under the limit."""
+    function = kernel('joint_motion', form)
+    n = 3
+    lower, upper = np.full(n, -np.inf), np.full(n, np.inf)
+    limits = np.array([1.5, 2.0, np.inf])
+    for delta_theta, expected_scale in ((np.array([3.0, -1.0, 0.5]) * 1e-3, 0.5),
+                                        (np.array([0.3, -0.1, 0.05]) * 1e-3, 1.0)):
+        omega, theta_next, command = np.empty(n), np.empty(n), np.empty(n)
+        theta = np.zeros(n)
+        scale, _ = function(delta_theta, delta_theta / 0.001, theta, theta, lower, upper, limits,
+                            0.001, 1e9, 0.0, np.zeros(3), np.zeros((6, n)), omega, theta_next,
+                            command)
+        assert scale == pytest.approx(expected_scale)
+        np.testing.assert_allclose(omega, delta_theta / 0.001 * expected_scale, rtol=1e-12)
+        assert np.all(np.abs(omega) <= limits * (1 + 1e-12))
+
+
+@pytest.mark.parametrize('form', FORMS)
+def test_one_period_of_the_command_never_crosses_a_limit(form):
+    """Up to a limit and no further; a joint already outside may only come back (or stay)."""
+    function = kernel('joint_motion', form)
+    rng = np.random.default_rng(5)
+    n = 4
+    lower, upper = -np.ones(n), np.ones(n)
+    outside_seen = 0
+    for _ in range(500):
+        q = rng.uniform(-1.3, 1.3, n)
+        theta = np.clip(q + rng.normal(size=n) * 0.01, lower, upper)
+        omega, theta_next, command = np.empty(n), np.empty(n), np.empty(n)
+        function(rng.normal(size=n) * 0.01, np.zeros(n), theta, q, lower, upper,
+                 np.full(n, 1e6), 0.001, 1e9, float(rng.choice([10.0, 1000.0])), np.zeros(3),
+                 np.zeros((6, n)), omega, theta_next, command)
+        after = q + command * 0.001
+        inside = (q >= lower) & (q <= upper)
+        assert np.all(after[inside] <= upper[inside] + 1e-12)
+        assert np.all(after[inside] >= lower[inside] - 1e-12)
+        assert np.all(command[q > upper] <= 0.0) and np.all(command[q < lower] >= 0.0)
+        outside_seen += int(np.sum(~inside & (command != 0.0)))
+    assert outside_seen > 50   # joints outside their range were commanded back

@@ -1,20 +1,25 @@
-"""The IK step of §3–§6: damped inverse, weights, exact null-space pullback, limits."""
-import importlib.util
-import os
+"""The IK step of §3–§6: damped inverse, weights, exact null-space pullback, limits.
 
+Every property is checked on the step as production computes it (the compiled kernel, with the
+reference form where it refuses) and, through the ``fast_path`` fixture, on the kernel's
+plain-Python form as well; and the fast step is compared with the reference (SVD) form.
+"""
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.differential_ik import damped_pseudo_inverse
-from trajectory_ik.core.differential_ik import damped_pseudo_inverse_svd
-from trajectory_ik.core.differential_ik import damping_in_use
+from trajectory_ik.core import differential_ik
+from trajectory_ik.core import reference_ik
 from trajectory_ik.core.differential_ik import DampingMode
 from trajectory_ik.core.differential_ik import IKSettings
-from trajectory_ik.core.differential_ik import null_space_projector
-from trajectory_ik.core.differential_ik import position_safe_velocity
-from trajectory_ik.core.differential_ik import scale_to_velocity_limits
 from trajectory_ik.core.differential_ik import solve_step
+from trajectory_ik.core.differential_ik import step_toward
+from trajectory_ik.core.kernels import ik_step
+from trajectory_ik.core.kernels import jit
+from trajectory_ik.core.reference_ik import damped_pseudo_inverse_svd
+from trajectory_ik.core.reference_ik import damping_in_use
+from trajectory_ik.core.reference_ik import null_space_projector
 from trajectory_ik.core.robot_model import RobotModel
 
 RNG = np.random.default_rng(7)
@@ -23,6 +28,28 @@ RNG = np.random.default_rng(7)
 @pytest.fixture(scope='module')
 def arm7():
     return RobotModel.from_file(bundled.urdf_path('arm7'))
+
+
+@pytest.fixture(params=['in use', 'plain python'])
+def fast_path(request, monkeypatch):
+    """Run a test on the kernels in use (AOT, JIT or Python) and on their plain-Python form."""
+    if request.param == 'plain python':
+        for name in ('solve_fast', 'solve_toward'):
+            monkeypatch.setattr(ik_step, name, jit.python_form(getattr(ik_step, name)))
+    return request.param
+
+
+@pytest.fixture
+def svd_calls(monkeypatch):
+    """Count how often solve_step falls back to the reference form."""
+    calls = []
+    original = reference_ik.solve_step
+
+    def counting(*args, **kwargs):
+        calls.append(args)
+        return original(*args, **kwargs)
+    monkeypatch.setattr(reference_ik, 'solve_step', counting)
+    return calls
 
 
 def random_poses(model, count):
@@ -37,14 +64,16 @@ def test_svd_form_equals_mxm_solve_form(arm7, rows, epsilon):
     for q in random_poses(arm7, 5):
         jacobian = arm7.jacobian(q)[:rows]
         expected = damped_pseudo_inverse_svd(jacobian, epsilon)
-        np.testing.assert_allclose(damped_pseudo_inverse(jacobian, epsilon), expected,
-                                   atol=1e-9)
+        # Jᵀ (J Jᵀ + λ² I)⁻¹ by an m×m solve (λ > 0 where J loses rank; not at these poses).
+        gram = jacobian @ jacobian.T + epsilon ** 2 * np.eye(rows)
+        np.testing.assert_allclose(np.linalg.solve(gram, jacobian).T, expected, atol=1e-9)
         if epsilon > 0:  # and the closed form Jᵀ(JJᵀ + ε²I)⁻¹ written out
             gram = jacobian @ jacobian.T + epsilon ** 2 * np.eye(rows)
             closed = jacobian.T @ np.linalg.inv(gram)
             np.testing.assert_allclose(expected, closed, atol=1e-9)
 
 
+@pytest.mark.usefixtures('fast_path')
 @pytest.mark.parametrize('rows', [3, 6])
 def test_undamped_step_is_exact_for_any_weights(arm7, rows):
     for q in random_poses(arm7, 5):
@@ -60,6 +89,7 @@ def test_undamped_step_is_exact_for_any_weights(arm7, rows):
         np.testing.assert_allclose(step.delta_theta, expected, atol=1e-12)
 
 
+@pytest.mark.usefixtures('fast_path')
 def test_heavier_joint_moves_less(arm7):
     q = np.array(bundled.READY_POSES['arm7'])
     jacobian = arm7.jacobian(q)[:3]
@@ -75,6 +105,7 @@ def test_heavier_joint_moves_less(arm7):
         np.testing.assert_allclose(jacobian @ heavy, delta_r, atol=1e-12)
 
 
+@pytest.mark.usefixtures('fast_path')
 @pytest.mark.parametrize('epsilon', [0.0, 0.02, 0.3])
 def test_pullback_never_moves_the_hand(arm7, epsilon):
     """J·D·P̃ = 0 even with damping: the pullback term leaves the hand where it is."""
@@ -93,6 +124,7 @@ def test_pullback_never_moves_the_hand(arm7, epsilon):
         np.testing.assert_allclose(jacobian @ projector, 0.0, atol=1e-12)
 
 
+@pytest.mark.usefixtures('fast_path')
 def test_pullback_brings_redundant_arm_to_rest_pose_with_the_hand_still():
     model = RobotModel.from_file(bundled.urdf_path('planar3'))
     q = np.array(bundled.READY_POSES['planar3'])
@@ -109,6 +141,7 @@ def test_pullback_brings_redundant_arm_to_rest_pose_with_the_hand_still():
     assert np.linalg.norm(q - rest) < 0.5 * distance0
 
 
+@pytest.mark.usefixtures('fast_path')
 def test_rank_deficient_jacobian_is_handled():
     """A planar arm's position Jacobian has a zero row: no NaN, exact in the plane."""
     model = RobotModel.from_file(bundled.urdf_path('planar2'))
@@ -135,6 +168,7 @@ def test_damping_modes():
     assert damping_in_use(DampingMode.SINGULAR_VALUE, 0.1, np.array([1.0, 0.0]), 0.1) == 0.1
 
 
+@pytest.mark.usefixtures('fast_path')
 def test_damping_bounds_the_step_at_a_singularity(arm7):
     q = np.zeros(arm7.dof)   # fully stretched upward: singular for position
     jacobian = arm7.jacobian(q)[:3]
@@ -145,6 +179,7 @@ def test_damping_bounds_the_step_at_a_singularity(arm7):
     assert step.smallest_singular_value < 1e-9
 
 
+@pytest.mark.usefixtures('fast_path')
 def test_joint_locked_at_limit_and_others_compensate(arm7):
     q = np.array(bundled.READY_POSES['arm7'])
     jacobian = arm7.jacobian(q)[:3]
@@ -165,84 +200,19 @@ def test_joint_locked_at_limit_and_others_compensate(arm7):
     np.testing.assert_allclose(jacobian @ step.delta_theta, delta_r, atol=1e-12)
 
 
-def test_velocity_scaling_keeps_direction():
-    velocity = np.array([3.0, -1.0, 0.5])
-    limits = np.array([1.5, 2.0, np.inf])
-    scaled, factor = scale_to_velocity_limits(velocity, limits)
-    assert factor == pytest.approx(0.5)
-    np.testing.assert_allclose(scaled, velocity * 0.5)
-    assert np.all(np.abs(scaled) <= limits)
-    same, one = scale_to_velocity_limits(velocity * 0.1, limits)
-    assert one == 1.0 and np.array_equal(same, velocity * 0.1)
+# -- the fast path against the reference (SVD) form ----------------------------------------------
 
-
-def test_position_safe_velocity_never_crosses_a_limit():
-    lower, upper = np.array([-1.0, -1.0, -1.0]), np.array([1.0, 1.0, 1.0])
-    position = np.array([0.999, -0.9995, 1.2])   # the last is already outside
-    velocity = np.array([5.0, -5.0, 3.0])
-    safe = position_safe_velocity(velocity, position, 0.001, lower, upper)
-    after = position + safe * 0.001
-    assert after[0] <= upper[0] + 1e-12 and after[1] >= lower[1] - 1e-12
-    assert safe[2] == 0.0   # outside: may not go further out
-    back = position_safe_velocity(np.array([0.0, 0.0, -3.0]), position, 0.001, lower, upper)
-    assert back[2] == -3.0  # but may come back
-
-
-# -- the fast path against the plain SVD implementation ------------------------------------------
-# bench/reference_ik.py keeps solve_step as it was before it was optimised (one SVD of JD per
-# solve, the exact projector from the SVD's range basis): the fast path must reproduce it.
-
-def _load_reference():
-    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                        'bench', 'reference_ik.py')
-    spec = importlib.util.spec_from_file_location('reference_ik', path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-_REFERENCE = _load_reference()
+_REFERENCE_STEP = reference_ik.solve_step   # not the one svd_calls counts
 
 
 def reference_solve_step(jacobian, delta_r, theta, dt, settings, lower=None, upper=None):
-    return _REFERENCE.solve_step(jacobian, delta_r, theta, dt, settings, lower=lower,
-                                 upper=upper)
-
-
-@pytest.fixture(params=['compiled', 'python'])
-def fast_path(request, monkeypatch):
-    """Run a test on the compiled fast path (Numba) and on the Python one."""
-    from trajectory_ik.core import differential_ik
-    if request.param == 'python':
-        monkeypatch.setattr(differential_ik, '_COMPILED', None)
-    elif differential_ik._COMPILED is None:
-        pytest.skip('Numba is not installed (or TRAJECTORY_IK_JIT=0)')
-    return request.param
-
-
-def test_the_compiled_path_is_the_one_used_where_numba_is():
-    from trajectory_ik.core import differential_ik
-    from trajectory_ik.core.kernels import jit
-    assert (differential_ik._COMPILED is not None) == jit.AVAILABLE
-
-
-@pytest.fixture
-def svd_calls(monkeypatch):
-    """Count how often solve_step falls back to the SVD form."""
-    from trajectory_ik.core import differential_ik
-    calls = []
-    original = differential_ik._solve_step_svd
-
-    def counting(*args):
-        calls.append(args)
-        return original(*args)
-    monkeypatch.setattr(differential_ik, '_solve_step_svd', counting)
-    return calls
+    return _REFERENCE_STEP(jacobian, delta_r, theta, dt, settings, lower=lower, upper=upper)
 
 
 def assert_same_step(step, expected, tolerance=2e-11):
     """Fast and plain steps agree: Δθ to ``tolerance`` of its size, λ and diagnostics closely."""
     delta, damping, sigma_min, manipulability, locked = expected
+    assert isinstance(step, differential_ik.IKStep)
     size = max(float(np.max(np.abs(delta))), 1e-300)
     assert np.max(np.abs(step.delta_theta - delta)) <= tolerance * size
     assert step.damping == pytest.approx(damping, rel=1e-11, abs=1e-15)
@@ -386,56 +356,69 @@ def test_fast_step_result_is_its_own(arm7):
     assert not np.allclose(first.delta_theta, second.delta_theta)
 
 
-@pytest.mark.parametrize('m', [1, 2, 3, 4, 5, 6])
-def test_generated_kernels_solve_like_lapack(m):
-    from trajectory_ik.core.differential_ik import _kernels
-    step, damped = _kernels(m)
-    rng = np.random.default_rng(m)
-    for _ in range(50):
-        a = rng.normal(size=(m, m + 3))
-        gram = a @ a.T
-        r, p = rng.normal(size=m), rng.normal(size=m)
-        solved = step(gram.tolist(), r.tolist(), p.tolist(), 0.01, 0, 0.1, 0.0)
-        if solved is None:   # only where κ may exceed the limit
-            assert np.linalg.cond(gram) * m > 1e3
-            continue
-        x, damping = solved
-        expected = (np.linalg.solve(gram + 0.01 * np.eye(m), r)
-                    - 0.01 * np.linalg.solve(gram, p))
-        np.testing.assert_allclose(x[:m], expected, rtol=1e-10, atol=1e-12)
-        assert x[m] == 0.01 and damping == 0.1
-        shifted = damped(gram.tolist(), r.tolist(), 1.0)
-        if shifted is not None:
-            np.testing.assert_allclose(shifted, np.linalg.solve(gram + np.eye(m), r),
-                                       rtol=1e-10, atol=1e-12)
-    # Not positive definite: refused.
-    assert step((-np.eye(m)).tolist(), [1.0] * m, [0.0] * m, 0.0, 0, 0.1, 0.0) is None
+# -- one step from θ toward a target pose, kinematics included ---------------------------------
+
+@pytest.mark.usefixtures('fast_path')
+@pytest.mark.parametrize('rows', [3, 6])
+def test_step_toward_is_the_step_with_the_jacobian_and_error_at_theta(arm7, rows, svd_calls):
+    """Random poses, targets, settings and limits: the reference step on J(θ), Δr(θ)."""
+    rng = np.random.default_rng(21 + rows)
+    low, high = np.maximum(arm7.limits.lower, -2.8), np.minimum(arm7.limits.upper, 2.8)
+    for trial in range(200):
+        q = rng.uniform(low, high)
+        pose, jacobian = arm7.tip_pose_and_jacobian(q)
+        position = pose.translation + rng.normal(size=3) * 10.0 ** rng.uniform(-5, -2)
+        rotation = pin.exp3(rng.normal(size=3) * 10.0 ** rng.uniform(-4, 0.4)) @ pose.rotation
+        settings = IKSettings(
+            epsilon=float(rng.choice([0.0, 0.02, 0.3])), damping=list(DampingMode)[trial % 3],
+            damping_threshold=float(rng.choice([0.01, 0.1])),
+            joint_weights=None if trial % 3 == 0 else rng.uniform(0.5, 2.0, arm7.dof),
+            rest_pose=rng.uniform(low, high), pullback_gain=float(rng.choice([0.0, 5.0])))
+        lower, upper = (None, None) if trial % 2 else (arm7.limits.lower, arm7.limits.upper)
+        step = step_toward(arm7, q, position, rotation if rows == 6 else None, 0.001, settings,
+                           lower=lower, upper=upper)
+        delta_r = position - pose.translation
+        if rows == 6:
+            delta_r = np.r_[delta_r, pin.log3(rotation @ pose.rotation.T)]
+        expected = reference_solve_step(jacobian[:rows], delta_r, q, 0.001, settings, lower,
+                                        upper)
+        assert_same_step(step, expected, tolerance=1e-10)
+    assert len(svd_calls) < 100
 
 
-def test_velocity_helpers_equal_their_plain_forms():
-    rng = np.random.default_rng(3)
-    specials = [0.0, -0.0, np.inf, np.nan, 1e300]
-    for _ in range(300):
-        velocity = rng.normal(size=7) * 3.0
-        limits = rng.uniform(0.5, 3.0, size=7)
-        if rng.random() < 0.3:
-            limits[rng.integers(7)] = rng.choice([0.0, np.inf])
-        if rng.random() < 0.2:
-            velocity[rng.integers(7)] = rng.choice(specials)
-        with np.errstate(divide='ignore', invalid='ignore'):
-            ratio = np.abs(velocity) / limits
-        worst = float(np.max(ratio, initial=0.0))
-        scaled, factor = scale_to_velocity_limits(velocity, limits)
-        if not np.isfinite(worst) or worst <= 1.0:
-            assert scaled is velocity and factor == 1.0
-        else:
-            np.testing.assert_array_equal(scaled, velocity / worst)
-            assert factor == 1.0 / worst
-        position = rng.uniform(-1.5, 1.5, size=7)
-        lower, upper = -np.ones(7), np.ones(7)
-        lower[0], upper[0] = -np.inf, np.inf
-        plain = np.clip(velocity, np.minimum(0.0, (lower - position) / 0.001),
-                        np.maximum(0.0, (upper - position) / 0.001))
-        np.testing.assert_array_equal(
-            position_safe_velocity(velocity, position, 0.001, lower, upper), plain)
-    assert scale_to_velocity_limits(np.zeros(0), np.zeros(0)) == (pytest.approx([]), 1.0)
+@pytest.mark.usefixtures('fast_path')
+def test_step_toward_takes_the_reference_form_at_a_singularity(arm7, svd_calls):
+    q = np.zeros(arm7.dof)   # stretched: the position Jacobian loses rank
+    pose, jacobian = arm7.tip_pose_and_jacobian(q)
+    settings = IKSettings(epsilon=0.02, rest_pose=q + 0.3, pullback_gain=1.0)
+    target = pose.translation + [1e-3, 0.0, 1e-3]
+    step = step_toward(arm7, q, target, None, 0.001, settings)
+    expected = reference_solve_step(jacobian[:3], target - pose.translation, q, 0.001, settings)
+    assert_same_step(step, expected)
+    assert len(svd_calls) == 1
+
+
+@pytest.mark.usefixtures('fast_path')
+def test_step_toward_rotation_error_is_log3_up_to_half_a_turn(arm7):
+    """Undamped, unweighted: J Δθ = Δr, whose rotation rows are log(R* Rᵀ), near π too."""
+    q = np.array(bundled.READY_POSES['arm7'])
+    pose, jacobian = arm7.tip_pose_and_jacobian(q)
+    rng = np.random.default_rng(4)
+    for angle in [0.0, 1e-12, 1e-7, 1e-3, 0.5, 2.0, 2.9, 3.0, 3.1, np.pi - 1e-6, np.pi - 1e-9]:
+        axis = rng.normal(size=3)
+        rotation = pin.exp3(angle * axis / np.linalg.norm(axis)) @ pose.rotation
+        step = step_toward(arm7, q, pose.translation, rotation, 0.001, IKSettings(epsilon=0.0))
+        expected = pin.log3(rotation @ pose.rotation.T)
+        np.testing.assert_allclose((jacobian @ step.delta_theta)[3:], expected, rtol=0,
+                                   atol=1e-9 * max(angle, 1e-3))
+        np.testing.assert_allclose((jacobian @ step.delta_theta)[:3], 0.0, atol=1e-12)
+
+
+def test_step_toward_says_what_does_not_fit(arm7):
+    q = np.zeros(arm7.dof)
+    with pytest.raises(ValueError, match='step_toward takes'):
+        step_toward(arm7, q[:3], np.zeros(3), None, 0.001, IKSettings())
+    with pytest.raises(ValueError, match='step_toward takes'):
+        step_toward(arm7, q, np.zeros(2), None, 0.001, IKSettings())
+    with pytest.raises(ValueError, match='step_toward takes'):
+        step_toward(arm7, q, np.zeros(3), np.eye(2), 0.001, IKSettings())

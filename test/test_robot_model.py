@@ -116,3 +116,62 @@ def test_default_tip_skips_fingers_and_sensor_mounts():
     model = RobotModel(xml)
     assert model.tip_frame == 'tool'
     assert model.joint_names == ['joint_1', 'joint_2']
+
+
+# -- uncontrolled joints of the chain: a torso another controller lifts -----------------------
+
+def arm_on_a_lift():
+    """arm7 on a prismatic torso lift (world → lift → base_link), as URDF text."""
+    xml = open(bundled.urdf_path('arm7')).read()
+    lift = ('<link name="world"/><joint name="torso_lift" type="prismatic">'
+            '<parent link="world"/><child link="base_link"/>'
+            '<origin xyz="0.1 0 0.3" rpy="0 0 0.4"/><axis xyz="0 0 1"/>'
+            '<limit lower="0" upper="0.5" effort="500" velocity="0.2"/></joint>')
+    return xml.replace('</robot>', lift + '</robot>')
+
+
+def test_uncontrolled_joints_of_the_chain_move_the_hand():
+    """FK, frames, Jacobian and torques use the set position of the lift, as if controlled."""
+    xml = arm_on_a_lift()
+    arm = [f'joint_a{i}' for i in range(1, 8)]
+    model = RobotModel(xml, joints=arm)
+    full = RobotModel(xml, joints=['torso_lift'] + arm)
+    assert model.base_frame == 'world' and model.uncontrolled_joint_names == ['torso_lift']
+    np.testing.assert_array_equal(model.uncontrolled_positions, [0.0])
+    q = np.array(bundled.READY_POSES['arm7'])
+    for lift in (0.0, 0.25, {'torso_lift': 0.4}, [0.1]):
+        model.set_uncontrolled_positions(lift)
+        value = lift['torso_lift'] if isinstance(lift, dict) else np.ravel(lift)[0]
+        assert model.uncontrolled_positions.tolist() == [value]
+        q_full = np.r_[value, q]
+        np.testing.assert_allclose(model.forward_kinematics(q).homogeneous,
+                                   full.forward_kinematics(q_full).homogeneous, atol=1e-14)
+        np.testing.assert_allclose(model.jacobian(q), full.jacobian(q_full)[:, 1:], atol=1e-14)
+        np.testing.assert_allclose(model.frame_pose(q, 'link_3').homogeneous,
+                                   full.frame_pose(q_full, 'link_3').homogeneous, atol=1e-14)
+        v, a = RNG.normal(size=7), RNG.normal(size=7)
+        np.testing.assert_allclose(model.inverse_dynamics(q, v, a),
+                                   full.inverse_dynamics(q_full, np.r_[0.0, v], np.r_[0.0, a])[1:],
+                                   rtol=1e-12, atol=1e-9)
+    assert model.forward_kinematics(q).translation[2] == pytest.approx(
+        full.forward_kinematics(np.r_[0.0, q]).translation[2] + 0.1)
+
+
+def test_bad_uncontrolled_positions_change_nothing():
+    model = RobotModel(arm_on_a_lift(), joints=[f'joint_a{i}' for i in range(1, 8)])
+    model.set_uncontrolled_positions([0.2])
+    for bad, message in (({'joint_a1': 0.1}, 'not uncontrolled joints'),
+                         ([0.1, 0.2], '2 uncontrolled joint positions'),
+                         ([np.nan], 'finite'), (['up'], 'numbers')):
+        with pytest.raises(RobotModelError, match=message):
+            model.set_uncontrolled_positions(bad)
+        assert model.uncontrolled_positions.tolist() == [0.2]
+
+
+def test_a_chain_without_uncontrolled_joints_has_none():
+    model = load('arm7', joints=['joint_a1', 'joint_a2'], tip_frame='link_2')
+    assert model.uncontrolled_joint_names == []
+    model.set_uncontrolled_positions({})
+    model.set_uncontrolled_positions([])
+    partial = load('arm7', joints=['joint_a1', 'joint_a3'], tip_frame='link_3')
+    assert partial.uncontrolled_joint_names == ['joint_a2']

@@ -1,34 +1,40 @@
 """Robot model: a serial chain of a URDF as a Pinocchio model (§8.1, §8.4 of the note).
 
-yourdfpy parses and validates the URDF; the chain from ``base_frame`` to ``tip_frame`` is then
-built joint by joint into a Pinocchio model whose configuration is exactly the controlled joints
-(one coordinate each, continuous joints included), so ``q`` vectors never carry hidden entries.
-Everything hanging rigidly off a chain link (fixed joints, and movable joints that are not
-controlled, held at zero) is folded into that link's body, so masses stay right for dynamics.
+:mod:`.urdf` reads and checks the description. The path from ``base_frame`` to ``tip_frame``
+becomes a Pinocchio model whose joints are exactly the movable joints on that path, one
+coordinate each (continuous joints included): the controlled ones (``joints``, in command
+order) and the *uncontrolled* ones, which other controllers move (a torso lift under an arm).
+Their positions are configuration the owner sets (:meth:`RobotModel.set_uncontrolled_positions`,
+from the measured joint states) and every pose, Jacobian and torque uses. Everything else (fixed
+joints, movable joints off the path: another arm, the fingers) is folded at position zero into
+the body of the chain link it hangs from, so masses stay right for dynamics and nothing off the
+path costs time: the model is the chain and what moves it, whatever the size of the robot.
+
+Forward kinematics and the tip Jacobian run as one compiled call over a table of the chain
+(:mod:`.kernels.chain`), made from this Pinocchio model; other frames and dynamics use Pinocchio.
 
 Units: metres, radians, seconds, kilograms, newtons.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-import io
 import math
-import os
-import re
-from typing import Optional, Sequence
+from typing import Mapping, Optional, Sequence, Union
 
-from lxml import etree
 import numpy as np
 import pinocchio as pin
-import yourdfpy
 
 from trajectory_ik.core.errors import RobotModelError
+from trajectory_ik.core.kernels import chain as chain_kernel
+from trajectory_ik.core.urdf import MOVABLE_TYPES
+from trajectory_ik.core.urdf import parse_urdf
+from trajectory_ik.core.urdf import read_urdf_file
+from trajectory_ik.core.urdf import URDF
 
-MOVABLE_TYPES = ('revolute', 'continuous', 'prismatic')
-_LOCAL_WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 # Speed limits for joints whose URDF gives none (a continuous joint may omit <limit>): no
 # command is ever unbounded [rad/s, m/s].
 FALLBACK_VELOCITY_LIMIT = {'revolute': 2.0, 'continuous': 2.0, 'prismatic': 0.5}
+_FLOAT = np.dtype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -58,61 +64,7 @@ class JointLimits:
         return (q >= self.lower - tolerance) & (q <= self.upper + tolerance)
 
 
-def parse_urdf(urdf_xml: str) -> yourdfpy.URDF:
-    """Parse and validate URDF XML text with yourdfpy, raising :class:`RobotModelError`."""
-    if not urdf_xml or not urdf_xml.strip():
-        raise RobotModelError('the robot description is empty')
-    # lxml refuses text that declares an encoding (common in real files): drop the
-    # declaration; and check well-formedness first, for lxml's own message.
-    urdf_xml = re.sub(r'^\s*<\?xml[^>]*\?>', '', urdf_xml, count=1)
-    try:
-        etree.fromstring(urdf_xml)
-    except etree.XMLSyntaxError as exc:
-        raise RobotModelError(f'the robot description is not valid URDF XML: {exc}') from None
-    try:
-        urdf = yourdfpy.URDF.load(io.StringIO(urdf_xml), load_meshes=False,
-                                  build_scene_graph=False, build_collision_scene_graph=False)
-    except Exception as exc:  # lxml and yourdfpy raise many types; all mean "unreadable"
-        raise RobotModelError(f'the robot description is not valid URDF XML: {exc}') from None
-    if not urdf.robot.links:
-        raise RobotModelError('the robot description has no links')
-    link_names = {link.name for link in urdf.robot.links}
-    for joint in urdf.robot.joints:
-        for role, name in (('parent', joint.parent), ('child', joint.child)):
-            if name not in link_names:
-                raise RobotModelError(
-                    f"joint '{joint.name}' names {role} link '{name}', which does not exist")
-    return urdf
-
-
-def read_urdf_file(path: str) -> str:
-    """Read a URDF file's text, raising :class:`RobotModelError` if it cannot be read."""
-    try:
-        with open(os.path.expanduser(path), encoding='utf-8') as handle:
-            return handle.read()
-    except OSError as exc:
-        raise RobotModelError(f"cannot read URDF file '{path}': {exc.strerror}") from None
-
-
-def _origin(joint_or_inertial) -> np.ndarray:
-    origin = getattr(joint_or_inertial, 'origin', None)
-    return np.eye(4) if origin is None else np.asarray(origin, dtype=float)
-
-
-def _se3(matrix: np.ndarray) -> pin.SE3:
-    return pin.SE3(matrix[:3, :3].copy(), matrix[:3, 3].copy())
-
-
-def root_link(urdf: yourdfpy.URDF) -> str:
-    """The link that is no joint's child (the URDF's root)."""
-    children = {joint.child for joint in urdf.robot.joints}
-    roots = [link.name for link in urdf.robot.links if link.name not in children]
-    if len(roots) != 1:
-        raise RobotModelError(f'the URDF must have exactly one root link, found {roots}')
-    return roots[0]
-
-
-def default_tip_frame(urdf: yourdfpy.URDF, base_frame: str) -> str:
+def default_tip_frame(urdf: URDF, base_frame: str) -> str:
     """The end of the longest serial chain below ``base_frame``.
 
     From the base, follow the only child; where the tree branches, follow the one branch that
@@ -122,20 +74,16 @@ def default_tip_frame(urdf: yourdfpy.URDF, base_frame: str) -> str:
     force-torque sensor frame beside them, as in UR descriptions); stop where two are equally
     deep.
     """
-    children: dict = {}
-    for joint in urdf.robot.joints:
-        children.setdefault(joint.parent, []).append(joint)
-
     def has_movable(link: str) -> bool:
         return any(j.type in MOVABLE_TYPES or has_movable(j.child)
-                   for j in children.get(link, []))
+                   for j in urdf.child_joints(link))
 
     def depth(link: str) -> int:
-        return max((1 + depth(j.child) for j in children.get(link, [])), default=0)
+        return max((1 + depth(j.child) for j in urdf.child_joints(link)), default=0)
 
     link = base_frame
     while True:
-        below = children.get(link, [])
+        below = urdf.child_joints(link)
         if len(below) == 1:
             link = below[0].child
             continue
@@ -151,31 +99,17 @@ def default_tip_frame(urdf: yourdfpy.URDF, base_frame: str) -> str:
         return link
 
 
-def chain_joints(urdf: yourdfpy.URDF, base_frame: str, tip_frame: str) -> list:
-    """Joints (yourdfpy objects) on the path from ``base_frame`` down to ``tip_frame``."""
-    link_names = {link.name for link in urdf.robot.links}
-    for role, name in (('base_frame', base_frame), ('tip_frame', tip_frame)):
-        if name not in link_names:
-            raise RobotModelError(f"{role} '{name}' is not a link of the URDF")
-    parent_joint = {joint.child: joint for joint in urdf.robot.joints}
-    path = []
-    link = tip_frame
-    while link != base_frame:
-        joint = parent_joint.get(link)
-        if joint is None:
-            raise RobotModelError(f"there is no chain from base_frame '{base_frame}' down to "
-                                  f"tip_frame '{tip_frame}'")
-        path.append(joint)
-        link = joint.parent
-    return path[::-1]
+def _origin(element) -> np.ndarray:
+    origin = getattr(element, 'origin', None)
+    return np.eye(4) if origin is None else origin
+
+
+def _se3(matrix: np.ndarray) -> pin.SE3:
+    return pin.SE3(matrix[:3, :3].copy(), matrix[:3, 3].copy())
 
 
 def _joint_model(joint) -> pin.JointModel:
-    axis = np.asarray(joint.axis if joint.axis is not None else (1.0, 0.0, 0.0), dtype=float)
-    norm = np.linalg.norm(axis)
-    if not np.isfinite(norm) or norm < 1e-9:
-        raise RobotModelError(f"joint '{joint.name}' has a zero axis")
-    axis = axis / norm
+    axis = joint.axis if joint.axis is not None else np.array([1.0, 0.0, 0.0])
     unit = {(1, 0, 0): 'X', (0, 1, 0): 'Y', (0, 0, 1): 'Z'}.get(tuple(np.round(axis, 12)))
     if joint.type == 'prismatic':
         if unit:
@@ -188,13 +122,12 @@ def _joint_model(joint) -> pin.JointModel:
 
 def _inertia(link) -> Optional[pin.Inertia]:
     inertial = link.inertial
-    if inertial is None or inertial.mass is None or inertial.mass <= 0.0:
+    if inertial is None or not inertial.mass > 0.0:
         return None
     frame = _origin(inertial)
     rotation = frame[:3, :3]
-    tensor = np.asarray(inertial.inertia if inertial.inertia is not None else np.zeros((3, 3)))
     return pin.Inertia(float(inertial.mass), frame[:3, 3].copy(),
-                       rotation @ tensor @ rotation.T)
+                       rotation @ inertial.inertia @ rotation.T)
 
 
 def _limits_of(joint) -> tuple:
@@ -213,18 +146,59 @@ def _limits_of(joint) -> tuple:
     return lower, upper, velocity, effort
 
 
-class RobotModel:
-    """Kinematics and dynamics of the controlled chain of a URDF.
+def chain_table(model: pin.Model, tip_frame_id: int, columns: Sequence[int]) -> np.ndarray:
+    """The table of :mod:`.kernels.chain` for a serial Pinocchio model and its tip frame.
 
-    Configuration vectors ``q`` are in command order, the order of :attr:`joint_names`.
+    One row per joint (its placement, unit axis, kind, and ``columns[i]``: its command index,
+    or −1 where it is not controlled, held at 0 until set) and one for the tip frame's
+    placement on the last joint.
+    """
+    kinds = {'R': chain_kernel.REVOLUTE, 'P': chain_kernel.PRISMATIC}
+    if (any(model.parents[i] != i - 1 for i in range(1, model.njoints))
+            or model.frames[tip_frame_id].parentJoint != model.njoints - 1):
+        raise ValueError('chain_table takes a serial chain whose tip is on the last joint')
+    table = np.zeros((model.njoints, chain_kernel.ROW))
+    for i in range(1, model.njoints):
+        joint = model.joints[i]
+        name = joint.shortname()[len('JointModel'):]
+        if name.endswith('Unaligned'):
+            axis = np.asarray(joint.extract().axis, dtype=float)
+        else:
+            axis = np.eye(3)['XYZ'.index(name[-1])]
+        placement = model.jointPlacements[i]
+        row = table[i - 1]
+        row[:chain_kernel.TRANSLATION] = placement.rotation.reshape(-1)
+        row[chain_kernel.TRANSLATION:chain_kernel.AXIS] = placement.translation
+        row[chain_kernel.AXIS:chain_kernel.KIND] = axis
+        row[chain_kernel.KIND] = kinds[name[0]]
+        row[chain_kernel.COLUMN] = columns[i - 1]
+    tip = model.frames[tip_frame_id].placement
+    table[-1, :chain_kernel.TRANSLATION] = tip.rotation.reshape(-1)
+    table[-1, chain_kernel.TRANSLATION:chain_kernel.AXIS] = tip.translation
+    table[-1, chain_kernel.KIND] = chain_kernel.TIP
+    table[-1, chain_kernel.COLUMN] = -1.0
+    return table
+
+
+class RobotModel:
+    """Kinematics and dynamics of the chain of a URDF from ``base_frame`` to ``tip_frame``.
+
+    Configuration vectors ``q`` are the controlled joints' positions in command order, the
+    order of :attr:`joint_names`; the chain's uncontrolled movable joints take the positions
+    last given to :meth:`set_uncontrolled_positions` (0 until then).
 
     Attributes:
-        urdf_xml: the URDF text the model came from.
+        urdf_xml: the URDF text the model came from; urdf: the parsed :class:`~.urdf.URDF`.
+        robot_name: the robot's name in the URDF.
         base_frame: link the poses are expressed in.
         tip_frame: link whose pose is tracked (the hand).
-        joint_names: controlled joints, in command order.
-        limits: their :class:`JointLimits`.
-        model, data: the Pinocchio model (in chain order) and its workspace.
+        joint_names: controlled joints, in command order; dof: their number.
+        uncontrolled_joint_names: the movable joints of the chain that are not controlled,
+            base first (they move the hand, but another controller moves them).
+        limits: the controlled joints' :class:`JointLimits`.
+        joint_types: the controlled joints' URDF types.
+        model, data: the Pinocchio model (in chain order: every movable joint of the chain)
+            and its workspace; tip_frame_id: the tip's frame there.
     """
 
     def __init__(self, urdf_xml: str, *, base_frame: str = '', tip_frame: str = '',
@@ -232,11 +206,11 @@ class RobotModel:
         self.urdf_xml = urdf_xml
         self.urdf = parse_urdf(urdf_xml)
         self.robot_name = self.urdf.robot.name
-        self.base_frame = base_frame or root_link(self.urdf)
+        self.base_frame = base_frame or self.urdf.root
         self.tip_frame = tip_frame or default_tip_frame(self.urdf, self.base_frame)
-        chain = chain_joints(self.urdf, self.base_frame, self.tip_frame)
-        chain_movable = [j.name for j in chain if j.type in MOVABLE_TYPES]
-        unsupported = [f"'{j.name}' ({j.type})" for j in chain
+        path = self.urdf.path(self.base_frame, self.tip_frame)
+        chain_movable = [j.name for j in path if j.type in MOVABLE_TYPES]
+        unsupported = [f"'{j.name}' ({j.type})" for j in path
                        if j.type not in MOVABLE_TYPES + ('fixed',)]
         if unsupported:
             raise RobotModelError('the chain has joints of a type this package does not '
@@ -254,10 +228,13 @@ class RobotModel:
                                   'has no movable joints')
         self.joint_names = list(joints)
         self.dof = len(joints)
-        self._build(set(joints))
-        # Command order -> Pinocchio (chain) order.
-        pin_names = [self.model.names[i] for i in range(1, self.model.njoints)]
-        self._pin_index = np.array([pin_names.index(name) for name in self.joint_names])
+        self.uncontrolled_joint_names = [name for name in chain_movable if name not in joints]
+        self._build(set(chain_movable))
+        # Chain (Pinocchio) order of each controlled joint, in command order; of the others.
+        order = {self.model.names[i]: i - 1 for i in range(1, self.model.njoints)}
+        self._pin_index = np.array([order[name] for name in self.joint_names])
+        self._held_index = np.array([order[name] for name in self.uncontrolled_joint_names],
+                                    dtype=int)
         by_name = {j.name: j for j in self.urdf.robot.joints}
         rows = np.array([_limits_of(by_name[name]) for name in self.joint_names], dtype=float)
         # Contiguous copies: the compiled IK step takes them as they are.
@@ -266,35 +243,40 @@ class RobotModel:
         self.joint_types = [by_name[name].type for name in self.joint_names]
         self.tip_frame_id = self.model.getFrameId(self.tip_frame)
         self.data = self.model.createData()
-        self._q_pin = np.zeros(self.dof)
-        self._identity_order = bool(np.array_equal(self._pin_index, np.arange(self.dof)))
+        # The chain configuration: the uncontrolled joints' positions stay here between calls.
+        self._q_pin = np.zeros(self.model.nq)
+        self._identity_order = bool(np.array_equal(self._pin_index, np.arange(self.model.nq)))
+        columns = np.full(self.model.nq, -1)
+        columns[self._pin_index] = np.arange(self.dof)
+        self._chain = chain_table(self.model, self.tip_frame_id, columns)
+        self._pose = np.empty((4, 3))   # the tip's R (rows 0–2) and p (row 3)
 
     @classmethod
     def from_file(cls, path: str, **kwargs) -> 'RobotModel':
         """Load a model from a URDF file path (keyword arguments as for the constructor)."""
         return cls(read_urdf_file(path), **kwargs)
 
-    def _build(self, controlled: set) -> None:
-        """Build the Pinocchio model by walking the link tree from the base."""
+    def _build(self, movable: set) -> None:
+        """Build the Pinocchio model by walking the link tree from the base.
+
+        Joints in ``movable`` (the chain's) become Pinocchio joints; every other joint is
+        folded at position zero into the body it hangs from.
+        """
         model = pin.Model()
-        model.name = self.urdf.robot.name
-        children: dict = {}
-        for joint in self.urdf.robot.joints:
-            children.setdefault(joint.parent, []).append(joint)
-        links = {link.name: link for link in self.urdf.robot.links}
+        model.name = self.robot_name
         # Each link: (pinocchio joint it rides on, its placement in that joint's frame).
         stack = [(self.base_frame, 0, np.eye(4))]
         frame_parent = {0: 0}
         while stack:
             link_name, owner, placement = stack.pop()
-            inertia = _inertia(links[link_name])
+            inertia = _inertia(self.urdf.link(link_name))
             if inertia is not None and owner != 0:
                 model.appendBodyToJoint(owner, inertia, _se3(placement))
             model.addFrame(pin.Frame(link_name, owner, frame_parent[owner], _se3(placement),
                                      pin.FrameType.BODY))
-            for joint in children.get(link_name, []):
+            for joint in self.urdf.child_joints(link_name):
                 origin = placement @ _origin(joint)
-                if joint.name in controlled:
+                if joint.name in movable:
                     lower, upper, velocity, effort = _limits_of(joint)
                     joint_id = model.addJoint(
                         owner, _joint_model(joint), _se3(origin), joint.name,
@@ -308,21 +290,88 @@ class RobotModel:
                     stack.append((joint.child, owner, origin))
         self.model = model
 
-    # -- conversions between command order and Pinocchio order ---------------------------------
+    # -- the uncontrolled joints of the chain ---------------------------------------------------
 
-    def _to_pin(self, q: np.ndarray) -> np.ndarray:
+    @property
+    def uncontrolled_positions(self) -> np.ndarray:
+        """Positions of :attr:`uncontrolled_joint_names` in use [rad or m] (a copy)."""
+        return self._q_pin[self._held_index]
+
+    def set_uncontrolled_positions(
+            self, positions: Union[Mapping[str, float], Sequence[float], np.ndarray]) -> None:
+        """Set where the chain's uncontrolled joints are, for every later pose and torque.
+
+        Args:
+            positions: [rad or m] either a mapping from joint name to position (any of
+                :attr:`uncontrolled_joint_names`; those not named keep their value), or a
+                sequence with one value per uncontrolled joint, in that order.
+
+        Raises:
+            RobotModelError: for an unknown name, a wrong count or a value that is not finite;
+                then nothing changes.
+        """
+        names = self.uncontrolled_joint_names
+        if isinstance(positions, Mapping):
+            unknown = [name for name in positions if name not in names]
+            if unknown:
+                raise RobotModelError(f'{unknown} are not uncontrolled joints of the chain '
+                                      f'(which are {names})')
+            index = np.array([self._held_index[names.index(name)] for name in positions],
+                             dtype=int)
+            values = list(positions.values())
+        else:
+            index = self._held_index
+            values = positions
+        try:
+            values = np.array(values, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise RobotModelError('uncontrolled joint positions must be numbers, got '
+                                  f'{positions!r}') from None
+        if values.shape != index.shape:
+            raise RobotModelError(f'{values.size} uncontrolled joint positions given, but the '
+                                  f'chain has {len(names)} uncontrolled joints ({names})')
+        if not np.all(np.isfinite(values)):
+            raise RobotModelError(f'uncontrolled joint positions must be finite, got {values}')
+        self._q_pin[index] = values
+        self._chain[index, chain_kernel.HELD] = values
+
+    # -- kinematics -----------------------------------------------------------------------------
+
+    def _to_pin(self, q) -> np.ndarray:
+        """The chain configuration with the controlled joints at ``q`` (command order)."""
         if self._identity_order:
             self._q_pin[:] = q
         else:
             self._q_pin[self._pin_index] = q
         return self._q_pin
 
-    # -- kinematics ---------------------------------------------------------------------------
+    def _joint_positions(self, q) -> np.ndarray:
+        """``q`` as the compiled kinematics takes it: n float64 numbers in one dimension."""
+        if not (type(q) is np.ndarray and q.dtype is _FLOAT and q.ndim == 1):
+            q = np.asarray(q, dtype=float).reshape(-1)
+        if q.shape[0] != self.dof:
+            raise ValueError(f'q has {q.shape[0]} values, the model {self.dof} joints')
+        return q
+
+    @property
+    def kinematic_chain(self) -> np.ndarray:
+        """The chain table the compiled kinematics take (:mod:`.kernels.chain`). Read only.
+
+        It holds the uncontrolled joints' positions as :meth:`set_uncontrolled_positions` set
+        them.
+        """
+        return self._chain
+
+    def _kinematics(self, q, jacobian: np.ndarray) -> np.ndarray:
+        """Tip pose (R; p) (4, 3; the model's buffer) and, into ``jacobian``, its Jacobian."""
+        if not chain_kernel.tip_kinematics(self._chain, self._joint_positions(q), self._pose,
+                                           jacobian):
+            raise ValueError(f'the Jacobian buffer must be (6, {self.dof})')
+        return self._pose
 
     def forward_kinematics(self, q: np.ndarray) -> pin.SE3:
         """Pose of ``tip_frame`` in ``base_frame`` at joint positions ``q`` (a copy)."""
-        pin.forwardKinematics(self.model, self.data, self._to_pin(q))
-        return pin.updateFramePlacement(self.model, self.data, self.tip_frame_id).copy()
+        return self.tip_pose_and_jacobian(q)[0]
 
     def frame_pose(self, q: np.ndarray, frame: str) -> pin.SE3:
         """Pose of any link ``frame`` of the model in ``base_frame`` at ``q`` (a copy)."""
@@ -334,26 +383,32 @@ class RobotModel:
 
         The Jacobian is in LOCAL_WORLD_ALIGNED: rows 0–2 are the tip origin's linear velocity
         and rows 3–5 the angular velocity, both in ``base_frame`` axes; columns in command
-        order. Returns ``(pose, jacobian)``.
+        order. Returns ``(pose, jacobian)`` (a pin.SE3 and a new array).
         """
-        # One call: forward kinematics along the chain, the tip placement and its Jacobian.
-        jacobian = pin.computeFrameJacobian(self.model, self.data, self._to_pin(q),
-                                            self.tip_frame_id, _LOCAL_WORLD_ALIGNED)
-        pose = self.data.oMf[self.tip_frame_id].copy()
-        return pose, jacobian if self._identity_order else jacobian[:, self._pin_index]
+        jacobian = np.empty((6, self.dof))
+        pose = self._kinematics(q, jacobian)
+        se3 = pin.SE3.Identity()   # then set: cheaper than the constructor from arrays
+        se3.rotation = pose[:3]
+        se3.translation = pose[3]
+        return se3, jacobian
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """The 6×n tip Jacobian at ``q`` (see :meth:`tip_pose_and_jacobian`)."""
-        return self.tip_pose_and_jacobian(q)[1]
+        jacobian = np.empty((6, self.dof))
+        self._kinematics(q, jacobian)
+        return jacobian
 
     # -- dynamics -----------------------------------------------------------------------------
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
                          gravity: Sequence[float] = (0.0, 0.0, -9.81)) -> np.ndarray:
-        """Joint torques [N·m] for motion (q, v, a) under ``gravity`` (RNEA), command order."""
+        """Joint torques [N·m] for motion (q, v, a) under ``gravity`` (RNEA), command order.
+
+        The uncontrolled joints of the chain stand still at their set positions.
+        """
         self.model.gravity.linear = np.asarray(gravity, dtype=float)
-        v_pin = np.empty(self.dof)
-        a_pin = np.empty(self.dof)
+        v_pin = np.zeros(self.model.nv)
+        a_pin = np.zeros(self.model.nv)
         v_pin[self._pin_index] = v
         a_pin[self._pin_index] = a
         tau = pin.rnea(self.model, self.data, self._to_pin(q).copy(), v_pin, a_pin)

@@ -1,18 +1,27 @@
-"""The IK step's fast path compiled to machine code with Numba (optional).
+"""The IK step's fast path (§3–§6 of the note), clamp-and-resolve included, as one call.
 
-:func:`solve_fast` is the Cholesky path of :mod:`trajectory_ik.core.differential_ik`, operation for
-operation, with clamp-and-resolve included, in one compiled call: a whole step costs about 3 µs
-from Python on a 7-DOF arm, against about 8 µs (3-D) and 13 µs (6-D) for the same arithmetic in
-NumPy and straight-line Python. The
-math and its refusals are the same as the Python path's (same factorisations, same condition
-bound κ ≤ tr G · tr G⁻¹ ≤ FAST_CONDITION_LIMIT, same damping rules); where it refuses, the caller
-takes the SVD form.
+With G = J D² Jᵀ (m×m), D² = W⁻¹ and the pull p = k_pb Δt (θ_rest − θ), the step
 
-Numba is optional (:mod:`.jit`): without it, :mod:`differential_ik` uses its own
-Python path rather than these loops uncompiled, which would be slower than that.
+    Δθ = D [ (JD)# Δr + P̃ D⁻¹ p ],   P̃ = I − (JD)⁺(JD)
 
-:func:`solve_fast` takes C-contiguous float64 arrays only (anything else raises TypeError) and
-checks their shapes itself.
+of :mod:`trajectory_ik.core.reference_ik` (the SVD of the note's formulas) is exactly
+
+    Δθ = D² Jᵀ [ (G + λ²I)⁻¹ Δr − G⁻¹ J p ] + p          (G invertible)
+
+so a step needs one m×m Cholesky factorisation per matrix and no SVD. It is taken only where it
+can vouch for the result: G (or G + λ²I) positive definite with a condition number provably
+below :data:`FAST_CONDITION_LIMIT` (κ ≤ tr G · tr G⁻¹), which keeps it within about 1e-12 of
+the SVD form; elsewhere (near singularities, rank-deficient Jacobians, ε = 0 there) it refuses
+and the caller takes the SVD form. Joints the step would carry past a position limit are
+locked at it and the step solved again without them (Springhead's clamp-and-resolve).
+
+:func:`solve_fast` takes the Jacobian; :func:`solve_toward` computes it with the pose from θ
+(:mod:`.chain`) and takes Δr = (target − hand position, log(R* Rᵀ)), one iteration of an IK
+toward a target pose. Both fill ``out`` (m + 3, n): Δθ (row 0), J D² with locked columns
+zeroed (rows 1…m), 1.0 for each locked joint (row m + 1) and D² with 0 for locked joints
+(row m + 2). They check shapes themselves and return a status; compiled as :mod:`.jit` says.
+An empty array for the joint weights, the rest pose or the limits means "none" (W = I, no
+pullback, no limits): one argument each, where a flag would be a second.
 """
 from __future__ import annotations
 
@@ -20,19 +29,25 @@ import math
 
 import numpy as np
 
+from trajectory_ik.core.kernels.chain import _fits
+from trajectory_ik.core.kernels.chain import _tip_kinematics
 from trajectory_ik.core.kernels.jit import compiled
 from trajectory_ik.core.kernels.jit import helper
 
-# The fast path is taken only where κ(G) ≤ tr G · tr G⁻¹ stays below this (see differential_ik).
+# The fast path is taken only where κ(G) ≤ tr G · tr G⁻¹ stays below this.
 FAST_CONDITION_LIMIT = 1e4
 
-# Status codes of solve_fast.
+# Status codes.
 SOLVED = 0           # Δθ in the result, no joint locked
 SOLVED_LOCKED = 1    # Δθ in the result, some joints locked at a limit
 REFUSED = -1         # the fast path cannot vouch for the result: use the SVD form
-INVALID = -2         # shapes that do not match: let the Python path deal with them
+INVALID = -2         # shapes that do not match, or more rows than MAX_ROWS: use the SVD form
 # Most rows of J the fast path takes (a full 6-D task).
 MAX_ROWS = 6
+# Damping modes (DampingMode): constant, manipulability, singular value.
+CONSTANT, MANIPULABILITY, SINGULAR_VALUE = 0, 1, 2
+# Below this rotation angle [rad], log(R) comes from its series.
+SMALL_ANGLE = 1e-6
 
 
 @helper
@@ -57,10 +72,9 @@ def _cholesky(g, shift, lower, inverse_diagonal):
 
 
 @helper
-def _substitute(lower, inverse_diagonal, v, out):
-    """Solve (L Lᵀ) out = v by forward and back substitution."""
+def _substitute(lower, inverse_diagonal, v, out, y):
+    """Solve (L Lᵀ) out = v by forward and back substitution (``y``: scratch, m)."""
     m = v.shape[0]
-    y = np.empty(m)
     for i in range(m):
         known = 0.0
         for k in range(i):
@@ -74,42 +88,64 @@ def _substitute(lower, inverse_diagonal, v, out):
 
 
 @helper
-def _coefficients(jacobian, r, w_inv, offset, use_pull, kdt, mode, epsilon, threshold, jw, x):
-    """Find x with Δθ = (J D²)ᵀ x + kdt·offset; fill jw = J D². Returns (ok, λ)."""
+def _triangular_product(inverse, v, out, y):
+    """Set out = Xᵀ X v for the lower-triangular X = L⁻¹: G⁻¹ v (``y``: scratch, m)."""
+    m = v.shape[0]
+    for i in range(m):
+        total = 0.0
+        for j in range(i + 1):
+            total += inverse[i, j] * v[j]
+        y[i] = total
+    for j in range(m):
+        total = 0.0
+        for i in range(j, m):
+            total += inverse[i, j] * y[i]
+        out[j] = total
+
+
+@helper
+def _coefficients(jacobian, r, w_inv, offset, use_pull, kdt, mode, epsilon, threshold, jw, x,
+                  matrices, vectors):
+    """Find x with Δθ = (J D²)ᵀ x + kdt·offset; fill jw = J D². Returns (ok, λ).
+
+    ``matrices`` (3, ≥m, ≥m) and ``vectors`` (5, ≥m) are scratch space (one allocation per
+    step, not one per array: the step is only a few hundred operations).
+    """
     m, n = jacobian.shape
+    g = matrices[0, :m, :m]
+    lower = matrices[1, :m, :m]
+    inverse = matrices[2, :m, :m]
+    inverse_diagonal = vectors[0, :m]
+    p = vectors[1, :m]
+    b = vectors[2, :m]
+    y = vectors[3, :m]
+    trace = 0.0
     for i in range(m):
         for k in range(n):
             jw[i, k] = jacobian[i, k] * w_inv[k]
-    g = np.empty((m, m))
-    for i in range(m):
-        for j in range(m):
+        for j in range(i + 1):   # the lower triangle: all the factorisation reads
             total = 0.0
             for k in range(n):
                 total += jw[i, k] * jacobian[j, k]
             g[i, j] = total
-    lower = np.zeros((m, m))
-    inverse_diagonal = np.empty(m)
-    trace = 0.0
-    for i in range(m):
         trace += g[i, i]
-    if not use_pull and mode == 0 and epsilon != 0.0:
+    if not use_pull and mode == CONSTANT and epsilon != 0.0:
         # No pullback and constant λ > 0: only (G + λ²I)⁻¹ Δr is needed.
         shift = epsilon * epsilon
         if (trace + m * shift <= FAST_CONDITION_LIMIT * shift
                 and _cholesky(g, shift, lower, inverse_diagonal)):
-            _substitute(lower, inverse_diagonal, r, x)
+            _substitute(lower, inverse_diagonal, r, x, y)
             return True, epsilon
-    p = np.zeros(m)
-    if use_pull:
-        for i in range(m):
-            total = 0.0
+    for i in range(m):
+        total = 0.0
+        if use_pull:
             for k in range(n):
                 total += offset[k] * jacobian[i, k]
-            p[i] = total
+        p[i] = total
     if not _cholesky(g, 0.0, lower, inverse_diagonal):
         return False, 0.0
-    # X = L⁻¹; tr G⁻¹ = ‖X‖²_F, and κ(G) ≤ tr G · tr G⁻¹.
-    inverse = np.zeros((m, m))
+    # X = L⁻¹ (lower triangular; only that part is read); tr G⁻¹ = ‖X‖²_F, and
+    # κ(G) ≤ tr G · tr G⁻¹.
     trace_inverse = 0.0
     for i in range(m):
         for j in range(i + 1):
@@ -123,9 +159,9 @@ def _coefficients(jacobian, r, w_inv, offset, use_pull, kdt, mode, epsilon, thre
             trace_inverse += inverse[i, j] * inverse[i, j]
     if not trace * trace_inverse <= FAST_CONDITION_LIMIT:
         return False, 0.0
-    if mode == 0:
+    if mode == CONSTANT:
         damping = epsilon
-    elif mode == 1:
+    elif mode == MANIPULABILITY:
         w = 1.0
         for i in range(m):
             w *= lower[i, i]
@@ -134,36 +170,17 @@ def _coefficients(jacobian, r, w_inv, offset, use_pull, kdt, mode, epsilon, thre
         damping = 0.0   # σ_min² ≥ 1/tr G⁻¹ ≥ σ₀²
     else:
         return False, 0.0   # σ_min may be below σ₀: the exact σ_min is needed
-    y = np.empty(m)
     if damping == 0.0:
-        # x = G⁻¹ (Δr − kdt·J offset) = Xᵀ X v.
+        # x = G⁻¹ (Δr − kdt·J offset).
         for i in range(m):
-            total = 0.0
-            for j in range(i + 1):
-                total += inverse[i, j] * (r[j] - kdt * p[j])
-            y[i] = total
-        for j in range(m):
-            total = 0.0
-            for i in range(j, m):
-                total += inverse[i, j] * y[i]
-            x[j] = total
+            b[i] = r[i] - kdt * p[i]
+        _triangular_product(inverse, b, x, y)
         return True, 0.0
     # x = (G + λ²I)⁻¹ Δr − kdt·G⁻¹ J offset.
-    for i in range(m):
-        total = 0.0
-        for j in range(i + 1):
-            total += inverse[i, j] * p[j]
-        y[i] = total
-    b = np.empty(m)
-    for j in range(m):
-        total = 0.0
-        for i in range(j, m):
-            total += inverse[i, j] * y[i]
-        b[j] = total
-    lower[:, :] = 0.0
+    _triangular_product(inverse, p, b, y)
     if not _cholesky(g, damping * damping, lower, inverse_diagonal):
         return False, 0.0
-    _substitute(lower, inverse_diagonal, r, x)
+    _substitute(lower, inverse_diagonal, r, x, y)
     for j in range(m):
         x[j] -= kdt * b[j]
     return True, damping
@@ -180,44 +197,47 @@ def _delta(jw, x, offset, use_pull, kdt, out):
         out[k] = total + kdt * offset[k] if use_pull else total
 
 
-@compiled('Tuple((int64, float64))(float64[:, ::1], float64[::1], float64[::1], float64[::1], '
-          'float64[::1], boolean, float64, int64, float64, float64, float64[::1], float64[::1], '
-          'boolean, float64[:, ::1])')
-def solve_fast(jacobian, delta_r, theta, w_inv, rest, use_pull, kdt, mode, epsilon, threshold,
-               lower, upper, use_limits, out):
-    """One step by the Cholesky path into ``out``; returns ``(status, λ)``.
+@helper
+def _shapes_fit(m, n, theta, weights, rest, lower, upper, out):
+    """Whether the arrays have the shapes of an m-row, n-joint step (unchecked when compiled)."""
+    for size in (weights.shape[0], rest.shape[0], lower.shape[0]):
+        if size != 0 and size != n:
+            return False
+    return not (m == 0 or m > MAX_ROWS or n == 0 or theta.shape[0] != n
+                or upper.shape[0] != lower.shape[0] or out.shape[0] != m + 3
+                or out.shape[1] != n)
 
-    ``w_inv`` is D² (1/W); ``rest`` θ_rest (read only when ``use_pull``), the pull being
-    kdt·(θ_rest − θ) with kdt = k_pb Δt; ``mode`` 0, 1, 2 for constant, manipulability and
-    singular-value damping; ``lower``/``upper`` are read only when ``use_limits``. ``out`` is
-    (m + 2, n): it receives Δθ (row 0), J D² with locked columns zeroed (rows 1…m) and 1.0 for
-    each locked joint (row m + 1). ``status`` is :data:`SOLVED`, :data:`SOLVED_LOCKED` or
-    :data:`REFUSED` or :data:`INVALID` (then ``out`` is meaningless).
-    """
+
+@helper
+def _solve(jacobian, delta_r, theta, weights, rest, kdt, mode, epsilon, threshold, lower, upper,
+           out):
+    """The step into ``out``, shapes checked; returns ``(status, λ)``."""
     m, n = jacobian.shape
-    # Shapes are checked here, where it costs nothing (compiled code has no bounds checks).
-    if (m == 0 or m > MAX_ROWS or delta_r.shape[0] != m or theta.shape[0] != n
-            or w_inv.shape[0] != n or (use_pull and rest.shape[0] != n)
-            or (use_limits and (lower.shape[0] != n or upper.shape[0] != n))
-            or out.shape[0] != m + 2 or out.shape[1] != n):
-        return INVALID, 0.0
+    use_weights = weights.shape[0] > 0
+    use_pull = rest.shape[0] > 0
+    use_limits = lower.shape[0] > 0
+    rule = CONSTANT if threshold <= 0.0 else mode
     delta = out[0]
     jw = out[1:m + 1]
     locked = out[m + 1]
-    offset = np.empty(n)
-    if use_pull:
-        for k in range(n):
-            offset[k] = rest[k] - theta[k]
-    x = np.empty(m)
-    ok, damping = _coefficients(jacobian, delta_r, w_inv, offset, use_pull, kdt, mode, epsilon,
-                                threshold, jw, x)
+    w_inv = out[m + 2]
+    matrices = np.empty((3, m, m))
+    vectors = np.empty((6, m))
+    x = vectors[4]
+    joints = np.empty((2, n))
+    offset = joints[0]
+    for k in range(n):
+        w_inv[k] = 1.0 / weights[k] if use_weights else 1.0
+        locked[k] = 0.0
+        offset[k] = rest[k] - theta[k] if use_pull else 0.0
+    ok, damping = _coefficients(jacobian, delta_r, w_inv, offset, use_pull, kdt, rule, epsilon,
+                                threshold, jw, x, matrices, vectors)
     if not ok:
         return REFUSED, 0.0
     _delta(jw, x, offset, use_pull, kdt, delta)
     any_outside = False
-    for k in range(n):
-        locked[k] = 0.0
-        if use_limits:
+    if use_limits:
+        for k in range(n):
             target = theta[k] + delta[k]
             if target < lower[k] or target > upper[k]:
                 locked[k] = 1.0
@@ -226,27 +246,112 @@ def solve_fast(jacobian, delta_r, theta, w_inv, rest, use_pull, kdt, mode, epsil
         return SOLVED, damping
     # Springhead's clamp-and-resolve: lock the joints that would cross a limit just at it, and
     # let the others make up the rest of Δr.
-    stop = np.zeros(n)
-    w_free = np.empty(n)
+    stop = joints[1]
     for k in range(n):
+        stop[k] = 0.0
         if locked[k] != 0.0:
-            target = theta[k] + delta[k]
-            stop[k] = min(max(target, lower[k]), upper[k]) - theta[k]
-            w_free[k] = 0.0
+            stop[k] = min(max(theta[k] + delta[k], lower[k]), upper[k]) - theta[k]
+            w_inv[k] = 0.0
             offset[k] = 0.0
-        else:
-            w_free[k] = w_inv[k]
-    remaining = np.empty(m)
+    remaining = vectors[5]
     for i in range(m):
         total = 0.0
         for k in range(n):
             total += jacobian[i, k] * stop[k]
         remaining[i] = delta_r[i] - total
-    ok, damping = _coefficients(jacobian, remaining, w_free, offset, use_pull, kdt, mode,
-                                epsilon, threshold, jw, x)
+    ok, damping = _coefficients(jacobian, remaining, w_inv, offset, use_pull, kdt, rule,
+                                epsilon, threshold, jw, x, matrices, vectors)
     if not ok:
         return REFUSED, 0.0
     _delta(jw, x, offset, use_pull, kdt, delta)
     for k in range(n):
         delta[k] = min(max(theta[k] + (delta[k] + stop[k]), lower[k]), upper[k]) - theta[k]
     return SOLVED_LOCKED, damping
+
+
+_STEP_ARGUMENTS = ('float64[:], float64[:], float64, int64, float64, float64, float64[:], '
+                   'float64[:], float64[:, ::1]')
+
+
+@compiled('Tuple((int64, float64))(float64[:, :], float64[:], float64[:], ' + _STEP_ARGUMENTS
+          + ')')
+def solve_fast(jacobian, delta_r, theta, weights, rest, kdt, mode, epsilon, threshold, lower,
+               upper, out):
+    """One step by the Cholesky path into ``out``; returns ``(status, λ)``.
+
+    ``weights`` is W (empty: W = I); ``rest`` θ_rest (empty: no pullback), the pull being
+    kdt·(θ_rest − θ) with kdt = k_pb Δt; ``mode`` one of CONSTANT, MANIPULABILITY,
+    SINGULAR_VALUE (constant where ``threshold`` ≤ 0); ``lower``/``upper`` the limits (empty:
+    none). ``status`` is :data:`SOLVED`, :data:`SOLVED_LOCKED`, :data:`REFUSED` or
+    :data:`INVALID` (then ``out`` is meaningless).
+    """
+    m, n = jacobian.shape
+    if not _shapes_fit(m, n, theta, weights, rest, lower, upper, out) or delta_r.shape[0] != m:
+        return INVALID, 0.0
+    return _solve(jacobian, delta_r, theta, weights, rest, kdt, mode, epsilon, threshold, lower,
+                  upper, out)
+
+
+@helper
+def _rows_dot(a, i, b, j):
+    """Row i of ``a`` times row j of ``b`` (the first three columns)."""
+    return a[i, 0] * b[j, 0] + a[i, 1] * b[j, 1] + a[i, 2] * b[j, 2]
+
+
+@helper
+def _rotation_error(target, pose, out):
+    """out[0:3] = log(R* Rᵀ), the rotation vector [rad] from the pose's rotation R to R*."""
+    e00, e01, e02 = _rows_dot(target, 0, pose, 0), _rows_dot(target, 0, pose, 1), _rows_dot(
+        target, 0, pose, 2)
+    e10, e11, e12 = _rows_dot(target, 1, pose, 0), _rows_dot(target, 1, pose, 1), _rows_dot(
+        target, 1, pose, 2)
+    e20, e21, e22 = _rows_dot(target, 2, pose, 0), _rows_dot(target, 2, pose, 1), _rows_dot(
+        target, 2, pose, 2)
+    cosine = min(max(0.5 * (e00 + e11 + e22 - 1.0), -1.0), 1.0)
+    angle = math.acos(cosine)
+    vx, vy, vz = e21 - e12, e02 - e20, e10 - e01   # 2 sin θ · axis
+    if angle < 3.0:
+        scale = 0.5 + angle * angle / 12.0 if angle < SMALL_ANGLE else (
+            0.5 * angle / math.sin(angle))
+        out[0], out[1], out[2] = scale * vx, scale * vy, scale * vz
+        return
+    # Near π, sin θ loses the axis: take it from the symmetric part, (1 − cos θ) a aᵀ (the
+    # column of its largest diagonal entry), its sign from the antisymmetric one.
+    if e00 >= e11 and e00 >= e22:
+        ax, ay, az = e00 - cosine, 0.5 * (e10 + e01), 0.5 * (e20 + e02)
+    elif e11 >= e22:
+        ax, ay, az = 0.5 * (e01 + e10), e11 - cosine, 0.5 * (e21 + e12)
+    else:
+        ax, ay, az = 0.5 * (e02 + e20), 0.5 * (e12 + e21), e22 - cosine
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    scale = angle / norm if ax * vx + ay * vy + az * vz >= 0.0 else -angle / norm
+    out[0], out[1], out[2] = scale * ax, scale * ay, scale * az
+
+
+@compiled('Tuple((int64, float64))(float64[:, ::1], float64[:], float64[:], float64[:, :], '
+          + _STEP_ARGUMENTS + ')')
+def solve_toward(chain, theta, position, rotation, weights, rest, kdt, mode, epsilon, threshold,
+                 lower, upper, out):
+    """One step from θ toward the hand pose (``position``, ``rotation``) into ``out``.
+
+    The tip pose and Jacobian come from the chain table (:mod:`.chain`) at ``theta``; Δr is
+    the position error, and where ``rotation`` is (3, 3), not empty, the rotation error
+    log(R* Rᵀ) too (6 rows). Other arguments and the result as for :func:`solve_fast`.
+    """
+    n = theta.shape[0]
+    rows = 6 if rotation.shape[0] > 0 else 3
+    if (not _fits(chain, n) or position.shape[0] != 3
+            or (rows == 6 and (rotation.shape[0] != 3 or rotation.shape[1] != 3))
+            or not _shapes_fit(rows, n, theta, weights, rest, lower, upper, out)):
+        return INVALID, 0.0
+    kinematics = np.empty(6 * n + 18)   # J (6, n), Δr (6), the pose (4, 3)
+    jacobian = kinematics[:6 * n].reshape((6, n))
+    delta_r = kinematics[6 * n:6 * n + 6]
+    pose = kinematics[6 * n + 6:].reshape((4, 3))
+    _tip_kinematics(chain, theta, pose, jacobian)
+    for i in range(3):
+        delta_r[i] = position[i] - pose[3, i]
+    if rows == 6:
+        _rotation_error(rotation, pose, delta_r[3:])
+    return _solve(jacobian[:rows], delta_r[:rows], theta, weights, rest, kdt, mode, epsilon,
+                  threshold, lower, upper, out)

@@ -1,60 +1,195 @@
-"""Optional Numba compilation of the per-joint loops of a tick.
+"""The kernels' three forms from one source: ahead-of-time compiled, Numba JIT, plain Python.
 
-The hot arithmetic of a tick is written as plain Python loops over joints (see
-:mod:`compiled_ik` and :mod:`controller_kernels`). Where Numba is installed, :func:`compiled`
-turns them into machine code: a call then costs well under a microsecond, where the same work in
-small NumPy operations costs several. Without Numba, or with ``TRAJECTORY_IK_JIT=0`` in the
-environment, the same functions run as ordinary Python: slower, with the same results.
+The hot arithmetic of a tick is written as plain Python loops over joints (the modules in
+:data:`KERNEL_MODULES`). Each function decorated with :func:`compiled` becomes, at import, the
+first of these that is available (:data:`BACKEND` says which):
 
-Compiled code is cached on disk (Numba's ``cache=True``: ``__pycache__`` next to the sources,
-else the user's cache directory), so only the first process on a machine pays for compiling.
+``'aot'``
+    its machine code in :mod:`trajectory_ik.core.kernels.aot`, an extension module that
+    numba.pycc builds from these same sources (``make venv``; ``setup.py build_ext``, so
+    ``colcon build`` where Numba is installed; :mod:`.aot_build`). It is used only if it was
+    built from exactly the sources here (:data:`SOURCE_HASH`, baked into it), and Numba is then
+    not imported at all: a process saves the memory and start-up time of Numba and LLVM.
+``'jit'``
+    compiled by Numba at import, from its on-disk cache after the first time
+    (``__pycache__`` next to the sources, else the user's cache directory).
+``'python'``
+    the function itself: slower, with the same results.
+
+``TRAJECTORY_IK_JIT=0`` (or false/no/off) in the environment forces ``'python'``,
+``TRAJECTORY_IK_JIT=jit`` skips the AOT module. :func:`python_form` gives the plain-Python form
+of any kernel whatever the backend, for tests that compare the forms.
 """
 from __future__ import annotations
 
+import functools
+import hashlib
+import importlib
 import os
+import sys
+import types
 import warnings
 
-ENABLED = os.environ.get('TRAJECTORY_IK_JIT', '1').strip().lower() not in (
-    '0', 'false', 'no', 'off')
-AVAILABLE = False
-if ENABLED:
+#: The modules whose @compiled functions make up the kernels (and the AOT module).
+KERNEL_MODULES = ('chain', 'ik_step', 'tick', 'trajectory_sample')
+#: The AOT extension module's name.
+AOT_MODULE = 'trajectory_ik.core.kernels.aot'
+_HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def source_hash() -> int:
+    """A 63-bit hash of the kernel sources (and of how they are compiled) as they are now."""
+    digest = hashlib.sha256()
+    for name in KERNEL_MODULES + ('jit', 'aot_build'):
+        with open(os.path.join(_HERE, name + '.py'), 'rb') as handle:
+            digest.update(handle.read())
+    return int.from_bytes(digest.digest()[:8], 'little') >> 1
+
+
+def load_aot(module_name: str, expected_hash: int):
+    """The AOT extension module, or ``(None, why not)`` if it is missing or stale.
+
+    Returns ``(module, reason)``; ``module`` is None unless it exists and its
+    ``source_hash()`` is ``expected_hash``.
+    """
     try:
-        import numba
-        AVAILABLE = True
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        return None, f'no ahead-of-time module ({exc})'
+    built_from = getattr(module, 'source_hash', lambda: None)()
+    if built_from != expected_hash:
+        return None, ('the ahead-of-time module is stale (built from other kernel sources); '
+                      'make venv rebuilds it')
+    return module, f'ahead-of-time module {module.__file__}'
+
+
+def _choose_backend() -> tuple:
+    """``(backend, AOT module or None, reason)`` from the environment and what is installed."""
+    setting = os.environ.get('TRAJECTORY_IK_JIT', '1').strip().lower()
+    if setting in ('0', 'false', 'no', 'off'):
+        return 'python', None, 'TRAJECTORY_IK_JIT=0'
+    if setting == 'build':   # aot_build: helpers through Numba, exports left to numba.pycc
+        return 'build', None, 'building the ahead-of-time module'
+    reason = 'TRAJECTORY_IK_JIT=jit'
+    if setting != 'jit':
+        module, reason = load_aot(AOT_MODULE, SOURCE_HASH)
+        if module is not None:
+            return 'aot', module, reason
+    try:
+        importlib.import_module('numba')
     except ImportError:   # optional: the functions run as plain Python instead
-        numba = None
+        return 'python', None, reason + '; Numba is not installed'
+    return 'jit', None, reason + '; Numba compiles at import (cached)'
+
+
+SOURCE_HASH = source_hash()
+#: 'aot', 'jit' or 'python': what the @compiled functions of this process are.
+BACKEND, _AOT, BACKEND_REASON = _choose_backend()
+#: Whether the kernels run as machine code (AOT or JIT).
+AVAILABLE = BACKEND in ('aot', 'jit')
+if BACKEND in ('jit', 'build'):
+    import numba
+else:
+    numba = None
+
+#: (export name, Numba signature, Python function) of every @compiled function, for aot_build.
+EXPORTS = []
+# Each kernel (the object callers hold) -> the Python function it was made from.
+_ORIGINALS: dict = {}
+
+
+def describe() -> str:
+    """One sentence: which form the kernels run in, and why."""
+    return f'trajectory_ik kernels: {BACKEND} ({BACKEND_REASON})'
+
+
+def export_name(function) -> str:
+    """The name of ``function`` in the AOT module: ``<kernel module>__<function>``."""
+    return function.__module__.rsplit('.', 1)[-1] + '__' + function.__name__
 
 
 def compiled(signature: str):
     """Compile the decorated function for ``signature`` (a Numba signature string), if we can.
 
-    One signature, compiled (or loaded from the cache) at import, and nothing compiled later:
-    arguments of other types raise TypeError rather than stalling a control loop to compile.
-    Without Numba the function is returned unchanged. Its plain Python form stays reachable as
-    ``.py_func`` either way.
+    One signature, compiled ahead of time or at import, and nothing compiled later: with
+    Numba, arguments of other types raise TypeError rather than stalling a control loop to
+    compile. The AOT form checks types less (it trusts array dimensions and dtypes), so public
+    functions check their arguments before calling a kernel. The plain Python function stays
+    reachable as ``.py_func`` in every form.
     """
     def decorate(function):
-        return _njit(function, signature)
+        EXPORTS.append((export_name(function), signature, function))
+        if BACKEND == 'aot':
+            kernel = functools.partial(getattr(_AOT, export_name(function)))
+            kernel.py_func = function
+        elif BACKEND == 'jit':
+            kernel = _njit(function, signature)
+        else:
+            kernel = function
+            kernel.py_func = function
+        _ORIGINALS[kernel] = function
+        return kernel
     return decorate
 
 
 def helper(function):
-    """Compile a function called only from :func:`compiled` ones (typed at their compile)."""
-    return _njit(function, None)
+    """Compile a function called only from :func:`compiled` ones (inlined into them)."""
+    kernel = _njit(function, None) if BACKEND in ('jit', 'build') else function
+    _ORIGINALS[kernel] = function
+    return kernel
 
 
 def _njit(function, signature):
-    # error_model='numpy': float division by zero gives inf/NaN as in NumPy, not an exception
-    # the plain-Python form would not raise at the same place.
-    if AVAILABLE:
-        args = () if signature is None else (signature,)
-        for cache in (True, False):   # no writable cache directory: compile every start
-            try:
-                return numba.njit(*args, cache=cache, nogil=True,
-                                  error_model='numpy')(function)
-            except Exception as exc:  # never let the accelerator stop the package importing
-                failure = exc
-        warnings.warn(f'trajectory_ik: Numba could not compile {function.__name__} '
-                      f'({failure!r}); running it as plain Python', RuntimeWarning)
+    # error_model='numpy': float division by zero gives inf/NaN as in NumPy (aot_build
+    # compiles the same way). Helpers are inlined into their callers: Numba then drops the
+    # reference counting of the arrays passed between them, a good part of a small kernel.
+    args = () if signature is None else (signature,)
+    options = {} if signature is not None else {'inline': 'always'}
+    for cache in (True, False):   # no writable cache directory: compile every start
+        try:
+            return numba.njit(*args, cache=cache, nogil=True, error_model='numpy',
+                              **options)(function)
+        except Exception as exc:  # never let the accelerator stop the package importing
+            failure = exc
+    warnings.warn(f'trajectory_ik: Numba could not compile {function.__name__} '
+                  f'({failure!r}); running it as plain Python', RuntimeWarning)
     function.py_func = function
     return function
+
+
+_PLAIN_NAMESPACES: dict = {}
+
+
+def python_form(kernel):
+    """The plain-Python form of a kernel: it, and every kernel it calls, run uncompiled.
+
+    Whatever :data:`BACKEND` is (a Numba-compiled kernel's ``py_func`` would still call the
+    compiled helpers).
+    """
+    function = _ORIGINALS.get(kernel, kernel)
+    return _plain_namespace(function.__module__)[function.__name__]
+
+
+def _plain_namespace(module_name: str) -> dict:
+    """A copy of a kernel module's globals where every kernel is its plain-Python form."""
+    namespace = _PLAIN_NAMESPACES.get(module_name)
+    if namespace is None:
+        namespace = _PLAIN_NAMESPACES[module_name] = dict(vars(sys.modules[module_name]))
+        for name, value in list(namespace.items()):
+            original = _ORIGINALS.get(value) if _hashable(value) else None
+            if original is None:
+                continue
+            if original.__module__ == module_name:
+                namespace[name] = types.FunctionType(original.__code__, namespace, name,
+                                                     original.__defaults__)
+            else:
+                namespace[name] = python_form(value)
+    return namespace
+
+
+def _hashable(value) -> bool:
+    try:
+        hash(value)
+    except TypeError:
+        return False
+    return True

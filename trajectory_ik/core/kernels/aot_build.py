@@ -1,0 +1,87 @@
+"""Build :mod:`trajectory_ik.core.kernels.aot`, the kernels compiled ahead of time (numba.pycc).
+
+    python -m trajectory_ik.core.kernels.aot_build [OUTPUT_DIRECTORY]
+
+compiles every ``@compiled`` function of :data:`.jit.KERNEL_MODULES` with its signature into
+one extension module, plus ``source_hash()``, the hash of the sources it was built from, so
+that :mod:`.jit` never loads a module built from other sources. The output directory defaults
+to this package's directory (an in-place build, as ``make venv`` does); ``setup.py`` passes its
+build directory. The module is written under a temporary name and renamed into place, so a
+process importing the package meanwhile sees either the old module or the new one.
+
+Needs Numba and a C compiler; exits with status 1 and one sentence where it cannot build (the
+kernels then run through Numba's JIT, or as plain Python).
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import shutil
+import sys
+import tempfile
+import warnings
+
+PACKAGE = 'trajectory_ik.core.kernels'
+
+
+def _hash_function(value: int):
+    def source_hash():
+        return value
+    return source_hash
+
+
+def build(output_directory: str) -> str:
+    """Compile the AOT module into ``output_directory``; return its path."""
+    if f'{PACKAGE}.jit' in sys.modules:
+        raise RuntimeError('aot_build must run in a process that has not imported the kernels')
+    os.environ['TRAJECTORY_IK_JIT'] = 'build'   # helpers through Numba, exports not compiled
+    jit = importlib.import_module(f'{PACKAGE}.jit')
+    for name in jit.KERNEL_MODULES:
+        importlib.import_module(f'{PACKAGE}.{name}')
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')   # numba.pycc's pending deprecation
+        from numba.core import compiler
+        from numba.pycc import CC
+        from numba.pycc import compiler as pycc_compiler
+
+    class Flags(compiler.Flags):
+        """Exports compiled as the JIT compiles them: float division by zero gives inf/NaN."""
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.error_model = 'numpy'
+    pycc_compiler.Flags = Flags
+
+    module_name = jit.AOT_MODULE.rsplit('.', 1)[-1]
+    cc = CC(module_name, source_module=jit)
+    for export, signature, function in jit.EXPORTS:
+        cc.export(export, signature)(function)
+    cc.export('source_hash', 'int64()')(_hash_function(jit.SOURCE_HASH))
+    os.makedirs(output_directory, exist_ok=True)
+    scratch = tempfile.mkdtemp(prefix='trajectory_ik_aot_', dir=output_directory)
+    try:
+        cc.output_dir = scratch
+        cc.compile()
+        target = os.path.join(output_directory, cc.output_file)
+        os.replace(os.path.join(scratch, cc.output_file), target)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+    return target
+
+
+def main(argv=None) -> int:
+    """Build into ``argv[0]`` (default: next to this file); 0 on success, else 1."""
+    argv = sys.argv[1:] if argv is None else argv
+    output = argv[0] if argv else os.path.dirname(os.path.abspath(__file__))
+    try:
+        path = build(output)
+    except Exception as exc:  # no Numba, no compiler, ...: one sentence, the JIT takes over
+        print(f'trajectory_ik: the ahead-of-time kernels were not built: {exc!r}',
+              file=sys.stderr)
+        return 1
+    print(f'trajectory_ik: built {path}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
