@@ -5,9 +5,11 @@
 Sections (each measured in this one run, next to the baseline it is compared with):
 
 1. ``ik_step``: one IK step on the 7-DOF arm, position-only (3D) and 6D: ours vs. the plain
-   NumPy SVD implementation of the note's formulas (``reference_ik.py``, the baseline) vs. pink
-   (frame task + posture task, ``solve_ik``) vs. PyBullet's own ``calculateInverseKinematics``
-   (one iteration, a peer). Plus a check that ours gives the baseline's results.
+   NumPy SVD implementation of the note's formulas (``trajectory_ik.core.reference_ik``, the
+   baseline) vs. pink (frame task + posture task, ``solve_ik``) vs. PyBullet's own
+   ``calculateInverseKinematics`` (one iteration, a peer); and ours from θ and the target pose
+   (``StepToward``: forward kinematics, the Jacobian and the step, what PyBullet's call
+   includes) beside PyBullet. Plus a check that ours gives the baseline's results.
 2. ``controller_tick``: the controller tick (``TrackingController.tick``) and the node tick
    (everything the timer callback does, messages included), and the sustained rate at
    ``control_rate: 1000`` — in-process on the node's own timer, and as real processes
@@ -20,7 +22,11 @@ Sections (each measured in this one run, next to the baseline it is compared wit
    simulated seconds per wall second.
 5. ``accuracy``: RMS and max hand error for a circle, a figure-eight and a square at three
    speeds: default settings vs. the note's literal form vs. no pullback.
-6. ``startup``: from process start to the first command.
+6. ``startup``: from process start to the first command (``footprint.py``).
+7. ``memory``: the controller's resident memory after import and in a soak-like run, beside
+   rclpy's and Pinocchio's own (``footprint.py``).
+8. ``big_robot``: the 7-DOF arm alone vs. inside a generated 100-joint robot: model loading
+   and the controller tick (``big_robot.py``).
 
 Sections run in :data:`RUN_ORDER` (the 60 s sustained-rate run last). Timings are medians over
 interleaved rounds (the machine is shared and noisy), and every ratio
@@ -52,24 +58,31 @@ sys.path.insert(0, HERE)
 if ROOT not in sys.path:
     sys.path.insert(1, ROOT)
 
-import reference_ik  # noqa: E402  (bench/, on the path above)
+import big_robot  # noqa: E402  (bench/, on the path above)
+import footprint  # noqa: E402
 
 from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
+from trajectory_ik.core import reference_ik  # noqa: E402
 from trajectory_ik.core.differential_ik import IKSettings  # noqa: E402
 from trajectory_ik.core.differential_ik import solve_step  # noqa: E402
+from trajectory_ik.core.differential_ik import StepToward  # noqa: E402
 from trajectory_ik.core.robot_model import RobotModel  # noqa: E402
 from trajectory_ik.demo import example_paths as paths  # noqa: E402
 from trajectory_ik.demo.run import stop_nodes  # noqa: E402
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 BASE_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 90)))
-SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup')
+SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup',
+            'memory', 'big_robot')
 # The order they run in: the short, timing-sensitive ones first, the 60 s sustained rate last.
 # On this shared VM, a minute or more of both cores busy slowed what ran after it by up to 1.5×
 # (the closed loop: 7.5× real time after it, 10–11× before it, in the same session).
-RUN_ORDER = ('ik_step', 'closed_loop', 'latency', 'accuracy', 'startup', 'controller_tick')
+RUN_ORDER = ('ik_step', 'big_robot', 'closed_loop', 'latency', 'accuracy', 'startup', 'memory',
+             'controller_tick')
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 ARM = 'arm7'
+# This module, as the section modules (footprint.py, big_robot.py) take it for its helpers.
+HARNESS = sys.modules[__name__]
 
 
 def domain_id(section: int) -> int:
@@ -277,6 +290,9 @@ def bench_ik_step(model, quick: bool) -> dict:
     bullet_targets = [(tuple(hands[i].translation + steps6[i][:3]),
                        tuple(pin.Quaternion(pin.exp3(steps6[i][3:]) @ hands[i].rotation)
                              .coeffs())) for i in range(pool_size)]
+    # The same targets for ours from θ: position and rotation matrix.
+    targets = [(hands[i].translation + steps6[i][:3], pin.exp3(steps6[i][3:]) @ hands[i].rotation)
+               for i in range(pool_size)]
 
     def ours(rows):
         def f(i):
@@ -291,12 +307,12 @@ def bench_ik_step(model, quick: bool) -> dict:
                                            dt, settings, lower=lower, upper=upper)
         return f
 
+    toward = StepToward(model, dt, settings, lower=lower, upper=upper)
+
     def ours_from_q(rows):
         def f(i):
-            q = poses[i % pool_size]
-            _, jacobian = model.tip_pose_and_jacobian(q)
-            return solve_step(jacobian[:rows], steps6[i % pool_size][:rows], q, dt, settings,
-                              lower=lower, upper=upper)
+            position, rotation = targets[i % pool_size]
+            return toward(poses[i % pool_size], position, rotation if rows == 6 else None)
         return f
 
     def pink_step(rows):
@@ -334,7 +350,9 @@ def bench_ik_step(model, quick: bool) -> dict:
             'baseline_over_ours': paired_ratio(times['baseline_numpy_svd'], times['ours']),
             'pybullet_over_ours': paired_ratio(times['pybullet_cpp'], times['ours']),
             'pybullet_over_ours_with_jacobian': paired_ratio(times['pybullet_cpp'],
-                                                             times['ours_with_jacobian'])}
+                                                             times['ours_with_jacobian']),
+            'ours_with_jacobian_over_pybullet': paired_ratio(times['ours_with_jacobian'],
+                                                             times['pybullet_cpp'])}
         if pink is not None:
             entry['ratios']['pink_over_ours'] = paired_ratio(times['pink'], times['ours'])
         result[f'{rows}d'] = entry
@@ -352,12 +370,12 @@ def identity_check(model, count: int) -> dict:
     modes = list(differential_ik.DampingMode)
     out = {}
     fallback = []
-    original = differential_ik._solve_step_svd
+    reference = reference_ik.solve_step
 
-    def counting(*args):
+    def counting(*args, **kwargs):   # solve_step falls back to the reference form through this
         fallback.append(1)
-        return original(*args)
-    differential_ik._solve_step_svd = counting
+        return reference(*args, **kwargs)
+    reference_ik.solve_step = counting
     try:
         for rows in (3, 6):
             errors, others = [], []
@@ -374,15 +392,17 @@ def identity_check(model, count: int) -> dict:
                         rng.choice([0.0, 1.0, 10.0])))
                 step = solve_step(jacobian, delta_r, q, 0.001, settings,
                                   lower=model.limits.lower, upper=model.limits.upper)
-                delta, damping, sigma, w, locked = reference_ik.solve_step(
-                    jacobian, delta_r, q, 0.001, settings, lower=model.limits.lower,
-                    upper=model.limits.upper)
+                expected = reference(jacobian, delta_r, q, 0.001, settings,
+                                     lower=model.limits.lower, upper=model.limits.upper)
+                delta, sigma, w = (expected.delta_theta, expected.smallest_singular_value,
+                                   expected.manipulability)
                 errors.append(float(np.max(np.abs(step.delta_theta - delta))
                                     / max(np.max(np.abs(delta)), 1e-300)))
-                others.append(max(abs(step.damping - damping),
+                others.append(max(abs(step.damping - expected.damping),
                                   abs(step.smallest_singular_value - sigma) / max(sigma, 1e-300),
                                   abs(step.manipulability - w) / max(w, 1e-300),
-                                  0.0 if step.locked_joints == locked else math.inf))
+                                  0.0 if step.locked_joints == expected.locked_joints
+                                  else math.inf))
             out[f'{rows}d'] = {
                 'poses': count, 'max_relative_difference': float(np.max(errors)),
                 'median_relative_difference': float(np.median(errors)),
@@ -390,7 +410,7 @@ def identity_check(model, count: int) -> dict:
                 'max_other_difference': float(np.max(others)),
                 'fast_path_fraction': 1.0 - len(fallback) / count}
     finally:
-        differential_ik._solve_step_svd = original
+        reference_ik.solve_step = reference
     return out
 
 
@@ -762,53 +782,6 @@ def bench_accuracy(model, quick: bool) -> dict:
     return out
 
 
-# -- 6. start-up ----------------------------------------------------------------------------------
-
-def bench_startup(model, quick: bool, log_dir: str) -> dict:
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-    repeats = 1 if quick else 5
-    domain = domain_id(40)
-    controller_times, sim_times = [], []
-    with ros_context(domain) as (_, node, executor):
-        states, commands = [], []
-        node.create_subscription(JointState, '/joint_states',
-                                 lambda _: states.append(time.monotonic()), reliable())
-        node.create_subscription(Float64MultiArray, COMMAND_TOPIC,
-                                 lambda _: commands.append(time.monotonic()), reliable())
-        started = time.monotonic()
-        sim = start_process(node_command('arm_sim'), domain, log_dir, 'arm_sim_startup')
-        try:
-            if not spin_until(executor, lambda: states, 60.0):
-                raise RuntimeError('no joint states from arm_sim')
-            sim_times.append(states[0] - started)
-            for k in range(repeats):
-                commands.clear()
-                started = time.monotonic()
-                process = start_process(node_command('ik_controller'), domain, log_dir,
-                                        f'ik_controller_startup_{k}')
-                try:
-                    if not spin_until(executor, lambda: commands, 60.0):
-                        raise RuntimeError('no command from ik_controller')
-                    controller_times.append(commands[0] - started)
-                finally:
-                    stop_processes([process])
-                spin_until(executor, lambda: False, 0.2)
-        finally:
-            stop_processes([sim])
-    result = {'ik_controller_to_first_command_s': summary(controller_times),
-              'arm_sim_to_first_joint_state_s': summary(sim_times)}
-    if not quick:   # how much of it is Python importing the node's modules
-        imports = []
-        for _ in range(3):
-            started = time.perf_counter()
-            subprocess.run([sys.executable, '-c', 'import trajectory_ik.ros.ik_controller'],
-                           env=ros_env(domain), check=True, cwd=ROOT)
-            imports.append(time.perf_counter() - started)
-        result['python_import_ik_controller_node_s'] = summary(imports)
-    return result
-
-
 # -- output ---------------------------------------------------------------------------------------
 
 def fmt(value, digits=3) -> str:
@@ -837,9 +810,10 @@ def table(results: dict) -> str:
                 f"({fmt(r.get('pink_over_ours'))}×), PyBullet C++ "
                 f"{fmt(e['pybullet_cpp']['median'])} µs ({fmt(r['pybullet_over_ours'])}×)",
                 target + '; ≥ 3× NumPy, ≥ 10× pink')
-            add(f'1. IK step {d.upper()} + Jacobian', 'median µs',
-                fmt(e['ours_with_jacobian']['median']),
-                f"PyBullet C++ (FK+J+solve) ({fmt(r['pybullet_over_ours_with_jacobian'])}×)")
+            add(f'1. IK step {d.upper()} from θ (+ FK + Jacobian)', 'median µs (ours / PyBullet)',
+                f"{fmt(e['ours_with_jacobian']['median'])} / {fmt(e['pybullet_cpp']['median'])}",
+                f"ours/PyBullet {fmt(r['ours_with_jacobian_over_pybullet'])}× (PyBullet C++: "
+                "FK + J + solve, one iteration)", '≤ 0.8× PyBullet')
             i = ik['identity'][d]
             add(f'1. identical to baseline {d.upper()}', 'max / median rel. diff of Δθ',
                 f"{i['max_relative_difference']:.1e} / {i['median_relative_difference']:.1e}",
@@ -894,13 +868,8 @@ def table(results: dict) -> str:
                     f"{fmt(run['rms_mm'])} / {fmt(run['max_mm'])}",
                     f"literal {fmt(literal['rms_mm'])} / {fmt(literal['max_mm'])}; "
                     f"no pullback {fmt(bare['rms_mm'])} / {fmt(bare['max_mm'])}", target)
-    startup = results.get('startup')
-    if startup:
-        add('6. start-up', 'process start → first command s (median)',
-            fmt(startup['ik_controller_to_first_command_s']['median']),
-            f"arm_sim → first state {fmt(startup['arm_sim_to_first_joint_state_s']['median'])}"
-            f" s; importing the node's modules "
-            f"{fmt(startup.get('python_import_ik_controller_node_s', {}).get('median'))} s")
+    footprint.table_rows(HARNESS, results, add)
+    big_robot.table_rows(HARNESS, results, add)
     head = ['| item | figure | ours | baseline / peers (same run) | target |',
             '| --- | --- | --- | --- | --- |']
     return '\n'.join(head + rows)
@@ -987,7 +956,9 @@ def main(argv=None) -> int:
         'latency': lambda: bench_latency(model, args.quick, log_dir),
         'closed_loop': lambda: bench_closed_loop(model, args.quick),
         'accuracy': lambda: bench_accuracy(model, args.quick),
-        'startup': lambda: bench_startup(model, args.quick, log_dir)}
+        'startup': lambda: footprint.bench_startup(HARNESS, model, args.quick, log_dir),
+        'memory': lambda: footprint.bench_memory(HARNESS, model, args.quick, log_dir),
+        'big_robot': lambda: big_robot.bench_big_robot(HARNESS, args.quick)}
     failures = {}
     for name in RUN_ORDER:
         if name not in chosen:

@@ -9,8 +9,9 @@ with the formulas and their reference (SVD) form in :mod:`trajectory_ik.core.ref
 :func:`solve_step` computes it by the compiled Cholesky path of :mod:`.kernels.ik_step`,
 which agrees with the reference form to about 1e-12 where it runs, and takes the reference
 form itself where that path refuses (near singularities, rank-deficient Jacobians, more than
-six rows). :func:`step_toward` does the same from joint angles and a target hand pose, the
-forward kinematics and the Jacobian included in the one compiled call. The smallest singular
+six rows). :func:`step_toward` (and :class:`StepToward`, for many calls) does the same from
+joint angles and a target hand pose, the forward kinematics and the Jacobian included in the
+one compiled call. The smallest singular
 value and the manipulability reported in :class:`IKStep` come from an SVD of JD, computed when
 first read.
 
@@ -238,50 +239,91 @@ def solve_step(jacobian: np.ndarray, delta_r: np.ndarray, theta: np.ndarray, dt:
     return _reference(jacobian, delta_r, theta, dt, settings, lower, upper)
 
 
-def step_toward(model, theta: np.ndarray, target_position: np.ndarray,
-                target_rotation: Optional[np.ndarray], dt: float, settings: IKSettings, *,
-                lower: Optional[np.ndarray] = None,
-                upper: Optional[np.ndarray] = None) -> IKStep:
+class StepToward:
     """One step from joint angles θ toward a hand pose, kinematics included, in one call.
 
     Δr is the hand's error at θ: target position − tip position, and with a target rotation
     R* also log(R* R(θ)ᵀ) (6 rows); the step is :func:`solve_step`'s with J(θ). This is one
     iteration of an IK toward a target pose (what PyBullet's ``calculateInverseKinematics``
-    does per iteration), forward kinematics and the Jacobian computed in the same compiled call.
+    does per iteration), forward kinematics and the Jacobian computed in the same compiled
+    call. The model, Δt, settings and limits are taken once, here (arrays are read when
+    called, so changes made in place count); each call then costs little more than the
+    compiled step itself. :func:`step_toward` is the same for one call.
 
     Args:
         model: the :class:`~trajectory_ik.core.robot_model.RobotModel` (its uncontrolled
-            joints where they were last set).
+            joints where they are set when called).
+        dt, settings, lower, upper: as for :func:`solve_step`.
+
+    Raises:
+        ValueError: where the settings or limits do not fit the model.
+    """
+
+    def __init__(self, model, dt: float, settings: IKSettings, *,
+                 lower: Optional[np.ndarray] = None, upper: Optional[np.ndarray] = None):
+        self._model = model
+        self._chain = model.kinematic_chain
+        self._dt, self._settings, self._limits = dt, settings, (lower, upper)
+        self._arguments = _settings_arguments(dt, settings, lower, upper)
+        n = model.dof
+        if self._arguments is None or any(
+                array.shape[0] not in (0, n) for array in self._arguments if
+                isinstance(array, np.ndarray)):
+            raise ValueError(f'StepToward: the settings and limits must be for {n} joints')
+
+    def __call__(self, theta: np.ndarray, target_position: np.ndarray,
+                 target_rotation: Optional[np.ndarray] = None) -> IKStep:
+        """The step from ``theta`` [rad] (n,) toward the target position [m] (3,) in
+        ``base_frame`` and, unless None, the target rotation (3, 3).
+
+        Raises:
+            ValueError: where the arrays do not fit the model.
+        """
+        if not (type(theta) is _ARRAY and theta.dtype is _FLOAT and theta.ndim == 1):
+            theta = _floats(theta, 1)
+        position = target_position
+        if not (type(position) is _ARRAY and position.dtype is _FLOAT and position.ndim == 1):
+            position = _floats(position, 1)
+        rotation = _NONE_2D if target_rotation is None else target_rotation
+        if rotation is not _NONE_2D and not (type(rotation) is _ARRAY
+                                             and rotation.dtype is _FLOAT and rotation.ndim == 2):
+            rotation = _floats(rotation, 2)
+        if theta is None or position is None or rotation is None:
+            raise ValueError(self._misfit())
+        out = np.empty((6 if target_rotation is None else 9, theta.shape[0]))   # rows + 3
+        status, damping = kernels.solve_toward(self._chain, theta, position, rotation,
+                                               *self._arguments, out)
+        if status >= 0:
+            return IKStep(out[0], damping, [] if status == _SOLVED else _locked(out), out)
+        if status != kernels.REFUSED:
+            raise ValueError(self._misfit())
+        pose, jacobian = self._model.tip_pose_and_jacobian(theta)
+        delta_r = position - pose.translation
+        if target_rotation is not None:
+            delta_r = np.concatenate([delta_r, pin.log3(rotation @ pose.rotation.T)])
+        return _reference(jacobian[:len(delta_r)], delta_r, theta, self._dt, self._settings,
+                          *self._limits)
+
+    def _misfit(self) -> str:
+        return (f'step_toward takes θ ({self._model.dof},), a position (3,) and a rotation '
+                '(3, 3) or None')
+
+
+def step_toward(model, theta: np.ndarray, target_position: np.ndarray,
+                target_rotation: Optional[np.ndarray], dt: float, settings: IKSettings, *,
+                lower: Optional[np.ndarray] = None,
+                upper: Optional[np.ndarray] = None) -> IKStep:
+    """One step from θ toward a hand pose, kinematics included: see :class:`StepToward`.
+
+    Args:
+        model: the :class:`~trajectory_ik.core.robot_model.RobotModel`.
         theta: θ [rad], command order (n,).
         target_position: the tip's target position in ``base_frame`` [m] (3,).
         target_rotation: its target rotation (3, 3), or None for a position-only step.
         dt, settings, lower, upper: as for :func:`solve_step`.
 
     Raises:
-        ValueError: where the arrays do not fit the model or each other.
+        ValueError: where the arrays, settings or limits do not fit the model.
     """
-    if not (type(theta) is _ARRAY and theta.dtype is _FLOAT and theta.ndim == 1):
-        theta = _floats(theta, 1)
-    position = target_position
-    if not (type(position) is _ARRAY and position.dtype is _FLOAT and position.ndim == 1):
-        position = _floats(position, 1)
-    rotation = _NONE_2D if target_rotation is None else target_rotation
-    if rotation is not _NONE_2D and not (type(rotation) is _ARRAY and rotation.dtype is _FLOAT
-                                         and rotation.ndim == 2):
-        rotation = _floats(rotation, 2)
-    arguments = _settings_arguments(dt, settings, lower, upper)
-    if theta is not None and position is not None and rotation is not None and arguments:
-        out = np.empty((6 if target_rotation is None else 9, theta.shape[0]))   # rows + 3
-        status, damping = kernels.solve_toward(model.kinematic_chain, theta, position,
-                                               rotation, *arguments, out)
-        if status >= 0:
-            return IKStep(out[0], damping, [] if status == _SOLVED else _locked(out), out)
-        if status == kernels.REFUSED:
-            pose, jacobian = model.tip_pose_and_jacobian(theta)
-            delta_r = position - pose.translation
-            if target_rotation is not None:
-                delta_r = np.concatenate([delta_r, pin.log3(rotation @ pose.rotation.T)])
-                return _reference(jacobian, delta_r, theta, dt, settings, lower, upper)
-            return _reference(jacobian[:3], delta_r, theta, dt, settings, lower, upper)
-    raise ValueError(f'step_toward takes θ ({model.dof},), a position (3,), a rotation (3, 3) '
-                     f'or None, and settings and limits for {model.dof} joints')
+    return StepToward(model, dt, settings, lower=lower, upper=upper)(
+        theta, target_position, target_rotation)

@@ -1,0 +1,97 @@
+"""The kernels' three forms (ahead-of-time, Numba JIT, plain Python): chosen right, same results.
+
+This process runs the kernels in the form make venv leaves (the ahead-of-time module where it
+was built); the kernel tests run here once more in each other form, as separate pytest runs
+with ``TRAJECTORY_IK_JIT`` set, so every form is checked against the reference (SVD) step and
+Pinocchio. And the controller's modules load none of what it does not use.
+"""
+import importlib.util
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+import pytest
+
+from trajectory_ik.core.kernels import jit
+
+ROOT = Path(__file__).resolve().parents[1]
+KERNEL_TESTS = ['test/test_differential_ik.py', 'test/test_chain_kinematics.py',
+                'test/test_controller_kernels.py']
+# What the controller must not load: the URDF library's mesh stack, and Numba with the AOT
+# module in place.
+HEAVY = ('yourdfpy', 'trimesh', 'scipy', 'networkx', 'pybullet')
+
+
+def run_python(code: str, **env) -> str:
+    result = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                            text=True, timeout=120, env={**os.environ, **env})
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result.stdout
+
+
+def aot_built() -> bool:
+    return jit.load_aot(jit.AOT_MODULE, jit.SOURCE_HASH)[0] is not None
+
+
+def test_the_controller_loads_only_what_it_uses():
+    out = run_python('import json, sys\n'
+                     'import trajectory_ik.ros.ik_controller\n'
+                     'from trajectory_ik.core.kernels import jit\n'
+                     'print(json.dumps([jit.BACKEND, sorted(m for m in sys.modules\n'
+                     '                  if m.split(".")[0] in %r + ("numba", "llvmlite"))]))'
+                     % (HEAVY,))
+    backend, loaded = json.loads(out)
+    assert not set(loaded) & set(HEAVY), loaded
+    if aot_built():
+        assert backend == 'aot' and loaded == [], (backend, loaded)
+
+
+@pytest.mark.parametrize('setting, backend', [('jit', 'jit'), ('0', 'python')])
+def test_the_kernel_tests_pass_in_every_other_form(setting, backend):
+    """TRAJECTORY_IK_JIT=jit (Numba, skipping the AOT module) and =0 (plain Python)."""
+    if backend == 'jit' and importlib.util.find_spec('numba') is None:
+        pytest.skip('Numba is not installed')
+    out = run_python('from trajectory_ik.core.kernels import jit; print(jit.BACKEND)',
+                     TRAJECTORY_IK_JIT=setting)
+    assert out.strip() == backend
+    result = subprocess.run([sys.executable, '-m', 'pytest', '-q', '-p', 'no:cacheprovider']
+                            + KERNEL_TESTS, cwd=ROOT, capture_output=True, text=True,
+                            timeout=600, env={**os.environ, 'TRAJECTORY_IK_JIT': setting})
+    assert result.returncode == 0, result.stdout[-5000:] + result.stderr[-2000:]
+    assert ' passed' in result.stdout and ' failed' not in result.stdout
+
+
+def test_a_missing_or_stale_module_is_not_loaded(tmp_path, monkeypatch):
+    (tmp_path / 'stale_kernels.py').write_text('def source_hash():\n    return 12345\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module, reason = jit.load_aot('stale_kernels', jit.SOURCE_HASH)
+    assert module is None and 'stale' in reason
+    module, reason = jit.load_aot('no_such_kernels_module', jit.SOURCE_HASH)
+    assert module is None and 'no ahead-of-time module' in reason
+    assert jit.source_hash() == jit.SOURCE_HASH   # the sources are what this process loaded
+
+
+def test_setup_py_builds_the_module_from_these_sources(tmp_path):
+    """``setup.py build_ext`` (what colcon runs) builds a module that loads and computes."""
+    if importlib.util.find_spec('numba') is None:
+        pytest.skip('Numba is not installed: setup.py builds without the AOT module')
+    build = subprocess.run([sys.executable, 'setup.py', '-q', 'build_ext', '--build-lib',
+                            str(tmp_path / 'lib'), '--build-temp', str(tmp_path / 'temp')],
+                           cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
+    built = list((tmp_path / 'lib' / 'trajectory_ik' / 'core' / 'kernels').glob('aot*'))
+    assert len(built) == 1, build.stdout + build.stderr
+    out = run_python(
+        'import importlib.util, sys, numpy as np\n'
+        f'spec = importlib.util.spec_from_file_location("aot", {str(built[0])!r})\n'
+        'module = importlib.util.module_from_spec(spec); spec.loader.exec_module(module)\n'
+        'from trajectory_ik.core.kernels import jit, tick\n'
+        'out = np.empty(3)\n'
+        'module.tick__hand_displacement(np.ones(3), np.zeros(3), np.zeros(3), 1.0, 10.0, False,'
+        ' 0.5, 1.0, out)\n'
+        'print(module.source_hash() == jit.SOURCE_HASH, out.tolist())')
+    same, values = out.split(' ', 1)
+    assert same == 'True'
+    assert json.loads(values) == [1.0, 1.0, 1.0]
