@@ -82,10 +82,14 @@ def plain_joint_motion(delta_theta, omega_before, theta, q, lower, upper, veloci
 def test_the_kernels_are_compiled_where_they_can_be():
     """Ahead of time where make venv built them, else by Numba's JIT where it is installed."""
     import importlib.util
-    wanted = 'python' if jit.BACKEND_REASON == 'TRAJECTORY_IK_JIT=0' else (
-        'aot' if jit.load_aot(jit.AOT_MODULE, jit.SOURCE_HASH)[0] is not None
-        and jit.BACKEND_REASON != 'TRAJECTORY_IK_JIT=jit' else
-        'jit' if importlib.util.find_spec('numba') else 'python')
+    import os
+    setting = os.environ.get('TRAJECTORY_IK_JIT', '1').strip().lower()
+    if setting in ('0', 'false', 'no', 'off'):
+        wanted = 'python'
+    elif setting != 'jit' and jit.load_aot(jit.AOT_MODULE, jit.SOURCE_HASH)[0] is not None:
+        wanted = 'aot'
+    else:
+        wanted = 'jit' if importlib.util.find_spec('numba') else 'python'
     assert jit.BACKEND == wanted, jit.describe()
     assert jit.AVAILABLE == (wanted != 'python')
     if jit.AVAILABLE:

@@ -10,6 +10,8 @@ from trajectory_ik.core.differential_ik import DampingMode
 from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import IKStep
 from trajectory_ik.core.differential_ik import solve_step
+from trajectory_ik.core.differential_ik import step_toward
+from trajectory_ik.core.differential_ik import StepToward
 from trajectory_ik.core.errors import ParameterError
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import SimulationError
@@ -29,7 +31,7 @@ from trajectory_ik.core.twist_jog import TwistJog
 __all__ = [
     'ControllerSettings', 'DampingMode', 'Declaration', 'HandReference', 'HandState',
     'HandTrajectory', 'IKSettings', 'IKStep', 'JointLimits', 'ParameterError',
-    'PoseTargetFollower', 'RobotModel', 'RobotModelError', 'SimulationError', 'TickResult',
-    'TrackingController', 'TrajectoryError', 'TrajectoryIKError', 'TwistJog', 'Waypoints',
-    'setting', 'solve_step',
+    'PoseTargetFollower', 'RobotModel', 'RobotModelError', 'SimulationError', 'StepToward',
+    'TickResult', 'TrackingController', 'TrajectoryError', 'TrajectoryIKError', 'TwistJog',
+    'Waypoints', 'setting', 'solve_step', 'step_toward',
 ]

@@ -273,8 +273,12 @@ class StepToward:
 
     def __call__(self, theta: np.ndarray, target_position: np.ndarray,
                  target_rotation: Optional[np.ndarray] = None) -> IKStep:
-        """The step from ``theta`` [rad] (n,) toward the target position [m] (3,) in
-        ``base_frame`` and, unless None, the target rotation (3, 3).
+        """The step from ``theta`` [rad] (n,) toward a target pose.
+
+        Args:
+            theta: θ [rad], command order (n,).
+            target_position: the tip's target position in ``base_frame`` [m] (3,).
+            target_rotation: its target rotation (3, 3), or None for a position-only step.
 
         Raises:
             ValueError: where the arrays do not fit the model.

@@ -17,6 +17,7 @@ from __future__ import annotations
 import importlib
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 import warnings
@@ -31,11 +32,15 @@ def _hash_function(value: int):
 
 
 def build(output_directory: str) -> str:
-    """Compile the AOT module into ``output_directory``; return its path."""
-    if f'{PACKAGE}.jit' in sys.modules:
-        raise RuntimeError('aot_build must run in a process that has not imported the kernels')
-    os.environ['TRAJECTORY_IK_JIT'] = 'build'   # helpers through Numba, exports not compiled
+    """Compile the AOT module into ``output_directory``; return its path.
+
+    Runs in a process whose kernels are in the ``'build'`` form (``TRAJECTORY_IK_JIT=build``
+    from the start: helpers through Numba, the exports plain, for numba.pycc).
+    """
     jit = importlib.import_module(f'{PACKAGE}.jit')
+    if jit.BACKEND != 'build':
+        raise RuntimeError('aot_build.build needs TRAJECTORY_IK_JIT=build before the kernels '
+                           'are imported')
     for name in jit.KERNEL_MODULES:
         importlib.import_module(f'{PACKAGE}.{name}')
     with warnings.catch_warnings():
@@ -72,6 +77,11 @@ def build(output_directory: str) -> str:
 def main(argv=None) -> int:
     """Build into ``argv[0]`` (default: next to this file); 0 on success, else 1."""
     argv = sys.argv[1:] if argv is None else argv
+    if os.environ.get('TRAJECTORY_IK_JIT') != 'build':
+        # Importing this module imported the package, and with it the kernels in their
+        # ordinary form: build in a fresh process that chooses the build form from the start.
+        return subprocess.call([sys.executable, '-m', __spec__.name] + argv,
+                               env={**os.environ, 'TRAJECTORY_IK_JIT': 'build'})
     output = argv[0] if argv else os.path.dirname(os.path.abspath(__file__))
     try:
         path = build(output)

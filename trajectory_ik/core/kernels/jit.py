@@ -133,7 +133,7 @@ def compiled(signature: str):
 
 
 def helper(function):
-    """Compile a function called only from :func:`compiled` ones (inlined into them)."""
+    """Compile a function called only from :func:`compiled` ones (typed at their compile)."""
     kernel = _njit(function, None) if BACKEND in ('jit', 'build') else function
     _ORIGINALS[kernel] = function
     return kernel
@@ -141,14 +141,11 @@ def helper(function):
 
 def _njit(function, signature):
     # error_model='numpy': float division by zero gives inf/NaN as in NumPy (aot_build
-    # compiles the same way). Helpers are inlined into their callers: Numba then drops the
-    # reference counting of the arrays passed between them, a good part of a small kernel.
+    # compiles the same way).
     args = () if signature is None else (signature,)
-    options = {} if signature is not None else {'inline': 'always'}
     for cache in (True, False):   # no writable cache directory: compile every start
         try:
-            return numba.njit(*args, cache=cache, nogil=True, error_model='numpy',
-                              **options)(function)
+            return numba.njit(*args, cache=cache, nogil=True, error_model='numpy')(function)
         except Exception as exc:  # never let the accelerator stop the package importing
             failure = exc
     warnings.warn(f'trajectory_ik: Numba could not compile {function.__name__} '
