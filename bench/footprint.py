@@ -142,7 +142,7 @@ def table_rows(bench, results: dict, add) -> None:
     if startup:
         add('6. start-up', 'process start → first command s (median)',
             bench.fmt(startup['ik_controller_to_first_command_s']['median']),
-            f"arm_sim → first state "
+            'arm_sim → first state '
             f"{bench.fmt(startup['arm_sim_to_first_joint_state_s']['median'])} s; importing "
             "the node's modules "
             f"{bench.fmt(startup.get('python_import_ik_controller_node_s', {}).get('median'))} s",

@@ -422,3 +422,24 @@ def test_step_toward_says_what_does_not_fit(arm7):
         step_toward(arm7, q, np.zeros(2), None, 0.001, IKSettings())
     with pytest.raises(ValueError, match='step_toward takes'):
         step_toward(arm7, q, np.zeros(3), np.eye(2), 0.001, IKSettings())
+
+
+@pytest.mark.usefixtures('fast_path')
+def test_a_prepared_step_toward_takes_its_settings_once(arm7):
+    """StepToward copies the settings when made; the model's uncontrolled joints count."""
+    from trajectory_ik.core.differential_ik import StepToward
+    q = np.array(bundled.READY_POSES['arm7'])
+    weights = np.ones(arm7.dof)
+    settings = IKSettings(joint_weights=weights, rest_pose=q + 0.1, pullback_gain=1.0)
+    toward = StepToward(arm7, 0.001, settings, lower=arm7.limits.lower, upper=arm7.limits.upper)
+    target = arm7.forward_kinematics(q).translation + 1e-3
+    expected = step_toward(arm7, q, target, None, 0.001, settings, lower=arm7.limits.lower,
+                           upper=arm7.limits.upper)
+    weights[0] = 50.0   # after it was made: no change
+    for _ in range(2):
+        np.testing.assert_array_equal(toward(q, target).delta_theta, expected.delta_theta)
+    heavy = StepToward(arm7, 0.001, settings, lower=arm7.limits.lower,
+                       upper=arm7.limits.upper)(q, target)
+    assert abs(heavy.delta_theta[0]) < 0.5 * abs(expected.delta_theta[0])
+    with pytest.raises(ValueError, match='for 7 joints'):
+        StepToward(arm7, 0.001, IKSettings(joint_weights=np.ones(3)))

@@ -246,9 +246,10 @@ class StepToward:
     R* also log(R* R(θ)ᵀ) (6 rows); the step is :func:`solve_step`'s with J(θ). This is one
     iteration of an IK toward a target pose (what PyBullet's ``calculateInverseKinematics``
     does per iteration), forward kinematics and the Jacobian computed in the same compiled
-    call. The model, Δt, settings and limits are taken once, here (arrays are read when
-    called, so changes made in place count); each call then costs little more than the
-    compiled step itself. :func:`step_toward` is the same for one call.
+    call. The model, Δt, settings and limits are taken once, here (copied: later changes to
+    them do not count, the uncontrolled joints' positions of the model do); each call then
+    costs little more than the compiled step itself. :func:`step_toward` is the same for one
+    call.
 
     Args:
         model: the :class:`~trajectory_ik.core.robot_model.RobotModel` (its uncontrolled
@@ -264,12 +265,21 @@ class StepToward:
         self._model = model
         self._chain = model.kinematic_chain
         self._dt, self._settings, self._limits = dt, settings, (lower, upper)
-        self._arguments = _settings_arguments(dt, settings, lower, upper)
+        arguments = _settings_arguments(dt, settings, lower, upper)
         n = model.dof
-        if self._arguments is None or any(
-                array.shape[0] not in (0, n) for array in self._arguments if
-                isinstance(array, np.ndarray)):
+        if arguments is None or any(array.shape[0] not in (0, n) for array in (
+                arguments[0], arguments[1], arguments[6], arguments[7])):
             raise ValueError(f'StepToward: the settings and limits must be for {n} joints')
+        weights, rest, kdt, mode, epsilon, threshold, low, high = arguments
+        # The kernel's packed form (kernels.ik_step.solve_toward): per joint W, θ_rest and the
+        # limits; then kdt, mode, ε, threshold and whether W, the pullback, the limits count.
+        self._joints = np.zeros((4, n))
+        for row, array in enumerate((weights, rest, low, high)):
+            if array.size:
+                self._joints[row] = array
+        self._packed = np.array([kdt, mode, epsilon, threshold, weights.size > 0, rest.size > 0,
+                                 low.size > 0], dtype=float)
+        self._shapes = {True: (6, n), False: (9, n)}   # out: rows + 3, by "no rotation"
 
     def __call__(self, theta: np.ndarray, target_position: np.ndarray,
                  target_rotation: Optional[np.ndarray] = None) -> IKStep:
@@ -294,9 +304,9 @@ class StepToward:
             rotation = _floats(rotation, 2)
         if theta is None or position is None or rotation is None:
             raise ValueError(self._misfit())
-        out = np.empty((6 if target_rotation is None else 9, theta.shape[0]))   # rows + 3
+        out = np.empty(self._shapes[target_rotation is None])
         status, damping = kernels.solve_toward(self._chain, theta, position, rotation,
-                                               *self._arguments, out)
+                                               self._joints, self._packed, out)
         if status >= 0:
             return IKStep(out[0], damping, [] if status == _SOLVED else _locked(out), out)
         if status != kernels.REFUSED:

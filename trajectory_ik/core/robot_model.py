@@ -29,7 +29,6 @@ from trajectory_ik.core.kernels import chain as chain_kernel
 from trajectory_ik.core.urdf import MOVABLE_TYPES
 from trajectory_ik.core.urdf import parse_urdf
 from trajectory_ik.core.urdf import read_urdf_file
-from trajectory_ik.core.urdf import URDF
 
 # Speed limits for joints whose URDF gives none (a continuous joint may omit <limit>): no
 # command is ever unbounded [rad/s, m/s].
@@ -62,41 +61,6 @@ class JointLimits:
     def contains(self, q: np.ndarray, tolerance: float = 0.0) -> np.ndarray:
         """Per joint: whether ``q`` is inside the position limits (widened by ``tolerance``)."""
         return (q >= self.lower - tolerance) & (q <= self.upper + tolerance)
-
-
-def default_tip_frame(urdf: URDF, base_frame: str) -> str:
-    """The end of the longest serial chain below ``base_frame``.
-
-    From the base, follow the only child; where the tree branches, follow the one branch that
-    still has movable joints (an arm next to a fixed sensor mount); stop where several branches
-    have movable joints (the fingers of a hand). Past the last movable joint, where only fixed
-    frames branch off, follow the deepest chain of them (a flange and its tool0, not the
-    force-torque sensor frame beside them, as in UR descriptions); stop where two are equally
-    deep.
-    """
-    def has_movable(link: str) -> bool:
-        return any(j.type in MOVABLE_TYPES or has_movable(j.child)
-                   for j in urdf.child_joints(link))
-
-    def depth(link: str) -> int:
-        return max((1 + depth(j.child) for j in urdf.child_joints(link)), default=0)
-
-    link = base_frame
-    while True:
-        below = urdf.child_joints(link)
-        if len(below) == 1:
-            link = below[0].child
-            continue
-        moving = [j for j in below if j.type in MOVABLE_TYPES or has_movable(j.child)]
-        if len(below) > 1 and len(moving) == 1:
-            link = moving[0].child
-            continue
-        if len(below) > 1 and not moving:
-            depths = [depth(j.child) for j in below]
-            if depths.count(max(depths)) == 1:
-                link = below[depths.index(max(depths))].child
-                continue
-        return link
 
 
 def _origin(element) -> np.ndarray:
@@ -207,7 +171,7 @@ class RobotModel:
         self.urdf = parse_urdf(urdf_xml)
         self.robot_name = self.urdf.robot.name
         self.base_frame = base_frame or self.urdf.root
-        self.tip_frame = tip_frame or default_tip_frame(self.urdf, self.base_frame)
+        self.tip_frame = tip_frame or self.urdf.default_tip(self.base_frame)
         path = self.urdf.path(self.base_frame, self.tip_frame)
         chain_movable = [j.name for j in path if j.type in MOVABLE_TYPES]
         unsupported = [f"'{j.name}' ({j.type})" for j in path

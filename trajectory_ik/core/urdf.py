@@ -1,6 +1,7 @@
 """A small URDF reader: the links, joints and materials of a robot description, checked.
 
-It reads what the robot model and the simulator use, with the standard library's XML parser:
+It reads what the robot model and the simulator use (:mod:`.urdf_elements`), with the standard
+library's XML parser:
 links with their inertial, visual and collision elements (box, cylinder, sphere and mesh
 geometry, mesh filename and scale, materials), and joints with type, parent, child, origin,
 axis, limit, dynamics and mimic. Everything else in the file (``<gazebo>``, ``<transmission>``,
@@ -13,7 +14,6 @@ Units as in URDF: metres, radians, kilograms, kg·m², newtons (N·m), m/s (rad/
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
 import math
 import os
 import re
@@ -23,6 +23,21 @@ import xml.etree.ElementTree as ElementTree
 import numpy as np
 
 from trajectory_ik.core.errors import RobotModelError
+from trajectory_ik.core.urdf_elements import Box
+from trajectory_ik.core.urdf_elements import Collision
+from trajectory_ik.core.urdf_elements import Cylinder
+from trajectory_ik.core.urdf_elements import Dynamics
+from trajectory_ik.core.urdf_elements import Geometry
+from trajectory_ik.core.urdf_elements import Inertial
+from trajectory_ik.core.urdf_elements import Joint
+from trajectory_ik.core.urdf_elements import Limit
+from trajectory_ik.core.urdf_elements import Link
+from trajectory_ik.core.urdf_elements import Material
+from trajectory_ik.core.urdf_elements import Mesh
+from trajectory_ik.core.urdf_elements import Mimic
+from trajectory_ik.core.urdf_elements import Robot
+from trajectory_ik.core.urdf_elements import Sphere
+from trajectory_ik.core.urdf_elements import Visual
 
 #: Joint types that move (one coordinate each; continuous is revolute without limits).
 MOVABLE_TYPES = ('revolute', 'continuous', 'prismatic')
@@ -30,152 +45,6 @@ MOVABLE_TYPES = ('revolute', 'continuous', 'prismatic')
 JOINT_TYPES = MOVABLE_TYPES + ('fixed', 'floating', 'planar')
 
 _XML_DECLARATION = re.compile(r'^\s*<\?xml[^>]*\?>')
-
-
-@dataclass(frozen=True)
-class Box:
-    """Box geometry. Attributes: size: edge lengths (3,) [m]."""
-
-    size: np.ndarray
-
-
-@dataclass(frozen=True)
-class Cylinder:
-    """Cylinder geometry about z. Attributes: radius [m]; length [m]."""
-
-    radius: float
-    length: float
-
-
-@dataclass(frozen=True)
-class Sphere:
-    """Sphere geometry. Attributes: radius [m]."""
-
-    radius: float
-
-
-@dataclass(frozen=True)
-class Mesh:
-    """Mesh geometry. Attributes: filename (as written); scale (3,), None where not given."""
-
-    filename: str
-    scale: Optional[np.ndarray] = None
-
-
-@dataclass(frozen=True)
-class Geometry:
-    """One shape: exactly one of box, cylinder, sphere and mesh is set."""
-
-    box: Optional[Box] = None
-    cylinder: Optional[Cylinder] = None
-    sphere: Optional[Sphere] = None
-    mesh: Optional[Mesh] = None
-
-
-@dataclass(frozen=True)
-class Material:
-    """A material. Attributes: name; color: RGBA (4,) or None; texture: filename or None."""
-
-    name: str
-    color: Optional[np.ndarray] = None
-    texture: Optional[str] = None
-
-
-@dataclass(frozen=True)
-class Visual:
-    """A visual element. Attributes: name (or None); origin; geometry; material (or None)."""
-
-    name: Optional[str]
-    origin: Optional[np.ndarray]
-    geometry: Geometry
-    material: Optional[Material] = None
-
-
-@dataclass(frozen=True)
-class Collision:
-    """A collision element. Attributes: name (or None); origin; geometry."""
-
-    name: Optional[str]
-    origin: Optional[np.ndarray]
-    geometry: Geometry
-
-
-@dataclass(frozen=True)
-class Inertial:
-    """Mass [kg], centre-of-mass frame (4×4; None: identity), inertia there (3×3) [kg·m²]."""
-
-    mass: float
-    origin: Optional[np.ndarray]
-    inertia: np.ndarray
-
-
-@dataclass(frozen=True)
-class Link:
-    """A link. Attributes: name; inertial (or None); visuals; collisions."""
-
-    name: str
-    inertial: Optional[Inertial]
-    visuals: Tuple[Visual, ...]
-    collisions: Tuple[Collision, ...]
-
-
-@dataclass(frozen=True)
-class Limit:
-    """Joint limits, None where omitted: lower, upper [rad or m], velocity, effort."""
-
-    effort: Optional[float]
-    velocity: Optional[float]
-    lower: Optional[float]
-    upper: Optional[float]
-
-
-@dataclass(frozen=True)
-class Dynamics:
-    """Joint dynamics, None where omitted: damping [N·m·s/rad or N·s/m], friction."""
-
-    damping: Optional[float]
-    friction: Optional[float]
-
-
-@dataclass(frozen=True)
-class Mimic:
-    """A mimicking joint: position = multiplier · (joint's position) + offset."""
-
-    joint: str
-    multiplier: float
-    offset: float
-
-
-@dataclass(frozen=True)
-class Joint:
-    """A joint.
-
-    Attributes:
-        name, type, parent, child: as in the URDF (``type`` one of :data:`JOINT_TYPES`).
-        origin: the child link frame in the parent link frame at position 0 (4×4), or None.
-        axis: the unit axis (3,) in the joint frame, or None where the URDF gives none (x).
-        limit, dynamics, mimic: or None.
-    """
-
-    name: str
-    type: str
-    parent: str
-    child: str
-    origin: Optional[np.ndarray]
-    axis: Optional[np.ndarray]
-    limit: Optional[Limit]
-    dynamics: Optional[Dynamics]
-    mimic: Optional[Mimic]
-
-
-@dataclass(frozen=True)
-class Robot:
-    """The ``<robot>`` element. Attributes: name; links; joints; materials (named, top level)."""
-
-    name: str
-    links: Tuple[Link, ...]
-    joints: Tuple[Joint, ...]
-    materials: Tuple[Material, ...]
 
 
 # -- reading elements ----------------------------------------------------------------------------
@@ -395,6 +264,40 @@ class URDF:
     def parent_joint(self, link: str) -> Optional[Joint]:
         """The joint whose child is ``link`` (None for the root)."""
         return self._parent_joint.get(link)
+
+    def default_tip(self, base: str) -> str:
+        """The end of the longest serial chain below the link ``base``.
+
+        From the base, follow the only child; where the tree branches, follow the one branch
+        that still has movable joints (an arm next to a fixed sensor mount); stop where several
+        branches have movable joints (the fingers of a hand). Past the last movable joint,
+        where only fixed frames branch off, follow the deepest chain of them (a flange and its
+        tool0, not the force-torque sensor frame beside them, as in UR descriptions); stop
+        where two are equally deep.
+        """
+        def has_movable(link: str) -> bool:
+            return any(j.type in MOVABLE_TYPES or has_movable(j.child)
+                       for j in self.child_joints(link))
+
+        def depth(link: str) -> int:
+            return max((1 + depth(j.child) for j in self.child_joints(link)), default=0)
+
+        link = base
+        while True:
+            below = self.child_joints(link)
+            if len(below) == 1:
+                link = below[0].child
+                continue
+            moving = [j for j in below if j.type in MOVABLE_TYPES or has_movable(j.child)]
+            if len(below) > 1 and len(moving) == 1:
+                link = moving[0].child
+                continue
+            if len(below) > 1 and not moving:
+                depths = [depth(j.child) for j in below]
+                if depths.count(max(depths)) == 1:
+                    link = below[depths.index(max(depths))].child
+                    continue
+            return link
 
     def path(self, base: str, tip: str) -> List[Joint]:
         """The joints from link ``base`` down to link ``tip``, base first.

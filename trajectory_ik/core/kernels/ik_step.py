@@ -329,21 +329,29 @@ def _rotation_error(target, pose, out):
 
 
 @compiled('Tuple((int64, float64))(float64[:, ::1], float64[:], float64[:], float64[:, :], '
-          + _STEP_ARGUMENTS + ')')
-def solve_toward(chain, theta, position, rotation, weights, rest, kdt, mode, epsilon, threshold,
-                 lower, upper, out):
+          'float64[:, ::1], float64[::1], float64[:, ::1])')
+def solve_toward(chain, theta, position, rotation, joints, settings, out):
     """One step from θ toward the hand pose (``position``, ``rotation``) into ``out``.
 
     The tip pose and Jacobian come from the chain table (:mod:`.chain`) at ``theta``; Δr is
     the position error, and where ``rotation`` is (3, 3), not empty, the rotation error
-    log(R* Rᵀ) too (6 rows). Other arguments and the result as for :func:`solve_fast`.
+    log(R* Rᵀ) too (6 rows). The settings come packed, for a caller that makes many steps
+    with the same ones (seven arguments where :func:`solve_fast` has twelve): ``joints``
+    (4, n) holds W, θ_rest and the lower and upper limits, ``settings`` (7,) holds kdt, the
+    damping mode, ε, the threshold, and 1.0 or 0.0 for "W used", "pullback on" and "limits
+    used". The result as for :func:`solve_fast`.
     """
     n = theta.shape[0]
     rows = 6 if rotation.shape[0] > 0 else 3
-    if (not _fits(chain, n) or position.shape[0] != 3
+    if (joints.shape[0] != 4 or joints.shape[1] != n or settings.shape[0] != 7
+            or not _fits(chain, n) or position.shape[0] != 3
             or (rows == 6 and (rotation.shape[0] != 3 or rotation.shape[1] != 3))
-            or not _shapes_fit(rows, n, theta, weights, rest, lower, upper, out)):
+            or out.shape[0] != rows + 3 or out.shape[1] != n):
         return INVALID, 0.0
+    weights = joints[0] if settings[4] != 0.0 else joints[0, :0]
+    rest = joints[1] if settings[5] != 0.0 else joints[1, :0]
+    lower = joints[2] if settings[6] != 0.0 else joints[2, :0]
+    upper = joints[3] if settings[6] != 0.0 else joints[3, :0]
     kinematics = np.empty(6 * n + 18)   # J (6, n), Δr (6), the pose (4, 3)
     jacobian = kinematics[:6 * n].reshape((6, n))
     delta_r = kinematics[6 * n:6 * n + 6]
@@ -353,5 +361,5 @@ def solve_toward(chain, theta, position, rotation, weights, rest, kdt, mode, eps
         delta_r[i] = position[i] - pose[3, i]
     if rows == 6:
         _rotation_error(rotation, pose, delta_r[3:])
-    return _solve(jacobian[:rows], delta_r[:rows], theta, weights, rest, kdt, mode, epsilon,
-                  threshold, lower, upper, out)
+    return _solve(jacobian[:rows], delta_r[:rows], theta, weights, rest, settings[0],
+                  int(settings[1]), settings[2], settings[3], lower, upper, out)
