@@ -426,7 +426,7 @@ def test_step_toward_says_what_does_not_fit(arm7):
 
 @pytest.mark.usefixtures('fast_path')
 def test_a_prepared_step_toward_takes_its_settings_once(arm7):
-    """StepToward copies the settings when made; the model's uncontrolled joints count."""
+    """A StepToward copies the settings it is made with: later changes do not count."""
     from trajectory_ik.core.differential_ik import StepToward
     q = np.array(bundled.READY_POSES['arm7'])
     weights = np.ones(arm7.dof)
