@@ -163,6 +163,9 @@ class RobotModel:
         joint_types: the controlled joints' URDF types.
         model, data: the Pinocchio model (in chain order: every movable joint of the chain)
             and its workspace; tip_frame_id: the tip's frame there.
+
+    The tip's pose and Jacobian may be asked from several threads at once; :meth:`frame_pose`
+    and :meth:`inverse_dynamics` use the one Pinocchio workspace, one thread at a time.
     """
 
     def __init__(self, urdf_xml: str, *, base_frame: str = '', tip_frame: str = '',
@@ -213,7 +216,6 @@ class RobotModel:
         columns = np.full(self.model.nq, -1)
         columns[self._pin_index] = np.arange(self.dof)
         self._chain = chain_table(self.model, self.tip_frame_id, columns)
-        self._pose = np.empty((4, 3))   # the tip's R (rows 0–2) and p (row 3)
 
     @classmethod
     def from_file(cls, path: str, **kwargs) -> 'RobotModel':
@@ -327,11 +329,12 @@ class RobotModel:
         return self._chain
 
     def _kinematics(self, q, jacobian: np.ndarray) -> np.ndarray:
-        """Tip pose (R; p) (4, 3; the model's buffer) and, into ``jacobian``, its Jacobian."""
-        if not chain_kernel.tip_kinematics(self._chain, self._joint_positions(q), self._pose,
+        """Tip pose (R; p) as a new (4, 3) array and, into ``jacobian``, its Jacobian."""
+        pose = np.empty((4, 3))   # per call: the tip kinematics share no buffer between threads
+        if not chain_kernel.tip_kinematics(self._chain, self._joint_positions(q), pose,
                                            jacobian):
             raise ValueError(f'the Jacobian buffer must be (6, {self.dof})')
-        return self._pose
+        return pose
 
     def forward_kinematics(self, q: np.ndarray) -> pin.SE3:
         """Pose of ``tip_frame`` in ``base_frame`` at joint positions ``q`` (a copy)."""
