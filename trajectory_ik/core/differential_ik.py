@@ -11,9 +11,12 @@ which agrees with the reference form to about 1e-12 where it runs, and takes the
 form itself where that path refuses (near singularities, rank-deficient Jacobians, more than
 six rows). :func:`step_toward` (and :class:`StepToward`, for many calls) does the same from
 joint angles and a target hand pose, the forward kinematics and the Jacobian included in the
-one compiled call. The smallest singular
-value and the manipulability reported in :class:`IKStep` come from an SVD of JD, computed when
-first read.
+one compiled call. The smallest singular value and the manipulability reported in
+:class:`IKStep` come from an SVD of JD, computed when first read.
+
+The kernels trust the dimensions and dtypes of their arrays (an ahead-of-time compiled one does
+not check them), so every array is checked here first, inline: a helper function per check
+would cost as much as the compiled step's arithmetic.
 
 Units: Δr in metres (position rows) and radians (orientation rows); θ in radians (or metres for
 prismatic joints); Δt in seconds; k_pb in 1/s.
