@@ -49,13 +49,13 @@ _XML_DECLARATION = re.compile(r'^\s*<\?xml[^>]*\?>')
 
 # -- reading elements ----------------------------------------------------------------------------
 
-def _parse_numbers(text: str, attribute: str, count: int, what: str) -> np.ndarray:
+def _parse_numbers(text: str, attribute: str, count: int, what: str) -> list:
     """``count`` finite numbers from the space-separated ``text`` of ``attribute``."""
     try:
-        values = np.array([float(word) for word in text.split()], dtype=float)
+        values = [float(word) for word in text.split()]
     except ValueError:
-        values = np.zeros(0)
-    if values.size != count or not np.all(np.isfinite(values)):
+        values = []
+    if len(values) != count or not all(math.isfinite(value) for value in values):
         raise RobotModelError(f"{what}: {attribute}='{text}' must be {count} finite "
                               f"number{'s' if count > 1 else ''}")
     return values
@@ -67,7 +67,7 @@ def _numbers(element, attribute: str, count: int, what: str,
     text = element.get(attribute) if element is not None else None
     if text is None:
         return None if default is None else np.array(default, dtype=float)
-    return _parse_numbers(text, attribute, count, what)
+    return np.array(_parse_numbers(text, attribute, count, what))
 
 
 def _number(element, attribute: str, what: str, required: bool = False) -> Optional[float]:
@@ -75,7 +75,7 @@ def _number(element, attribute: str, what: str, required: bool = False) -> Optio
         if required:
             raise RobotModelError(f'{what} has no {attribute} attribute')
         return None
-    return float(_numbers(element, attribute, 1, what)[0])
+    return _parse_numbers(element.get(attribute), attribute, 1, what)[0]
 
 
 def _name(element, what: str) -> str:
@@ -137,8 +137,8 @@ def _geometry(element, what: str) -> Geometry:
         scale = shape.get('scale')
         if scale is not None and len(scale.split()) == 1:   # one number: the same on all axes
             scale = ' '.join([scale.strip()] * 3)
-        return Geometry(mesh=Mesh(filename, None if scale is None else _parse_numbers(
-            scale, 'scale', 3, what)))
+        return Geometry(mesh=Mesh(filename, None if scale is None else np.array(_parse_numbers(
+            scale, 'scale', 3, what))))
     raise RobotModelError(f'{what} has geometry <{shape.tag}>, which URDF does not define '
                           '(box, cylinder, sphere or mesh)')
 
