@@ -1,4 +1,4 @@
-"""``make bench`` section 8, ``big_robot``: the 7-DOF arm alone vs. inside a 100-joint robot.
+"""``make bench`` section 9, ``big_robot``: the 7-DOF arm alone vs. inside a 100-joint robot.
 
 The big robot is generated here: a mobile base on four wheels, a torso lift (a prismatic joint
 on the arm's chain that the controller does not command), a head, the bundled 7-DOF arm with a
@@ -143,16 +143,16 @@ def bench_big_robot(bench, quick: bool) -> dict:
 
 
 def table_rows(bench, results: dict, add) -> None:
-    """The rows of section 8 in the results table (``add(item, figure, ...)``)."""
+    """The rows of section 9 in the results table (``add(item, figure, ...)``)."""
     big = results.get('big_robot')
     if not big:
         return
     tick, load = big['tick_us'], big['model_load_s']
-    add('8. tick, arm inside a big robot', 'median µs (arm alone / in the robot)',
+    add('9. tick, arm inside a big robot', 'median µs (arm alone / in the robot)',
         f"{bench.fmt(tick['arm_alone']['median'])} / {bench.fmt(tick['in_big_robot']['median'])}",
         f"ratio {bench.fmt(big['tick_ratio_big_over_alone'])}×; {big['joints_of_big_robot']} "
         f"joints, {big['links_of_big_robot']} links; the model has "
         f"{big['model_joints']['in_big_robot']} joints", 'within noise')
-    add('8. loading the big robot', 'model load s (arm alone / in the robot)',
+    add('9. loading the big robot', 'model load s (arm alone / in the robot)',
         f"{bench.fmt(load['arm_alone']['median'])} / {bench.fmt(load['in_big_robot']['median'])}",
         '', 'seconds at most')

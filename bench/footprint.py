@@ -1,8 +1,8 @@
-"""``make bench`` sections 6 and 7: the controller's start-up time and its memory footprint.
+"""``make bench`` sections 6 and 8: the controller's start-up time and its memory footprint.
 
 6. ``startup``: from ``ik_controller`` process start to its first command (arm_sim running),
    and how long Python takes to import the node's modules.
-7. ``memory``: resident memory (RSS) of ``ik_controller``: its modules imported, and the running
+8. ``memory``: resident memory (RSS) of ``ik_controller``: its modules imported, and the running
    node right after its first command and during a soak-like run (tracking one circle after
    another with arm_sim at 1 kHz), beside the floor it is built on in the same run: rclpy
    alone, and rclpy with Pinocchio. Also which form the kernels run in (:mod:`.kernels.jit`).
@@ -137,7 +137,7 @@ def bench_startup(bench, model, quick: bool, log_dir: str) -> dict:
 
 
 def table_rows(bench, results: dict, add) -> None:
-    """The rows of sections 6 and 7 in the results table (``add(item, figure, ...)``)."""
+    """The rows of sections 6 and 8 in the results table (``add(item, figure, ...)``)."""
     startup = results.get('startup')
     if startup:
         add('6. start-up', 'process start → first command s (median)',
@@ -152,11 +152,11 @@ def table_rows(bench, results: dict, add) -> None:
         imports = memory['imports']
         floor = (f"rclpy alone {bench.fmt(imports['rclpy']['rss_mib'])}, rclpy + Pinocchio "
                  f"{bench.fmt(imports['rclpy_and_pinocchio']['rss_mib'])} MiB")
-        add('7. ik_controller memory', 'RSS MiB: modules imported / after first command',
+        add('8. ik_controller memory', 'RSS MiB: modules imported / after first command',
             f"{bench.fmt(imports['ik_controller_modules']['rss_mib'])} / "
             f"{bench.fmt(memory['node_after_first_command'])}",
             f"{floor}; kernels: {imports['ik_controller_modules']['kernels']}", '< 150 MiB')
-        add('7. ik_controller memory, soak-like run', 'RSS MiB median / max / peak (HWM)',
+        add('8. ik_controller memory, soak-like run', 'RSS MiB median / max / peak (HWM)',
             f"{bench.fmt(memory['node_during_run']['median'])} / "
             f"{bench.fmt(memory['node_during_run']['max'])} / {bench.fmt(memory['node_peak'])}",
             f"{memory['run_s']:g} s tracking circles with arm_sim; {floor}", '< 150 MiB')

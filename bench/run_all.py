@@ -23,9 +23,11 @@ Sections (each measured in this one run, next to the baseline it is compared wit
 5. ``accuracy``: RMS and max hand error for a circle, a figure-eight and a square at three
    speeds: default settings vs. the note's literal form vs. no pullback.
 6. ``startup``: from process start to the first command (``footprint.py``).
-7. ``memory``: the controller's resident memory after import and in a soak-like run, beside
+7. ``view``: section 2's 1 kHz processes alone, with ``arm_view`` serving a client beside
+   them, and with the recorder beside them, in interleaved rounds (``view_load.py``).
+8. ``memory``: the controller's resident memory after import and in a soak-like run, beside
    rclpy's and Pinocchio's own (``footprint.py``).
-8. ``big_robot``: the 7-DOF arm alone vs. inside a generated 100-joint robot: model loading
+9. ``big_robot``: the 7-DOF arm alone vs. inside a generated 100-joint robot: model loading
    and the controller tick (``big_robot.py``).
 
 Sections run in :data:`RUN_ORDER` (the 60 s sustained-rate run last). Timings are medians over
@@ -60,6 +62,7 @@ if ROOT not in sys.path:
 
 import big_robot  # noqa: E402  (bench/, on the path above)
 import footprint  # noqa: E402
+import view_load  # noqa: E402
 
 from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
 from trajectory_ik.core import reference_ik  # noqa: E402
@@ -73,12 +76,12 @@ from trajectory_ik.demo.run import stop_nodes  # noqa: E402
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 BASE_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 90)))
 SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup',
-            'memory', 'big_robot')
+            'view', 'memory', 'big_robot')
 # The order they run in: the short, timing-sensitive ones first, the 60 s sustained rate last.
 # On this shared VM, a minute or more of both cores busy slowed what ran after it by up to 1.5×
 # (the closed loop: 7.5× real time after it, 10–11× before it, in the same session).
 RUN_ORDER = ('ik_step', 'big_robot', 'closed_loop', 'latency', 'accuracy', 'startup', 'memory',
-             'controller_tick')
+             'controller_tick', 'view')
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 ARM = 'arm7'
 # This module, as the section modules (footprint.py, big_robot.py) take it for its helpers.
@@ -869,6 +872,8 @@ def table(results: dict) -> str:
                     f"literal {fmt(literal['rms_mm'])} / {fmt(literal['max_mm'])}; "
                     f"no pullback {fmt(bare['rms_mm'])} / {fmt(bare['max_mm'])}", target)
     footprint.table_rows(HARNESS, results, add)
+    if results.get('view'):
+        view_load.table_rows(results['view'], add, fmt)
     big_robot.table_rows(HARNESS, results, add)
     head = ['| item | figure | ours | baseline / peers (same run) | target |',
             '| --- | --- | --- | --- | --- |']
@@ -957,6 +962,7 @@ def main(argv=None) -> int:
         'closed_loop': lambda: bench_closed_loop(model, args.quick),
         'accuracy': lambda: bench_accuracy(model, args.quick),
         'startup': lambda: footprint.bench_startup(HARNESS, model, args.quick, log_dir),
+        'view': lambda: view_load.bench_view(model, args.quick, log_dir, HARNESS),
         'memory': lambda: footprint.bench_memory(HARNESS, model, args.quick, log_dir),
         'big_robot': lambda: big_robot.bench_big_robot(HARNESS, args.quick)}
     failures = {}

@@ -17,6 +17,7 @@ from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import merged
 from trajectory_ik.core.declarations import PerJoint
 from trajectory_ik.ros.arm_sim_options import ArmSimOptions
+from trajectory_ik.ros.arm_view_options import ArmViewOptions
 from trajectory_ik.ros.controller_options import ControllerNodeOptions
 from trajectory_ik.ros.robot_description import RobotDescription
 
@@ -68,6 +69,7 @@ def tables() -> dict:
         'ik_controller parameters': markdown_table(merged(
             declarations(ControllerNodeOptions), declarations(ControllerSettings))),
         'arm_sim parameters': markdown_table(declarations(ArmSimOptions)),
+        'arm_view parameters': markdown_table(declarations(ArmViewOptions)),
     }
 
 

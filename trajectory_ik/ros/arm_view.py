@@ -1,0 +1,154 @@
+"""``arm_view``: the robot in 3-D in a web page, posed live from ``joint_states``.
+
+    arm_view [--ros-args -p port:=8080 -p host:=127.0.0.1 -p urdf_path:=...]
+
+Open ``http://127.0.0.1:8080`` in a browser: the robot's visual geometry (URDF meshes,
+``package://`` resolved through the ament index), the controller's reference and executed
+paths (``ik_controller/reference_path``, ``ik_controller/executed_path``), its waypoints
+(``ik_controller/waypoint_markers``) and the obstacles (``ik_controller/obstacles``,
+MarkerArray). Topic names are relative, so a namespace moves the view with its nodes.
+
+Off the control loop: joint states (1 kHz) are taken best effort, one deep, serialized and
+without a callback (:mod:`.polled_subscriptions`), so the simulator never waits for the view
+and the view wakes up only at ``display_rate``, to decode the newest. While no browser is
+connected it decodes nothing, and it listens to the controller's paths (which the controller
+builds only for listeners) only while one is. Its process runs at a lower priority than the
+loop's (``nice``), so when they compete for the CPU the view drops a frame, not the loop.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+from nav_msgs.msg import Path
+import numpy as np
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.qos import ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from trajectory_ik.core.declarations import declarations
+from trajectory_ik.ros import names
+from trajectory_ik.ros.arm_view_options import ArmViewOptions
+from trajectory_ik.ros.markers import marker_points
+from trajectory_ik.ros.markers import ObstacleMarkers
+from trajectory_ik.ros.parameters import ParameterTable
+from trajectory_ik.ros.polled_subscriptions import PolledSubscriptions
+from trajectory_ik.ros.process import run_node
+from trajectory_ik.ros.robot_description import load_robot_model
+from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
+from trajectory_ik.ros.robot_description import resolved_robot_values
+from trajectory_ik.ros.robot_description import RobotDescription
+from trajectory_ik.ros.robot_description import urdf_directory
+from trajectory_ik.ros.view_scene import ArmScene
+
+#: The newest joint state only, and no acknowledgements the simulator would wait on.
+LATEST_ONLY = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+LATEST_RELIABLE = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+PATH_KINDS = {'ik_controller/reference_path': 'reference',
+              'ik_controller/executed_path': 'executed'}
+
+
+def path_points(msg: Path) -> np.ndarray:
+    """A nav_msgs/Path's positions (N, 3) [m], non-finite ones left out."""
+    points = np.array([[pose.pose.position.x, pose.pose.position.y, pose.pose.position.z]
+                       for pose in msg.poses], dtype=float).reshape(-1, 3)
+    return points[np.all(np.isfinite(points), axis=1)]
+
+
+class ArmViewNode(Node):
+    """Serves the robot's 3-D view and keeps it posed from the topics.
+
+    Attributes:
+        scene: the :class:`ArmScene` served.
+
+    Raises:
+        RobotModelError: if the robot cannot be loaded or drawn.
+        ParameterError: if the port is in use.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('arm_view', **kwargs)
+        robot = ParameterTable(self, declarations(RobotDescription),
+                               resolved_later=RESOLVED_ROBOT_PARAMETERS)
+        robot_values = robot.declare()
+        model = load_robot_model(self, robot_values)
+        robot.resolve(resolved_robot_values(model))
+        values = ParameterTable(self, declarations(ArmViewOptions)).declare()
+        self.scene = ArmScene(model.urdf_xml, host=values['host'], port=values['port'],
+                              urdf_directory=urdf_directory(robot_values))
+        self._obstacles = ObstacleMarkers(self.scene.link_pose)
+        self._polled = PolledSubscriptions(self)
+        self._joint_states = self._polled.add(JointState, names.JOINT_STATES_TOPIC, LATEST_ONLY)
+        self._path_subscriptions: list = []
+        self.create_subscription(MarkerArray, 'ik_controller/waypoint_markers',
+                                 self._on_waypoints, names.LATCHED)
+        self.create_subscription(MarkerArray, 'ik_controller/obstacles', self._on_obstacles,
+                                 names.RELIABLE)
+        self.create_timer(1.0 / values['display_rate'], self._refresh)
+        self.get_logger().info(f'showing {model.robot_name} at {self.scene.url}')
+
+    def _refresh(self) -> None:
+        watched = self.scene.clients > 0
+        if watched != bool(self._path_subscriptions):
+            self._listen_to_paths(watched)
+        data = self._joint_states.take_latest()
+        if data is None or not watched:
+            return
+        try:
+            msg = deserialize_message(data, JointState)
+        except Exception:   # truncated or foreign bytes: wait for the next state
+            self.get_logger().warning('unreadable joint state dropped',
+                                      throttle_duration_sec=2.0)
+            return
+        if len(msg.position) != len(msg.name):
+            self.get_logger().warning(f'joint state with {len(msg.name)} names and '
+                                      f'{len(msg.position)} positions dropped',
+                                      throttle_duration_sec=2.0)
+            return
+        self.scene.set_joints(msg.name, msg.position)
+
+    def _listen_to_paths(self, listen: bool) -> None:
+        """Subscribe to the controller's paths (latest only), or stop."""
+        for subscription in self._path_subscriptions:
+            self.destroy_subscription(subscription)
+        self._path_subscriptions = [
+            self.create_subscription(Path, topic, self._path_callback(kind), LATEST_RELIABLE)
+            for topic, kind in PATH_KINDS.items()] if listen else []
+
+    def _path_callback(self, kind: str):
+        return lambda msg: self.scene.set_path(kind, path_points(msg))
+
+    def _on_waypoints(self, msg: MarkerArray) -> None:
+        self.scene.set_waypoints(marker_points(msg, self.scene.link_pose))
+
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        for sentence in self._obstacles.apply(msg):
+            self.get_logger().warning(f'obstacle ignored: {sentence}',
+                                      throttle_duration_sec=2.0)
+        self.scene.set_obstacles(self._obstacles.shapes)
+
+    def shutdown(self) -> None:
+        """Stop serving the page."""
+        self.scene.close()
+        self._polled.destroy()
+
+
+#: How much lower than the loop's the view's scheduling priority is (``nice``): a display
+#: yields the CPU to the 1 kHz nodes when they compete for it, and drops a frame instead.
+NICENESS = 10
+
+
+def main(args=None) -> None:
+    """Entry point of the ``arm_view`` executable."""
+    try:
+        os.nice(NICENESS)
+    except OSError:   # not allowed here: the view still works, at the usual priority
+        pass
+    sys.exit(run_node(ArmViewNode, args=args))
+
+
+if __name__ == '__main__':
+    main()
