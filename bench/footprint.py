@@ -136,8 +136,8 @@ def bench_startup(bench, model, quick: bool, log_dir: str) -> dict:
     return result
 
 
-def table_rows(bench, results: dict, add) -> None:
-    """The rows of sections 6 and 8 in the results table (``add(item, figure, ...)``)."""
+def startup_rows(bench, results: dict, add) -> None:
+    """The rows of section 6 in the results table (``add(item, figure, ...)``)."""
     startup = results.get('startup')
     if startup:
         add('6. start-up', 'process start → first command s (median)',
@@ -147,6 +147,10 @@ def table_rows(bench, results: dict, add) -> None:
             "the node's modules "
             f"{bench.fmt(startup.get('python_import_ik_controller_node_s', {}).get('median'))} s",
             '< 1 s')
+
+
+def memory_rows(bench, results: dict, add) -> None:
+    """The rows of section 8 in the results table (``add(item, figure, ...)``)."""
     memory = results.get('memory')
     if memory:
         imports = memory['imports']

@@ -871,9 +871,10 @@ def table(results: dict) -> str:
                     f"{fmt(run['rms_mm'])} / {fmt(run['max_mm'])}",
                     f"literal {fmt(literal['rms_mm'])} / {fmt(literal['max_mm'])}; "
                     f"no pullback {fmt(bare['rms_mm'])} / {fmt(bare['max_mm'])}", target)
-    footprint.table_rows(HARNESS, results, add)
+    footprint.startup_rows(HARNESS, results, add)
     if results.get('view'):
         view_load.table_rows(results['view'], add, fmt)
+    footprint.memory_rows(HARNESS, results, add)
     big_robot.table_rows(HARNESS, results, add)
     head = ['| item | figure | ours | baseline / peers (same run) | target |',
             '| --- | --- | --- | --- | --- |']
