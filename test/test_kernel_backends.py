@@ -95,3 +95,15 @@ def test_setup_py_builds_the_module_from_these_sources(tmp_path):
     same, values = out.split(' ', 1)
     assert same == 'True'
     assert json.loads(values) == [1.0, 1.0, 1.0]
+
+
+def test_a_kernel_missing_from_the_module_runs_as_plain_python():
+    """A kernel module left out of KERNEL_MODULES warns, and still runs (as plain Python)."""
+    if jit.BACKEND != 'aot':
+        pytest.skip(f'no ahead-of-time module in use here ({jit.describe()})')
+
+    def unlisted(x):
+        return x + 1.0
+    with pytest.warns(RuntimeWarning, match='not in the ahead-of-time module'):
+        kernel = jit.compiled('float64(float64)')(unlisted)
+    assert kernel is unlisted and kernel(1.0) == 2.0

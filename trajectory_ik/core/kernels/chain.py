@@ -39,7 +39,7 @@ PRISMATIC = 1.0
 TIP = -1.0
 
 
-@helper
+@helper(inline=True)
 def _place(chain, i, pose):
     """Set pose ← pose · (R_i, t_i), pose being (4, 3): R in rows 0–2, p in row 3."""
     r = chain[i]
@@ -51,7 +51,7 @@ def _place(chain, i, pose):
         pose[row, 2] = a * r[2] + b * r[5] + c * r[8]
 
 
-@helper
+@helper(inline=True)
 def _rotate(pose, x, y, z, angle):
     """Set pose ← pose · exp(angle [a]×) for the unit axis a = (x, y, z) (Rodrigues)."""
     c = math.cos(angle)
@@ -121,7 +121,7 @@ def _tip_kinematics(chain, q, pose, jacobian):
             jacobian[2, column] = wx * dy - wy * dx
 
 
-@helper
+@helper(inline=True)
 def _fits(chain, n):
     """Whether ``chain`` is a chain table with n controlled joints, all columns below n."""
     if chain.shape[0] < 1 or chain.shape[1] != ROW:

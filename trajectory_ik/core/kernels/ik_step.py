@@ -50,7 +50,7 @@ CONSTANT, MANIPULABILITY, SINGULAR_VALUE = 0, 1, 2
 SMALL_ANGLE = 1e-6
 
 
-@helper
+@helper(inline=True)
 def _cholesky(g, shift, lower, inverse_diagonal):
     """L Lᵀ = G + shift·I into ``lower`` (and 1/L_jj); False where not positive definite."""
     m = g.shape[0]
@@ -71,7 +71,7 @@ def _cholesky(g, shift, lower, inverse_diagonal):
     return True
 
 
-@helper
+@helper(inline=True)
 def _substitute(lower, inverse_diagonal, v, out, y):
     """Solve (L Lᵀ) out = v by forward and back substitution (``y``: scratch, m)."""
     m = v.shape[0]
@@ -87,7 +87,7 @@ def _substitute(lower, inverse_diagonal, v, out, y):
         out[j] = (y[j] - known) * inverse_diagonal[j]
 
 
-@helper
+@helper(inline=True)
 def _triangular_product(inverse, v, out, y):
     """Set out = Xᵀ X v for the lower-triangular X = L⁻¹: G⁻¹ v (``y``: scratch, m)."""
     m = v.shape[0]
@@ -186,7 +186,7 @@ def _coefficients(jacobian, r, w_inv, offset, use_pull, kdt, mode, epsilon, thre
     return True, damping
 
 
-@helper
+@helper(inline=True)
 def _delta(jw, x, offset, use_pull, kdt, out):
     """Set out = (J D²)ᵀ x + kdt·offset."""
     m, n = jw.shape
@@ -197,7 +197,7 @@ def _delta(jw, x, offset, use_pull, kdt, out):
         out[k] = total + kdt * offset[k] if use_pull else total
 
 
-@helper
+@helper(inline=True)
 def _shapes_fit(m, n, theta, weights, rest, lower, upper, out):
     """Whether the arrays have the shapes of an m-row, n-joint step (unchecked when compiled)."""
     for size in (weights.shape[0], rest.shape[0], lower.shape[0]):
@@ -292,7 +292,7 @@ def solve_fast(jacobian, delta_r, theta, weights, rest, kdt, mode, epsilon, thre
                   upper, out)
 
 
-@helper
+@helper(inline=True)
 def _rows_dot(a, i, b, j):
     """Row i of ``a`` times row j of ``b`` (the first three columns)."""
     return a[i, 0] * b[j, 0] + a[i, 1] * b[j, 1] + a[i, 2] * b[j, 2]

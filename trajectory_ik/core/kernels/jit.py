@@ -119,8 +119,14 @@ def compiled(signature: str):
     """
     def decorate(function):
         EXPORTS.append((export_name(function), signature, function))
-        if BACKEND == 'aot':
+        if BACKEND == 'aot' and hasattr(_AOT, export_name(function)):
             kernel = functools.partial(getattr(_AOT, export_name(function)))
+            kernel.py_func = function
+        elif BACKEND == 'aot':   # a kernel module not in KERNEL_MODULES, so not built
+            warnings.warn(f'trajectory_ik: {export_name(function)} is not in the ahead-of-time '
+                          'module (is its module in jit.KERNEL_MODULES?); running it as plain '
+                          'Python', RuntimeWarning)
+            kernel = function
             kernel.py_func = function
         elif BACKEND == 'jit':
             kernel = _njit(function, signature)
@@ -132,20 +138,29 @@ def compiled(signature: str):
     return decorate
 
 
-def helper(function):
-    """Compile a function called only from :func:`compiled` ones (typed at their compile)."""
-    kernel = _njit(function, None) if BACKEND in ('jit', 'build') else function
-    _ORIGINALS[kernel] = function
-    return kernel
+def helper(function=None, *, inline: bool = False):
+    """Compile a function called only from :func:`compiled` ones (typed at their compile).
+
+    ``@helper(inline=True)`` for a small one called in loops: Numba then inlines it into its
+    callers and drops the reference counting of the arrays it is passed.
+    """
+    def decorate(function):
+        kernel = (_njit(function, None, inline) if BACKEND in ('jit', 'build')
+                  else function)
+        _ORIGINALS[kernel] = function
+        return kernel
+    return decorate if function is None else decorate(function)
 
 
-def _njit(function, signature):
+def _njit(function, signature, inline: bool = False):
     # error_model='numpy': float division by zero gives inf/NaN as in NumPy (aot_build
     # compiles the same way).
     args = () if signature is None else (signature,)
+    options = {'inline': 'always'} if inline else {}
     for cache in (True, False):   # no writable cache directory: compile every start
         try:
-            return numba.njit(*args, cache=cache, nogil=True, error_model='numpy')(function)
+            return numba.njit(*args, cache=cache, nogil=True, error_model='numpy',
+                              **options)(function)
         except Exception as exc:  # never let the accelerator stop the package importing
             failure = exc
     warnings.warn(f'trajectory_ik: Numba could not compile {function.__name__} '
