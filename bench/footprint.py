@@ -1,7 +1,9 @@
 """``make bench`` sections 6 and 8: the controller's start-up time and its memory footprint.
 
 6. ``startup``: from ``ik_controller`` process start to its first command (arm_sim running),
-   and how long Python takes to import the node's modules.
+   beside the same for a bare rclpy node on the same topics (``echo_node.py``: what rclpy's
+   start-up and DDS discovery cost alone), and how long Python takes to import the node's
+   modules.
 8. ``memory``: resident memory (RSS) of ``ik_controller``: its modules imported, and the running
    node right after its first command and during a soak-like run (tracking one circle after
    another with arm_sim at 1 kHz), beside the floor it is built on in the same run: rclpy
@@ -94,12 +96,19 @@ def bench_memory(bench, model, quick: bool, log_dir: str) -> dict:
 
 
 def bench_startup(bench, model, quick: bool, log_dir: str) -> dict:
-    """From process start to the first command (arm_sim already running), a few times."""
+    """From process start to the first command (arm_sim already running), a few times.
+
+    Beside it, in turns, the floor: ``echo_node.py``, a bare rclpy process that answers the
+    first joint state on the command topic (start-up, discovery and one message, no more).
+    """
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
     repeats = 1 if quick else 5
     domain = bench.domain_id(40)
-    controller_times, sim_times = [], []
+    starts = {'ik_controller': (bench.node_command('ik_controller'), []),
+              'echo_floor': ([sys.executable, bench.os.path.join(bench.HERE, 'echo_node.py'),
+                              '--executor', 'events'], [])}
+    sim_times = []
     with bench.ros_context(domain) as (_, node, executor):
         states, commands = [], []
         node.create_subscription(JointState, '/joint_states',
@@ -114,20 +123,22 @@ def bench_startup(bench, model, quick: bool, log_dir: str) -> dict:
                 raise RuntimeError('no joint states from arm_sim')
             sim_times.append(states[0] - started)
             for k in range(repeats):
-                commands.clear()
-                started = time.monotonic()
-                process = bench.start_process(bench.node_command('ik_controller'), domain,
-                                              log_dir, f'ik_controller_startup_{k}')
-                try:
-                    if not bench.spin_until(executor, lambda: commands, 60.0):
-                        raise RuntimeError('no command from ik_controller')
-                    controller_times.append(commands[0] - started)
-                finally:
-                    bench.stop_processes([process])
-                bench.spin_until(executor, lambda: False, 0.2)
+                for name, (command, times) in starts.items():
+                    bench.spin_until(executor, lambda: False, 0.3)   # the last one's zeros
+                    commands.clear()
+                    started = time.monotonic()
+                    process = bench.start_process(command, domain, log_dir,
+                                                  f'{name}_startup_{k}')
+                    try:
+                        if not bench.spin_until(executor, lambda: commands, 60.0):
+                            raise RuntimeError(f'no command from {name}')
+                        times.append(commands[0] - started)
+                    finally:
+                        bench.stop_processes([process])
         finally:
             bench.stop_processes([sim])
-    result = {'ik_controller_to_first_command_s': bench.summary(controller_times),
+    result = {'ik_controller_to_first_command_s': bench.summary(starts['ik_controller'][1]),
+              'echo_floor_to_first_command_s': bench.summary(starts['echo_floor'][1]),
               'arm_sim_to_first_joint_state_s': bench.summary(sim_times)}
     if not quick:   # how much of it is Python importing the node's modules
         statement = 'import trajectory_ik.ros.ik_controller'
@@ -142,9 +153,10 @@ def startup_rows(bench, results: dict, add) -> None:
     if startup:
         add('6. start-up', 'process start → first command s (median)',
             bench.fmt(startup['ik_controller_to_first_command_s']['median']),
-            'arm_sim → first state '
-            f"{bench.fmt(startup['arm_sim_to_first_joint_state_s']['median'])} s; importing "
-            "the node's modules "
+            'bare rclpy echo node (the same topics) '
+            f"{bench.fmt(startup['echo_floor_to_first_command_s']['median'])} s; arm_sim → "
+            f"first state {bench.fmt(startup['arm_sim_to_first_joint_state_s']['median'])} s; "
+            "importing the node's modules "
             f"{bench.fmt(startup.get('python_import_ik_controller_node_s', {}).get('median'))} s",
             '< 1 s')
 
