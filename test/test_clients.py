@@ -256,3 +256,41 @@ def test_the_status_names_the_closest_collision_pair_of_the_run(rig):
     distance = float(finished['closest_collision_distance_m'])
     safety = rig.node.parameters.values['safety_distance']
     assert safety < distance < rig.node.parameters.values['influence_distance']
+
+
+TORSO = ('<robot name="arm7_on_a_lift"><link name="base"/>'
+         '<joint name="torso_lift" type="prismatic"><parent link="base"/>'
+         '<child link="base_link"/><axis xyz="0 0 1"/>'
+         '<limit lower="0" upper="0.5" effort="1000" velocity="0.2"/></joint>')
+
+
+def test_the_controller_follows_a_torso_that_another_controller_moves(ros_context):
+    """The arm's base rides on a lift it does not command: the measured lift moves the model."""
+    with open(bundled_robots.urdf_path('arm7'), encoding='utf-8') as handle:
+        xml = handle.read()
+    xml = TORSO + xml[xml.index('<link name="base_link">'):]
+    joints = [f'joint_a{i}' for i in range(1, 8)]
+    rig = Rig(ros_context, robot_description=xml, base_frame='base', joints=joints,
+              sim_parameters={'initial_positions': bundled_robots.ready_pose('arm7', 7)})
+    try:
+        model = rig.model
+        assert model.uncontrolled_joint_names == ['torso_lift']
+        lift = [0.0]
+
+        def state_with_lift(q=None, **_):
+            msg = Rig.joint_state(rig, q)
+            msg.name.append('torso_lift')
+            msg.position.append(lift[0])
+            return msg
+        rig.joint_state = state_with_lift
+        rig.run(50)
+        held = model.forward_kinematics(rig.sim.joint_positions()).translation.copy()
+        for k in range(500):            # the lift rises 5 cm in half a second
+            lift[0] = 0.05 * min(1.0, k / 400)
+            rig.run(1)
+        rig.run(1000)
+        hand = model.forward_kinematics(rig.sim.joint_positions()).translation
+        assert model.uncontrolled_positions[0] == pytest.approx(0.05)
+        assert np.linalg.norm(hand - held) < 1e-4   # the hand stayed put in the base frame
+    finally:
+        rig.close()

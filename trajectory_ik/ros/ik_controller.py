@@ -121,7 +121,9 @@ class IKControllerNode(Node):
                                              self._settings(), collision_avoidance=self.collision)
         self._settings_due = False
         self.measured = MeasuredJoints(self.options.joint_state_timeout, self.lockstep)
-        self.decoder = JointStateDecoder(self.model.joint_names)
+        # Joints upstream on the chain that others move (a torso lift): measured, followed.
+        self.decoder = JointStateDecoder(self.model.joint_names,
+                                         self.model.uncontrolled_joint_names)
         self.intake = TrajectoryIntake(self.controller)
         self.progress = TrajectoryProgress()
         self._pending_sequence = 0
@@ -230,7 +232,11 @@ class IKControllerNode(Node):
         error = self.measured.take(reading.positions, reading.stamp, self.controller.theta)
         if error:
             self.warnings.warn('joint_state_order', error)
-        elif self.lockstep:
+            return
+        if reading.optional:   # finite ones only: a NaN torso must not poison the model
+            self.model.set_uncontrolled_positions(
+                {name: value for name, value in reading.optional.items() if np.isfinite(value)})
+        if self.lockstep:
             self._lockstep_tick()
 
     def _now(self) -> float:
