@@ -70,7 +70,12 @@ class Client:
 
     def wait(self, condition, what: str = '') -> None:
         """Spin until ``condition()``, ``what`` is awaited (a test failure after DEADLINE_S)."""
-        spin_until(self.executor, condition, timeout_s=DEADLINE_S)
+        try:
+            spin_until(self.executor, condition, timeout_s=DEADLINE_S)
+        except AssertionError:
+            raise AssertionError(f'{what}: not within {DEADLINE_S} s; statuses '
+                                 f'{self.statuses}, states {[len(s) for s in self.states.values()]}'
+                                 ) from None
 
     def close(self):
         self.node.destroy_node()

@@ -184,8 +184,9 @@ def test_demo_recording_holds_the_run(demo_recording):
     states, commands = (sum(since <= t <= until for t in log_times[topic]) for topic in (
         '/joint_states', '/forward_velocity_controller/commands'))
     assert states > 7000 and abs(commands - states) <= 3, (states, commands)
-    assert len(messages['/ik_controller/tracking_error']) == len(
-        messages['/ik_controller/current_pose'])
+    # Published together each tick (the recording may stop between the two of the last one).
+    assert abs(len(messages['/ik_controller/tracking_error'])
+               - len(messages['/ik_controller/current_pose'])) <= 1
     # The two trajectories the demo sent: a circle and a figure-eight, point for point.
     sent = messages['/ik_controller/trajectory']
     start = np.zeros(3)
