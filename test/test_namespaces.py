@@ -73,9 +73,9 @@ class Client:
         try:
             spin_until(self.executor, condition, timeout_s=DEADLINE_S)
         except AssertionError:
+            counts = [len(s) for s in self.states.values()]
             raise AssertionError(f'{what}: not within {DEADLINE_S} s; statuses '
-                                 f'{self.statuses}, states {[len(s) for s in self.states.values()]}'
-                                 ) from None
+                                 f'{self.statuses}, joint states {counts}') from None
 
     def close(self):
         self.node.destroy_node()
