@@ -6,6 +6,10 @@ trajectories come in through :mod:`.trajectory_intake`, what goes out is built b
 :mod:`.controller_messages` and :mod:`.trajectory_status`; parameters are declared from
 :mod:`~trajectory_ik.core.controller_settings` and :mod:`.controller_options`. See
 docs/architecture.md for one tick's data flow, docs/topics.md for the topics.
+
+Why this module is longer than the others: it is the wiring of six inputs, eleven outputs,
+two clocks (a timer, or lock-step) and the controller's states; each handler is a few lines
+that hand the message to one of the classes above.
 """
 from __future__ import annotations
 
