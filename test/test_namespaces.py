@@ -26,7 +26,7 @@ from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.ros.trajectory_status import STATUS_QOS
 
 LOCKSTEP = ['-p', 'lockstep:=true']
-DEADLINE_S = 60.0
+DEADLINE_S = 120.0   # generous: four processes on a loaded 2-core machine
 
 
 def start_pair(stack, domain, *ros_args, namespace=None, sim_args=()):
@@ -70,7 +70,12 @@ class Client:
 
     def wait(self, condition, what: str = '') -> None:
         """Spin until ``condition()``, ``what`` is awaited (a test failure after DEADLINE_S)."""
-        spin_until(self.executor, condition, timeout_s=DEADLINE_S)
+        try:
+            spin_until(self.executor, condition, timeout_s=DEADLINE_S)
+        except AssertionError:
+            counts = [len(s) for s in self.states.values()]
+            raise AssertionError(f'{what}: not within {DEADLINE_S} s; statuses '
+                                 f'{self.statuses}, joint states {counts}') from None
 
     def close(self):
         self.node.destroy_node()

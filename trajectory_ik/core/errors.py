@@ -27,3 +27,11 @@ class SimulationError(TrajectoryIKError, RuntimeError):
 
 class MeshError(SimulationError):
     """A mesh of the robot description that cannot be used."""
+
+
+class RecordingError(TrajectoryIKError):
+    """A recording that cannot be written or read."""
+
+
+class ObstacleError(TrajectoryIKError, ValueError):
+    """An obstacle that cannot be used (its shape, size, pose or frame)."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import sys
 from typing import Optional, Type
+import xml.etree.ElementTree as ElementTree
 
 from trajectory_ik.core.errors import RobotModelError
 
@@ -88,3 +89,18 @@ def resolve_uri(uri: str, base_directory: Optional[str] = None, *, what: str = '
         resolved = '' if path == uri else f' is {path}'
         raise error(f'file missing: {uri} ({what}{where}){resolved}, which does not exist')
     return path
+
+
+def collada_unit(path: str) -> float:
+    """The ``<asset><unit meter="...">`` of a COLLADA file (1.0 when it gives none).
+
+    Mesh loaders read COLLADA vertices as written; RViz, and this package, scale them by it.
+    """
+    try:
+        for _, element in ElementTree.iterparse(path, events=('end',)):
+            if isinstance(element.tag, str) and element.tag.rsplit('}', 1)[-1] == 'unit':
+                meter = float(element.get('meter', '1'))
+                return meter if meter > 0.0 else 1.0
+    except (ElementTree.ParseError, ValueError, OSError):
+        pass
+    return 1.0

@@ -6,6 +6,10 @@ trajectories come in through :mod:`.trajectory_intake`, what goes out is built b
 :mod:`.controller_messages` and :mod:`.trajectory_status`; parameters are declared from
 :mod:`~trajectory_ik.core.controller_settings` and :mod:`.controller_options`. See
 docs/architecture.md for one tick's data flow, docs/topics.md for the topics.
+
+Why this module is longer than the others: it is the wiring of six inputs, eleven outputs,
+two clocks (a timer, or lock-step) and the controller's states; each handler is a few lines
+that hand the message to one of the classes above.
 """
 from __future__ import annotations
 
@@ -29,10 +33,14 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
+from trajectory_ik.core.collision_avoidance import CollisionAvoidance
+from trajectory_ik.core.collision_avoidance import CollisionSettings
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import from_values
 from trajectory_ik.core.declarations import merged
+from trajectory_ik.core.errors import ParameterError
+from trajectory_ik.core.obstacles import ObstacleSet
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros import names
 from trajectory_ik.ros.cdr import float64_array_writer
@@ -48,6 +56,9 @@ from trajectory_ik.ros.controller_state import ControllerState
 from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
 from trajectory_ik.ros.joint_state_decoding import JointStateError
 from trajectory_ik.ros.measured_joints import MeasuredJoints
+from trajectory_ik.ros.obstacle_messages import apply_marker_array
+from trajectory_ik.ros.obstacle_messages import avoidance_diagnostics
+from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
 from trajectory_ik.ros.parameters import ParameterTable
 from trajectory_ik.ros.process import run_node
 from trajectory_ik.ros.reference_topics import ReferenceTopics
@@ -55,6 +66,7 @@ from trajectory_ik.ros.robot_description import load_robot_model
 from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
 from trajectory_ik.ros.robot_description import resolved_robot_values
 from trajectory_ik.ros.robot_description import RobotDescription
+from trajectory_ik.ros.robot_description import urdf_directory
 from trajectory_ik.ros.robot_description import within_joint_limits
 from trajectory_ik.ros.streamed_targets import target_pose
 from trajectory_ik.ros.streamed_targets import target_twist
@@ -90,20 +102,32 @@ class IKControllerNode(Node):
         super().__init__('ik_controller', **kwargs)
         robot = ParameterTable(self, declarations(RobotDescription),
                                resolved_later=RESOLVED_ROBOT_PARAMETERS)
-        self.model = load_robot_model(self, robot.declare())
+        robot_values = robot.declare()
+        self.model = load_robot_model(self, robot_values)
         robot.resolve(resolved_robot_values(self.model))
         self.parameters = ParameterTable(
-            self, merged(declarations(ControllerNodeOptions), declarations(ControllerSettings)),
+            self, merged(declarations(ControllerNodeOptions), declarations(ControllerSettings),
+                         declarations(CollisionSettings)),
             self.model.dof, checks={'rest_pose': within_joint_limits(self.model)})
         values = self.parameters.declare()
         self.add_post_set_parameters_callback(lambda _: setattr(self, '_settings_due', True))
         self.options = from_values(ControllerNodeOptions, values)
         self.lockstep = self.options.lockstep
+        # Collision avoidance: the obstacles of the parameter file stay; the topic's are kept
+        # apart (a DELETEALL there clears only them).
+        self.fixed_obstacles = declare_obstacle_parameters(self, base_frame=self.model.base_frame)
+        self.topic_obstacles = ObstacleSet()
+        self.collision = CollisionAvoidance(self.model, self._collision_settings(values),
+                                            self.fixed_obstacles,
+                                            urdf_directory=urdf_directory(robot_values))
+        self.parameters.check_batch_with(self._collision_error)
         self.controller = TrackingController(self.model, 1.0 / self.options.control_rate,
-                                             self._settings())
+                                             self._settings(), collision_avoidance=self.collision)
         self._settings_due = False
         self.measured = MeasuredJoints(self.options.joint_state_timeout, self.lockstep)
-        self.decoder = JointStateDecoder(self.model.joint_names)
+        # Joints upstream on the chain that others move (a torso lift): measured, followed.
+        self.decoder = JointStateDecoder(self.model.joint_names,
+                                         self.model.uncontrolled_joint_names)
         self.intake = TrajectoryIntake(self.controller)
         self.progress = TrajectoryProgress()
         self._pending_sequence = 0
@@ -158,6 +182,8 @@ class IKControllerNode(Node):
         self.create_subscription(TwistStamped, '~/target_twist',
                                  self._guarded(self._on_target_twist, 'target twist'),
                                  names.RELIABLE)
+        self.create_subscription(MarkerArray, '~/obstacles',
+                                 self._guarded(self._on_obstacles, 'obstacles'), names.RELIABLE)
 
     # -- parameters -----------------------------------------------------------------------------
 
@@ -168,11 +194,25 @@ class IKControllerNode(Node):
                 values[name] = np.array(values[name], dtype=float)
         return from_values(ControllerSettings, values)
 
+    def _collision_settings(self, values: dict) -> CollisionSettings:
+        return from_values(CollisionSettings, values)
+
+    def _collision_error(self, values: dict) -> Optional[str]:
+        """Why the collision settings of ``values`` cannot be used together, or None."""
+        try:
+            settings = self._collision_settings(values)
+            self.collision.self_pairs.pairs(settings.safety_distance, settings.disabled,
+                                            settings.enabled)
+        except ParameterError as exc:
+            return str(exc)
+        return None
+
     def _apply_settings(self) -> None:
         if self._settings_due:   # between ticks, never in the middle of one
             self._settings_due = False
             self.measured.timeout = self.parameters.values['joint_state_timeout']
             self.controller.update_settings(self._settings())
+            self.collision.update_settings(self._collision_settings(self.parameters.values))
 
     # -- inputs ---------------------------------------------------------------------------------
 
@@ -196,7 +236,11 @@ class IKControllerNode(Node):
         error = self.measured.take(reading.positions, reading.stamp, self.controller.theta)
         if error:
             self.warnings.warn('joint_state_order', error)
-        elif self.lockstep:
+            return
+        if reading.optional:   # finite ones only: a NaN torso must not poison the model
+            self.model.set_uncontrolled_positions(
+                {name: value for name, value in reading.optional.items() if np.isfinite(value)})
+        if self.lockstep:
             self._lockstep_tick()
 
     def _now(self) -> float:
@@ -277,6 +321,14 @@ class IKControllerNode(Node):
                                          in_tip_frame=in_tip_frame)
         self._streamed('jogging')
 
+    def _on_obstacles(self, msg: MarkerArray) -> None:
+        for reason in apply_marker_array(self.topic_obstacles, msg,
+                                         base_frame=self.model.base_frame,
+                                         frames=self.collision.collision.link_names):
+            self.warnings.warn('obstacles', f'obstacle rejected: {reason}')
+        # Taken at the next tick (the avoidance swaps the new set in between ticks).
+        self.collision.set_obstacles(list(self.fixed_obstacles) + list(self.topic_obstacles))
+
     def _refuse_if_unusable(self, what: str) -> None:
         problem = self._usable_now()
         if problem:
@@ -290,7 +342,7 @@ class IKControllerNode(Node):
 
     def _on_timer(self) -> None:
         now = time.monotonic()
-        self.periods.count(now)
+        self.periods.count(self._now())   # in the clock the timer runs on (/clock, or wall)
         if self.measured.q is not None:
             if self.measured.stale(now):
                 self._go_stale()
@@ -366,7 +418,8 @@ class IKControllerNode(Node):
         self._ticks += 1
         if self.progress.active is not None:
             self._publish_statuses(self.progress.observe(
-                result.tracking_error, now, not controller.reference_moving(now)))
+                result.tracking_error, now, not controller.reference_moving(now),
+                self.collision.closest))
         if self._ticks % PATH_EVERY == 0 and previous is not None:
             self.paths.add(now, previous.reference, result.measured_pose)   # r_n and f(q_n)
         self.reference_topics.publish(now, self.controller.dt, result)
@@ -384,9 +437,12 @@ class IKControllerNode(Node):
             if result.step_shortfall < 0.5:
                 return ControllerState.VELOCITY_LIMITED   # it could go there, only not at once
             if self.state != ControllerState.OUT_OF_REACH:
-                self.warnings.warn('reach', 'the reference is out of reach: the hand goes as '
-                                   'close as it can '
-                                   f'({1e3 * result.reference_residual:.1f} mm short)')
+                closest = self.collision.closest if self.collision.constrained else None
+                why = ('held back by collision avoidance '
+                       f'({closest.body_a} – {closest.body_b} {closest.distance:.3f} m apart)'
+                       if closest else 'out of reach')
+                self.warnings.warn('reach', f'the reference is {why}: the hand goes as close '
+                                   f'as it can ({1e3 * result.reference_residual:.1f} mm short)')
             return ControllerState.OUT_OF_REACH
         moving = self.controller.reference_moving(now)
         return ControllerState.TRACKING if moving else ControllerState.HOLDING
@@ -415,16 +471,18 @@ class IKControllerNode(Node):
 
     def _publish_paths(self) -> None:
         for publisher, poses in zip(self.path_pubs, (self.paths.reference, self.paths.executed)):
-            path = PathRecorder.path(poses)
-            if path is not None and publisher.get_subscription_count():
-                publisher.publish(path)
+            if publisher.get_subscription_count():   # building a Path costs: listeners only
+                path = PathRecorder.path(poses)
+                if path is not None:
+                    publisher.publish(path)
 
     def _publish_diagnostics(self) -> None:
         self.diagnostics_pub.publish(controller_diagnostics(
             self.state, self.model.robot_name, stamp=self.get_clock().now().to_msg(),
             joint_state_timeout=self.measured.timeout, last_warning=self.warnings.latest,
             tick_times=self.tick_times.take(), timer_ticks=self.periods.ticks,
-            missed_periods=self.periods.missed_periods, result=self.last_result))
+            missed_periods=self.periods.missed_periods, result=self.last_result,
+            extra=avoidance_diagnostics(self.collision)))
 
     def shutdown(self) -> None:
         """Send the final stop command and give DDS a moment to deliver it."""

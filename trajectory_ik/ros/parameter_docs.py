@@ -11,12 +11,14 @@ import argparse
 import re
 import sys
 
+from trajectory_ik.core.collision_avoidance import CollisionSettings
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import Declaration
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import merged
 from trajectory_ik.core.declarations import PerJoint
 from trajectory_ik.ros.arm_sim_options import ArmSimOptions
+from trajectory_ik.ros.arm_view_options import ArmViewOptions
 from trajectory_ik.ros.controller_options import ControllerNodeOptions
 from trajectory_ik.ros.robot_description import RobotDescription
 
@@ -66,8 +68,10 @@ def tables() -> dict:
     return {
         'shared parameters': markdown_table(declarations(RobotDescription)),
         'ik_controller parameters': markdown_table(merged(
-            declarations(ControllerNodeOptions), declarations(ControllerSettings))),
+            declarations(ControllerNodeOptions), declarations(ControllerSettings),
+            declarations(CollisionSettings))),
         'arm_sim parameters': markdown_table(declarations(ArmSimOptions)),
+        'arm_view parameters': markdown_table(declarations(ArmViewOptions)),
     }
 
 

@@ -44,6 +44,7 @@ from typing import Dict, Optional
 from lxml import etree
 
 from trajectory_ik.core.errors import MeshError
+from trajectory_ik.core.resources import collada_unit
 from trajectory_ik.core.resources import resolve_uri
 
 #: Elements of a URDF that PyBullet has no use for; removed from what it is given.
@@ -81,17 +82,6 @@ def needs_conversion(path: str) -> bool:
     if extension == '.stl':
         return not _is_binary_stl(path)
     return True
-
-
-def _collada_unit(path: str) -> float:
-    """The ``<asset><unit meter="...">`` of a COLLADA file (1.0 when it gives none)."""
-    try:
-        for _, element in etree.iterparse(path, events=('end',), tag='{*}unit'):
-            meter = float(element.get('meter', '1'))
-            return meter if meter > 0.0 else 1.0
-    except (etree.XMLSyntaxError, ValueError, OSError):
-        pass
-    return 1.0
 
 
 def convert_to_obj(path: str, cache_dir: Optional[str] = None, *,
@@ -132,7 +122,7 @@ def convert_to_obj(path: str, cache_dir: Optional[str] = None, *,
         raise MeshError(f'{what} has no triangles for PyBullet to load ({path})')
     mesh = trimesh.util.concatenate(parts) if len(parts) > 1 else parts[0]
     if extension == '.dae':
-        unit = _collada_unit(path)
+        unit = collada_unit(path)
         if unit != 1.0:
             mesh.apply_scale(unit)
     text = trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_color=False,
