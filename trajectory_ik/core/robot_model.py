@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Mapping, Optional, Sequence, Union
+from typing import Mapping, Optional, Sequence, Set, Union
 
 import numpy as np
 import pinocchio as pin
@@ -29,6 +29,7 @@ from trajectory_ik.core.kernels import chain as chain_kernel
 from trajectory_ik.core.urdf import MOVABLE_TYPES
 from trajectory_ik.core.urdf import parse_urdf
 from trajectory_ik.core.urdf import read_urdf_file
+from trajectory_ik.core.urdf import URDF
 
 # Speed limits for joints whose URDF gives none (a continuous joint may omit <limit>): no
 # command is ever unbounded [rad/s, m/s].
@@ -108,6 +109,49 @@ def _limits_of(joint) -> tuple:
     if lower > upper:
         raise RobotModelError(f"joint '{joint.name}' has lower limit {lower} above upper {upper}")
     return lower, upper, velocity, effort
+
+
+def build_pinocchio_model(urdf: URDF, root_link: str, movable: Set[str]) -> pin.Model:
+    """The Pinocchio model of the tree below ``root_link``, fixed at that link.
+
+    Built by walking the link tree with this package's own URDF reader, not Pinocchio's
+    (urdfdom's) parser: descriptions it refuses (a ``<limit>`` without ``effort``, say) load
+    here as they load in PyBullet. Joints in ``movable`` become Pinocchio joints (continuous
+    ones as one angle, like revolute); every other joint is folded at position zero into the
+    body it hangs from. Links and joints get frames under their own names.
+
+    Args:
+        urdf: the parsed description.
+        root_link: the link the model starts at (its world frame).
+        movable: names of the joints that move.
+    """
+    model = pin.Model()
+    model.name = urdf.robot.name
+    # Each link: (pinocchio joint it rides on, its placement in that joint's frame).
+    stack = [(root_link, 0, np.eye(4))]
+    frame_parent = {0: 0}
+    while stack:
+        link_name, owner, placement = stack.pop()
+        inertia = _inertia(urdf.link(link_name))
+        if inertia is not None and owner != 0:
+            model.appendBodyToJoint(owner, inertia, _se3(placement))
+        model.addFrame(pin.Frame(link_name, owner, frame_parent[owner], _se3(placement),
+                                 pin.FrameType.BODY))
+        for joint in urdf.child_joints(link_name):
+            origin = placement @ _origin(joint)
+            if joint.name in movable:
+                lower, upper, velocity, effort = _limits_of(joint)
+                joint_id = model.addJoint(
+                    owner, _joint_model(joint), _se3(origin), joint.name,
+                    np.array([min(effort, 1e9)]), np.array([min(velocity, 1e9)]),
+                    np.array([max(lower, -1e9)]), np.array([min(upper, 1e9)]))
+                frame_parent[joint_id] = model.addFrame(
+                    pin.Frame(joint.name, joint_id, frame_parent[owner], pin.SE3.Identity(),
+                              pin.FrameType.JOINT))
+                stack.append((joint.child, joint_id, np.eye(4)))
+            else:
+                stack.append((joint.child, owner, origin))
+    return model
 
 
 def chain_table(model: pin.Model, tip_frame_id: int, columns: Sequence[int]) -> np.ndarray:
@@ -196,7 +240,7 @@ class RobotModel:
         self.joint_names = list(joints)
         self.dof = len(joints)
         self.uncontrolled_joint_names = [name for name in chain_movable if name not in joints]
-        self._build(set(chain_movable))
+        self.model = build_pinocchio_model(self.urdf, self.base_frame, set(chain_movable))
         # Chain (Pinocchio) order of each controlled joint, in command order; of the others.
         order = {self.model.names[i]: i - 1 for i in range(1, self.model.njoints)}
         self._pin_index = np.array([order[name] for name in self.joint_names])
@@ -221,40 +265,6 @@ class RobotModel:
     def from_file(cls, path: str, **kwargs) -> 'RobotModel':
         """Load a model from a URDF file path (keyword arguments as for the constructor)."""
         return cls(read_urdf_file(path), **kwargs)
-
-    def _build(self, movable: set) -> None:
-        """Build the Pinocchio model by walking the link tree from the base.
-
-        Joints in ``movable`` (the chain's) become Pinocchio joints; every other joint is
-        folded at position zero into the body it hangs from.
-        """
-        model = pin.Model()
-        model.name = self.robot_name
-        # Each link: (pinocchio joint it rides on, its placement in that joint's frame).
-        stack = [(self.base_frame, 0, np.eye(4))]
-        frame_parent = {0: 0}
-        while stack:
-            link_name, owner, placement = stack.pop()
-            inertia = _inertia(self.urdf.link(link_name))
-            if inertia is not None and owner != 0:
-                model.appendBodyToJoint(owner, inertia, _se3(placement))
-            model.addFrame(pin.Frame(link_name, owner, frame_parent[owner], _se3(placement),
-                                     pin.FrameType.BODY))
-            for joint in self.urdf.child_joints(link_name):
-                origin = placement @ _origin(joint)
-                if joint.name in movable:
-                    lower, upper, velocity, effort = _limits_of(joint)
-                    joint_id = model.addJoint(
-                        owner, _joint_model(joint), _se3(origin), joint.name,
-                        np.array([min(effort, 1e9)]), np.array([min(velocity, 1e9)]),
-                        np.array([max(lower, -1e9)]), np.array([min(upper, 1e9)]))
-                    frame_parent[joint_id] = model.addFrame(
-                        pin.Frame(joint.name, joint_id, frame_parent[owner], pin.SE3.Identity(),
-                                  pin.FrameType.JOINT))
-                    stack.append((joint.child, joint_id, np.eye(4)))
-                else:
-                    stack.append((joint.child, owner, origin))
-        self.model = model
 
     # -- the uncontrolled joints of the chain ---------------------------------------------------
 

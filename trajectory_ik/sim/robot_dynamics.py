@@ -4,10 +4,11 @@ The controller's :class:`~trajectory_ik.core.robot_model.RobotModel` holds one c
 simulator moves every joint of the robot (several arms, a torso, held fingers), so its drives
 need the dynamics of the whole tree at the whole configuration: the gravity torques a
 velocity-controlled drive compensates, and the inverse dynamics, mass matrix and wrench torques
-of pliant tracking. :class:`RobotDynamics` builds them with Pinocchio's own URDF parser and
-works in the simulator's joint order (any order of the movable joints, by name). Continuous
-joints are (cos, sin) pairs in Pinocchio's configuration; here, as everywhere in the package,
-one angle.
+of pliant tracking. :class:`RobotDynamics` builds them with Pinocchio and
+works in the simulator's joint order (any order of the movable joints, by name). The model is
+the controller's kind (:func:`~trajectory_ik.core.robot_model.build_pinocchio_model`, from the
+package's own URDF reader), so a description loads here whenever it loads in the controller and
+in PyBullet; every joint is one coordinate (continuous joints one angle).
 
 Units: radians, metres, seconds, kilograms, newtons (N·m for torques).
 """
@@ -18,7 +19,10 @@ from typing import Mapping, Sequence, Tuple
 import numpy as np
 import pinocchio as pin
 
+from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.core.robot_model import build_pinocchio_model
+from trajectory_ik.core.urdf import parse_urdf
 
 #: Armature that makes a joint rigid in :meth:`RobotDynamics.solve_inertia` [kg·m², kg]: a
 #: million million times any link inertia here, so the other joints' share is below rounding.
@@ -47,8 +51,9 @@ class RobotDynamics:
     def __init__(self, urdf_xml: str, joint_names: Sequence[str],
                  gravity: Sequence[float] = (0.0, 0.0, -9.81)):
         try:
-            model = pin.buildModelFromXML(urdf_xml)
-        except (RuntimeError, ValueError) as exc:
+            urdf = parse_urdf(urdf_xml)
+            model = build_pinocchio_model(urdf, urdf.root, set(joint_names))
+        except RobotModelError as exc:
             raise SimulationError(f'cannot build the dynamics of the robot: {exc}') from None
         self.joint_names = list(joint_names)
         missing = [name for name in self.joint_names if not model.existJointName(name)]
@@ -65,11 +70,7 @@ class RobotDynamics:
         self._solve_diagonal = None
         joints = [model.joints[model.getJointId(name)] for name in self.joint_names]
         self._v_index = np.array([joint.idx_v for joint in joints], dtype=int)
-        single = np.array([joint.nq == 1 for joint in joints])
-        self._single = np.flatnonzero(single)
-        self._single_q = np.array([joints[i].idx_q for i in self._single], dtype=int)
-        self._paired = np.flatnonzero(~single)         # continuous joints: (cos, sin)
-        self._cos_q = np.array([joints[i].idx_q for i in self._paired], dtype=int)
+        self._q_index = np.array([joint.idx_q for joint in joints], dtype=int)
         self._q = pin.neutral(model)
         self._v = np.zeros(model.nv)
         self._a = np.zeros(model.nv)
@@ -81,13 +82,8 @@ class RobotDynamics:
 
     def configuration(self, positions: Sequence[float]) -> np.ndarray:
         """Pinocchio's configuration for joint positions in :attr:`joint_names` order."""
-        positions = np.asarray(positions, dtype=float)
         q = self._q
-        q[self._single_q] = positions[self._single]
-        if self._paired.size:
-            angles = positions[self._paired]
-            q[self._cos_q] = np.cos(angles)
-            q[self._cos_q + 1] = np.sin(angles)
+        q[self._q_index] = positions
         return q
 
     def _tangent(self, values: Sequence[float], out: np.ndarray) -> np.ndarray:
