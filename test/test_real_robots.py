@@ -286,7 +286,8 @@ def torso_arm():
         made.start('arm_sim', 'arm_sim', '-p', f'urdf_path:={XACRO}', *lockstep,
                    '-p', 'controllers:=[torso_controller,left_arm_controller]',
                    '-p', 'torso_controller.joints:=[torso_lift_joint]',
-                   '-p', f'left_arm_controller.joints:={strings(LEFT)}')
+                   '-p', f'left_arm_controller.joints:={strings(LEFT)}',
+                   '-p', 'tip_frame:=left_tool0')     # its end_effector_pose: the left hand
         made.start('ik_controller', 'ik_controller', '-p', f'urdf_path:={XACRO}', *lockstep,
                    '-p', f'joints:={strings(LEFT)}', '-p', 'tip_frame:=left_tool0',
                    '-p', 'base_frame:=base_link',
@@ -381,5 +382,5 @@ class TestPliantInRealTime:
             pliant = circle_rms(real_time_pair, 'pliant')
             assert stiff > 0.0
             ratios.append(pliant / stiff)
-        print(f"pliant / stiff RMS in real time: {np.round(ratios, 2).tolist()}")
+        print(f'pliant / stiff RMS in real time: {np.round(ratios, 2).tolist()}')
         assert np.median(ratios) < 1.5, ratios
