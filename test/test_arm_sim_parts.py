@@ -27,6 +27,7 @@ from trajectory_ik.sim.pacing import Pacing
 from trajectory_ik.sim.pliant_reference import PliantFollower
 from trajectory_ik.sim.pliant_reference import ReferenceTrack
 from trajectory_ik.sim.pliant_reference import Sample
+from trajectory_ik.sim.rejoin_filter import RejoinFilter
 
 LEFT = [f'left_joint_a{i}' for i in range(1, 8)]
 RIGHT = [f'right_joint_a{i}' for i in range(1, 8)]
@@ -200,6 +201,52 @@ def test_references_are_matched_to_groups_by_name():
     assert found == [] and problem == 'joint reference ignored: non-finite values'
     found, problem = reader.read(JointState(name=['head_pan_joint'], position=[0.0]))
     assert found == [] and 'lacks joints' in problem
+
+
+def test_serialized_references_read_as_the_messages_do():
+    """The 1 kHz path: bytes read by the CDR shortcut, velocities included, as rclpy reads."""
+    reader, by_message = ReferenceReader(GROUPS), ReferenceReader(GROUPS)
+    for k in range(3):          # the first read sets the shortcut up; the others use it
+        msg = JointState(name=list(LEFT) + list(reversed(RIGHT)),
+                         position=[0.1 * i + k for i in range(14)],
+                         velocity=[0.01 * i - k for i in range(14)])
+        msg.header.stamp = seconds_to_time(2.5 + k)
+        fast, problem = reader.read_bytes(serialize_message(msg))
+        slow, _ = by_message.read(msg)
+        assert problem is None and [r.group for r in fast] == [0, 1]
+        for ours, theirs in zip(fast, slow):
+            assert ours.stamp == theirs.stamp == 2.5 + k
+            np.testing.assert_array_equal(ours.theta, theirs.theta)
+            np.testing.assert_array_equal(ours.omega, theirs.omega)
+        np.testing.assert_array_equal(fast[1].omega, [0.01 * i - k for i in range(13, 6, -1)])
+    found, problem = reader.read_bytes(b'not a joint state')
+    assert found == [] and 'cannot be deserialized' in problem
+
+
+def test_the_rejoin_target_is_the_reference_when_smooth_and_takes_up_a_jump_smoothly():
+    dt = 0.001
+    rejoin = RejoinFilter(dt)
+    t = np.arange(0.0, 0.3, dt)
+    omega = np.cos(t)
+    alpha = np.r_[0.0, np.diff(omega) / dt]       # the change of ω per step, as fed
+    # On a smooth reference (θ_{n+1} = θ_n + Δt ω_{n+1}, as the controller's) it is the reference.
+    exact = np.cumsum(np.r_[0.0, dt * omega[1:]])
+    out = [rejoin.step(np.array([exact[k]]), np.array([omega[k]]), np.array([alpha[k]]))
+           for k in range(len(t))]
+    np.testing.assert_allclose([o[0][0] for o in out], exact, atol=1e-12)
+    # A jump of 1 mrad (a reference resuming after a stall): taken up without overshoot,
+    # 95 % in 6/ω_n, and the acceleration fed forward is what moves the target.
+    rejoin.reset()
+    rejoin.step(np.zeros(1), np.zeros(1), np.zeros(1))
+    path, fed = [], []
+    for _ in range(100):
+        x, v, a = rejoin.step(np.array([1e-3]), np.zeros(1), np.zeros(1))
+        path.append(x[0])
+        fed.append(a[0])
+    path = np.array(path)
+    assert np.all(np.diff(path) >= -1e-15) and path.max() <= 1e-3 + 1e-12   # no overshoot
+    assert abs(path[int(0.06 / dt)] - 1e-3) < 0.05e-3                      # 95 % in 60 ms
+    np.testing.assert_allclose(np.cumsum(np.cumsum(fed) * dt) * dt, path, atol=1e-15)
 
 
 # -- pacing ---------------------------------------------------------------------------------------

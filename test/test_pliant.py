@@ -30,6 +30,7 @@ from trajectory_ik.sim.arm_simulation import ArmSimulation
 from trajectory_ik.sim.lockstep_harness import run_lockstep
 from trajectory_ik.sim.lockstep_harness import run_lockstep_pliant
 from trajectory_ik.sim.pliant_drive import PliantDrive
+from trajectory_ik.sim.unsynchronised_harness import ClockModel
 from trajectory_ik.sim.unsynchronised_harness import run_unsynchronised
 from trajectory_ik.sim.unsynchronised_harness import WALL_START_S
 
@@ -176,7 +177,7 @@ def test_circle_with_soft_gains_tracks_like_stiff_servos(arm7):
     np.testing.assert_array_equal(pliant.torques, pliant.wanted)
 
 
-def real_time_rms(model, mode, seed):
+def real_time_rms(model, mode, seed, clocks=ClockModel()):
     """RMS hand error [m] of a 4 cm circle in 4 s on two unsynchronised jittery clocks."""
     with ArmSimulation(model) as sim:
         controller = TrackingController(model, DT)
@@ -190,7 +191,8 @@ def real_time_rms(model, mode, seed):
                 times, positions, velocities = paths.circle(start, radius=0.02, speed=speed)
                 controller.set_trajectory(t, times, positions, linear_velocities=velocities)
                 started.append(t)
-        errors = run_unsynchronised(controller, sim, 4.5, drive=drive, seed=seed, on_tick=send)
+        errors = run_unsynchronised(controller, sim, 4.5, drive=drive, seed=seed, on_tick=send,
+                                    clocks=clocks)
         if drive is not None:
             drive.close()
     moving = errors[300:]                                  # from the trajectory's start on
@@ -208,6 +210,21 @@ def test_in_real_time_pliant_tracks_as_well_as_the_stiff_servos(arm7):
     ratios = [real_time_rms(arm7, 'pliant', seed) / real_time_rms(arm7, 'stiff', seed)
               for seed in range(3)]
     assert np.median(ratios) < 1.5, ratios
+
+
+def test_after_stalls_of_either_process_pliant_tracks_as_well_as_the_stiff_servos(arm7):
+    """A busy machine: each timer now and then 60 ms late, the controller's or the simulator's.
+
+    Soft joints alone would take the best part of a second to undo the jump between where the
+    reference was extrapolated to and where it resumes (about 3 mm RMS here, 5× the stiff
+    servos'); the target that re-joins it (:mod:`trajectory_ik.sim.rejoin_filter`) with the
+    controller's own extrapolation keeps the pliant arm within the stiff servos' error.
+    """
+    busy = ClockModel(stall_probability=0.003, stall_s=0.06)
+    for seed in (0, 1):
+        stiff = real_time_rms(arm7, 'stiff', seed, busy)
+        pliant = real_time_rms(arm7, 'pliant', seed, busy)
+        assert pliant < 1.5 * stiff, (seed, pliant, stiff)
 
 
 def push_and_release(model, stepper, sim):

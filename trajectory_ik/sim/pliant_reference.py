@@ -14,19 +14,21 @@ clock they are closest to:
 * the wall clock (a controller in real time): its ticks come irregularly, and ω and the
   acceleration between two samples a fraction of a millisecond apart are noise that soft joints
   would follow (the offset carries M·a). The samples' positions are exact, though: θ, ω and the
-  acceleration at τ come from a least-squares parabola through the θ of the last
-  :data:`FIT_WINDOW_S` of samples (:meth:`ReferenceTrack.fitted`).
+  acceleration at τ come from a least-squares parabola through the θ of the samples within
+  :data:`FIT_HALF_WINDOW_S` of τ (:meth:`ReferenceTrack.fitted`); past the latest sample (the
+  controller is late) the latest θ goes on along its ω, as the controller's own virtual
+  trajectory does while its tick is late.
 
-On the wall clock, τ advances one time step per step and slews toward the step's end on the
-simulator's wall-clock schedule by at most :data:`MAX_SLEW` of a step (:class:`SlewedClock`):
-a simulator that stalled (a loaded machine) catches up with the controller's reference over
-some steps, faster than real time, instead of seeing it jump.
+On the wall clock, τ is the wall time at the step's end. The drive does not follow the
+reference there itself but a target that re-joins it by a stiff second-order law whose
+acceleration it feeds forward (:mod:`.rejoin_filter`): after a stall of either process (a
+loaded machine) the reference resumes somewhere else than where it was extrapolated to, or the
+simulator finds it well ahead, and soft joints left to correct that jump would take the best
+part of a second; the target takes it up in about 30 ms with the arm on it.
 
-The drive is given θ at τ, ω scaled by the rate at which τ advances (faster while catching
-up) and, while a group goes on following, the change of that ω per step as the acceleration:
-its targets are then consistent with its own steps, and the feedforward leaves no velocity
-error that the soft joints would only slowly undo. The rate changes gradually for the same
-reason: a jump in the targets' velocity would ask the test simulation for a jump in torque.
+In simulated time (lock-step) the drive is given θ and ω of the reference at the step's end
+and the change of that ω per step as the acceleration: exactly the controller's virtual
+trajectory.
 
 :class:`PliantFollower` keeps that per command group and decides, each step, whether a group
 follows its reference or holds still where its target last was: a group holds when its
@@ -46,6 +48,7 @@ import numpy as np
 
 from trajectory_ik.sim.command_groups import CommandGroup
 from trajectory_ik.sim.pliant_drive import PliantDrive
+from trajectory_ik.sim.rejoin_filter import RejoinFilter
 
 #: A reference further than this from the arm is not followed [rad].
 REFERENCE_JUMP_RAD = 0.5
@@ -56,16 +59,10 @@ MAX_ACCELERATION_PER_VELOCITY_LIMIT = 50.0
 MAX_REFERENCE_GAP_S = 0.1
 #: Where the URDF gives no velocity limit, the bound of the acceleration uses this [rad/s].
 UNLIMITED_VELOCITY = 1e3
-#: How much faster (or slower) than one time step per step the wall-clock τ may advance,
-#: how fast it takes up a lag (a share per step), and how much its rate changes in one step:
-#: a catch-up without a jump in the targets' velocity, which soft joints would keep.
-MAX_SLEW = 2.0
-CATCH_UP_STEPS = 10.0
-RATE_CHANGE_PER_STEP = 0.2
 #: Further past the latest reference than this, the extrapolation is linear [s].
 QUADRATIC_HORIZON_S = 0.01
-#: The wall-clock fit uses the samples within this of τ [s] (or, past the latest, the last
-#: twice this span), three at least over 2 ms; FIT_SAMPLES are kept (at 1 kHz: 64 ms).
+#: The wall-clock fit uses the samples within this of τ [s], three at least over
+#: FIT_MIN_SPAN_S; FIT_SAMPLES are kept (at 1 kHz: 64 ms).
 FIT_HALF_WINDOW_S = 0.01
 FIT_MIN_SPAN_S = 0.002
 FIT_SAMPLES = 64
@@ -124,27 +121,26 @@ class ReferenceTrack:
         """θ, ω and the acceleration at ``tau`` [s] of a parabola fitted to the θ near it.
 
         The samples within :data:`FIT_HALF_WINDOW_S` of τ (before and after it: a simulator
-        catching up evaluates times already past); past the latest sample by more than
-        :data:`QUADRATIC_HORIZON_S`, the parabola there continued along its tangent. Falls back
-        to :meth:`at` while there are fewer than three samples over 2 ms.
+        catching up evaluates times already past). Past the latest sample by more than
+        :data:`FIT_MIN_SPAN_S` (the controller is late), the latest θ continued along its ω:
+        what the controller's own virtual trajectory does while its tick is late, so the two
+        agree when it resumes. Falls back to :meth:`at` while there are fewer than three
+        samples over :data:`FIT_MIN_SPAN_S`.
         """
         latest = self.latest
         if latest is None:
             return self.at(tau)
-        # Past the latest by more than the quadratic horizon: the parabola there, then a line.
-        beyond = max(0.0, tau - latest.stamp - QUADRATIC_HORIZON_S)
-        center = tau - beyond
-        x = self._stamps - center
+        ahead = tau - latest.stamp
+        if ahead > FIT_MIN_SPAN_S:
+            return latest.theta + ahead * latest.omega, latest.omega, np.zeros_like(latest.omega)
+        x = self._stamps - tau
         used = np.flatnonzero(np.abs(x) <= FIT_HALF_WINDOW_S)
-        if used.size == 0 or x[used].max() < -FIT_MIN_SPAN_S:   # τ past them all
-            used = np.flatnonzero(x >= x.max() - 2.0 * FIT_HALF_WINDOW_S)
         x = x[used]
         if used.size < 3 or x.max() - x.min() < FIT_MIN_SPAN_S:
             return self.at(tau)
         powers = np.vander(x, 3, increasing=True)                 # 1, x, x² per sample
         c0, c1, c2 = _solve3(powers.T @ powers, powers.T @ self._thetas[used])
-        a = np.minimum(np.maximum(2.0 * c2, -self._bound), self._bound)
-        return c0 + beyond * c1, c1, a
+        return c0, c1, np.minimum(np.maximum(2.0 * c2, -self._bound), self._bound)
 
     def at(self, tau: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """θ, ω and the acceleration of the reference at time ``tau`` [s].
@@ -192,41 +188,6 @@ def _hermite(first: Sample, second: Sample, tau: float) -> Tuple[np.ndarray, np.
     return theta, omega
 
 
-class SlewedClock:
-    """The wall-clock time of each step's end, for references stamped on the wall clock.
-
-    Args:
-        time_step: the simulator's Δt [s].
-    """
-
-    def __init__(self, time_step: float):
-        self._dt = time_step
-        self.time: Optional[float] = None
-        self.rate = 1.0
-
-    def reset(self) -> None:
-        """Start afresh: the next step's τ is the schedule's."""
-        self.time = None
-        self.rate = 1.0
-
-    def advance(self, wall_end: float) -> float:
-        """τ [s] for the coming step, whose end the schedule puts at ``wall_end`` [s].
-
-        τ advances :attr:`rate` time steps per step; the rate heads for taking up the lag
-        behind the schedule in :data:`CATCH_UP_STEPS` steps, within 1 ± :data:`MAX_SLEW` and
-        by at most :data:`RATE_CHANGE_PER_STEP` a step.
-        """
-        if self.time is None:
-            self.time, self.rate = wall_end, 1.0
-            return wall_end
-        dt = self._dt
-        lag = wall_end - (self.time + dt)
-        wanted = min(max(1.0 + lag / (CATCH_UP_STEPS * dt), 1.0 - MAX_SLEW), 1.0 + MAX_SLEW)
-        self.rate += min(max(wanted - self.rate, -RATE_CHANGE_PER_STEP), RATE_CHANGE_PER_STEP)
-        self.time += self.rate * dt
-        return self.time
-
-
 class PliantFollower:
     """Per command group: follow the reference, or hold still (see the module docstring).
 
@@ -249,7 +210,7 @@ class PliantFollower:
         self._dt = time_step
         self._received = [-math.inf] * len(self.groups)      # monotonic time [s]
         self._in_sim_time = [True] * len(self.groups)
-        self._clocks = [SlewedClock(time_step) for _ in self.groups]
+        self._rejoin = [RejoinFilter(time_step) for _ in self.groups]
         self.following = [False] * len(self.groups)
         self._hold = np.array(positions, dtype=float)
         self._omega = np.zeros_like(self._hold)      # the last targets' ω
@@ -278,7 +239,6 @@ class PliantFollower:
         self._omega = np.zeros_like(self._hold)      # the last targets' ω
         for g in range(len(self.groups)):
             self._tracks[g].clear()
-            self._clocks[g].reset()
             self._received[g] = -math.inf
             self.following[g] = False
 
@@ -317,15 +277,19 @@ class PliantFollower:
                               'rad from the arm (a controller not yet resynchronised?); '
                               'holding still'))
                 self._tracks[g].clear()
-                self._clocks[g].reset()
                 continue
             self.following[g] = True
-            theta[part], omega[part] = target[0], target[1]
-            if was_following:      # the change of the targets' ω: what the drive feeds forward
-                acceleration[part] = (target[1] - self._omega[part]) / self._dt
+            if self._in_sim_time[g]:
+                theta[part], omega[part] = target[0], target[1]
+                if was_following:   # the change of the targets' ω: what the drive feeds forward
+                    acceleration[part] = (target[1] - self._omega[part]) / self._dt
+            else:                   # on the wall clock: re-joined smoothly after a stall
+                if not was_following:
+                    self._rejoin[g].reset()
+                theta[part], omega[part], acceleration[part] = self._rejoin[g].step(*target)
             if not was_following:
                 notes.append(('following', f"pliant: '{group.name}' follows its joint reference"))
-            self._hold[part] = target[0]
+            self._hold[part] = theta[part]
         self._omega = omega
         return theta, omega, acceleration, notes
 
@@ -334,14 +298,14 @@ class PliantFollower:
         """Group g's reference (θ, ω, acceleration) at its τ, or None when it is stale."""
         track = self._tracks[g]
         if track.latest is None or (timeout is not None and now - self._received[g] > timeout):
-            self._clocks[g].reset()
             return None
         if self._in_sim_time[g]:
+            if track.latest.stamp - sim_time > MAX_REFERENCE_GAP_S:
+                # For a time well ahead of the step: stamped before the simulation's clock
+                # went back (a reset), by a controller that has not yet noticed. Hold.
+                return None
             return track.at(sim_time)
-        clock = self._clocks[g]
-        tau = clock.advance(wall_time)
-        theta, omega, acceleration = track.fitted(tau)
-        return theta, clock.rate * omega, clock.rate * clock.rate * acceleration
+        return track.fitted(wall_time)
 
 
 def pliant_step(drive: PliantDrive, follower: PliantFollower, *, wall_time: float, now: float,
