@@ -104,11 +104,12 @@ def test_joint_state_reader_reads_rclpy_bytes(frame_id, count):
     for counts in [(count, count, count), (count, 0, 0), (count, 0, count), (count, count, 0),
                    (0, 0, 0), (count + 1, 2, count)]:
         msg = joint_state(joint_names, frame_id, counts)
-        sec, nanosec, position, velocity_count, effort_count = reader.read(
+        sec, nanosec, position, velocity, effort_count = reader.read(
             serialize_message(msg))
         assert (sec, nanosec) == (msg.header.stamp.sec, msg.header.stamp.nanosec)
         assert same(position, msg.position)
-        assert (velocity_count, effort_count) == (len(msg.velocity), len(msg.effort))
+        assert same(velocity, msg.velocity)
+        assert effort_count == len(msg.effort)
 
 
 def test_joint_state_reader_reads_only_its_names_and_frame():
@@ -345,8 +346,9 @@ def test_readers_never_raise_and_agree_with_rclpy_on_damaged_bytes():
             continue
         read_any += 1
         theirs = deserialize_message(data, JointState)
-        sec, nanosec, position, velocity_count, effort_count = ours
+        sec, nanosec, position, velocity, effort_count = ours
         assert (sec, nanosec) == (theirs.header.stamp.sec, theirs.header.stamp.nanosec)
         assert same(position, theirs.position)
-        assert (velocity_count, effort_count) == (len(theirs.velocity), len(theirs.effort))
+        assert same(velocity, theirs.velocity)
+        assert effort_count == len(theirs.effort)
     assert read_any > 500      # plenty of damaged-but-readable messages were compared

@@ -225,8 +225,9 @@ class ArmSimNode(Node):
         self._references = ReferenceReader(self.groups)
         topics = [names.JOINT_REFERENCE_TOPIC] + [f'{g.name}/joint_reference'
                                                   for g in self.groups if g.name != DEFAULT_GROUP]
-        for topic in topics:
-            self.create_subscription(JointState, topic, self._on_reference, names.RELIABLE)
+        for topic in topics:   # serialized: read by the fast path, 1000 times a second
+            self.create_subscription(JointState, topic, self._on_reference, names.RELIABLE,
+                                     raw=True)
 
     # -- inputs ---------------------------------------------------------------------------------
 
@@ -240,8 +241,8 @@ class ArmSimNode(Node):
         if self.lockstep and self.handshake.command(group, self._pending_mode()):
             self.step()
 
-    def _on_reference(self, msg: JointState) -> None:
-        found, problem = self._references.read(msg)
+    def _on_reference(self, data: bytes) -> None:
+        found, problem = self._references.read_bytes(data)
         if problem:
             self.warnings.warn('reference', problem)
         now, sim_time = time.monotonic(), self.sim.time

@@ -86,11 +86,18 @@ class ReferenceReader:
             ``(references, problem)``: when there are none, problem says why in one sentence
             (else it is None: a reference for some of the groups is no problem).
         """
+        return self._read(lambda decoder: decoder.decode(msg))
+
+    def read_bytes(self, data: bytes) -> Tuple[List[GroupReference], Optional[str]]:
+        """As :meth:`read`, from the serialized message (the fast path at 1 kHz)."""
+        return self._read(lambda decoder: decoder.decode_bytes(data))
+
+    def _read(self, decode) -> Tuple[List[GroupReference], Optional[str]]:
         found: List[GroupReference] = []
         problem = None
         for index, decoder in enumerate(self._decoders):
             try:
-                reading = decoder.decode(msg)
+                reading = decode(decoder)
             except JointStateError as exc:
                 problem = problem or str(exc).replace('joint state', 'joint reference')
                 continue

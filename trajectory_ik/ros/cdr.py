@@ -158,7 +158,7 @@ class JointStateWriter:
 
 
 class JointStateReader:
-    """Reads the stamp, positions and array lengths of serialized ``sensor_msgs/JointState``.
+    """Reads the stamp, positions, velocities and effort count of serialized JointStates.
 
     Only messages with exactly this ``frame_id`` and these joint names, in this order, are
     read (compared byte for byte, padding excepted); for any other, ``read`` returns ``None``
@@ -188,12 +188,12 @@ class JointStateReader:
         self._arrays_at = offset + _padding(offset, 4)   # where the position count sits
 
     def read(self, data: bytes):
-        """Read the stamp and positions; ``None`` for a message of another form.
+        """Read the stamp, positions and velocities; ``None`` for a message of another form.
 
-        Returns ``(sec, nanosec, position, velocity_count, effort_count)``.
+        Returns ``(sec, nanosec, position, velocity, effort_count)``.
 
-        ``position`` is a read-only view into ``data`` of the message's length (the caller
-        checks the three lengths against the names).
+        ``position`` and ``velocity`` are read-only views into ``data`` of the message's
+        lengths (the caller checks the three lengths against the names).
         """
         if not data.startswith(CDR_LE):
             return None
@@ -215,9 +215,11 @@ class JointStateReader:
         velocity_count, = _UINT32.unpack_from(data, offset)
         offset += 4
         if velocity_count:
-            offset += _padding(offset, 8) + 8 * velocity_count
-        if offset + 4 > size:
+            offset += _padding(offset, 8)
+        if offset + 8 * velocity_count + 4 > size:
             return None
+        velocity = np.frombuffer(data, dtype=_FLOAT64, count=velocity_count, offset=offset)
+        offset += 8 * velocity_count
         effort_count, = _UINT32.unpack_from(data, offset)
         offset += 4
         if effort_count:
@@ -225,7 +227,7 @@ class JointStateReader:
         if offset > size:
             return None
         sec, nanosec = _STAMP.unpack_from(data, HEADER_BYTES)
-        return sec, nanosec, position, velocity_count, effort_count
+        return sec, nanosec, position, velocity, effort_count
 
 
 # -- checked against rclpy ------------------------------------------------------------------------
@@ -296,10 +298,12 @@ def joint_state_reader(msg: JointState, data: bytes) -> Optional[JointStateReade
     read = reader.read(data)
     if read is None:
         return None
-    sec, nanosec, position, velocity_count, effort_count = read
+    sec, nanosec, position, velocity, effort_count = read
     if ((sec, nanosec) != (msg.header.stamp.sec, msg.header.stamp.nanosec)
             or not np.array_equal(position, np.asarray(msg.position, dtype=float),
                                   equal_nan=True)
-            or (velocity_count, effort_count) != (len(msg.velocity), len(msg.effort))):
+            or not np.array_equal(velocity, np.asarray(msg.velocity, dtype=float),
+                                  equal_nan=True)
+            or effort_count != len(msg.effort)):
         return None
     return reader

@@ -55,7 +55,7 @@ class JointStateDecoder:
     Args:
         joint_names: the joints every message must carry, in the order wanted.
         optional_names: joints read when present (joints upstream of the chain, say).
-        with_velocities: also return velocities (from the message path).
+        with_velocities: also return velocities.
     """
 
     def __init__(self, joint_names: Sequence[str], optional_names: Sequence[str] = (),
@@ -77,13 +77,16 @@ class JointStateDecoder:
         reader = self._reader
         read = reader.read(data) if reader is not None else None
         if read is not None:
-            sec, nanosec, position, velocity_count, effort_count = read
+            sec, nanosec, position, velocity, effort_count = read
             count = reader.count
-            if (len(position) == count and velocity_count in (0, count)
+            if (len(position) == count and len(velocity) in (0, count)
                     and effort_count in (0, count)):
                 order, optional = self._reader_order
+                velocities = (velocity[order] if self._with_velocities and len(velocity)
+                              else None)
                 return JointStateReading(
                     positions=position[order], stamp=sec + nanosec * 1e-9,
+                    velocities=velocities,
                     optional={name: float(position[i]) for name, i in optional} or None)
         # Another form, other names, or something to complain about: the full path.
         try:
@@ -93,9 +96,8 @@ class JointStateDecoder:
                                   'JointState (they cannot be deserialized)') from None
         reading = self.decode(msg)
         key = (tuple(msg.name), msg.header.frame_id)
-        if not reading.note and key != self._reader_key and not self._with_velocities:
+        if not reading.note and key != self._reader_key:
             # Once per kind of message: where no reader fits, the full path stays in use.
-            # (The reader skips velocities: a decoder that wants them keeps the full path.)
             self._reader_key = key
             self._reader = joint_state_reader(msg, data)
             self._reader_order = self._order(key[0])
