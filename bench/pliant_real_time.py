@@ -139,6 +139,22 @@ def compare(runs: int, domain: int, log_dir: str) -> dict:
     return result
 
 
+def bench_pliant_real_time(bench, quick: bool, log_dir: str) -> dict:
+    """Section 11 of ``make bench``: five pairs of runs (one with ``--quick``)."""
+    return compare(1 if quick else 5, bench.domain_id(110), log_dir)
+
+
+def table_rows(bench, results: dict, add) -> None:
+    """The row of section 11 in the results table (``add(item, figure, ...)``)."""
+    pliant = results.get('pliant_real_time')
+    if not pliant:
+        return
+    add('11. pliant tracking in real time', 'RMS mm, 4 cm circle in 4 s (median of runs)',
+        bench.fmt(pliant['pliant_rms_mm']),
+        f"stiff servos {bench.fmt(pliant['stiff_rms_mm'])} mm; pliant / stiff "
+        f"{bench.fmt(pliant['ratio'])}× (median of per-pair ratios)", '≤ 1.5× stiff')
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--runs', type=int, default=5)

@@ -33,6 +33,8 @@ Sections (each measured in this one run, next to the baseline it is compared wit
    rclpy's and Pinocchio's own (``footprint.py``).
 10. ``big_robot``: the 7-DOF arm alone vs. inside a generated 100-joint robot: model loading
     and the controller tick (``big_robot.py``).
+11. ``pliant_real_time``: pliant tracking against the stiff servos, both nodes as processes at
+    1 kHz on their own clocks, a 4 cm circle in 4 s, in turn (``pliant_real_time.py``).
 
 Sections run in :data:`RUN_ORDER` (the 60 s sustained-rate run last). Timings are medians over
 interleaved rounds (the machine is shared and noisy), and every ratio
@@ -67,6 +69,7 @@ if ROOT not in sys.path:
 import big_robot  # noqa: E402  (bench/, on the path above)
 from collision_bench import bench_collision  # noqa: E402
 import footprint  # noqa: E402
+import pliant_real_time  # noqa: E402
 import view_load  # noqa: E402
 
 from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
@@ -81,12 +84,12 @@ from trajectory_ik.demo.run import stop_nodes  # noqa: E402
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 BASE_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 90)))
 SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup',
-            'view', 'collision', 'memory', 'big_robot')
+            'view', 'collision', 'memory', 'big_robot', 'pliant_real_time')
 # The order they run in: the short, timing-sensitive ones first, the 60 s sustained rate last.
 # On this shared VM, a minute or more of both cores busy slowed what ran after it by up to 1.5×
 # (the closed loop: 7.5× real time after it, 10–11× before it, in the same session).
 RUN_ORDER = ('ik_step', 'big_robot', 'collision', 'closed_loop', 'latency', 'accuracy',
-             'startup', 'memory',
+             'startup', 'memory', 'pliant_real_time',
              'controller_tick', 'view')
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 ARM = 'arm7'
@@ -892,6 +895,7 @@ def table(results: dict) -> str:
             f"median ≤ {collision['budget_us']:g} µs")
     footprint.memory_rows(HARNESS, results, add)
     big_robot.table_rows(HARNESS, results, add)
+    pliant_real_time.table_rows(HARNESS, results, add)
     head = ['| item | figure | ours | baseline / peers (same run) | target |',
             '| --- | --- | --- | --- | --- |']
     return '\n'.join(head + rows)
@@ -982,7 +986,9 @@ def main(argv=None) -> int:
         'view': lambda: view_load.bench_view(model, args.quick, log_dir, HARNESS),
         'collision': lambda: bench_collision(model, args.quick),
         'memory': lambda: footprint.bench_memory(HARNESS, model, args.quick, log_dir),
-        'big_robot': lambda: big_robot.bench_big_robot(HARNESS, args.quick)}
+        'big_robot': lambda: big_robot.bench_big_robot(HARNESS, args.quick),
+        'pliant_real_time': lambda: pliant_real_time.bench_pliant_real_time(
+            HARNESS, args.quick, log_dir)}
     failures = {}
     for name in RUN_ORDER:
         if name not in chosen:
