@@ -381,5 +381,5 @@ class TestPliantInRealTime:
             pliant = circle_rms(real_time_pair, 'pliant')
             assert stiff > 0.0
             ratios.append(pliant / stiff)
-        print(f"pliant / stiff RMS in real time: {np.round(ratios, 2).tolist()}")
+        print(f'pliant / stiff RMS in real time: {np.round(ratios, 2).tolist()}')
         assert np.median(ratios) < 1.5, ratios

@@ -7,19 +7,23 @@ PyBullet's software renderer (:class:`trajectory_ik.sim.rendering.ArmRenderer`):
 every ``1/fps`` s of the loop's own time, so it plays at the speed the arm moved. Over each
 frame, the reference path of every controller in the recording (``.../reference_path``) as a
 grey line and the measured hand (``.../executed_path``) so far as a blue trace, both fainter
-where the arm is in front of them. A run is cut into :class:`Segment` s (one per trajectory,
-captioned; the pauses between them are left out). Animated GIF, made with Pillow.
+where the arm is in front of them; the paths are drawn in their own frame (a torso's, say) as
+the robot is posed. A push on the robot (``arm_sim/external_wrench``) is a red arrow onto the
+link while it lasts. A run is cut into :class:`Segment` s (one per trajectory, captioned; the
+pauses between them are left out). Animated GIF, made with Pillow.
 
 A new demo gets its own animation by adding its robot's camera to :data:`CAMERAS` (under the
 name its ``--robot`` option uses) and passing its segments; a dual-arm recording's two
-controllers (namespaced paths) are both drawn with no change here.
+controllers (renamed, ``left_ik/...`` and ``right_ik/...``) are both drawn with no change here.
 """
 from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
 import math
+import os
 import sys
+import time
 from typing import Dict, List, Optional, Sequence
 
 import numpy as np
@@ -28,6 +32,7 @@ from trajectory_ik.demo.quiet import quiet_c_output
 from trajectory_ik.demo.recording import RecordedRun
 
 with quiet_c_output():   # PyBullet prints its build banner when it is first imported
+    from trajectory_ik.sim.link_poses import se3_of
     from trajectory_ik.sim.rendering import ArmRenderer
     from trajectory_ik.sim.rendering import CameraView
 
@@ -36,6 +41,8 @@ CAMERAS: Dict[str, CameraView] = {
     # From the front right and above: the paths (in the y-z plane, on the -y side of the
     # hand) are seen nearly face-on, the arm beside them rather than in front.
     'arm7': CameraView(target=(0.38, -0.08, 0.48), distance=1.2, yaw=50.0, pitch=-15.0),
+    # From the front, a little to the robot's right: both hands and their paths in view.
+    'dual_arm': CameraView(target=(0.3, 0.0, 1.25), distance=2.0, yaw=105.0, pitch=-10.0),
 }
 DEFAULT_FPS = 12.5
 REFERENCE_RGB = (110, 110, 110)
@@ -43,6 +50,8 @@ TRACE_RGB = (20, 90, 220)
 HIDDEN_ALPHA = 70            # of a path where the arm is in front of it (of 255)
 OCCLUSION_MARGIN_M = 0.02    # a path this much behind the drawn surface counts as hidden
 CAPTION_RGB = (40, 40, 40)
+PUSH_RGB = (215, 30, 30)
+PUSH_ARROW_M_PER_N = 0.025   # the arrow's length in the scene per newton of push
 
 
 @dataclass(frozen=True)
@@ -86,6 +95,32 @@ def _draw_polyline(layer, renderer, depth: np.ndarray, points: np.ndarray, rgb, 
                   width=width)
 
 
+def in_world(renderer, frame: str, points: np.ndarray) -> np.ndarray:
+    """Points (K, 3) [m] given in the link ``frame`` ('' : the world), in the world as posed."""
+    if not frame or not len(points):
+        return points
+    placement = se3_of(*renderer.link_pose(frame))
+    return points @ placement.rotation.T + placement.translation
+
+
+def _draw_push(draw, renderer, run: RecordedRun, t: float, font) -> None:
+    """The push in force at ``t``: a red arrow onto the pushed link, labelled."""
+    push = run.push_at(t)
+    if push is None:
+        return
+    link, force = push
+    head = np.array(renderer.link_pose(link or renderer.tip_frame)[0])
+    (tail_px, head_px), _ = renderer.project([head - PUSH_ARROW_M_PER_N * force, head])
+    along = head_px - tail_px
+    along = along / max(np.linalg.norm(along), 1e-9)
+    side = np.array([-along[1], along[0]])
+    draw.line([tuple(tail_px), tuple(head_px - 6 * along)], fill=PUSH_RGB + (255,), width=4)
+    draw.polygon([tuple(head_px), tuple(head_px - 12 * along + 6 * side),
+                  tuple(head_px - 12 * along - 6 * side)], fill=PUSH_RGB + (255,))
+    draw.text(tuple(tail_px + (-20, 6)), f'push {np.linalg.norm(force):.0f} N',
+              fill=PUSH_RGB + (255,), font=font)
+
+
 def render_frame(renderer, run: RecordedRun, segment: Segment, t: float, font):
     """One frame: the arm at ``t``, every reference path of the segment, the traces so far."""
     from PIL import Image
@@ -97,19 +132,24 @@ def render_frame(renderer, run: RecordedRun, segment: Segment, t: float, font):
     layer = Image.new('RGBA', picture.size, (0, 0, 0, 0))
     for topic in sorted(run.paths):
         if topic.endswith('reference_path'):
+            points = run.path_between(topic, segment.start, segment.end)
             _draw_polyline(layer, renderer, depth,
-                           run.path_between(topic, segment.start, segment.end),
+                           in_world(renderer, run.path_frames.get(topic, ''), points),
                            REFERENCE_RGB, 2)
     for topic in sorted(run.paths):
         if topic.endswith('executed_path'):
-            _draw_polyline(layer, renderer, depth, run.path_between(topic, segment.start, t),
+            points = run.path_between(topic, segment.start, t)
+            _draw_polyline(layer, renderer, depth,
+                           in_world(renderer, run.path_frames.get(topic, ''), points),
                            TRACE_RGB, 3)
     picture = Image.alpha_composite(picture, layer)
     draw = ImageDraw.Draw(picture)
+    _draw_push(draw, renderer, run, t, font)
     draw.text((10, 8), f'{segment.label}   t = {t - segment.start:4.1f} s',
               fill=CAPTION_RGB + (255,), font=font)
     bottom = picture.height - 14
-    for left, rgb, text in ((10, REFERENCE_RGB, 'reference'), (110, TRACE_RGB, 'hand')):
+    legend = ((10, REFERENCE_RGB, 'reference'), (110, TRACE_RGB, 'hand'))
+    for left, rgb, text in legend + (((180, PUSH_RGB, 'push'),) if run.pushes else ()):
         draw.line([(left, bottom), (left + 22, bottom)], fill=rgb + (255,), width=3)
         draw.text((left + 28, bottom - 9), text, fill=CAPTION_RGB + (255,), font=font)
     return picture.convert('RGB')
@@ -163,6 +203,16 @@ def animate(recording: str, output: str, *, segments: Optional[Sequence[Segment]
                   for segment, t in frame_times(segments, fps)]
     write_gif(frames, output, fps)
     return len(frames)
+
+
+def write_demo_animation(recording: str, output: str, segments: Sequence[Segment],
+                         robot: str = 'arm7') -> None:
+    """A demo's animation of its run, from its recording, with ``robot``'s camera; say so."""
+    started = time.monotonic()
+    frames = animate(recording, output, segments=segments, camera=CAMERAS[robot])
+    print(f'animation written to {output} ({frames} frames, '
+          f'{os.path.getsize(output) / 1e6:.1f} MB, rendered in '
+          f'{time.monotonic() - started:.1f} s)')
 
 
 def main(argv=None) -> int:

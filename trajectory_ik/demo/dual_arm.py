@@ -1,12 +1,15 @@
 """The two-arm demo: one robot, two controllers, two hands drawing two shapes at once.
 
-    python -m trajectory_ik.demo --robot dual_arm [--output DIR] [--realtime]
+    python -m trajectory_ik.demo --robot dual_arm [--output DIR] [--realtime] [--no-animation]
 
 The bundled dual-arm robot (``urdf/dual_arm.urdf.xacro``) runs in one arm_sim with a command
 group per arm, and each arm has its own ik_controller (``left_ik``, ``right_ik``), started the
 way ``config/dual_arm.yaml`` says: renamed with ``-r __node:=...`` and their commands remapped
 to their group's topic. The left hand draws a circle, the right hand a figure-eight, at the
-same time; a table of hand errors and a plot (``DIR/dual_arm.png``) come out.
+same time; a table of hand errors and a plot (``DIR/dual_arm.png``) come out. A recorder
+(with the same parameter file, so its ``robot_description`` is the whole robot) records the
+joint states and both controllers' paths into ``DIR/animation.mcap``, and after the run
+``DIR/dual_arm.gif`` is rendered from it, as for the single arm.
 
 By default the processes run in lock-step (arm_sim steps once both controllers answered each
 state), so the numbers are the method's own on any machine; ``--realtime`` paces the simulator
@@ -14,7 +17,6 @@ to the wall clock at 1 kHz and runs the controllers on their timers.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import subprocess
 import sys
@@ -23,14 +25,23 @@ import time
 import numpy as np
 
 from trajectory_ik.core.resources import own_share_directory
-from trajectory_ik.demo import example_paths as paths
-from trajectory_ik.demo.run import print_table
-from trajectory_ik.demo.run import spin_for
+from trajectory_ik.demo.controller_client import ControllerClient
+from trajectory_ik.demo.controller_client import spin_for
+from trajectory_ik.demo.motions import shape_path
+from trajectory_ik.demo.recording import animation_topics
+from trajectory_ik.demo.recording import start_recorder
+from trajectory_ik.demo.report import PLOT_TITLES
+from trajectory_ik.demo.report import print_table
+from trajectory_ik.demo.report import write_plot
+from trajectory_ik.demo.run import ACCEPT_TIMEOUT_S
+from trajectory_ik.demo.run import DemoOptions
+from trajectory_ik.demo.run import ros_domain
 from trajectory_ik.demo.run import stop_nodes
 
 #: Each arm: its controller's name, its command group, and the shape its hand draws.
 ARMS = (('left_ik', 'left_arm_controller', 'circle'),
         ('right_ik', 'right_arm_controller', 'figure-eight'))
+SPEED = 0.15   # [m/s], each hand
 
 
 def config_path() -> str:
@@ -51,157 +62,105 @@ def node_commands(lockstep: bool) -> dict:
     return commands
 
 
-class HandRecorder:
-    """One controller's reference and measured hand paths (its 2 Hz RViz outputs)."""
-
-    def __init__(self, node, name: str):
-        from nav_msgs.msg import Path
-        from trajectory_msgs.msg import MultiDOFJointTrajectory
-        self.reference, self.executed = {}, {}
-        node.create_subscription(Path, f'/{name}/reference_path',
-                                 lambda m: self._on_path(m, self.reference), 10)
-        node.create_subscription(Path, f'/{name}/executed_path',
-                                 lambda m: self._on_path(m, self.executed), 10)
-        self.publisher = node.create_publisher(MultiDOFJointTrajectory, f'/{name}/trajectory',
-                                               10)
-
-    @staticmethod
-    def _on_path(msg, into: dict) -> None:
-        for pose in msg.poses:
-            p, stamp = pose.pose.position, pose.header.stamp
-            into[round(stamp.sec + 1e-9 * stamp.nanosec, 6)] = np.array([p.x, p.y, p.z])
-
-    @property
-    def latest(self) -> float:
-        """The newest instant both paths have reached [controller time, s] (−1: none)."""
-        common = self.reference.keys() & self.executed.keys()
-        return max(common) if common else -1.0
-
-    def pairs(self, since: float, until: float) -> tuple:
-        """(reference, executed) positions between two instants, in time order."""
-        stamps = sorted(t for t in self.reference.keys() & self.executed.keys()
-                        if since <= t <= until)
-        return (np.array([self.reference[t] for t in stamps]),
-                np.array([self.executed[t] for t in stamps]))
-
-    def send(self, times, positions, velocities) -> None:
-        """Send timed hand waypoints, in the controller's base frame, to start on receipt."""
-        from builtin_interfaces.msg import Duration
-        from geometry_msgs.msg import Transform
-        from geometry_msgs.msg import Twist
-        from trajectory_msgs.msg import MultiDOFJointTrajectory
-        from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
-        msg = MultiDOFJointTrajectory()
-        for t, p, v in zip(times, positions, velocities):
-            transform, twist = Transform(), Twist()
-            (transform.translation.x, transform.translation.y,
-             transform.translation.z) = (float(x) for x in p)
-            twist.linear.x, twist.linear.y, twist.linear.z = (float(x) for x in v)
-            msg.points.append(MultiDOFJointTrajectoryPoint(
-                transforms=[transform], velocities=[twist],
-                time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1) * 1e9)))))
-        self.publisher.publish(msg)
-
-
-def shape_from(shape: str, start: np.ndarray) -> tuple:
-    """The timed waypoints of a shape through the hand's ``start`` (y–z plane)."""
-    if shape == 'circle':
-        return paths.circle(start, radius=0.08, speed=0.15)
-    return paths.figure_eight(start, size=0.1, speed=0.15)
-
-
-def run(output: str, lockstep: bool) -> int:
-    """Run the two-arm demo; return the exit status."""
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    os.makedirs(output, exist_ok=True)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-    print(f'trajectory_ik dual-arm demo: arm_sim, left_ik and right_ik '
-          f"({'lock-step' if lockstep else 'real time, 1 kHz'}); logs in {output}/", flush=True)
+def start_processes(output: str, lockstep: bool, recording) -> list:
+    """The three nodes, and the recorder when there is a ``recording`` to write."""
     processes = [subprocess.Popen(command, stdout=open(os.path.join(output, f'{name}.log'), 'w'),
                                   stderr=subprocess.STDOUT)
                  for name, command in node_commands(lockstep).items()]
+    if recording:
+        processes.append(start_recorder(
+            recording, output, animation_topics([name for name, _, _ in ARMS]),
+            ros_args=['--params-file', config_path()]))
+    return processes
+
+
+def draw_shapes(executor, hands: dict) -> dict:
+    """Send each hand its shape at once; wait until both are drawn; return their results.
+
+    Returns:
+        By "controller: shape", as :func:`.run.run_shapes` gives them; empty if a trajectory
+        was not accepted or the loop stalled.
+    """
+    plans = {}
+    for name, _, shape in ARMS:
+        hand = hands[name]
+        times, positions, velocities = shape_path(shape, hand.hand().copy(), SPEED,
+                                                  radius=0.08, size=0.1)
+        plans[name] = (shape, hand.send(times, positions, velocities), times, positions)
+    if not spin_for(executor, ACCEPT_TIMEOUT_S, lambda: all(
+            hands[name].start_time(sequence) is not None
+            for name, (_, sequence, _, _) in plans.items())):
+        print('the trajectories were not accepted', file=sys.stderr)
+        return {}
+    began = {name: hands[name].start_time(plan[1]) for name, plan in plans.items()}
+    duration = max(plan[2][-1] for plan in plans.values()) + 0.3
+    if not spin_for(executor, 30 * duration + 30, lambda: all(
+            hands[name].latest - began[name] >= duration for name in plans)):
+        print('the loop stalled', file=sys.stderr)
+        return {}
+    results = {}
+    for name, (shape, _, times, positions) in plans.items():
+        end = began[name] + times[-1] + 0.3
+        stamps, reference, executed = hands[name].pairs(began[name], end)
+        results[f'{name}: {shape}'] = dict(
+            reference=reference, actual=executed, duration=times[-1], times=stamps - began[name],
+            errors=np.linalg.norm(reference - executed, axis=1), began=began[name],
+            length=float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1))))
+    return results
+
+
+def run(options: DemoOptions) -> int:
+    """Run the two-arm demo; return the exit status."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    output = options.output
+    os.makedirs(output, exist_ok=True)
+    domain = ros_domain()
+    recording = options.recording
+    if recording and os.path.exists(recording):
+        os.remove(recording)   # the animation's recording of an earlier run
+    print(f'trajectory_ik dual-arm demo: arm_sim, left_ik and right_ik '
+          f"({'lock-step' if options.lockstep else 'real time, 1 kHz'}); logs in {output}/",
+          flush=True)
+    processes = start_processes(output, options.lockstep, recording)
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+    rclpy.init(context=context, domain_id=domain)
     node = rclpy.create_node('trajectory_ik_dual_arm_demo', context=context)
     executor = EventsExecutor(context=context)
     executor.add_node(node)
-    hands = {name: HandRecorder(node, name) for name, _, _ in ARMS}
+    hands = {name: ControllerClient(node, name) for name, _, _ in ARMS}
+    listeners = 1 + bool(recording)   # of each path: us and the recorder
     results = {}
     try:
         if not spin_for(executor, 60.0, lambda: all(
                 hand.latest > 0.0 and hand.publisher.get_subscription_count()
-                for hand in hands.values())) or any(p.poll() is not None for p in processes):
+                and node.count_subscribers(f'/{name}/executed_path') >= listeners
+                for name, hand in hands.items())
+                and node.count_subscribers('/joint_states') >= len(ARMS) + bool(recording)) \
+                or any(p.poll() is not None for p in processes):
             print('the nodes did not come up; see the logs', file=sys.stderr)
             return 1
-        plans = {}
-        for name, _, shape in ARMS:
-            hand = hands[name]
-            plans[name] = (shape, hand.latest, shape_from(shape, hand.executed[hand.latest]))
-            hand.send(*plans[name][2])
-        duration = max(plan[2][0][-1] for plan in plans.values()) + 0.3
         wall = time.monotonic()
-        if not spin_for(executor, 30 * duration + 30, lambda: all(
-                hands[name].latest - began >= duration for name, (_, began, _) in plans.items())):
-            print('the loop stalled', file=sys.stderr)
-            return 1
-        for name, (shape, began, (times, positions, _)) in plans.items():
-            reference, executed = hands[name].pairs(began, began + times[-1] + 0.3)
-            results[f'{name}: {shape}'] = dict(
-                reference=reference, actual=executed, duration=times[-1],
-                errors=np.linalg.norm(reference - executed, axis=1),
-                length=float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1))))
-        print(f'both shapes drawn in {time.monotonic() - wall:.1f} s of wall time')
+        results = draw_shapes(executor, hands)
+        if results:
+            print(f'both shapes drawn in {time.monotonic() - wall:.1f} s of wall time')
     finally:
         executor.shutdown()
         node.destroy_node()
         context.try_shutdown()
         codes = stop_nodes(processes)
+    if not results:
+        return 1
     print_table(results)
-    write_plot(results, os.path.join(output, 'dual_arm.png'))
-    print(f"plot written to {os.path.join(output, 'dual_arm.png')}; nodes exited with {codes}")
+    plot = os.path.join(output, 'dual_arm.png')
+    write_plot(results, plot, PLOT_TITLES['dual_arm'])
+    print(f'plot written to {plot}; processes exited with {codes}')
+    if options.animation:
+        from trajectory_ik.demo.animation import Segment
+        from trajectory_ik.demo.animation import write_demo_animation
+        start = min(r['began'] for r in results.values())
+        end = max(r['began'] + r['duration'] for r in results.values()) + 0.3
+        write_demo_animation(recording, os.path.join(output, 'dual_arm.gif'),
+                             [Segment(', '.join(results), start, end)], robot='dual_arm')
     return 0 if all(code == 0 for code in codes) else 1
-
-
-def write_plot(results: dict, path: str) -> None:
-    """Each hand's reference and measured path in the y–z plane, side by side."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    figure, axes = plt.subplots(1, len(results), figsize=(5.5 * len(results), 4.8))
-    for axis, (title, r) in zip(np.atleast_1d(axes), results.items()):
-        axis.plot(r['reference'][:, 1], r['reference'][:, 2], '--', lw=2.5, color='0.6',
-                  label='reference traj(t)')
-        axis.plot(r['actual'][:, 1], r['actual'][:, 2], '-', lw=1.0, color='tab:orange',
-                  label='hand (measured)')
-        rms = 1e3 * np.sqrt(np.mean(r['errors'] ** 2))
-        axis.set_title(f'{title} (RMS {rms:.3f} mm)')
-        axis.set_xlabel('y [m]')
-        axis.set_ylabel('z [m]')
-        axis.set_aspect('equal', adjustable='datalim')
-        axis.legend(loc='upper right', fontsize=8)
-    figure.suptitle('trajectory_ik: two arms of one robot, two ik_controllers, one arm_sim')
-    figure.tight_layout()
-    figure.savefig(path, dpi=90)
-    plt.close(figure)
-
-
-def chosen(argv) -> bool:
-    """Whether the demo's command line asks for this demo (``--robot dual_arm``)."""
-    return any(a == '--robot=dual_arm' or (a == '--robot' and argv[i + 1:i + 2] == ['dual_arm'])
-               for i, a in enumerate(argv))
-
-
-def main(argv=None) -> None:
-    """Entry point of ``python -m trajectory_ik.demo --robot dual_arm``."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--robot', choices=('dual_arm',), required=True)
-    parser.add_argument('--output', default='demo_output', help='folder for the plot and logs')
-    parser.add_argument('--realtime', action='store_true',
-                        help='pace the simulator to the wall clock instead of lock-step')
-    args = parser.parse_args(argv)
-    try:
-        sys.exit(run(args.output, not args.realtime))
-    except KeyboardInterrupt:
-        sys.exit(130)

@@ -10,26 +10,45 @@ too).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import field
 import os
 import subprocess
 import sys
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from trajectory_ik.core.errors import RecordingError
 
-#: What the animation needs: the robot, its joints, what the hand should do and what it did.
-ANIMATION_TOPICS = ('robot_description', 'joint_states', 'ik_controller/reference_path',
-                    'ik_controller/executed_path')
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 PATH_TYPE = 'nav_msgs/msg/Path'
+WRENCH_TYPE = 'geometry_msgs/msg/WrenchStamped'
 DESCRIPTION_TOPIC_SUFFIX = 'robot_description'
+WRENCH_TOPIC = 'arm_sim/external_wrench'
 
 
-def start_recorder(path: str, log_dir: str, topics=None, env=None) -> subprocess.Popen:
-    """Start the recorder process, writing to ``path`` (``topics``: default all it knows)."""
-    command = [sys.executable, '-m', 'trajectory_ik.ros.recorder', '--ros-args',
+def animation_topics(controllers: Sequence[str] = ('ik_controller',),
+                     pushes: bool = False) -> List[str]:
+    """What the animation needs: the robot, its joints, each controller's two paths.
+
+    Args:
+        controllers: node names of the controllers, whose reference and executed hand paths
+            are drawn.
+        pushes: also the pushes on the robot (``arm_sim/external_wrench``).
+    """
+    topics = ['robot_description', 'joint_states']
+    for name in controllers:
+        topics += [f'{name}/reference_path', f'{name}/executed_path']
+    return topics + ([WRENCH_TOPIC] if pushes else [])
+
+
+def start_recorder(path: str, log_dir: str, topics=None, env=None,
+                   ros_args: Sequence[str] = ()) -> subprocess.Popen:
+    """Start the recorder process, writing to ``path`` (``topics``: default all it knows).
+
+    ``ros_args`` come first after ``--ros-args`` (a ``--params-file`` naming the robot).
+    """
+    command = [sys.executable, '-m', 'trajectory_ik.ros.recorder', '--ros-args', *ros_args,
                '-p', f'path:={path}']
     if topics is not None:
         command += ['-p', f"topics:=[{', '.join(topics)}]"]
@@ -60,8 +79,12 @@ class RecordedRun:
         joint_times: stamps of the joint states [s], increasing, (N,).
         joint_names: the joint names of each joint state (one list when they never change).
         joint_positions: positions of each joint state [rad or m], (N, J).
-        paths: per Path topic (``/ik_controller/reference_path``, a namespaced controller's
+        paths: per Path topic (``/ik_controller/reference_path``, a renamed controller's
             too), the union of its poses: (stamps (M,) [s], positions (M, 3) [m]).
+        path_frames: per Path topic, the frame its poses are in (a link of the robot).
+        pushes: the external wrenches sent, in stamp order: (stamp [s], when it took
+            effect, link ('' for arm_sim's tip_frame), force (3,) [N], world axes); a zero
+            force ends a push.
     """
 
     urdf_xml: str
@@ -69,6 +92,8 @@ class RecordedRun:
     joint_names: List[str]
     joint_positions: np.ndarray
     paths: Dict[str, Tuple[np.ndarray, np.ndarray]]
+    path_frames: Dict[str, str] = field(default_factory=dict)
+    pushes: List[Tuple[float, str, np.ndarray]] = field(default_factory=list)
 
     @classmethod
     def read(cls, path: str) -> 'RecordedRun':
@@ -83,15 +108,16 @@ class RecordedRun:
         from mcap.reader import make_reader
         from mcap_ros2.decoder import DecoderFactory
 
-        urdf_xml, stamps, names, positions = None, [], None, []
+        urdf_xml, stamps, names, positions, pushes = None, [], None, [], []
         paths: Dict[str, Dict[float, np.ndarray]] = {}
+        frames: Dict[str, str] = {}
         try:
             with open(_mcap_file(path), 'rb') as stream:
                 reader = make_reader(stream, decoder_factories=[DecoderFactory()])
                 summary = reader.get_summary()
                 wanted = [c.topic for c in summary.channels.values()
                           if c.topic.endswith(('joint_states', DESCRIPTION_TOPIC_SUFFIX))
-                          or summary.schemas[c.schema_id].name == PATH_TYPE]
+                          or summary.schemas[c.schema_id].name in (PATH_TYPE, WRENCH_TYPE)]
                 for schema, channel, _, msg in reader.iter_decoded_messages(topics=wanted):
                     topic, kind = channel.topic, schema.name
                     if kind == JOINT_STATE_TYPE and topic.endswith('joint_states'):
@@ -100,7 +126,12 @@ class RecordedRun:
                         if list(msg.name) == names and len(msg.position) == len(names):
                             stamps.append(_stamp(msg.header))
                             positions.append(np.asarray(msg.position, dtype=float))
+                    elif kind == WRENCH_TYPE:
+                        pushes.append((_stamp(msg.header), msg.header.frame_id, np.array(
+                            [msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z])))
                     elif kind == PATH_TYPE:
+                        if msg.poses:
+                            frames[topic] = msg.header.frame_id
                         poses = paths.setdefault(topic, {})
                         for pose in msg.poses:
                             p = pose.pose.position
@@ -117,12 +148,21 @@ class RecordedRun:
                    joint_positions=np.asarray(positions)[order],
                    paths={topic: (np.array(sorted(poses)),
                                   np.array([poses[t] for t in sorted(poses)]).reshape(-1, 3))
-                          for topic, poses in paths.items()})
+                          for topic, poses in paths.items()},
+                   path_frames=frames, pushes=sorted(pushes, key=lambda push: push[0]))
 
     def joints_at(self, t: float) -> Dict[str, float]:
         """The newest joint positions stamped at or before ``t`` [s] (the first, before it)."""
         index = max(int(np.searchsorted(self.joint_times, t, side='right')) - 1, 0)
         return dict(zip(self.joint_names, self.joint_positions[index].tolist()))
+
+    def push_at(self, t: float) -> Optional[Tuple[str, np.ndarray]]:
+        """The push in force at ``t`` [s]: (link, force [N]) of the last one sent, or None."""
+        now = None
+        for stamp, link, force in self.pushes:
+            if stamp <= t:
+                now = (link, force) if np.any(force) else None
+        return now
 
     def path_between(self, topic: str, start: float, end: float) -> np.ndarray:
         """The poses of a Path topic stamped in [start, end] [s], as positions (K, 3) [m]."""

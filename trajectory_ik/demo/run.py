@@ -3,8 +3,9 @@
 arm_sim and ik_controller run as two processes over DDS; the 7-DOF arm's hand follows a circle
 and a figure-eight; a table of hand errors and a plot come out. It exits by itself.
 
-    python -m trajectory_ik.demo [--output DIR] [--realtime] [--speed M_PER_S]
+    python -m trajectory_ik.demo [--output DIR] [--realtime] [--speed M_PER_S] [--pliant]
                                  [--record RUN.mcap] [--view [--port PORT]] [--no-animation]
+                                 [--robot {arm7,dual_arm}]
 
 By default the two processes run in lock-step (one physics step per command, exchanged over
 DDS), so the numbers are the method's own and the same on any machine. ``--realtime`` paces
@@ -15,6 +16,11 @@ MCAP recording that ``ros2 bag`` and Foxglove open; otherwise only what the anim
 into ``DIR/animation.mcap``), and after the run ``DIR/demo.gif`` is rendered from it: the arm
 drawing the two paths. ``--view`` also starts ``arm_view`` and prints the address of its 3-D
 view.
+
+``--pliant`` runs arm_sim in pliant mode and pushes the hand aside during each shape, then
+draws the circle again with stiff servos and the same push (:mod:`.motions`); its table adds
+the deviations the pushes caused, and its pictures are ``DIR/pliant.png`` and
+``DIR/pliant.gif``. ``--robot dual_arm`` is the two-arm demo (:mod:`.dual_arm`).
 """
 from __future__ import annotations
 
@@ -25,27 +31,40 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 
 from trajectory_ik.core.errors import TrajectoryIKError
-from trajectory_ik.demo import example_paths as paths
-from trajectory_ik.demo.recording import ANIMATION_TOPICS
+from trajectory_ik.demo.controller_client import ControllerClient
+from trajectory_ik.demo.controller_client import spin_for
+from trajectory_ik.demo.motions import DEMO_MOTIONS
+from trajectory_ik.demo.motions import ModeSwitch
+from trajectory_ik.demo.motions import Motion
+from trajectory_ik.demo.motions import motions_for
+from trajectory_ik.demo.motions import push_deviations
+from trajectory_ik.demo.motions import shape_path
+from trajectory_ik.demo.motions import WRENCH_TOPIC
+from trajectory_ik.demo.recording import animation_topics
 from trajectory_ik.demo.recording import start_recorder
+from trajectory_ik.demo.report import PLOT_TITLES
+from trajectory_ik.demo.report import print_table
+from trajectory_ik.demo.report import write_plot
 
-SHAPES = ('circle', 'figure-eight')
 EXECUTED_PATH = '/ik_controller/executed_path'
 JOINT_STATES = '/joint_states'
+#: How long a trajectory may take to be accepted [s of wall time].
+ACCEPT_TIMEOUT_S = 30.0
+ROBOTS = ('arm7', 'dual_arm')
 
 
-def start_nodes(lockstep: bool, log_dir: str) -> list:
+def start_nodes(lockstep: bool, log_dir: str, arm_sim_args: Sequence[str] = ()) -> list:
     """Start arm_sim and ik_controller as their own processes (as `ros2 run` would)."""
     env = dict(os.environ)
     common = ['--ros-args', '-p', f'lockstep:={str(lockstep).lower()}']
     # The controller runs on the simulator's /clock, so a simulator that falls behind the
     # wall clock slows the reference with it instead of leaving the arm behind.
-    extra = {'arm_sim': [], 'ik_controller': ['-p', 'use_sim_time:=true']}
+    extra = {'arm_sim': list(arm_sim_args), 'ik_controller': ['-p', 'use_sim_time:=true']}
     processes = []
     for module in ('arm_sim', 'ik_controller'):
         log = open(os.path.join(log_dir, module + '.log'), 'w')
@@ -71,79 +90,14 @@ def stop_nodes(processes: list) -> list:
     return codes
 
 
-class DemoClient:
-    """Sends the trajectories and records the hand paths the controller reports.
-
-    It listens only to ``~/reference_path`` and ``~/executed_path`` (2 Hz, the RViz outputs),
-    so it hardly loads the machine: pairs of r_n and the measured hand f(q_n) every 20 ms.
-    """
+class DemoClient(ControllerClient):
+    """The demo's node and its :class:`.ControllerClient` of ``ik_controller``."""
 
     def __init__(self, context):
-        from nav_msgs.msg import Path
         import rclpy
-        from trajectory_msgs.msg import MultiDOFJointTrajectory
 
         self.node = rclpy.create_node('trajectory_ik_demo', context=context)
-        self.reference = {}   # stamp [s] -> reference position r_n
-        self.executed = {}    # stamp [s] -> measured hand position f(q_n)
-        self.node.create_subscription(Path, '/ik_controller/reference_path',
-                                      lambda m: self._on_path(m, self.reference), 10)
-        self.node.create_subscription(Path, '/ik_controller/executed_path',
-                                      lambda m: self._on_path(m, self.executed), 10)
-        self.publisher = self.node.create_publisher(MultiDOFJointTrajectory,
-                                                    '/ik_controller/trajectory', 10)
-
-    @staticmethod
-    def _on_path(msg, into: dict) -> None:
-        for pose in msg.poses:
-            p = pose.pose.position
-            stamp = round(pose.header.stamp.sec + 1e-9 * pose.header.stamp.nanosec, 6)
-            into[stamp] = np.array([p.x, p.y, p.z])
-
-    @property
-    def latest(self) -> float:
-        """The newest instant both paths have reached [controller time, s]."""
-        common = self.reference.keys() & self.executed.keys()
-        return max(common) if common else -1.0
-
-    def hand(self) -> np.ndarray:
-        """The latest measured hand position."""
-        return self.executed[max(self.executed)]
-
-    def pairs(self, since: float) -> tuple:
-        """(stamps, reference, executed) from ``since`` on, in time order."""
-        stamps = sorted(t for t in self.reference.keys() & self.executed.keys() if t >= since)
-        return (np.array(stamps), np.array([self.reference[t] for t in stamps]),
-                np.array([self.executed[t] for t in stamps]))
-
-    def send(self, times, positions, velocities):
-        from builtin_interfaces.msg import Duration
-        from geometry_msgs.msg import Transform
-        from geometry_msgs.msg import Twist
-        from trajectory_msgs.msg import MultiDOFJointTrajectory
-        from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
-        msg = MultiDOFJointTrajectory()
-        msg.header.frame_id = 'base_link'
-        for t, p, v in zip(times, positions, velocities):
-            transform = Transform()
-            (transform.translation.x, transform.translation.y,
-             transform.translation.z) = (float(x) for x in p)
-            twist = Twist()
-            twist.linear.x, twist.linear.y, twist.linear.z = (float(x) for x in v)
-            msg.points.append(MultiDOFJointTrajectoryPoint(
-                transforms=[transform], velocities=[twist],
-                time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1) * 1e9)))))
-        self.publisher.publish(msg)
-
-
-def spin_for(executor, seconds: float, condition=None) -> bool:
-    """Spin for up to ``seconds`` of wall time, or until ``condition()`` holds."""
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        executor.spin_once(timeout_sec=0.01)
-        if condition is not None and condition():
-            return True
-    return condition is None
+        super().__init__(self.node)
 
 
 @dataclass
@@ -156,7 +110,8 @@ class DemoOptions:
         speed: hand speed [m/s].
         record: where to record every topic (a ``.mcap`` file or a bag folder), or None.
         view: start ``arm_view`` on ``port`` (localhost).
-        animation: render ``output/demo.gif`` after the run.
+        animation: render ``output/<name>.gif`` after the run.
+        pliant: the pliant demo (arm_sim in pliant mode, pushes; see :mod:`.motions`).
     """
 
     output: str = 'demo_output'
@@ -166,6 +121,12 @@ class DemoOptions:
     view: bool = False
     port: int = 8080
     animation: bool = True
+    pliant: bool = False
+
+    @property
+    def name(self) -> str:
+        """The name of the demo's plot and animation: ``demo`` or ``pliant``."""
+        return 'pliant' if self.pliant else 'demo'
 
     @property
     def recording(self) -> Optional[str]:
@@ -182,40 +143,50 @@ def start_view(port: int, log_dir: str) -> subprocess.Popen:
                              '-p', f'port:={port}'], stdout=log, stderr=subprocess.STDOUT)
 
 
+def ros_domain() -> int:
+    """Stay on this machine, in a domain of our own unless the caller chose one."""
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+    return int(os.environ['ROS_DOMAIN_ID'])
+
+
 def run_demo(options: DemoOptions) -> int:
     """Run the whole demo; return the process exit status."""
+    from geometry_msgs.msg import WrenchStamped
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     output = options.output
     os.makedirs(output, exist_ok=True)
-    # Stay on this machine, in a domain of our own unless the caller chose one.
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
+    domain = ros_domain()
     recording = options.recording
     if options.record and os.path.exists(options.record):
         print(f'{options.record} exists already: record to a new name', file=sys.stderr)
         return 2
     if recording and not options.record and os.path.exists(recording):
         os.remove(recording)   # the animation's recording of an earlier run
-    print(f'trajectory_ik demo: starting arm_sim and ik_controller '
-          f"({'lock-step' if options.lockstep else 'real time, 1 kHz'}); logs in {output}/",
-          flush=True)
-    processes = start_nodes(options.lockstep, output)
+    print(f'trajectory_ik demo: starting arm_sim{" in pliant mode" if options.pliant else ""} '
+          f"and ik_controller ({'lock-step' if options.lockstep else 'real time, 1 kHz'}); "
+          f'logs in {output}/', flush=True)
+    motions = motions_for(options.pliant)
+    processes = start_nodes(options.lockstep, output,
+                            ['-p', 'control_mode:=pliant'] if options.pliant else ())
     helpers = []   # stopped after the nodes, so the recording holds their last messages
     if recording:
         helpers.append(start_recorder(recording, output, None if options.record
-                                      else ANIMATION_TOPICS))
+                                      else animation_topics(pushes=options.pliant)))
     if options.view:
         helpers.append(start_view(options.port, output))
     context = rclpy.Context()
-    rclpy.init(context=context, domain_id=int(os.environ['ROS_DOMAIN_ID']))
+    rclpy.init(context=context, domain_id=domain)
     executor = SingleThreadedExecutor(context=context)
     client = DemoClient(context)
     executor.add_node(client.node)
+    wrenches = (client.node.create_publisher(WrenchStamped, WRENCH_TOPIC, 10)
+                if options.pliant else None)
     # Who must be listening before the trajectories go: to the paths, us and the recorder (the
     # view listens to them only while a browser is connected); to the joint states, the
-    # controller, the recorder and the view.
+    # controller, the recorder and the view; to the pushes, arm_sim.
     path_listeners = 1 + bool(recording)
     state_listeners = 1 + bool(recording) + options.view
     results = None
@@ -223,14 +194,18 @@ def run_demo(options: DemoOptions) -> int:
         ready = spin_for(executor, 30.0, lambda: client.latest > 0.0
                          and client.publisher.get_subscription_count() > 0
                          and client.node.count_subscribers(EXECUTED_PATH) >= path_listeners
-                         and client.node.count_subscribers(JOINT_STATES) >= state_listeners)
+                         and client.node.count_subscribers(JOINT_STATES) >= state_listeners
+                         and (wrenches is None or wrenches.get_subscription_count() > 0))
         if not ready or any(p.poll() is not None for p in processes + helpers):
             print('the nodes did not come up; see the logs', file=sys.stderr)
             return 1
         if options.view:
             _announce_view(options.port)
         spin_for(executor, 0.5)
-        results = run_shapes(executor, client, options.speed)
+        switch = ModeSwitch(client.node, executor) if options.pliant else None
+        if switch is not None:
+            switch.mode = 'pliant'   # as started
+        results = run_shapes(executor, client, options.speed, motions, switch, wrenches)
         if options.view:
             _hold_view()
     finally:
@@ -241,8 +216,11 @@ def run_demo(options: DemoOptions) -> int:
     if results is None:
         return 1
     print_table(results)
-    plot = os.path.join(output, 'demo.png')
-    write_plot(results, plot)
+    if options.pliant:
+        print(f'push: {motions[0].push.describe()} of each trajectory; end: the hand '
+              'error at the end\n')
+    plot = os.path.join(output, options.name + '.png')
+    write_plot(results, plot, PLOT_TITLES[options.name])
     print(f'plot written to {plot}; nodes exited with {codes}')
     if options.record:
         print(f'recording written to {options.record}')
@@ -251,49 +229,86 @@ def run_demo(options: DemoOptions) -> int:
               file=sys.stderr)
         return 1
     if options.animation:
-        _write_animation(recording, os.path.join(output, 'demo.gif'), results)
+        from trajectory_ik.demo.animation import Segment
+        from trajectory_ik.demo.animation import write_demo_animation
+        write_demo_animation(recording, os.path.join(output, options.name + '.gif'),
+                             [Segment(label, r['began'], r['began'] + r['duration'] + 0.3)
+                              for label, r in results.items()])
     return 0 if all(code == 0 for code in codes) else 1
 
 
-def run_shapes(executor, client: 'DemoClient', speed: float) -> Optional[dict]:
-    """Send the circle, then the figure-eight; return their results (None: the loop stalled).
+def started(executor, client: ControllerClient, sequence: int) -> Optional[float]:
+    """Wait for trajectory ``sequence``'s start [controller time, s] (None: not accepted).
 
-    Each result: reference and measured hand paths, errors, duration, length and ``began``,
-    the controller time [s] the trajectory was sent at.
+    Raises:
+        TrajectoryError: if the controller rejected it.
+    """
+    spin_for(executor, ACCEPT_TIMEOUT_S, lambda: client.start_time(sequence) is not None)
+    return client.start_time(sequence)
+
+
+def run_shapes(executor, client: ControllerClient, speed: float,
+               motions: Sequence[Motion] = DEMO_MOTIONS, switch: Optional[ModeSwitch] = None,
+               wrenches=None) -> Optional[dict]:
+    """Draw each motion's shape in turn; return their results (None: the loop stalled).
+
+    Args:
+        executor, client: spinning the demo's node; the controller's client.
+        speed: hand speed [m/s].
+        motions: what to draw, in which control mode, with which push.
+        switch: sets arm_sim's control mode (needed by motions that name one).
+        wrenches: the publisher of ``arm_sim/external_wrench`` (needed by pushes).
+
+    Returns:
+        By label: reference and measured hand paths, ``times`` since the start [s], errors,
+        duration, length, ``began`` (the controller time [s] the trajectory started at), and
+        with a push, ``push`` [N] and the :func:`.motions.push_deviations`.
     """
     results = {}
-    for shape in SHAPES:
-        start = client.hand().copy()
-        if shape == 'circle':
-            times, positions, velocities = paths.circle(start, radius=0.1, speed=speed)
-        else:
-            times, positions, velocities = paths.figure_eight(start, size=0.12, speed=speed)
-        began = client.latest   # the controller's own time (simulated in lock-step)
-        client.send(times, positions, velocities)
-        wall = time.monotonic()
+    for motion in motions:
+        if motion.control_mode is not None:
+            switch.set(motion.control_mode)
+        times, positions, velocities = shape_path(motion.shape, client.hand().copy(), speed)
+        began = started(executor, client, client.send(times, positions, velocities))
+        if began is None:
+            print(f'{motion.label}: the trajectory was not accepted', file=sys.stderr)
+            return None
+        if motion.push is not None:
+            for msg in motion.push.messages(began):
+                wrenches.publish(msg)
         duration = times[-1] + 0.3
-        next_report = 0.0
-        while client.latest - began < duration:
-            if time.monotonic() - wall > 20 * duration + 30:
-                print('the loop stalled', file=sys.stderr)
-                return None
-            elapsed = client.latest - began
-            if elapsed >= next_report:
-                _, reference, executed = client.pairs(client.latest - 0.05)
-                error = (np.linalg.norm(reference[-1] - executed[-1])
-                         if len(reference) else 0.0)
-                print(f'  {shape:>12}: {100 * min(elapsed / duration, 1):5.1f}%  '
-                      f'hand error {1e3 * error:7.3f} mm', flush=True)
-                next_report += 0.5
-            spin_for(executor, 0.05)
-        stamps, reference, executed = client.pairs(began)
-        keep = stamps <= began + duration
-        results[shape] = dict(
-            reference=reference[keep], actual=executed[keep],
-            errors=np.linalg.norm(reference[keep] - executed[keep], axis=1),
+        if not _follow(executor, client, motion.label, began, duration):
+            return None
+        stamps, reference, executed = client.pairs(began, began + duration)
+        errors = np.linalg.norm(reference - executed, axis=1)
+        results[motion.label] = result = dict(
+            reference=reference, actual=executed, times=stamps - began, errors=errors,
             duration=times[-1], length=_path_length(positions), began=began)
+        if motion.push is not None:
+            result.update(push=float(np.linalg.norm(motion.push.force)),
+                          **push_deviations(stamps - began, errors, motion.push))
         spin_for(executor, 0.3)
     return results
+
+
+def _follow(executor, client: ControllerClient, label: str, began: float,
+            duration: float) -> bool:
+    """Spin until the controller's paths reach ``began + duration``, showing progress."""
+    wall = time.monotonic()
+    next_report = 0.0
+    while client.latest - began < duration:
+        if time.monotonic() - wall > 20 * duration + 30:
+            print('the loop stalled', file=sys.stderr)
+            return False
+        elapsed = client.latest - began
+        if elapsed >= next_report:
+            _, reference, executed = client.pairs(client.latest - 0.05)
+            error = np.linalg.norm(reference[-1] - executed[-1]) if len(reference) else 0.0
+            print(f'  {label:>20}: {100 * max(min(elapsed / duration, 1), 0):5.1f}%  '
+                  f'hand error {1e3 * error:7.3f} mm', flush=True)
+            next_report += 0.5
+        spin_for(executor, 0.05)
+    return True
 
 
 def _announce_view(port: int) -> None:
@@ -311,79 +326,24 @@ def _hold_view() -> None:
             pass
 
 
-def _write_animation(recording: str, path: str, results: dict, robot: str = 'arm7') -> None:
-    """The animation of the run, rendered from its recording (one segment per shape).
-
-    ``robot`` names the demo's camera in :data:`trajectory_ik.demo.animation.CAMERAS`: a demo
-    of another robot (``--robot dual_arm``) adds its camera there and passes its name.
-    """
-    from trajectory_ik.demo.animation import animate
-    from trajectory_ik.demo.animation import CAMERAS
-    from trajectory_ik.demo.animation import Segment
-
-    segments = [Segment(shape, r['began'], r['began'] + r['duration'] + 0.3)
-                for shape, r in results.items()]
-    started = time.monotonic()
-    frames = animate(recording, path, segments=segments, camera=CAMERAS[robot])
-    print(f'animation written to {path} ({frames} frames, '
-          f'{os.path.getsize(path) / 1e6:.1f} MB, rendered in {time.monotonic() - started:.1f} s)')
-
-
 def _path_length(positions: np.ndarray) -> float:
     return float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1)))
 
 
-def print_table(results: dict) -> None:
-    """The per-trajectory table of hand errors."""
-    print()
-    print(f"{'trajectory':<14}{'length [m]':>11}{'time [s]':>10}{'RMS [mm]':>10}"
-          f"{'max [mm]':>10}{'samples':>9}")
-    for shape, r in results.items():
-        e = r['errors']
-        print(f'{shape:<14}{r["length"]:>11.3f}{r["duration"]:>10.2f}'
-              f'{1e3 * np.sqrt(np.mean(e ** 2)):>10.4f}{1e3 * np.max(e):>10.4f}{len(e):>9d}')
-    print()
-
-
-def write_plot(results: dict, path: str) -> None:
-    """Reference vs actual path (y–z plane) per trajectory, and hand error over time."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    figure, axes = plt.subplots(2, len(results), figsize=(5.5 * len(results), 8.5))
-    axes = np.atleast_2d(axes).reshape(2, -1)
-    for column, (shape, r) in enumerate(results.items()):
-        top, bottom = axes[0, column], axes[1, column]
-        top.plot(r['reference'][:, 1], r['reference'][:, 2], '--', lw=2.5, color='0.6',
-                 label='reference traj(t)')
-        top.plot(r['actual'][:, 1], r['actual'][:, 2], '-', lw=1.0, color='tab:orange',
-                 label='hand (measured)')
-        top.set_title(f'{shape}: hand path')
-        top.set_xlabel('y [m]')
-        top.set_ylabel('z [m]')
-        top.set_aspect('equal', adjustable='datalim')
-        top.legend(loc='upper right', fontsize=8)
-        t = np.arange(len(r['errors'])) * r['duration'] / max(len(r['errors']), 1)
-        bottom.plot(t, 1e3 * r['errors'], color='tab:blue', lw=0.8)
-        bottom.set_title(f"{shape}: hand error, RMS {1e3 * np.sqrt(np.mean(r['errors'] ** 2)):.3f}"
-                         ' mm')
-        bottom.set_xlabel('time [s]')
-        bottom.set_ylabel('|reference − hand| [mm]')
-        bottom.grid(alpha=0.3)
-    figure.suptitle('trajectory_ik: 7-DOF arm, ik_controller + arm_sim over ROS 2 topics')
-    figure.tight_layout()
-    figure.savefig(path, dpi=90)
-    plt.close(figure)
-
-
-def main(argv=None) -> None:
-    """Entry point of ``make demo``."""
+def parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m trajectory_ik.demo`` (every demo's options)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--robot', choices=ROBOTS, default='arm7',
+                        help='arm7: the 7-DOF arm (default); dual_arm: two arms of one robot, '
+                        'two controllers (takes --output, --realtime, --no-animation)')
     parser.add_argument('--output', default='demo_output', help='folder for the plot and logs')
     parser.add_argument('--realtime', action='store_true',
                         help='pace the simulator to the wall clock instead of lock-step')
     parser.add_argument('--speed', type=float, default=0.2, help='hand speed [m/s]')
+    parser.add_argument('--pliant', action='store_true',
+                        help='arm_sim in pliant mode (soft joints), the hand pushed aside '
+                        'during each shape, then the circle with stiff servos and the same '
+                        'push: DIR/pliant.png and DIR/pliant.gif')
     parser.add_argument('--record', metavar='PATH',
                         help='record every topic into a rosbag2 MCAP recording (PATH.mcap: '
                         'one file; else a bag folder)')
@@ -391,12 +351,30 @@ def main(argv=None) -> None:
                         help='start arm_view and print the address of its 3-D view')
     parser.add_argument('--port', type=int, default=8080, help="arm_view's port (--view)")
     parser.add_argument('--no-animation', dest='animation', action='store_false',
-                        help='do not render DIR/demo.gif')
-    args = parser.parse_args(argv)
+                        help='do not render the animation (DIR/demo.gif, pliant.gif or '
+                        'dual_arm.gif)')
+    return parser
+
+
+def main(argv=None) -> None:
+    """Entry point of ``make demo`` and ``python -m trajectory_ik.demo``."""
+    from trajectory_ik.demo import dual_arm
+
+    command_line = parser()
+    args = command_line.parse_args(argv)
+    if args.robot == 'dual_arm':
+        defaults = command_line.parse_args([])
+        others = [f'--{name.replace("_", "-")}' for name in ('speed', 'pliant', 'record', 'view',
+                                                             'port')
+                  if getattr(args, name) != getattr(defaults, name)]
+        if others:
+            command_line.error(f"--robot dual_arm does not take {', '.join(others)}")
     options = DemoOptions(output=args.output, lockstep=not args.realtime, speed=args.speed,
                           record=args.record, view=args.view, port=args.port,
-                          animation=args.animation)
+                          animation=args.animation, pliant=args.pliant)
     try:
+        if args.robot == 'dual_arm':
+            sys.exit(dual_arm.run(options))
         sys.exit(run_demo(options))
     except KeyboardInterrupt:
         sys.exit(130)

@@ -258,10 +258,12 @@ class ArmSimNode(Node):
             self.step()
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
+        # Stamped (simulated time): from the step nearest the stamp; zero or past: the next.
         try:
-            self.sim.set_external_wrench(msg.header.frame_id or self.model.tip_frame,
-                                         vector_array(msg.wrench.force),
-                                         vector_array(msg.wrench.torque))
+            self.sim.wrenches.schedule(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+                                       msg.header.frame_id or self.model.tip_frame,
+                                       vector_array(msg.wrench.force),
+                                       vector_array(msg.wrench.torque))
         except SimulationError as exc:
             self.warnings.warn('wrench', f'external wrench ignored: {exc}')
 
@@ -294,6 +296,7 @@ class ArmSimNode(Node):
     def step(self) -> None:
         """One physics step with the latest commands or references (or holding), then publish."""
         self._apply_changes()
+        self.sim.wrenches.start_due(self.sim.time + 0.5 * self.time_step)
         timeout = None if self.lockstep else self.parameters.values['command_timeout']
         if self.control_mode == 'pliant':
             # The state this step makes is read by the controller about a period from now: it

@@ -10,16 +10,20 @@ topics cost it a few µs a message and the loop next door one more reader), and 
 stamped with their receive time, as ``ros2 bag record`` stamps them. Each topic's connection
 is written when its first message comes, with the QoS profiles its publishers offer.
 ``robot_description`` is the URDF of the recorder's own robot parameters (as
-robot_state_publisher would latch it), so a recording shows its robot.
+robot_state_publisher would latch it), so a recording shows its robot. A renamed node's or
+remapped controller's topics are known by the rest of their name (``left_ik/executed_path`` is
+an ``ik_controller/executed_path``, ``left_arm_controller/commands`` a command topic).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import replace
 import time
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped
+from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Path
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
@@ -88,8 +92,20 @@ TOPICS = {topic.name: topic for topic in (
     RecordedTopic('ik_controller/waypoint_markers', MarkerArray, latched=True),
     RecordedTopic('ik_controller/obstacles', MarkerArray),
     RecordedTopic('arm_sim/end_effector_pose', PoseStamped),
+    RecordedTopic('arm_sim/external_wrench', WrenchStamped),
     RecordedTopic(names.DIAGNOSTICS_TOPIC, DiagnosticArray),
 )}
+
+
+def known_topic(name: str) -> Optional[RecordedTopic]:
+    """The topic ``name`` is, or a renamed node's or controller's copy of one (else None)."""
+    if name in TOPICS:
+        return TOPICS[name]
+    node, _, rest = name.partition('/')
+    for known in TOPICS.values():
+        if node and rest and known.name.partition('/')[2] == rest:
+            return replace(known, name=name)
+    return None
 
 
 def subscription_qos(topic: RecordedTopic) -> QoSProfile:
@@ -108,8 +124,9 @@ class RecorderOptions:
         '', 'where the recording goes: a .mcap file, else a rosbag2 directory; must not '
         'exist', read_only=True)
     topics: list = setting(
-        list(TOPICS), "topics to record, from the loop's own (relative names follow the "
-        'namespace)', kind='string[]', read_only=True)
+        list(TOPICS), "topics to record, from the loop's own or a renamed node's "
+        '(left_ik/executed_path); relative names follow the namespace', kind='string[]',
+        read_only=True)
 
 
 class RecorderNode(Node):
@@ -131,7 +148,7 @@ class RecorderNode(Node):
         path, topics = values['path'], list(values['topics'])
         if not path:
             raise ParameterError('path is empty: give the recording a file (.mcap) or folder')
-        unknown = [name for name in topics if name not in TOPICS]
+        unknown = [name for name in topics if known_topic(name) is None]
         if unknown:
             raise ParameterError(f"topics: cannot record {', '.join(unknown)}: the recorder "
                                  f"knows {', '.join(TOPICS)}")
@@ -145,7 +162,7 @@ class RecorderNode(Node):
             if name == ROBOT_DESCRIPTION:
                 self._write_robot_description(urdf_xml)
                 continue
-            topic = TOPICS[name]
+            topic = known_topic(name)
             self._queues.append((topic, self._polled.add(topic.msg_class, name,
                                                          subscription_qos(topic))))
         # On the steady clock: a simulated /clock that stops must not stop the recording.

@@ -2,11 +2,14 @@
 
 PyBullet clears external forces after every step, so :class:`ExternalWrenches` keeps them and
 applies them again before each one. Forces act at the origin of the link's URDF frame; forces
-and torques are in world axes (the URDF root link's frame).
+and torques are in world axes (the URDF root link's frame). A wrench can also be scheduled to
+take effect at a simulated time (as Gazebo's apply-wrench service takes a start time), so a
+push over topics lands on the same step in every lock-step run.
 """
 from __future__ import annotations
 
-from typing import Dict, Sequence, Tuple
+import itertools
+from typing import Dict, List, Sequence, Tuple
 
 import numpy as np
 import pybullet as p
@@ -39,6 +42,8 @@ class ExternalWrenches:
     def __init__(self, link_index: Dict[str, int]):
         self._link_index = link_index
         self.active: Dict[str, Tuple[list, list]] = {}
+        self._scheduled: List[tuple] = []   # (time, order, link, force, torque), by time
+        self._received = itertools.count()   # the order of receipt: equal times keep it
 
     def set(self, link_name: str, force: Sequence[float],
             torque: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
@@ -57,9 +62,32 @@ class ExternalWrenches:
         else:
             self.active[link_name] = (force.tolist(), torque.tolist())
 
+    def schedule(self, start_time: float, link_name: str, force: Sequence[float],
+                 torque: Sequence[float] = (0.0, 0.0, 0.0)) -> None:
+        """As :meth:`set`, once :meth:`start_due` reaches ``start_time`` [s].
+
+        Raises:
+            SimulationError: at once, if the link is unknown or the vectors are not three
+                finite numbers.
+        """
+        if link_name not in self._link_index:
+            self.set(link_name, force, torque)   # raises, saying why
+        force = finite_vector3(force, 'the external force')
+        torque = finite_vector3(torque, 'the external torque')
+        self._scheduled.append((float(start_time), next(self._received), link_name, force,
+                                torque))
+        self._scheduled.sort(key=lambda entry: entry[:2])
+
+    def start_due(self, time: float) -> None:
+        """Put in force, in time order, the scheduled wrenches due by ``time`` [s]."""
+        while self._scheduled and self._scheduled[0][0] <= time:
+            _, _, link, force, torque = self._scheduled.pop(0)
+            self.set(link, force, torque)
+
     def clear(self) -> None:
-        """Remove every wrench."""
+        """Remove every wrench, in force or scheduled."""
         self.active.clear()
+        self._scheduled.clear()
 
     def apply(self, client: int, body: int, poses: LinkPoses) -> None:
         """Apply the wrenches for the coming step."""

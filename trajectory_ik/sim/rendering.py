@@ -7,7 +7,8 @@ body in the scene would cost TinyRenderer several times the robot's own drawing 
 :class:`ArmRenderer` loads the robot once (meshes resolved and converted as for the
 simulation), poses it from joint positions by name (every joint of the URDF, not only a
 chain's) and returns the colour image with its depth, and projects world points into the
-same image, so what is drawn over it (paths) can be hidden where the arm is in front.
+same image, so what is drawn over it (paths) can be hidden where the arm is in front; it gives
+the posed links' frames, for what is drawn in a link's frame.
 """
 from __future__ import annotations
 
@@ -77,6 +78,7 @@ class ArmRenderer:
     Attributes:
         camera: as given.
         joint_names: every movable joint the renderer can pose.
+        tip_frame: the model's hand link.
 
     Raises:
         SimulationError: if PyBullet cannot load the robot.
@@ -85,6 +87,7 @@ class ArmRenderer:
     def __init__(self, model: RobotModel, camera: CameraView, *, floor: bool = True,
                  urdf_directory: Optional[str] = None):
         self.camera = camera
+        self.tip_frame = model.tip_frame
         # No gravity and never stepped: the simulation is only a posable, drawable body.
         self._sim = ArmSimulation(model, gravity=(0.0, 0.0, 0.0), urdf_directory=urdf_directory)
         client, body = self._sim.client, self._sim.body
@@ -133,6 +136,14 @@ class ArmRenderer:
             index = self._joint_index.get(name)
             if index is not None:
                 p.resetJointState(body, index, float(value), physicsClientId=client)
+
+    def link_pose(self, link_name: str) -> Tuple[np.ndarray, np.ndarray]:
+        """A link's frame in the world as posed: position [m], quaternion (x, y, z, w).
+
+        Raises:
+            SimulationError: if the robot has no such link.
+        """
+        return self._sim.link_pose(link_name)
 
     def render(self) -> Tuple[np.ndarray, np.ndarray]:
         """The picture of the robot as posed: RGB (H, W, 3) uint8 and eye depth (H, W) [m]."""
