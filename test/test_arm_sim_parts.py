@@ -1,4 +1,4 @@
-"""arm_sim's ROS-free parts: command groups, command intake, lock-step, references, pacing.
+"""arm_sim's ROS-free parts: command groups and intake, lock-step, references, pacing, pushes.
 
 Every time is given explicitly (monotonic ``now``), so nothing here depends on the machine's
 load.
@@ -13,6 +13,7 @@ from std_msgs.msg import Float64MultiArray
 
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.errors import RobotModelError
+from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.resources import own_share_directory
 from trajectory_ik.core.xacro_description import expand_xacro
 from trajectory_ik.ros.arm_sim_messages import CommandReader
@@ -21,6 +22,7 @@ from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.sim.command_groups import command_groups
 from trajectory_ik.sim.command_groups import group_chains
 from trajectory_ik.sim.command_intake import CommandIntake
+from trajectory_ik.sim.external_wrenches import ExternalWrenches
 from trajectory_ik.sim.lockstep_handshake import LockstepHandshake
 from trajectory_ik.sim.pacing import MAX_CATCH_UP
 from trajectory_ik.sim.pacing import Pacing
@@ -219,3 +221,30 @@ def test_pacing_catches_up_a_little_and_never_spirals():
 
 def test_the_bundled_dual_arm_has_a_ready_pose_per_arm():
     assert np.array_equal(bundled.ready_pose('dual_arm', 7), bundled.ready_pose('arm7', 7))
+
+
+# -- pushes scheduled in simulated time -----------------------------------------------------------
+
+
+def test_a_scheduled_push_starts_and_ends_at_its_times_in_order():
+    wrenches = ExternalWrenches({'tool0': 6, 'link_1': 0})
+    wrenches.schedule(1.6, 'tool0', [0.0, 0.0, 0.0])          # the end, sent with the start
+    wrenches.schedule(0.9, 'tool0', [0.0, 8.0, 0.0])
+    wrenches.schedule(0.0, 'link_1', [1.0, 0.0, 0.0])         # zero stamp: at the next step
+    wrenches.start_due(0.0005)
+    assert list(wrenches.active) == ['link_1']
+    wrenches.start_due(0.8995)
+    assert 'tool0' not in wrenches.active
+    wrenches.start_due(0.9005)
+    assert wrenches.active['tool0'] == ([0.0, 8.0, 0.0], [0.0, 0.0, 0.0])
+    wrenches.start_due(1.6005)
+    assert 'tool0' not in wrenches.active and 'link_1' in wrenches.active
+    # Refused on receipt, not when due; clear() drops what is scheduled too.
+    with pytest.raises(SimulationError, match='no such link'):
+        wrenches.schedule(2.0, 'nose', [1.0, 0.0, 0.0])
+    with pytest.raises(SimulationError, match='three finite numbers'):
+        wrenches.schedule(2.0, 'tool0', [math.nan, 0.0, 0.0])
+    wrenches.schedule(3.0, 'tool0', [0.0, 0.0, 5.0])
+    wrenches.clear()
+    wrenches.start_due(10.0)
+    assert wrenches.active == {}
