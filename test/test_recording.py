@@ -28,6 +28,7 @@ from trajectory_ik.core.errors import ParameterError
 from trajectory_ik.core.errors import RecordingError
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.ros.bag_writer import BagWriter
+from trajectory_ik.ros.recorder import known_topic
 from trajectory_ik.ros.recorder import RecorderNode
 from trajectory_ik.ros.recorder import TOPICS
 
@@ -151,6 +152,17 @@ def test_recorder_rejects_unknown_topics_and_no_path(ros_context, tmp_path):
         RecorderNode(context=ros_context, parameter_overrides=overrides)
 
 
+def test_a_renamed_nodes_topics_are_known_by_the_rest_of_their_name():
+    assert known_topic('left_ik/executed_path').msgtype == 'nav_msgs/msg/Path'
+    assert known_topic('left_ik/executed_path').name == 'left_ik/executed_path'
+    assert known_topic('left_arm_controller/commands').msgtype == (
+        'std_msgs/msg/Float64MultiArray')
+    assert known_topic('left_ik/waypoint_markers').latched
+    assert known_topic('arm_sim/external_wrench').msgtype == 'geometry_msgs/msg/WrenchStamped'
+    for unknown in ('tf', 'left_ik/tf', '/executed_path', 'executed_path'):
+        assert known_topic(unknown) is None, unknown
+
+
 @pytest.fixture(scope='module')
 def demo_recording(tmp_path_factory):
     """``python -m trajectory_ik.demo --record run.mcap``, as a user runs it."""
@@ -169,7 +181,8 @@ def test_demo_recording_holds_the_run(demo_recording):
     channels, messages, log_times, _ = read_mcap(recording)
     # Every topic of the loop that had a publisher, with its real type.
     expected = {name if name.startswith('/') else '/' + name: topic.msgtype
-                for name, topic in TOPICS.items() if name != 'ik_controller/obstacles'}
+                for name, topic in TOPICS.items()
+                if name not in ('ik_controller/obstacles', 'arm_sim/external_wrench')}
     assert {topic: kind for topic, (kind, _, _) in channels.items()} == expected
     for topic, times in log_times.items():
         assert times == sorted(times), f'{topic}: receipt times out of order'

@@ -1,7 +1,7 @@
-"""The pliant demo's push, as the demo makes it: arm_sim and ik_controller as processes.
+"""The demos' command line, and the pliant demo's push with the nodes as processes.
 
-In lock-step (one physics step per command or reference, exchanged over DDS), arm_sim starts
-in pliant mode; the demo's own client sends a circle and pushes the hand through
+The push: in lock-step (one physics step per command or reference, exchanged over DDS),
+arm_sim starts in pliant mode; the demo's own client sends a circle and pushes the hand through
 ``arm_sim/external_wrench``, stamped for a time after the trajectory's start (so the push lands
 on the same physics step in every run); then the same in velocity mode (stiff servos). The
 judge is what the controller reports: the reference and the measured hand.
@@ -16,6 +16,8 @@ from trajectory_ik.demo.motions import Motion
 from trajectory_ik.demo.motions import Push
 from trajectory_ik.demo.motions import WRENCH_TOPIC
 from trajectory_ik.demo.run import DemoClient
+from trajectory_ik.demo.run import main
+from trajectory_ik.demo.run import parser
 from trajectory_ik.demo.run import run_shapes
 from trajectory_ik.demo.run import start_nodes
 from trajectory_ik.demo.run import stop_nodes
@@ -64,3 +66,16 @@ def test_the_soft_arm_yields_to_the_push_and_comes_back_the_stiff_one_does_not(p
     # Released, the soft arm comes back onto the circle: within 1 mm at the end.
     assert pliant['end'] < 1e-3 and stiff['end'] < 1e-4
     np.testing.assert_allclose(pliant['actual'][-1], pliant['reference'][-1], atol=1e-3)
+
+
+def test_one_command_line_lists_every_demo_and_refuses_what_a_demo_does_not_take(capsys):
+    text = parser().format_help()
+    for option in ('--robot {arm7,dual_arm}', '--pliant', '--record', '--view', '--realtime',
+                   '--no-animation', '--speed', '--output', '--port'):
+        assert option in text, option
+    for argv, refused in ((['--robot', 'dual_arm', '--pliant'], '--pliant'),
+                          (['--robot', 'dual_arm', '--record', 'x.mcap'], '--record'),
+                          (['--robot', 'nao'], "invalid choice: 'nao'")):
+        with pytest.raises(SystemExit) as stopped:
+            main(argv)
+        assert stopped.value.code == 2 and refused in capsys.readouterr().err, argv
