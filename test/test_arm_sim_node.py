@@ -6,6 +6,7 @@ never for a wall-clock window.
 """
 import math
 
+from geometry_msgs.msg import WrenchStamped
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
@@ -18,6 +19,7 @@ from arm_sim_probe import SimProbe
 from arm_sim_probe import velocities
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.resources import own_share_directory
+from trajectory_ik.ros.conversions import seconds_to_time
 
 ARM = [f'joint_a{i}' for i in range(1, 8)]
 LEFT = [f'left_joint_a{i}' for i in range(1, 8)]
@@ -180,3 +182,23 @@ def test_parameters_are_checked_with_a_reason_and_read_back(probe):
         result, = sim.set(**{read_only: value})
         assert not result.successful and 'read-only' in result.reason, read_only
     assert sim.get('gravity_compensation', 'stiffness') == [True, 50.0]
+
+
+def test_a_push_stamped_in_wall_clock_time_is_applied_at_once(probe):
+    """A stamp far ahead of the simulated time (``now()`` of a wall clock) is not scheduled."""
+    sim = probe(lockstep=True)
+    pushes = sim.probe.create_publisher(WrenchStamped, '/arm_sim/external_wrench', 10)
+    sim.wait(lambda: pushes.get_subscription_count() > 0, 'arm_sim listening for pushes')
+    zeros = {'forward_velocity_controller': np.zeros(7)}
+    quiet = efforts(sim.exchange(zeros), ARM)
+    push = WrenchStamped()
+    push.header.stamp = seconds_to_time(1.8e9)
+    push.wrench.force.y = 20.0
+    pushes.publish(push)
+    # The servos hold the pushed arm: their torques change by the push's Jᵀ F.
+    for _ in range(500):
+        held = efforts(sim.exchange(zeros), ARM)
+        if np.abs(held - quiet).max() > 1.0:
+            break
+    assert np.abs(held - quiet).max() > 1.0, 'the push was never applied'
+    assert sim.stamp() < 0.5

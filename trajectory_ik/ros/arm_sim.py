@@ -73,6 +73,9 @@ from trajectory_ik.sim.pliant_reference import PliantFollower
 
 #: How often arm_sim looks up whether /clock and ~/end_effector_pose have listeners [s].
 LISTENER_CHECK_S = 0.1
+#: A wrench stamped further ahead of the simulated time is not scheduled but applied at once
+#: (its stamp is likely wall-clock time, as ``now()`` gives it) [s].
+MAX_WRENCH_LEAD_S = 10.0
 #: The parameters applied through the simulation, the drive or the node, by name.
 DRIVE_SETTINGS = {'stiffness': 'stiffness', 'damping_gain': 'damping',
                   'test_solver_iterations': 'test_iterations', 'test_warm_start': 'warm_start',
@@ -259,9 +262,15 @@ class ArmSimNode(Node):
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         # Stamped (simulated time): from the step nearest the stamp; zero or past: the next.
+        start = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        if start - self.sim.time > MAX_WRENCH_LEAD_S:
+            self.warnings.warn('wrench_stamp', f'external wrench stamped '
+                               f'{start - self.sim.time:.4g} s ahead of the simulated time: '
+                               'applied now (to schedule it, stamp it in simulated time, at '
+                               f'most {MAX_WRENCH_LEAD_S:g} s ahead)')
+            start = 0.0
         try:
-            self.sim.wrenches.schedule(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
-                                       msg.header.frame_id or self.model.tip_frame,
+            self.sim.wrenches.schedule(start, msg.header.frame_id or self.model.tip_frame,
                                        vector_array(msg.wrench.force),
                                        vector_array(msg.wrench.torque))
         except SimulationError as exc:
