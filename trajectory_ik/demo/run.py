@@ -215,6 +215,13 @@ def run_demo(options: DemoOptions) -> int:
         helper_codes = stop_nodes(helpers)
     if results is None:
         return 1
+    return _report(options, motions, results, codes, helper_codes)
+
+
+def _report(options: DemoOptions, motions: Sequence[Motion], results: dict, codes: list,
+            helper_codes: list) -> int:
+    """Table, plot and animation of a finished run; return the exit status."""
+    output, recording = options.output, options.recording
     print_table(results)
     if options.pliant:
         print(f'push: {motions[0].push.describe()} of each trajectory; end: the hand '
