@@ -7,7 +7,8 @@ lock-step), on the bundled 7-DOF arm with default gains. The hand draws a 4 cm c
 radius) in 4 s, once with stiff velocity servos (``control_mode: velocity``) and once pliantly
 (``control_mode: pliant``), in turn, ``runs`` times; between runs arm_sim is reset. The error is
 the controller's own ``~/tracking_error`` (reference vs. measured hand, every tick) while the
-trajectory runs. Reported: the RMS of each run and the median over runs of each mode, and the
+trajectory runs, without the ticks just after a stall of a process (:func:`undisturbed_rms`;
+the share left out is reported). Reported: the RMS of each run and the median over runs of each mode, and the
 median of the per-pair ratios pliant / stiff (the target: at most 1.5).
 
 Used by ``bench/run_all.py`` (section ``pliant_real_time``) and runnable alone.
@@ -36,6 +37,28 @@ RADIUS_M = 0.02
 DURATION_S = 4.0
 RAMP_S = 0.5
 MODES = ('velocity', 'pliant')
+#: A gap between two of the controller's error messages longer than this is a stall of a
+#: process (the controller, or the receiver), and the ticks until SETTLE_S after it are left out
+#: of the comparison, in both modes alike [s]: on a busy 2-core machine a 60 ms stall now and
+#: then costs either mode the hand's travel in that time, and which run it hits is chance.
+STALL_GAP_S = 0.01
+SETTLE_S = 0.2
+#: After arm_sim's reset the controller takes the arm up again before a run starts [s].
+SETTLE_AFTER_RESET_S = 1.0
+
+
+def undisturbed_rms(receipts, errors) -> tuple:
+    """RMS of ``errors`` [m] over the ticks no stall disturbed, and the share left out.
+
+    Args:
+        receipts: when each error message was received [s, monotonic], in order.
+        errors: the controller's ``~/tracking_error`` values [m].
+    """
+    receipts, errors = np.asarray(receipts, dtype=float), np.asarray(errors, dtype=float)
+    kept = np.ones(len(errors), dtype=bool)
+    for k in np.flatnonzero(np.diff(receipts) > STALL_GAP_S) + 1:
+        kept[k:] &= receipts[k:] > receipts[k] + SETTLE_S
+    return float(np.sqrt(np.mean(errors[kept] ** 2))), 1.0 - float(np.mean(kept))
 
 
 def circle(start) -> tuple:
@@ -90,9 +113,12 @@ def compare(runs: int, domain: int, log_dir: str) -> dict:
     node = rclpy.create_node('pliant_real_time', context=context)
     executor = EventsExecutor(context=context)
     executor.add_node(node)
-    errors, hands, stamps = [], [], []
-    node.create_subscription(Float64, '/ik_controller/tracking_error',
-                             lambda m: errors.append(m.data), 10000)
+    errors, receipts, hands, stamps = [], [], [], []
+
+    def on_error(msg) -> None:
+        receipts.append(time.monotonic())
+        errors.append(msg.data)
+    node.create_subscription(Float64, '/ik_controller/tracking_error', on_error, 10000)
     node.create_subscription(PoseStamped, '/ik_controller/current_pose',
                              lambda m: hands.append(m.pose.position), 10)
     from sensor_msgs.msg import JointState
@@ -103,7 +129,7 @@ def compare(runs: int, domain: int, log_dir: str) -> dict:
     parameters = AsyncParameterClient(node, 'arm_sim')
     reset = node.create_client(Trigger, '/arm_sim/reset')
     result = {'radius_m': RADIUS_M, 'duration_s': DURATION_S, 'runs': {m: [] for m in MODES},
-              'real_time_factor': {m: [] for m in MODES}}
+              'real_time_factor': {m: [] for m in MODES}, 'left_out': {m: [] for m in MODES}}
     try:
         if not _spin(executor, lambda: hands and trajectories.get_subscription_count()
                      and reset.service_is_ready() and parameters.services_are_ready(), 60.0):
@@ -114,7 +140,7 @@ def compare(runs: int, domain: int, log_dir: str) -> dict:
                 _spin(executor, done.done, 10.0)
                 done = reset.call_async(Trigger.Request())
                 _spin(executor, done.done, 10.0)
-                _spin(executor, lambda: False, 1.0)      # the controller takes the arm up
+                _spin(executor, lambda: False, SETTLE_AFTER_RESET_S)
                 start = hands[-1]
                 times, points, speeds = circle((start.x, start.y, start.z))
                 count, first = len(errors), len(stamps)
@@ -122,9 +148,9 @@ def compare(runs: int, domain: int, log_dir: str) -> dict:
                 _spin(executor, lambda: False, times[-1] + 0.3)
                 (w0, s0), (w1, s1) = stamps[first], stamps[-1]
                 result['real_time_factor'][mode].append((s1 - s0) / (w1 - w0))
-                run = np.array(errors[count:])
-                run = run[run > 0.0] if run.size else run
-                result['runs'][mode].append(1e3 * float(np.sqrt(np.mean(run ** 2))))
+                rms, left_out = undisturbed_rms(receipts[count:], errors[count:])
+                result['runs'][mode].append(1e3 * rms)
+                result['left_out'][mode].append(left_out)
         stiff, pliant = (np.array(result['runs'][m]) for m in MODES)
         result['stiff_rms_mm'] = float(np.median(stiff))
         result['pliant_rms_mm'] = float(np.median(pliant))

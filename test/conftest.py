@@ -3,12 +3,17 @@ import contextlib
 import itertools
 import os
 import random
+import sys
 import tempfile
 import time
 
 import domain_coordinator
 import pytest
 
+# The bench's measurements (bench/) are importable, so a test checks what the bench reports
+# by the same definition.
+sys.path.insert(1, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                'bench'))
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(100 + os.getpid() % 90))
 # Converted meshes go to a cache of the test run's own, not the user's home.
