@@ -55,15 +55,20 @@ class ControlledJoints:
                                                  for chain in self.chains]))
             for field in ('lower', 'upper', 'velocity', 'effort')))
 
-    def vector(self, values, what: str) -> np.ndarray:
-        """``values`` as ``dof`` finite floats, or a :class:`SimulationError` saying why not."""
+    def _shaped(self, values, what: str) -> np.ndarray:
+        """``values`` as ``dof`` floats (a new array), or a SimulationError saying why not."""
         try:
-            vector = np.asarray(values, dtype=float).reshape(-1)
+            vector = np.array(values, dtype=float).reshape(-1)
         except (TypeError, ValueError):
             raise SimulationError(f'{what} must be a list of numbers, got {values!r}') from None
         if vector.shape != (self.dof,):
             raise SimulationError(f'{what} has {vector.size} values but the arm has {self.dof} '
                                   f'joints ({", ".join(self.joint_names)})')
+        return vector
+
+    def vector(self, values, what: str) -> np.ndarray:
+        """``values`` as ``dof`` finite floats, or a :class:`SimulationError` saying why not."""
+        vector = self._shaped(values, what)
         if not np.isfinite(vector).all():
             raise SimulationError(f'{what} has non-finite values: {vector.tolist()}')
         return vector
@@ -74,13 +79,7 @@ class ControlledJoints:
         Raises:
             SimulationError: one sentence naming the first joint that is wrong.
         """
-        try:
-            q = np.array(positions, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise SimulationError(f'{what} must be a list of numbers, got {positions!r}') from None
-        if q.shape != (self.dof,):
-            raise SimulationError(f'{what} has {q.size} values but the arm has {self.dof} '
-                                  f'joints ({", ".join(self.joint_names)})')
+        q = self._shaped(positions, what)
         bad = [name for name, value in zip(self.joint_names, q) if not math.isfinite(value)]
         if bad:
             raise SimulationError(f'{what} must be finite, but is not for {", ".join(bad)}')
