@@ -85,7 +85,7 @@ class _NodeRig:
                                                names.RELIABLE)
         self.twists = client.create_publisher(TwistStamped, '/ik_controller/target_twist',
                                               names.RELIABLE)
-        client.create_subscription(Float64MultiArray, self.node.command_pub.topic_name,
+        client.create_subscription(Float64MultiArray, self.node.outputs.command_pub.topic_name,
                                    self._record_command, names.RELIABLE, raw=True)
         client.create_subscription(DiagnosticStatus, '/ik_controller/trajectory_status',
                                    self._record_status, STATUS_QOS)
@@ -95,7 +95,7 @@ class _NodeRig:
         self.executor.add_node(client)
         self.wait(lambda: all(p.get_subscription_count() for p in (
             self.states, self.trajectories, self.targets, self.twists))
-            and self.node.command_pub.get_subscription_count(), 'topics matched')
+            and self.node.outputs.command_pub.get_subscription_count(), 'topics matched')
 
     def close(self):
         """Release the simulator and nodes."""

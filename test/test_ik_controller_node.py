@@ -223,7 +223,7 @@ def test_optional_topics_find_new_listeners(ros_context):
             rig.run(3)
             rig.client.create_subscription(Float64, '/ik_controller/tracking_error',
                                            errors.append, 10)
-            publisher = rig.node.reference_topics.tracking_error
+            publisher = rig.node.outputs.references.tracking_error
             rig.wait(lambda: publisher.get_subscription_count() > 0, 'matched')
             if make is ClockedRig:   # let the node's next look-up be due (wall time)
                 since = time.monotonic()

@@ -41,7 +41,7 @@ def test_urdf_from_the_robot_description_topic(ros_context, executor):
 def test_position_interface_publishes_theta(ros_context):
     rig = Rig(ros_context, command_interface='position')
     try:
-        assert rig.node.command_pub.topic_name == '/forward_position_controller/commands'
+        assert rig.node.outputs.command_pub.topic_name == '/forward_position_controller/commands'
         rig.run(3)
         targets = np.array([rig.hand() + [0.0, -0.02, 0.0]])
         assert rig.send(trajectory_message([0.5], targets))['status'] == 'accepted'
@@ -101,7 +101,7 @@ def test_rviz_paths_keep_their_poses_while_nobody_listens(ros_context):
     paths = []
     try:
         rig.run(300)
-        assert rig.node.path_pubs[1].get_subscription_count() == 0
+        assert rig.node.outputs.path_pubs[1].get_subscription_count() == 0
         rig.client.create_subscription(Path, '/ik_controller/executed_path', paths.append, 10)
         rig.wait(lambda: paths, 'the executed path')
         assert len(paths[-1].poses) == 300 // PATH_EVERY

@@ -2,8 +2,13 @@
 from __future__ import annotations
 
 import enum
+from typing import Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticStatus
+
+
+#: The virtual hand this far from its reference, not for want of speed: out of reach [m].
+REACH_TOLERANCE_M = 1e-3
 
 
 class ControllerState(str, enum.Enum):
@@ -31,3 +36,27 @@ class ControllerState(str, enum.Enum):
                                                'catching up with the reference'),
         }.get(self, (DiagnosticStatus.OK, self.value))
         return level, message
+
+
+def state_after_tick(result, state: ControllerState, moving: bool,
+                     closest=None) -> Tuple[ControllerState, Optional[str]]:
+    """The state after a tick, and a warning when the reference has just gone out of reach.
+
+    Args:
+        result: the tick's :class:`~trajectory_ik.core.tick_result.TickResult`.
+        state: the state before the tick.
+        moving: whether the reference moves now.
+        closest: the closest collision pair, when collision avoidance held the step back.
+    """
+    if result.reference_residual > REACH_TOLERANCE_M:
+        if result.step_shortfall < 0.5:
+            return ControllerState.VELOCITY_LIMITED, None   # it could go there, not at once
+        warning = None
+        if state != ControllerState.OUT_OF_REACH:
+            why = ('held back by collision avoidance '
+                   f'({closest.body_a} – {closest.body_b} {closest.distance:.3f} m apart)'
+                   if closest else 'out of reach')
+            warning = (f'the reference is {why}: the hand goes as close as it can '
+                       f'({1e3 * result.reference_residual:.1f} mm short)')
+        return ControllerState.OUT_OF_REACH, warning
+    return (ControllerState.TRACKING if moving else ControllerState.HOLDING), None

@@ -17,11 +17,8 @@ import sys
 import time
 from typing import Optional
 
-from diagnostic_msgs.msg import DiagnosticArray
-from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import TwistStamped
-from nav_msgs.msg import Path
 import numpy as np
 import rclpy
 from rclpy.clock import Clock as RosClock
@@ -29,7 +26,6 @@ from rclpy.clock import ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
@@ -43,16 +39,15 @@ from trajectory_ik.core.errors import ParameterError
 from trajectory_ik.core.obstacles import ObstacleSet
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros import names
-from trajectory_ik.ros.cdr import float64_array_writer
 from trajectory_ik.ros.control_timer import ControlTimer
 from trajectory_ik.ros.control_timer import PeriodicJob
 from trajectory_ik.ros.controller_messages import controller_diagnostics
 from trajectory_ik.ros.controller_messages import PATH_EVERY
-from trajectory_ik.ros.controller_messages import PathRecorder
 from trajectory_ik.ros.controller_messages import TickTimes
-from trajectory_ik.ros.controller_messages import waypoint_markers
 from trajectory_ik.ros.controller_options import ControllerNodeOptions
+from trajectory_ik.ros.controller_outputs import ControllerOutputs
 from trajectory_ik.ros.controller_state import ControllerState
+from trajectory_ik.ros.controller_state import state_after_tick
 from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
 from trajectory_ik.ros.joint_state_decoding import JointStateError
 from trajectory_ik.ros.measured_joints import MeasuredJoints
@@ -61,7 +56,6 @@ from trajectory_ik.ros.obstacle_messages import avoidance_diagnostics
 from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
 from trajectory_ik.ros.parameters import ParameterTable
 from trajectory_ik.ros.process import run_node
-from trajectory_ik.ros.reference_topics import ReferenceTopics
 from trajectory_ik.ros.robot_description import load_robot_model
 from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
 from trajectory_ik.ros.robot_description import resolved_robot_values
@@ -75,12 +69,8 @@ from trajectory_ik.ros.throttled_log import LOG_THROTTLE_S
 from trajectory_ik.ros.throttled_log import ThrottledWarnings
 from trajectory_ik.ros.trajectory_intake import IntakeOutcome
 from trajectory_ik.ros.trajectory_intake import TrajectoryIntake
-from trajectory_ik.ros.trajectory_status import STATUS_QOS
-from trajectory_ik.ros.trajectory_status import STATUS_TOPIC
 from trajectory_ik.ros.trajectory_status import TrajectoryProgress
 
-#: The virtual hand this far from its reference, not for want of speed: out of reach [m].
-REACH_TOLERANCE_M = 1e-3
 #: Lock-step: joint states missing this long (wall time) mean the simulator is gone [s].
 LOCKSTEP_SILENCE_S = 1.0
 PATH_PERIOD_S = 0.5
@@ -137,17 +127,16 @@ class IKControllerNode(Node):
         self._ticks = 0
         self._last_tick_stamp: Optional[float] = None
         self.tick_times = TickTimes()
-        self.paths = PathRecorder(self.model.base_frame)
         self._create_topics()
         if self.lockstep:   # ticks come with joint states; timers only watch and report
             steady = RosClock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(0.02, self._watch_lockstep, clock=steady)
             self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=steady)
-            self.create_timer(PATH_PERIOD_S, self._publish_paths, clock=steady)
+            self.create_timer(PATH_PERIOD_S, lambda: self.outputs.publish_paths(), clock=steady)
         now = time.monotonic()
         self.periods = ControlTimer(self.controller.dt, [] if self.lockstep else [
             PeriodicJob(DIAGNOSTICS_PERIOD_S, now + 1.0, self._publish_diagnostics),
-            PeriodicJob(PATH_PERIOD_S, now + PATH_PERIOD_S, self._publish_paths)])
+            PeriodicJob(PATH_PERIOD_S, now + PATH_PERIOD_S, self.outputs.publish_paths)])
         self.timer = None if self.lockstep else self.create_timer(self.controller.dt,
                                                                   self._on_timer)
         self.get_logger().info(
@@ -156,21 +145,9 @@ class IKControllerNode(Node):
             f'{self.options.control_rate:g} Hz' + (' (lockstep)' if self.lockstep else ''))
 
     def _create_topics(self) -> None:
-        position = self.options.command_interface == 'position'
-        self.command_pub = self.create_publisher(
-            Float64MultiArray, names.POSITION_COMMAND_TOPIC if position else names.COMMAND_TOPIC,
-            names.RELIABLE)
-        self._command_writer = float64_array_writer(self.model.dof)   # None: rclpy's way
-        self._command_msg = Float64MultiArray()
-        self.reference_topics = ReferenceTopics(self, self.model.joint_names,
-                                                self.model.base_frame, every_tick=self.lockstep)
-        self.diagnostics_pub = self.create_publisher(DiagnosticArray, names.DIAGNOSTICS_TOPIC,
-                                                     10)
-        self.status_pub = self.create_publisher(DiagnosticStatus, STATUS_TOPIC, STATUS_QOS)
-        self.path_pubs = (self.create_publisher(Path, '~/reference_path', 1),
-                          self.create_publisher(Path, '~/executed_path', 1))
-        self.markers_pub = self.create_publisher(MarkerArray, '~/waypoint_markers',
-                                                 names.LATCHED)
+        self.outputs = ControllerOutputs(
+            self, self.model, position_interface=self.options.command_interface == 'position',
+            every_tick=self.lockstep)
         self.create_subscription(JointState, names.JOINT_STATES_TOPIC,
                                  self._guarded(self._on_joint_state, 'joint state'),
                                  names.RELIABLE, raw=True)
@@ -289,9 +266,7 @@ class IKControllerNode(Node):
         self._publish_statuses(self.progress.accepted(outcome.stamp, sequence,
                                                       len(received.waypoints.times),
                                                       outcome.start))
-        self.markers_pub.publish(waypoint_markers(received.waypoints.positions,
-                                                  self.model.base_frame,
-                                                  self.get_clock().now().to_msg()))
+        self.outputs.waypoints(received.waypoints.positions, self.get_clock().now().to_msg())
         self.get_logger().info(f'new trajectory: {len(received.waypoints.times)} points over '
                                f'{received.waypoints.times[-1]:.2f} s',
                                throttle_duration_sec=LOG_THROTTLE_S)
@@ -361,7 +336,7 @@ class IKControllerNode(Node):
         stamp = self.measured.stamp
         if self._last_tick_stamp is not None and stamp == self._last_tick_stamp:
             return  # a state answered already (the simulator's handshake)
-        if self.command_pub.get_subscription_count() == 0:
+        if self.outputs.command_pub.get_subscription_count() == 0:
             return  # nobody would hear the answer yet; the simulator will offer it again
         if self._last_tick_stamp is not None and stamp < self._last_tick_stamp:
             self.measured.resync_reason = 'simulation time went backwards'
@@ -413,16 +388,16 @@ class IKControllerNode(Node):
             self._resolve_rest_pose()
         self.state = self._state_after(result, now)
         previous, self.last_result = self.last_result, result
-        self._publish_command(result.theta if self.options.command_interface == 'position'
-                              else result.command)
+        self.outputs.command(result.theta if self.outputs.position_interface
+                             else result.command)
         self._ticks += 1
         if self.progress.active is not None:
             self._publish_statuses(self.progress.observe(
                 result.tracking_error, now, not controller.reference_moving(now),
                 self.collision.closest))
         if self._ticks % PATH_EVERY == 0 and previous is not None:
-            self.paths.add(now, previous.reference, result.measured_pose)   # r_n and f(q_n)
-        self.reference_topics.publish(now, self.controller.dt, result)
+            self.outputs.paths.add(now, previous.reference, result.measured_pose)  # r_n, f(q_n)
+        self.outputs.references.publish(now, self.controller.dt, result)
 
     def _resolve_rest_pose(self) -> None:
         if self.parameters.values['rest_pose'] is None:
@@ -433,51 +408,24 @@ class IKControllerNode(Node):
         self.state = ControllerState.HOLDING
 
     def _state_after(self, result, now: float) -> ControllerState:
-        if result.reference_residual > REACH_TOLERANCE_M:
-            if result.step_shortfall < 0.5:
-                return ControllerState.VELOCITY_LIMITED   # it could go there, only not at once
-            if self.state != ControllerState.OUT_OF_REACH:
-                closest = self.collision.closest if self.collision.constrained else None
-                why = ('held back by collision avoidance '
-                       f'({closest.body_a} – {closest.body_b} {closest.distance:.3f} m apart)'
-                       if closest else 'out of reach')
-                self.warnings.warn('reach', f'the reference is {why}: the hand goes as close '
-                                   f'as it can ({1e3 * result.reference_residual:.1f} mm short)')
-            return ControllerState.OUT_OF_REACH
-        moving = self.controller.reference_moving(now)
-        return ControllerState.TRACKING if moving else ControllerState.HOLDING
+        closest = self.collision.closest if self.collision.constrained else None
+        state, warning = state_after_tick(result, self.state,
+                                          self.controller.reference_moving(now), closest)
+        if warning:
+            self.warnings.warn('reach', warning)
+        return state
 
     # -- outputs --------------------------------------------------------------------------------
 
     def _publish_statuses(self, statuses: list) -> None:
-        for status in statuses:
-            self.status_pub.publish(status)
+        self.outputs.statuses(statuses)
 
     def publish_zero(self) -> None:
         """Command the arm to stop: zero velocity (or, on a position interface, to hold)."""
-        if self.options.command_interface == 'position':
-            hold = self.controller.theta if self.controller.seeded else self.measured.q
-            if hold is not None:
-                self._publish_command(self.model.limits.clip(hold))
-        else:
-            self._publish_command(np.zeros(self.model.dof))
-
-    def _publish_command(self, values: np.ndarray) -> None:
-        if self._command_writer is not None:
-            self.command_pub.publish(self._command_writer.serialize(values))
-        else:
-            self._command_msg.data = values.tolist()
-            self.command_pub.publish(self._command_msg)
-
-    def _publish_paths(self) -> None:
-        for publisher, poses in zip(self.path_pubs, (self.paths.reference, self.paths.executed)):
-            if publisher.get_subscription_count():   # building a Path costs: listeners only
-                path = PathRecorder.path(poses)
-                if path is not None:
-                    publisher.publish(path)
+        self.outputs.stop(self.controller.theta if self.controller.seeded else self.measured.q)
 
     def _publish_diagnostics(self) -> None:
-        self.diagnostics_pub.publish(controller_diagnostics(
+        self.outputs.diagnostics(controller_diagnostics(
             self.state, self.model.robot_name, stamp=self.get_clock().now().to_msg(),
             joint_state_timeout=self.measured.timeout, last_warning=self.warnings.latest,
             tick_times=self.tick_times.take(), timer_ticks=self.periods.ticks,
@@ -487,7 +435,7 @@ class IKControllerNode(Node):
     def shutdown(self) -> None:
         """Send the final stop command and give DDS a moment to deliver it."""
         self.publish_zero()
-        self.command_pub.wait_for_all_acked(rclpy.duration.Duration(seconds=0.5))
+        self.outputs.command_pub.wait_for_all_acked(rclpy.duration.Duration(seconds=0.5))
 
 
 def main(args=None) -> None:
