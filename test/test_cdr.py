@@ -16,7 +16,7 @@ from std_msgs.msg import MultiArrayDimension
 
 from rig import Rig
 from trajectory_ik.ros import cdr
-from trajectory_ik.ros import ik_controller
+from trajectory_ik.ros import controller_outputs
 from trajectory_ik.ros import joint_state_decoding
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.conversions import time_to_seconds
@@ -308,7 +308,7 @@ def test_commands_are_the_same_without_the_serialized_writer(ros_context, monkey
         def writer(count, fast=fast):
             asked.append((count, fast))
             return cdr.float64_array_writer(count) if fast else None
-        monkeypatch.setattr(ik_controller, 'float64_array_writer', writer)
+        monkeypatch.setattr(controller_outputs, 'float64_array_writer', writer)
         rig = Rig(ros_context, rest_pose=[0.0, 0.4, 0.0, -1.2, 0.0, 0.9, 0.0])
         try:
             assert all(r.successful for r in rig.set_parameters(
