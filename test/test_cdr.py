@@ -5,6 +5,8 @@ And the nodes' use of them: the same message either way, or ``None`` and rclpy's
 import math
 
 from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
@@ -352,3 +354,40 @@ def test_readers_never_raise_and_agree_with_rclpy_on_damaged_bytes():
         assert same(velocity, theirs.velocity)
         assert effort_count == len(theirs.effort)
     assert read_any > 500      # plenty of damaged-but-readable messages were compared
+
+
+def path_message(count: int, frame: str, pose_frames) -> Path:
+    """A nav_msgs/Path of ``count`` poses with varied frame ids and values."""
+    msg = Path()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 345
+    for k in range(count):
+        pose = PoseStamped()
+        pose.header.frame_id = pose_frames[k % len(pose_frames)]
+        pose.header.stamp.sec = k
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (
+            0.1 * k, -0.2 * k - 1e-3, 1.0 / (k + 1))
+        pose.pose.orientation.w = 1.0
+        msg.poses.append(pose)
+    return msg
+
+
+@pytest.mark.parametrize('count', [0, 1, 5, 300])
+@pytest.mark.parametrize('frame', ['', 'b', 'base_link'])
+def test_path_positions_read_what_rclpy_reads(count, frame):
+    msg = path_message(count, frame, ['', 'a', 'ab', 'abc', 'base_link_long'])
+    points = cdr.path_positions(serialize_message(msg))
+    expected = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
+                         for p in msg.poses]).reshape(-1, 3)
+    np.testing.assert_array_equal(points, expected)
+
+
+def test_path_positions_never_raise_on_damaged_bytes():
+    data = serialize_message(path_message(20, 'base', ['x', 'yz']))
+    assert cdr.path_positions(data) is not None
+    for cut in range(0, len(data) - 1, 7):                # truncated: None, never an exception
+        assert cdr.path_positions(data[:cut]) is None
+    assert cdr.path_positions(b'\x01\x00\x00\x00' + data[4:]) is None    # big-endian CDR
+    huge = bytearray(data)
+    huge[24:28] = b'\xff\xff\xff\x7f'      # an absurd pose count (after the frame id 'base')
+    assert cdr.path_positions(bytes(huge)) is None

@@ -32,6 +32,7 @@ from visualization_msgs.msg import MarkerArray
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.ros import names
 from trajectory_ik.ros.arm_view_options import ArmViewOptions
+from trajectory_ik.ros.cdr import path_positions
 from trajectory_ik.ros.markers import marker_points
 from trajectory_ik.ros.markers import ObstacleMarkers
 from trajectory_ik.ros.parameters import ParameterTable
@@ -51,11 +52,16 @@ PATH_KINDS = {'ik_controller/reference_path': 'reference',
               'ik_controller/executed_path': 'executed'}
 
 
+def finite_rows(points: np.ndarray) -> np.ndarray:
+    """The rows of ``points`` (N, 3) whose values are all finite."""
+    return points[np.all(np.isfinite(points), axis=1)]
+
+
 def path_points(msg: Path) -> np.ndarray:
     """A nav_msgs/Path's positions (N, 3) [m], non-finite ones left out."""
-    points = np.array([[pose.pose.position.x, pose.pose.position.y, pose.pose.position.z]
-                       for pose in msg.poses], dtype=float).reshape(-1, 3)
-    return points[np.all(np.isfinite(points), axis=1)]
+    return finite_rows(np.array([[pose.pose.position.x, pose.pose.position.y,
+                                  pose.pose.position.z] for pose in msg.poses],
+                                dtype=float).reshape(-1, 3))
 
 
 class ArmViewNode(Node):
@@ -83,6 +89,7 @@ class ArmViewNode(Node):
         self._polled = PolledSubscriptions(self)
         self._joint_states = self._polled.add(JointState, names.JOINT_STATES_TOPIC, LATEST_ONLY)
         self._path_subscriptions: list = []
+        self._path_bytes_agree = None   # whether path_positions reads what rclpy reads
         self.create_subscription(MarkerArray, 'ik_controller/waypoint_markers',
                                  self._on_waypoints, names.LATCHED)
         self.create_subscription(MarkerArray, 'ik_controller/obstacles', self._on_obstacles,
@@ -115,11 +122,24 @@ class ArmViewNode(Node):
         for subscription in self._path_subscriptions:
             self.destroy_subscription(subscription)
         self._path_subscriptions = [
-            self.create_subscription(Path, topic, self._path_callback(kind), LATEST_RELIABLE)
+            self.create_subscription(Path, topic, self._path_callback(kind), LATEST_RELIABLE,
+                                     raw=True)
             for topic, kind in PATH_KINDS.items()] if listen else []
 
     def _path_callback(self, kind: str):
-        return lambda msg: self.scene.set_path(kind, path_points(msg))
+        def on_path(data: bytes) -> None:
+            # Positions straight from the bytes; rclpy's reading the first time, to check.
+            points = path_positions(data) if self._path_bytes_agree is not False else None
+            if points is None or self._path_bytes_agree is None:
+                try:
+                    exact = path_points(deserialize_message(data, Path))
+                except Exception:   # truncated or foreign bytes: wait for the next path
+                    return
+                if points is not None:
+                    self._path_bytes_agree = bool(np.array_equal(finite_rows(points), exact))
+                points = exact
+            self.scene.set_path(kind, finite_rows(points))
+        return on_path
 
     def _on_waypoints(self, msg: MarkerArray) -> None:
         self.scene.set_waypoints(marker_points(msg, self.scene.link_pose))

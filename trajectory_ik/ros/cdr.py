@@ -119,6 +119,47 @@ def float64_array_values(data: bytes) -> Optional[np.ndarray]:
     return np.frombuffer(data, dtype=_FLOAT64, count=count, offset=start)
 
 
+# -- nav_msgs/Path -------------------------------------------------------------------------------
+
+_POINT = struct.Struct('<3d')
+#: The fewest bytes a PoseStamped takes: stamp, an empty frame_id (length, NUL), padding, pose.
+_POSE_STAMPED_MIN_BYTES = 8 + 5 + 56
+
+
+def path_positions(data: bytes) -> Optional[np.ndarray]:
+    """The positions (N, 3) [m] of a serialized ``nav_msgs/Path``; ``None`` for another form.
+
+    A viewer wants only where the poses are, and rclpy builds five Python objects per pose
+    (hundreds per path). Frame ids are skipped, not compared: the caller checks the shortcut
+    against rclpy's reading once.
+    """
+    size = len(data)
+    if size < HEADER_BYTES + 16 or not data.startswith(CDR_LE):
+        return None
+    try:
+        offset = HEADER_BYTES + _STAMP.size
+        length, = _UINT32.unpack_from(data, offset)
+        offset += 4 + length
+        offset += _padding(offset, 4)
+        count, = _UINT32.unpack_from(data, offset)
+        offset += 4
+        if length < 1 or count > (size - offset) // _POSE_STAMPED_MIN_BYTES:
+            return None
+        points = np.empty((count, 3))
+        for k in range(count):
+            offset += _padding(offset, 4) + _STAMP.size
+            length, = _UINT32.unpack_from(data, offset)
+            if length < 1:
+                return None
+            offset += 4 + length
+            offset += _padding(offset, 8)
+            points[k] = _POINT.unpack_from(data, offset)
+            offset += 56                  # the position and the orientation
+    except struct.error:                  # ran past the end: not this form
+        return None
+    return points if offset <= size else None
+
+
 # -- rosgraph_msgs/Clock -------------------------------------------------------------------------
 
 def clock_message(sec: int, nanosec: int) -> bytes:
