@@ -7,9 +7,9 @@ from scipy.optimize import minimize
 
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance
-from trajectory_ik.core.collision_avoidance import CollisionSettings
 from trajectory_ik.core.collision_avoidance import OVERLAP_TOLERANCE
 from trajectory_ik.core.collision_avoidance import SAFETY_SLACK
+from trajectory_ik.core.collision_settings import CollisionSettings
 from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import solve_step
 from trajectory_ik.core.errors import ParameterError

@@ -10,7 +10,7 @@ import pytest
 
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance
-from trajectory_ik.core.collision_avoidance import CollisionSettings
+from trajectory_ik.core.collision_settings import CollisionSettings
 from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController

@@ -21,9 +21,9 @@ import pytest
 from rig import assert_safe
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance
-from trajectory_ik.core.collision_avoidance import CollisionSettings
 from trajectory_ik.core.collision_avoidance import OVERLAP_TOLERANCE
 from trajectory_ik.core.collision_avoidance import SAFETY_SLACK
+from trajectory_ik.core.collision_settings import CollisionSettings
 from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController

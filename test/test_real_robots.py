@@ -72,6 +72,13 @@ class World:
         self.processes[name] = NodeProcess.node(module, self.domain, *ros_args)
         return self.processes[name]
 
+    def watch_hand(self, depth: int) -> None:
+        """ik_controller's hand (``self.hand``) and arm_sim's hand pose (``self.simulated``)."""
+        self.hand = Hand(self, 'ik_controller')
+        self.simulated = []
+        self.node.create_subscription(PoseStamped, '/arm_sim/end_effector_pose',
+                                      self.simulated.append, depth)
+
     def wait(self, condition, what: str, timeout: float = DEADLINE_S) -> None:
         """Spin until ``condition()``; fail after ``timeout`` [s] or if a node exits."""
         deadline = time.monotonic() + timeout
@@ -157,10 +164,7 @@ def xacro_arm():
         made.start('ik_controller', 'ik_controller', *robot, '-p', f'joints:={strings(LEFT)}',
                    '-p', 'tip_frame:=left_tool0',
                    '-r', 'forward_velocity_controller/commands:=left_arm_controller/commands')
-        made.hand = Hand(made, 'ik_controller')
-        made.simulated = []
-        made.node.create_subscription(PoseStamped, '/arm_sim/end_effector_pose',
-                                      made.simulated.append, 100)
+        made.watch_hand(depth=100)
         made.wait(lambda: made.hand.poses and made.simulated
                   and made.hand.trajectories.get_subscription_count(), 'both nodes up')
         yield made
@@ -293,10 +297,7 @@ def torso_arm():
                    '-p', f'joints:={strings(LEFT)}', '-p', 'tip_frame:=left_tool0',
                    '-p', 'base_frame:=base_link',
                    '-r', 'forward_velocity_controller/commands:=left_arm_controller/commands')
-        made.hand = Hand(made, 'ik_controller')
-        made.simulated = []
-        made.node.create_subscription(PoseStamped, '/arm_sim/end_effector_pose',
-                                      made.simulated.append, 1000)
+        made.watch_hand(depth=1000)
         torso = made.node.create_publisher(Float64MultiArray, '/torso_controller/commands',
                                            names.RELIABLE)
         made.lift = {'speed': 0.0, 'until': -1.0, 'torso': []}

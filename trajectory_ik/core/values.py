@@ -51,12 +51,12 @@ def finite_time(value, name: str) -> float:
     return result
 
 
-def positive_number(value, name: str) -> float:
-    """Return ``value`` as a finite float > 0, or raise TrajectoryError."""
+def positive_number(value, name: str, error: type = TrajectoryError) -> float:
+    """Return ``value`` as a finite float > 0, or raise ``error`` saying why not."""
     try:
         result = float(value)
     except (TypeError, ValueError):
-        raise TrajectoryError(f'{name} must be a number, got {value!r}.') from None
+        raise error(f'{name} must be a number, got {value!r}.') from None
     if not (math.isfinite(result) and result > 0.0):
-        raise TrajectoryError(f'{name} must be finite and > 0, got {result}.')
+        raise error(f'{name} must be a finite number > 0, got {result}.')
     return result

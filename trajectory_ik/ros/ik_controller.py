@@ -30,7 +30,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance
-from trajectory_ik.core.collision_avoidance import CollisionSettings
+from trajectory_ik.core.collision_settings import CollisionSettings
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import from_values

@@ -24,7 +24,6 @@ link frames in the model's ``base_frame`` (:mod:`.link_poses`).
 """
 from __future__ import annotations
 
-import math
 from typing import List, Mapping, Optional, Sequence, Tuple
 import weakref
 
@@ -34,6 +33,7 @@ import pybullet as p
 from trajectory_ik.core.errors import MeshError
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.values import positive_number
 from trajectory_ik.sim import pybullet_loading as loading
 from trajectory_ik.sim.controlled_joints import ControlledJoints
 from trajectory_ik.sim.controlled_joints import default_positions
@@ -49,16 +49,6 @@ def _solver_iterations(n) -> int:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise SimulationError(f'solver_iterations must be an integer >= 1, got {n!r}')
     return int(n)
-
-
-def _time_step(value) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise SimulationError(f'time_step must be a number, got {value!r}') from None
-    if not (math.isfinite(value) and value > 0.0):
-        raise SimulationError(f'time_step must be a finite number > 0 s, got {value}')
-    return value
 
 
 class ArmSimulation:
@@ -117,7 +107,7 @@ class ArmSimulation:
         self._joints = ControlledJoints(chains)
         self.chains, self.joint_names = self._joints.chains, self._joints.joint_names
         self.dof, self.limits = self._joints.dof, self._joints.limits
-        self._time_step = _time_step(time_step)
+        self._time_step = positive_number(time_step, 'time_step', SimulationError)
         self._gravity = finite_vector3(gravity, 'gravity')
         self._solver_iterations = _solver_iterations(solver_iterations)
         if solver not in SOLVERS:
