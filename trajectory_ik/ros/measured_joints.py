@@ -64,6 +64,19 @@ class MeasuredJoints:
         self.received = time.monotonic()
         return None
 
+    def take_resync_reason(self, *, fault: bool = False, stale: bool = False) -> Optional[str]:
+        """Why the controller must restart from q now (None: it need not); the reason is cleared.
+
+        Args:
+            fault: the controller stopped for an internal error.
+            stale: it stopped for stale joint states (off lock-step the arm may have moved
+                meanwhile; in lock-step it cannot have).
+        """
+        reason, self.resync_reason = self.resync_reason, None
+        if fault or (stale and not self.lockstep):
+            return reason or 'joint states are back'
+        return reason
+
     def stale(self, now: Optional[float] = None) -> bool:
         """Whether the latest measurement is older than the timeout (monotonic ``now``)."""
         return (time.monotonic() if now is None else now) - self.received > self.timeout

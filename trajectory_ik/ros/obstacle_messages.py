@@ -24,11 +24,14 @@ Marker sizes are RViz's: CUBE ``scale`` is the side lengths; SPHERE ``scale`` th
 
 given as the flat names ROS uses (``obstacles.table.type`` ...). ``size`` is ``[x, y, z]``
 for a box, ``[radius]`` for a sphere and ``[radius, length]`` for a cylinder.
+
+:class:`ObstacleInputs` keeps a node's two sources apart: the parameter file's obstacles stay,
+the topic's come and go (a DELETEALL there clears only them).
 """
 from __future__ import annotations
 
 import math
-from typing import Any, Iterable, List, Mapping, Optional
+from typing import Any, Callable, Iterable, List, Mapping, Optional
 
 from geometry_msgs.msg import Point
 from geometry_msgs.msg import Quaternion
@@ -255,3 +258,41 @@ def avoidance_diagnostics(avoidance) -> dict:
             'closest_collision_distance_m': f'{closest.distance:.6g}' if closest else '',
             'collision_pairs_within_influence': str(avoidance.active_pairs),
             'collision_constrained': str(avoidance.constrained).lower()}
+
+
+class ObstacleInputs:
+    """A node's obstacles: the parameter file's, fixed, and the obstacle topic's.
+
+    Args:
+        fixed: the parameter file's obstacles (from :func:`declare_obstacle_parameters`).
+        base_frame: the robot's base frame.
+        frames: the frames the topic's obstacles may be in (the robot's links).
+        place: called with every obstacle (:attr:`all`) after each message: where they go.
+        warnings: a :class:`~trajectory_ik.ros.throttled_log.ThrottledWarnings`, told of
+            each marker rejected.
+
+    Attributes:
+        fixed: the parameter file's obstacles (a tuple).
+        topic: the :class:`~trajectory_ik.core.obstacles.ObstacleSet` of the topic's.
+    """
+
+    def __init__(self, fixed: Iterable[Obstacle], base_frame: str, frames: Iterable[str], *,
+                 place: Callable[[List[Obstacle]], None], warnings):
+        self.fixed = tuple(fixed)
+        self.topic = ObstacleSet()
+        self._base_frame = base_frame
+        self._frames = tuple(frames)
+        self._place = place
+        self._warnings = warnings
+
+    def take(self, message) -> None:
+        """Apply a MarkerArray to the topic's obstacles, then place them all."""
+        for reason in apply_marker_array(self.topic, message, base_frame=self._base_frame,
+                                         frames=self._frames):
+            self._warnings.warn('obstacle_marker', f'obstacle rejected: {reason}')
+        self._place(self.all)
+
+    @property
+    def all(self) -> List[Obstacle]:
+        """Every obstacle: the parameter file's first, then the topic's."""
+        return list(self.fixed) + list(self.topic)

@@ -1,0 +1,140 @@
+"""ik_controller's parameters: declared at start-up, checked together, applied between ticks.
+
+:func:`declare_controller_parameters` declares them all on the node (the robot description,
+then the node's options, the controller's and the collision avoidance's settings) and loads
+the robot. At run time the node's :class:`~trajectory_ik.ros.parameters.ParameterTable` checks
+each value and keeps the values in use; :class:`ParameterChanges` (ROS-free) adds the check
+across parameters (the collision pair lists against the robot's links) and hands new values to
+the controller, its collision avoidance and the joint-state watch, never in the middle of a
+tick.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from trajectory_ik.core.collision_avoidance import CollisionAvoidance
+from trajectory_ik.core.collision_settings import CollisionSettings
+from trajectory_ik.core.controller_settings import ControllerSettings
+from trajectory_ik.core.declarations import declarations
+from trajectory_ik.core.declarations import from_values
+from trajectory_ik.core.declarations import merged
+from trajectory_ik.core.errors import ParameterError
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.ros.controller_options import ControllerNodeOptions
+from trajectory_ik.ros.measured_joints import MeasuredJoints
+from trajectory_ik.ros.parameters import ParameterTable
+from trajectory_ik.ros.robot_description import load_robot_model
+from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
+from trajectory_ik.ros.robot_description import resolved_robot_values
+from trajectory_ik.ros.robot_description import RobotDescription
+from trajectory_ik.ros.robot_description import urdf_directory
+from trajectory_ik.ros.robot_description import within_joint_limits
+
+#: The per-joint arrays of ControllerSettings (NumPy arrays, not the parameters' lists).
+_ARRAYS = ('joint_weights', 'rest_pose')
+
+
+@dataclass
+class DeclaredParameters:
+    """What ik_controller starts from.
+
+    Attributes:
+        model: the robot, loaded from the robot description parameters.
+        urdf_directory: where its relative mesh filenames start (None: nowhere).
+        table: the :class:`ParameterTable` of the options and settings.
+        options: the node's :class:`ControllerNodeOptions`.
+    """
+
+    model: RobotModel
+    urdf_directory: Optional[str]
+    table: ParameterTable
+    options: ControllerNodeOptions
+
+
+def declare_controller_parameters(node) -> DeclaredParameters:
+    """Declare ik_controller's parameters on ``node``, load the robot, read the values.
+
+    Raises:
+        ParameterError: a parameter value that cannot be used (one sentence).
+        RobotModelError: a robot description that cannot be used (one sentence).
+    """
+    robot = ParameterTable(node, declarations(RobotDescription),
+                           resolved_later=RESOLVED_ROBOT_PARAMETERS)
+    robot_values = robot.declare()
+    model = load_robot_model(node, robot_values)
+    robot.resolve(resolved_robot_values(model))
+    table = ParameterTable(
+        node, merged(declarations(ControllerNodeOptions), declarations(ControllerSettings),
+                     declarations(CollisionSettings)),
+        model.dof, checks={'rest_pose': within_joint_limits(model)})
+    values = table.declare()
+    return DeclaredParameters(model, urdf_directory(robot_values), table,
+                              from_values(ControllerNodeOptions, values))
+
+
+def controller_settings(values: dict) -> ControllerSettings:
+    """The :class:`ControllerSettings` of parameter values by name (per-joint arrays [rad])."""
+    values = dict(values)
+    for name in _ARRAYS:
+        if values[name] is not None:
+            values[name] = np.array(values[name], dtype=float)
+    return from_values(ControllerSettings, values)
+
+
+def collision_settings(values: dict) -> CollisionSettings:
+    """The :class:`CollisionSettings` of parameter values by name.
+
+    Raises:
+        ParameterError: when they do not fit together (influence within safety distance).
+    """
+    return from_values(CollisionSettings, values)
+
+
+class ParameterChanges:
+    """Parameter sets, checked across parameters and applied at the next tick.
+
+    Args:
+        values: the values in use by name (the node's ``ParameterTable.values``, which the
+            table keeps up to date).
+        controller: the controller whose settings they are.
+        collision: its collision avoidance.
+        measured: the measured joints (``joint_state_timeout``).
+
+    Attributes:
+        due: parameters were set since the last :meth:`apply`.
+    """
+
+    def __init__(self, values: dict, controller: TrackingController,
+                 collision: CollisionAvoidance, measured: MeasuredJoints):
+        self._values = values
+        self._controller = controller
+        self._collision = collision
+        self._measured = measured
+        self.due = False
+
+    def error(self, values: dict) -> Optional[str]:
+        """Why ``values`` (all of them, after a set) cannot be used together, or None."""
+        try:
+            settings = collision_settings(values)
+            self._collision.self_pairs.pairs(settings.safety_distance, settings.disabled,
+                                             settings.enabled)
+        except ParameterError as exc:
+            return str(exc)
+        return None
+
+    def taken(self, _parameters=None) -> None:
+        """Note that parameters were set (the node's post-set callback)."""
+        self.due = True
+
+    def apply(self) -> None:
+        """Hand the values set since the last call to their users (call between ticks)."""
+        if self.due:
+            self.due = False
+            values = self._values
+            self._measured.timeout = values['joint_state_timeout']
+            self._controller.update_settings(controller_settings(values))
+            self._collision.update_settings(collision_settings(values))
