@@ -47,7 +47,7 @@ def diagnostics_of(rig):
 
 
 def test_obstacles_from_parameters_and_the_topic_keep_the_hand_off(rig):
-    assert [o.key for o in rig.node.fixed_obstacles] == [('post', 0)]
+    assert [o.key for o in rig.node.obstacles.fixed] == [('post', 0)]
     rig.run(5)
     hand = rig.hand()
     box = Obstacle('box', (0.3, 0.3, 0.05), (hand[0], hand[1], hand[2] - 0.12), namespace='box',
@@ -59,10 +59,10 @@ def test_obstacles_from_parameters_and_the_topic_keep_the_hand_off(rig):
     message = obstacle_markers([box], rig.model.base_frame)
     message.markers.append(bad)
     publisher.publish(message)
-    wait(rig.executor, lambda: len(rig.node.topic_obstacles) == 1, 'obstacle taken')
+    wait(rig.executor, lambda: len(rig.node.obstacles.topic) == 1, 'obstacle taken')
     assert "marker 'box'/2 is of type ARROW" in rig.node.warnings.latest   # and said why
     scene = SimulatedObstacles(rig.sim)
-    scene.set_obstacles(list(rig.node.fixed_obstacles) + [box])
+    scene.set_obstacles(list(rig.node.obstacles.fixed) + [box])
     target = PoseStamped()
     target.header.frame_id = rig.model.base_frame
     target.pose.position.x, target.pose.position.y, target.pose.position.z = (
@@ -83,8 +83,8 @@ def test_obstacles_from_parameters_and_the_topic_keep_the_hand_off(rig):
     assert float(values['closest_collision_distance_m']) == pytest.approx(SAFETY, abs=1e-3)
     # Deleting it on the topic frees the way: the hand goes on down to the target.
     publisher.publish(MarkerArray(markers=[Marker(ns='box', action=Marker.DELETEALL)]))
-    scene.set_obstacles(rig.node.fixed_obstacles)
-    wait(rig.executor, lambda: len(rig.node.topic_obstacles) == 0, 'obstacle deleted')
+    scene.set_obstacles(rig.node.obstacles.fixed)
+    wait(rig.executor, lambda: len(rig.node.obstacles.topic) == 0, 'obstacle deleted')
     rig.run(1500)
     assert np.linalg.norm(rig.hand() - np.array([hand[0], hand[1], hand[2] - 0.2])) < 1e-3
 

@@ -59,6 +59,7 @@ class ControllerOutputs:
                           node.create_publisher(Path, '~/executed_path', 1))
         self._markers = node.create_publisher(MarkerArray, '~/waypoint_markers', names.LATCHED)
         self.paths = PathRecorder(model.base_frame)
+        self._clock = node.get_clock()
 
     def command(self, values: np.ndarray) -> None:
         """Publish the joint command: velocities [rad/s], or positions [rad]."""
@@ -81,9 +82,10 @@ class ControllerOutputs:
         for status in statuses:
             self._status.publish(status)
 
-    def waypoints(self, positions: np.ndarray, stamp) -> None:
-        """Publish a trajectory's waypoints as RViz markers (latched)."""
-        self._markers.publish(waypoint_markers(positions, self._model.base_frame, stamp))
+    def waypoints(self, positions: np.ndarray) -> None:
+        """Publish a trajectory's waypoints [m] as RViz markers (latched), stamped now."""
+        self._markers.publish(waypoint_markers(positions, self._model.base_frame,
+                                               self._clock.now().to_msg()))
 
     def publish_paths(self) -> None:
         """Publish the recent reference and executed paths, to listeners only."""

@@ -39,19 +39,21 @@ class ControllerState(str, enum.Enum):
 
 
 def state_after_tick(result, state: ControllerState, moving: bool,
-                     closest=None) -> Tuple[ControllerState, Optional[str]]:
+                     avoidance=None) -> Tuple[ControllerState, Optional[str]]:
     """The state after a tick, and a warning when the reference has just gone out of reach.
 
     Args:
         result: the tick's :class:`~trajectory_ik.core.tick_result.TickResult`.
         state: the state before the tick.
         moving: whether the reference moves now.
-        closest: the closest collision pair, when collision avoidance held the step back.
+        avoidance: the controller's collision avoidance, if any: when it held the tick's step
+            back, the warning names its closest pair.
     """
     if result.reference_residual > REACH_TOLERANCE_M:
         if result.step_shortfall < 0.5:
             return ControllerState.VELOCITY_LIMITED, None   # it could go there, not at once
         warning = None
+        closest = avoidance.closest if avoidance is not None and avoidance.constrained else None
         if state != ControllerState.OUT_OF_REACH:
             why = ('held back by collision avoidance '
                    f'({closest.body_a} – {closest.body_b} {closest.distance:.3f} m apart)'
