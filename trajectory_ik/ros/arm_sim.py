@@ -40,7 +40,6 @@ from visualization_msgs.msg import MarkerArray
 
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.errors import SimulationError
-from trajectory_ik.core.obstacles import ObstacleSet
 from trajectory_ik.ros import names
 from trajectory_ik.ros.arm_sim_messages import CommandReader
 from trajectory_ik.ros.arm_sim_messages import ReferenceReader
@@ -48,8 +47,8 @@ from trajectory_ik.ros.arm_sim_messages import StateMessages
 from trajectory_ik.ros.arm_sim_options import ArmSimOptions
 from trajectory_ik.ros.arm_sim_robot import load_simulated_robot
 from trajectory_ik.ros.conversions import vector_array
-from trajectory_ik.ros.obstacle_messages import apply_marker_array
 from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
+from trajectory_ik.ros.obstacle_messages import ObstacleInputs
 from trajectory_ik.ros.parameters import ParameterTable
 from trajectory_ik.ros.process import run_node
 from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
@@ -101,7 +100,7 @@ class ArmSimNode(Node):
                                          checks={'initial_positions': within_joint_limits(joints)})
         values = self.parameters.declare({'initial_positions': default_positions(robot.chains)
                                           .tolist()})
-        self.fixed_obstacles = declare_obstacle_parameters(self, base_frame=self.model.base_frame)
+        fixed_obstacles = declare_obstacle_parameters(self, base_frame=self.model.base_frame)
         self._pending = []       # parameters set since the last step (they apply at a step)
         self.add_post_set_parameters_callback(lambda changed: self._pending.extend(changed))
         self.time_step, self.lockstep = values['time_step'], values['lockstep']
@@ -120,9 +119,11 @@ class ArmSimNode(Node):
         self.drive.prepare()     # the test simulation: loaded now, not in the first pliant step
         # The obstacles the controller avoids, as static bodies the simulated arm hits: those
         # of the parameter file, and those on the controller's obstacle topic.
-        self.topic_obstacles = ObstacleSet()
         self.scene = SimulatedObstacles(self.sim)
         self.warnings = ThrottledWarnings(self.get_logger())
+        self.obstacles = ObstacleInputs(fixed_obstacles, self.model.base_frame,
+                                        self.sim.link_names, place=self._place_obstacles,
+                                        warnings=self.warnings)
         self.intake = CommandIntake(self.groups)
         self.handshake = LockstepHandshake(len(self.groups))
         self.follower = PliantFollower(self.groups, self.sim.limits.velocity,
@@ -140,7 +141,7 @@ class ArmSimNode(Node):
                                            clock=self._wall_clock)
         if values['control_mode'] == 'pliant':
             self._switch_mode('pliant')
-        self._place_obstacles()
+        self._place_obstacles(self.obstacles.all)
         self._tell_about_the_robot()
         self.publish_state()
 
@@ -163,7 +164,7 @@ class ArmSimNode(Node):
         # velocity mode the controller's 1 kHz reference costs neither process anything.
         self._references = None
         self.create_subscription(WrenchStamped, '~/external_wrench', self._on_wrench, 10)
-        self.create_subscription(MarkerArray, names.OBSTACLES_TOPIC, self._on_obstacles,
+        self.create_subscription(MarkerArray, names.OBSTACLES_TOPIC, self.obstacles.take,
                                  names.RELIABLE)
         self.create_service(Trigger, '~/reset', self._on_reset)
 
@@ -277,17 +278,9 @@ class ArmSimNode(Node):
         except SimulationError as exc:
             self.warnings.warn('wrench', f'external wrench ignored: {exc}')
 
-    def _place_obstacles(self) -> None:
-        for obstacle, reason in self.scene.set_obstacles(list(self.fixed_obstacles)
-                                                         + list(self.topic_obstacles)):
+    def _place_obstacles(self, obstacles: list) -> None:
+        for obstacle, reason in self.scene.set_obstacles(obstacles):
             self.warnings.warn('obstacles', f'obstacle {obstacle.label} left out: {reason}')
-
-    def _on_obstacles(self, msg: MarkerArray) -> None:
-        for reason in apply_marker_array(self.topic_obstacles, msg,
-                                         base_frame=self.model.base_frame,
-                                         frames=self.sim.link_names):
-            self.warnings.warn('obstacle_marker', f'obstacle rejected: {reason}')
-        self._place_obstacles()
 
     def _on_reset(self, request, response):
         self.sim.reset(np.array(self.parameters.values['initial_positions'], dtype=float))
