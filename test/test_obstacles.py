@@ -1,4 +1,5 @@
 """Obstacles: the set's RViz semantics, MarkerArray and parameter decoding, PyBullet bodies."""
+import logging
 import math
 
 from geometry_msgs.msg import Quaternion
@@ -16,7 +17,9 @@ from trajectory_ik.core.obstacles import ObstacleSet
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.ros.obstacle_messages import apply_marker_array
 from trajectory_ik.ros.obstacle_messages import obstacle_markers
+from trajectory_ik.ros.obstacle_messages import ObstacleInputs
 from trajectory_ik.ros.obstacle_messages import obstacles_from_parameters
+from trajectory_ik.ros.throttled_log import ThrottledWarnings
 from trajectory_ik.sim.arm_simulation import ArmSimulation
 from trajectory_ik.sim.obstacles import SimulatedObstacles
 
@@ -117,6 +120,23 @@ def test_markers_that_are_no_obstacles_are_rejected_with_a_reason():
     for reason, (m, expected) in zip(rejected, cases):
         assert f"'scene'/{m.id}" in reason and expected in reason, reason
     assert [o.key for o in obstacles] == [('scene', 9)]   # nothing applied
+
+
+def test_obstacle_inputs_keep_the_parameter_files_apart_from_the_topics():
+    """DELETEALL on the topic clears the topic's obstacles only; each message places them all."""
+    table = Obstacle('box', (1.0, 0.6, 0.05), (0.6, 0.0, -0.03), namespace='table')
+    placed = []
+    warnings = ThrottledWarnings(logging.getLogger('test_obstacles'))
+    inputs = ObstacleInputs([table], 'base_link', LINKS, place=placed.append, warnings=warnings)
+    inputs.take(array(marker(id=1), marker(id=2, type=Marker.ARROW)))
+    assert [o.key for o in placed[-1]] == [('table', 0), ('scene', 1)]   # the file's first
+    assert "marker 'scene'/2 is of type ARROW" in warnings.latest
+    inputs.take(array(marker(ns='', action=Marker.DELETEALL)))   # every namespace of the topic
+    assert placed[-1] == [table] and len(inputs.topic) == 0
+    inputs.take(array(marker(ns='table', id=0)))   # the topic's own ('table', 0): apart
+    assert [o.key for o in placed[-1]] == [('table', 0), ('table', 0)]
+    assert placed[-1][0] is table and placed[-1][1].size == (0.1, 0.2, 0.3)
+    assert len(placed) == 3
 
 
 def test_markers_round_trip():
