@@ -1,6 +1,9 @@
 """arm_view's node and scene: parameters, the topics it draws, the markers it understands."""
 import math
+import pathlib
 import socket
+import subprocess
+import sys
 import urllib.request
 
 from geometry_msgs.msg import PoseStamped
@@ -23,11 +26,13 @@ from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.ros.arm_view import ArmViewNode
 from trajectory_ik.ros.markers import marker_points
 from trajectory_ik.ros.markers import ObstacleMarkers
+from trajectory_ik.ros.urdf_frames import JointFrames
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 ROOT_FRAME = {'': np.eye(4), 'base_link': np.eye(4)}
+HERE = pathlib.Path(__file__).resolve().parent
 
 
 def free_port() -> int:
@@ -104,6 +109,54 @@ def test_joint_states_pose_the_robot_and_bad_ones_are_ignored(watched, talker, e
     publisher.publish(JointState(name=['joint_a2'], position=[0.4]))
     spin_until(executor, lambda: view.scene.configuration[1] == pytest.approx(0.4))
     assert view.scene.configuration[0] == pytest.approx(-0.7)
+
+
+def rotation_of(wxyz) -> np.ndarray:
+    w, x, y, z = wxyz
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+@pytest.mark.parametrize('path', [HERE.parent / 'urdf' / 'arm7.urdf',
+                                  HERE / 'descriptions' / 'my_panda.urdf',
+                                  HERE / 'descriptions' / 'my_lift_arm.urdf'],
+                         ids=lambda path: path.stem)
+def test_joint_frames_pose_each_moving_joint_as_yourdfpy_does(path):
+    import yourdfpy
+    urdf = yourdfpy.URDF.load(str(path), build_scene_graph=True, load_meshes=False)
+    frames = JointFrames(urdf)
+    # Every revolute and prismatic joint is posed, a mimicking finger included.
+    moving = [j.name for j in urdf.joint_map.values() if j.type != 'fixed']
+    assert [joint.name for joint in frames.joints] == moving
+    rng = np.random.default_rng(7)
+    before = np.zeros(len(urdf.actuated_joint_names))
+    configuration = rng.uniform(-0.04, 0.04, len(before)) if 'panda' in path.stem else \
+        rng.uniform(-1.0, 1.0, len(before))
+    configuration[0] = 0.0   # an unmoved joint is not sent again
+    urdf.update_cfg(configuration)
+    moved = frames.moved(configuration, before)
+    assert [joint.name for joint, _, _ in moved] == [
+        joint.name for joint in frames.joints if configuration[joint.source] != 0.0]
+    assert len(moved) == len(frames.joints) - 1
+    for joint, wxyz, position in moved:
+        expected = urdf.get_transform(urdf.joint_map[joint.name].child,
+                                      urdf.joint_map[joint.name].parent)
+        np.testing.assert_allclose(rotation_of(wxyz), expected[:3, :3], atol=1e-12)
+        np.testing.assert_allclose(position, expected[:3, 3], atol=1e-12)
+
+
+def test_the_view_sends_the_moved_frames_and_link_poses_follow(watched, talker, executor):
+    scene = watched.scene
+    scene.set_joints(['joint_a2', 'joint_a4'], [0.5, -1.1])
+    assert rotation_of(scene.joint_frame('joint_a2').wxyz) == pytest.approx(
+        scene.link_pose('link_1')[:3, :3].T @ scene.link_pose('link_2')[:3, :3], abs=1e-9)
+    tip = scene.link_pose('link_7')
+    scene.set_joints(['joint_a1'], [0.8])   # the base turns: the tip turns with it about z
+    turned = scene.link_pose('link_7')
+    c, s = math.cos(0.8), math.sin(0.8)
+    np.testing.assert_allclose(turned[:3, 3], [[c, -s, 0], [s, c, 0], [0, 0, 1]] @ tip[:3, 3],
+                               atol=1e-9)
 
 
 def test_paths_waypoints_and_obstacles_are_drawn(watched, talker, executor):
@@ -187,3 +240,22 @@ def test_marker_points_are_moved_into_the_root_frame():
     lines.points = list(points.points)
     got = marker_points(MarkerArray(markers=[points, lines]), frames.get)
     assert got == pytest.approx(np.array([[1.5, -0.2, 1.1], [0.5, 0.8, 1.1]]))
+
+
+YIELDING = """
+import os, threading
+from trajectory_ik.ros.arm_view import yield_to_the_loop
+got = yield_to_the_loop()
+seen = []
+thread = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0)))
+thread.start(); thread.join()
+print(got, os.sched_getscheduler(0) == os.SCHED_IDLE, seen[0] == os.SCHED_IDLE)
+"""
+
+
+def test_the_view_process_runs_only_on_cpu_time_the_loop_leaves():
+    out = subprocess.run([sys.executable, '-c', YIELDING], capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    # Linux lets any process take the idle class; the threads it starts (DDS's, viser's)
+    # inherit it.
+    assert out == ['idle', 'True', 'True']

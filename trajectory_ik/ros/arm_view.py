@@ -12,8 +12,9 @@ Off the control loop: joint states (1 kHz) are taken best effort, one deep, seri
 without a callback (:mod:`.polled_subscriptions`), so the simulator never waits for the view
 and the view wakes up only at ``display_rate``, to decode the newest. While no browser is
 connected it decodes nothing, and it listens to the controller's paths (which the controller
-builds only for listeners) only while one is. Its process runs at a lower priority than the
-loop's (``nice``), so when they compete for the CPU the view drops a frame, not the loop.
+builds only for listeners) only while one is. Its process runs only on CPU time the loop leaves
+over (Linux's idle scheduling class, else ``nice``): when they compete for the CPU the view
+drops a frame, not the loop.
 """
 from __future__ import annotations
 
@@ -156,17 +157,36 @@ class ArmViewNode(Node):
         self._polled.destroy()
 
 
-#: How much lower than the loop's the view's scheduling priority is (``nice``): a display
-#: yields the CPU to the 1 kHz nodes when they compete for it, and drops a frame instead.
+#: Where the idle scheduling class is missing, how much lower than the loop's the view's
+#: priority is (``nice``).
 NICENESS = 10
+
+
+def yield_to_the_loop() -> str:
+    """Run this process (and the threads it starts) only on CPU time the loop leaves over.
+
+    A display drops a frame when it must; the 1 kHz nodes must not miss a period. Linux's
+    ``SCHED_IDLE`` class does exactly that (any ordinary process that wakes takes the CPU at
+    once) and needs no privilege; elsewhere the view lowers its priority with ``nice``.
+
+    Returns:
+        ``'idle'``, ``'nice'`` or ``'normal'``: what the process got.
+    """
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        return 'idle'
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.nice(NICENESS)
+        return 'nice'
+    except OSError:   # not allowed here: the view still works, at the usual priority
+        return 'normal'
 
 
 def main(args=None) -> None:
     """Entry point of the ``arm_view`` executable."""
-    try:
-        os.nice(NICENESS)
-    except OSError:   # not allowed here: the view still works, at the usual priority
-        pass
+    yield_to_the_loop()   # before rclpy starts its threads, so they inherit it
     sys.exit(run_node(ArmViewNode, args=args))
 
 

@@ -19,6 +19,7 @@ from trajectory_ik.core.errors import ParameterError
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import TrajectoryIKError
 from trajectory_ik.ros.markers import Shape
+from trajectory_ik.ros.urdf_frames import JointFrames
 
 REFERENCE_RGB = (120, 120, 120)
 EXECUTED_RGB = (20, 90, 220)
@@ -101,7 +102,12 @@ class ArmScene:
         self.joint_names = list(self._robot.get_actuated_joint_names())
         self._configuration = np.zeros(len(self.joint_names))
         self._index = {name: k for k, name in enumerate(self.joint_names)}
-        self._robot.update_cfg(self._configuration)
+        self._robot.update_cfg(self._configuration)   # every frame once; then the moved ones
+        self._frames = JointFrames(urdf)
+        # ViserUrdf keeps a frame handle per URDF joint, in joint order (viser is pinned).
+        self._frame_handles = {joint.name: self._robot._joint_frames[joint.frame]
+                               for joint in self._frames.joints}
+        self._urdf_posed = True   # whether yourdfpy's own scene has the configuration shown
         self._aim_camera(urdf)
         self.paths: Dict[str, np.ndarray] = {}
         self.waypoints = np.zeros((0, 3))
@@ -131,9 +137,21 @@ class ArmScene:
             if index is not None and np.isfinite(value):
                 self._configuration[index] = value
                 used += 1
-        if not np.array_equal(before, self._configuration):   # a still arm costs nothing
-            self._robot.update_cfg(self._configuration)
+        moved = self._frames.moved(self._configuration, before)   # a still arm costs nothing
+        if moved:
+            self._urdf_posed = False
+            with self._server.atomic():   # one wake-up of the sending thread per pose
+                for joint, wxyz, position in moved:
+                    handle = self._frame_handles[joint.name]
+                    if joint.prismatic:   # a slide moves the frame, a turn turns it
+                        handle.position = position
+                    else:
+                        handle.wxyz = wxyz
         return used
+
+    def joint_frame(self, joint: str):
+        """The viser frame a moving joint turns or slides (its child link hangs under it)."""
+        return self._frame_handles[joint]
 
     @property
     def configuration(self) -> np.ndarray:
@@ -142,7 +160,10 @@ class ArmScene:
 
     def link_pose(self, link: str) -> Optional[np.ndarray]:
         """The 4×4 pose of a link ('' is the root) in the root frame as shown, or None."""
-        urdf = self._urdf   # ViserUrdf poses this same object
+        urdf = self._urdf
+        if not self._urdf_posed:   # posed on demand: the view itself does not need it
+            urdf.update_cfg(self._configuration)
+            self._urdf_posed = True
         if not link:
             return np.eye(4)
         if link not in urdf.link_map:

@@ -1,0 +1,104 @@
+"""Where each moving URDF joint puts its child link, relative to its parent, as the view draws it.
+
+The view poses the robot one joint frame at a time (each link hangs under its parent joint's
+frame), so a new configuration needs only the local transform of the joints that moved: a
+revolute joint turns its frame about its axis (a new orientation, the same position), a
+prismatic one slides it (a new position, the same orientation). Computing those few from
+each joint's origin and axis is what the view does 30 times a second; a whole-scene forward
+kinematics pass (yourdfpy's ``update_cfg``) and a pose message for every frame, moved or not,
+were most of the view's CPU while the arm moved. Mimic joints follow their leader as yourdfpy
+has them follow it (``multiplier · q + offset``). No rclpy and no viser here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import List, Optional, Tuple
+
+import numpy as np
+import pinocchio as pin
+
+MOVING_TYPES = ('revolute', 'continuous', 'prismatic')
+
+
+@dataclass(frozen=True)
+class MovingJoint:
+    """One joint whose child frame a configuration moves.
+
+    Attributes:
+        frame: the joint's position in the URDF's joint list (the view's frame order).
+        name: the joint's name.
+        source: the index, in the actuated joints, of the value that drives it.
+        multiplier, offset: q = multiplier · value + offset (1 and 0 unless it mimics).
+        prismatic: whether it slides (else it turns).
+        rotation: the origin's rotation (3×3); translation: its translation (3,) [m].
+        axis: the joint axis in the joint frame (unit for a turning joint) (3,).
+    """
+
+    frame: int
+    name: str
+    source: int
+    multiplier: float
+    offset: float
+    prismatic: bool
+    rotation: np.ndarray
+    translation: np.ndarray
+    axis: np.ndarray
+
+
+def _moving_joint(frame: int, joint, actuated: dict) -> Optional[MovingJoint]:
+    if joint.type not in MOVING_TYPES:
+        return None
+    multiplier, offset, source = 1.0, 0.0, actuated.get(joint.name)
+    if joint.mimic is not None:
+        source = actuated.get(joint.mimic.joint)
+        multiplier = 1.0 if joint.mimic.multiplier is None else float(joint.mimic.multiplier)
+        offset = 0.0 if joint.mimic.offset is None else float(joint.mimic.offset)
+    if source is None:   # mimics a joint nobody drives: it stays where it is
+        return None
+    origin = np.eye(4) if joint.origin is None else np.asarray(joint.origin, dtype=float)
+    axis = np.asarray(joint.axis if joint.axis is not None else (1.0, 0.0, 0.0), dtype=float)
+    prismatic = joint.type == 'prismatic'
+    if not prismatic:
+        axis = axis / np.linalg.norm(axis)
+    return MovingJoint(frame, joint.name, source, multiplier, offset, prismatic,
+                       origin[:3, :3].copy(), origin[:3, 3].copy(), axis)
+
+
+class JointFrames:
+    """The local poses of a URDF's moving joint frames for given actuated joint values.
+
+    Args:
+        urdf: a ``yourdfpy.URDF``; its ``actuated_joint_names`` order the configuration, its
+            ``joint_map`` order the frames.
+
+    Attributes:
+        joints: the :class:`MovingJoint` s, in frame order.
+    """
+
+    def __init__(self, urdf):
+        actuated = {name: k for k, name in enumerate(urdf.actuated_joint_names)}
+        self.joints: List[MovingJoint] = [
+            moving for moving in (_moving_joint(frame, joint, actuated)
+                                  for frame, joint in enumerate(urdf.joint_map.values()))
+            if moving is not None]
+
+    def local_pose(self, joint: MovingJoint, configuration) -> Tuple[tuple, tuple]:
+        """A joint's child frame in its parent: (wxyz, position [m]) for ``configuration``."""
+        q = joint.multiplier * float(configuration[joint.source]) + joint.offset
+        if joint.prismatic:
+            rotation = joint.rotation
+            position = joint.translation + joint.rotation @ (q * joint.axis)
+        else:
+            rotation = joint.rotation @ pin.AngleAxis(q, joint.axis).matrix()
+            position = joint.translation
+        x, y, z, w = pin.Quaternion(rotation).normalized().coeffs()
+        return (float(w), float(x), float(y), float(z)), tuple(float(v) for v in position)
+
+    def moved(self, configuration, before) -> List[Tuple[MovingJoint, tuple, tuple]]:
+        """The joints whose value differs between ``before`` and ``configuration``, posed.
+
+        Returns:
+            (joint, wxyz, position [m]) for each joint ``configuration`` moved, in frame order.
+        """
+        return [(joint, *self.local_pose(joint, configuration)) for joint in self.joints
+                if configuration[joint.source] != before[joint.source]]
