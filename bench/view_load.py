@@ -59,6 +59,13 @@ def wait_for_line(path: str, text: str) -> None:
         time.sleep(0.2)
 
 
+def cpu_seconds(pid: int) -> float:
+    """The CPU time a process has used so far, all its threads [s] (Linux /proc)."""
+    with open(f'/proc/{pid}/stat') as handle:
+        fields = handle.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
 @contextlib.contextmanager
 def beside(condition: str, bench, domain: int, log_dir: str, name: str):
     """The helper process of a condition, running and (for arm_view) watched; yields stats."""
@@ -80,11 +87,12 @@ def beside(condition: str, bench, domain: int, log_dir: str, name: str):
             client = ViewerClient(port)
         else:
             wait_for_line(os.path.join(log_dir, name + '.log'), 'recording')
-        started = (time.monotonic(), client.messages if client else 0)
+        started = (time.monotonic(), client.messages if client else 0, cpu_seconds(process.pid))
         yield stats
+        elapsed = time.monotonic() - started[0]
+        stats['cpu_share'] = (cpu_seconds(process.pid) - started[2]) / elapsed
         if client is not None:
-            stats['view_messages_per_s'] = ((client.messages - started[1])
-                                            / (time.monotonic() - started[0]))
+            stats['view_messages_per_s'] = (client.messages - started[1]) / elapsed
     finally:
         if client is not None:
             client.close()
@@ -107,8 +115,8 @@ def condition_summary(rounds: list) -> dict:
 
 def bench_view(model, quick: bool, log_dir: str, bench) -> dict:
     """Run the three conditions in interleaved rounds; ``bench`` is ``run_all``'s module."""
-    duration = 0.5 if quick else 12.0
-    rounds = 1 if quick else 3
+    duration = 0.5 if quick else 10.0
+    rounds = 1 if quick else 5   # the median of five shrugs off one round a stray load hit
     domain = bench.domain_id(70)
     runs = {condition: [] for condition in CONDITIONS}
     helpers = {condition: [] for condition in CONDITIONS}
@@ -135,6 +143,9 @@ def bench_view(model, quick: bool, log_dir: str, bench) -> dict:
     rates = [s['view_messages_per_s'] for s in helpers['arm_view']
              if 'view_messages_per_s' in s]
     result['view_messages_per_s'] = float(np.median(rates)) if rates else float('nan')
+    for condition in CONDITIONS[1:]:   # what the process beside the loop used of one core
+        result['conditions'][condition]['cpu_share'] = float(np.median(
+            [s['cpu_share'] for s in helpers[condition] if 'cpu_share' in s] or [np.nan]))
     return result
 
 
@@ -147,7 +158,8 @@ def table_rows(view: dict, add, fmt) -> None:
                  else 'recorder beside, every topic')
         add(f'7. 1 kHz loop, {label}', 'node Hz; missed %; command interval p99 ms',
             f"{fmt(c['node_timer_rate_hz'], 5)}; {fmt(100 * c['node_missed_fraction'])}; "
-            f"{fmt(c['receiver_interval_p99_ms'])}",
+            f"{fmt(c['receiver_interval_p99_ms'])}; it used {fmt(100 * c['cpu_share'])} % "
+            "of a core",
             f"alone {fmt(alone['node_timer_rate_hz'], 5)}; "
             f"{fmt(100 * alone['node_missed_fraction'])}; "
             f"{fmt(alone['receiver_interval_p99_ms'])} (p99 ratio "
