@@ -62,7 +62,8 @@ class IKControllerNode(Node):
         obstacles: the :class:`ObstacleInputs` it avoids.
         measured: the :class:`MeasuredJoints`; progress: the :class:`TrajectoryProgress`.
         state: a :class:`ControllerState`.
-        timer: the control timer (None in lock-step); periods: its bookkeeping.
+        timer: the control timer (None in lock-step); periods: its bookkeeping;
+        lockstep_ticks: the :class:`LockstepTicks` (None off lock-step).
         last_result: the last tick's :class:`~trajectory_ik.core.tick_result.TickResult`.
     """
 
@@ -84,7 +85,7 @@ class IKControllerNode(Node):
         self.parameters.check_batch_with(self.changes.error)
         self.add_post_set_parameters_callback(self.changes.taken)
         self.warnings = ThrottledWarnings(self.get_logger())
-        # Taken at the next tick (the avoidance swaps the new set in between ticks).
+        # The obstacles: taken at the next tick (the avoidance swaps them in between ticks).
         self.obstacles = ObstacleInputs(fixed, self.model.base_frame,
                                         self.collision.collision.link_names,
                                         place=self.collision.set_obstacles, warnings=self.warnings)
@@ -96,9 +97,9 @@ class IKControllerNode(Node):
         self._ticks = 0
         self.tick_times = TickTimes()
         self._create_topics()
+        listeners = self.outputs.command_pub.get_subscription_count
+        self.lockstep_ticks = LockstepTicks(self.measured, listeners) if self.lockstep else None
         if self.lockstep:   # ticks come with joint states; timers only watch and report
-            self.ticks = LockstepTicks(self.measured,
-                                       self.outputs.command_pub.get_subscription_count)
             steady = RosClock(clock_type=ClockType.STEADY_TIME)
             self.create_timer(0.02, self._watch_lockstep, clock=steady)
             self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=steady)
@@ -138,7 +139,7 @@ class IKControllerNode(Node):
 
     def _on_lockstep_joint_state(self, data: bytes) -> None:
         if self.joint_states.take(data):
-            stamp = self.ticks.due()
+            stamp = self.lockstep_ticks.due()
             if stamp is not None:
                 self._tick(stamp)
 
@@ -172,7 +173,7 @@ class IKControllerNode(Node):
         self.periods.run_due_job(now)
 
     def _watch_lockstep(self) -> None:
-        if self.ticks.gone():
+        if self.lockstep_ticks.gone():
             self._go_stale()
 
     def _go_stale(self) -> None:
