@@ -131,7 +131,7 @@ class CollisionAvoidance:
         self.collision = CollisionModel(model, urdf_directory=urdf_directory)
         self.self_pairs = SelfCollisionPairs(self.collision, samples=samples)
         self.settings = settings or CollisionSettings()
-        self._link_pairs = self._checked_link_pairs(self.settings)
+        self._link_pairs = self.link_pairs(self.settings)
         self.closest: Optional[ClosestPair] = None
         self.active_pairs = 0
         self.constrained = False
@@ -146,13 +146,14 @@ class CollisionAvoidance:
 
     # -- configuration --------------------------------------------------------------------------
 
-    def _checked_link_pairs(self, settings: CollisionSettings) -> set:
+    def link_pairs(self, settings: CollisionSettings) -> set:
+        """The link pairs ``settings`` check. Raises ParameterError on unknown link names."""
         return self.self_pairs.pairs(settings.safety_distance, settings.disabled,
                                      settings.enabled)
 
     def update_settings(self, settings: CollisionSettings) -> None:
         """Apply new settings (between ticks). Raises ParameterError on unknown link names."""
-        link_pairs = self._checked_link_pairs(settings)
+        link_pairs = self.link_pairs(settings)
         self.settings = settings
         if link_pairs != self._link_pairs:
             self._link_pairs = link_pairs

@@ -119,9 +119,7 @@ class ParameterChanges:
     def error(self, values: dict) -> Optional[str]:
         """Why ``values`` (all of them, after a set) cannot be used together, or None."""
         try:
-            settings = collision_settings(values)
-            self._collision.self_pairs.pairs(settings.safety_distance, settings.disabled,
-                                             settings.enabled)
+            self._collision.link_pairs(collision_settings(values))
         except ParameterError as exc:
             return str(exc)
         return None
