@@ -309,10 +309,11 @@ class ArmSimNode(Node):
         self.sim.wrenches.start_due(self.sim.time + 0.5 * self.time_step)
         timeout = None if self.lockstep else self.parameters.values['command_timeout']
         if self.control_mode == 'pliant':
-            # The state this step makes is read by the controller about a period from now: it
-            # is the reference there that the arm should be at (a wall-clock reference's τ).
+            # A wall-clock reference is taken when the controller will read this step's state
+            # (the follower's read delays, from the steps' times and the references').
+            started = time.time()
             notes = pliant_step(self.drive, self.follower, now=time.monotonic(), timeout=timeout,
-                                wall_time=time.time() + self.time_step)
+                                wall_time=started)
             for kind, text in notes:
                 if kind == 'following':
                     self.get_logger().info(text)
@@ -323,6 +324,8 @@ class ArmSimNode(Node):
         self.scene.follow()   # obstacles fixed in moving links ride along
         self.handshake.stepped(self.control_mode)
         self.publish_state()
+        if self.control_mode == 'pliant':
+            self.follower.stepped(started, time.time())
 
     def _on_timer(self) -> None:
         for _ in range(self.pacing.due(self.sim.steps)):

@@ -48,6 +48,7 @@ import numpy as np
 
 from trajectory_ik.sim.command_groups import CommandGroup
 from trajectory_ik.sim.pliant_drive import PliantDrive
+from trajectory_ik.sim.read_delay import ReadDelay
 from trajectory_ik.sim.rejoin_filter import RejoinFilter
 
 #: A reference further than this from the arm is not followed [rad].
@@ -211,6 +212,8 @@ class PliantFollower:
         self._received = [-math.inf] * len(self.groups)      # monotonic time [s]
         self._in_sim_time = [True] * len(self.groups)
         self._rejoin = [RejoinFilter(time_step) for _ in self.groups]
+        # On the wall clock, when each group's controller reads the state a step makes.
+        self.read_delays = [ReadDelay(time_step) for _ in self.groups]
         self.following = [False] * len(self.groups)
         self._hold = np.array(positions, dtype=float)
         self._omega = np.zeros_like(self._hold)      # the last targets' ω
@@ -229,9 +232,16 @@ class PliantFollower:
             now: the monotonic time of receipt [s].
         """
         self._in_sim_time[group] = abs(stamp - sim_time) <= abs(stamp - wall_time)
+        if not self._in_sim_time[group]:
+            self.read_delays[group].reference(stamp, wall_time)
         self._tracks[group].add(Sample(stamp, np.array(theta, dtype=float),
                                        np.array(omega, dtype=float)))
         self._received[group] = now
+
+    def stepped(self, started: float, published: float) -> None:
+        """A step started at ``started`` and published its state at ``published`` [s, wall]."""
+        for delay in self.read_delays:
+            delay.stepped(started, published)
 
     def hold(self, positions: np.ndarray) -> None:
         """Every group holds at ``positions`` and forgets its references (reset, mode switch)."""
@@ -244,10 +254,13 @@ class PliantFollower:
 
     def targets(self, *, sim_time: float, wall_time: float, positions: np.ndarray,
                 now: float, timeout: Optional[float]) -> tuple:
-        """θ, ω and the acceleration for the step ending at ``sim_time`` / ``wall_time``.
+        """θ, ω and the acceleration for the coming step.
 
         Args:
-            sim_time, wall_time: the end of the coming step, in simulated and wall time [s].
+            sim_time: the end of the coming step, in simulated time [s].
+            wall_time: its start, in wall-clock (system) time [s]: a wall-clock reference is
+                taken when the controller will read the step's state, :attr:`read_delays`
+                later.
             positions: the arm's joint positions now (for the jump check) [rad].
             now: monotonic time [s].
             timeout: a reference older than this (wall time) is stale [s]; None: never
@@ -305,7 +318,7 @@ class PliantFollower:
                 # went back (a reset), by a controller that has not yet noticed. Hold.
                 return None
             return track.at(sim_time)
-        return track.fitted(wall_time)
+        return track.fitted(wall_time + self.read_delays[g].lead)
 
 
 def pliant_step(drive: PliantDrive, follower: PliantFollower, *, wall_time: float, now: float,
@@ -315,7 +328,7 @@ def pliant_step(drive: PliantDrive, follower: PliantFollower, *, wall_time: floa
     Args:
         drive: the pliant drive.
         follower: the references of its command groups.
-        wall_time: the wall-clock (system) time the step ends at, by the schedule [s].
+        wall_time: the wall-clock (system) time the step starts at [s].
         now: the monotonic time now [s].
         timeout: references older than this are stale [s]; None: never (lock-step).
 

@@ -2,7 +2,10 @@
 
 Real time over ROS is two processes ticking on their own timers: the controller every
 millisecond of *its* clock, the simulator on *its* wall-clock schedule (:mod:`.pacing`), each
-late now and then by some jitter and, on a busy machine, by stalls; messages take a while. Runs
+late now and then by some jitter and, on a busy machine, by stalls; messages take a while. A
+ROS timer keeps its grid (a late call does not move the next one, missed periods are skipped),
+so the phase between the two grids stays what it was at start: :attr:`ClockModel.phase_s` plays
+that; without it each period's jitter carries over, and the phase wanders. Runs
 like that are not repeatable, so tests and the bench model them: :func:`run_unsynchronised`
 plays both timers as a discrete-event simulation on a pretend wall clock, with seeded jitter,
 stalls and latency, and the simulator side made of the parts the arm_sim node is made of
@@ -42,6 +45,8 @@ class ClockModel:
         stall_s: how late a stall makes it [s].
         step_cost_s: the wall time one physics step takes [s].
         command_timeout_s: the simulator's staleness timeout [s].
+        phase_s: None, or both timers on fixed grids (as ROS timers are), the controller's
+            this much after the simulator's; their jitter then only makes a call late [s].
     """
 
     latency_s: float = 0.0005
@@ -50,6 +55,7 @@ class ClockModel:
     stall_s: float = 0.02
     step_cost_s: float = 0.0002
     command_timeout_s: float = 0.1
+    phase_s: Optional[float] = None
 
 
 def run_unsynchronised(controller: TrackingController, sim: ArmSimulation, duration: float, *,
@@ -83,14 +89,20 @@ def run_unsynchronised(controller: TrackingController, sim: ArmSimulation, durat
     def at(time: float, kind: str, payload=None) -> None:
         heapq.heappush(events, (time, next(order), kind, payload))
 
-    def period(nominal: float) -> float:
+    grids = {'tick': WALL_START_S + (clocks.phase_s or 0.0), 'timer': WALL_START_S}
+
+    def after(kind: str, nominal: float, now: float) -> float:
+        """When the timer ``kind`` of period ``nominal`` calls next, called at ``now``."""
         late = clocks.stall_s if rng.random() < clocks.stall_probability else 0.0
-        return max(nominal + rng.uniform(-clocks.jitter_s, clocks.jitter_s) + late,
-                   0.1 * nominal)
+        if clocks.phase_s is None:
+            return now + max(nominal + rng.uniform(-clocks.jitter_s, clocks.jitter_s) + late,
+                             0.1 * nominal)
+        grids[kind] += nominal * max(1, np.ceil((now - grids[kind]) / nominal))
+        return grids[kind] + rng.uniform(0.0, clocks.jitter_s) + late
     measured = sim.joint_positions()
     controller.seed(measured, WALL_START_S)
     errors = []
-    at(WALL_START_S + 0.5 * dt, 'tick')
+    at(WALL_START_S + (0.5 * dt if clocks.phase_s is None else clocks.phase_s), 'tick')
     at(WALL_START_S + sim.time_step, 'timer')
     while events and events[0][0] < WALL_START_S + duration:
         now, _, kind, payload = heapq.heappop(events)
@@ -109,16 +121,17 @@ def run_unsynchronised(controller: TrackingController, sim: ArmSimulation, durat
             at(now + clocks.latency_s, 'command', result.command.copy())
             at(now + clocks.latency_s, 'reference',
                (now + dt, result.theta.copy(), result.omega.copy()))
-            at(now + period(dt), 'tick')
+            at(after('tick', dt, now), 'tick')
         else:   # the simulator's timer: the steps due now, each published
             busy = now
             for _ in range(pacing.due(sim.steps, now=now)):
                 if drive is None:
                     sim.step(intake.command(clocks.command_timeout_s, now=busy))
                 else:
-                    pliant_step(drive, follower, wall_time=busy + sim.time_step, now=busy,
+                    pliant_step(drive, follower, wall_time=busy, now=busy,
                                 timeout=clocks.command_timeout_s)
+                    follower.stepped(busy, busy + clocks.step_cost_s)
                 busy += clocks.step_cost_s
                 at(busy + clocks.latency_s, 'state', sim.joint_positions())
-            at(max(busy, now + period(sim.time_step)), 'timer')
+            at(max(busy, after('timer', sim.time_step, now)), 'timer')
     return np.array(errors)
