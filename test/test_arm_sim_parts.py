@@ -183,7 +183,10 @@ def test_wall_clock_stamps_are_evaluated_at_the_wall_time_of_the_step():
     wall = 1.7e9
     follower.take(0, wall + 0.001, np.zeros(7), np.full(7, 0.5), sim_time=3.0, wall_time=wall,
                   now=1.0)
-    theta, _, _, _ = follower.targets(sim_time=3.001, wall_time=wall + 0.003,
+    # A step starting 2 ms after it, taken when the controller will read the state it makes:
+    # one period later until the follower has measured when that is.
+    assert follower.read_delays[0].lead == 0.001
+    theta, _, _, _ = follower.targets(sim_time=3.001, wall_time=wall + 0.002,
                                       positions=np.zeros(7), now=1.001, timeout=0.1)
     # 2 ms past the stamp, at 0.5 rad/s (wall times of 1.7e9 s resolve 0.2 µs in doubles)
     np.testing.assert_allclose(theta, 0.5 * 0.002, atol=1e-7)
@@ -264,6 +267,21 @@ def test_pacing_catches_up_a_little_and_never_spirals():
     assert pacing.due(3 + MAX_CATCH_UP, now=101.0) == 0
     assert pacing.due(3 + MAX_CATCH_UP, now=101.0021) == 2
     assert Pacing(0.001, 0.0).due(5) == 1 and Pacing(0.001, 0.5).timer_period == 0.002
+
+
+def test_pacing_takes_one_step_per_call_of_a_jittery_timer_whenever_it_restarts():
+    # A timer on a 1 ms grid, each call up to 0.45 ms late (a ROS timer is never early); the
+    # schedule restarts (a reset) at any moment between two calls, and is anchored at the next.
+    for seed in (3, 4, 5):
+        rng = np.random.default_rng(seed)
+        pacing = Pacing(0.001, 1.0, steps=0)
+        pacing.restart(0)
+        steps, taken = 0, []
+        for k in range(1, 500):
+            due = pacing.due(steps, now=100.0 + k * 0.001 + rng.uniform(0.0, 0.00045))
+            steps += due
+            taken.append(due)
+        assert taken[0] == 0 and set(taken[1:]) == {1}, (seed, taken[:20])
 
 
 def test_the_bundled_dual_arm_has_a_ready_pose_per_arm():

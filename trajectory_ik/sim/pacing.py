@@ -3,7 +3,10 @@
 The simulator makes simulated time and keeps it in step with the wall clock at a real-time
 factor (1.0: one simulated second per wall second; 0: as fast as it can). A timer calls it
 about once per step; :meth:`Pacing.due` says how many steps to take then, catching up a little
-after a late call and starting the schedule afresh when far behind (never spiralling).
+after a late call and starting the schedule afresh when far behind (never spiralling). A
+schedule starts half a period before the timer's call it starts at: its steps fall due midway
+between the timer's calls, so a call a little early or late still takes exactly one step,
+instead of none or two as when the two grids nearly coincide (a reset, any time).
 """
 from __future__ import annotations
 
@@ -44,11 +47,12 @@ class Pacing:
         Args:
             steps: the simulation's step count now.
             real_time_factor: a new factor (None: keep it).
-            now: the monotonic time now [s] (default: now).
+            now: the monotonic time the schedule starts at [s] (default: half a period before
+                the next call of :meth:`due`).
         """
         if real_time_factor is not None:
             self._rtf = float(real_time_factor)
-        self._start = time.monotonic() if now is None else now
+        self._start = now
         self._steps_at_start = steps
 
     def due(self, steps: int, now: Optional[float] = None) -> int:
@@ -56,7 +60,9 @@ class Pacing:
         if self._rtf <= 0.0:
             return 1
         now = time.monotonic() if now is None else now
+        if self._start is None:
+            self.restart(steps, now=now - 0.5 * self.timer_period)
         behind = int((now - self._start) * self._rtf / self._dt) - (steps - self._steps_at_start)
         if behind > MAX_CATCH_UP:
-            self.restart(steps + MAX_CATCH_UP, now=now)
+            self.restart(steps + MAX_CATCH_UP, now=now - 0.5 * self.timer_period)
         return max(0, min(behind, MAX_CATCH_UP))

@@ -233,7 +233,7 @@ class PliantFollower:
         """
         self._in_sim_time[group] = abs(stamp - sim_time) <= abs(stamp - wall_time)
         if not self._in_sim_time[group]:
-            self.read_delays[group].reference(stamp, wall_time)
+            self.read_delays[group].reference(stamp)
         self._tracks[group].add(Sample(stamp, np.array(theta, dtype=float),
                                        np.array(omega, dtype=float)))
         self._received[group] = now

@@ -12,10 +12,12 @@ the wrong size is a constant error of the hand's speed times the difference.
 
 :class:`ReadDelay` measures it from what the simulator has anyway: when it started and
 published each step, and the controller's references, stamped for its tick time plus its
-period. From the stamps: the controller's period and tick times; from their arrival: the
-transport time; so, for each reference, the newest step whose state the controller had at
-its tick, and how long before the tick that step started. The lead is the median of those
-ages over the recent references. ROS-free; times are wall-clock (system) seconds.
+period. From the stamps: the controller's period and tick times; so, for each reference, the
+newest step whose state the controller had at its tick, and how long before the tick that
+step started. The lead is the median of those ages over the recent references. A state is
+taken to reach the controller :data:`STATE_TRANSIT_S` after its publication: the simulator
+cannot see when it does, and a reference's transport is no measure of it (it includes the
+controller's own tick before it publishes). ROS-free; times are wall-clock (system) seconds.
 """
 from __future__ import annotations
 
@@ -31,9 +33,8 @@ STEPS_KEPT = 64
 AGES_KEPT = 256
 #: The lead is re-estimated after this many new ages (a median costs; the phase drifts slowly).
 REESTIMATE_EVERY = 32
-#: The transport time taken is this low quantile of the references' (the fast ones are
-#: transport alone; the slow ones waited for a busy process).
-TRANSIT_QUANTILE = 0.1
+#: How long a state takes from the simulator to a waiting controller on one machine [s].
+STATE_TRANSIT_S = 0.0001
 
 
 class ReadDelay:
@@ -53,11 +54,9 @@ class ReadDelay:
         self._published = np.full(STEPS_KEPT, math.inf)
         self._next_step = 0
         self._periods = np.full(AGES_KEPT, np.nan)
-        self._transits = np.full(AGES_KEPT, np.nan)
         self._ages = np.full(AGES_KEPT, np.nan)
         self._next = 0
         self._period: Optional[float] = None
-        self._transit = 0.0
         self._last_stamp: Optional[float] = None
 
     def stepped(self, started: float, published: float) -> None:
@@ -66,8 +65,8 @@ class ReadDelay:
         self._published[self._next_step] = published
         self._next_step = (self._next_step + 1) % STEPS_KEPT
 
-    def reference(self, stamp: float, received: float) -> None:
-        """A reference stamped ``stamp`` arrived at ``received`` [s].
+    def reference(self, stamp: float) -> None:
+        """A reference stamped ``stamp`` arrived [s].
 
         The stamp is the controller's tick time plus its period (what the reference is for).
         """
@@ -80,11 +79,9 @@ class ReadDelay:
         if self._period is None:
             self._period = stamp - last
         tick = stamp - self._period
-        self._transits[k] = received - tick
-        had = self._published <= tick - self._transit   # the states the controller had then
+        had = self._published <= tick - STATE_TRANSIT_S   # the states the controller had then
         self._ages[k] = tick - float(self._step_starts[had].max()) if had.any() else np.nan
         if self._next % REESTIMATE_EVERY == 0:
             self._period = float(np.nanmedian(self._periods))
-            self._transit = float(np.nanquantile(self._transits, TRANSIT_QUANTILE))
             if not np.all(np.isnan(self._ages)):
                 self.lead = float(np.nanmedian(self._ages))
