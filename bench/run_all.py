@@ -443,6 +443,9 @@ def bench_controller_tick(model, quick: bool, log_dir: str) -> dict:
         result['node_in_process'] = node_in_process(model, domain, duration, 'single')
         result['node_in_process_events_executor'] = node_in_process(model, domain, short,
                                                                     'events')
+        # The same without collision avoidance (on by default), as the node was before it.
+        result['node_in_process_events_executor_no_avoidance'] = node_in_process(
+            model, domain, short, 'events', collision_avoidance=False)
         result['processes'] = node_processes(model, domain, duration, log_dir)
     finally:
         result['arm_sim_exit_code'] = stop_processes([sim])[0]
@@ -535,14 +538,17 @@ def circle_for(model, seconds: float):
     return paths.circle(ready_hand(model), radius=0.1, speed=0.2, turns=turns, ramp=0.3)
 
 
-def node_in_process(model, domain: int, duration: float, kind: str) -> dict:
+def node_in_process(model, domain: int, duration: float, kind: str,
+                    collision_avoidance: bool = True) -> dict:
     """ik_controller in this process on its own 1 kHz timer (arm_sim a process), tracking."""
+    from rclpy.parameter import Parameter
     from trajectory_ik.ros.ik_controller import IKControllerNode
     from trajectory_msgs.msg import MultiDOFJointTrajectory
     import rclpy
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain)
-    node = IKControllerNode(context=context)
+    node = IKControllerNode(context=context, parameter_overrides=[
+        Parameter('collision_avoidance', value=collision_avoidance)])
     helper = rclpy.create_node('bench_feed', context=context)
     publisher = helper.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory',
                                         reliable())
@@ -838,7 +844,9 @@ def table(results: dict) -> str:
             f"{fmt(tick['controller_tick_us']['median'])} / "
             f"{fmt(tick['controller_tick_us']['p99'])}")
         for key, label in (('node_in_process', 'node tick, in-process timer'),
-                           ('node_in_process_events_executor', 'node tick, EventsExecutor')):
+                           ('node_in_process_events_executor', 'node tick, EventsExecutor'),
+                           ('node_in_process_events_executor_no_avoidance',
+                            'node tick, EventsExecutor, collision avoidance off')):
             n = tick.get(key)
             if n:
                 bare = tick['bare_timer'][n['executor']]
