@@ -149,7 +149,7 @@ class ArmSimNode(Node):
         joint_names = self.sim.joint_names + self.sim.held_joint_names
         self.messages = StateMessages(joint_names, self.model.base_frame)
         self.state_pub = self.create_publisher(JointState, names.JOINT_STATES_TOPIC,
-                                               names.RELIABLE)
+                                               names.STREAM)
         self.clock_pub = (self.create_publisher(Clock, names.CLOCK_TOPIC, 10)
                           if publish_clock else None)
         self.pose_pub = self.create_publisher(PoseStamped, '~/end_effector_pose', 10)

@@ -48,7 +48,7 @@ class ControllerOutputs:
         self.command_pub = node.create_publisher(
             Float64MultiArray,
             names.POSITION_COMMAND_TOPIC if position_interface else names.COMMAND_TOPIC,
-            names.RELIABLE)
+            names.STREAM)
         self._command_writer = float64_array_writer(model.dof)   # None: rclpy's way
         self._command_msg = Float64MultiArray()
         self.references = ReferenceTopics(node, model.joint_names, model.base_frame,

@@ -24,6 +24,10 @@ DIAGNOSTICS_TOPIC = '/diagnostics'
 
 #: The 1 kHz loop's topics: reliable, a few messages deep.
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: The publishers of the streams written every step or tick: a reliable writer drops a message
+#: a slow reader has not yet acknowledged once its history is full, and a lock-step loop makes
+#: several steps a millisecond, so a recorder a moment behind it would lose states and commands.
+STREAM = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 #: The last message kept for late subscribers (markers, statuses, the robot description).
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -34,10 +34,10 @@ class ReferenceTopics:
 
     def __init__(self, node, joint_names, base_frame: str, *, every_tick: bool):
         self.joint_reference = node.create_publisher(JointState, '~/joint_reference',
-                                                     names.RELIABLE)
-        self.reference_pose = node.create_publisher(PoseStamped, '~/reference_pose', 10)
-        self.current_pose = node.create_publisher(PoseStamped, '~/current_pose', 10)
-        self.tracking_error = node.create_publisher(Float64, '~/tracking_error', 10)
+                                                     names.STREAM)
+        self.reference_pose = node.create_publisher(PoseStamped, '~/reference_pose', names.STREAM)
+        self.current_pose = node.create_publisher(PoseStamped, '~/current_pose', names.STREAM)
+        self.tracking_error = node.create_publisher(Float64, '~/tracking_error', names.STREAM)
         self._every_tick = every_tick
         self._listening, self._checked = (0, 0, 0, 0), -math.inf
         self._joint_msg = JointState(name=list(joint_names))
