@@ -36,6 +36,10 @@ is widened, then dropped (:attr:`releases_acceleration` tells the controller to 
 acceleration limit for that tick); then the step is zero.
 
 Units: metres, radians, seconds.
+
+Why this module is a little over 400 lines: it is one concept, the constrained step and its
+fallbacks in order; the geometry, the pairs, the distances, the settings and the constrained
+solve are in their own modules.
 """
 from __future__ import annotations
 

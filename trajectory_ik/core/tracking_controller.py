@@ -12,6 +12,10 @@ each tick (period Δt) does §3:
                                         one period never carries a joint past a position limit.
 
 No ROS here: the node feeds it measurements and times and publishes what it returns.
+
+Why this module is a little over 400 lines: it is one concept, the tracking tick, with the
+sources of its reference (trajectories, streamed poses, twists) and its settings changes; the
+IK step, the joint motion, the trajectories and the settings are in their own modules.
 """
 from __future__ import annotations
 
@@ -346,6 +350,8 @@ class TrackingController:
 
         Seeds itself from ``q`` on the first call. Returns a :class:`TickResult`.
         """
+        # Why one function of 70 lines:
+        # one control period in the note's order; each part is a call already.
         q = np.array(q, dtype=float)   # our own (writeable) copy: the compiled steps take it
         if not self.seeded:
             self.seed(q, t)

@@ -144,6 +144,8 @@ class HandTrajectory:
             angular_velocities: (N, 3) angular velocities [rad/s] (base frame) at the
                 waypoints, or None to estimate.
         """
+        # Why one function of 67 lines:
+        # every input checked in turn with its own sentence, then the segments built.
         if not isinstance(start, HandState):
             raise TrajectoryError(f'start must be a HandState, got {type(start).__name__}.')
         self._start = start.copy()

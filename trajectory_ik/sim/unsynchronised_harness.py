@@ -76,6 +76,8 @@ def run_unsynchronised(controller: TrackingController, sim: ArmSimulation, durat
     Returns:
         The controller's tracking error |r_n − f(q_n)| at each of its ticks [m].
     """
+    # Why one function of 77 lines:
+    # one discrete-event loop: its events' handlers share the state it keeps, each a few lines.
     rng = np.random.default_rng(seed)
     dt = controller.dt
     groups = command_groups([('arm', sim.joint_names)])

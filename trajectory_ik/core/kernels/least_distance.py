@@ -41,6 +41,8 @@ def _least_squares(e, passive, f, work, vector, s):
     Columns that are (numerically) dependent on earlier ones get 0. ``work`` (rows ×
     columns) and ``vector`` (rows) are scratch space.
     """
+    # Why one function of 63 lines:
+    # a compiled solver: one loop nest, split it and the pieces share every array.
     rows, columns = e.shape
     count = 0
     for j in range(columns):
@@ -103,6 +105,8 @@ def _least_squares(e, passive, f, work, vector, s):
 @helper
 def _nnls(e, f, u, max_iterations):
     """The u ≥ 0 minimising ‖e u − f‖ (Lawson–Hanson); returns whether it converged."""
+    # Why one function of 61 lines:
+    # a compiled solver (Lawson–Hanson): one loop nest over shared arrays.
     rows, columns = e.shape
     passive = np.zeros(columns, dtype=np.bool_)
     blocked = np.zeros(columns, dtype=np.bool_)
@@ -203,6 +207,8 @@ def constrained_step(m_matrix, x_star, a_rows, b, lo, hi, out):
     Every array C-contiguous. Infinite bounds are left out. Returns :data:`SOLVED`,
     :data:`INFEASIBLE` (``out`` is then x*) or :data:`FAILED` (likewise).
     """
+    # Why one function of 87 lines:
+    # a compiled hot path: the constrained step and its fallbacks in order, in one call.
     n = x_star.shape[0]
     for i in range(n):
         out[i] = x_star[i]
