@@ -146,6 +146,9 @@ class ArmSimNode(Node):
         self.publish_state()
 
     def _create_topics(self, publish_clock: bool) -> None:
+        # The service first: a client that sees the topics finds the reset there too (its
+        # endpoints are announced in the order they are made).
+        self.create_service(Trigger, '~/reset', self._on_reset)
         joint_names = self.sim.joint_names + self.sim.held_joint_names
         self.messages = StateMessages(joint_names, self.model.base_frame)
         self.state_pub = self.create_publisher(JointState, names.JOINT_STATES_TOPIC,
@@ -166,7 +169,6 @@ class ArmSimNode(Node):
         self.create_subscription(WrenchStamped, '~/external_wrench', self._on_wrench, 10)
         self.create_subscription(MarkerArray, names.OBSTACLES_TOPIC, self.obstacles.take,
                                  names.RELIABLE)
-        self.create_service(Trigger, '~/reset', self._on_reset)
 
     def _tell_about_the_robot(self) -> None:
         logger = self.get_logger()
