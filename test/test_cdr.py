@@ -20,6 +20,7 @@ from rig import Rig
 from trajectory_ik.ros import cdr
 from trajectory_ik.ros import controller_outputs
 from trajectory_ik.ros import joint_state_decoding
+from trajectory_ik.ros.conversions import fill_pose
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.conversions import time_to_seconds
 from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
@@ -391,3 +392,54 @@ def test_path_positions_never_raise_on_damaged_bytes():
     huge = bytearray(data)
     huge[24:28] = b'\xff\xff\xff\x7f'      # an absurd pose count (after the frame id 'base')
     assert cdr.path_positions(bytes(huge)) is None
+
+
+@pytest.mark.parametrize('frame', ['', 'b', 'ab', 'abc', 'base_link', 'panda_link0'])
+@pytest.mark.parametrize('count', [1, 2, 3, 500])
+def test_path_writer_writes_what_rclpy_writes(frame, count):
+    # Every frame id length modulo 8 (each moves the poses' padding); one pose and many.
+    writer = cdr.path_writer(frame)
+    assert writer is not None
+    stamps = np.linspace(0.0, 12.345678901, count) + 3e-10
+    positions, orientations = RNG.normal(size=(count, 3)), RNG.normal(size=(count, 4))
+    msg = Path()
+    for stamp, position, orientation in zip(stamps, positions, orientations):
+        pose = PoseStamped()
+        pose.header.frame_id = frame
+        pose.header.stamp = seconds_to_time(stamp)
+        fill_pose(pose.pose, position, orientation)
+        msg.poses.append(pose)
+    msg.header = msg.poses[-1].header
+    ours = writer.serialize(stamps, positions, orientations)
+    back = deserialize_message(ours, Path)
+    assert serialize_message(back) == serialize_message(msg)
+    assert len(ours) == len(serialize_message(msg))
+
+
+class Hand:
+    def __init__(self, k):
+        self.position = np.array([k, -k, 0.5 * k])
+        self.orientation = np.array([0.0, 0.0, np.sin(0.01 * k), np.cos(0.01 * k)])
+        self.translation = self.position + 1.0
+        self.rotation = np.eye(3)
+
+
+@pytest.mark.parametrize('serialized', [True, False], ids=['serialized', 'rclpy'])
+def test_recorded_paths_hold_the_newest_poses_oldest_first(serialized, monkeypatch):
+    from trajectory_ik.ros import controller_messages
+    if not serialized:   # as where the shortcut disagrees with the RMW
+        monkeypatch.setattr(controller_messages, 'path_writer', lambda frame: None)
+    recorder = controller_messages.PathRecorder('base', length=4)
+    assert recorder.message('executed') is None
+    for k in range(6):   # wraps around the ring
+        recorder.add(0.1 * k, Hand(k), Hand(k))
+    for kind, offset in (('reference', 0.0), ('executed', 1.0)):
+        message = recorder.message(kind)
+        assert isinstance(message, bytes) == serialized
+        path = deserialize_message(message, Path) if serialized else message
+        assert [p.header.stamp.nanosec for p in path.poses] == [2e8, 3e8, 4e8, 5e8]
+        assert [p.pose.position.x for p in path.poses] == [2 + offset, 3 + offset,
+                                                           4 + offset, 5 + offset]
+        assert {p.header.frame_id for p in path.poses} == {'base'}
+        assert path.header.stamp.nanosec == 5e8
+    assert path.poses[-1].pose.orientation.w == 1.0   # the measured hand's identity rotation

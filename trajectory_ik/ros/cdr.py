@@ -24,6 +24,7 @@ import struct
 from typing import Optional
 from typing import Sequence
 
+from nav_msgs.msg import Path
 import numpy as np
 from rclpy.serialization import deserialize_message
 from rclpy.serialization import serialize_message
@@ -158,6 +159,67 @@ def path_positions(data: bytes) -> Optional[np.ndarray]:
     except struct.error:                  # ran past the end: not this form
         return None
     return points if offset <= size else None
+
+
+class PathWriter:
+    """Serialized ``nav_msgs/Path`` messages whose poses all share one ``frame_id``.
+
+    The controller's RViz paths are hundreds of poses; rclpy takes milliseconds to build and
+    convert them (5 Python objects a pose), and that was a stall of the 1 kHz tick whenever
+    someone listened. All poses but the first have one layout, so they are written as one NumPy
+    record array. The path's own header is its newest pose's.
+    """
+
+    def __init__(self, frame_id: str):
+        self.frame_id = frame_id
+        self._text = _string(frame_id)
+        builder = _Builder()
+        builder.buffer += bytes(_STAMP.size)     # header.stamp: the newest pose's
+        builder.string(frame_id)
+        builder.uint32(0)                        # the pose count, filled per message
+        self._prefix = builder.buffer
+        self._count_at = len(self._prefix) - 4
+        # A pose that starts 8-aligned (all after the first) and the first, which may not.
+        self._rest = self._pose_layout(0)
+        self._first = self._pose_layout(len(self._prefix) - HEADER_BYTES)
+
+    def _pose_layout(self, start: int) -> np.dtype:
+        """The record of one PoseStamped starting ``start`` bytes after the header."""
+        text_at = _STAMP.size
+        pose_at = text_at + len(self._text)
+        pose_at += -(start + pose_at) % 8
+        return np.dtype({'names': ['sec', 'nanosec', 'text', 'pose'],
+                         'formats': ['<i4', '<u4', f'V{len(self._text)}', ('<f8', (7,))],
+                         'offsets': [0, 4, text_at, pose_at], 'itemsize': pose_at + 56})
+
+    def serialize(self, stamps: np.ndarray, positions: np.ndarray,
+                  orientations: np.ndarray) -> bytes:
+        """The path of these poses, serialized [bytes].
+
+        Args:
+            stamps: (N,) [s, ≥ 0].
+            positions: (N, 3) [m].
+            orientations: (N, 4) xyzw quaternions.
+        """
+        stamps = np.asarray(stamps, dtype=float)
+        count = len(stamps)
+        nanoseconds = np.round(np.maximum(stamps, 0.0) * 1e9).astype(np.int64)
+        records = [np.zeros(min(count, 1), self._first), np.zeros(max(count - 1, 0), self._rest)]
+        poses = np.concatenate([np.asarray(positions, dtype=float).reshape(-1, 3),
+                                np.asarray(orientations, dtype=float).reshape(-1, 4)], axis=1)
+        start = 0
+        for array in records:
+            end = start + len(array)
+            array['sec'] = nanoseconds[start:end] // 1_000_000_000
+            array['nanosec'] = nanoseconds[start:end] % 1_000_000_000
+            array['text'] = np.void(self._text)
+            array['pose'] = poses[start:end]
+            start = end
+        prefix = bytearray(self._prefix)
+        if count:
+            _STAMP.pack_into(prefix, HEADER_BYTES, *divmod(int(nanoseconds[-1]), 1_000_000_000))
+        _UINT32.pack_into(prefix, self._count_at, count)
+        return bytes(prefix) + records[0].tobytes() + records[1].tobytes()
 
 
 # -- rosgraph_msgs/Clock -------------------------------------------------------------------------
@@ -312,6 +374,31 @@ def clock_writing_agrees() -> bool:
     except Exception:  # whatever the RMW objects to: use its own conversion
         return False
     return (back.clock.sec, back.clock.nanosec) == (1234567, 890123456)
+
+
+def path_writer(frame_id: str) -> Optional[PathWriter]:
+    """A writer of paths in ``frame_id``, if rclpy reads its bytes back as meant."""
+    writer = PathWriter(frame_id)
+    for count in (1, 2, 3):   # the first pose has its own layout, the rest one more
+        stamps = 1e3 * _sample(count, 1.5)
+        positions = np.stack([_sample(count, k) for k in range(3)], axis=1)
+        orientations = np.stack([_sample(count, k) for k in range(3, 7)], axis=1)
+        try:
+            back = deserialize_message(writer.serialize(stamps, positions, orientations), Path)
+        except Exception:  # whatever the RMW objects to: use its own conversion
+            return None
+        nanoseconds = np.round(stamps * 1e9).astype(np.int64)
+        got = [(p.header.stamp.sec * 1_000_000_000 + p.header.stamp.nanosec, p.header.frame_id,
+                (p.pose.position.x, p.pose.position.y, p.pose.position.z),
+                (p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
+                 p.pose.orientation.w)) for p in back.poses]
+        want = [(int(ns), frame_id, tuple(position), tuple(orientation)) for ns, position,
+                orientation in zip(nanoseconds, positions, orientations)]
+        if (got != want or back.header.frame_id != frame_id
+                or (back.header.stamp.sec, back.header.stamp.nanosec)
+                != divmod(int(nanoseconds[-1]), 1_000_000_000)):
+            return None
+    return writer
 
 
 def joint_state_writer(names: Sequence[str]) -> Optional[JointStateWriter]:

@@ -4,8 +4,8 @@ ROS message types only, no node: the node decides when to publish; these build t
 """
 from __future__ import annotations
 
-import collections
 from typing import Optional
+from typing import Union
 
 from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -18,6 +18,7 @@ from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
 from trajectory_ik.core.rotations import quaternion_from_rotation
+from trajectory_ik.ros.cdr import path_writer
 from trajectory_ik.ros.controller_state import ControllerState
 from trajectory_ik.ros.conversions import fill_pose
 from trajectory_ik.ros.conversions import seconds_to_time
@@ -33,36 +34,65 @@ MARKER_POINTS = 500
 class PathRecorder:
     """The reference and the measured hand as two nav_msgs/Path, for RViz.
 
+    The poses are kept in NumPy rings and a path is written straight to its serialized form
+    (:class:`~trajectory_ik.ros.cdr.PathWriter`): a Path message of 500 poses took rclpy
+    4 ms to build and convert, a stall of the 1 kHz tick every time a viewer listened.
+
     Args:
         frame_id: the frame of the poses (base_frame).
         length: poses kept per path (the newest).
     """
 
+    KINDS = ('reference', 'executed')
+
     def __init__(self, frame_id: str, length: int = PATH_LENGTH):
         self.frame_id = frame_id
-        self.reference = collections.deque(maxlen=length)
-        self.executed = collections.deque(maxlen=length)
+        self.length = length
+        self._stamps = np.zeros(length)
+        self._positions = np.zeros((len(self.KINDS), length, 3))
+        self._orientations = np.zeros((len(self.KINDS), length, 4))
+        self._added = 0
+        self._writer = path_writer(frame_id)   # None: rclpy's own conversion
+
+    def __len__(self) -> int:
+        """How many poses each path holds."""
+        return min(self._added, self.length)
 
     def add(self, stamp: float, reference, measured_pose) -> None:
         """Record r_n (a HandState) and the measured hand f(q_n) (pin.SE3), both at ``stamp``."""
-        self.reference.append(self._pose(stamp, reference.position, reference.orientation))
-        self.executed.append(self._pose(stamp, measured_pose.translation,
-                                        quaternion_from_rotation(measured_pose.rotation)))
+        k = self._added % self.length
+        self._stamps[k] = stamp
+        self._positions[0, k] = reference.position
+        self._orientations[0, k] = reference.orientation
+        self._positions[1, k] = measured_pose.translation
+        self._orientations[1, k] = quaternion_from_rotation(measured_pose.rotation)
+        self._added += 1
 
-    def _pose(self, stamp: float, position, orientation) -> PoseStamped:
-        pose = PoseStamped()
-        pose.header.frame_id = self.frame_id
-        pose.header.stamp = seconds_to_time(max(stamp, 0.0))
-        fill_pose(pose.pose, position, orientation)
-        return pose
+    def poses(self, kind: str) -> tuple:
+        """(stamps (N,) [s], positions (N, 3) [m], xyzw orientations (N, 4)), oldest first."""
+        order = (np.arange(len(self)) + max(self._added - self.length, 0)) % self.length
+        row = self.KINDS.index(kind)
+        return (self._stamps[order], self._positions[row, order],
+                self._orientations[row, order])
 
-    @staticmethod
-    def path(poses) -> Optional[Path]:
-        """A Path of the recorded ``poses`` (None if there are none)."""
-        if not poses:
+    def message(self, kind: str) -> Union[bytes, Path, None]:
+        """The ``'reference'`` or ``'executed'`` path as ``Publisher.publish`` takes it.
+
+        Serialized, or a Path message where the shortcut disagrees with rclpy; None while empty.
+        """
+        if not len(self):
             return None
-        path = Path(poses=list(poses))
-        path.header = poses[-1].header
+        stamps, positions, orientations = self.poses(kind)
+        if self._writer is not None:
+            return self._writer.serialize(stamps, positions, orientations)
+        path = Path()
+        for stamp, position, orientation in zip(stamps, positions, orientations):
+            pose = PoseStamped()
+            pose.header.frame_id = self.frame_id
+            pose.header.stamp = seconds_to_time(max(float(stamp), 0.0))
+            fill_pose(pose.pose, position, orientation)
+            path.poses.append(pose)
+        path.header = path.poses[-1].header
         return path
 
 

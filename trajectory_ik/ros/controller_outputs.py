@@ -89,9 +89,9 @@ class ControllerOutputs:
 
     def publish_paths(self) -> None:
         """Publish the recent reference and executed paths, to listeners only."""
-        for publisher, poses in zip(self.path_pubs, (self.paths.reference, self.paths.executed)):
+        for publisher, kind in zip(self.path_pubs, PathRecorder.KINDS):
             if publisher.get_subscription_count():
-                path = PathRecorder.path(poses)
+                path = self.paths.message(kind)
                 if path is not None:
                     publisher.publish(path)
 
