@@ -67,6 +67,9 @@ def _moving_joint(frame: int, joint, actuated: dict) -> Optional[MovingJoint]:
 class JointFrames:
     """The local poses of a URDF's moving joint frames for given actuated joint values.
 
+    All joints at once, in NumPy: a frame of the view costs tens of microseconds, not a
+    rotation matrix and a quaternion conversion per joint.
+
     Args:
         urdf: a ``yourdfpy.URDF``; its ``actuated_joint_names`` order the configuration, its
             ``joint_map`` order the frames.
@@ -81,18 +84,39 @@ class JointFrames:
             moving for moving in (_moving_joint(frame, joint, actuated)
                                   for frame, joint in enumerate(urdf.joint_map.values()))
             if moving is not None]
+        joints = self.joints
+        self._sources = np.array([j.source for j in joints], dtype=int)
+        self._multipliers = np.array([j.multiplier for j in joints])
+        self._offsets = np.array([j.offset for j in joints])
+        self._prismatic = np.array([j.prismatic for j in joints], dtype=bool)
+        self._axes = np.array([j.axis for j in joints]).reshape(-1, 3)
+        self._rotations = np.array([j.rotation for j in joints]).reshape(-1, 3, 3)
+        self._translations = np.array([j.translation for j in joints]).reshape(-1, 3)
+        self._origin_wxyz = np.array([_wxyz(j.rotation) for j in joints]).reshape(-1, 4)
 
-    def local_pose(self, joint: MovingJoint, configuration) -> Tuple[tuple, tuple]:
-        """A joint's child frame in its parent: (wxyz, position [m]) for ``configuration``."""
-        q = joint.multiplier * float(configuration[joint.source]) + joint.offset
-        if joint.prismatic:
-            rotation = joint.rotation
-            position = joint.translation + joint.rotation @ (q * joint.axis)
-        else:
-            rotation = joint.rotation @ pin.AngleAxis(q, joint.axis).matrix()
-            position = joint.translation
-        x, y, z, w = pin.Quaternion(rotation).normalized().coeffs()
-        return (float(w), float(x), float(y), float(z)), tuple(float(v) for v in position)
+    def poses(self, configuration, which=None) -> Tuple[np.ndarray, np.ndarray]:
+        """The joints' child frames in their parents for ``configuration``.
+
+        Args:
+            configuration: the actuated joint values [rad or m].
+            which: indices into :attr:`joints` (default: all).
+
+        Returns:
+            (wxyz (M, 4), positions (M, 3) [m]), one row per joint asked for.
+        """
+        which = np.arange(len(self.joints)) if which is None else np.asarray(which, dtype=int)
+        q = (self._multipliers[which] * np.asarray(configuration, dtype=float)[
+            self._sources[which]] + self._offsets[which])
+        prismatic = self._prismatic[which]
+        half = np.where(prismatic, 0.0, 0.5 * q)   # a slide does not turn its frame
+        turn = np.concatenate([np.cos(half)[:, None],
+                               np.sin(half)[:, None] * self._axes[which]], axis=1)
+        wxyz = _multiply(self._origin_wxyz[which], turn)
+        positions = self._translations[which]
+        if prismatic.any():
+            slide = np.where(prismatic, q, 0.0)[:, None] * self._axes[which]
+            positions = positions + np.einsum('kij,kj->ki', self._rotations[which], slide)
+        return wxyz, positions
 
     def moved(self, configuration, before) -> List[Tuple[MovingJoint, tuple, tuple]]:
         """The joints whose value differs between ``before`` and ``configuration``, posed.
@@ -100,5 +124,27 @@ class JointFrames:
         Returns:
             (joint, wxyz, position [m]) for each joint ``configuration`` moved, in frame order.
         """
-        return [(joint, *self.local_pose(joint, configuration)) for joint in self.joints
-                if configuration[joint.source] != before[joint.source]]
+        configuration = np.asarray(configuration, dtype=float)
+        which = np.flatnonzero(configuration[self._sources]
+                               != np.asarray(before, dtype=float)[self._sources])
+        if not len(which):
+            return []
+        wxyz, positions = self.poses(configuration, which)
+        return [(self.joints[k], tuple(w), tuple(p))
+                for k, w, p in zip(which.tolist(), wxyz.tolist(), positions.tolist())]
+
+
+def _wxyz(rotation: np.ndarray) -> np.ndarray:
+    """A rotation matrix as a unit quaternion, w first."""
+    x, y, z, w = pin.Quaternion(rotation).normalized().coeffs()
+    return np.array([w, x, y, z])
+
+
+def _multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise quaternion products a ⊗ b, w first: (M, 4) each."""
+    aw, ax, ay, az = a.T
+    bw, bx, by, bz = b.T
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw], axis=1)

@@ -82,6 +82,7 @@ class ArmScene:
     def __init__(self, urdf_xml: str, *, host: str = '127.0.0.1', port: int = 8080,
                  urdf_directory: Optional[str] = None):
         import viser
+        from viser import _messages as viser_messages
         from viser.extras import ViserUrdf
 
         urdf = load_visual_urdf(urdf_xml, urdf_directory)
@@ -104,6 +105,7 @@ class ArmScene:
         self._index = {name: k for k, name in enumerate(self.joint_names)}
         self._robot.update_cfg(self._configuration)   # every frame once; then the moved ones
         self._frames = JointFrames(urdf)
+        self._orientation_message = viser_messages.SetOrientationMessage
         # ViserUrdf keeps a frame handle per URDF joint, in joint order (viser is pinned).
         self._frame_handles = {joint.name: self._robot._joint_frames[joint.frame]
                                for joint in self._frames.joints}
@@ -146,8 +148,17 @@ class ArmScene:
                     if joint.prismatic:   # a slide moves the frame, a turn turns it
                         handle.position = position
                     else:
-                        handle.wxyz = wxyz
+                        self._turn(handle, wxyz)
         return used
+
+    def _turn(self, handle, wxyz: tuple) -> None:
+        """Send a moved frame's new orientation (a unit quaternion, w first)."""
+        # viser's setter first compares the value with the last one through NumPy's allclose
+        # (90 µs a joint, most of a frame's cost); a moved joint's frame has turned, so the
+        # message goes straight to the queue, as the setter would queue it (viser is pinned).
+        impl = handle._impl
+        impl.wxyz[:] = wxyz
+        impl.api._queue_scene_message(self._orientation_message(impl.name, wxyz))
 
     def joint_frame(self, joint: str):
         """The viser frame a moving joint turns or slides (its child link hangs under it)."""
