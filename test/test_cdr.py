@@ -13,6 +13,7 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import MultiArrayDimension
 
@@ -97,6 +98,38 @@ def test_joint_state_writer_is_read_back_by_rclpy(count):
         assert (back.header.stamp.sec, back.header.stamp.nanosec) == (sec, nanosec)
         assert all(same(got, want) for got, want in
                    zip((back.position, back.velocity, back.effort), arrays))
+
+
+@pytest.mark.parametrize('count', [1, 7])
+def test_joint_state_writer_without_effort_is_read_back_by_rclpy(count):
+    joint_names = names(count)
+    writer = cdr.joint_state_writer(joint_names, effort=False)
+    assert writer is not None
+    position, velocity = values(count), values(count)
+    back = deserialize_message(writer.serialize(3, 4, position, velocity), JointState)
+    assert list(back.name) == joint_names and len(back.effort) == 0
+    assert same(back.position, position) and same(back.velocity, velocity)
+
+
+@pytest.mark.parametrize('frame', ['', 'b', 'abc', 'base_link', 'panda_link0'])
+def test_pose_stamped_writer_writes_what_rclpy_writes(frame):
+    writer = cdr.pose_stamped_writer(frame)
+    assert writer is not None
+    for _ in range(5):
+        position, orientation = values(3), values(4)
+        msg = PoseStamped()
+        msg.header.frame_id = frame
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 7, int(RNG.integers(0, 10**9))
+        fill_pose(msg.pose, position, orientation)
+        ours = writer.serialize(msg.header.stamp.sec, msg.header.stamp.nanosec, position,
+                                orientation)
+        assert deserialize_message(ours, PoseStamped) == msg
+
+
+def test_float64_message_is_read_back_by_rclpy():
+    assert cdr.float64_writing_agrees()
+    for value in list(values(5)) + SPECIAL:
+        assert same(deserialize_message(cdr.float64_message(value), Float64).data, value)
 
 
 @pytest.mark.parametrize('frame_id', ['', 'b', 'base', 'base_link', 'wörld'])
@@ -411,8 +444,7 @@ def test_path_writer_writes_what_rclpy_writes(frame, count):
         msg.poses.append(pose)
     msg.header = msg.poses[-1].header
     ours = writer.serialize(stamps, positions, orientations)
-    back = deserialize_message(ours, Path)
-    assert serialize_message(back) == serialize_message(msg)
+    assert deserialize_message(ours, Path) == msg   # field by field (rclpy's padding varies)
     assert len(ours) == len(serialize_message(msg))
 
 
@@ -443,3 +475,33 @@ def test_recorded_paths_hold_the_newest_poses_oldest_first(serialized, monkeypat
         assert {p.header.frame_id for p in path.poses} == {'base'}
         assert path.header.stamp.nanosec == 5e8
     assert path.poses[-1].pose.orientation.w == 1.0   # the measured hand's identity rotation
+
+
+def test_reference_topics_are_the_same_without_the_serialized_writers(
+        ros_context, monkeypatch):
+    """Where the RMW disagreed with the writers, rclpy's messages carry the same values."""
+    from trajectory_ik.ros import reference_topics
+    topics = {'joint_reference': JointState, 'reference_pose': PoseStamped,
+              'current_pose': PoseStamped, 'tracking_error': Float64}
+    runs = []
+    for fast in (True, False):
+        if not fast:
+            monkeypatch.setattr(reference_topics, 'joint_state_writer', lambda *a, **k: None)
+            monkeypatch.setattr(reference_topics, 'pose_stamped_writer', lambda frame: None)
+            monkeypatch.setattr(reference_topics, 'float64_writing_agrees', lambda: False)
+        rig = Rig(ros_context, rest_pose=[0.0, 0.4, 0.0, -1.2, 0.0, 0.9, 0.0])
+        got = {name: [] for name in topics}
+        try:
+            for name, kind in topics.items():
+                rig.client.create_subscription(kind, f'/ik_controller/{name}',
+                                               got[name].append, 1000)
+            references = rig.node.outputs.references
+            rig.wait(lambda: all(references.listening()), 'the four listeners')
+            rig.run(50)
+            rig.wait(lambda: all(len(v) >= 50 for v in got.values()), 'fifty of each')
+            runs.append({name: v[-40:] for name, v in got.items()})
+        finally:
+            rig.close()
+    assert runs[0] == runs[1]
+    velocities = [m.velocity for m in runs[0]['joint_reference']]
+    assert np.abs(velocities).max() > 1e-4          # the arm moved: a real comparison

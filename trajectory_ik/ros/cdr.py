@@ -1,9 +1,11 @@
 """The serialized (CDR) forms of the messages a 1 kHz loop exchanges, read and written directly.
 
 Each period, ``ik_controller`` takes a ``sensor_msgs/JointState`` and sends a
-``std_msgs/Float64MultiArray``, and ``arm_sim`` the other way round. rclpy turns every message
-into a Python object field by field and back, which costs more than the IK step; these
-readers and writers go straight between the bytes DDS carries and NumPy arrays. They handle
+``std_msgs/Float64MultiArray``, and ``arm_sim`` the other way round; to listeners, the
+controller also sends its reference topics every tick (a JointState, two PoseStamped, a
+Float64) and its paths (``nav_msgs/Path``) twice a second. rclpy turns every message into a
+Python object field by field and back, which costs more than the IK step; these readers and
+writers go straight between the bytes DDS carries and NumPy arrays. They handle
 the common form only (little-endian plain CDR, the layout ROS 2 sends) and say so by
 returning ``None`` for anything else, so the caller falls back to rclpy's own
 conversion: they are a shortcut, never a second parser to trust.
@@ -24,12 +26,14 @@ import struct
 from typing import Optional
 from typing import Sequence
 
+from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 import numpy as np
 from rclpy.serialization import deserialize_message
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 
 #: The encapsulation header of little-endian plain CDR (kind CDR_LE, no options).
@@ -39,6 +43,7 @@ HEADER_BYTES = len(CDR_LE)
 _UINT32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')        # builtin_interfaces/Time: int32 sec, uint32 nanosec
 _FLOAT64 = np.dtype('<f8')
+_FLOAT64_VALUE = struct.Struct('<d')
 
 
 def _padding(offset: int, size: int) -> int:
@@ -234,11 +239,11 @@ def clock_message(sec: int, nanosec: int) -> bytes:
 class JointStateWriter:
     """Serialized ``sensor_msgs/JointState`` messages for fixed joint names and frame.
 
-    All three arrays carry one value per joint. ``serialize`` fills a buffer built once and
-    returns a copy of it.
+    The arrays carry one value per joint (the effort none, unless ``effort``). ``serialize``
+    fills a buffer built once and returns a copy of it.
     """
 
-    def __init__(self, names: Sequence[str], frame_id: str = ''):
+    def __init__(self, names: Sequence[str], frame_id: str = '', *, effort: bool = True):
         builder = _Builder()
         builder.buffer += bytes(_STAMP.size)            # header.stamp, filled per message
         builder.string(frame_id)
@@ -246,18 +251,46 @@ class JointStateWriter:
         for name in names:
             builder.string(name)
         count = len(names)
-        offsets = [builder.doubles(count) for _ in range(3)]
+        offsets = [builder.doubles(count) for _ in range(3 if effort else 2)]
+        if not effort:
+            builder.doubles(0)
         self.count = count
         self._buffer = builder.buffer
         self._arrays = [np.frombuffer(self._buffer, dtype=_FLOAT64, count=count, offset=at)
                         for at in offsets]
 
-    def serialize(self, sec: int, nanosec: int, position, velocity, effort) -> bytes:
+    def serialize(self, sec: int, nanosec: int, position, velocity, effort=()) -> bytes:
         """The message with this stamp and these arrays (one value per joint each) [bytes]."""
         _STAMP.pack_into(self._buffer, HEADER_BYTES, sec, nanosec)
         for array, values in zip(self._arrays, (position, velocity, effort)):
             array[:] = values
         return bytes(self._buffer)
+
+
+class PoseStampedWriter:
+    """Serialized ``geometry_msgs/PoseStamped`` messages in one frame."""
+
+    def __init__(self, frame_id: str):
+        builder = _Builder()
+        builder.buffer += bytes(_STAMP.size)            # header.stamp, filled per message
+        builder.string(frame_id)
+        builder.align(8)
+        self._pose_at = len(builder.buffer)
+        builder.buffer += bytes(56)
+        self._buffer = builder.buffer
+        self._pose = np.frombuffer(self._buffer, dtype=_FLOAT64, count=7, offset=self._pose_at)
+
+    def serialize(self, sec: int, nanosec: int, position, orientation) -> bytes:
+        """The pose at this stamp: ``position`` (3,) [m], ``orientation`` xyzw (4,) [bytes]."""
+        _STAMP.pack_into(self._buffer, HEADER_BYTES, sec, nanosec)
+        self._pose[:3] = position
+        self._pose[3:] = orientation
+        return bytes(self._buffer)
+
+
+def float64_message(value: float) -> bytes:
+    """A serialized ``std_msgs/Float64`` [bytes]."""
+    return CDR_LE + _FLOAT64_VALUE.pack(value)
 
 
 class JointStateReader:
@@ -401,20 +434,50 @@ def path_writer(frame_id: str) -> Optional[PathWriter]:
     return writer
 
 
-def joint_state_writer(names: Sequence[str]) -> Optional[JointStateWriter]:
+def joint_state_writer(names: Sequence[str], *,
+                       effort: bool = True) -> Optional[JointStateWriter]:
     """A writer of joint states for ``names``, if rclpy reads its bytes back as meant."""
-    writer = JointStateWriter(names)
-    arrays = [_sample(len(names), k) for k in range(3)]
+    writer = JointStateWriter(names, effort=effort)
+    arrays = [_sample(len(names), k) for k in range(3 if effort else 2)]
     try:
         back = deserialize_message(writer.serialize(12, 345678901, *arrays), JointState)
     except Exception:  # whatever the RMW objects to: use its own conversion
         return None
     if (list(back.name) != list(names) or back.header.frame_id != ''
             or (back.header.stamp.sec, back.header.stamp.nanosec) != (12, 345678901)
+            or len(back.effort) != (len(names) if effort else 0)
             or not all(_same(got, want) for got, want in
                        zip((back.position, back.velocity, back.effort), arrays))):
         return None
     return writer
+
+
+def pose_stamped_writer(frame_id: str) -> Optional[PoseStampedWriter]:
+    """A writer of poses in ``frame_id``, if rclpy reads its bytes back as meant."""
+    writer = PoseStampedWriter(frame_id)
+    position, orientation = _sample(3), _sample(4, 1.0)
+    try:
+        back = deserialize_message(writer.serialize(12, 345678901, position, orientation),
+                                   PoseStamped)
+    except Exception:  # whatever the RMW objects to: use its own conversion
+        return None
+    pose = back.pose
+    if (back.header.frame_id != frame_id
+            or (back.header.stamp.sec, back.header.stamp.nanosec) != (12, 345678901)
+            or not _same((pose.position.x, pose.position.y, pose.position.z), position)
+            or not _same((pose.orientation.x, pose.orientation.y, pose.orientation.z,
+                          pose.orientation.w), orientation)):
+        return None
+    return writer
+
+
+def float64_writing_agrees() -> bool:
+    """Whether rclpy reads ``float64_message``'s bytes back as the value meant."""
+    value = float(_sample(1)[0])
+    try:
+        return deserialize_message(float64_message(value), Float64).data == value
+    except Exception:  # whatever the RMW objects to: use its own conversion
+        return False
 
 
 def joint_state_reader(msg: JointState, data: bytes) -> Optional[JointStateReader]:

@@ -11,10 +11,15 @@ def time_to_seconds(stamp: Time) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+def seconds_to_stamp(seconds: float) -> tuple:
+    """Float seconds (≥ 0) as a Time's (sec, nanosec), to the nearest nanosecond."""
+    return divmod(int(round(seconds * 1e9)), 1_000_000_000)
+
+
 def seconds_to_time(seconds: float) -> Time:
     """Float seconds (≥ 0) as a builtin_interfaces Time."""
-    nanoseconds = int(round(seconds * 1e9))
-    return Time(sec=nanoseconds // 1_000_000_000, nanosec=nanoseconds % 1_000_000_000)
+    sec, nanosec = seconds_to_stamp(seconds)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 def fill_pose(pose: Pose, position, quaternion_xyzw) -> Pose:

@@ -15,8 +15,12 @@ from std_msgs.msg import Float64
 
 from trajectory_ik.core.rotations import quaternion_from_rotation
 from trajectory_ik.ros import names
+from trajectory_ik.ros.cdr import float64_message
+from trajectory_ik.ros.cdr import float64_writing_agrees
+from trajectory_ik.ros.cdr import joint_state_writer
+from trajectory_ik.ros.cdr import pose_stamped_writer
 from trajectory_ik.ros.conversions import fill_pose
-from trajectory_ik.ros.conversions import seconds_to_time
+from trajectory_ik.ros.conversions import seconds_to_stamp
 
 #: How often a timer-driven node looks up who listens [s].
 LISTENERS_CHECK_S = 0.1
@@ -40,10 +44,15 @@ class ReferenceTopics:
         self.tracking_error = node.create_publisher(Float64, '~/tracking_error', names.STREAM)
         self._every_tick = every_tick
         self._listening, self._checked = (0, 0, 0, 0), -math.inf
+        # Serialized straight from the arrays (rclpy's messages cost 90 µs a tick for the
+        # four); each writer is None where rclpy reads its bytes otherwise, and the messages
+        # below are used instead.
+        self._joint_writer = joint_state_writer(list(joint_names), effort=False)
+        self._pose_writer = pose_stamped_writer(base_frame)
+        self._float64_bytes = float64_writing_agrees()
         self._joint_msg = JointState(name=list(joint_names))
-        self._pose_msgs = (PoseStamped(), PoseStamped())
-        for msg in self._pose_msgs:
-            msg.header.frame_id = base_frame
+        self._pose_msg = PoseStamped()
+        self._pose_msg.header.frame_id = base_frame
 
     def listening(self) -> tuple:
         """Subscriber counts of the four topics, in the order above."""
@@ -61,24 +70,34 @@ class ReferenceTopics:
         if not any(listening):
             return
         # θ_{n+1} and r_{n+1} are targets for the end of this period: stamped so.
-        target_stamp = seconds_to_time(now + dt)
+        target_stamp = seconds_to_stamp(now + dt)
         if listening[0]:
-            msg = self._joint_msg
-            msg.header.stamp = target_stamp
-            msg.position = result.theta.tolist()
-            msg.velocity = result.omega.tolist()
-            self.joint_reference.publish(msg)
-        reference_pose, current_pose = self._pose_msgs
+            self.joint_reference.publish(self._joint_state(target_stamp, result))
         if listening[1]:
-            reference_pose.header.stamp = target_stamp
-            fill_pose(reference_pose.pose, result.reference.position,
-                      result.reference.orientation)
-            self.reference_pose.publish(reference_pose)
+            self.reference_pose.publish(self._pose(target_stamp, result.reference.position,
+                                                   result.reference.orientation))
         if listening[2]:
             hand = result.measured_pose
-            current_pose.header.stamp = seconds_to_time(now)
-            fill_pose(current_pose.pose, hand.translation,
-                      quaternion_from_rotation(hand.rotation))
-            self.current_pose.publish(current_pose)
+            self.current_pose.publish(self._pose(seconds_to_stamp(now), hand.translation,
+                                                 quaternion_from_rotation(hand.rotation)))
         if listening[3]:
-            self.tracking_error.publish(Float64(data=result.tracking_error))
+            error = float(result.tracking_error)
+            self.tracking_error.publish(float64_message(error) if self._float64_bytes
+                                        else Float64(data=error))
+
+    def _joint_state(self, stamp: tuple, result):
+        if self._joint_writer is not None:
+            return self._joint_writer.serialize(*stamp, result.theta, result.omega)
+        msg = self._joint_msg
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+        msg.position = result.theta.tolist()
+        msg.velocity = result.omega.tolist()
+        return msg
+
+    def _pose(self, stamp: tuple, position, orientation):
+        if self._pose_writer is not None:
+            return self._pose_writer.serialize(*stamp, position, orientation)
+        msg = self._pose_msg
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+        fill_pose(msg.pose, position, orientation)
+        return msg
