@@ -210,6 +210,7 @@ def test_ten_thousand_points_load_off_the_control_loop():
     outcome, deadline = None, time.monotonic() + DEADLINE_S
     while outcome is None:
         assert time.monotonic() < deadline, 'the worker did not finish'
+        time.sleep(0.001)   # a tick a millisecond, as on the node's timer
         t += 0.001
         outcome = intake.collect()
         result = controller.tick(t, q)
@@ -224,7 +225,11 @@ def test_ten_thousand_points_load_off_the_control_loop():
         hands.append(result.measured_pose.translation)
     reference = controller.hand_state_now(t).position
     assert np.linalg.norm(hands[-1] - reference) < 1e-3
-    assert np.linalg.norm(reference - start) > 0.01      # it is following the circle
+    # It follows the circle on the circle's own clock (a late start switches in mid-circle).
+    into = t - outcome.start
+    assert 2.0 <= into < times[-1]
+    on_circle = [np.interp(into, times, positions[:, k]) for k in range(3)]
+    assert np.linalg.norm(reference - on_circle) < 1e-5
 
 
 def test_ten_thousand_points_on_the_timer_node_get_their_verdict_from_a_later_tick(clocked):
