@@ -248,7 +248,11 @@ def test_ten_thousand_points_on_the_timer_node_get_their_verdict_from_a_later_ti
     rig.run(2000)
     reference = rig.node.controller.hand_state_now(rig.t).position
     assert np.linalg.norm(rig.hand() - reference) < 1e-3
-    assert np.linalg.norm(reference - start) > 0.01
+    # On the circle where its own clock says (not "away from the start": a turn comes back).
+    into = rig.t - float(rig.verdict(1)['start_time'])
+    assert 2.0 <= into < times[-1]
+    on_circle = [np.interp(into, times, positions[:, k]) for k in range(3)]
+    assert np.linalg.norm(reference - on_circle) < 1e-5
 
 
 def test_joint_state_problems(rig):
