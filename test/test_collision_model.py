@@ -8,9 +8,10 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.collision_geometry import convex_hull
+from trajectory_ik.core.collision_geometry import MAX_HULL_VERTICES
+from trajectory_ik.core.collision_geometry import MIN_THICKNESS
 from trajectory_ik.core.collision_model import CollisionModel
-from trajectory_ik.core.convex_hull import convex_hull
-from trajectory_ik.core.convex_hull import MIN_THICKNESS
 from trajectory_ik.core.errors import ObstacleError
 from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.core.robot_model import RobotModel
@@ -31,11 +32,6 @@ def random_poses(model, count, seed):
     return rng.uniform(model.limits.lower, model.limits.upper, size=(count, model.dof))
 
 
-def volume(vertices, triangles):
-    a, b, c = (vertices[triangles[:, k]] for k in range(3))
-    return float(np.sum(np.einsum('ij,ij->i', a, np.cross(b, c))) / 6.0)
-
-
 @pytest.mark.parametrize('seed', range(4))
 def test_convex_hull_is_qhulls(seed):
     rng = np.random.default_rng(seed)
@@ -43,30 +39,33 @@ def test_convex_hull_is_qhulls(seed):
     if seed == 3:   # a cube's corners with points on its faces: coplanar triangles
         points = np.vstack([rng.choice([-1.0, 1.0], size=(50, 3)),
                             np.clip(rng.normal(size=(200, 3)), -1, 1)])
-    vertices, triangles = convex_hull(points)
+    hull = convex_hull(points)
     reference = ConvexHull(points)
-    assert volume(vertices, triangles) == pytest.approx(reference.volume, rel=1e-9)
-    # qhull's vertices are the extreme points; ours may add points lying on a face (coplanar).
-    assert {tuple(v) for v in vertices} >= {tuple(points[i]) for i in reference.vertices}
-    on_surface = np.max(reference.equations[:, :3] @ vertices.T
-                        + reference.equations[:, 3:], axis=0)
-    assert np.all(np.abs(on_surface) < 1e-12)
-    # Every face looks outward: all points lie on its inner side.
-    normals = np.cross(vertices[triangles[:, 1]] - vertices[triangles[:, 0]],
-                       vertices[triangles[:, 2]] - vertices[triangles[:, 0]])
-    heights = np.einsum('ij,kj->ik', normals, points) - np.einsum(
-        'ij,ij->i', normals, vertices[triangles[:, 0]])[:, None]
-    assert heights.max() < 1e-12
+    vertices = np.asarray(hull.points())
+    assert {tuple(v) for v in vertices} == {tuple(points[i]) for i in reference.vertices}
+    assert ConvexHull(vertices).volume == pytest.approx(reference.volume, rel=1e-12)
 
 
-def test_flat_cloud_becomes_a_thin_box():
+def test_flat_cloud_becomes_a_thin_solid():
     points = np.random.default_rng(0).uniform(-0.1, 0.1, size=(40, 3))
     points[:, 2] = 0.3
-    vertices, triangles = convex_hull(points)
-    assert len(vertices) == 8
-    assert volume(vertices, triangles) >= 0.9 * MIN_THICKNESS * np.ptp(points[:, 0]) * np.ptp(
-        points[:, 1])
-    assert vertices[:, 2].min() <= 0.3 - 0.5 * MIN_THICKNESS + 1e-12
+    vertices = np.asarray(convex_hull(points).points())
+    assert np.ptp(vertices[:, 2]) == pytest.approx(MIN_THICKNESS)
+    assert ConvexHull(vertices).volume >= 0.9 * MIN_THICKNESS * ConvexHull(points[:, :2]).volume
+
+
+@pytest.mark.parametrize('count', [20000, 200000])
+def test_a_fine_mesh_gets_a_coarse_polytope_around_it(count):
+    """A tessellated sphere (every vertex on its hull): few vertices, all points inside."""
+    rng = np.random.default_rng(count)
+    points = rng.normal(size=(count, 3))
+    points *= 0.1 / np.linalg.norm(points, axis=1, keepdims=True)
+    vertices = np.asarray(convex_hull(points).points())
+    assert len(vertices) <= 2 * MAX_HULL_VERTICES
+    outer = ConvexHull(vertices)
+    assert np.max(outer.equations[:, :3] @ points.T + outer.equations[:, 3:]) <= 1e-12
+    # Never far outside the sphere: the distances it gives are at most this much short.
+    assert np.max(np.linalg.norm(vertices, axis=1)) < 0.1 * 1.05
 
 
 def test_every_collision_element_is_a_body():

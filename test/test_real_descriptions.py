@@ -210,24 +210,35 @@ def base_in_world(sim, model):
     return pose
 
 
+def origin_matrix(element):
+    """The 4×4 pose of a URDF element's <origin> (identity where it has none)."""
+    origin = element.find('origin')
+    pose = np.eye(4)
+    if origin is not None:
+        pose[:3, 3] = [float(v) for v in origin.get('xyz', '0 0 0').split()]
+        pose[:3, :3] = pin.rpy.rpyToMatrix(*[float(v) for v in origin.get('rpy', '0 0 0').split()])
+    return pose
+
+
 def expected_collision_boxes(model, q, world=np.eye(4)):
     """{link: (lower, upper)}: the world bounding box of each link's mesh collisions at ``q``.
 
     ``world`` is the pose of the model's base_frame in the world.
     """
     boxes = {}
-    for link in model.urdf.robot.links:
-        meshes = [c for c in link.collisions if c.geometry.mesh is not None]
-        if not meshes or len(meshes) != len(link.collisions):
+    for link in etree.fromstring(model.urdf_xml.encode()).iter('link'):
+        collisions = link.findall('collision')
+        meshes = [c for c in collisions if c.find('geometry/mesh') is not None]
+        if not meshes or len(meshes) != len(collisions):
             continue
-        pose = world @ model.frame_pose(q, link.name).homogeneous
+        pose = world @ model.frame_pose(q, link.get('name')).homogeneous
         points = []
         for collision in meshes:
-            origin = np.eye(4) if collision.origin is None else collision.origin
-            vertices = true_box(os.path.basename(collision.geometry.mesh.filename)).vertices
-            points.append(trimesh.transform_points(vertices, pose @ origin))
+            filename = collision.find('geometry/mesh').get('filename')
+            vertices = true_box(os.path.basename(filename)).vertices
+            points.append(trimesh.transform_points(vertices, pose @ origin_matrix(collision)))
         points = np.concatenate(points)
-        boxes[link.name] = (points.min(axis=0), points.max(axis=0))
+        boxes[link.get('name')] = (points.min(axis=0), points.max(axis=0))
     return boxes
 
 
@@ -252,7 +263,7 @@ def assert_collision_meshes_in_place(model, sim):
 
 def chain_links(model):
     """The links from base_frame to tip_frame, fixed-joint links included."""
-    parent = {joint.child: joint.parent for joint in model.urdf.robot.joints}
+    parent = {joint.child: joint.parent for joint in model.tree.joints.values()}
     links = [model.tip_frame]
     while links[-1] != model.base_frame:
         links.append(parent[links[-1]])

@@ -23,7 +23,7 @@ def test_bundled_arms_defaults():
     assert arm7.limits.upper[1] == pytest.approx(np.radians(120), abs=1e-4)
     assert load('planar2').dof == 2 and load('planar3').dof == 3
     planar2 = load('planar2')
-    assert sum(inertia.mass for inertia in planar2.model.inertias) == pytest.approx(2.0)
+    assert sum(inertia.mass for inertia in planar2.model.inertias[1:]) == pytest.approx(2.0)
 
 
 @pytest.mark.parametrize('arm', ARMS)
@@ -82,7 +82,7 @@ def test_gravity_torque_of_the_two_link_arm():
     ('<robot name="x"><link name="a"/>', 'not valid URDF'),
     ('<robot name="x"><link name="a"/><joint name="j" type="revolute"><parent link="a"/>'
      '<child link="b"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>',
-     "link 'b'"),
+     r'child link \[b\] of joint \[j\] not found'),   # urdfdom's own words
 ])
 def test_bad_xml_is_one_clear_error(xml, message):
     with pytest.raises(RobotModelError, match=message):

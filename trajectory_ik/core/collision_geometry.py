@@ -1,14 +1,15 @@
-"""Collision shapes as coal geometry: a URDF's ``<collision>`` elements and the obstacles.
+"""Collision shapes as coal geometry: the robot's ``<collision>`` elements and the obstacles.
 
-Each ``<collision>`` element of a link becomes one :class:`Shape`: its coal geometry, its pose in
-the link frame (the element's ``<origin>``) and a bounding capsule for the broad phase. Boxes,
-cylinders, spheres and capsules are used exactly; meshes are loaded with coal's own loader
-(assimp: STL, OBJ, COLLADA with its ``<unit>`` applied, PLY, glTF...) and replaced by their
-convex hull (:mod:`.convex_hull`), a stated simplification: a concave link (a U-shaped bracket)
-is treated as if filled in, so its distances are never overestimated.
-
-The URDF is read with the standard library's XML parser; mesh filenames are resolved as the
-simulator resolves them (:func:`.resources.resolve_uri`).
+The robot's shapes are what Pinocchio's ``buildGeomFromUrdfString`` makes of the description
+(urdfdom's parse, meshes through coal's assimp loader: STL, OBJ, COLLADA, PLY, glTF...), mesh
+filenames resolved first (:func:`.description.with_resolved_meshes`). Each becomes one
+:class:`Shape`: its coal geometry, its pose in its link's frame and a bounding capsule for the
+broad phase. Boxes, cylinders and spheres are used exactly; a mesh is replaced by its convex
+hull (Qhull, through coal), a stated simplification: a concave link (a U-shaped bracket) is
+treated as if filled in, so its distances are never overestimated. A hull of more than
+:data:`MAX_HULL_VERTICES` vertices (a finely tessellated mesh, all of whose vertices lie on it)
+is replaced by a coarser polytope around it (:func:`bounding_polytope`), so that every query on
+it stays cheap, still never overestimating a distance.
 
 Units: metres; poses are 4×4 homogeneous matrices.
 """
@@ -18,18 +19,23 @@ from dataclasses import dataclass
 import math
 import re
 from typing import Dict, List, Optional
-import xml.etree.ElementTree as ElementTree
 
 import coal
 import numpy as np
 import pinocchio as pin
 
-from trajectory_ik.core.convex_hull import convex_hull
+from trajectory_ik.core.description import urdfdom_text
+from trajectory_ik.core.description import with_resolved_meshes
 from trajectory_ik.core.errors import MeshError
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.obstacles import Obstacle
-from trajectory_ik.core.resources import collada_unit
-from trajectory_ik.core.resources import resolve_uri
+from trajectory_ik.core.rotations import rotation_from_quaternion
+
+#: Hulls with more vertices than this are replaced by a polytope around them of about this many
+#: (distance queries and support points cost in proportion, or its square root).
+MAX_HULL_VERTICES = 400
+#: A flat mesh (a plate, an outline) is given this thickness [m], half on each side.
+MIN_THICKNESS = 1e-3
 
 
 @dataclass
@@ -42,7 +48,7 @@ class Shape:
         segment: the two ends of the axis of a capsule around it (the broad phase's bound), in
             its own frame [m] (2×3).
         radius: the radius of that capsule [m].
-        description: what it is, for messages ('cylinder r=0.07 l=0.2', 'mesh link3.obj').
+        description: what it is, for messages ('cylinder 0.07 0.2', 'mesh link3.obj').
     """
 
     geometry: coal.CollisionGeometry
@@ -59,35 +65,6 @@ def pose_matrix(position=(0.0, 0.0, 0.0), rotation: Optional[np.ndarray] = None)
         matrix[:3, :3] = rotation
     matrix[:3, 3] = position
     return matrix
-
-
-def quaternion_matrix(quaternion) -> np.ndarray:
-    """The rotation matrix of a unit quaternion (x, y, z, w)."""
-    x, y, z, w = (float(v) for v in quaternion)
-    return np.asarray(pin.Quaternion(w, x, y, z).normalized().matrix())
-
-
-def _numbers(text: Optional[str], count: int, default: tuple, what: str) -> tuple:
-    if text is None:
-        return default
-    try:
-        values = tuple(float(v) for v in text.split())
-    except ValueError:
-        values = ()
-    if len(values) != count or not all(math.isfinite(v) for v in values):
-        raise RobotModelError(f'{what} must be {count} finite numbers, got {text!r}')
-    return values
-
-
-def _positive(element, attribute: str, what: str) -> float:
-    value = _numbers(element.get(attribute), 1, (math.nan,), f'{what} {attribute}')[0]
-    if not value > 0.0:
-        raise RobotModelError(f'{what} needs a {attribute} > 0, got {element.get(attribute)!r}')
-    return value
-
-
-def _tag(element) -> str:
-    return element.tag.rsplit('}', 1)[-1] if isinstance(element.tag, str) else ''
 
 
 def _axis_segment(axis: int, half_length: float) -> np.ndarray:
@@ -127,101 +104,134 @@ def points_capsule(points: np.ndarray) -> tuple:
     return segment, float(np.max(np.linalg.norm(off_axis, axis=1)))
 
 
-class MeshHulls:
-    """Loads meshes with coal and keeps their convex hulls, each file and scale once."""
+def bounding_polytope(points: np.ndarray, count: int = MAX_HULL_VERTICES) -> np.ndarray:
+    """The vertices of a convex polytope of about ``count`` vertices holding every point.
 
-    def __init__(self):
-        self._loader = coal.MeshLoader()
-        self._hulls: Dict[tuple, tuple] = {}
+    The hull of a spread subset of the points has facets; each is pushed out until no point
+    lies beyond it, and the pushed facets, intersected, make the polytope (Qhull, through
+    SciPy: only very fine meshes come here, and the controller does not load SciPy
+    otherwise). It holds the points' hull, and stands off it by about the sagitta of a facet.
+    """
+    from scipy.spatial import ConvexHull
+    from scipy.spatial import HalfspaceIntersection
 
-    def shape(self, path: str, scale: tuple, origin: np.ndarray, what: str) -> Shape:
-        """The convex hull of the mesh file ``path`` times ``scale``, as a :class:`Shape`."""
-        key = (path, scale)
-        if key not in self._hulls:
-            if path.lower().endswith('.dae'):
-                # assimp reads COLLADA vertices as written; <unit meter> is applied here, as RViz
-                # and the simulator's conversion apply it (up_axis ignored, as they do).
-                scale = tuple(v * collada_unit(path) for v in scale)
-            try:
-                mesh = self._loader.load(path, np.array(scale, dtype=float))
-                points = np.array(mesh.vertices(), dtype=float)
-            except (ValueError, RuntimeError) as exc:
-                first = str(exc).strip().splitlines()
-                reason = next((line for line in first if line.startswith('message:')),
-                              first[-1] if first else 'unreadable')
-                raise MeshError(f'cannot load {what} from {path}: {reason}') from None
-            vertices, triangles = convex_hull(points)
-            corners, faces = coal.StdVec_Vec3s(), coal.StdVec_Triangle()
-            corners.extend(list(vertices))
-            faces.extend([coal.Triangle(*map(int, t)) for t in triangles])
-            geometry = coal.Convex(corners, faces)
-            self._hulls[key] = (geometry,) + points_capsule(vertices)
-        geometry, segment, radius = self._hulls[key]
-        name = re.split(r'[/\\]', path)[-1]
-        return Shape(geometry, origin, segment, radius, f'mesh {name} (convex hull)')
+    center = points.mean(axis=0)
+    # A spread subset: the points farthest along evenly spread directions from the centre.
+    golden = math.pi * (3.0 - math.sqrt(5.0))
+    k = np.arange(count // 2)
+    z = 1.0 - 2.0 * (k + 0.5) / k.size
+    directions = np.column_stack([np.sqrt(1.0 - z * z) * np.cos(golden * k),
+                                  np.sqrt(1.0 - z * z) * np.sin(golden * k), z])
+    subset = np.unique(np.argmax(directions @ (points - center).T, axis=1))
+    inner = ConvexHull(points[subset])
+    normals = inner.equations[:, :3]
+    offsets = -np.max(normals @ points.T, axis=1)   # each facet through the farthest point
+    halfspaces = np.column_stack([normals, offsets])
+    corners = ConvexHull(HalfspaceIntersection(halfspaces, center).intersections)
+    return corners.points[corners.vertices]
 
 
-def urdf_collision_shapes(urdf_xml: str, urdf_directory: Optional[str] = None,
-                          meshes: Optional[MeshHulls] = None) -> Dict[str, List[Shape]]:
-    """Every link's ``<collision>`` elements as :class:`Shape` lists, by link name.
+def solid(points: np.ndarray) -> np.ndarray:
+    """``points``, made :data:`MIN_THICKNESS` thick along any axis they are flatter on.
 
-    Links without collision elements are left out.
+    A flat cloud (a plate, an outline, a line, a point) has no 3-D hull; Qhull would fail on
+    it, and coal's binding of Qhull does not survive that.
+    """
+    center = points.mean(axis=0)
+    _, _, axes = np.linalg.svd(points - center, full_matrices=False)
+    axes = np.vstack([axes, np.eye(3)])[:3] if axes.shape[0] < 3 else axes
+    extents = np.ptp((points - center) @ axes.T, axis=0)
+    for axis, extent in zip(axes, extents):
+        if extent < MIN_THICKNESS:
+            offset = 0.5 * MIN_THICKNESS * axis
+            points = np.vstack([points + offset, points - offset])
+    return points
+
+
+def _qhull(points: np.ndarray) -> coal.ConvexBase:
+    corners = coal.StdVec_Vec3s()
+    corners.extend(list(np.ascontiguousarray(points, dtype=float)))
+    return coal.Convex.convexHull(corners, False, None)
+
+
+def convex_hull(points: np.ndarray) -> coal.ConvexBase:
+    """Qhull's convex hull of ``points`` (n×3), through coal; coarsened if very fine.
+
+    A cloud of many times :data:`MAX_HULL_VERTICES` points goes to :func:`bounding_polytope`
+    at once: its exact hull would be thrown away, and costs seconds.
+    """
+    points = solid(np.asarray(points, dtype=float))
+    if points.shape[0] > 10 * MAX_HULL_VERTICES:
+        return _qhull(bounding_polytope(points))
+    hull = _qhull(points)
+    if hull.num_points > MAX_HULL_VERTICES:
+        return _qhull(bounding_polytope(np.asarray(hull.points(), dtype=float)))
+    return hull
+
+
+def _mesh_shape(item: pin.GeometryObject, origin: np.ndarray) -> Shape:
+    points = np.array(item.geometry.vertices(), dtype=float)
+    geometry = convex_hull(points)
+    vertices = np.asarray(geometry.points(), dtype=float)
+    segment, radius = points_capsule(vertices)
+    name = re.split(r'[/\\]', item.meshPath)[-1]
+    return Shape(geometry, origin, segment, radius, f'mesh {name} (convex hull)')
+
+
+def _item_shape(item: pin.GeometryObject, origin: np.ndarray) -> Shape:
+    geometry = item.geometry
+    if isinstance(geometry, coal.Box):
+        return primitive_shape('box', tuple(2.0 * np.asarray(geometry.halfSide)), origin)
+    if isinstance(geometry, coal.Sphere):
+        return primitive_shape('sphere', (geometry.radius,), origin)
+    if isinstance(geometry, coal.Cylinder):
+        return primitive_shape('cylinder', (geometry.radius, 2.0 * geometry.halfLength), origin)
+    return _mesh_shape(item, origin)
+
+
+def _load_failure(message: str, urdf_xml: str) -> MeshError:
+    """The one sentence for a mesh coal's loader refused (its path and its reason)."""
+    lines = [line.strip() for line in message.strip().splitlines() if line.strip()]
+    reason = next((line[len('message:'):].strip() for line in lines
+                   if line.startswith('message:')), lines[-1] if lines else 'unreadable')
+    path = re.search(r'resource (\S+)', reason)
+    where = ''
+    if path:
+        link = re.search(r'<link name="([^"]+)">(?:(?!</link>).)*' + re.escape(path.group(1)),
+                         urdf_xml, re.S)
+        where = f" of link '{link.group(1)}'" if link else ''
+    return MeshError(f'cannot load the collision mesh{where}: {reason}')
+
+
+def robot_shapes(model, urdf_directory: Optional[str] = None) -> Dict[str, List[Shape]]:
+    """The ``<collision>`` shapes of every link of a chain's robot, by link name.
+
+    Args:
+        model: the :class:`~.robot_model.RobotModel`; its links below ``base_frame`` count.
+        urdf_directory: where relative mesh filenames start.
 
     Raises:
-        RobotModelError: on a collision element that is malformed (a missing size, a
-            non-finite origin, an unknown geometry).
-        MeshError: on a collision mesh that cannot be found or loaded (named with its link).
+        MeshError: a mesh that cannot be found or loaded (one sentence, naming it).
     """
-    text = re.sub(r'^\s*<\?xml[^>]*\?>', '', urdf_xml, count=1)
+    text = urdfdom_text(with_resolved_meshes(model.urdf_xml, urdf_directory)).xml
     try:
-        root = ElementTree.fromstring(text)
-    except ElementTree.ParseError as exc:
-        raise RobotModelError(f'the robot description is not valid URDF XML: {exc}') from None
-    meshes = meshes or MeshHulls()
+        whole = pin.buildGeomFromUrdfString(model.tree.model, text, pin.GeometryType.COLLISION)
+    except (ValueError, RuntimeError) as exc:
+        raise _load_failure(str(exc), text) from None
+    placed = model.chain_geometry(whole)
+    below = set(model.tree.subtree_links(model.base_frame))
+    frames = model.model.frames
     shapes: Dict[str, List[Shape]] = {}
-    for link in root:
-        if _tag(link) != 'link':
+    for item in placed.geometryObjects:
+        link = frames[item.parentFrame]
+        if link.name not in below:
             continue
-        name = link.get('name', '')
-        for number, element in enumerate(e for e in link if _tag(e) == 'collision'):
-            what = f"collision element {number + 1} of link '{name}'"
-            origin = element.find('origin')
-            xyz = _numbers(None if origin is None else origin.get('xyz'), 3, (0.0,) * 3,
-                           f'the origin xyz of {what}')
-            rpy = _numbers(None if origin is None else origin.get('rpy'), 3, (0.0,) * 3,
-                           f'the origin rpy of {what}')
-            placement = pose_matrix(xyz, pin.rpy.rpyToMatrix(*rpy))
-            geometry = element.find('geometry')
-            kinds = [] if geometry is None else [g for g in geometry if _tag(g)]
-            if len(kinds) != 1:
-                raise RobotModelError(f'{what} must have one geometry, found {len(kinds)}')
-            shapes.setdefault(name, []).append(
-                _element_shape(kinds[0], placement, what, urdf_directory, meshes))
+        origin = (link.placement.inverse() * item.placement).homogeneous
+        shapes.setdefault(link.name, []).append(_item_shape(item, origin))
     return shapes
-
-
-def _element_shape(element, placement: np.ndarray, what: str, urdf_directory,
-                   meshes: MeshHulls) -> Shape:
-    kind = _tag(element)
-    if kind == 'box':
-        size = _numbers(element.get('size'), 3, (), f'the box size of {what}')
-        if not all(v > 0.0 for v in size):
-            raise RobotModelError(f'the box size of {what} must be > 0, got {list(size)}')
-        return primitive_shape('box', size, placement)
-    if kind == 'sphere':
-        return primitive_shape('sphere', (_positive(element, 'radius', what),), placement)
-    if kind in ('cylinder', 'capsule'):
-        return primitive_shape(kind, (_positive(element, 'radius', what),
-                                      _positive(element, 'length', what)), placement)
-    if kind == 'mesh':
-        path = resolve_uri(element.get('filename') or '', urdf_directory,
-                           what=f'the mesh of {what}', error=MeshError)
-        scale = _numbers(element.get('scale'), 3, (1.0, 1.0, 1.0), f'the mesh scale of {what}')
-        return meshes.shape(path, scale, placement, f'the mesh of {what}')
-    raise RobotModelError(f'{what} has a geometry <{kind}> this package does not know')
 
 
 def obstacle_shape(obstacle: Obstacle) -> Shape:
     """An :class:`~.obstacles.Obstacle` as a :class:`Shape` posed in its frame."""
-    origin = pose_matrix(obstacle.position, quaternion_matrix(obstacle.orientation))
+    origin = pose_matrix(obstacle.position, rotation_from_quaternion(obstacle.orientation))
     return primitive_shape(obstacle.shape, obstacle.size, origin)

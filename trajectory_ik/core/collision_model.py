@@ -27,8 +27,8 @@ import numpy as np
 import pinocchio as pin
 
 from trajectory_ik.core.collision_geometry import obstacle_shape
+from trajectory_ik.core.collision_geometry import robot_shapes
 from trajectory_ik.core.collision_geometry import Shape
-from trajectory_ik.core.collision_geometry import urdf_collision_shapes
 from trajectory_ik.core.errors import ObstacleError
 from trajectory_ik.core.kernels.collision_kernels import broad_phase
 from trajectory_ik.core.kernels.collision_kernels import distance_rows
@@ -125,14 +125,13 @@ class CollisionModel:
         self._pin_index = np.array([names.index(name) for name in model.joint_names])
         self._column = np.empty(pinocchio.nv, dtype=np.int64)
         self._column[self._pin_index] = np.arange(model.dof)
-        self._q_pin = np.zeros(pinocchio.nq)
         self._supports = np.zeros((pinocchio.njoints, pinocchio.nv), dtype=bool)
         for joint in range(1, pinocchio.njoints):
             for support in list(pinocchio.supports[joint])[1:]:
                 self._supports[joint, pinocchio.joints[support].idx_v] = True
-        self.link_names = [frame.name for frame in pinocchio.frames
-                           if frame.type == pin.FrameType.BODY]
-        shapes = urdf_collision_shapes(model.urdf_xml, urdf_directory)
+        self.link_names = model.tree.subtree_links(model.base_frame)
+        self._links = set(self.link_names)
+        shapes = robot_shapes(model, urdf_directory)
         self.bodies: List[Body] = []
         for link in self.link_names:
             joint, placement = self.frame_placement(link)
@@ -151,7 +150,7 @@ class CollisionModel:
         """
         pinocchio = self.model.model
         name = frame or self.model.base_frame
-        if not pinocchio.existFrame(name, pin.FrameType.BODY):
+        if name not in self._links:
             raise ObstacleError(f"frame '{frame}' is not a link of the robot below base_frame "
                                 f"'{self.model.base_frame}'")
         placed = pinocchio.frames[pinocchio.getFrameId(name, pin.FrameType.BODY)]
@@ -255,8 +254,7 @@ class CollisionModel:
         """
         model = self.model.model
         self._q_command = np.asarray(q, dtype=float)
-        self._q_pin[self._pin_index] = q
-        pin.computeJointJacobians(model, self._data, self._q_pin)
+        pin.computeJointJacobians(model, self._data, self.model.configuration(q))
         pin.updateGeometryPlacements(model, self._data, self._geometry, self._geometry_data)
         if bounds:
             self._joint_poses = np.array([pose.homogeneous for pose in self._data.oMi.tolist()])

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 import math
 import re
 from typing import Dict, Iterable, List, Optional, Set, Tuple
-import xml.etree.ElementTree as ElementTree
 
 import numpy as np
 
@@ -64,18 +63,6 @@ class PairSample:
     farthest_distance: float = math.nan
 
 
-def _parent_links(urdf_xml: str) -> Dict[str, str]:
-    """The parent link of each child link, from the URDF's joints."""
-    root = ElementTree.fromstring(re.sub(r'^\s*<\?xml[^>]*\?>', '', urdf_xml, count=1))
-    parents = {}
-    for joint in root:
-        if isinstance(joint.tag, str) and joint.tag.rsplit('}', 1)[-1] == 'joint':
-            parent, child = joint.find('parent'), joint.find('child')
-            if parent is not None and child is not None:
-                parents[child.get('link')] = parent.get('link')
-    return parents
-
-
 def random_configurations(model, count: int, seed: int = 0) -> np.ndarray:
     """``count`` joint configurations drawn uniformly within the limits (continuous: ±π)."""
     lower = np.where(np.isfinite(model.limits.lower), model.limits.lower, -math.pi)
@@ -108,7 +95,9 @@ class SelfCollisionPairs:
             self.bodies_of[body.link].append(index)
             joint_of[body.link] = body.joint
         with_geometry = set(self.links)
-        parents = _parent_links(collision.model.urdf_xml)
+        tree = collision.model.tree
+        parents = {link: tree.parent_joint(link).parent for link in tree.links
+                   if tree.parent_joint(link) is not None}
         adjacent = set()
         for link in self.links:
             parent = parents.get(link)

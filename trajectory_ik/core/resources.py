@@ -4,7 +4,9 @@
 (``AMENT_PREFIX_PATH``, as ROS does); this package's own files are found even when it is not
 installed the ROS way (an editable install, a source checkout). ``file:///path`` is
 ``/path``; an absolute path stays; a relative path starts at the description file's
-directory, or the working directory when there is none.
+directory, or the working directory when there is none. A ``package://pkg/rest`` whose package
+the ament index does not know is looked for as ``pkg/rest`` beside the description file, as
+PyBullet and Pinocchio look for it (PyBullet's own robots name their meshes so).
 """
 from __future__ import annotations
 
@@ -71,6 +73,10 @@ def resolve_uri(uri: str, base_directory: Optional[str] = None, *, what: str = '
     if uri.startswith('package://'):
         package, _, rest = uri[len('package://'):].partition('/')
         share = package_share_directory(package)
+        beside = os.path.join(base, package, rest)
+        if share is None and base_directory and os.path.isfile(beside):
+            # Not a ROS package: PyBullet and Pinocchio look beside the description, as here.
+            return os.path.normpath(beside)
         if share is None:
             raise error(f"cannot resolve {uri} ({what}): package '{package}' is not in the "
                         'ament index (is its workspace sourced, so that it is on '

@@ -1,14 +1,15 @@
 """Robot model: a serial chain of a URDF as a Pinocchio model (§8.1, §8.4 of the note).
 
-:mod:`.urdf` reads and checks the description. The path from ``base_frame`` to ``tip_frame``
-becomes a Pinocchio model whose joints are exactly the movable joints on that path, one
-coordinate each (continuous joints included): the controlled ones (``joints``, in command
-order) and the *uncontrolled* ones, which other controllers move (a torso lift under an arm).
-Their positions are configuration the owner sets (:meth:`RobotModel.set_uncontrolled_positions`,
-from the measured joint states) and every pose, Jacobian and torque uses. Everything else (fixed
-joints, movable joints off the path: another arm, the fingers) is folded at position zero into
-the body of the chain link it hangs from, so masses stay right for dynamics and nothing off the
-path costs time: the model is the chain and what moves it, whatever the size of the robot.
+The description is read by the standard parser (:class:`~.description.KinematicTree`:
+urdfdom, through Pinocchio). The path from ``base_frame`` to ``tip_frame`` becomes a Pinocchio
+model of its own (``pinocchio.buildReducedModel``) whose joints are exactly the movable joints
+on that path: the controlled ones (``joints``, in command order) and the *uncontrolled* ones,
+which other controllers move (a torso lift under an arm). Their positions are configuration
+the owner sets (:meth:`RobotModel.set_uncontrolled_positions`, from the measured joint states)
+and every pose, Jacobian and torque uses. Every other movable joint (another arm, the fingers)
+is locked at position zero, its links' masses added to the body they hang from, so nothing off
+the path costs time: the model is the chain and what moves it, whatever the size of the robot.
+Its world is ``base_frame``.
 
 Forward kinematics and the tip Jacobian run as one compiled call over a table of the chain
 (:mod:`.kernels.chain`), made from this Pinocchio model; other frames and dynamics use Pinocchio.
@@ -19,17 +20,22 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Mapping, Optional, Sequence, Set, Union
+from typing import Mapping, Sequence, Union
 
 import numpy as np
 import pinocchio as pin
 
+from trajectory_ik.core.description import configuration
+from trajectory_ik.core.description import joint_axis
+from trajectory_ik.core.description import KinematicTree
+from trajectory_ik.core.description import locked_joints
+from trajectory_ik.core.description import MOVABLE_TYPES
+from trajectory_ik.core.description import read_urdf_file
+from trajectory_ik.core.description import reroot
+from trajectory_ik.core.description import reroot_geometry
+from trajectory_ik.core.description import TreeJoint
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.kernels import chain as chain_kernel
-from trajectory_ik.core.urdf import MOVABLE_TYPES
-from trajectory_ik.core.urdf import parse_urdf
-from trajectory_ik.core.urdf import read_urdf_file
-from trajectory_ik.core.urdf import URDF
 
 # Speed limits for joints whose URDF gives none (a continuous joint may omit <limit>): no
 # command is ever unbounded [rad/s, m/s].
@@ -64,94 +70,27 @@ class JointLimits:
         return (q >= self.lower - tolerance) & (q <= self.upper + tolerance)
 
 
-def _origin(element) -> np.ndarray:
-    origin = getattr(element, 'origin', None)
-    return np.eye(4) if origin is None else origin
+def joint_limits(tree: KinematicTree, joint: TreeJoint) -> tuple:
+    """``(lower, upper, velocity, effort)`` of a movable joint, as :class:`JointLimits` holds.
 
-
-def _se3(matrix: np.ndarray) -> pin.SE3:
-    return pin.SE3(matrix[:3, :3].copy(), matrix[:3, 3].copy())
-
-
-def _joint_model(joint) -> pin.JointModel:
-    axis = joint.axis if joint.axis is not None else np.array([1.0, 0.0, 0.0])
-    unit = {(1, 0, 0): 'X', (0, 1, 0): 'Y', (0, 0, 1): 'Z'}.get(tuple(np.round(axis, 12)))
-    if joint.type == 'prismatic':
-        if unit:
-            return getattr(pin, 'JointModelP' + unit)()
-        return pin.JointModelPrismaticUnaligned(axis)
-    if unit:
-        return getattr(pin, 'JointModelR' + unit)()
-    return pin.JointModelRevoluteUnaligned(axis)
-
-
-def _inertia(link) -> Optional[pin.Inertia]:
-    inertial = link.inertial
-    if inertial is None or not inertial.mass > 0.0:
-        return None
-    frame = _origin(inertial)
-    rotation = frame[:3, :3]
-    return pin.Inertia(float(inertial.mass), frame[:3, 3].copy(),
-                       rotation @ inertial.inertia @ rotation.T)
-
-
-def _limits_of(joint) -> tuple:
-    limit = joint.limit
+    urdfdom reads a limit the URDF does not give as 0 (effort, velocity) and a continuous
+    joint's position as (cos, sin): those become "none" here.
+    """
+    model = tree.model
+    index = model.joints[joint.index]
     lower, upper = -math.inf, math.inf
-    velocity, effort = FALLBACK_VELOCITY_LIMIT.get(joint.type, math.inf), math.inf
-    if limit is not None:
-        if joint.type != 'continuous' and limit.lower is not None and limit.upper is not None:
-            lower, upper = float(limit.lower), float(limit.upper)
-        if limit.velocity is not None and limit.velocity > 0.0:
-            velocity = float(limit.velocity)
-        if limit.effort is not None and limit.effort > 0.0:
-            effort = float(limit.effort)
+    if joint.type != 'continuous':
+        lower = float(model.lowerPositionLimit[index.idx_q])
+        upper = float(model.upperPositionLimit[index.idx_q])
+    velocity = float(model.velocityLimit[index.idx_v])
+    effort = float(model.effortLimit[index.idx_v])
+    if not (0.0 < velocity < math.inf):
+        velocity = FALLBACK_VELOCITY_LIMIT[joint.type]
+    if not effort > 0.0:
+        effort = math.inf
     if lower > upper:
         raise RobotModelError(f"joint '{joint.name}' has lower limit {lower} above upper {upper}")
     return lower, upper, velocity, effort
-
-
-def build_pinocchio_model(urdf: URDF, root_link: str, movable: Set[str]) -> pin.Model:
-    """The Pinocchio model of the tree below ``root_link``, fixed at that link.
-
-    Built by walking the link tree with this package's own URDF reader, not Pinocchio's
-    (urdfdom's) parser: descriptions it refuses (a ``<limit>`` without ``effort``, say) load
-    here as they load in PyBullet. Joints in ``movable`` become Pinocchio joints (continuous
-    ones as one angle, like revolute); every other joint is folded at position zero into the
-    body it hangs from. Links and joints get frames under their own names.
-
-    Args:
-        urdf: the parsed description.
-        root_link: the link the model starts at (its world frame).
-        movable: names of the joints that move.
-    """
-    model = pin.Model()
-    model.name = urdf.robot.name
-    # Each link: (pinocchio joint it rides on, its placement in that joint's frame).
-    stack = [(root_link, 0, np.eye(4))]
-    frame_parent = {0: 0}
-    while stack:
-        link_name, owner, placement = stack.pop()
-        inertia = _inertia(urdf.link(link_name))
-        if inertia is not None and owner != 0:
-            model.appendBodyToJoint(owner, inertia, _se3(placement))
-        model.addFrame(pin.Frame(link_name, owner, frame_parent[owner], _se3(placement),
-                                 pin.FrameType.BODY))
-        for joint in urdf.child_joints(link_name):
-            origin = placement @ _origin(joint)
-            if joint.name in movable:
-                lower, upper, velocity, effort = _limits_of(joint)
-                joint_id = model.addJoint(
-                    owner, _joint_model(joint), _se3(origin), joint.name,
-                    np.array([min(effort, 1e9)]), np.array([min(velocity, 1e9)]),
-                    np.array([max(lower, -1e9)]), np.array([min(upper, 1e9)]))
-                frame_parent[joint_id] = model.addFrame(
-                    pin.Frame(joint.name, joint_id, frame_parent[owner], pin.SE3.Identity(),
-                              pin.FrameType.JOINT))
-                stack.append((joint.child, joint_id, np.eye(4)))
-            else:
-                stack.append((joint.child, owner, origin))
-    return model
 
 
 def chain_table(model: pin.Model, tip_frame_id: int, columns: Sequence[int]) -> np.ndarray:
@@ -161,24 +100,19 @@ def chain_table(model: pin.Model, tip_frame_id: int, columns: Sequence[int]) -> 
     or −1 where it is not controlled, held at 0 until set) and one for the tip frame's
     placement on the last joint.
     """
-    kinds = {'R': chain_kernel.REVOLUTE, 'P': chain_kernel.PRISMATIC}
     if (any(model.parents[i] != i - 1 for i in range(1, model.njoints))
             or model.frames[tip_frame_id].parentJoint != model.njoints - 1):
         raise ValueError('chain_table takes a serial chain whose tip is on the last joint')
     table = np.zeros((model.njoints, chain_kernel.ROW))
     for i in range(1, model.njoints):
         joint = model.joints[i]
-        name = joint.shortname()[len('JointModel'):]
-        if name.endswith('Unaligned'):
-            axis = np.asarray(joint.extract().axis, dtype=float)
-        else:
-            axis = np.eye(3)['XYZ'.index(name[-1])]
+        prismatic = joint.shortname().startswith('JointModelP')
         placement = model.jointPlacements[i]
         row = table[i - 1]
         row[:chain_kernel.TRANSLATION] = placement.rotation.reshape(-1)
         row[chain_kernel.TRANSLATION:chain_kernel.AXIS] = placement.translation
-        row[chain_kernel.AXIS:chain_kernel.KIND] = axis
-        row[chain_kernel.KIND] = kinds[name[0]]
+        row[chain_kernel.AXIS:chain_kernel.KIND] = joint_axis(joint)
+        row[chain_kernel.KIND] = chain_kernel.PRISMATIC if prismatic else chain_kernel.REVOLUTE
         row[chain_kernel.COLUMN] = columns[i - 1]
     tip = model.frames[tip_frame_id].placement
     table[-1, :chain_kernel.TRANSLATION] = tip.rotation.reshape(-1)
@@ -196,7 +130,8 @@ class RobotModel:
     last given to :meth:`set_uncontrolled_positions` (0 until then).
 
     Attributes:
-        urdf_xml: the URDF text the model came from; urdf: the parsed :class:`~.urdf.URDF`.
+        urdf_xml: the URDF text the model came from; tree: its
+            :class:`~.description.KinematicTree` (the whole robot, as urdfdom reads it).
         robot_name: the robot's name in the URDF.
         base_frame: link the poses are expressed in.
         tip_frame: link whose pose is tracked (the hand).
@@ -205,8 +140,11 @@ class RobotModel:
             base first (they move the hand, but another controller moves them).
         limits: the controlled joints' :class:`JointLimits`.
         joint_types: the controlled joints' URDF types.
-        model, data: the Pinocchio model (in chain order: every movable joint of the chain)
-            and its workspace; tip_frame_id: the tip's frame there.
+        model, data: the Pinocchio model of the chain (every movable joint of the chain, in
+            chain order; its world is ``base_frame``) and its workspace; tip_frame_id: the
+            tip's frame there.
+        locked: the whole robot's Pinocchio joints locked at zero to make :attr:`model` (what
+            :meth:`chain_geometry` locks too).
 
     The tip's pose and Jacobian may be asked from several threads at once; :meth:`frame_pose`
     and :meth:`inverse_dynamics` use the one Pinocchio workspace, one thread at a time.
@@ -215,11 +153,11 @@ class RobotModel:
     def __init__(self, urdf_xml: str, *, base_frame: str = '', tip_frame: str = '',
                  joints: Sequence[str] = ()):
         self.urdf_xml = urdf_xml
-        self.urdf = parse_urdf(urdf_xml)
-        self.robot_name = self.urdf.robot.name
-        self.base_frame = base_frame or self.urdf.root
-        self.tip_frame = tip_frame or self.urdf.default_tip(self.base_frame)
-        path = self.urdf.path(self.base_frame, self.tip_frame)
+        self.tree = KinematicTree(urdf_xml)
+        self.robot_name = self.tree.robot_name
+        self.base_frame = base_frame or self.tree.root
+        self.tip_frame = tip_frame or self.tree.default_tip(self.base_frame)
+        path = self.tree.path(self.base_frame, self.tip_frame)
         chain_movable = [j.name for j in path if j.type in MOVABLE_TYPES]
         unsupported = [f"'{j.name}' ({j.type})" for j in path
                        if j.type not in MOVABLE_TYPES + ('fixed',)]
@@ -240,24 +178,29 @@ class RobotModel:
         self.joint_names = list(joints)
         self.dof = len(joints)
         self.uncontrolled_joint_names = [name for name in chain_movable if name not in joints]
-        self.model = build_pinocchio_model(self.urdf, self.base_frame, set(chain_movable))
-        # Chain (Pinocchio) order of each controlled joint, in command order; of the others.
-        order = {self.model.names[i]: i - 1 for i in range(1, self.model.njoints)}
+        self.locked = locked_joints(self.tree, chain_movable)
+        self.model = pin.buildReducedModel(self.tree.model, self.locked,
+                                           pin.neutral(self.tree.model))
+        self._to_base = reroot(self.model, self.base_frame)
+        # Chain (Pinocchio velocity) order of each controlled joint, in command order; of the
+        # others.
+        order = {self.model.names[i]: self.model.joints[i].idx_v
+                 for i in range(1, self.model.njoints)}
         self._pin_index = np.array([order[name] for name in self.joint_names])
         self._held_index = np.array([order[name] for name in self.uncontrolled_joint_names],
                                     dtype=int)
-        by_name = {j.name: j for j in self.urdf.robot.joints}
-        rows = np.array([_limits_of(by_name[name]) for name in self.joint_names], dtype=float)
+        rows = np.array([joint_limits(self.tree, self.tree.joints[name])
+                         for name in self.joint_names], dtype=float)
         # Contiguous copies: the compiled IK step takes them as they are.
         lower, upper, velocity, effort = (np.ascontiguousarray(column) for column in rows.T)
         self.limits = JointLimits(lower=lower, upper=upper, velocity=velocity, effort=effort)
-        self.joint_types = [by_name[name].type for name in self.joint_names]
+        self.joint_types = [self.tree.joints[name].type for name in self.joint_names]
         self.tip_frame_id = self.model.getFrameId(self.tip_frame)
         self.data = self.model.createData()
-        # The chain configuration: the uncontrolled joints' positions stay here between calls.
-        self._q_pin = np.zeros(self.model.nq)
-        self._identity_order = bool(np.array_equal(self._pin_index, np.arange(self.model.nq)))
-        columns = np.full(self.model.nq, -1)
+        # The chain's positions, one per joint (velocity order): the uncontrolled joints'
+        # stay here between calls.
+        self._positions = np.zeros(self.model.nv)
+        columns = np.full(self.model.nv, -1)
         columns[self._pin_index] = np.arange(self.dof)
         self._chain = chain_table(self.model, self.tip_frame_id, columns)
 
@@ -266,12 +209,22 @@ class RobotModel:
         """Load a model from a URDF file path (keyword arguments as for the constructor)."""
         return cls(read_urdf_file(path), **kwargs)
 
+    def chain_geometry(self, geometry: pin.GeometryModel) -> pin.GeometryModel:
+        """A geometry model of the whole robot (:attr:`tree`'s model) placed on the chain.
+
+        Locks what :attr:`model` locks and makes ``base_frame`` its world, as for the model.
+        """
+        _, placed = pin.buildReducedModel(self.tree.model, geometry, self.locked,
+                                          pin.neutral(self.tree.model))
+        reroot_geometry(placed, self._to_base)
+        return placed
+
     # -- the uncontrolled joints of the chain ---------------------------------------------------
 
     @property
     def uncontrolled_positions(self) -> np.ndarray:
         """Positions of :attr:`uncontrolled_joint_names` in use [rad or m] (a copy)."""
-        return self._q_pin[self._held_index]
+        return self._positions[self._held_index]
 
     def set_uncontrolled_positions(
             self, positions: Union[Mapping[str, float], Sequence[float], np.ndarray]) -> None:
@@ -308,18 +261,16 @@ class RobotModel:
                                   f'chain has {len(names)} uncontrolled joints ({names})')
         if not np.all(np.isfinite(values)):
             raise RobotModelError(f'uncontrolled joint positions must be finite, got {values}')
-        self._q_pin[index] = values
+        self._positions[index] = values
         self._chain[index, chain_kernel.HELD] = values
 
     # -- kinematics -----------------------------------------------------------------------------
 
-    def _to_pin(self, q) -> np.ndarray:
-        """The chain configuration with the controlled joints at ``q`` (command order)."""
-        if self._identity_order:
-            self._q_pin[:] = q
-        else:
-            self._q_pin[self._pin_index] = q
-        return self._q_pin
+    def configuration(self, q) -> np.ndarray:
+        """Pinocchio's configuration of the chain with the controlled joints at ``q`` (new)."""
+        positions = self._positions.copy()
+        positions[self._pin_index] = q
+        return configuration(self.model, positions)
 
     def _joint_positions(self, q) -> np.ndarray:
         """``q`` as the compiled kinematics takes it: n float64 numbers in one dimension."""
@@ -352,7 +303,7 @@ class RobotModel:
 
     def frame_pose(self, q: np.ndarray, frame: str) -> pin.SE3:
         """Pose of any link ``frame`` of the model in ``base_frame`` at ``q`` (a copy)."""
-        pin.framesForwardKinematics(self.model, self.data, self._to_pin(q))
+        pin.framesForwardKinematics(self.model, self.data, self.configuration(q))
         return pin.SE3(self.data.oMf[self.model.getFrameId(frame)])
 
     def tip_pose_and_jacobian(self, q: np.ndarray) -> tuple:
@@ -388,7 +339,7 @@ class RobotModel:
         a_pin = np.zeros(self.model.nv)
         v_pin[self._pin_index] = v
         a_pin[self._pin_index] = a
-        tau = pin.rnea(self.model, self.data, self._to_pin(q).copy(), v_pin, a_pin)
+        tau = pin.rnea(self.model, self.data, self.configuration(q), v_pin, a_pin)
         return np.asarray(tau)[self._pin_index]
 
     def middle_of_range(self) -> np.ndarray:

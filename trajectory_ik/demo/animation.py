@@ -28,10 +28,10 @@ from typing import Dict, List, Optional, Sequence
 
 import numpy as np
 
-from trajectory_ik.demo.quiet import quiet_c_output
+from trajectory_ik.core.c_output import captured_c_output
 from trajectory_ik.demo.recording import RecordedRun
 
-with quiet_c_output():   # PyBullet prints its build banner when it is first imported
+with captured_c_output():   # PyBullet prints its build banner when it is first imported
     from trajectory_ik.sim.link_poses import se3_of
     from trajectory_ik.sim.rendering import ArmRenderer
     from trajectory_ik.sim.rendering import CameraView
@@ -196,7 +196,7 @@ def animate(recording: str, output: str, *, segments: Optional[Sequence[Segment]
     if segments is None:
         segments = [Segment('', float(run.joint_times[0]), float(run.joint_times[-1]))]
     font = ImageFont.load_default(size=15)
-    with quiet_c_output():   # PyBullet's warnings while it loads (links without inertia)
+    with captured_c_output():   # PyBullet's warnings while it loads (links without inertia)
         renderer = ArmRenderer(RobotModel(run.urdf_xml), camera)
     with renderer:
         frames = [render_frame(renderer, run, segment, t, font)

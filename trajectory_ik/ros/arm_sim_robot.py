@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Dict, List
 
-from trajectory_ik.core.robot_model import MOVABLE_TYPES
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.ros.arm_sim_options import group_declarations
 from trajectory_ik.ros.arm_sim_options import held_declarations
@@ -79,8 +78,7 @@ def load_simulated_robot(node, robot_values: dict, controllers: List[str]) -> Si
     groups = command_groups([(group, chain.joint_names)
                              for group, chain in zip(controllers, chains)])
     controlled = {name for chain in chains for name in chain.joint_names}
-    held = [joint.name for joint in model.urdf.robot.joints
-            if joint.type in MOVABLE_TYPES and joint.name not in controlled]
+    held = [name for name in model.tree.movable_joint_names if name not in controlled]
     declarations = held_declarations(held)
     held_table = ParameterTable(node, declarations, resolved_later=tuple(declarations))
     held_values = held_table.declare()

@@ -17,7 +17,7 @@ from typing import List, Optional, Tuple
 import numpy as np
 import pinocchio as pin
 
-MOVING_TYPES = ('revolute', 'continuous', 'prismatic')
+from trajectory_ik.core.description import MOVABLE_TYPES
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ class MovingJoint:
 
 
 def _moving_joint(frame: int, joint, actuated: dict) -> Optional[MovingJoint]:
-    if joint.type not in MOVING_TYPES:
+    if joint.type not in MOVABLE_TYPES:
         return None
     multiplier, offset, source = 1.0, 0.0, actuated.get(joint.name)
     if joint.mimic is not None:

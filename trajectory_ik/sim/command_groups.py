@@ -11,9 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import List, Sequence, Tuple
 
+from trajectory_ik.core.description import KinematicTree
+from trajectory_ik.core.description import MOVABLE_TYPES
 from trajectory_ik.core.errors import RobotModelError
-from trajectory_ik.core.robot_model import MOVABLE_TYPES
-from trajectory_ik.core.robot_model import parse_urdf
 from trajectory_ik.core.robot_model import RobotModel
 
 #: The one group of a robot whose controller is not named (ros2_control's usual name).
@@ -104,7 +104,7 @@ def group_chains(urdf_xml: str, named_joints: Sequence[Tuple[str, Sequence[str]]
             robot or is in two groups, or a group whose joints are not on one chain (one
             sentence naming the group).
     """
-    joints = parse_urdf(urdf_xml).robot.joints
+    joints = list(KinematicTree(urdf_xml).joints.values())
     by_name = {joint.name: joint for joint in joints}
     depth = _depths(joints)
     seen: dict = {}

@@ -20,10 +20,11 @@ collision shape and bounding box:
 So OBJ and binary STL are used as they are, and every other mesh is converted to OBJ with
 trimesh (which yourdfpy already brings; pycollada reads COLLADA for it) into a cache
 directory, under a name made from a hash of the file's content, so each file is converted
-once and the result reused by every later load. A COLLADA file's ``<unit meter>`` is applied
-in the conversion (trimesh reads the vertices as they are written); its ``up_axis`` is
-ignored, as by RViz and PyBullet. The URDF's own ``scale`` attribute stays in the URDF, and
-PyBullet applies it to the converted file as it would to the original. Converted files hold
+once and the result reused by every later load. Filenames are resolved, and a COLLADA file's
+``<unit meter>`` folded into the URDF's ``scale``, as for the controller's collision model
+(:func:`~trajectory_ik.core.description.with_resolved_meshes`): the converted file holds the
+vertices as written (its ``up_axis`` ignored, as by RViz and PyBullet), and PyBullet applies
+the scale to it. Converted files hold
 geometry only (no colours or textures: the URDF ``<material>`` still colours them in the GUI).
 
 ``<gazebo>``, ``<transmission>`` and ``<ros2_control>`` elements are removed from the result:
@@ -43,16 +44,14 @@ from typing import Dict, Optional
 
 from lxml import etree
 
+from trajectory_ik.core.description import with_resolved_meshes
 from trajectory_ik.core.errors import MeshError
-from trajectory_ik.core.resources import collada_unit
 from trajectory_ik.core.resources import resolve_uri
 
 #: Elements of a URDF that PyBullet has no use for; removed from what it is given.
 IGNORED_ELEMENTS = ('gazebo', 'transmission', 'ros2_control')
 #: Part of every cache key: bump it when the conversion changes, so old files are not reused.
-CONVERSION_VERSION = b'trajectory_ik-meshes-1'
-
-_XML_DECLARATION = re.compile(r'^\s*<\?xml[^>]*\?>')
+CONVERSION_VERSION = b'trajectory_ik-meshes-2'
 
 
 def default_cache_dir() -> str:
@@ -121,10 +120,6 @@ def convert_to_obj(path: str, cache_dir: Optional[str] = None, *,
     if not parts:
         raise MeshError(f'{what} has no triangles for PyBullet to load ({path})')
     mesh = trimesh.util.concatenate(parts) if len(parts) > 1 else parts[0]
-    if extension == '.dae':
-        unit = collada_unit(path)
-        if unit != 1.0:
-            mesh.apply_scale(unit)
     text = trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_color=False,
                                            include_texture=False)
     # Written under a temporary name and renamed: another process converting the same file at
@@ -206,24 +201,14 @@ def prepare_for_pybullet(urdf_xml: str, urdf_directory: Optional[str] = None,
             that is not in the ament index, a missing file or a file that cannot be
             converted; or if the text is not URDF XML.
     """
-    try:
-        root = etree.fromstring(_XML_DECLARATION.sub('', urdf_xml, count=1))
-    except (etree.XMLSyntaxError, ValueError) as exc:
-        raise MeshError(f'the robot description is not valid XML: {exc}') from None
-    if _local(root) != 'robot':
-        raise MeshError(f"the robot description's root element is <{_local(root)}>, not "
-                        '<robot>')
+    root = etree.fromstring(with_resolved_meshes(urdf_xml, urdf_directory))
     for element in [child for child in root if _local(child) in IGNORED_ELEMENTS]:
         root.remove(element)
     converted: Dict[str, str] = {}
     for mesh in root.iter('{*}mesh'):
-        uri = mesh.get('filename')
-        what = _describe(mesh)
-        if uri is None:
-            raise MeshError(f'{what} has no filename')
-        path = resolve_uri(uri, urdf_directory, what=what, error=MeshError)
+        path = mesh.get('filename')
         if path not in converted:
-            converted[path] = (convert_to_obj(path, cache_dir, what=f"{what}, '{uri}',")
+            converted[path] = (convert_to_obj(path, cache_dir, what=_describe(mesh))
                                if needs_conversion(path) else path)
         mesh.set('filename', converted[path])
     for texture in list(root.iter('{*}texture')):

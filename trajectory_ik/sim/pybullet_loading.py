@@ -21,24 +21,22 @@ Fix-ups, and why:
 
 PyBullet's C++ importer prints to the process's standard output and error ("No inertial data
 for link, using mass=1..." for every massless link), which a newcomer reads as an error. The
-load runs with the C-level file descriptors redirected (:func:`quiet_c_output`); what the
+load runs with the C-level file descriptors redirected (:func:`captured_c_output`); what the
 importer said is kept for the error sentence if the load fails, and what the fix-ups changed is
 told in :attr:`LoadedRobot.notes`, once each, in this package's words.
 """
 from __future__ import annotations
 
-import contextlib
-import ctypes
 from dataclasses import dataclass
 from dataclasses import field
 import os
 import re
-import sys
 import tempfile
-from typing import Dict, Iterator, List, Optional
+from typing import Dict, List, Optional
 
 import pybullet as p
 
+from trajectory_ik.core.c_output import captured_c_output
 from trajectory_ik.core.errors import SimulationError
 
 #: Mass [kg] and principal inertia [kg·m²] given to massless links on movable joints.
@@ -51,43 +49,6 @@ SOLVERS = {'iterative': p.CONSTRAINT_SOLVER_LCP_SI, 'direct': p.CONSTRAINT_SOLVE
 _BETWEEN_ELEMENTS = re.compile(r'>\s*<')
 #: Joint types with one coordinate (revolute, continuous, prismatic in the URDF).
 SINGLE_DOF_TYPES = (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)
-
-try:   # fflush(NULL): C stdio buffers are flushed into the redirected descriptors
-    _LIBC: Optional[ctypes.CDLL] = ctypes.CDLL(None)
-except OSError:   # no C library to load symbols from (not seen on Linux)
-    _LIBC = None
-
-
-@contextlib.contextmanager
-def quiet_c_output() -> Iterator[List[str]]:
-    """Send what C code prints to file descriptors 1 and 2 into a temporary file meanwhile.
-
-    Yields a list that, on leaving, holds the captured text (one string). Python's own
-    ``sys.stdout``/``sys.stderr`` are flushed before, so nothing of ours is swallowed; C stdio
-    buffers are flushed before the descriptors are restored, so nothing of PyBullet's leaks
-    out later (PyBullet's import banner, still buffered, goes with it).
-    """
-    captured: List[str] = []
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (AttributeError, ValueError):   # replaced or closed streams
-            pass
-    with tempfile.TemporaryFile() as sink:
-        saved = [os.dup(1), os.dup(2)]
-        try:
-            os.dup2(sink.fileno(), 1)
-            os.dup2(sink.fileno(), 2)
-            yield captured
-        finally:
-            if _LIBC is not None:
-                _LIBC.fflush(None)
-            os.dup2(saved[0], 1)
-            os.dup2(saved[1], 2)
-            for descriptor in saved:
-                os.close(descriptor)
-            sink.seek(0)
-            captured.append(sink.read().decode('utf-8', errors='replace'))
 
 
 def _last_words(text: str) -> str:
@@ -129,7 +90,7 @@ class LoadedRobot:
 def connect(gui: bool = False) -> int:
     """Connect a new physics client (GUI or headless), or raise a :class:`SimulationError`."""
     try:
-        with quiet_c_output():
+        with captured_c_output():
             client = p.connect(p.GUI if gui else p.DIRECT)
     except p.error:
         client = -1
@@ -162,7 +123,7 @@ def configure_physics(client: int, time_step: float, solver_iterations: int,
                       solver: str) -> None:
     """Fixed time step, no sub-steps, exactly ``solver_iterations`` iterations (see above)."""
     p.setTimeStep(time_step, physicsClientId=client)
-    with quiet_c_output():   # ("switched solver": PyBullet's, on stdout)
+    with captured_c_output():   # ("switched solver": PyBullet's, on stdout)
         p.setPhysicsEngineParameter(fixedTimeStep=time_step, numSubSteps=0,
                                     numSolverIterations=solver_iterations,
                                     solverResidualThreshold=0.0,
@@ -191,7 +152,7 @@ def load_robot(client: int, urdf_xml: str, *, robot_name: str, massless_links: s
         # long line ("XML_ERROR_PARSING_ATTRIBUTE") that it reads broken into lines.
         stream.write(_BETWEEN_ELEMENTS.sub('>\n<', urdf_xml))
     try:
-        with quiet_c_output() as said:
+        with captured_c_output() as said:
             body = p.loadURDF(urdf_file, basePosition=(0.0, 0.0, 0.0),
                               baseOrientation=(0.0, 0.0, 0.0, 1.0), useFixedBase=True,
                               flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client)

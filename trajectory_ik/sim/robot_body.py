@@ -59,8 +59,8 @@ class RobotBody:
                  held_positions: Mapping[str, float], gravity: Sequence[float],
                  gravity_compensation: bool):
         self.client = client
-        massless = {link.name for link in model.urdf.robot.links
-                    if link.inertial is None or not (link.inertial.mass or 0.0) > 0.0}
+        massless = {link for link, mass in model.tree.link_masses().items()
+                    if not mass > 0.0}
         robot = loading.load_robot(client, urdf_xml, robot_name=model.robot_name,
                                    massless_links=massless,
                                    velocity_limits=joints.limits.velocity.tolist())

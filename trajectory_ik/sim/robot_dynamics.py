@@ -6,9 +6,9 @@ need the dynamics of the whole tree at the whole configuration: the gravity torq
 velocity-controlled drive compensates, and the inverse dynamics, mass matrix and wrench torques
 of pliant tracking. :class:`RobotDynamics` builds them with Pinocchio and
 works in the simulator's joint order (any order of the movable joints, by name). The model is
-the controller's kind (:func:`~trajectory_ik.core.robot_model.build_pinocchio_model`, from the
-package's own URDF reader), so a description loads here whenever it loads in the controller and
-in PyBullet; every joint is one coordinate (continuous joints one angle).
+urdfdom's (:class:`~trajectory_ik.core.description.KinematicTree`), as the controller's, so a
+description loads here whenever it loads in the controller; positions are one coordinate per
+joint (continuous joints one angle), as PyBullet counts them.
 
 Units: radians, metres, seconds, kilograms, newtons (N·m for torques).
 """
@@ -19,10 +19,11 @@ from typing import Mapping, Sequence, Tuple
 import numpy as np
 import pinocchio as pin
 
+from trajectory_ik.core.description import configuration
+from trajectory_ik.core.description import KinematicTree
+from trajectory_ik.core.description import locked_joints
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import SimulationError
-from trajectory_ik.core.robot_model import build_pinocchio_model
-from trajectory_ik.core.urdf import parse_urdf
 
 #: Armature that makes a joint rigid in :meth:`RobotDynamics.solve_inertia` [kg·m², kg]: a
 #: million million times any link inertia here, so the other joints' share is below rounding.
@@ -51,10 +52,12 @@ class RobotDynamics:
     def __init__(self, urdf_xml: str, joint_names: Sequence[str],
                  gravity: Sequence[float] = (0.0, 0.0, -9.81)):
         try:
-            urdf = parse_urdf(urdf_xml)
-            model = build_pinocchio_model(urdf, urdf.root, set(joint_names))
+            tree = KinematicTree(urdf_xml)
         except RobotModelError as exc:
             raise SimulationError(f'cannot build the dynamics of the robot: {exc}') from None
+        locked = locked_joints(tree, joint_names)   # floating or planar joints: fixed here
+        model = (pin.buildReducedModel(tree.model, locked, pin.neutral(tree.model))
+                 if locked else tree.model)
         self.joint_names = list(joint_names)
         missing = [name for name in self.joint_names if not model.existJointName(name)]
         if missing or model.nv != len(self.joint_names):
@@ -70,8 +73,7 @@ class RobotDynamics:
         self._solve_diagonal = None
         joints = [model.joints[model.getJointId(name)] for name in self.joint_names]
         self._v_index = np.array([joint.idx_v for joint in joints], dtype=int)
-        self._q_index = np.array([joint.idx_q for joint in joints], dtype=int)
-        self._q = pin.neutral(model)
+        self._positions = np.zeros(model.nv)
         self._v = np.zeros(model.nv)
         self._a = np.zeros(model.nv)
         self.set_gravity(gravity)
@@ -82,9 +84,8 @@ class RobotDynamics:
 
     def configuration(self, positions: Sequence[float]) -> np.ndarray:
         """Pinocchio's configuration for joint positions in :attr:`joint_names` order."""
-        q = self._q
-        q[self._q_index] = positions
-        return q
+        self._positions[self._v_index] = positions
+        return configuration(self.model, self._positions)
 
     def _tangent(self, values: Sequence[float], out: np.ndarray) -> np.ndarray:
         out[self._v_index] = values
