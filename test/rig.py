@@ -64,11 +64,16 @@ def wait(executor, condition, what: str, timeout: float = DEADLINE_S) -> None:
 class _NodeRig:
     """What both rigs share: the node, its simulated arm, and a client node on its topics."""
 
-    def __init__(self, context, node_parameters: dict, sim_parameters=None):
+    def __init__(self, context, node_parameters: dict, sim_parameters=None,
+                 collision_model_built=True):
         parameters = {'joint_state_timeout': PATIENT_TIMEOUT_S, **node_parameters}
         self.node = IKControllerNode(context=context, parameter_overrides=[
             Parameter(k, value=v) for k, v in parameters.items()])
         self.model = self.node.model
+        # Built in the background: until it is, the node holds the arm (tests start after,
+        # unless they are about that).
+        if collision_model_built:
+            assert self.node.collision.wait(DEADLINE_S), 'the collision model was not built'
         self.sim = ArmSimulation(self.model, time_step=0.001, **(sim_parameters or {}))
         self.dt = 0.001
         self.commands, self.sent_at, self.errors, self.statuses = [], [], [], []
@@ -244,8 +249,10 @@ class Rig(_NodeRig):
         t: the stamp of the next joint state [s].
     """
 
-    def __init__(self, context, *, sim_parameters=None, **parameters):
-        super().__init__(context, {'lockstep': True, **parameters}, sim_parameters)
+    def __init__(self, context, *, sim_parameters=None, collision_model_built=True,
+                 **parameters):
+        super().__init__(context, {'lockstep': True, **parameters}, sim_parameters,
+                         collision_model_built)
         self.t = 1.0
 
     def exchange(self, msg: JointState):

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core.avoidance_build import AvoidanceBuild
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance
 from trajectory_ik.core.collision_settings import CollisionSettings
 from trajectory_ik.core.controller_settings import ControllerSettings
@@ -136,13 +137,16 @@ def test_the_resync_reason_is_taken_once_and_stale_states_count_off_lockstep(loc
 
 @pytest.fixture(scope='module')
 def avoidance():
-    return CollisionAvoidance(ARM, samples=300)
+    build = AvoidanceBuild(ARM, factory=lambda *args, **kwargs: CollisionAvoidance(
+        *args, **kwargs, samples=300), background=False)
+    assert build.poll()
+    return build
 
 
 def test_parameter_changes_are_checked_together_and_applied_at_the_next_tick(avoidance):
     values = default_values(ARM.dof)
     controller = TrackingController(ARM, DT, controller_settings(values),
-                                    collision_avoidance=avoidance)
+                                    collision_avoidance=avoidance.avoidance)
     assert isinstance(controller.settings.joint_weights, np.ndarray)
     measured = MeasuredJoints(values['joint_state_timeout'])
     changes = ParameterChanges(values, controller, avoidance, measured)

@@ -350,14 +350,15 @@ def test_meshes_are_resolved_converted_once_and_kept_in_metres(prefix, tmp_path)
         for (uri, scale), (path, kept_scale) in zip(original, mesh_elements(prepared)):
             assert os.path.isabs(path) and os.path.isfile(path), (uri, path)
             assert not needs_conversion(path), path
-            np.testing.assert_array_equal(kept_scale, scale)   # PyBullet applies the scale
-            converted = os.path.dirname(path) == str(cache)
             name = os.path.basename(uri)
+            if not name.lower().endswith('.dae'):   # COLLADA: its unit is folded into it
+                np.testing.assert_array_equal(kept_scale, scale)   # PyBullet applies it
+            converted = os.path.dirname(path) == str(cache)
             assert converted == (name.lower().endswith(('.dae', '.ply', '.glb'))
                                  or name in ASCII_STL), uri
             # Times the URDF scale, the file PyBullet reads is the true box, in metres.
             loaded = trimesh.load(path, force='mesh')
-            np.testing.assert_allclose(loaded.bounds * scale, true_box(name).bounds,
+            np.testing.assert_allclose(loaded.bounds * kept_scale, true_box(name).bounds,
                                        atol=1e-6, err_msg=uri)
         # The kinematics are untouched.
         assert RobotModel(prepared).joint_names == RobotModel(xml).joint_names

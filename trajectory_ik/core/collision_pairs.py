@@ -8,13 +8,21 @@ when checking it would only ever get in the way:
 * ``adjacent``: one is the other's parent in the link tree (links without collision geometry
   skipped over), so they touch at their joint by construction;
 * ``always``: they are within the margin of each other (touching or overlapping, for margin 0)
-  in at least :data:`ALWAYS_FRACTION` of random configurations within the joint limits.
+  in at least :data:`ALWAYS_FRACTION` of random configurations within the joint limits;
+* ``default``: they are within the margin of each other in the default pose (every joint at
+  zero, or the nearest limit), as MoveIt's assistant leaves out pairs "in collision by
+  default";
+* ``start``: they are within the margin of each other in the pose the arm starts from (the
+  first measured one, :meth:`SelfCollisionPairs.set_start_pose`): a cover that overlaps the
+  wrist as the robot ships would otherwise hold the arm from its first tick.
 
-Every other pair is checked. The margin is the safety distance: a pair closer than that in
-almost every configuration could never satisfy the constraint, and would only stop the arm.
-The sampling keeps, per pair, the distance under which it stays in that share of the samples
-(a quantile), so a new safety distance re-derives the list without sampling again. Users can
-disable more pairs, or force pairs back on, by link name (:meth:`SelfCollisionPairs.pairs`).
+Every other pair is checked, links fixed to a moving link (a flange, a tool, a gripper, a
+camera) included: they ride with that link, rigid with it, and meet everything else. The
+margin is the safety distance: a pair closer than that where the arm starts, or in almost
+every configuration, could never satisfy the constraint, and would only stop the arm. Per
+pair, the distances that decide are kept (the quantile of the samples, the distance in each
+pose), so a new safety distance re-derives the list without sampling again. Users can disable
+more pairs, or force pairs back on, by link name (:meth:`SelfCollisionPairs.pairs`).
 
 Sampling is deterministic (a fixed seed). Units: metres.
 """
@@ -54,6 +62,8 @@ class PairSample:
             any margin at least this.
         farthest: the sampled configuration where the pair was farthest apart (command
             order) [rad], and ``farthest_distance`` [m] its distance there.
+        default_distance: its distance in the default pose [m] (at most the cap).
+        start_distance: its distance in the start pose [m] (NaN until that is given).
     """
 
     links: LinkPair
@@ -61,6 +71,8 @@ class PairSample:
     always_within: float = math.nan
     farthest: Optional[np.ndarray] = None
     farthest_distance: float = math.nan
+    default_distance: float = math.nan
+    start_distance: float = math.nan
 
 
 def random_configurations(model, count: int, seed: int = 0) -> np.ndarray:
@@ -111,19 +123,23 @@ class SelfCollisionPairs:
                 reason = ('rigid' if joint_of[a] == joint_of[b] else
                           'adjacent' if frozenset((a, b)) in adjacent else None)
                 self.samples[(a, b)] = PairSample((a, b), reason)
+        self._open = [s for s in self.samples.values() if s.reason is None]
         self._sample(random_configurations(collision.model, samples, seed))
+        default = collision.model.limits.clip(np.zeros(collision.model.dof))
+        for sample, distance in zip(self._open, self._distances(default[None])[0]):
+            sample.default_distance = float(distance)
 
-    def _sample(self, configurations: np.ndarray) -> None:
-        """Distances of the undecided pairs over ``configurations``: their quantiles."""
-        open_pairs = [s for s in self.samples.values() if s.reason is None]
-        if not open_pairs or configurations.shape[0] == 0:
-            return
+    def _distances(self, configurations: np.ndarray) -> np.ndarray:
+        """The undecided pairs' distances [m] (capped) at each of ``configurations``."""
+        open_pairs = self._open
+        distances = np.full((configurations.shape[0], len(open_pairs)), DISTANCE_CAP)
+        if not open_pairs:
+            return distances
         body_pairs = [(a, b) for s in open_pairs for a in self.bodies_of[s.links[0]]
                       for b in self.bodies_of[s.links[1]]]
         owner = [k for k, s in enumerate(open_pairs) for _ in self.bodies_of[s.links[0]]
                  for _ in self.bodies_of[s.links[1]]]
         pair_a, pair_b = self._collision.pair_index_arrays(body_pairs)
-        distances = np.full((configurations.shape[0], len(open_pairs)), DISTANCE_CAP)
         collision = self._collision
         for row, q in enumerate(configurations):
             collision.update(q)
@@ -132,6 +148,14 @@ class SelfCollisionPairs:
                 d = collision.distance(*body_pairs[index]).distance
                 if d < distances[row, owner[index]]:
                     distances[row, owner[index]] = d
+        return distances
+
+    def _sample(self, configurations: np.ndarray) -> None:
+        """Distances of the undecided pairs over ``configurations``: their quantiles."""
+        open_pairs = self._open
+        if not open_pairs or configurations.shape[0] == 0:
+            return
+        distances = self._distances(configurations)
         rank = max(0, math.ceil(ALWAYS_FRACTION * configurations.shape[0]) - 1)
         for k, sample in enumerate(open_pairs):
             column = distances[:, k]
@@ -139,6 +163,14 @@ class SelfCollisionPairs:
             best = int(np.argmax(column))
             sample.farthest = configurations[best].copy()
             sample.farthest_distance = float(column[best])
+
+    def set_start_pose(self, q: np.ndarray) -> None:
+        """Leave out, from now on, the pairs within the margin in the start pose ``q`` [rad].
+
+        ``q``: the pose the arm starts from, in command order (the reason is ``start``).
+        """
+        for sample, distance in zip(self._open, self._distances(np.asarray(q)[None])[0]):
+            sample.start_distance = float(distance)
 
     def disabled(self, margin: float) -> Dict[LinkPair, str]:
         """The automatically disabled pairs for ``margin`` [m], with their reasons."""
@@ -148,6 +180,10 @@ class SelfCollisionPairs:
                 out[pair] = sample.reason
             elif sample.always_within <= margin:
                 out[pair] = 'always'
+            elif sample.default_distance <= margin:
+                out[pair] = 'default'
+            elif sample.start_distance <= margin:
+                out[pair] = 'start'
         return out
 
     def _pair(self, pair, what: str) -> LinkPair:

@@ -15,7 +15,7 @@ from typing import Optional
 
 import numpy as np
 
-from trajectory_ik.core.collision_avoidance import CollisionAvoidance
+from trajectory_ik.core.avoidance_build import AvoidanceBuild
 from trajectory_ik.core.collision_settings import CollisionSettings
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import declarations
@@ -101,7 +101,7 @@ class ParameterChanges:
         values: the values in use by name (the node's ``ParameterTable.values``, which the
             table keeps up to date).
         controller: the controller whose settings they are.
-        collision: its collision avoidance.
+        collision: its collision avoidance (built, or to be built).
         measured: the measured joints (``joint_state_timeout``).
 
     Attributes:
@@ -109,7 +109,7 @@ class ParameterChanges:
     """
 
     def __init__(self, values: dict, controller: TrackingController,
-                 collision: CollisionAvoidance, measured: MeasuredJoints):
+                 collision: AvoidanceBuild, measured: MeasuredJoints):
         self._values = values
         self._controller = controller
         self._collision = collision
@@ -119,10 +119,9 @@ class ParameterChanges:
     def error(self, values: dict) -> Optional[str]:
         """Why ``values`` (all of them, after a set) cannot be used together, or None."""
         try:
-            self._collision.link_pairs(collision_settings(values))
+            return self._collision.link_pairs_error(collision_settings(values))
         except ParameterError as exc:
             return str(exc)
-        return None
 
     def taken(self, _parameters=None) -> None:
         """Note that parameters were set (the node's post-set callback)."""

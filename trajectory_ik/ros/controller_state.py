@@ -15,6 +15,7 @@ class ControllerState(str, enum.Enum):
     """What the controller is doing (its value is the word /diagnostics shows)."""
 
     WAITING = 'waiting'                     # no joint state yet
+    PREPARING = 'preparing'                 # the collision model is being built: holding
     HOLDING = 'holding'                     # the reference is at rest
     TRACKING = 'tracking'                   # following a moving reference
     VELOCITY_LIMITED = 'velocity_limited'   # catching up, slower than the reference
@@ -26,6 +27,8 @@ class ControllerState(str, enum.Enum):
         """The /diagnostics (level, message) of this state."""
         level, message = {
             ControllerState.WAITING: (DiagnosticStatus.WARN, 'waiting for joint_states'),
+            ControllerState.PREPARING: (DiagnosticStatus.WARN, 'building the collision model: '
+                                        'commanding zero velocity'),
             ControllerState.STALE: (DiagnosticStatus.ERROR, 'no joint state for more than '
                                     f'{joint_state_timeout:g} s: commanding zero velocity'),
             ControllerState.FAULT: (DiagnosticStatus.ERROR,

@@ -22,7 +22,8 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from trajectory_ik.core.collision_avoidance import CollisionAvoidance
+from trajectory_ik.core.avoidance_build import AvoidanceBuild
+from trajectory_ik.core.errors import TrajectoryIKError
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros import names
 from trajectory_ik.ros.control_timer import ControlTimer
@@ -51,6 +52,9 @@ from trajectory_ik.ros.trajectory_status import TrajectoryProgress
 
 PATH_PERIOD_S = 0.5
 DIAGNOSTICS_PERIOD_S = 1.0
+#: How the warning names why a self-collision pair is left out.
+REASON_WORDS = {'always': 'in almost every pose', 'default': 'in the default pose',
+                'start': 'in the start pose'}
 
 
 class IKControllerNode(Node):
@@ -58,8 +62,10 @@ class IKControllerNode(Node):
 
     Attributes:
         model: the :class:`~trajectory_ik.core.robot_model.RobotModel` controlled.
-        controller: the :class:`TrackingController`; collision: its collision avoidance;
-        obstacles: the :class:`ObstacleInputs` it avoids.
+        controller: the :class:`TrackingController`; collision: the
+        :class:`~trajectory_ik.core.avoidance_build.AvoidanceBuild` of its collision avoidance
+        (built in the background; the arm holds until it is ready); obstacles: the
+        :class:`ObstacleInputs` it avoids.
         measured: the :class:`MeasuredJoints`; progress: the :class:`TrajectoryProgress`.
         state: a :class:`ControllerState`.
         timer: the control timer (None in lock-step); periods: its bookkeeping;
@@ -75,11 +81,11 @@ class IKControllerNode(Node):
         self.lockstep = self.options.lockstep
         values = self.parameters.values
         fixed = declare_obstacle_parameters(self, base_frame=self.model.base_frame)
-        self.collision = CollisionAvoidance(self.model, collision_settings(values), fixed,
-                                            urdf_directory=declared.urdf_directory)
+        self.collision = AvoidanceBuild(self.model, collision_settings(values), fixed,
+                                        urdf_directory=declared.urdf_directory)
         self.controller = TrackingController(self.model, 1.0 / self.options.control_rate,
-                                             controller_settings(values),
-                                             collision_avoidance=self.collision)
+                                             controller_settings(values))
+        self._start_pose_seen = False
         self.measured = MeasuredJoints(self.options.joint_state_timeout, self.lockstep)
         self.changes = ParameterChanges(values, self.controller, self.collision, self.measured)
         self.parameters.check_batch_with(self.changes.error)
@@ -87,7 +93,7 @@ class IKControllerNode(Node):
         self.warnings = ThrottledWarnings(self.get_logger())
         # The obstacles: taken at the next tick (the avoidance swaps them in between ticks).
         self.obstacles = ObstacleInputs(fixed, self.model.base_frame,
-                                        self.collision.collision.link_names,
+                                        self.model.tree.subtree_links(self.model.base_frame),
                                         place=self.collision.set_obstacles, warnings=self.warnings)
         self.joint_states = JointStateInput(self.model, self.controller, self.measured,
                                             self.warnings)
@@ -209,6 +215,9 @@ class IKControllerNode(Node):
             controller.seed(measured.q, now)
             self.state = ControllerState.HOLDING
         self.changes.apply()   # between ticks, never in the middle of one
+        if not self._collision_usable(now):
+            self.publish_zero()   # the arm holds while its collision model is built
+            return
         self.state = self.references.collect(self.state)
         first = not controller.seeded
         result = controller.tick(now, measured.q)
@@ -229,6 +238,62 @@ class IKControllerNode(Node):
         if self._ticks % PATH_EVERY == 0 and previous is not None:
             self.outputs.paths.add(now, previous.reference, result.measured_pose)  # r_n, f(q_n)
         self.outputs.references.publish(now, self.controller.dt, result)
+
+    def _collision_usable(self, now: float) -> bool:
+        """Whether the tick may go on: avoidance off, or built (taken over here when new)."""
+        collision = self.collision
+        if collision.poll():
+            self.controller.collision_avoidance = collision.avoidance
+            bodies = collision.avoidance.collision.bodies
+            self.get_logger().info(
+                f'collision model built in {collision.build_time:.2f} s: {len(bodies)} bodies, '
+                f'{len(collision.avoidance.checked_pairs)} pairs checked')
+            if collision.error:
+                self.get_logger().warn(collision.error)
+        if collision.holding:
+            self._hold_for_collision_model()
+            return False
+        if self.state == ControllerState.PREPARING:
+            self.state = ControllerState.HOLDING
+            if self.controller.seeded:   # switched on at run time: on from where the arm is
+                self.controller.seed(self.measured.q, now)
+        if collision.ready and collision.wanted and not self._start_pose_seen:
+            self._start_pose_seen = True
+            left_out = collision.leave_out_pairs_at(self.measured.q)
+            if left_out:
+                self.get_logger().warn(
+                    'self-collision pairs left out, within the safety distance '
+                    f'({collision.settings.safety_distance:g} m) ' + ', '.join(
+                        f'{a} – {b} ({REASON_WORDS[reason]})' for a, b, reason in left_out))
+        return True
+
+    @property
+    def fatal_error(self):
+        """Why the node must stop, or None: its collision model could not be built at start.
+
+        Its ``main`` exits with status 1 and this sentence. Switched on at run time, a failed
+        build switches avoidance off again instead (the arm keeps holding).
+        """
+        collision = self.collision
+        if collision.error is not None and collision.avoidance is None and \
+                not self.controller.seeded:
+            return TrajectoryIKError(f'cannot build the collision model: {collision.error}')
+        return None
+
+    def _hold_for_collision_model(self) -> None:
+        collision = self.collision
+        if collision.error is not None:
+            if self.controller.seeded:
+                self.get_logger().error(f'cannot build the collision model: {collision.error};'
+                                        ' collision_avoidance is false again')
+                self.set_parameters([Parameter('collision_avoidance', value=False)])
+            self.state = ControllerState.FAULT
+            return
+        if self.state != ControllerState.PREPARING:
+            self.outputs.statuses(self.progress.aborted(
+                'collision avoidance was switched on: the arm holds while its collision model '
+                'is built'))
+            self.state = ControllerState.PREPARING
 
     def _resolve_rest_pose(self) -> None:
         if self.parameters.values['rest_pose'] is None:

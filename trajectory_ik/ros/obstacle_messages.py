@@ -247,9 +247,13 @@ def declare_obstacle_parameters(node, *, base_frame: str = '',
 
 
 def avoidance_diagnostics(avoidance) -> dict:
-    """The /diagnostics key-values of a collision avoidance (None: there is none)."""
+    """The /diagnostics key-values of a collision avoidance (an AvoidanceBuild, or None)."""
     if avoidance is None or not avoidance.settings.collision_avoidance:
         return {'collision_avoidance': 'off'}
+    if not avoidance.ready:
+        model = (f'failed: {avoidance.error}' if avoidance.error else
+                 f'building ({avoidance.building_for():.1f} s so far)')
+        return {'collision_avoidance': 'on', 'collision_model': model}
     closest = avoidance.closest
     within = f'none within {avoidance.settings.influence_distance:g} m'
     return {'collision_avoidance': 'on',

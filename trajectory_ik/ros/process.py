@@ -35,7 +35,8 @@ def run_node(node_class, args=None) -> int:
     """Spin a node until Ctrl-C or SIGTERM and return the exit status.
 
     0 after Ctrl-C or SIGTERM (no traceback); 1 with one sentence on stderr when the node
-    cannot start (a bad robot description, parameter or parameter file). The node's
+    cannot start (a bad robot description, parameter or parameter file), or finds after start
+    that it cannot go on (its ``fatal_error``: a collision model that cannot be built). The node's
     ``shutdown()`` runs before the context ends, so its last messages (zero velocity) still
     go out.
     """
@@ -61,6 +62,9 @@ def run_node(node_class, args=None) -> int:
         never = Future()
         while rclpy.ok() and not _STOP_REQUESTS:
             executor.spin_until_future_complete(never, timeout_sec=0.1)
+            fatal = getattr(node, 'fatal_error', None)   # found after start (in the background)
+            if fatal is not None:
+                raise fatal
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except TrajectoryIKError as exc:

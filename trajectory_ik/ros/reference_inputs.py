@@ -64,6 +64,9 @@ class ReferenceInputs:
 
     def unusable(self, state: ControllerState) -> Optional[str]:
         """Why a new reference cannot be taken in ``state`` (no or stale joint states), or None."""
+        if state == ControllerState.PREPARING:
+            return ('collision avoidance is not ready: its collision model is being built '
+                    '(the arm holds)')
         if not self._controller.seeded:
             return 'no joint state received yet'
         if state in (ControllerState.STALE, ControllerState.FAULT):
