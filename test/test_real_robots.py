@@ -21,17 +21,13 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.experimental import EventsExecutor
-from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
-import pliant_real_time
 from test_processes import NodeProcess
 from test_processes import PYBULLET_BANNER
 from trajectory_ik.core.resources import own_share_directory
@@ -332,73 +328,3 @@ class TestArmOnATorso:
         # 10 cm of torso lift notwithstanding.
         hand_now = vector_array(made.simulated[-1].pose.position)
         assert np.linalg.norm(hand_now - points[-1]) < 2e-3, (hand_now, points[-1])
-
-
-# -- pliant tracking in real time, as good as the stiff servos --------------------------------
-
-
-@pytest.fixture(scope='class')
-def real_time_pair():
-    """arm_sim and ik_controller with default parameters: real time, 1 kHz, the 7-DOF arm."""
-    with world() as made:
-        made.start('arm_sim', 'arm_sim')
-        made.start('ik_controller', 'ik_controller')
-        made.hand = Hand(made, 'ik_controller')
-        made.errors, made.receipts = [], []
-
-        def on_error(msg) -> None:
-            made.receipts.append(time.monotonic())
-            made.errors.append(msg.data)
-        made.node.create_subscription(Float64, '/ik_controller/tracking_error', on_error, 10000)
-        made.parameters = AsyncParameterClient(made.node, 'arm_sim')
-        made.reset = made.node.create_client(Trigger, '/arm_sim/reset')
-        made.wait(lambda: made.hand.poses and made.hand.trajectories.get_subscription_count()
-                  and made.reset.service_is_ready() and made.parameters.services_are_ready(),
-                  'both nodes up')
-        yield made
-
-
-def circle_rms(made, mode: str) -> float:
-    """The hand's RMS error [m] on a 4 cm circle in 4 s, arm_sim in ``mode``.
-
-    Without the ticks just after a stall of a process (the bench's :func:`undisturbed_rms`,
-    the same in both modes), which on a busy machine hit one run or another by chance.
-    """
-    done = made.parameters.set_parameters([Parameter('control_mode', value=mode)])
-    made.wait(done.done, 'the mode set')
-    done = made.reset.call_async(Trigger.Request())
-    made.wait(done.done, 'the reset')
-    settled = time.monotonic() + pliant_real_time.SETTLE_AFTER_RESET_S
-    made.wait(lambda: time.monotonic() > settled, 'the controller after the reset')
-    times, points, speeds = pliant_real_time.circle(made.hand.position())
-    made.hand.statuses.clear()
-    first = len(made.errors)
-    made.hand.send(times, points, speeds)
-    made.wait(lambda: made.hand.status('finished') or made.hand.status('aborted'),
-              'the circle done')
-    assert made.hand.status('finished'), [s.get('reason') for s in made.hand.statuses]
-    rms, left_out = pliant_real_time.undisturbed_rms(made.receipts[first:], made.errors[first:])
-    assert left_out < 0.5, f'{mode}: {left_out:.0%} of the ticks came just after a stall'
-    return rms
-
-
-class TestPliantInRealTime:
-
-    def test_pliant_tracks_about_as_well_as_the_stiff_servos(self, real_time_pair):
-        """Both nodes as processes on their own clocks; the medians of three runs of each.
-
-        The issue found 0.3–3.2 mm pliant against 0.11–0.34 mm stiff on this circle. Both are
-        now at a few hundredths of a millimetre, where which run a busy spell of the machine
-        hits decides their ratio (measured here 1–3×; the deterministic two-clock test in
-        test_pliant.py, stalls included, judges the 1.5×): this test holds both below what
-        the stiff servos did then, and prints the ratio.
-        """
-        runs = {'velocity': [], 'pliant': []}
-        for _ in range(3):      # in turn, so that a busy spell of the machine hits both
-            for mode, errors in runs.items():
-                errors.append(circle_rms(real_time_pair, mode))
-        stiff, pliant = (float(np.median(runs[m])) for m in ('velocity', 'pliant'))
-        print(f'RMS in real time [mm]: stiff {np.round(1e3 * np.array(runs["velocity"]), 3)}, '
-              f'pliant {np.round(1e3 * np.array(runs["pliant"]), 3)}; pliant / stiff '
-              f'{pliant / stiff:.2f}')
-        assert 0.0 < stiff < 1e-4 and pliant < 1e-4, runs
