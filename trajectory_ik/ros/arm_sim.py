@@ -172,7 +172,7 @@ class ArmSimNode(Node):
 
     def _tell_about_the_robot(self) -> None:
         logger = self.get_logger()
-        for note in self.sim.notes:
+        for note in self.model.tree.fixes + tuple(self.sim.notes):
             logger.info(note)
         for joint, needed, effort in self.sim.gravity_shortfalls():
             logger.warning(f"joint '{joint}' cannot hold the robot up at its start pose: it "

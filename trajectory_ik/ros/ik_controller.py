@@ -116,6 +116,8 @@ class IKControllerNode(Node):
             PeriodicJob(PATH_PERIOD_S, now + PATH_PERIOD_S, self.outputs.publish_paths)])
         self.timer = None if self.lockstep else self.create_timer(self.controller.dt,
                                                                   self._on_timer)
+        for fix in self.model.tree.fixes:
+            self.get_logger().info(f'the robot description: {fix}')
         self.get_logger().info(
             f'controlling {self.model.robot_name}: joints {self.model.joint_names}, '
             f'{self.model.base_frame} -> {self.model.tip_frame}, '
