@@ -35,9 +35,14 @@ Sections (each measured in this one run, next to the baseline it is compared wit
     and the controller tick (``big_robot.py``).
 11. ``pliant_real_time``: pliant tracking against the stiff servos, both nodes as processes at
     1 kHz on their own clocks, a 4 cm circle in 4 s, in turn (``pliant_real_time.py``).
+12. ``rate_ratio``: ``ik_controller`` as a process at 1 kHz with collision avoidance on
+    (self-collision and ten obstacles from a parameter file) and off, against a bare rclpy 1 kHz
+    timer process (``bare_timer_node.py``) in interleaved rounds, ``arm_sim`` running
+    throughout: the received command rate and p99 command interval over the bare timer's
+    (``rate_ratio.py``).
 
-Sections run in :data:`RUN_ORDER` (the 60 s sustained-rate run last). Timings are medians over
-interleaved rounds (the machine is shared and noisy), and every ratio
+Sections run in :data:`RUN_ORDER` (the long runs of 1 kHz processes last). Timings are medians
+over interleaved rounds (the machine is shared and noisy), and every ratio
 is the median of per-round ratios. ``--quick`` runs everything on tiny sizes (the smoke test
 uses it); its numbers mean nothing. Output: ``DIR/results.json``, ``DIR/results.md`` (the table
 printed at the end) and ``DIR/*.png``.
@@ -70,6 +75,7 @@ import big_robot  # noqa: E402  (bench/, on the path above)
 from collision_bench import bench_collision  # noqa: E402
 import footprint  # noqa: E402
 import pliant_real_time  # noqa: E402
+import rate_ratio  # noqa: E402
 import view_load  # noqa: E402
 
 from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
@@ -84,13 +90,15 @@ from trajectory_ik.demo.run import stop_nodes  # noqa: E402
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 BASE_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 90)))
 SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup',
-            'view', 'collision', 'memory', 'big_robot', 'pliant_real_time')
+            'view', 'collision', 'memory', 'big_robot', 'pliant_real_time', 'rate_ratio')
 # The order they run in: the short, timing-sensitive ones first, the 60 s sustained rate last.
 # On this shared VM, a minute or more of both cores busy slowed what ran after it by up to 1.5×
 # (the closed loop: 7.5× real time after it, 10–11× before it, in the same session).
+# rate_ratio (three and a half minutes of 1 kHz processes) comes after them all: its figures
+# are ratios to a floor measured in its own rounds, so what ran before it matters less to it.
 RUN_ORDER = ('ik_step', 'big_robot', 'collision', 'closed_loop', 'latency', 'accuracy',
              'startup', 'memory', 'pliant_real_time',
-             'controller_tick', 'view')
+             'controller_tick', 'view', 'rate_ratio')
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 ARM = 'arm7'
 # This module, as the section modules (footprint.py, big_robot.py) take it for its helpers.
@@ -904,6 +912,7 @@ def table(results: dict) -> str:
     footprint.memory_rows(HARNESS, results, add)
     big_robot.table_rows(HARNESS, results, add)
     pliant_real_time.table_rows(HARNESS, results, add)
+    rate_ratio.table_rows(HARNESS, results, add)
     head = ['| item | figure | ours | baseline / peers (same run) | target |',
             '| --- | --- | --- | --- | --- |']
     return '\n'.join(head + rows)
@@ -996,7 +1005,8 @@ def main(argv=None) -> int:
         'memory': lambda: footprint.bench_memory(HARNESS, model, args.quick, log_dir),
         'big_robot': lambda: big_robot.bench_big_robot(HARNESS, args.quick),
         'pliant_real_time': lambda: pliant_real_time.bench_pliant_real_time(
-            HARNESS, args.quick, log_dir)}
+            HARNESS, args.quick, log_dir),
+        'rate_ratio': lambda: rate_ratio.bench_rate_ratio(HARNESS, model, args.quick, log_dir)}
     failures = {}
     for name in RUN_ORDER:
         if name not in chosen:

@@ -13,12 +13,12 @@ import pytest
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
-from test_ros_closed_loop import trajectory_message
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from arm_sim_probe import efforts
 from arm_sim_probe import positions
 from arm_sim_probe import SimProbe
+from test_ros_closed_loop import trajectory_message
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.robot_model import RobotModel
