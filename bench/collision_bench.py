@@ -4,9 +4,13 @@ The 7-DOF arm follows a circle whose lowest quarter dips into a box (so the hand
 it), among nine more obstacles, some within the influence distance of the arm as it moves,
 with self-collision on: the scene of the issue. Two controllers, one with avoidance and one
 without, run the same circle in alternating blocks of ticks (the arm following each exactly),
-so both are timed on the same machine load. Beside the tick: the distance queries alone
-(forward kinematics, broad phase and coal for the candidates, at the same joint angles), how
-many pairs were within the influence distance, and how often the step had to change.
+so both are timed on the same machine load. The target: the tick with avoidance at most
+:data:`TARGET_RATIO` times the tick without, median (``budget_us``). Beside the tick: how many
+exact distance queries (coal) the ticks made, how many pairs were within the influence
+distance, how often the step had to change, and, for comparison, what querying every pair
+within reach exactly would cost at the same joint angles (``distance_queries_us``: forward
+kinematics, broad phase and coal for the candidates; the tick does not do that any more, it
+bounds them, :mod:`trajectory_ik.core.kernels.pair_bounds`).
 """
 from __future__ import annotations
 
@@ -22,6 +26,7 @@ from trajectory_ik.demo import example_paths as paths
 
 PERIOD = 0.001
 BLOCK = 500   # ticks per controller per round
+TARGET_RATIO = 2.0   # the tick with avoidance at most this times the tick without, median
 
 
 def scene(hand: np.ndarray) -> list:
@@ -60,6 +65,7 @@ def bench_collision(model, quick: bool) -> dict:
     state = {name: [ready.copy(), PERIOD] for name in controllers}
     durations = {name: [] for name in controllers}
     queries, active, constrained = [], [], []
+    queried = avoidance.queries
     clock = time.perf_counter
     influence = avoidance.settings.influence_distance
     for block in range(ticks // BLOCK):
@@ -82,6 +88,7 @@ def bench_collision(model, quick: bool) -> dict:
             state[name] = [q, t]
     on, off = (np.array(durations[n]) * 1e6 for n in ('on', 'off'))
     return {
+        'coal_queries_per_tick': (avoidance.queries - queried) / max(len(on), 1),
         'ticks': len(on), 'obstacles': len(scene(hand)),
         'checked_pairs': len(avoidance.checked_pairs),
         'tick_on_us': _summary(on), 'tick_off_us': _summary(off),
@@ -89,7 +96,8 @@ def bench_collision(model, quick: bool) -> dict:
         'median_ratio_on_over_off': float(np.median(on) / np.median(off)),
         'pairs_within_influence_mean': float(np.mean(active)),
         'constrained_share': float(np.mean(constrained)),
-        'budget_us': 250.0}
+        'target_ratio': TARGET_RATIO,
+        'budget_us': round(TARGET_RATIO * float(np.median(off)), 1)}
 
 
 def _summary(values: np.ndarray) -> dict:

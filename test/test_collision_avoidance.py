@@ -55,6 +55,25 @@ def test_with_nothing_near_the_step_is_todays_object(avoidance):
         avoidance.set_obstacles([])
 
 
+def test_a_larger_influence_distance_at_run_time_finds_the_pairs_it_now_reaches(avoidance):
+    # Far pairs are skipped until their bodies could have closed the gap to d_i: a new d_i
+    # must not inherit that. The wrist pair is 4 cm apart at the ready pose.
+    avoidance.set_obstacles([])
+    avoidance.update_settings(CollisionSettings(influence_distance=0.035))
+    try:
+        for k in range(3):
+            ik, args = today(READY + 1e-6 * k, np.zeros(3))
+            avoidance.constrain(ik, *args)
+            assert avoidance.active_pairs == 0
+        avoidance.update_settings(CollisionSettings(influence_distance=0.1))
+        ik, args = today(READY + 3e-6, np.zeros(3))
+        avoidance.constrain(ik, *args)
+        assert avoidance.active_pairs >= 1
+        assert {avoidance.closest.body_a, avoidance.closest.body_b} == {'link_5', 'link_7'}
+    finally:
+        avoidance.update_settings(SETTINGS)
+
+
 def run_circle(avoidance, settings, ticks=1500):
     """Commands of a controller (with ``avoidance``, or None) along the standard circle."""
     controller = TrackingController(ARM, DT, settings, collision_avoidance=avoidance)

@@ -18,7 +18,7 @@ from trajectory_ik.core.kernels import jit
 
 ROOT = Path(__file__).resolve().parents[1]
 KERNEL_TESTS = ['test/test_differential_ik.py', 'test/test_chain_kinematics.py',
-                'test/test_controller_kernels.py']
+                'test/test_controller_kernels.py', 'test/test_pair_bounds.py']
 # What the controller must not load: the URDF library's mesh stack, and Numba with the AOT
 # module in place.
 HEAVY = ('yourdfpy', 'trimesh', 'scipy', 'networkx', 'pybullet')
@@ -107,3 +107,19 @@ def test_a_kernel_missing_from_the_module_runs_as_plain_python():
     with pytest.warns(RuntimeWarning, match='not in the ahead-of-time module'):
         kernel = jit.compiled('float64(float64)')(unlisted)
     assert kernel is unlisted and kernel(1.0) == 2.0
+
+
+def test_numbas_cache_of_the_kernels_is_dropped_when_any_kernel_source_changes(tmp_path):
+    """One module's cache would keep another's inlined helpers: the cache goes as a whole."""
+    cached = [tmp_path / name for name in ('safe_step.safe_step-60.py311.nbi',
+                                           'safe_step.safe_step-60.py311.1.nbc')]
+    other = tmp_path / 'unrelated.f-1.py311.nbi'
+    for path in cached + [other]:
+        path.write_text('machine code')
+    assert jit.drop_stale_cache(str(tmp_path))   # no stamp yet: built from unknown sources
+    assert not any(path.exists() for path in cached) and other.exists()
+    cached[0].write_text('machine code')
+    assert not jit.drop_stale_cache(str(tmp_path))   # stamped with these sources: kept
+    assert cached[0].exists()
+    (tmp_path / 'trajectory_ik_kernels.source_hash').write_text('12345')
+    assert jit.drop_stale_cache(str(tmp_path)) and not cached[0].exists()

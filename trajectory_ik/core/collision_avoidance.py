@@ -6,13 +6,25 @@ damper (Faverjon & Tournassoud 1987; Kanehiro, Lamiraux, Kanoun, Yoshida & Laumo
 
     d' ≥ −ξ (d − d_s) / (d_i − d_s),   on the step:   J_d Δθ ≥ −ξ Δt (d − d_s) / (d_i − d_s),
 
-with J_d = nᵀ (J_b(p_b) − J_a(p_a)) from the witness points (:mod:`.collision_model`) and ξ the
-approach speed allowed at d_i. A pair at d_i may approach at ξ, one at d_s not at all; one
-already inside d_s must move apart (at most at that rate). Since ξ Δt < d_i − d_s, every step
-that meets its rows keeps d − d_s > 0 to first order: the distance decays towards d_s. Every
-step is then checked on the true distances (:func:`constrained_step.safe_step`), which is what
-makes the promise hold where first order does not (curved surfaces, a witness point jumping
-along a flat contact): no pair ends closer than its row allowed, less :data:`SAFETY_SLACK`.
+with ξ the approach speed allowed at d_i. A pair at d_i may approach at ξ, one at d_s not at
+all; one already inside d_s must move apart (at most at that rate). Since ξ Δt < d_i − d_s,
+every step that meets its rows keeps d − d_s > 0 to first order: the distance decays towards
+d_s.
+
+The d of a tick is a lower bound of the true distance, not a query (:mod:`.kernels.pair_bounds`):
+the gap of the two shapes along the normal the pair's last exact query (coal) found, evaluated
+exactly at the present poses, and J_d its exact derivative (support points, not witness
+points). Where the bound holds, the distance does. So most ticks query nothing: one compiled
+call poses the bodies, bounds every pair (bounding capsules first), builds the rows and checks
+today's step, on the rows and on the bound itself at θ + Δθ. A pair is queried exactly (and
+its bound is then the distance, to GJK's tolerance) when it first comes within reach, when its
+bound puts it inside d_s (so "no closer" is measured from where it is), when its bound has
+fallen well behind its bounding capsule's, and, on a tick whose step must change, when its
+bound may have grown loose (its bodies moved more than its budget since its query, the budget
+learnt from how loose it was found). Every step is checked on the bounds
+(:func:`constrained_step.safe_step`), which is what makes the promise hold where first order
+does not (curved surfaces, a support point jumping along a flat contact): no pair's bound ends
+lower than its row allowed, less :data:`SAFETY_SLACK`, and the true distance is above it.
 
 The step:
 
@@ -36,10 +48,6 @@ is widened, then dropped (:attr:`releases_acceleration` tells the controller to 
 acceleration limit for that tick); then the step is zero.
 
 Units: metres, radians, seconds.
-
-Why this module is a little over 400 lines: it is one concept, the constrained step and its
-fallbacks in order; the geometry, the pairs, the distances, the settings and the constrained
-solve are in their own modules.
 """
 from __future__ import annotations
 
@@ -50,43 +58,32 @@ import numpy as np
 
 from trajectory_ik.core.collision_model import CollisionModel
 from trajectory_ik.core.collision_model import PairDistance
-from trajectory_ik.core.collision_model import PairMemory
 from trajectory_ik.core.collision_pairs import DEFAULT_SAMPLES
 from trajectory_ik.core.collision_pairs import SelfCollisionPairs
 from trajectory_ik.core.collision_settings import CollisionSettings
-from trajectory_ik.core.constrained_step import safe_step
-from trajectory_ik.core.constrained_step import StepBounds
 from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import IKStep
 from trajectory_ik.core.differential_ik import solve_step
 from trajectory_ik.core.errors import ObstacleError
+from trajectory_ik.core.kernels import pair_bounds
+from trajectory_ik.core.kernels import safe_step as safe_step_kernel
+# What a step may end a pair short of its damper row [m] (the guarantee's 5 µm).
+from trajectory_ik.core.kernels.pair_bounds import SAFETY_SLACK  # noqa: F401
 from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.core.robot_model import RobotModel
 
 # The smallest λ of the QP's metric: with λ = 0 (adaptive damping far from singularities) JᵀJ
 # alone is singular in the null space; this keeps the metric definite there [m/rad].
 MIN_METRIC_DAMPING = 1e-3
-# A row met to within this [m] counts as met (rounding of Δθ* and of the rows).
-ROW_TOLERANCE = 1e-12
-# A true distance this close to its allowed value counts as meeting it [m]: above the noise of
-# coal's distances apart (GJK to 1e-9), far below anything physical. Overlapping shapes get
-# their depth from EPA, whose answer for a deep, degenerate overlap (a link inside a coaxial
-# cylinder) depends on its starting guess by up to ~1e-5 m.
-DISTANCE_TOLERANCE = 1e-8
+# Coal's distances of overlapping shapes come from EPA, whose answer for a deep, degenerate
+# overlap (a link inside a coaxial cylinder) depends on its starting guess by up to ~1e-5 m:
+# what "no closer" is judged to, on coal's distances, for overlapping pairs [m].
 OVERLAP_TOLERANCE = 1e-4
-# A step may end a pair this much closer than its damper row asked [m] (checked on the true
-# distances): what one linearised step misses while sliding along a surface is a few
-# micrometres, and correcting that would cost a QP round most ticks of a slide.
-SAFETY_SLACK = 5e-6
-# The rows ask at most this much more than first order, for what the last step lost to
-# curvature [m] (more, as when a witness point jumps along a flat contact, is the check's job).
-MAX_CURVATURE_MARGIN = 2e-5
-# A row added after the check aims this many times the shortfall beyond where first order fell
-# short: the next linearisation falls short too, and aiming beyond settles it in one round.
-AIM = 2.0
 # The acceleration bound is kept this much inside the controller's own limit, so that limit
 # finds nothing left to scale.
 ACCELERATION_MARGIN = 1.0 - 1e-9
+# Scans of one tick at most (a scan, its queries, and again: two rounds of queries suffice).
+MAX_SCANS = 4
 
 
 @dataclass(frozen=True)
@@ -95,7 +92,9 @@ class ClosestPair:
 
     Attributes:
         body_a, body_b: the two bodies: link names, or obstacle labels ('namespace/id').
-        distance: their signed distance [m] (negative: overlapping).
+        distance: the lower bound of their signed distance the tick used [m] (negative:
+            overlapping): their exact distance where the pair was queried that tick, else at
+            most it (by the pair's looseness, kept small where it constrains the step).
     """
 
     body_a: str
@@ -116,12 +115,13 @@ class CollisionAvoidance:
     Attributes:
         collision: the :class:`CollisionModel`.
         self_pairs: the :class:`SelfCollisionPairs` (the disabled-pair list).
-        closest: the closest pair within the influence distance at the last step, or None.
-        active_pairs: how many pairs were within the influence distance at the last step.
+        active_pairs: how many pairs were within the influence distance (by their bounds) at
+            the last step.
         constrained: whether the last step had to be changed.
         releases_acceleration: whether the last step needs the controller's acceleration limit
             skipped (safety before smoothness).
         rejected: obstacles of the last :meth:`set_obstacles` left out, with the reason.
+        queries: how many exact distance queries (coal) the steps have made so far.
 
     Raises:
         RobotModelError, MeshError: on collision geometry that cannot be used.
@@ -136,15 +136,18 @@ class CollisionAvoidance:
         self.self_pairs = SelfCollisionPairs(self.collision, samples=samples)
         self.settings = settings or CollisionSettings()
         self._link_pairs = self.link_pairs(self.settings)
-        self.closest: Optional[ClosestPair] = None
-        self.active_pairs = 0
         self.constrained = False
         self.releases_acceleration = False
         self.rejected: List[Tuple[Obstacle, str]] = []
+        self.queries = 0
+        self._closest = None
+        self._reported = False
         self._pending = None
-        self._cache_key = None
         self._tick_theta = None
-        self._previous = None
+        self._pairs: List[Tuple[int, int]] = []
+        self._chain = model.kinematic_chain
+        self._settings = np.zeros(pair_bounds.G_FIXED)
+        self._apply_settings()
         self.set_obstacles(obstacles)
         self._apply_obstacles()
 
@@ -159,9 +162,18 @@ class CollisionAvoidance:
         """Apply new settings (between ticks). Raises ParameterError on unknown link names."""
         link_pairs = self.link_pairs(settings)
         self.settings = settings
+        self._apply_settings()
         if link_pairs != self._link_pairs:
             self._link_pairs = link_pairs
             self._rebuild_pairs()
+
+    def _apply_settings(self) -> None:
+        s, values = self.settings, self._settings
+        values[pair_bounds.G_SAFETY] = s.safety_distance
+        values[pair_bounds.G_INFLUENCE] = s.influence_distance
+        values[pair_bounds.G_SPEED] = s.approach_speed
+        if self._pairs:   # how long a pair may be skipped depends on the influence distance
+            self._state[:, pair_bounds.S_DEADLINE] = -np.inf
 
     def set_obstacles(self, obstacles: Iterable[Obstacle]) -> None:
         """Replace the obstacles; they take effect at the next step (safe from any thread)."""
@@ -206,12 +218,46 @@ class CollisionAvoidance:
                 pairs.append((r, k))
             pairs += [(j, k) for j in obstacles
                       if j < k and collision.bodies[j].joint != body.joint]
-        self._pairs = pairs
-        self._pair_a, self._pair_b = collision.pair_index_arrays(pairs)
-        levers = collision.pair_levers(pairs)
-        self._memory = PairMemory(len(pairs), self.model.dof, levers)
-        self._levers = dict(zip(pairs, levers))
-        self._cache_key = None
+        self._set_pairs(pairs)
+
+    def _set_pairs(self, pairs: List[Tuple[int, int]]) -> None:
+        """The tables :mod:`.kernels.pair_bounds` works on, for ``pairs``.
+
+        What was known of a pair of two robot bodies (they do not change) is kept.
+        """
+        old = {pair: k for k, pair in enumerate(self._pairs)
+               if max(pair) < self.collision.robot_body_count}
+        count, n = len(pairs), self.model.dof
+        chain = self.model.kinematic_chain
+        state = np.zeros((count, pair_bounds.state_width(n)))
+        for k, pair in enumerate(pairs):
+            if pair in old:
+                state[k] = self._state[old[pair]]
+        state[:, pair_bounds.S_DEADLINE] = -np.inf
+        history = pair_bounds.S_FIXED + 2 * n
+        state[:, history] = state[:, history + n + 2] = -np.inf
+        levers = pair_bounds.S_FIXED
+        state[:, levers:levers + n] = self.collision.pair_levers(pairs)
+        settings = np.zeros(pair_bounds.settings_size(n, chain.shape[0]))
+        settings[:pair_bounds.G_FIXED] = self._settings[:pair_bounds.G_FIXED]
+        settings[pair_bounds.G_POSED] = 0.0
+        velocity = pair_bounds.G_FIXED + 3 * n
+        settings[velocity:velocity + n] = self.model.limits.velocity
+        settings[velocity + n:] = chain[:, pair_bounds.HELD]
+        self._settings = settings
+        self._pairs, self._state = pairs, state
+        self._ints = np.zeros((count, 4), dtype=np.int64)
+        self._ints[:, :2] = np.array(pairs, dtype=np.int64).reshape(count, 2)
+        self._bodies = self.collision.body_table
+        self._vertices = self.collision.vertex_table
+        self._frames = np.zeros((2, chain.shape[0], pair_bounds.FRAME_WIDTH))
+        self._poses = np.zeros((2, len(self.collision.bodies), pair_bounds.POSE_WIDTH))
+        self._out = np.zeros((count, pair_bounds.VALUES + n))
+        self._counts = np.zeros(pair_bounds.COUNTS, dtype=np.int64)
+        self._counts[pair_bounds.C_CLOSEST] = -1
+        self._step = np.zeros(n)
+        self._reported = False
+        self._closest = None
 
     @property
     def checked_pairs(self) -> List[Tuple[str, str]]:
@@ -219,139 +265,73 @@ class CollisionAvoidance:
         bodies = self.collision.bodies
         return [(bodies[a].name, bodies[b].name) for a, b in self._pairs]
 
+    @property
+    def closest(self) -> Optional[ClosestPair]:
+        """The closest pair within the influence distance at the last step, or None.
+
+        Its distance is the bound the step used (see :class:`ClosestPair`).
+        """
+        closest = self._counts[pair_bounds.C_CLOSEST]
+        if not self._reported or closest < 0:
+            return None
+        k, distance = self._ints[closest, pair_bounds.I_ACTIVE], self._out[closest, 0]
+        if self._closest is None or self._closest[:2] != (k, distance):
+            (a, b), bodies = self._pairs[k], self.collision.bodies
+            self._closest = (k, distance, ClosestPair(bodies[a].name, bodies[b].name,
+                                                      float(distance)))
+        return self._closest[2]
+
+    @property
+    def active_pairs(self) -> int:
+        """How many pairs were within the influence distance (by their bounds) at the last step."""
+        return int(self._counts[pair_bounds.C_ACTIVE]) if self._reported else 0
+
     # -- distances ------------------------------------------------------------------------------
 
     def close_pairs(self, theta: np.ndarray, reach: float) -> List[Tuple[Tuple[int, int],
                                                                          PairDistance]]:
-        """Every checked body pair closer than ``reach`` [m] at ``theta``, with its distance."""
+        """Every checked body pair closer than ``reach`` [m] at ``theta``: coal's distances.
+
+        Exact queries (bounding capsules first); what the steps know of the pairs is untouched.
+        """
         collision = self.collision
         collision.update(theta)
-        found, _ = collision.candidates(self._pair_a, self._pair_b, reach, self._memory)
+        found, _ = collision.candidates(self._ints[:, 0].copy(), self._ints[:, 1].copy(),
+                                        reach)
         close = []
         for index in found.tolist():
             pair = self._pairs[index]
             distance = collision.distance(*pair)
-            self._memory.remember(index, theta, distance.distance)
             if distance.distance < reach:
                 close.append((pair, distance))
         return close
 
-    def _rows(self, theta: np.ndarray) -> tuple:
-        """``(pairs, J_d rows, distances)`` of the pairs within d_i at ``theta`` (cached per θ).
+    def _scan(self, theta, step, lower, upper, omega) -> int:
+        """:func:`pair_bounds.scan` of this tick, querying what it asks for, until it answers."""
+        status = pair_bounds.QUERY
+        for _ in range(MAX_SCANS):
+            status = pair_bounds.scan(theta, step, lower, upper, omega, self._chain,
+                                      self._settings, self._bodies, self._vertices, self._ints,
+                                      self._state, self._frames, self._poses, self._out,
+                                      self._counts)
+            if status != pair_bounds.QUERY:
+                break
+            self._query(theta)
+        return status
 
-        Also sets :attr:`closest`.
-        """
-        key = (theta.tobytes(), self.settings.influence_distance)
-        if key != self._cache_key:
-            if self._cache_key is not None:
-                self._previous = (theta.copy(),) + self._cached[:3]
-            close = self.close_pairs(theta, self.settings.influence_distance)
-            pairs = [c[0] for c in close]
-            rows = self.collision.distance_rows(pairs, [c[1] for c in close])
-            distances = np.array([c[1].distance for c in close])
-            closest = None
-            if close:
-                pair, nearest = min(close, key=lambda c: c[1].distance)
-                bodies = self.collision.bodies
-                closest = ClosestPair(bodies[pair[0]].name, bodies[pair[1]].name,
-                                      nearest.distance)
-            self._cached = (pairs, rows, distances, closest)
-            self._cache_key = key
-        self.closest = self._cached[3]
-        return self._cached[:3]
-
-    def _curvature(self, theta: np.ndarray, pairs: list, distances: np.ndarray) -> np.ndarray:
-        """How much closer each pair came in the last step than its row predicted [m] (≥ 0).
-
-        While a hand slides along a surface this is nearly the same from tick to tick (the
-        surface's, and the joints', curvature): asking that much more of the rows this tick
-        saves re-solving after the check.
-        """
-        previous = self._previous
-        extra = np.zeros(len(pairs))
-        if previous is None:
-            return extra
-        theta_before, pairs_before, rows_before, distances_before = previous
-        index = {pair: k for k, pair in enumerate(pairs_before)}
-        moved = theta - theta_before
-        for k, pair in enumerate(pairs):
-            j = index.get(pair)
-            if j is not None:
-                predicted = distances_before[j] + rows_before[j] @ moved
-                extra[k] = min(max(predicted - distances[k], 0.0), MAX_CURVATURE_MARGIN)
-        return extra
-
-    def _missed(self, theta: np.ndarray, pairs: list, rows: np.ndarray, distances: np.ndarray):
-        """The check of :func:`constrained_step.safe_step`: true distances at θ + Δθ.
-
-        Each pair must end the step where its row put it, d + b, to within
-        :data:`SAFETY_SLACK`; a pair already inside d_s must come no closer at all. A pair that
-        cannot miss that in this step is not queried: its distance changes by at most
-        m = Σ_k lever_k·|Δθ_k| (:meth:`CollisionModel.pair_levers`), and by its row's J_d·Δθ
-        to within 2m.
-        """
+    def _query(self, theta: np.ndarray) -> None:
+        """Query the pairs the last scan listed (coal), and remember what they are."""
         collision = self.collision
-        inside = distances < self.settings.safety_distance
-        levers = np.array([self._levers[pair] for pair in pairs])
-
-        def missed(step: np.ndarray, change: np.ndarray) -> tuple:
-            wanted = np.where(inside, np.minimum(distances, distances + change),
-                              distances + change - SAFETY_SLACK)
-            most = levers @ np.abs(step)
-            lowest = np.maximum(distances - most, distances + rows @ step - 2.0 * most)
-            near = np.flatnonzero(lowest < wanted)
-            if not len(near):
-                return np.empty((0, theta.shape[0])), np.empty(0)
-            collision.update(theta + step, bounds=False)
-            short, found = [], []
-            for k in near.tolist():
-                distance = collision.distance(*pairs[k])
-                tolerance = DISTANCE_TOLERANCE if distance.distance > 0.0 else OVERLAP_TOLERANCE
-                if distance.distance < wanted[k] - tolerance:
-                    short.append(k)
-                    found.append(distance)
-            if not short:
-                return np.empty((0, theta.shape[0])), np.empty(0)
-            # d(θ + x) ≈ d(θ + step) + J'(x − step) ≥ wanted + (AIM − 1)·shortfall, J' at
-            # θ + step.
-            there = collision.distance_rows([pairs[k] for k in short], found)
-            reached = np.array([f.distance for f in found])
-            return there, AIM * wanted[short] - AIM * reached + there @ step
-        return missed
+        collision.place(theta)
+        need = self._ints[:self._counts[pair_bounds.C_NEED], pair_bounds.I_NEED].tolist()
+        self.queries += len(need)
+        for k in need:
+            distance, point_a, point_b, normal = collision.exact(*self._pairs[k])
+            pair_bounds.remember(theta, k, distance, point_a, point_b, normal, self._settings,
+                                 self._bodies, self._vertices, self._ints, self._state,
+                                 self._frames, self._poses)
 
     # -- the step -------------------------------------------------------------------------------
-
-    def _step_bounds(self, theta, dt, lower, upper, omega, max_acceleration) -> StepBounds:
-        """The per-joint bounds of the step: position and velocity limits, acceleration."""
-        reach = self.model.limits.velocity * dt
-        low = np.maximum(lower - theta, -reach)
-        high = np.minimum(upper - theta, reach)
-        return StepBounds(low, high, omega * dt,
-                          max_acceleration * dt * dt * ACCELERATION_MARGIN)
-
-    def _allowed_change(self, rows: np.ndarray, distances: np.ndarray, last_step: np.ndarray,
-                        dt: float, bounds: StepBounds) -> np.ndarray:
-        """Each pair's lowest allowed distance change this step [m]: the damper's.
-
-        A pair inside d_s is asked to separate at the damper's rate, but no faster than its
-        separation speed can grow from the last step at the damper's own deceleration scale
-        ξ²/(d_i − d_s) (no jump in the command), nor than half of what the acceleration bounds
-        reach alone (a pair its joints can hardly separate is only kept from closing).
-        """
-        s = self.settings
-        span = s.influence_distance - s.safety_distance
-        change = -s.approach_speed * dt * (distances - s.safety_distance) / span
-        inside = change > 0.0
-        if np.any(inside):
-            near = rows[inside]
-            ramp = near @ last_step + s.approach_speed ** 2 / span * dt * dt
-            low, high = bounds.accelerating()
-            with np.errstate(invalid='ignore'):
-                reachable = np.sum(np.maximum(near * low, near * high), axis=1)
-            reachable = np.where(np.isfinite(reachable), reachable, 0.0)
-            change[inside] = np.maximum(np.minimum(np.minimum(change[inside], ramp),
-                                                   0.5 * reachable), 0.0)
-        return change
 
     def constrain(self, ik: IKStep, jacobian: np.ndarray, delta_r: np.ndarray,
                   theta: np.ndarray, dt: float, ik_settings: IKSettings, lower: np.ndarray,
@@ -371,40 +351,51 @@ class CollisionAvoidance:
             max_acceleration: the controller's joint acceleration limit [rad/s²].
         """
         key = theta.tobytes()
+        settings = self._settings
         if key != self._tick_theta:
             # A new tick (a settings cross-fade asks twice per tick, with the same θ_n).
             self._tick_theta = key
+            settings[pair_bounds.G_TICK] += 1.0
             self.releases_acceleration = False
             self.constrained = False
         if self._pending is not None:
             self._apply_obstacles()
         if not self.settings.collision_avoidance:
-            self.closest, self.active_pairs = None, 0
+            self._reported = False
             return ik
-        pairs, rows, distances = self._rows(theta)
-        self.active_pairs = len(pairs)
-        step = ik.delta_theta
-        if not pairs or not np.all(np.isfinite(step)):
-            return ik
-        bounds = self._step_bounds(theta, dt, lower, upper, omega, max_acceleration)
-        change = self._allowed_change(rows, distances, omega * dt, dt, bounds)
-        change += self._curvature(theta, pairs, distances)
-        missed = self._missed(theta, pairs, rows, distances)
-        if np.all(rows @ step >= change - ROW_TOLERANCE) and not len(missed(step, change)[1]):
+        settings[pair_bounds.G_DT] = dt
+        settings[pair_bounds.G_ACCELERATION] = max_acceleration * dt * dt * ACCELERATION_MARGIN
+        today = ik.delta_theta
+        self._reported = True
+        status = self._scan(theta, today, lower, upper, omega)
+        if status == pair_bounds.NOTHING or status == pair_bounds.UNCHANGED:
             return ik
         self.constrained = True
-        if ik.locked_joints:
-            # The unconstrained optimum: the joint limits join the QP as bounds instead.
-            step = solve_step(jacobian, delta_r, theta, dt, ik_settings).delta_theta
-        n = theta.shape[0]
-        weights = ik_settings.joint_weights if ik_settings.joint_weights is not None \
-            else np.ones(n)
-        damping = max(ik.damping, MIN_METRIC_DAMPING)
-        metric = jacobian.T @ jacobian + damping * damping * np.diag(weights)
-        # The least a pair may be asked: not to come closer than d_s (inside it: not closer).
-        floor = np.minimum(self.settings.safety_distance - distances, 0.0)
-        found = safe_step(metric, step, rows, change,
-                          floor, bounds, missed)
-        self.releases_acceleration = self.releases_acceleration or found.releases_acceleration
-        ik.delta_theta = found.delta_theta
+        step = np.zeros_like(today)   # a scan that never settles (none does): stand still
+        if status == pair_bounds.CONSTRAINED:
+            x_star = today
+            if ik.locked_joints:
+                # The unconstrained optimum: the joint limits join the QP as bounds instead.
+                x_star = solve_step(jacobian, delta_r, theta, dt, ik_settings).delta_theta
+            weights = np.ones(theta.shape[0]) if ik_settings.joint_weights is None else \
+                np.asarray(ik_settings.joint_weights, dtype=float)
+            damping = max(ik.damping, MIN_METRIC_DAMPING)
+            for _ in range(len(self._pairs) + 1):
+                answer = safe_step_kernel.safe_step(
+                    theta, x_star, jacobian, weights, damping, lower, upper, omega,
+                    self._chain, settings, self._bodies, self._vertices, self._ints,
+                    self._state, self._frames, self._poses, self._out, self._counts,
+                    self._step)
+                if answer != pair_bounds.QUERY:
+                    break
+                # A pair that binds the step had a loose bound: query it, and look again.
+                self._query(theta)
+                status = self._scan(theta, today, lower, upper, omega)
+                if status == pair_bounds.NOTHING or status == pair_bounds.UNCHANGED:
+                    self.constrained = False
+                    return ik
+            step = self._step.copy()
+            self.releases_acceleration = self.releases_acceleration or bool(
+                self._counts[pair_bounds.C_RELEASED])
+        ik.delta_theta = step
         return ik

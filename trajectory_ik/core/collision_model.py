@@ -16,6 +16,11 @@ within a given reach, in one compiled call, so the exact distance (coal, through
 GeometryModel, whose distance functors keep GJK's last guess per pair) is only computed where it
 can matter.
 
+For the controller's tick, the bodies are also a table of support functions
+(:attr:`CollisionModel.body_table`, :attr:`CollisionModel.vertex_table`: the shapes coal
+measures, as :mod:`.kernels.pair_bounds` takes them), and :meth:`CollisionModel.place` with
+:meth:`CollisionModel.exact` give one exact query at a time without building its result.
+
 Units: metres, radians; everything is expressed in ``base_frame``.
 """
 from __future__ import annotations
@@ -23,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Iterable, List, Optional, Tuple
 
+import coal
 import numpy as np
 import pinocchio as pin
 
@@ -30,6 +36,7 @@ from trajectory_ik.core.collision_geometry import obstacle_shape
 from trajectory_ik.core.collision_geometry import robot_shapes
 from trajectory_ik.core.collision_geometry import Shape
 from trajectory_ik.core.errors import ObstacleError
+from trajectory_ik.core.kernels import pair_bounds
 from trajectory_ik.core.kernels.collision_kernels import broad_phase
 from trajectory_ik.core.kernels.collision_kernels import distance_rows
 from trajectory_ik.core.obstacles import Obstacle
@@ -190,6 +197,7 @@ class CollisionModel:
                     geometry.addCollisionPair(pin.CollisionPair(a, b))
         self._geometry = geometry
         self._geometry_data = geometry.createData()
+        self._placed = None
         for request in self._geometry_data.distanceRequests:
             request.gjk_tolerance = GJK_TOLERANCE
         count = len(self.bodies)
@@ -223,6 +231,7 @@ class CollisionModel:
                 column = self._column[pinocchio.joints[joint].idx_v]
                 self.levers[b, column] = 1.0 if prismatic else (
                     sum(offsets[i] for i in chain[position + 1:]) + extent)
+        self.body_table, self.vertex_table = support_tables(self.bodies)
 
     def pair_levers(self, pairs: Iterable[Tuple[int, int]]) -> np.ndarray:
         """Per pair and joint, how fast the pair's distance can change [m per rad or m] (P×n).
@@ -254,11 +263,39 @@ class CollisionModel:
         """
         model = self.model.model
         self._q_command = np.asarray(q, dtype=float)
+        self._placed = None
         pin.computeJointJacobians(model, self._data, self.model.configuration(q))
         pin.updateGeometryPlacements(model, self._data, self._geometry, self._geometry_data)
         if bounds:
             self._joint_poses = np.array([pose.homogeneous for pose in self._data.oMi.tolist()])
         self._jacobian = None
+
+    def place(self, q: np.ndarray) -> None:
+        """Pose every body at ``q`` for :meth:`exact` (forward kinematics only).
+
+        Nothing to do where the bodies are posed at ``q`` already.
+        """
+        key = np.asarray(q, dtype=float).tobytes() + self.model.kinematic_chain.tobytes()
+        if key == self._placed:
+            return
+        model = self.model.model
+        pin.forwardKinematics(model, self._data, self.model.configuration(q))
+        pin.updateGeometryPlacements(model, self._data, self._geometry, self._geometry_data)
+        self._placed = key
+
+    def exact(self, a: int, b: int) -> tuple:
+        """``(d, p_a, p_b, n)`` of bodies ``a`` and ``b`` (coal), after :meth:`place`.
+
+        As :meth:`distance`, but the arrays may be views into coal's result: valid until the
+        next query.
+        """
+        index = self._pair_index.get((a, b))
+        if index is None:
+            d, p_b, p_a, n = self.exact(b, a)
+            return d, p_a, p_b, -n
+        result = pin.computeDistance(self._geometry, self._geometry_data, index)
+        return (result.min_distance, result.getNearestPoint1(), result.getNearestPoint2(),
+                result.normal)
 
     def candidates(self, pair_a: np.ndarray, pair_b: np.ndarray, reach: float,
                    memory: Optional['PairMemory'] = None) -> tuple:
@@ -310,3 +347,45 @@ class CollisionModel:
                           np.array([d.normal for d in distances]), self._supports,
                           self._column, rows)
         return rows
+
+
+def support_tables(bodies: List[Body]) -> Tuple[np.ndarray, np.ndarray]:
+    """``(bodies, vertices)``: the support-function table of :mod:`.kernels.pair_bounds`.
+
+    One row per body (its joint, its placement on it, its shape's kind and size, its bounding
+    capsule), from the coal geometry coal measures: boxes, cylinders, spheres and capsules
+    exactly, convex hulls by their vertices; any other geometry by its bounding capsule
+    (around it: its distances are never overestimated).
+    """
+    table = np.zeros((len(bodies), pair_bounds.BODY_WIDTH))
+    vertices = [np.zeros((1, 3))]
+    first = 1
+    for k, body in enumerate(bodies):
+        row = table[k]
+        geometry = body.shape.geometry
+        row[pair_bounds.B_JOINT] = body.joint
+        row[pair_bounds.B_KIND] = pair_bounds.CAPSULE
+        if isinstance(geometry, coal.Box):
+            row[pair_bounds.B_KIND] = pair_bounds.BOX
+            row[pair_bounds.B_SIZE:pair_bounds.B_SIZE + 3] = geometry.halfSide
+        elif isinstance(geometry, coal.Cylinder):
+            row[pair_bounds.B_KIND] = pair_bounds.CYLINDER
+            row[pair_bounds.B_SIZE:pair_bounds.B_SIZE + 2] = (geometry.radius,
+                                                              geometry.halfLength)
+        elif isinstance(geometry, coal.ConvexBase):
+            points = np.asarray(geometry.points(), dtype=float).reshape(-1, 3)
+            if points.shape[0]:
+                row[pair_bounds.B_KIND] = pair_bounds.CONVEX
+                row[pair_bounds.B_FIRST] = first
+                row[pair_bounds.B_COUNT] = points.shape[0]
+                vertices.append(points)
+                first += points.shape[0]
+        segment, radius = np.asarray(body.shape.segment, dtype=float), body.shape.radius
+        if isinstance(geometry, (coal.Sphere, coal.Capsule)):   # the capsule is the shape
+            half = geometry.halfLength if isinstance(geometry, coal.Capsule) else 0.0
+            segment, radius = np.array([[0.0, 0.0, -half], [0.0, 0.0, half]]), geometry.radius
+        row[pair_bounds.B_ROTATION:pair_bounds.B_ROTATION + 9] = body.placement[:3, :3].reshape(-1)
+        row[pair_bounds.B_TRANSLATION:pair_bounds.B_TRANSLATION + 3] = body.placement[:3, 3]
+        row[pair_bounds.B_SEGMENT:pair_bounds.B_SEGMENT + 6] = segment.reshape(-1)
+        row[pair_bounds.B_RADIUS] = radius
+    return table, np.ascontiguousarray(np.vstack(vertices))

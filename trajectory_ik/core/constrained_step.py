@@ -3,16 +3,20 @@
 Given today's step Δθ* (the unconstrained minimum of the damped least-squares objective), its
 metric M = Jᵀ J + λ² W, linear rows A Δθ ≥ b (first-order distance rates) and per-joint bounds,
 :func:`safe_step` returns the step minimising ½ (Δθ − Δθ*)ᵀ M (Δθ − Δθ*) under them, then checks
-it against the true (non-linear) distances through a callback: a pair whose distance is not
-smooth (a cylinder's rim parallel to a box edge: the witness point can jump from one end to the
-other) or curves away can still come closer than its row promised. Each such pair adds a row
-linearised at the trial step, and the QP is solved again, a few rounds at most; a step still
-failing the check is shortened until it passes (Δθ = 0 always does, for pairs not asked to
-separate).
+it against the distances (not their linearisation) through a callback: a pair whose distance is
+not smooth (a cylinder's rim parallel to a box edge: the witness point can jump from one end to
+the other) or curves away can still come closer than its row promised. Each such pair adds a
+row linearised at the trial step, and the QP is solved again, a few rounds at most; a step
+still failing the check is shortened until it passes (Δθ = 0 always does, for pairs not asked
+to separate).
 
 Fallbacks when the constraints cannot all hold, safety before smoothness: first the damper's
 rows are relaxed to the safety distance itself (a pair may then close on it faster than the
 damper's profile), then the acceleration bounds go, then the step is zero.
+
+The controller's tick runs the same levels, rounds and shortening compiled, in one call, with
+the pairs' distance bounds as the check (:mod:`.kernels.safe_step`); this is their Python form,
+for any check, and what the compiled one is tested against.
 
 Units: as the rows are given (metres of distance, radians of joint motion).
 """
@@ -24,13 +28,12 @@ from typing import Callable, Optional
 import numpy as np
 
 from trajectory_ik.core.kernels import least_distance
+from trajectory_ik.core.kernels.safe_step import LEVEL_FACTORS
+from trajectory_ik.core.kernels.safe_step import MAX_ROUNDS
+from trajectory_ik.core.kernels.safe_step import SHORTENING
 
-# Rounds of "solve, check the true distances, add the rows that were missed".
-MAX_ROUNDS = 4
 # How far the acceleration bounds are widened, in turn, before they are dropped.
-RELEASE_FACTORS = (4.0, 16.0, 64.0)
-# Shortening factors tried when the rounds do not settle it (the last is a full stop).
-SHORTENING = (0.5, 0.25, 0.125, 0.0625, 0.0)
+RELEASE_FACTORS = LEVEL_FACTORS[2:5]
 
 
 @dataclass

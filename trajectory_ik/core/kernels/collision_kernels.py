@@ -23,7 +23,7 @@ def _clamp01(x):
 
 
 @helper
-def _segment_distance(p, q, r, t):
+def segment_distance(p, q, r, t):
     """Distance between the segments p→q and r→t (Ericson, Real-Time Collision Detection)."""
     d1x, d1y, d1z = q[0] - p[0], q[1] - p[1], q[2] - p[2]
     d2x, d2y, d2z = t[0] - r[0], t[1] - r[1], t[2] - r[2]
@@ -97,7 +97,7 @@ def broad_phase(joint_poses, body_joint, segment_start, segment_end, body_radius
     for k in range(pair_a.shape[0]):
         a = pair_a[k]
         b = pair_b[k]
-        gap = _segment_distance(ends[a, 0], ends[a, 1], ends[b, 0], ends[b, 1]) \
+        gap = segment_distance(ends[a, 0], ends[a, 1], ends[b, 0], ends[b, 1]) \
             - body_radius[a] - body_radius[b]
         if known_distance[k] > gap:
             moved = 0.0

@@ -31,8 +31,8 @@ import types
 import warnings
 
 #: The modules whose @compiled functions make up the kernels (and the AOT module).
-KERNEL_MODULES = ('chain', 'collision_kernels', 'ik_step', 'least_distance', 'tick',
-                  'trajectory_sample')
+KERNEL_MODULES = ('chain', 'collision_kernels', 'ik_step', 'least_distance', 'pair_bounds',
+                  'safe_step', 'tick', 'trajectory_sample')
 #: The AOT extension module's name.
 AOT_MODULE = 'trajectory_ik.core.kernels.aot'
 _HERE = os.path.dirname(os.path.abspath(__file__))
@@ -92,6 +92,39 @@ if BACKEND in ('jit', 'build'):
     import numba
 else:
     numba = None
+
+
+def drop_stale_cache(directory: str = os.path.join(_HERE, '__pycache__')) -> bool:
+    """Remove Numba's cached kernels in ``directory`` if they were built from other sources.
+
+    Kernels inline helpers of other kernel modules (``safe_step`` those of ``pair_bounds`` and
+    ``least_distance``, ``ik_step`` those of ``chain``), but Numba's cache checks only each
+    function's own file: one edited module would leave the others' machine code stale. So the
+    cache is kept for :data:`SOURCE_HASH` (a stamp file beside it) and dropped as a whole when
+    that changes. Returns whether anything was dropped.
+    """
+    stamp = os.path.join(directory, 'trajectory_ik_kernels.source_hash')
+    try:
+        with open(stamp, encoding='ascii') as handle:
+            if handle.read().strip() == str(SOURCE_HASH):
+                return False
+    except OSError:
+        pass
+    dropped = False
+    try:
+        for name in os.listdir(directory):
+            if name.split('.', 1)[0] in KERNEL_MODULES and name.endswith(('.nbi', '.nbc')):
+                os.remove(os.path.join(directory, name))
+                dropped = True
+        with open(stamp, 'w', encoding='ascii') as handle:
+            handle.write(str(SOURCE_HASH))
+    except OSError:   # no cache here (Numba then caches elsewhere, or not at all)
+        pass
+    return dropped
+
+
+if BACKEND == 'jit':
+    drop_stale_cache()
 
 #: (export name, Numba signature, Python function) of every @compiled function, for aot_build.
 EXPORTS = []

@@ -199,14 +199,9 @@ def _back_transform(m_matrix, back):
     return True
 
 
-@compiled('int64(float64[:, ::1], float64[::1], float64[:, ::1], float64[::1], float64[::1], '
-          'float64[::1], float64[::1])')
-def constrained_step(m_matrix, x_star, a_rows, b, lo, hi, out):
-    """The x minimising ½ (x − x*)ᵀ M (x − x*) with A x ≥ b and lo ≤ x ≤ hi, into ``out``.
-
-    Every array C-contiguous. Infinite bounds are left out. Returns :data:`SOLVED`,
-    :data:`INFEASIBLE` (``out`` is then x*) or :data:`FAILED` (likewise).
-    """
+@helper
+def solve(m_matrix, x_star, a_rows, b, lo, hi, out):
+    """:func:`constrained_step`, for other compiled kernels to call."""
     # Why one function of 87 lines:
     # a compiled hot path: the constrained step and its fallbacks in order, in one call.
     n = x_star.shape[0]
@@ -290,3 +285,14 @@ def constrained_step(m_matrix, x_star, a_rows, b, lo, hi, out):
             value += back[i, k] * z[k]
         out[i] = value
     return SOLVED
+
+
+@compiled('int64(float64[:, ::1], float64[::1], float64[:, ::1], float64[::1], float64[::1], '
+          'float64[::1], float64[::1])')
+def constrained_step(m_matrix, x_star, a_rows, b, lo, hi, out):
+    """The x minimising ½ (x − x*)ᵀ M (x − x*) with A x ≥ b and lo ≤ x ≤ hi, into ``out``.
+
+    Every array C-contiguous. Infinite bounds are left out. Returns :data:`SOLVED`,
+    :data:`INFEASIBLE` (``out`` is then x*) or :data:`FAILED` (likewise).
+    """
+    return solve(m_matrix, x_star, a_rows, b, lo, hi, out)
