@@ -41,6 +41,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from typing import Callable, Optional, Sequence
 
 from collision_bench import scene
 import numpy as np
@@ -72,6 +73,8 @@ DRAIN_S = 0.2
 DIAGNOSTICS_WAIT_S = 1.5
 #: States in which the controller runs the trajectory (at the box it is held back by avoidance).
 RUNNING_STATES = ('tracking', 'velocity_limited', 'out_of_reach')
+#: States before the controller can move the arm (no joint state yet; its collision model built).
+NOT_READY_STATES = ('waiting', 'preparing')
 
 
 # -- the obstacles' parameter file ---------------------------------------------------------------
@@ -298,26 +301,58 @@ def avoidance_seen(diagnostics) -> dict:
 
 
 def measure_controller(bench, receiver: Receiver, model, duration: float, log_dir: str, sim,
-                       name: str, avoidance: bool, parameter_file: str) -> dict:
-    """One round of ``ik_controller`` with avoidance on or off, tracking the circle."""
+                       name: str, avoidance: bool, parameter_file: Optional[str] = None, *,
+                       parameters: Sequence[str] = (), circle: Optional[Callable] = None,
+                       resend_s: float = RESEND_TRAJECTORY_S) -> dict:
+    """One round of ``ik_controller`` with avoidance on or off, tracking the circle.
+
+    Besides the window's figures, the controller's start-up: from process start to its first
+    command (``seconds_to_first_command``), to its first ``/diagnostics`` state past
+    ``waiting`` and ``preparing`` (``seconds_to_ready``, to within the once-a-second
+    diagnostics) and to ``tracking``; and ``started_epoch_s`` and ``log_file``, to find its
+    log lines' times against its start.
+
+    Args:
+        bench: the ``run_all`` module.
+        receiver: the :class:`Receiver`.
+        model: the robot the controller drives (its joint count).
+        duration: the window [s].
+        log_dir: where the process's log goes.
+        sim: the ``arm_sim`` process.
+        name: the round's name (its log file's).
+        avoidance: ``collision_avoidance``.
+        parameter_file: a parameter file for the controller (the obstacles), or None.
+        parameters: more ``name:=value`` parameters (another robot's description).
+        circle: ``circle(seconds)`` gives (times [s], positions [m], velocities [m/s]) of a
+            circle that lasts at least that long (default: ``bench.circle_for(model, ...)``,
+            through the 7-DOF arm's ready hand).
+        resend_s: the circle is sent again this often until the controller reports
+            ``tracking`` [s] (a controller still building its collision model holds).
+    """
     receiver.reset_arm()
     first = receiver.drain()
+    first_diagnostics_of_process = len(receiver.diagnostics)
     command = bench.node_command('ik_controller',
-                                 f'collision_avoidance:={str(avoidance).lower()}')
-    command += ['--params-file', parameter_file]
+                                 f'collision_avoidance:={str(avoidance).lower()}', *parameters)
+    if parameter_file is not None:
+        command += ['--params-file', parameter_file]
+    started_epoch = time.time()
+    started_clock = time.perf_counter()
     started = time.monotonic()
     process = bench.start_process(command, receiver.domain, log_dir, name)
     try:
         what = f'ik_controller ({name})'
         receiver.wait_for_commands(process, first, what)
         flowing = time.monotonic()
+        first_command = receiver.arrivals[first] - started_clock
         if not receiver.spin_while_running(
                 process, lambda: receiver.trajectories.get_subscription_count() > 0,
                 START_TIMEOUT_S, what):
             raise RuntimeError(f'{what} takes no trajectory')
         # Long enough for the window after the last resend and the diagnostics after it.
-        times, positions, velocities = bench.circle_for(
-            model, duration + RESEND_TRAJECTORY_S + DIAGNOSTICS_WAIT_S + 2.0)
+        seconds = duration + resend_s + DIAGNOSTICS_WAIT_S + 2.0
+        times, positions, velocities = (bench.circle_for(model, seconds) if circle is None
+                                        else circle(seconds))
         message = bench.trajectory_message(times, positions, velocities)
         deadline = time.monotonic() + TRACKING_DEADLINE_S
         while True:
@@ -325,7 +360,7 @@ def measure_controller(bench, receiver: Receiver, model, duration: float, log_di
             receiver.trajectories.publish(message)
             if receiver.spin_while_running(
                     process, lambda: receiver.state_since(sent) == 'tracking',
-                    min(RESEND_TRAJECTORY_S, deadline - sent), what):
+                    min(resend_s, deadline - sent), what):
                 break
             if time.monotonic() >= deadline:
                 last = receiver.diagnostics[-1][1].get('state') if receiver.diagnostics else None
@@ -341,10 +376,16 @@ def measure_controller(bench, receiver: Receiver, model, duration: float, log_di
         after = receiver.diagnostics[-1] if receiver.diagnostics[-1][0] > closed else None
     finally:
         code = bench.stop_processes([process])[0]
+    ready = next((arrival for arrival, values in
+                  receiver.diagnostics[first_diagnostics_of_process:first_diagnostics + 1]
+                  if values.get('state') not in NOT_READY_STATES), tracking)
     figures.update(diagnostics_span(before, after))
     figures.update(avoidance_seen(receiver.diagnostics[first_diagnostics:]))
     figures.update({'exit_code': code, 'collision_avoidance': avoidance,
+                    'seconds_to_first_command': first_command,
                     'seconds_to_first_commands': flowing - started,
+                    'seconds_to_ready': ready - started,
+                    'started_epoch_s': started_epoch, 'log_file': process.log.name,
                     'seconds_to_tracking': tracking - started,
                     'state_at_start': before[1].get('state'),
                     'state_at_end': after[1].get('state') if after else None,
@@ -389,43 +430,75 @@ def bench_rate_ratio(bench, model, quick: bool, log_dir: str) -> dict:
     obstacles = scene(bench.ready_hand(model))
     parameter_file = os.path.join(log_dir, 'rate_ratio_obstacles.yaml')
     write_parameter_file(parameter_file, obstacles)
-    runs = {variant: [] for variant in VARIANTS}
     sim = bench.start_process(bench.node_command('arm_sim'), domain, log_dir,
                               'arm_sim_rate_ratio')
     try:
         with bench.ros_context(domain, 'events') as (_, node, executor):
             receiver = Receiver(bench, node, executor, domain)
             receiver.reset_arm()   # arm_sim up (its start-up loads both cores) before round 1
-            for k in range(rounds):
-                for variant in VARIANTS[k % 3:] + VARIANTS[:k % 3]:
-                    name = f'rate_ratio_{variant}_{k}'
-                    if variant == 'bare':
-                        runs[variant].append(measure_bare(bench, receiver, model, duration,
-                                                          log_dir, sim, name))
-                    else:
-                        runs[variant].append(measure_controller(
-                            bench, receiver, model, duration, log_dir, sim, name,
-                            variant == 'avoidance_on', parameter_file))
+            runs = interleaved_rounds(bench, receiver, model, rounds, duration, log_dir, sim,
+                                      'rate_ratio', parameter_file=parameter_file)
     finally:
         sim_code = bench.stop_processes([sim])[0]
-    result = {'duration_s': duration, 'rounds': rounds, 'control_rate_hz': 1000.0,
-              'obstacles': len(obstacles), 'self_collision': True,
-              'parameter_file': parameter_file, 'arm_sim_exit_code': sim_code,
-              'targets': {'rate_ratio_at_least': RATE_RATIO_TARGET,
-                          'p99_ratio_at_most': P99_RATIO_TARGET},
-              'runs': runs, 'variants': {v: variant_summary(runs[v]) for v in VARIANTS},
-              'ratios': {}}
+    return {'duration_s': duration, 'rounds': rounds, 'control_rate_hz': 1000.0,
+            'obstacles': len(obstacles), 'self_collision': True,
+            'parameter_file': parameter_file, 'arm_sim_exit_code': sim_code,
+            'targets': {'rate_ratio_at_least': RATE_RATIO_TARGET,
+                        'p99_ratio_at_most': P99_RATIO_TARGET},
+            'runs': runs, 'variants': {v: variant_summary(runs[v]) for v in VARIANTS},
+            'ratios': ratios_to_bare(runs)}
+
+
+def interleaved_rounds(bench, receiver: Receiver, model, rounds: int, duration: float,
+                       log_dir: str, sim, prefix: str, **controller) -> dict:
+    """``rounds`` rounds of the three streams, the order rotating from round to round.
+
+    Args:
+        bench: the ``run_all`` module.
+        receiver: the :class:`Receiver` (``arm_sim`` up).
+        model: the robot (its joint count: the bare timer sends as many values).
+        rounds: how many rounds.
+        duration: each stream's window [s].
+        log_dir: where the processes' logs go.
+        sim: the ``arm_sim`` process.
+        prefix: the start of the processes' log names.
+        **controller: what :func:`measure_controller` takes besides (``parameter_file``,
+            ``parameters``, ``circle``, ``resend_s``).
+
+    Returns:
+        variant -> the figures of each of its rounds.
+    """
+    runs = {variant: [] for variant in VARIANTS}
+    for k in range(rounds):
+        for variant in VARIANTS[k % 3:] + VARIANTS[:k % 3]:
+            name = f'{prefix}_{variant}_{k}'
+            if variant == 'bare':
+                runs[variant].append(measure_bare(bench, receiver, model, duration, log_dir,
+                                                  sim, name))
+            else:
+                runs[variant].append(measure_controller(
+                    bench, receiver, model, duration, log_dir, sim, name,
+                    variant == 'avoidance_on', **controller))
+    return runs
+
+
+def ratios_to_bare(runs: dict) -> dict:
+    """Per controller variant, its rate and p99 interval over the bare timer's, round by round.
+
+    Each is :func:`spread` of the per-round ratios; ``meets_targets`` compares their medians
+    with :data:`RATE_RATIO_TARGET` and :data:`P99_RATIO_TARGET`.
+    """
+    out = {}
     bare = runs['bare']
     for variant in CONTROLLERS:
         rate = spread([c['receiver_rate_hz'] / b['receiver_rate_hz']
                        for b, c in zip(bare, runs[variant])])
         p99 = spread([c['interval_ms']['p99'] / b['interval_ms']['p99']
                       for b, c in zip(bare, runs[variant])])
-        result['ratios'][variant] = {
-            'rate_over_bare': rate, 'p99_over_bare': p99,
-            'meets_targets': bool(rate['median'] >= RATE_RATIO_TARGET
-                                  and p99['median'] <= P99_RATIO_TARGET)}
-    return result
+        out[variant] = {'rate_over_bare': rate, 'p99_over_bare': p99,
+                        'meets_targets': bool(rate['median'] >= RATE_RATIO_TARGET
+                                              and p99['median'] <= P99_RATIO_TARGET)}
+    return out
 
 
 def table_rows(bench, results: dict, add) -> None:

@@ -40,6 +40,13 @@ Sections (each measured in this one run, next to the baseline it is compared wit
     timer process (``bare_timer_node.py``) in interleaved rounds, ``arm_sim`` running
     throughout: the received command rate and p99 command interval over the bare timer's
     (``rate_ratio.py``).
+13. ``corpus``: every robot of ``bench/robot_corpus.py`` (the arms of ``pybullet_data`` as
+    shipped, and the bundled ones), one row each: model load and collision-model build
+    in-process; ``arm_sim``'s and ``ik_controller``'s start-up as processes (to the first
+    joint state, the first command and the collision model ready); the controller tick with
+    self-collision avoidance on and off; the rate and p99 ratios to the bare timer with it on
+    and off (section 12's rounds, short); the lock-step hand RMS and max error on a 4 cm
+    circle (``corpus_bench.py``). Its per-robot table follows the main one.
 
 Sections run in :data:`RUN_ORDER` (the long runs of 1 kHz processes last). Timings are medians
 over interleaved rounds (the machine is shared and noisy), and every ratio
@@ -73,6 +80,7 @@ if ROOT not in sys.path:
 
 import big_robot  # noqa: E402  (bench/, on the path above)
 from collision_bench import bench_collision  # noqa: E402
+import corpus_bench  # noqa: E402
 import footprint  # noqa: E402
 import pliant_real_time  # noqa: E402
 import rate_ratio  # noqa: E402
@@ -90,15 +98,17 @@ from trajectory_ik.demo.run import stop_nodes  # noqa: E402
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 BASE_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 90)))
 SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup',
-            'view', 'collision', 'memory', 'big_robot', 'pliant_real_time', 'rate_ratio')
+            'view', 'collision', 'memory', 'big_robot', 'pliant_real_time', 'rate_ratio',
+            'corpus')
 # The order they run in: the short, timing-sensitive ones first, the 60 s sustained rate last.
 # On this shared VM, a minute or more of both cores busy slowed what ran after it by up to 1.5×
 # (the closed loop: 7.5× real time after it, 10–11× before it, in the same session).
 # rate_ratio (three and a half minutes of 1 kHz processes) comes after them all: its figures
 # are ratios to a floor measured in its own rounds, so what ran before it matters less to it.
+# corpus (about seven minutes, mostly 1 kHz processes, its ratios from its own rounds too) last.
 RUN_ORDER = ('ik_step', 'big_robot', 'collision', 'closed_loop', 'latency', 'accuracy',
              'startup', 'memory', 'pliant_real_time',
-             'controller_tick', 'view', 'rate_ratio')
+             'controller_tick', 'view', 'rate_ratio', 'corpus')
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 ARM = 'arm7'
 # This module, as the section modules (footprint.py, big_robot.py) take it for its helpers.
@@ -913,9 +923,11 @@ def table(results: dict) -> str:
     big_robot.table_rows(HARNESS, results, add)
     pliant_real_time.table_rows(HARNESS, results, add)
     rate_ratio.table_rows(HARNESS, results, add)
+    corpus_bench.table_rows(HARNESS, results, add)
     head = ['| item | figure | ours | baseline / peers (same run) | target |',
             '| --- | --- | --- | --- | --- |']
-    return '\n'.join(head + rows)
+    per_robot = corpus_bench.robot_table(results, fmt)
+    return '\n'.join(head + rows) + (f'\n\n{per_robot}' if per_robot else '')
 
 
 def plots(results: dict, output: str) -> list:
@@ -1006,7 +1018,8 @@ def main(argv=None) -> int:
         'big_robot': lambda: big_robot.bench_big_robot(HARNESS, args.quick),
         'pliant_real_time': lambda: pliant_real_time.bench_pliant_real_time(
             HARNESS, args.quick, log_dir),
-        'rate_ratio': lambda: rate_ratio.bench_rate_ratio(HARNESS, model, args.quick, log_dir)}
+        'rate_ratio': lambda: rate_ratio.bench_rate_ratio(HARNESS, model, args.quick, log_dir),
+        'corpus': lambda: corpus_bench.bench_corpus(HARNESS, args.quick, log_dir)}
     failures = {}
     for name in RUN_ORDER:
         if name not in chosen:

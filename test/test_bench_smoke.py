@@ -12,7 +12,8 @@ from conftest import test_domain_id
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, 'bench', 'run_all.py')
 SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup',
-            'view', 'collision', 'memory', 'big_robot', 'pliant_real_time', 'rate_ratio')
+            'view', 'collision', 'memory', 'big_robot', 'pliant_real_time', 'rate_ratio',
+            'corpus')
 
 
 def numbers(value):
