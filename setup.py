@@ -53,9 +53,9 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'ik_controller = trajectory_ik.ros.ik_controller:main',
-            'arm_sim = trajectory_ik.ros.arm_sim:main',
-            'arm_view = trajectory_ik.ros.arm_view:main',
+            'ik_controller = trajectory_ik.ros.ik_controller.node:main',
+            'arm_sim = trajectory_ik.ros.arm_sim.node:main',
+            'arm_view = trajectory_ik.ros.arm_view.node:main',
         ],
     },
 )

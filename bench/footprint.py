@@ -55,7 +55,7 @@ def bench_memory(bench, model, quick: bool, log_dir: str) -> dict:
     from trajectory_msgs.msg import MultiDOFJointTrajectory
     domain = bench.domain_id(50)
     statements = {'rclpy': 'import rclpy', 'rclpy_and_pinocchio': 'import rclpy, pinocchio',
-                  'ik_controller_modules': 'import trajectory_ik.ros.ik_controller'}
+                  'ik_controller_modules': 'import trajectory_ik.ros.ik_controller.node'}
     result = {'units': 'MiB (resident set size)', 'imports': {
         name: imported_footprint(bench, statement, domain)
         for name, statement in statements.items()}}
@@ -141,7 +141,7 @@ def bench_startup(bench, model, quick: bool, log_dir: str) -> dict:
               'echo_floor_to_first_command_s': bench.summary(starts['echo_floor'][1]),
               'arm_sim_to_first_joint_state_s': bench.summary(sim_times)}
     if not quick:   # how much of it is Python importing the node's modules
-        statement = 'import trajectory_ik.ros.ik_controller'
+        statement = 'import trajectory_ik.ros.ik_controller.node'
         result['python_import_ik_controller_node_s'] = bench.summary(
             [imported_footprint(bench, statement, domain)['seconds'] for _ in range(3)])
     return result

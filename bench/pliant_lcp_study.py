@@ -45,7 +45,9 @@ from trajectory_ik.core.robot_model import RobotModel  # noqa: E402
 from trajectory_ik.core.tracking_controller import TrackingController  # noqa: E402
 from trajectory_ik.demo import example_paths as paths  # noqa: E402
 from trajectory_ik.sim.arm_simulation import ArmSimulation  # noqa: E402
-from trajectory_ik.sim.pliant_drive import PliantDrive  # noqa: E402
+
+from pliant_variants import save_restore_offset  # noqa: E402  (bench/, beside this file)
+from pliant_variants import StudyDrive  # noqa: E402
 
 ITERATIONS = (1, 5, 15, 50, 100)
 SOFT = (50.0, 20.0)
@@ -114,7 +116,7 @@ def pliant_row(model, label: str, *, gains=SOFT, **options) -> dict:
     row = {'label': label}
     for kind in ('hold', 'trajectory'):
         sim = new_sim(model, solver_iterations=REAL_ITERATIONS, initial_positions=HOLD_POSE)
-        drive = PliantDrive(sim, stiffness=gains[0], damping=gains[1], **options)
+        drive = StudyDrive(sim, stiffness=gains[0], damping=gains[1], **options)
         tested = drive.offset_source == 'test_simulation'
         offset_errors = []
 
@@ -154,8 +156,8 @@ def servo_row(model, label: str, iterations: int) -> dict:
 
 def study() -> dict:
     model = RobotModel.from_file(bundled.urdf_path('planar2'))
-    rows = [pliant_row(model, 'soft PD alone (no offset)', offset_source='none'),
-            pliant_row(model, 'stiff PD, K = 5000, D = 500 (no offset)', offset_source='none',
+    rows = [pliant_row(model, 'soft PD alone (no offset)', offset=False),
+            pliant_row(model, 'stiff PD, K = 5000, D = 500 (no offset)', offset=False,
                        gains=STIFF),
             servo_row(model, 'stiff velocity servos, 15 iterations', 15),
             servo_row(model, 'stiff velocity servos, 50 iterations', 50)]
@@ -168,7 +170,7 @@ def study() -> dict:
     for n in (15, 50):
         rows.append(pliant_row(model, f'pliant, literal Springhead drive (v* = ω), cold, '
                                f'n_iter = {n}', test_iterations=n, warm_start=False,
-                               test_drive='velocity'))
+                               literal_drive=True))
     return {'arm': 'planar2', 'soft_gains': SOFT, 'real_step_iterations': REAL_ITERATIONS,
             'hold_pose': HOLD_POSE, 'rows': rows}
 
@@ -190,7 +192,7 @@ def speed(rounds: int = 7, steps: int = 400) -> dict:
         return theta[0], (theta[0] - theta[1]) / DT
 
     def joint_space(sim, options):
-        drive = None if options is None else PliantDrive(sim, **options)
+        drive = None if options is None else StudyDrive(sim, **options)
         with quiet():
             if drive is not None:
                 drive.prepare()
@@ -210,7 +212,7 @@ def speed(rounds: int = 7, steps: int = 400) -> dict:
 
     def with_controller(sim, pliant):
         controller = TrackingController(model, DT)
-        drive = PliantDrive(sim) if pliant else None
+        drive = StudyDrive(sim) if pliant else None
         with quiet():
             if drive is not None:
                 drive.prepare()
@@ -240,7 +242,7 @@ def speed(rounds: int = 7, steps: int = 400) -> dict:
         ('pliant, RNEA offset',
          lambda sim: joint_space(sim, dict(offset_source='inverse_dynamics')), 1),
         ('pliant, saveState/restoreState, 100 it., warm',
-         lambda sim: joint_space(sim, dict(test_iterations=100, test_method='save_restore')),
+         lambda sim: joint_space(sim, dict(test_iterations=100, save_restore=True)),
          8),
         ('controller + velocity arm (lock-step, circle)',
          lambda sim: with_controller(sim, False), 1),
@@ -279,7 +281,7 @@ def offsets_against_rnea(max_steps: Optional[int] = None) -> dict:
                            ('test simulation, warm, 100 it.', dict()),
                            ('test simulation, warm, 15 it.', dict(test_iterations=15))]:
         sim = new_sim(model)
-        drive = PliantDrive(sim, **options)
+        drive = StudyDrive(sim, **options)
         controller = TrackingController(model, DT)
         differences, same, largest = [], [], 0.0
         steps = int(round((times[-1] + 0.3) / DT))
@@ -297,7 +299,7 @@ def offsets_against_rnea(max_steps: Optional[int] = None) -> dict:
                 # The same test step both ways (before the real step changes anything).
                 with quiet():
                     fast = drive.test_offset(v_star)
-                slow = drive.test_offset(v_star, method='save_restore')
+                slow = save_restore_offset(drive, v_star)
                 same.append(float(np.abs(fast - slow).max()))
             applied = drive.step(tick.theta, tick.omega)
             differences.append(float(np.abs(applied.offset - exact).max()))

@@ -76,9 +76,9 @@ def node_loop(model):
     from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
     from trajectory_ik.core.tracking_controller import TrackingController
     from trajectory_ik.ros.cdr import JointStateWriter
-    from trajectory_ik.ros.ik_controller import IKControllerNode
+    from trajectory_ik.ros.ik_controller.node import IKControllerNode
     from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
-    from trajectory_ik.ros.measured_joints import MeasuredJoints
+    from trajectory_ik.ros.ik_controller.joint_states import MeasuredJoints
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '77')))
     node = IKControllerNode(context=context)

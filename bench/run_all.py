@@ -560,7 +560,7 @@ def node_in_process(model, domain: int, duration: float, kind: str,
                     collision_avoidance: bool = True) -> dict:
     """ik_controller in this process on its own 1 kHz timer (arm_sim a process), tracking."""
     from rclpy.parameter import Parameter
-    from trajectory_ik.ros.ik_controller import IKControllerNode
+    from trajectory_ik.ros.ik_controller.node import IKControllerNode
     from trajectory_msgs.msg import MultiDOFJointTrajectory
     import rclpy
     context = rclpy.Context()
@@ -737,7 +737,7 @@ def ping_pong(model, domain: int, count: int, key: str) -> list:
 # -- 4. closed loop in-process --------------------------------------------------------------------
 
 def bench_closed_loop(model, quick: bool) -> dict:
-    from trajectory_ik.sim.lockstep_harness import run_lockstep
+    from lockstep_harness import run_lockstep
     from trajectory_ik.sim.arm_simulation import ArmSimulation
     from trajectory_ik.core.tracking_controller import ControllerSettings
     from trajectory_ik.core.tracking_controller import TrackingController
@@ -781,7 +781,7 @@ def bench_closed_loop(model, quick: bool) -> dict:
 # -- 5. tracking accuracy -------------------------------------------------------------------------
 
 def bench_accuracy(model, quick: bool) -> dict:
-    from trajectory_ik.sim.lockstep_harness import run_lockstep
+    from lockstep_harness import run_lockstep
     from trajectory_ik.sim.arm_simulation import ArmSimulation
     from trajectory_ik.core.tracking_controller import ControllerSettings
     from trajectory_ik.core.tracking_controller import TrackingController

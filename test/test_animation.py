@@ -26,7 +26,7 @@ from trajectory_ik.demo.animation import in_world
 from trajectory_ik.demo.animation import render_frame
 from trajectory_ik.demo.animation import Segment
 from trajectory_ik.demo.recording import RecordedRun
-from trajectory_ik.ros.bag_writer import BagWriter
+from trajectory_ik.ros.recorder.bag_writer import BagWriter
 from trajectory_ik.sim.rendering import ArmRenderer
 from trajectory_ik.sim.rendering import CameraView
 

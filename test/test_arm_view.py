@@ -23,10 +23,11 @@ from visualization_msgs.msg import MarkerArray
 from conftest import spin_until
 from trajectory_ik.core.errors import ParameterError
 from trajectory_ik.core.errors import RobotModelError
-from trajectory_ik.ros.arm_view import ArmViewNode
-from trajectory_ik.ros.markers import marker_points
-from trajectory_ik.ros.markers import ObstacleMarkers
-from trajectory_ik.ros.urdf_frames import JointFrames
+from trajectory_ik.core.obstacles import ObstacleSet
+from trajectory_ik.ros.arm_view.node import ArmViewNode
+from trajectory_ik.ros.arm_view.node import marker_points
+from trajectory_ik.ros.arm_view.urdf_frames import JointFrames
+from trajectory_ik.ros.obstacle_messages import apply_marker_array
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -177,12 +178,23 @@ def test_paths_waypoints_and_obstacles_are_drawn(watched, talker, executor):
     points.pose.orientation.z, points.pose.orientation.w = 0.0, 1.0
     points.points = [type(points.pose.position)(x=0.1 * k) for k in range(4)]
     waypoint_pub.publish(MarkerArray(markers=[points]))
-    obstacle_pub.publish(MarkerArray(markers=[marker(Marker.CUBE),
-                                              marker(Marker.CYLINDER, ns='pole')]))
+    # The controller's rules: an ellipsoid, a frame the robot lacks and an arrow are not shown.
+    markers = MarkerArray(markers=[
+        marker(Marker.CUBE), marker(Marker.CYLINDER, ns='pole', scale=(0.1, 0.1, 0.4)),
+        marker(Marker.SPHERE, ns='egg'), marker(Marker.CUBE, ns='far', frame='the_moon'),
+        marker(Marker.ARROW, ns='arrow')])
+    controller_rules = ObstacleSet()
+    rejected = apply_marker_array(controller_rules, markers, base_frame='base_link',
+                                  frames=['base_link', 'link_1'])
+    assert len(rejected) == 3
+    obstacle_pub.publish(markers)
     spin_until(executor, lambda: 'executed' in view.scene.paths
                and len(view.scene.waypoints) == 4 and len(view.scene.obstacles) == 2)
+    assert sorted(view.scene.obstacles) == sorted(o.key for o in controller_rules)
     assert view.scene.paths['executed'][:, 2] == pytest.approx([0.3, 0.31, 0.32, 0.33, 0.34])
     assert view.scene.waypoints[:, 0] == pytest.approx([0.5, 0.6, 0.7, 0.8])   # + marker x
+    pole = view.scene.obstacles[('pole', 0)]
+    assert pole.shape == 'cylinder' and pole.size == pytest.approx((0.05, 0.4))
     obstacle_pub.publish(MarkerArray(markers=[marker(Marker.CUBE, action=Marker.DELETE)]))
     spin_until(executor, lambda: list(view.scene.obstacles) == [('pole', 0)])
 
@@ -208,27 +220,6 @@ def test_a_missing_mesh_is_one_sentence(ros_context, tmp_path):
         ArmViewNode(context=ros_context, parameter_overrides=overrides)
 
 
-def test_obstacle_markers_follow_add_delete_and_deleteall():
-    obstacles = ObstacleMarkers(ROOT_FRAME.get)
-    ignored = obstacles.apply(MarkerArray(markers=[
-        marker(Marker.CUBE), marker(Marker.SPHERE, ns='ball', marker_id=3),
-        marker(Marker.CYLINDER, ns='ball', marker_id=4), marker(Marker.ARROW, ns='x'),
-        marker(Marker.CUBE, ns='flat', scale=(0.1, 0.0, 0.1)),
-        marker(Marker.CUBE, ns='far', frame='the_moon')]))
-    assert sorted(obstacles.shapes) == [('ball', 3), ('ball', 4), ('box', 0)]
-    assert len(ignored) == 3 and 'the_moon' in ignored[2] and '> 0' in ignored[1]
-    box = obstacles.shapes[('box', 0)]
-    assert box.kind == 'box' and box.size == pytest.approx([0.2, 0.1, 0.3])
-    assert box.position == pytest.approx([0.5, -0.2, 0.1])
-    assert box.wxyz == pytest.approx([math.cos(0.25), 0.0, 0.0, math.sin(0.25)])
-    assert box.rgba == pytest.approx([1.0, 0.0, 0.0, 0.5])
-    obstacles.apply(MarkerArray(markers=[marker(Marker.CUBE, action=Marker.DELETEALL,
-                                                ns='ball')]))
-    assert sorted(obstacles.shapes) == [('box', 0)]
-    obstacles.apply(MarkerArray(markers=[marker(Marker.CUBE, action=Marker.DELETEALL, ns='')]))
-    assert obstacles.shapes == {}
-
-
 def test_marker_points_are_moved_into_the_root_frame():
     shifted = np.eye(4)
     shifted[:3, 3] = (0.0, 0.0, 1.0)
@@ -244,7 +235,7 @@ def test_marker_points_are_moved_into_the_root_frame():
 
 YIELDING = """
 import os, threading
-from trajectory_ik.ros.arm_view import yield_to_the_loop
+from trajectory_ik.ros.arm_view.node import yield_to_the_loop
 got = yield_to_the_loop()
 seen = []
 thread = threading.Thread(target=lambda: seen.append(os.sched_getscheduler(0)))

@@ -23,8 +23,8 @@ from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.demo import example_paths as paths
-from trajectory_ik.ros.trajectory_intake import BACKGROUND_MARGIN_S
-from trajectory_ik.ros.trajectory_intake import TrajectoryIntake
+from trajectory_ik.ros.ik_controller.trajectory_intake import BACKGROUND_MARGIN_S
+from trajectory_ik.ros.ik_controller.trajectory_intake import TrajectoryIntake
 
 
 @pytest.fixture

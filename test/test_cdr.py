@@ -19,11 +19,11 @@ from std_msgs.msg import MultiArrayDimension
 
 from rig import Rig
 from trajectory_ik.ros import cdr
-from trajectory_ik.ros import controller_outputs
 from trajectory_ik.ros import joint_state_decoding
 from trajectory_ik.ros.conversions import fill_pose
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.conversions import time_to_seconds
+from trajectory_ik.ros.ik_controller import outputs as controller_outputs
 from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
 from trajectory_ik.ros.joint_state_decoding import JointStateError
 
@@ -458,7 +458,7 @@ class Hand:
 
 @pytest.mark.parametrize('serialized', [True, False], ids=['serialized', 'rclpy'])
 def test_recorded_paths_hold_the_newest_poses_oldest_first(serialized, monkeypatch):
-    from trajectory_ik.ros import controller_messages
+    from trajectory_ik.ros.ik_controller import outputs as controller_messages
     if not serialized:   # as where the shortcut disagrees with the RMW
         monkeypatch.setattr(controller_messages, 'path_writer', lambda frame: None)
     recorder = controller_messages.PathRecorder('base', length=4)
@@ -480,7 +480,7 @@ def test_recorded_paths_hold_the_newest_poses_oldest_first(serialized, monkeypat
 def test_reference_topics_are_the_same_without_the_serialized_writers(
         ros_context, monkeypatch):
     """Where the RMW disagreed with the writers, rclpy's messages carry the same values."""
-    from trajectory_ik.ros import reference_topics
+    from trajectory_ik.ros.ik_controller import outputs as reference_topics
     topics = {'joint_reference': JointState, 'reference_pose': PoseStamped,
               'current_pose': PoseStamped, 'tracking_error': Float64}
     runs = []

@@ -18,7 +18,7 @@ from trajectory_ik.core import bundled_robots
 from trajectory_ik.core.rotations import angle_between
 from trajectory_ik.core.rotations import rotation_from_quaternion
 from trajectory_ik.demo import example_paths
-from trajectory_ik.ros.trajectory_status import STATUS_QOS
+from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 
 MAX_JOINT_ACCELERATION = 20.0   # the default of max_joint_acceleration [rad/s²]
 

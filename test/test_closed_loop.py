@@ -2,13 +2,13 @@
 import numpy as np
 import pytest
 
+from lockstep_harness import run_lockstep
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import ControllerSettings
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.lockstep_harness import run_lockstep
 
 
 @pytest.fixture(scope='module')
@@ -183,12 +183,13 @@ def test_without_numba_the_same_loop_tracks_the_same(arm7, tmp_path):
     import os
     import subprocess
     import sys
+    bench = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'bench')
     script = (
-        'import json, sys, numpy as np\n'
+        f'import json, sys, numpy as np\nsys.path.insert(0, {bench!r})\n'
         'from trajectory_ik.core import bundled_robots as bundled\n'
         'from trajectory_ik.core.kernels import jit\n'
         'from trajectory_ik.demo import example_paths as paths\n'
-        'from trajectory_ik.sim.lockstep_harness import run_lockstep\n'
+        'from lockstep_harness import run_lockstep\n'
         'from trajectory_ik.core.robot_model import RobotModel\n'
         'from trajectory_ik.sim.arm_simulation import ArmSimulation\n'
         'from trajectory_ik.core.tracking_controller import ControllerSettings\n'

@@ -19,7 +19,6 @@ from rig import trajectory_message
 from test_left_out_pairs import ARM as TOOLED_ARM
 from test_processes import assert_clean_exit
 from test_processes import NodeProcess
-
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.avoidance_build import AvoidanceBuild
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance

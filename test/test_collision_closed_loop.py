@@ -8,6 +8,7 @@ import numpy as np
 import pybullet as p
 import pytest
 
+from lockstep_harness import run_lockstep
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance
 from trajectory_ik.core.collision_settings import CollisionSettings
@@ -16,7 +17,6 @@ from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.lockstep_harness import run_lockstep
 from trajectory_ik.sim.obstacles import SimulatedObstacles
 
 ARM = RobotModel.from_file(bundled.urdf_path('arm7'))

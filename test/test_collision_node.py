@@ -110,7 +110,7 @@ def test_arm_sim_loads_the_same_obstacles_and_the_arm_hits_them(ros_context, exe
     import rclpy
 
     from conftest import spin_until
-    from trajectory_ik.ros.arm_sim import ArmSimNode
+    from trajectory_ik.ros.arm_sim.node import ArmSimNode
     sim = ArmSimNode(context=ros_context, parameter_overrides=[
         Parameter('obstacles.names', value=['ball']),
         Parameter('obstacles.ball.type', value='sphere'),

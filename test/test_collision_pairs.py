@@ -10,7 +10,6 @@ from lxml import etree
 import numpy as np
 import pybullet as p
 import pytest
-
 from test_real_descriptions import ARMS
 from test_real_descriptions import cache  # noqa: F401 (a fixture)
 from test_real_descriptions import prefix  # noqa: F401 (a fixture)

@@ -20,13 +20,13 @@ from trajectory_ik.core.declarations import merged
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros.cdr import JointStateWriter
-from trajectory_ik.ros.controller_options import ControllerNodeOptions
-from trajectory_ik.ros.controller_parameters import collision_settings
-from trajectory_ik.ros.controller_parameters import controller_settings
-from trajectory_ik.ros.controller_parameters import ParameterChanges
-from trajectory_ik.ros.joint_state_input import JointStateInput
-from trajectory_ik.ros.lockstep_ticks import LockstepTicks
-from trajectory_ik.ros.measured_joints import MeasuredJoints
+from trajectory_ik.ros.ik_controller.joint_states import JointStateInput
+from trajectory_ik.ros.ik_controller.joint_states import LockstepTicks
+from trajectory_ik.ros.ik_controller.joint_states import MeasuredJoints
+from trajectory_ik.ros.ik_controller.parameters import collision_settings
+from trajectory_ik.ros.ik_controller.parameters import controller_settings
+from trajectory_ik.ros.ik_controller.parameters import ControllerNodeOptions
+from trajectory_ik.ros.ik_controller.parameters import ParameterChanges
 from trajectory_ik.ros.throttled_log import ThrottledWarnings
 
 ARM = RobotModel.from_file(bundled.urdf_path('arm7'))

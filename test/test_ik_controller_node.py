@@ -19,14 +19,14 @@ from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
-from trajectory_ik.ros.controller_messages import controller_diagnostics
-from trajectory_ik.ros.controller_messages import PATH_EVERY
-from trajectory_ik.ros.controller_state import ControllerState
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.conversions import time_to_seconds
-from trajectory_ik.ros.ik_controller import DIAGNOSTICS_PERIOD_S
-from trajectory_ik.ros.ik_controller import IKControllerNode
-from trajectory_ik.ros.reference_topics import LISTENERS_CHECK_S
+from trajectory_ik.ros.ik_controller.node import DIAGNOSTICS_PERIOD_S
+from trajectory_ik.ros.ik_controller.node import IKControllerNode
+from trajectory_ik.ros.ik_controller.outputs import controller_diagnostics
+from trajectory_ik.ros.ik_controller.outputs import LISTENERS_CHECK_S
+from trajectory_ik.ros.ik_controller.outputs import PATH_EVERY
+from trajectory_ik.ros.ik_controller.state import ControllerState
 
 READY = np.array(bundled.READY_POSES['arm7'])
 NAMES = [f'joint_a{i}' for i in range(1, 8)]

@@ -37,7 +37,7 @@ def aot_built() -> bool:
 
 def test_the_controller_loads_only_what_it_uses():
     out = run_python('import json, sys\n'
-                     'import trajectory_ik.ros.ik_controller\n'
+                     'import trajectory_ik.ros.ik_controller.node\n'
                      'from trajectory_ik.core.kernels import jit\n'
                      'print(json.dumps([jit.BACKEND, sorted(m for m in sys.modules\n'
                      '                  if m.split(".")[0] in %r + ("numba", "llvmlite"))]))'

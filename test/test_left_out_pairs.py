@@ -8,6 +8,7 @@ through :class:`SelfCollisionPairs` and :class:`CollisionAvoidance`, as the cont
 import numpy as np
 import pytest
 
+from lockstep_harness import run_lockstep
 from trajectory_ik.core.collision_avoidance import CollisionAvoidance
 from trajectory_ik.core.collision_model import CollisionModel
 from trajectory_ik.core.collision_pairs import SelfCollisionPairs
@@ -15,7 +16,6 @@ from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.lockstep_harness import run_lockstep
 
 MARGIN = 0.02
 LIMIT = '<limit lower="-2.5" upper="2.5" effort="10" velocity="1"/>'

@@ -23,7 +23,7 @@ from rig import trajectory_message
 from test_processes import NodeProcess
 from trajectory_ik.core import bundled_robots
 from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.ros.trajectory_status import STATUS_QOS
+from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 
 LOCKSTEP = ['-p', 'lockstep:=true']
 DEADLINE_S = 120.0   # generous: four processes on a loaded 2-core machine

@@ -18,6 +18,10 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from arm_sim_probe import efforts
 from arm_sim_probe import positions
 from arm_sim_probe import SimProbe
+from lockstep_harness import run_lockstep
+from lockstep_harness import run_lockstep_pliant
+from pliant_variants import save_restore_offset
+from pliant_variants import StudyDrive
 from test_ros_closed_loop import trajectory_message
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.errors import SimulationError
@@ -25,15 +29,13 @@ from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.ros.conversions import vector_array
-from trajectory_ik.ros.ik_controller import IKControllerNode
+from trajectory_ik.ros.ik_controller.node import IKControllerNode
 from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.lockstep_harness import run_lockstep
-from trajectory_ik.sim.lockstep_harness import run_lockstep_pliant
-from trajectory_ik.sim.pliant_drive import PliantDrive
-from trajectory_ik.sim.read_delay import ReadDelay
-from trajectory_ik.sim.unsynchronised_harness import ClockModel
-from trajectory_ik.sim.unsynchronised_harness import run_unsynchronised
-from trajectory_ik.sim.unsynchronised_harness import WALL_START_S
+from trajectory_ik.sim.pliant.drive import PliantDrive
+from trajectory_ik.sim.pliant.read_delay import ReadDelay
+from unsynchronised_harness import ClockModel
+from unsynchronised_harness import run_unsynchronised
+from unsynchronised_harness import WALL_START_S
 
 DT = 0.001
 PUSH = np.array([0.0, 10.0, 0.0])      # 10 N sideways on the hand
@@ -73,7 +75,7 @@ def track_circle(model, drive_options=None):
     try:
         if drive_options is None:
             return run_lockstep(controller, sim, times[-1] + 0.3, on_tick=send)
-        drive = PliantDrive(sim, **drive_options)
+        drive = StudyDrive(sim, **drive_options)
         return run_lockstep_pliant(controller, drive, times[-1] + 0.3, on_tick=send)
     finally:
         sim.close()
@@ -94,7 +96,7 @@ def test_test_client_gives_the_same_offsets_as_save_restore(arm7, warm_start):
             time_before = sim.time
             target = v + 0.002 * rng.standard_normal(7)
             fast = drive.test_offset(target)
-            slow = drive.test_offset(target, method='save_restore')
+            slow = save_restore_offset(drive, target)
             np.testing.assert_array_equal(fast, slow)
             # Rolled back exactly: the world is where it was.
             after_q, after_v, _ = sim.joint_state()
@@ -166,7 +168,7 @@ def test_circle_with_soft_gains_tracks_like_stiff_servos(arm7):
     """Soft joints (K = 50, D = 20): 10× better than without the offset, within 2× of stiff."""
     soft = dict(stiffness=50.0, damping=20.0)
     pliant = track_circle(arm7, soft)
-    alone = track_circle(arm7, dict(soft, offset_source='none'))
+    alone = track_circle(arm7, dict(soft, offset=False))
     stiff = track_circle(arm7)
     assert alone.rms_error() > 0.05                     # the soft PD alone sags away
     assert pliant.rms_error() < alone.rms_error() / 10.0
@@ -205,7 +207,7 @@ def test_in_real_time_pliant_tracks_as_well_as_the_stiff_servos(arm7):
     """Both sides on their own jittery clocks, a stall now and then, messages in flight.
 
     The simulator evaluates the reference at each step's own time from the stamped samples
-    (:mod:`trajectory_ik.sim.pliant_reference`); then the pliant hand is within 1.5× of the
+    (:mod:`trajectory_ik.sim.pliant.reference`); then the pliant hand is within 1.5× of the
     stiff servos' on the same circle, for the median of three seeded runs.
     """
     ratios = [real_time_rms(arm7, 'pliant', seed) / real_time_rms(arm7, 'stiff', seed)
@@ -218,7 +220,7 @@ def test_after_stalls_of_either_process_pliant_tracks_as_well_as_the_stiff_servo
 
     Soft joints alone would take the best part of a second to undo the jump between where the
     reference was extrapolated to and where it resumes (about 3 mm RMS here, 5× the stiff
-    servos'); the target that re-joins it (:mod:`trajectory_ik.sim.rejoin_filter`) with the
+    servos'); the target that re-joins it (:mod:`trajectory_ik.sim.pliant.rejoin_filter`) with the
     controller's own extrapolation keeps the pliant arm within the stiff servos' error.
     """
     busy = ClockModel(stall_probability=0.003, stall_s=0.06)
@@ -233,7 +235,8 @@ def test_at_any_phase_of_the_two_timers_pliant_tracks_as_the_stiff_servos(arm7):
 
     ROS timers keep their grids, so the phase between the controller's and the simulator's
     stays what it was at start, anywhere within a period, and with it the age of the state the
-    controller reads. The follower measures that age (:mod:`trajectory_ik.sim.read_delay`) and
+    controller reads. The follower measures that age
+    (:mod:`trajectory_ik.sim.pliant.read_delay`) and
     leads the reference by it: the pliant hand is as good as the stiff servos at every phase
     (with a lead of one period instead, it was 2–4× worse at some).
     """
@@ -451,8 +454,6 @@ def test_drive_validates_its_inputs(arm7):
                                  (dict(warm_start='yes'), 'warm_start must be true or false')]:
             with pytest.raises(SimulationError, match=message):
                 drive.configure(**options)
-        with pytest.raises(SimulationError, match='test_drive must be one of'):
-            PliantDrive(sim, test_drive='rigid')
         with pytest.raises(SimulationError, match='target positions has 6 values'):
             drive.step(np.zeros(6), np.zeros(7))
         with pytest.raises(SimulationError, match='target velocities has non-finite'):

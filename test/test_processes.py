@@ -33,7 +33,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
 from conftest import spin_until
 from conftest import test_domain_id
-from trajectory_ik.ros.trajectory_status import STATUS_QOS
+from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = {'ik_controller': 'trajectory_ik.ros.ik_controller',

@@ -36,7 +36,7 @@ from trajectory_ik.core.xacro_description import expand_xacro
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.ros import names
 from trajectory_ik.ros.conversions import vector_array
-from trajectory_ik.ros.trajectory_status import STATUS_QOS
+from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 
 SHARE = own_share_directory()
 XACRO = os.path.join(SHARE, 'urdf', 'dual_arm.urdf.xacro')

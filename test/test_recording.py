@@ -27,10 +27,10 @@ from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core.errors import ParameterError
 from trajectory_ik.core.errors import RecordingError
 from trajectory_ik.demo import example_paths as paths
-from trajectory_ik.ros.bag_writer import BagWriter
-from trajectory_ik.ros.recorder import known_topic
-from trajectory_ik.ros.recorder import RecorderNode
-from trajectory_ik.ros.recorder import TOPICS
+from trajectory_ik.ros.recorder.bag_writer import BagWriter
+from trajectory_ik.ros.recorder.node import known_topic
+from trajectory_ik.ros.recorder.node import RecorderNode
+from trajectory_ik.ros.recorder.node import TOPICS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)

@@ -9,9 +9,9 @@ from scipy.spatial.transform import Rotation
 from scipy.spatial.transform import Slerp
 
 from trajectory_ik.core.errors import TrajectoryError
-from trajectory_ik.core.pose_target import PoseTargetFollower
-from trajectory_ik.core.trajectory import HandState
-from trajectory_ik.core.trajectory import HandTrajectory
+from trajectory_ik.core.references.pose_target import PoseTargetFollower
+from trajectory_ik.core.references.trajectory import HandState
+from trajectory_ik.core.references.trajectory import HandTrajectory
 
 DELTA = 1e-6   # [s] finite-difference step
 

@@ -17,16 +17,16 @@ from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.errors import TrajectoryError
 from trajectory_ik.core.errors import TrajectoryIKError
-from trajectory_ik.core.hand_reference import HandReference
-from trajectory_ik.core.hand_reference import Waypoints
-from trajectory_ik.core.pose_target import PoseTargetFollower
+from trajectory_ik.core.references.hand_reference import HandReference
+from trajectory_ik.core.references.hand_reference import Waypoints
+from trajectory_ik.core.references.pose_target import PoseTargetFollower
+from trajectory_ik.core.references.trajectory import HandState
+from trajectory_ik.core.references.trajectory import HandTrajectory
+from trajectory_ik.core.references.twist_jog import TwistJog
 from trajectory_ik.core.robot_model import JointLimits
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tick_result import TickResult
 from trajectory_ik.core.tracking_controller import TrackingController
-from trajectory_ik.core.trajectory import HandState
-from trajectory_ik.core.trajectory import HandTrajectory
-from trajectory_ik.core.twist_jog import TwistJog
 
 __all__ = [
     'ControllerSettings', 'DampingMode', 'Declaration', 'HandReference', 'HandState',

@@ -29,6 +29,7 @@ from trajectory_ik.core.description import with_resolved_meshes
 from trajectory_ik.core.errors import MeshError
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.obstacles import Obstacle
+from trajectory_ik.core.rotations import pose_matrix
 from trajectory_ik.core.rotations import rotation_from_quaternion
 
 #: Hulls with more vertices than this are replaced by a polytope around them of about this many
@@ -56,15 +57,6 @@ class Shape:
     segment: np.ndarray
     radius: float
     description: str
-
-
-def pose_matrix(position=(0.0, 0.0, 0.0), rotation: Optional[np.ndarray] = None) -> np.ndarray:
-    """The 4×4 homogeneous matrix of a position [m] and a rotation matrix (None: identity)."""
-    matrix = np.eye(4)
-    if rotation is not None:
-        matrix[:3, :3] = rotation
-    matrix[:3, 3] = position
-    return matrix
 
 
 def _axis_segment(axis: int, half_length: float) -> np.ndarray:

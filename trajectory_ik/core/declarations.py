@@ -2,7 +2,7 @@
 
 A settings dataclass declares its fields with :func:`setting`; everything else derives from
 those declarations: the dataclass defaults, the ROS parameters of the nodes (with their
-descriptors, ranges and run-time flag, see :mod:`trajectory_ik.ros.parameters`), the checks of
+descriptors, ranges and run-time flag, see :mod:`trajectory_ik.ros.parameter_table`), the checks of
 a new value (at start-up and at run time alike) and the parameter tables of the docs.
 
 No ROS here: a declaration says what a value must be, in words a user reads

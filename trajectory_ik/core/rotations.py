@@ -7,8 +7,19 @@ quaternion product; everything else comes from here.
 """
 from __future__ import annotations
 
+from typing import Optional
+
 import numpy as np
 import pinocchio as pin
+
+
+def pose_matrix(position=(0.0, 0.0, 0.0), rotation: Optional[np.ndarray] = None) -> np.ndarray:
+    """The 4×4 homogeneous matrix of a position [m] and a rotation matrix (None: identity)."""
+    matrix = np.eye(4)
+    if rotation is not None:
+        matrix[:3, :3] = rotation
+    matrix[:3, 3] = position
+    return matrix
 
 
 def quaternion_from_rotation(rotation: np.ndarray) -> np.ndarray:

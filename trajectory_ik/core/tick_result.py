@@ -10,8 +10,8 @@ import numpy as np
 import pinocchio as pin
 
 from trajectory_ik.core.differential_ik import IKStep
+from trajectory_ik.core.references.trajectory import HandState
 from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.core.trajectory import HandState
 
 
 @dataclass

@@ -12,10 +12,6 @@ each tick (period Δt) does §3:
                                         one period never carries a joint past a position limit.
 
 No ROS here: the node feeds it measurements and times and publishes what it returns.
-
-Why this module is a little over 400 lines: it is one concept, the tracking tick, with the
-sources of its reference (trajectories, streamed poses, twists) and its settings changes; the
-IK step, the joint motion, the trajectories and the settings are in their own modules.
 """
 from __future__ import annotations
 
@@ -30,19 +26,19 @@ from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.differential_ik import DampingMode
 from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import solve_step
-from trajectory_ik.core.hand_reference import fold_first_waypoint
-from trajectory_ik.core.hand_reference import HandReference
-from trajectory_ik.core.hand_reference import Waypoints
 from trajectory_ik.core.kernels.tick import hand_displacement
 from trajectory_ik.core.kernels.tick import joint_motion
 from trajectory_ik.core.kernels.tick import step_bounds
 from trajectory_ik.core.kernels.tick import step_shortfall
+from trajectory_ik.core.references.hand_reference import fold_first_waypoint
+from trajectory_ik.core.references.hand_reference import HandReference
+from trajectory_ik.core.references.hand_reference import Waypoints
+from trajectory_ik.core.references.trajectory import HandState
+from trajectory_ik.core.references.trajectory import HandTrajectory
+from trajectory_ik.core.references.twist_jog import TwistJog
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.rotations import quaternion_from_rotation
 from trajectory_ik.core.tick_result import TickResult
-from trajectory_ik.core.trajectory import HandState
-from trajectory_ik.core.trajectory import HandTrajectory
-from trajectory_ik.core.twist_jog import TwistJog
 
 
 def _norm(vector: np.ndarray) -> float:
@@ -350,8 +346,6 @@ class TrackingController:
 
         Seeds itself from ``q`` on the first call. Returns a :class:`TickResult`.
         """
-        # Why one function of 70 lines:
-        # one control period in the note's order; each part is a call already.
         q = np.array(q, dtype=float)   # our own (writeable) copy: the compiled steps take it
         if not self.seeded:
             self.seed(q, t)

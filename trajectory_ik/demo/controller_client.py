@@ -51,7 +51,7 @@ class ControllerClient:
         from nav_msgs.msg import Path
         from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-        from trajectory_ik.ros.trajectory_status import STATUS_QOS
+        from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 
         self.name = name
         self.reference: Dict[float, np.ndarray] = {}

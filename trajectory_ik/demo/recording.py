@@ -1,6 +1,6 @@
 """The demo's recordings: started beside the nodes, read back as arrays afterwards.
 
-The recorder (:mod:`trajectory_ik.ros.recorder`) runs as a process of its own, like
+The recorder (:mod:`trajectory_ik.ros.recorder.node`) runs as a process of its own, like
 ``ros2 bag record``. ``--record`` records every topic of the loop; without it, the demo still
 records what its animation is drawn from (joint states, the controller's two paths, the robot),
 so the animation shows what really ran, rendered after the run, off the control loop.

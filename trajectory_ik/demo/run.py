@@ -152,7 +152,6 @@ def ros_domain() -> int:
 
 def run_demo(options: DemoOptions) -> int:
     """Run the whole demo; return the process exit status."""
-    # Why one function of 66 lines: the demo's steps in the order a user sees them, each a call.
     from geometry_msgs.msg import WrenchStamped
     import rclpy
     from rclpy.executors import SingleThreadedExecutor

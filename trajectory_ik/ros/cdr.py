@@ -19,10 +19,6 @@ encapsulation header, then the fields in order, each aligned to its size counted
 of the header; a string is a uint32 length (with the terminating NUL) and its bytes; a sequence
 is a uint32 count and its elements; an empty sequence of doubles is not aligned. Padding bytes
 may hold anything, and the serializer may leave a few bytes after the message.
-
-Why one module of 500 lines: one concept, the wire form above. Every reader and writer here
-shares its builder and alignment rules, and each comes with its check against rclpy. Split by
-message, the alignment rules would be spread over as many modules.
 """
 from __future__ import annotations
 

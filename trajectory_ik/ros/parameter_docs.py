@@ -17,9 +17,9 @@ from trajectory_ik.core.declarations import Declaration
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import merged
 from trajectory_ik.core.declarations import PerJoint
-from trajectory_ik.ros.arm_sim_options import ArmSimOptions
-from trajectory_ik.ros.arm_view_options import ArmViewOptions
-from trajectory_ik.ros.controller_options import ControllerNodeOptions
+from trajectory_ik.ros.arm_sim.parameters import ArmSimOptions
+from trajectory_ik.ros.arm_view.node import ArmViewOptions
+from trajectory_ik.ros.ik_controller.parameters import ControllerNodeOptions
 from trajectory_ik.ros.robot_description import RobotDescription
 
 

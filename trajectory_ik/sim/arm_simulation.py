@@ -21,10 +21,6 @@ are what the pliant drive of :mod:`.pliant_drive` is made of.
 Units: metres, radians, seconds, kilograms, newtons. Vectors are in command order, the order of
 :attr:`ArmSimulation.joint_names`. Poses are ``(position (3,), quaternion (x, y, z, w))`` of URDF
 link frames in the model's ``base_frame`` (:mod:`.link_poses`).
-
-Why this module is a little over 400 lines: it is one interface, the simulated robot, and every
-part it is made of (bodies, motors, held joints, dynamics, wrenches, loading) is in its own
-module already; what is left is the interface's methods, each a few lines.
 """
 from __future__ import annotations
 

@@ -111,7 +111,6 @@ def _coefficients(jacobian, r, w_inv, offset, use_pull, kdt, mode, epsilon, thre
     ``matrices`` (3, ≥m, ≥m) and ``vectors`` (5, ≥m) are scratch space (one allocation per
     step, not one per array: the step is only a few hundred operations).
     """
-    # Why one function of 80 lines: a compiled hot path: one call, no calls within it per element.
     m, n = jacobian.shape
     g = matrices[0, :m, :m]
     lower = matrices[1, :m, :m]

@@ -41,8 +41,6 @@ def _least_squares(e, passive, f, work, vector, s):
     Columns that are (numerically) dependent on earlier ones get 0. ``work`` (rows ×
     columns) and ``vector`` (rows) are scratch space.
     """
-    # Why one function of 63 lines:
-    # a compiled solver: one loop nest, split it and the pieces share every array.
     rows, columns = e.shape
     count = 0
     for j in range(columns):
@@ -105,8 +103,6 @@ def _least_squares(e, passive, f, work, vector, s):
 @helper
 def _nnls(e, f, u, max_iterations):
     """The u ≥ 0 minimising ‖e u − f‖ (Lawson–Hanson); returns whether it converged."""
-    # Why one function of 61 lines:
-    # a compiled solver (Lawson–Hanson): one loop nest over shared arrays.
     rows, columns = e.shape
     passive = np.zeros(columns, dtype=np.bool_)
     blocked = np.zeros(columns, dtype=np.bool_)
@@ -202,8 +198,6 @@ def _back_transform(m_matrix, back):
 @helper
 def solve(m_matrix, x_star, a_rows, b, lo, hi, out):
     """:func:`constrained_step`, for other compiled kernels to call."""
-    # Why one function of 87 lines:
-    # a compiled hot path: the constrained step and its fallbacks in order, in one call.
     n = x_star.shape[0]
     for i in range(n):
         out[i] = x_star[i]

@@ -159,7 +159,6 @@ def joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity_lim
     remaining distance |reach − J_p ω Δt| from the reference, ``reach`` being r_{n+1} − f(θ_n)
     (J_p: the first three rows of ``jacobian``).
     """
-    # Why one function of 61 lines: a compiled hot path: one call per tick, no calls within it.
     n = theta.shape[0]
     for k in range(n):
         omega[k] = delta_theta[k] / dt

@@ -1,0 +1,134 @@
+"""Controller and simulator in one process, in lock-step, without ROS.
+
+Used by the tests and benchmarks to measure tracking exactly and quickly: each tick the
+controller reads the simulated joints, and the simulator applies the command (velocity mode)
+or follows the virtual trajectory pliantly (:class:`~.pliant_drive.PliantDrive`) for one step.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.pliant.drive import PliantDrive
+
+
+@dataclass
+class TrackingRecord:
+    """What a closed-loop run recorded, one row per control tick.
+
+    Attributes:
+        times: simulated time after each step [s].
+        reference: hand reference positions r(t) (N,3) [m].
+        actual: hand positions measured in PyBullet (N,3) [m].
+        commands: joint velocity commands (N,n) [rad/s].
+        positions: joint positions after each step (N,n) [rad].
+    """
+
+    times: np.ndarray
+    reference: np.ndarray
+    actual: np.ndarray
+    commands: np.ndarray
+    positions: np.ndarray
+
+    @property
+    def errors(self) -> np.ndarray:
+        """Hand position error |r(t) − p(t)| per tick [m]."""
+        return np.linalg.norm(self.reference - self.actual, axis=1)
+
+    def rms_error(self) -> float:
+        """Root-mean-square hand position error [m]."""
+        return float(np.sqrt(np.mean(self.errors ** 2)))
+
+    def max_error(self) -> float:
+        """Largest hand position error [m]."""
+        return float(np.max(self.errors))
+
+
+@dataclass
+class PliantRecord(TrackingRecord):
+    """A :class:`TrackingRecord` of a pliant run, with the torques.
+
+    Attributes:
+        theta: the virtual trajectory θ_{n+1} per tick (N,n) [rad].
+        wanted: torques asked for before the clip to the effort limits (N,n) [N·m].
+        torques: torques applied (N,n) [N·m]; ``commands`` holds ω_{n+1}.
+        offsets: offset torques (N,n) [N·m].
+    """
+
+    theta: np.ndarray = None
+    wanted: np.ndarray = None
+    torques: np.ndarray = None
+    offsets: np.ndarray = None
+
+
+def _steps(controller: TrackingController, sim: ArmSimulation, duration: float) -> int:
+    if abs(controller.dt - sim.time_step) > 1e-12:
+        raise ValueError('controller period and simulator time step differ')
+    return int(round(duration / sim.time_step))
+
+
+def run_lockstep(controller: TrackingController, sim: ArmSimulation, duration: float,
+                 *, on_tick: Optional[Callable] = None) -> TrackingRecord:
+    """Run controller and simulator in lock-step for ``duration`` simulated seconds.
+
+    The controller ticks every simulator step (their periods must match). ``on_tick(k, t)``,
+    if given, is called before tick ``k`` at time ``t`` (to send trajectories, change
+    settings, push the arm; not to move the simulated joints themselves: they are read once per
+    step).
+    """
+    steps = _steps(controller, sim, duration)
+    n = controller.model.dof
+    record = TrackingRecord(times=np.empty(steps), reference=np.empty((steps, 3)),
+                            actual=np.empty((steps, 3)), commands=np.empty((steps, n)),
+                            positions=np.empty((steps, n)))
+    q = sim.joint_positions()
+    for k in range(steps):
+        t = sim.time
+        if on_tick is not None:
+            on_tick(k, t)
+        result = controller.tick(t, q)
+        sim.step(result.command)
+        q = sim.joint_positions()   # what the next tick measures, read once
+        record.times[k] = sim.time
+        record.reference[k] = result.reference.position
+        record.actual[k] = sim.tip_pose()[0]
+        record.commands[k] = result.command
+        record.positions[k] = q
+    return record
+
+
+def run_lockstep_pliant(controller: TrackingController, drive: PliantDrive, duration: float,
+                        *, on_tick: Optional[Callable] = None) -> PliantRecord:
+    """Controller and a pliant arm in lock-step for ``duration`` simulated seconds.
+
+    As :func:`run_lockstep`, but each tick the arm follows the controller's virtual trajectory
+    (θ_{n+1}, ω_{n+1}) with :meth:`PliantDrive.step` instead of taking its velocity command.
+    """
+    sim = drive.sim
+    steps = _steps(controller, sim, duration)
+    n = sim.dof
+    record = PliantRecord(times=np.empty(steps), reference=np.empty((steps, 3)),
+                          actual=np.empty((steps, 3)), commands=np.empty((steps, n)),
+                          positions=np.empty((steps, n)), theta=np.empty((steps, n)),
+                          wanted=np.empty((steps, n)), torques=np.empty((steps, n)),
+                          offsets=np.empty((steps, n)))
+    for k in range(steps):
+        t = sim.time
+        if on_tick is not None:
+            on_tick(k, t)
+        result = controller.tick(t, sim.joint_positions())
+        applied = drive.step(result.theta, result.omega)
+        record.times[k] = sim.time
+        record.reference[k] = result.reference.position
+        record.actual[k] = sim.tip_pose()[0]
+        record.commands[k] = result.omega
+        record.positions[k] = sim.joint_positions()
+        record.theta[k] = result.theta
+        record.wanted[k] = applied.wanted
+        record.torques[k] = applied.torque
+        record.offsets[k] = applied.offset
+    return record

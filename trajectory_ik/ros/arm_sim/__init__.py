@@ -1,0 +1,9 @@
+"""The ``arm_sim`` executable: the robot in PyBullet, commanded and observed over ROS.
+
+:mod:`.node` is the node; :mod:`.parameters` declares its parameters and builds the robot
+they describe; :mod:`.messages` turns the simulator's state into messages and back.
+"""
+from trajectory_ik.ros.arm_sim.node import ArmSimNode
+from trajectory_ik.ros.arm_sim.node import main
+
+__all__ = ['ArmSimNode', 'main']

@@ -1,0 +1,356 @@
+"""What ik_controller publishes: the command, statuses, paths, waypoints, diagnostics, references.
+
+The node decides what to say and when; :class:`ControllerOutputs` holds the publishers and
+turns values into messages (the command as bytes where the fast writer agrees with rclpy; the
+paths only for listeners, since building a Path costs). The messages besides the command are
+built from what a tick produced by the functions here (:func:`controller_diagnostics`,
+:func:`waypoint_markers`, :class:`PathRecorder`). :class:`ReferenceTopics` publishes θ_n and
+ω_n, r_n, the measured hand and the error, only while someone listens: who listens is looked
+up every ``LISTENERS_CHECK_S`` on a timer-driven node, and every tick in lock-step, where
+arm_sim's pliant mode waits for the joint reference of each step.
+"""
+from __future__ import annotations
+
+import math
+import time
+from typing import Optional
+from typing import Union
+
+from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import KeyValue
+from geometry_msgs.msg import Point
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+import numpy as np
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_msgs.msg import Float64MultiArray
+from visualization_msgs.msg import Marker
+from visualization_msgs.msg import MarkerArray
+
+from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core.rotations import quaternion_from_rotation
+from trajectory_ik.ros import names
+from trajectory_ik.ros.cdr import float64_array_writer
+from trajectory_ik.ros.cdr import float64_message
+from trajectory_ik.ros.cdr import float64_writing_agrees
+from trajectory_ik.ros.cdr import joint_state_writer
+from trajectory_ik.ros.cdr import path_writer
+from trajectory_ik.ros.cdr import pose_stamped_writer
+from trajectory_ik.ros.conversions import fill_pose
+from trajectory_ik.ros.conversions import seconds_to_stamp
+from trajectory_ik.ros.conversions import seconds_to_time
+from trajectory_ik.ros.ik_controller.state import ControllerState
+from trajectory_ik.ros.ik_controller.status import STATUS_QOS
+from trajectory_ik.ros.ik_controller.status import STATUS_TOPIC
+
+
+#: The RViz paths keep one pose per this many ticks, the last PATH_LENGTH of them (10 s at
+#: 1 kHz): converting a long Path costs rclpy milliseconds.
+PATH_EVERY = 20
+PATH_LENGTH = 500
+#: Waypoints shown at most (evenly picked).
+MARKER_POINTS = 500
+
+
+class PathRecorder:
+    """The reference and the measured hand as two nav_msgs/Path, for RViz.
+
+    The poses are kept in NumPy rings and a path is written straight to its serialized form
+    (:class:`~trajectory_ik.ros.cdr.PathWriter`): a Path message of 500 poses took rclpy
+    4 ms to build and convert, a stall of the 1 kHz tick every time a viewer listened.
+
+    Args:
+        frame_id: the frame of the poses (base_frame).
+        length: poses kept per path (the newest).
+    """
+
+    KINDS = ('reference', 'executed')
+
+    def __init__(self, frame_id: str, length: int = PATH_LENGTH):
+        self.frame_id = frame_id
+        self.length = length
+        self._stamps = np.zeros(length)
+        self._positions = np.zeros((len(self.KINDS), length, 3))
+        self._orientations = np.zeros((len(self.KINDS), length, 4))
+        self._added = 0
+        self._writer = path_writer(frame_id)   # None: rclpy's own conversion
+
+    def __len__(self) -> int:
+        """How many poses each path holds."""
+        return min(self._added, self.length)
+
+    def add(self, stamp: float, reference, measured_pose) -> None:
+        """Record r_n (a HandState) and the measured hand f(q_n) (pin.SE3), both at ``stamp``."""
+        k = self._added % self.length
+        self._stamps[k] = stamp
+        self._positions[0, k] = reference.position
+        self._orientations[0, k] = reference.orientation
+        self._positions[1, k] = measured_pose.translation
+        self._orientations[1, k] = quaternion_from_rotation(measured_pose.rotation)
+        self._added += 1
+
+    def poses(self, kind: str) -> tuple:
+        """(stamps (N,) [s], positions (N, 3) [m], xyzw orientations (N, 4)), oldest first."""
+        order = (np.arange(len(self)) + max(self._added - self.length, 0)) % self.length
+        row = self.KINDS.index(kind)
+        return (self._stamps[order], self._positions[row, order],
+                self._orientations[row, order])
+
+    def message(self, kind: str) -> Union[bytes, Path, None]:
+        """The ``'reference'`` or ``'executed'`` path as ``Publisher.publish`` takes it.
+
+        Serialized, or a Path message where the shortcut disagrees with rclpy; None while empty.
+        """
+        if not len(self):
+            return None
+        stamps, positions, orientations = self.poses(kind)
+        if self._writer is not None:
+            return self._writer.serialize(stamps, positions, orientations)
+        path = Path()
+        for stamp, position, orientation in zip(stamps, positions, orientations):
+            pose = PoseStamped()
+            pose.header.frame_id = self.frame_id
+            pose.header.stamp = seconds_to_time(max(float(stamp), 0.0))
+            fill_pose(pose.pose, position, orientation)
+            path.poses.append(pose)
+        path.header = path.poses[-1].header
+        return path
+
+
+def waypoint_markers(positions: np.ndarray, frame_id: str, stamp) -> MarkerArray:
+    """Spheres at (at most MARKER_POINTS of) the waypoints and a line through them."""
+    picked = np.unique(np.linspace(0, len(positions) - 1,
+                                   min(len(positions), MARKER_POINTS)).astype(int))
+    points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in positions[picked]]
+    spheres = Marker(type=Marker.SPHERE_LIST, action=Marker.ADD, ns='waypoints', id=0,
+                     points=points)
+    spheres.scale.x = spheres.scale.y = spheres.scale.z = 0.01
+    spheres.color.r, spheres.color.g, spheres.color.b, spheres.color.a = 1.0, 0.5, 0.0, 1.0
+    line = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns='waypoints', id=1,
+                  points=points)
+    line.scale.x = 0.002
+    line.color.r, line.color.g, line.color.b, line.color.a = 0.6, 0.6, 0.6, 0.8
+    for marker in (spheres, line):
+        marker.header.frame_id = frame_id
+        marker.header.stamp = stamp
+        marker.pose.orientation.w = 1.0
+    return MarkerArray(markers=[Marker(action=Marker.DELETEALL, ns='waypoints'), spheres, line])
+
+
+class TickTimes:
+    """Durations of the control ticks since they were last taken: count, mean, longest."""
+
+    def __init__(self):
+        self.count, self.total, self.longest = 0, 0.0, 0.0
+
+    def add(self, seconds: float) -> None:
+        """Count one tick of ``seconds``."""
+        self.count += 1
+        self.total += seconds
+        if seconds > self.longest:
+            self.longest = seconds
+
+    def take(self) -> tuple:
+        """(mean, longest) [s] since the last take, and start afresh."""
+        mean, longest = self.total / max(self.count, 1), self.longest
+        self.count, self.total, self.longest = 0, 0.0, 0.0
+        return mean, longest
+
+
+def controller_diagnostics(state: ControllerState, robot_name: str, *, stamp,
+                           joint_state_timeout: float, last_warning: str, tick_times: tuple,
+                           timer_ticks: int, missed_periods: int, result=None,
+                           extra: Optional[dict] = None) -> DiagnosticArray:
+    """The /diagnostics message of ik_controller.
+
+    Args:
+        state: the controller's state.
+        robot_name: the hardware id.
+        stamp: the header stamp (a builtin_interfaces Time).
+        joint_state_timeout: [s], for the stale state's message.
+        last_warning: the newest warning ('' if none).
+        tick_times: (mean, longest) tick duration [s].
+        timer_ticks: timer periods since start.
+        missed_periods: timer periods skipped since start.
+        result: the last :class:`~trajectory_ik.core.tick_result.TickResult`, if any.
+        extra: more key-value pairs (the closest collision pair, say).
+    """
+    level, message = state.diagnostic(joint_state_timeout)
+    if result is not None and result.locked_joints and level == DiagnosticStatus.OK:
+        level, message = DiagnosticStatus.WARN, f'{state.value}: joints at a position limit'
+    values = {'state': state.value, 'last_warning': last_warning,
+              'tick_time_mean_ms': f'{1e3 * tick_times[0]:.4f}',
+              'tick_time_max_ms': f'{1e3 * tick_times[1]:.4f}',
+              'timer_ticks': str(timer_ticks), 'missed_periods': str(missed_periods)}
+    if result is not None:
+        values.update({
+            'smallest_singular_value': f'{result.smallest_singular_value:.6g}',
+            'manipulability': f'{result.manipulability:.6g}',
+            'damping_in_use': f'{result.damping:.6g}',
+            'tracking_error_m': f'{result.tracking_error:.6g}',
+            'velocity_scale': f'{result.velocity_scale:.4f}',
+            'reference_residual_m': f'{result.reference_residual:.6g}'})
+    values.update(extra or {})
+    status = DiagnosticStatus(name='ik_controller: tracking', hardware_id=robot_name,
+                              level=level, message=message,
+                              values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = stamp
+    return array
+
+
+#: How often a timer-driven node looks up who listens [s].
+LISTENERS_CHECK_S = 0.1
+
+
+class ReferenceTopics:
+    """``~/joint_reference``, ``~/reference_pose``, ``~/current_pose``, ``~/tracking_error``.
+
+    Args:
+        node: the controller node (publishers are made on it).
+        joint_names: the controlled joints, command order.
+        base_frame: the frame of the poses.
+        every_tick: look up listeners every tick (lock-step).
+    """
+
+    def __init__(self, node, joint_names, base_frame: str, *, every_tick: bool):
+        self.joint_reference = node.create_publisher(JointState, '~/joint_reference',
+                                                     names.STREAM)
+        self.reference_pose = node.create_publisher(PoseStamped, '~/reference_pose', names.STREAM)
+        self.current_pose = node.create_publisher(PoseStamped, '~/current_pose', names.STREAM)
+        self.tracking_error = node.create_publisher(Float64, '~/tracking_error', names.STREAM)
+        self._every_tick = every_tick
+        self._listening, self._checked = (0, 0, 0, 0), -math.inf
+        # Serialized straight from the arrays (rclpy's messages cost a good part of a tick for
+        # the four); each writer is None where rclpy reads its bytes otherwise, and the messages
+        # below are used instead.
+        self._joint_writer = joint_state_writer(list(joint_names), effort=False)
+        self._pose_writer = pose_stamped_writer(base_frame)
+        self._float64_bytes = float64_writing_agrees()
+        self._joint_msg = JointState(name=list(joint_names))
+        self._pose_msg = PoseStamped()
+        self._pose_msg.header.frame_id = base_frame
+
+    def listening(self) -> tuple:
+        """Subscriber counts of the four topics, in the order above."""
+        now = time.monotonic()
+        if self._every_tick or now >= self._checked + LISTENERS_CHECK_S:
+            self._checked = now
+            self._listening = tuple(publisher.get_subscription_count() for publisher in (
+                self.joint_reference, self.reference_pose, self.current_pose,
+                self.tracking_error))
+        return self._listening
+
+    def publish(self, now: float, dt: float, result) -> None:
+        """Publish what a tick at ``now`` [s] produced (a TickResult), to listeners only."""
+        listening = self.listening()
+        if not any(listening):
+            return
+        # θ_{n+1} and r_{n+1} are targets for the end of this period: stamped so.
+        target_stamp = seconds_to_stamp(now + dt)
+        if listening[0]:
+            self.joint_reference.publish(self._joint_state(target_stamp, result))
+        if listening[1]:
+            self.reference_pose.publish(self._pose(target_stamp, result.reference.position,
+                                                   result.reference.orientation))
+        if listening[2]:
+            hand = result.measured_pose
+            self.current_pose.publish(self._pose(seconds_to_stamp(now), hand.translation,
+                                                 quaternion_from_rotation(hand.rotation)))
+        if listening[3]:
+            error = float(result.tracking_error)
+            self.tracking_error.publish(float64_message(error) if self._float64_bytes
+                                        else Float64(data=error))
+
+    def _joint_state(self, stamp: tuple, result):
+        if self._joint_writer is not None:
+            return self._joint_writer.serialize(*stamp, result.theta, result.omega)
+        msg = self._joint_msg
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+        msg.position = result.theta.tolist()
+        msg.velocity = result.omega.tolist()
+        return msg
+
+    def _pose(self, stamp: tuple, position, orientation):
+        if self._pose_writer is not None:
+            return self._pose_writer.serialize(*stamp, position, orientation)
+        msg = self._pose_msg
+        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
+        fill_pose(msg.pose, position, orientation)
+        return msg
+
+
+class ControllerOutputs:
+    """The publishers of one ik_controller node.
+
+    Args:
+        node: the node.
+        model: the robot model controlled.
+        position_interface: commands are positions (``forward_position_controller``), not
+            velocities.
+        every_tick: publish the reference topics every tick (lock-step), not only to listeners.
+
+    Attributes:
+        command_pub: the command's publisher; references: the :class:`ReferenceTopics`;
+        path_pubs: ``~/reference_path`` and ``~/executed_path``; paths: their
+        :class:`PathRecorder`.
+    """
+
+    def __init__(self, node, model: RobotModel, *, position_interface: bool, every_tick: bool):
+        self._model = model
+        self.position_interface = position_interface
+        self.command_pub = node.create_publisher(
+            Float64MultiArray,
+            names.POSITION_COMMAND_TOPIC if position_interface else names.COMMAND_TOPIC,
+            names.STREAM)
+        self._command_writer = float64_array_writer(model.dof)   # None: rclpy's way
+        self._command_msg = Float64MultiArray()
+        self.references = ReferenceTopics(node, model.joint_names, model.base_frame,
+                                          every_tick=every_tick)
+        self._diagnostics = node.create_publisher(DiagnosticArray, names.DIAGNOSTICS_TOPIC, 10)
+        self._status = node.create_publisher(DiagnosticStatus, STATUS_TOPIC, STATUS_QOS)
+        self.path_pubs = (node.create_publisher(Path, '~/reference_path', 1),
+                          node.create_publisher(Path, '~/executed_path', 1))
+        self._markers = node.create_publisher(MarkerArray, '~/waypoint_markers', names.LATCHED)
+        self.paths = PathRecorder(model.base_frame)
+        self._clock = node.get_clock()
+
+    def command(self, values: np.ndarray) -> None:
+        """Publish the joint command: velocities [rad/s], or positions [rad]."""
+        if self._command_writer is not None:
+            self.command_pub.publish(self._command_writer.serialize(values))
+        else:
+            self._command_msg.data = values.tolist()
+            self.command_pub.publish(self._command_msg)
+
+    def stop(self, hold: Optional[np.ndarray]) -> None:
+        """Command a stop: zero velocity, or on a position interface holding at ``hold``."""
+        if self.position_interface:
+            if hold is not None:
+                self.command(self._model.limits.clip(hold))
+        else:
+            self.command(np.zeros(self._model.dof))
+
+    def statuses(self, statuses: list) -> None:
+        """Publish each DiagnosticStatus on ``~/trajectory_status``."""
+        for status in statuses:
+            self._status.publish(status)
+
+    def waypoints(self, positions: np.ndarray) -> None:
+        """Publish a trajectory's waypoints [m] as RViz markers (latched), stamped now."""
+        self._markers.publish(waypoint_markers(positions, self._model.base_frame,
+                                               self._clock.now().to_msg()))
+
+    def publish_paths(self) -> None:
+        """Publish the recent reference and executed paths, to listeners only."""
+        for publisher, kind in zip(self.path_pubs, PathRecorder.KINDS):
+            if publisher.get_subscription_count():
+                path = self.paths.message(kind)
+                if path is not None:
+                    publisher.publish(path)
+
+    def diagnostics(self, array: DiagnosticArray) -> None:
+        """Publish on ``/diagnostics``."""
+        self._diagnostics.publish(array)
