@@ -19,9 +19,9 @@ import time
 import numpy as np
 
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.collision_avoidance import CollisionAvoidance
-from trajectory_ik.core.obstacles import Obstacle
-from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.core import CollisionAvoidance
+from trajectory_ik.core import Obstacle
+from trajectory_ik.core import TrackingController
 from trajectory_ik.demo import example_paths as paths
 
 PERIOD = 0.001

@@ -11,9 +11,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from trajectory_ik.core.tracking_controller import TrackingController
-from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.pliant.drive import PliantDrive
+from trajectory_ik.core import TrackingController
+from trajectory_ik.sim import ArmSimulation
+from trajectory_ik.sim import PliantDrive
 
 
 @dataclass

@@ -41,10 +41,10 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
-from trajectory_ik.core.robot_model import RobotModel  # noqa: E402
-from trajectory_ik.core.tracking_controller import TrackingController  # noqa: E402
+from trajectory_ik.core import RobotModel  # noqa: E402
+from trajectory_ik.core import TrackingController  # noqa: E402
 from trajectory_ik.demo import example_paths as paths  # noqa: E402
-from trajectory_ik.sim.arm_simulation import ArmSimulation  # noqa: E402
+from trajectory_ik.sim import ArmSimulation  # noqa: E402
 
 from pliant_variants import save_restore_offset  # noqa: E402  (bench/, beside this file)
 from pliant_variants import StudyDrive  # noqa: E402

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 
-from trajectory_ik.sim.pliant.drive import PliantDrive
+from trajectory_ik.sim import PliantDrive
 
 
 class StudyDrive(PliantDrive):

@@ -29,7 +29,7 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
-from trajectory_ik.core.robot_model import RobotModel  # noqa: E402
+from trajectory_ik.core import RobotModel  # noqa: E402
 from trajectory_ik.demo import example_paths as paths  # noqa: E402
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -38,7 +38,7 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 def controller_loop(model):
     """A function running ``count`` controller ticks on a circle, and its hot functions."""
     from trajectory_ik.core.tracking_controller import ControllerSettings
-    from trajectory_ik.core.tracking_controller import TrackingController
+    from trajectory_ik.core import TrackingController
     q0 = bundled.ready_pose(model.robot_name, model.dof)
     controller = TrackingController(model, 0.001, ControllerSettings())
     controller.tick(0.0, q0)
@@ -74,9 +74,9 @@ def node_loop(model):
     from geometry_msgs.msg import Transform
     from trajectory_msgs.msg import MultiDOFJointTrajectory
     from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
-    from trajectory_ik.core.tracking_controller import TrackingController
+    from trajectory_ik.core import TrackingController
     from trajectory_ik.ros.cdr import JointStateWriter
-    from trajectory_ik.ros.ik_controller.node import IKControllerNode
+    from trajectory_ik.ros.ik_controller import IKControllerNode
     from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
     from trajectory_ik.ros.ik_controller.joint_states import MeasuredJoints
     context = rclpy.Context()

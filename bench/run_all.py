@@ -88,10 +88,10 @@ import view_load  # noqa: E402
 
 from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
 from trajectory_ik.core import reference_ik  # noqa: E402
-from trajectory_ik.core.differential_ik import IKSettings  # noqa: E402
-from trajectory_ik.core.differential_ik import solve_step  # noqa: E402
-from trajectory_ik.core.differential_ik import StepToward  # noqa: E402
-from trajectory_ik.core.robot_model import RobotModel  # noqa: E402
+from trajectory_ik.core import IKSettings  # noqa: E402
+from trajectory_ik.core import solve_step  # noqa: E402
+from trajectory_ik.core import StepToward  # noqa: E402
+from trajectory_ik.core import RobotModel  # noqa: E402
 from trajectory_ik.demo import example_paths as paths  # noqa: E402
 from trajectory_ik.demo.run import stop_nodes  # noqa: E402
 
@@ -473,7 +473,7 @@ def bench_controller_tick(model, quick: bool, log_dir: str) -> dict:
 def controller_tick(model, ticks: int) -> dict:
     """TrackingController.tick on a circle, no ROS: what the IK side of a tick costs [µs]."""
     from trajectory_ik.core.tracking_controller import ControllerSettings
-    from trajectory_ik.core.tracking_controller import TrackingController
+    from trajectory_ik.core import TrackingController
     q = bundled.ready_pose(model.robot_name, model.dof)
     controller = TrackingController(model, 0.001, ControllerSettings())
     controller.tick(0.0, q)
@@ -560,7 +560,7 @@ def node_in_process(model, domain: int, duration: float, kind: str,
                     collision_avoidance: bool = True) -> dict:
     """ik_controller in this process on its own 1 kHz timer (arm_sim a process), tracking."""
     from rclpy.parameter import Parameter
-    from trajectory_ik.ros.ik_controller.node import IKControllerNode
+    from trajectory_ik.ros.ik_controller import IKControllerNode
     from trajectory_msgs.msg import MultiDOFJointTrajectory
     import rclpy
     context = rclpy.Context()
@@ -738,9 +738,9 @@ def ping_pong(model, domain: int, count: int, key: str) -> list:
 
 def bench_closed_loop(model, quick: bool) -> dict:
     from lockstep_harness import run_lockstep
-    from trajectory_ik.sim.arm_simulation import ArmSimulation
+    from trajectory_ik.sim import ArmSimulation
     from trajectory_ik.core.tracking_controller import ControllerSettings
-    from trajectory_ik.core.tracking_controller import TrackingController
+    from trajectory_ik.core import TrackingController
     duration = 0.3 if quick else 10.0
     sim = ArmSimulation(model, time_step=0.001)
     controller = TrackingController(model, 0.001, ControllerSettings())
@@ -782,9 +782,9 @@ def bench_closed_loop(model, quick: bool) -> dict:
 
 def bench_accuracy(model, quick: bool) -> dict:
     from lockstep_harness import run_lockstep
-    from trajectory_ik.sim.arm_simulation import ArmSimulation
+    from trajectory_ik.sim import ArmSimulation
     from trajectory_ik.core.tracking_controller import ControllerSettings
-    from trajectory_ik.core.tracking_controller import TrackingController
+    from trajectory_ik.core import TrackingController
     speeds = (0.4,) if quick else (0.1, 0.2, 0.4)
     size = 0.02 if quick else 0.1
     variants = {'default': {}, 'literal_note_form': {'model_correction': False},

@@ -21,14 +21,14 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from trajectory_ik.core.tracking_controller import TrackingController
-from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.command_groups import command_groups
+from trajectory_ik.core import TrackingController
+from trajectory_ik.sim import ArmSimulation
+from trajectory_ik.sim import command_groups
+from trajectory_ik.sim import PliantDrive
+from trajectory_ik.sim import PliantFollower
 from trajectory_ik.sim.command_intake import CommandIntake
 from trajectory_ik.sim.pacing import Pacing
-from trajectory_ik.sim.pliant.drive import PliantDrive
 from trajectory_ik.sim.pliant.reference import pliant_step
-from trajectory_ik.sim.pliant.reference import PliantFollower
 
 #: The pretend wall clock starts here [s] (far from simulated time, as a real one is).
 WALL_START_S = 1.0e6

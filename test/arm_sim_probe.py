@@ -19,7 +19,7 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from trajectory_ik.ros import names
-from trajectory_ik.ros.arm_sim.node import ArmSimNode
+from trajectory_ik.ros.arm_sim import ArmSimNode
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.conversions import time_to_seconds
 

@@ -40,9 +40,9 @@ from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
 from trajectory_ik.ros import names
 from trajectory_ik.ros.conversions import seconds_to_time
-from trajectory_ik.ros.ik_controller.node import IKControllerNode
+from trajectory_ik.ros.ik_controller import IKControllerNode
 from trajectory_ik.ros.ik_controller.status import STATUS_QOS
-from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim import ArmSimulation
 
 #: Longest wait for an answer from the node (wall time) before a test fails [s].
 DEADLINE_S = 30.0

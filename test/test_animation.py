@@ -15,9 +15,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.errors import RecordingError
+from trajectory_ik.core import RecordingError
+from trajectory_ik.core import RobotModel
 from trajectory_ik.core.resources import own_share_directory
-from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.xacro_description import expand_xacro
 from trajectory_ik.demo.animation import animate
 from trajectory_ik.demo.animation import CAMERAS
@@ -27,8 +27,8 @@ from trajectory_ik.demo.animation import render_frame
 from trajectory_ik.demo.animation import Segment
 from trajectory_ik.demo.recording import RecordedRun
 from trajectory_ik.ros.recorder.bag_writer import BagWriter
-from trajectory_ik.sim.rendering import ArmRenderer
-from trajectory_ik.sim.rendering import CameraView
+from trajectory_ik.sim import ArmRenderer
+from trajectory_ik.sim import CameraView
 
 QOS = [QoSProfile(depth=10)]
 READY = bundled.ready_pose('arm7', 7)

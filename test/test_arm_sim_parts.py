@@ -12,21 +12,21 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.errors import RobotModelError
-from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.core import RobotModelError
+from trajectory_ik.core import SimulationError
 from trajectory_ik.core.resources import own_share_directory
 from trajectory_ik.core.xacro_description import expand_xacro
 from trajectory_ik.ros.arm_sim.messages import CommandReader
 from trajectory_ik.ros.arm_sim.messages import ReferenceReader
 from trajectory_ik.ros.conversions import seconds_to_time
-from trajectory_ik.sim.command_groups import command_groups
-from trajectory_ik.sim.command_groups import group_chains
+from trajectory_ik.sim import command_groups
+from trajectory_ik.sim import group_chains
+from trajectory_ik.sim import PliantFollower
 from trajectory_ik.sim.command_intake import CommandIntake
 from trajectory_ik.sim.external_wrenches import ExternalWrenches
 from trajectory_ik.sim.lockstep_handshake import LockstepHandshake
 from trajectory_ik.sim.pacing import MAX_CATCH_UP
 from trajectory_ik.sim.pacing import Pacing
-from trajectory_ik.sim.pliant.reference import PliantFollower
 from trajectory_ik.sim.pliant.reference import ReferenceTrack
 from trajectory_ik.sim.pliant.reference import Sample
 from trajectory_ik.sim.pliant.rejoin_filter import RejoinFilter

@@ -21,10 +21,10 @@ from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
 from conftest import spin_until
-from trajectory_ik.core.errors import ParameterError
-from trajectory_ik.core.errors import RobotModelError
-from trajectory_ik.core.obstacles import ObstacleSet
-from trajectory_ik.ros.arm_view.node import ArmViewNode
+from trajectory_ik.core import ObstacleSet
+from trajectory_ik.core import ParameterError
+from trajectory_ik.core import RobotModelError
+from trajectory_ik.ros.arm_view import ArmViewNode
 from trajectory_ik.ros.arm_view.node import marker_points
 from trajectory_ik.ros.arm_view.urdf_frames import JointFrames
 from trajectory_ik.ros.obstacle_messages import apply_marker_array

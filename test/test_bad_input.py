@@ -19,9 +19,9 @@ from rig import Rig
 from rig import target_pose
 from rig import trajectory_message
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.controller_settings import ControllerSettings
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.core import ControllerSettings
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.ros.ik_controller.trajectory_intake import BACKGROUND_MARGIN_S
 from trajectory_ik.ros.ik_controller.trajectory_intake import TrajectoryIntake

@@ -4,11 +4,11 @@ import pytest
 
 from lockstep_harness import run_lockstep
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
 from trajectory_ik.core.tracking_controller import ControllerSettings
-from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.demo import example_paths as paths
-from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim import ArmSimulation
 
 
 @pytest.fixture(scope='module')

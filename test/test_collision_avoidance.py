@@ -6,18 +6,18 @@ import pytest
 from scipy.optimize import minimize
 
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.collision_avoidance import CollisionAvoidance
+from trajectory_ik.core import CollisionAvoidance
+from trajectory_ik.core import CollisionSettings
+from trajectory_ik.core import IKSettings
+from trajectory_ik.core import Obstacle
+from trajectory_ik.core import ParameterError
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import solve_step
+from trajectory_ik.core import TrackingController
 from trajectory_ik.core.collision_avoidance import OVERLAP_TOLERANCE
 from trajectory_ik.core.collision_avoidance import SAFETY_SLACK
-from trajectory_ik.core.collision_settings import CollisionSettings
-from trajectory_ik.core.differential_ik import IKSettings
-from trajectory_ik.core.differential_ik import solve_step
-from trajectory_ik.core.errors import ParameterError
 from trajectory_ik.core.kernels import least_distance
-from trajectory_ik.core.obstacles import Obstacle
-from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import ControllerSettings
-from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.demo import example_paths as paths
 
 ARM = RobotModel.from_file(bundled.urdf_path('arm7'))

@@ -19,14 +19,14 @@ from rig import trajectory_message
 from test_left_out_pairs import ARM as TOOLED_ARM
 from test_processes import assert_clean_exit
 from test_processes import NodeProcess
+from trajectory_ik.core import AvoidanceBuild
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.avoidance_build import AvoidanceBuild
-from trajectory_ik.core.collision_avoidance import CollisionAvoidance
-from trajectory_ik.core.collision_settings import CollisionSettings
-from trajectory_ik.core.errors import MeshError
-from trajectory_ik.core.obstacles import Obstacle
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.core import CollisionAvoidance
+from trajectory_ik.core import CollisionSettings
+from trajectory_ik.core import MeshError
+from trajectory_ik.core import Obstacle
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
 
 ARM = RobotModel.from_file(bundled.urdf_path('arm7'))
 READY = bundled.ready_pose('arm7', 7)

@@ -10,14 +10,14 @@ import pytest
 
 from lockstep_harness import run_lockstep
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.collision_avoidance import CollisionAvoidance
-from trajectory_ik.core.collision_settings import CollisionSettings
-from trajectory_ik.core.obstacles import Obstacle
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.core import CollisionAvoidance
+from trajectory_ik.core import CollisionSettings
+from trajectory_ik.core import Obstacle
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
 from trajectory_ik.demo import example_paths as paths
-from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.obstacles import SimulatedObstacles
+from trajectory_ik.sim import ArmSimulation
+from trajectory_ik.sim import SimulatedObstacles
 
 ARM = RobotModel.from_file(bundled.urdf_path('arm7'))
 READY = bundled.ready_pose('arm7', 7)

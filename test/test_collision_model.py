@@ -8,15 +8,15 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core import Obstacle
+from trajectory_ik.core import ObstacleError
+from trajectory_ik.core import RobotModel
 from trajectory_ik.core.collision_geometry import convex_hull
 from trajectory_ik.core.collision_geometry import MAX_HULL_VERTICES
 from trajectory_ik.core.collision_geometry import MIN_THICKNESS
 from trajectory_ik.core.collision_model import CollisionModel
-from trajectory_ik.core.errors import ObstacleError
-from trajectory_ik.core.obstacles import Obstacle
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.obstacles import SimulatedObstacles
+from trajectory_ik.sim import ArmSimulation
+from trajectory_ik.sim import SimulatedObstacles
 
 ARM = RobotModel.from_file(bundled.urdf_path('arm7'))
 OBSTACLES = [Obstacle('box', (0.12, 0.2, 0.08), (0.45, 0.1, 0.5), (0.1, 0.2, 0.0, 0.97), id=1),

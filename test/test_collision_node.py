@@ -15,10 +15,10 @@ from visualization_msgs.msg import MarkerArray
 
 from rig import Rig
 from rig import wait
-from trajectory_ik.core.obstacles import Obstacle
+from trajectory_ik.core import Obstacle
 from trajectory_ik.ros import names
 from trajectory_ik.ros.obstacle_messages import obstacle_markers
-from trajectory_ik.sim.obstacles import SimulatedObstacles
+from trajectory_ik.sim import SimulatedObstacles
 
 SAFETY = 0.02
 PYBULLET_MARGIN = 2.5e-3
@@ -110,7 +110,7 @@ def test_arm_sim_loads_the_same_obstacles_and_the_arm_hits_them(ros_context, exe
     import rclpy
 
     from conftest import spin_until
-    from trajectory_ik.ros.arm_sim.node import ArmSimNode
+    from trajectory_ik.ros.arm_sim import ArmSimNode
     sim = ArmSimNode(context=ros_context, parameter_overrides=[
         Parameter('obstacles.names', value=['ball']),
         Parameter('obstacles.ball.type', value='sphere'),

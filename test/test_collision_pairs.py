@@ -17,13 +17,13 @@ from test_real_descriptions import simulation_of
 from test_real_descriptions import urdf_of
 
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core import ParameterError
+from trajectory_ik.core import RobotModel
 from trajectory_ik.core.collision_model import CollisionModel
 from trajectory_ik.core.collision_pairs import parse_link_pairs
 from trajectory_ik.core.collision_pairs import random_configurations
 from trajectory_ik.core.collision_pairs import SelfCollisionPairs
-from trajectory_ik.core.errors import ParameterError
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim import ArmSimulation
 
 MARGIN = 0.02
 # PyBullet's convex shapes carry a collision margin: its distances are shorter by up to this.

@@ -10,15 +10,15 @@ import math
 import numpy as np
 import pytest
 
+from trajectory_ik.core import AvoidanceBuild
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.avoidance_build import AvoidanceBuild
-from trajectory_ik.core.collision_avoidance import CollisionAvoidance
-from trajectory_ik.core.collision_settings import CollisionSettings
-from trajectory_ik.core.controller_settings import ControllerSettings
+from trajectory_ik.core import CollisionAvoidance
+from trajectory_ik.core import CollisionSettings
+from trajectory_ik.core import ControllerSettings
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import merged
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros.cdr import JointStateWriter
 from trajectory_ik.ros.ik_controller.joint_states import JointStateInput
 from trajectory_ik.ros.ik_controller.joint_states import LockstepTicks

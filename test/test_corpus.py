@@ -17,9 +17,9 @@ from rig import DEADLINE_S
 from robot_corpus import ROBOTS
 from test_ros_closed_loop import trajectory_message
 from trajectory_ik.demo import example_paths as paths
-from trajectory_ik.ros.arm_sim.node import ArmSimNode
+from trajectory_ik.ros.arm_sim import ArmSimNode
 from trajectory_ik.ros.conversions import time_to_seconds
-from trajectory_ik.ros.ik_controller.node import IKControllerNode
+from trajectory_ik.ros.ik_controller import IKControllerNode
 
 RADIUS = 0.04
 SPEED = 0.1

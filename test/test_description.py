@@ -12,17 +12,17 @@ import pinocchio as pin
 import pytest
 import trimesh
 
+from trajectory_ik.core import KinematicTree
+from trajectory_ik.core import MeshError
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import RobotModelError
 from trajectory_ik.core.collision_geometry import MAX_HULL_VERTICES
 from trajectory_ik.core.collision_model import CollisionModel
 from trajectory_ik.core.description import FIXUPS
-from trajectory_ik.core.description import KinematicTree
 from trajectory_ik.core.description import urdfdom_text
 from trajectory_ik.core.description import with_resolved_meshes
-from trajectory_ik.core.errors import MeshError
-from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.robot_model import FALLBACK_VELOCITY_LIMIT
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim import ArmSimulation
 
 INERTIAL = ('<inertial><mass value="1"/>'
             '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial>')

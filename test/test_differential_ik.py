@@ -9,18 +9,18 @@ import pinocchio as pin
 import pytest
 
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core import DampingMode
 from trajectory_ik.core import differential_ik
+from trajectory_ik.core import IKSettings
 from trajectory_ik.core import reference_ik
-from trajectory_ik.core.differential_ik import DampingMode
-from trajectory_ik.core.differential_ik import IKSettings
-from trajectory_ik.core.differential_ik import solve_step
-from trajectory_ik.core.differential_ik import step_toward
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import solve_step
+from trajectory_ik.core import step_toward
 from trajectory_ik.core.kernels import ik_step
 from trajectory_ik.core.kernels import jit
 from trajectory_ik.core.reference_ik import damped_pseudo_inverse_svd
 from trajectory_ik.core.reference_ik import damping_in_use
 from trajectory_ik.core.reference_ik import null_space_projector
-from trajectory_ik.core.robot_model import RobotModel
 
 RNG = np.random.default_rng(7)
 
@@ -427,7 +427,7 @@ def test_step_toward_says_what_does_not_fit(arm7):
 @pytest.mark.usefixtures('fast_path')
 def test_a_prepared_step_toward_takes_its_settings_once(arm7):
     """A StepToward copies the settings it is made with: later changes do not count."""
-    from trajectory_ik.core.differential_ik import StepToward
+    from trajectory_ik.core import StepToward
     q = np.array(bundled.READY_POSES['arm7'])
     weights = np.ones(arm7.dof)
     settings = IKSettings(joint_weights=weights, rest_pose=q + 0.1, pullback_gain=1.0)

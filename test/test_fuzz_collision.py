@@ -20,13 +20,13 @@ import pytest
 
 from rig import assert_safe
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.collision_avoidance import CollisionAvoidance
+from trajectory_ik.core import CollisionAvoidance
+from trajectory_ik.core import CollisionSettings
+from trajectory_ik.core import Obstacle
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
 from trajectory_ik.core.collision_avoidance import OVERLAP_TOLERANCE
 from trajectory_ik.core.collision_avoidance import SAFETY_SLACK
-from trajectory_ik.core.collision_settings import CollisionSettings
-from trajectory_ik.core.obstacles import Obstacle
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.core.tracking_controller import TrackingController
 
 EXAMPLES = max(10, int(os.environ.get('FUZZ_EXAMPLES', '2000')) // 10)
 DERANDOMIZE = os.environ.get('FUZZ_RANDOM', '') == ''

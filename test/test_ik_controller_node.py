@@ -16,13 +16,13 @@ from rig import Rig
 from rig import target_pose
 from rig import trajectory_message
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.controller_settings import ControllerSettings
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.core import ControllerSettings
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.conversions import time_to_seconds
+from trajectory_ik.ros.ik_controller import IKControllerNode
 from trajectory_ik.ros.ik_controller.node import DIAGNOSTICS_PERIOD_S
-from trajectory_ik.ros.ik_controller.node import IKControllerNode
 from trajectory_ik.ros.ik_controller.outputs import controller_diagnostics
 from trajectory_ik.ros.ik_controller.outputs import LISTENERS_CHECK_S
 from trajectory_ik.ros.ik_controller.outputs import PATH_EVERY
@@ -159,7 +159,7 @@ def test_stale_joint_states_give_zero_commands_within_two_periods(ros_context):
 
 @pytest.mark.parametrize('joints', [['joint_a1', 'nope']])
 def test_bad_joints_parameter_fails_with_one_sentence(ros_context, joints):
-    from trajectory_ik.core.errors import RobotModelError
+    from trajectory_ik.core import RobotModelError
     with pytest.raises(RobotModelError, match='nope'):
         IKControllerNode(context=ros_context,
                          parameter_overrides=[Parameter('joints', value=joints)])

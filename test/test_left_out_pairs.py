@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from lockstep_harness import run_lockstep
-from trajectory_ik.core.collision_avoidance import CollisionAvoidance
+from trajectory_ik.core import CollisionAvoidance
+from trajectory_ik.core import ControllerSettings
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
 from trajectory_ik.core.collision_model import CollisionModel
 from trajectory_ik.core.collision_pairs import SelfCollisionPairs
-from trajectory_ik.core.controller_settings import ControllerSettings
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.core.tracking_controller import TrackingController
-from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim import ArmSimulation
 
 MARGIN = 0.02
 LIMIT = '<limit lower="-2.5" upper="2.5" effort="10" velocity="1"/>'

@@ -22,7 +22,7 @@ from conftest import test_domain_id
 from rig import trajectory_message
 from test_processes import NodeProcess
 from trajectory_ik.core import bundled_robots
-from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core import RobotModel
 from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 
 LOCKSTEP = ['-p', 'lockstep:=true']

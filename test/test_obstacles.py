@@ -11,17 +11,17 @@ from visualization_msgs.msg import MarkerArray
 import yaml
 
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.errors import ObstacleError
-from trajectory_ik.core.obstacles import Obstacle
-from trajectory_ik.core.obstacles import ObstacleSet
-from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core import Obstacle
+from trajectory_ik.core import ObstacleError
+from trajectory_ik.core import ObstacleSet
+from trajectory_ik.core import RobotModel
 from trajectory_ik.ros.obstacle_messages import apply_marker_array
 from trajectory_ik.ros.obstacle_messages import obstacle_markers
 from trajectory_ik.ros.obstacle_messages import ObstacleInputs
 from trajectory_ik.ros.obstacle_messages import obstacles_from_parameters
 from trajectory_ik.ros.throttled_log import ThrottledWarnings
-from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.obstacles import SimulatedObstacles
+from trajectory_ik.sim import ArmSimulation
+from trajectory_ik.sim import SimulatedObstacles
 
 ARM = RobotModel.from_file(bundled.urdf_path('arm7'))
 LINKS = ['base_link'] + [f'link_{k}' for k in range(1, 8)] + ['tool0']

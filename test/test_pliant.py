@@ -24,14 +24,14 @@ from pliant_variants import save_restore_offset
 from pliant_variants import StudyDrive
 from test_ros_closed_loop import trajectory_message
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.errors import SimulationError
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import SimulationError
+from trajectory_ik.core import TrackingController
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.ros.conversions import vector_array
-from trajectory_ik.ros.ik_controller.node import IKControllerNode
-from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.pliant.drive import PliantDrive
+from trajectory_ik.ros.ik_controller import IKControllerNode
+from trajectory_ik.sim import ArmSimulation
+from trajectory_ik.sim import PliantDrive
 from trajectory_ik.sim.pliant.read_delay import ReadDelay
 from unsynchronised_harness import ClockModel
 from unsynchronised_harness import run_unsynchronised

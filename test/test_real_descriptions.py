@@ -27,18 +27,18 @@ import trimesh
 import yaml
 
 from lockstep_harness import run_lockstep
+from trajectory_ik.core import MeshError
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
 from trajectory_ik.core.declarations import declarations
-from trajectory_ik.core.errors import MeshError
-from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import ControllerSettings
-from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.ros.arm_sim.parameters import ArmSimOptions
 from trajectory_ik.ros.ik_controller.parameters import ControllerNodeOptions
 from trajectory_ik.ros.robot_description import RobotDescription
-from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim import ArmSimulation
+from trajectory_ik.sim import prepare_for_pybullet
 from trajectory_ik.sim.meshes import needs_conversion
-from trajectory_ik.sim.meshes import prepare_for_pybullet
 
 HERE = Path(__file__).resolve().parent
 DESCRIPTIONS = HERE / 'descriptions'
@@ -582,8 +582,8 @@ def test_both_nodes_start_on_a_description_package(prefix, ros_context, tmp_path
     from rclpy.parameter import Parameter
     from rclpy.parameter import parameter_dict_from_yaml_file
 
-    from trajectory_ik.ros.arm_sim.node import ArmSimNode
-    from trajectory_ik.ros.ik_controller.node import IKControllerNode
+    from trajectory_ik.ros.arm_sim import ArmSimNode
+    from trajectory_ik.ros.ik_controller import IKControllerNode
 
     monkeypatch.setenv('XDG_CACHE_HOME', str(tmp_path))   # where arm_sim converts meshes
     if arm == 'six':    # the example configuration as it is

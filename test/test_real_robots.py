@@ -30,8 +30,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
 from test_processes import NodeProcess
 from test_processes import PYBULLET_BANNER
+from trajectory_ik.core import RobotModel
 from trajectory_ik.core.resources import own_share_directory
-from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.xacro_description import expand_xacro
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.ros import names

@@ -24,12 +24,12 @@ import yaml
 from conftest import spin_until
 from conftest import test_domain_id
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.errors import ParameterError
-from trajectory_ik.core.errors import RecordingError
+from trajectory_ik.core import ParameterError
+from trajectory_ik.core import RecordingError
 from trajectory_ik.demo import example_paths as paths
+from trajectory_ik.ros.recorder import RecorderNode
 from trajectory_ik.ros.recorder.bag_writer import BagWriter
 from trajectory_ik.ros.recorder.node import known_topic
-from trajectory_ik.ros.recorder.node import RecorderNode
 from trajectory_ik.ros.recorder.node import TOPICS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

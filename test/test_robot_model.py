@@ -4,8 +4,8 @@ import pinocchio as pin
 import pytest
 
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.errors import RobotModelError
-from trajectory_ik.core.robot_model import RobotModel
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import RobotModelError
 
 ARMS = ['arm7', 'planar2', 'planar3']
 RNG = np.random.default_rng(3)

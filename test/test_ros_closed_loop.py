@@ -17,9 +17,9 @@ from conftest import spin_until
 from rig import assert_acceleration_bounded
 from rig import DEADLINE_S
 from trajectory_ik.demo import example_paths as paths
-from trajectory_ik.ros.arm_sim.node import ArmSimNode
+from trajectory_ik.ros.arm_sim import ArmSimNode
 from trajectory_ik.ros.conversions import time_to_seconds
-from trajectory_ik.ros.ik_controller.node import IKControllerNode
+from trajectory_ik.ros.ik_controller import IKControllerNode
 
 
 @pytest.fixture

@@ -14,9 +14,9 @@ from rig import Rig
 from rig import trajectory_message
 from rig import wait
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.ros.arm_sim.node import ArmSimNode
+from trajectory_ik.ros.arm_sim import ArmSimNode
 from trajectory_ik.ros.conversions import time_to_seconds
-from trajectory_ik.ros.ik_controller.node import IKControllerNode
+from trajectory_ik.ros.ik_controller import IKControllerNode
 from trajectory_ik.ros.ik_controller.outputs import PATH_EVERY
 from trajectory_ik.ros.ik_controller.outputs import PATH_LENGTH
 

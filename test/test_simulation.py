@@ -12,12 +12,12 @@ import pinocchio as pin
 import pytest
 
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.errors import RobotModelError
-from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import RobotModelError
+from trajectory_ik.core import SimulationError
 from trajectory_ik.core.resources import resolve_uri
-from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.rotations import rotation_from_quaternion
-from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim import ArmSimulation
 
 ARMS = ('arm7', 'planar2', 'planar3')
 # Two arm7 poses: at the first, 50 iterations of PyBullet's iterative solver converge to 1e-11;

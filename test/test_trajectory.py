@@ -8,10 +8,10 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.spatial.transform import Slerp
 
-from trajectory_ik.core.errors import TrajectoryError
-from trajectory_ik.core.references.pose_target import PoseTargetFollower
-from trajectory_ik.core.references.trajectory import HandState
-from trajectory_ik.core.references.trajectory import HandTrajectory
+from trajectory_ik.core import HandState
+from trajectory_ik.core import HandTrajectory
+from trajectory_ik.core import PoseTargetFollower
+from trajectory_ik.core import TrajectoryError
 
 DELTA = 1e-6   # [s] finite-difference step
 

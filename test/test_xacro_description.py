@@ -7,9 +7,9 @@ import os
 import numpy as np
 import pytest
 
-from trajectory_ik.core.errors import RobotModelError
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import RobotModelError
 from trajectory_ik.core.resources import own_share_directory
-from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.xacro_description import expand_xacro
 from trajectory_ik.core.xacro_description import is_xacro
 from trajectory_ik.core.xacro_description import parse_arguments

@@ -3,20 +3,29 @@
 Section numbers (§3 … §8) are those of the technical note the package implements (see
 docs/method.md).
 """
+from trajectory_ik.core.avoidance_build import AvoidanceBuild
+from trajectory_ik.core.collision_avoidance import CollisionAvoidance
+from trajectory_ik.core.collision_settings import CollisionSettings
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import Declaration
 from trajectory_ik.core.declarations import setting
+from trajectory_ik.core.description import KinematicTree
 from trajectory_ik.core.differential_ik import DampingMode
 from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import IKStep
 from trajectory_ik.core.differential_ik import solve_step
 from trajectory_ik.core.differential_ik import step_toward
 from trajectory_ik.core.differential_ik import StepToward
+from trajectory_ik.core.errors import MeshError
+from trajectory_ik.core.errors import ObstacleError
 from trajectory_ik.core.errors import ParameterError
+from trajectory_ik.core.errors import RecordingError
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.errors import TrajectoryError
 from trajectory_ik.core.errors import TrajectoryIKError
+from trajectory_ik.core.obstacles import Obstacle
+from trajectory_ik.core.obstacles import ObstacleSet
 from trajectory_ik.core.references.hand_reference import HandReference
 from trajectory_ik.core.references.hand_reference import Waypoints
 from trajectory_ik.core.references.pose_target import PoseTargetFollower
@@ -29,9 +38,11 @@ from trajectory_ik.core.tick_result import TickResult
 from trajectory_ik.core.tracking_controller import TrackingController
 
 __all__ = [
-    'ControllerSettings', 'DampingMode', 'Declaration', 'HandReference', 'HandState',
-    'HandTrajectory', 'IKSettings', 'IKStep', 'JointLimits', 'ParameterError',
-    'PoseTargetFollower', 'RobotModel', 'RobotModelError', 'SimulationError', 'StepToward',
-    'TickResult', 'TrackingController', 'TrajectoryError', 'TrajectoryIKError', 'TwistJog',
-    'Waypoints', 'setting', 'solve_step', 'step_toward',
+    'AvoidanceBuild', 'CollisionAvoidance', 'CollisionSettings', 'ControllerSettings',
+    'DampingMode', 'Declaration', 'HandReference', 'HandState', 'HandTrajectory', 'IKSettings',
+    'IKStep', 'JointLimits', 'KinematicTree', 'MeshError', 'Obstacle', 'ObstacleError',
+    'ObstacleSet', 'ParameterError', 'PoseTargetFollower', 'RecordingError', 'RobotModel',
+    'RobotModelError', 'SimulationError', 'StepToward', 'TickResult', 'TrackingController',
+    'TrajectoryError', 'TrajectoryIKError', 'TwistJog', 'Waypoints', 'setting', 'solve_step',
+    'step_toward',
 ]

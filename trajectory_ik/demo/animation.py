@@ -33,8 +33,8 @@ from trajectory_ik.demo.recording import RecordedRun
 
 with captured_c_output():   # PyBullet prints its build banner when it is first imported
     from trajectory_ik.sim.link_poses import se3_of
-    from trajectory_ik.sim.rendering import ArmRenderer
-    from trajectory_ik.sim.rendering import CameraView
+    from trajectory_ik.sim import ArmRenderer
+    from trajectory_ik.sim import CameraView
 
 #: The camera of each robot's demo animation, by the name of the demo's robot.
 CAMERAS: Dict[str, CameraView] = {
@@ -190,7 +190,7 @@ def animate(recording: str, output: str, *, segments: Optional[Sequence[Segment]
     """
     from PIL import ImageFont
 
-    from trajectory_ik.core.robot_model import RobotModel
+    from trajectory_ik.core import RobotModel
 
     run = RecordedRun.read(recording)
     if segments is None:

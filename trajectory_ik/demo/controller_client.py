@@ -14,7 +14,7 @@ from typing import Dict, Optional
 
 import numpy as np
 
-from trajectory_ik.core.errors import TrajectoryError
+from trajectory_ik.core import TrajectoryError
 
 
 def spin_for(executor, seconds: float, condition=None) -> bool:

@@ -140,7 +140,7 @@ class ModeSwitch:
         """
         from rclpy.parameter import Parameter
 
-        from trajectory_ik.core.errors import SimulationError
+        from trajectory_ik.core import SimulationError
 
         if mode == self.mode:
             return

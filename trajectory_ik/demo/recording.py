@@ -18,7 +18,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from trajectory_ik.core.errors import RecordingError
+from trajectory_ik.core import RecordingError
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 PATH_TYPE = 'nav_msgs/msg/Path'

@@ -35,7 +35,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from trajectory_ik.core.errors import TrajectoryIKError
+from trajectory_ik.core import TrajectoryIKError
 from trajectory_ik.demo.controller_client import ControllerClient
 from trajectory_ik.demo.controller_client import spin_for
 from trajectory_ik.demo.motions import DEMO_MOTIONS
