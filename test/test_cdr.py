@@ -13,7 +13,6 @@ from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 from std_msgs.msg import MultiArrayDimension
 
@@ -109,27 +108,6 @@ def test_joint_state_writer_without_effort_is_read_back_by_rclpy(count):
     back = deserialize_message(writer.serialize(3, 4, position, velocity), JointState)
     assert list(back.name) == joint_names and len(back.effort) == 0
     assert same(back.position, position) and same(back.velocity, velocity)
-
-
-@pytest.mark.parametrize('frame', ['', 'b', 'abc', 'base_link', 'panda_link0'])
-def test_pose_stamped_writer_writes_what_rclpy_writes(frame):
-    writer = cdr.pose_stamped_writer(frame)
-    assert writer is not None
-    for _ in range(5):
-        position, orientation = values(3), values(4)
-        msg = PoseStamped()
-        msg.header.frame_id = frame
-        msg.header.stamp.sec, msg.header.stamp.nanosec = 7, int(RNG.integers(0, 10**9))
-        fill_pose(msg.pose, position, orientation)
-        ours = writer.serialize(msg.header.stamp.sec, msg.header.stamp.nanosec, position,
-                                orientation)
-        assert deserialize_message(ours, PoseStamped) == msg
-
-
-def test_float64_message_is_read_back_by_rclpy():
-    assert cdr.float64_writing_agrees()
-    for value in list(values(5)) + SPECIAL:
-        assert same(deserialize_message(cdr.float64_message(value), Float64).data, value)
 
 
 @pytest.mark.parametrize('frame_id', ['', 'b', 'base', 'base_link', 'wörld'])
@@ -406,27 +384,6 @@ def path_message(count: int, frame: str, pose_frames) -> Path:
     return msg
 
 
-@pytest.mark.parametrize('count', [0, 1, 5, 300])
-@pytest.mark.parametrize('frame', ['', 'b', 'base_link'])
-def test_path_positions_read_what_rclpy_reads(count, frame):
-    msg = path_message(count, frame, ['', 'a', 'ab', 'abc', 'base_link_long'])
-    points = cdr.path_positions(serialize_message(msg))
-    expected = np.array([[p.pose.position.x, p.pose.position.y, p.pose.position.z]
-                         for p in msg.poses]).reshape(-1, 3)
-    np.testing.assert_array_equal(points, expected)
-
-
-def test_path_positions_never_raise_on_damaged_bytes():
-    data = serialize_message(path_message(20, 'base', ['x', 'yz']))
-    assert cdr.path_positions(data) is not None
-    for cut in range(0, len(data) - 1, 7):                # truncated: None, never an exception
-        assert cdr.path_positions(data[:cut]) is None
-    assert cdr.path_positions(b'\x01\x00\x00\x00' + data[4:]) is None    # big-endian CDR
-    huge = bytearray(data)
-    huge[24:28] = b'\xff\xff\xff\x7f'      # an absurd pose count (after the frame id 'base')
-    assert cdr.path_positions(bytes(huge)) is None
-
-
 @pytest.mark.parametrize('frame', ['', 'b', 'ab', 'abc', 'base_link', 'panda_link0'])
 @pytest.mark.parametrize('count', [1, 2, 3, 500])
 def test_path_writer_writes_what_rclpy_writes(frame, count):
@@ -475,33 +432,3 @@ def test_recorded_paths_hold_the_newest_poses_oldest_first(serialized, monkeypat
         assert {p.header.frame_id for p in path.poses} == {'base'}
         assert path.header.stamp.nanosec == 5e8
     assert path.poses[-1].pose.orientation.w == 1.0   # the measured hand's identity rotation
-
-
-def test_reference_topics_are_the_same_without_the_serialized_writers(
-        ros_context, monkeypatch):
-    """Where the RMW disagreed with the writers, rclpy's messages carry the same values."""
-    from trajectory_ik.ros.ik_controller import outputs as reference_topics
-    topics = {'joint_reference': JointState, 'reference_pose': PoseStamped,
-              'current_pose': PoseStamped, 'tracking_error': Float64}
-    runs = []
-    for fast in (True, False):
-        if not fast:
-            monkeypatch.setattr(reference_topics, 'joint_state_writer', lambda *a, **k: None)
-            monkeypatch.setattr(reference_topics, 'pose_stamped_writer', lambda frame: None)
-            monkeypatch.setattr(reference_topics, 'float64_writing_agrees', lambda: False)
-        rig = Rig(ros_context, rest_pose=[0.0, 0.4, 0.0, -1.2, 0.0, 0.9, 0.0])
-        got = {name: [] for name in topics}
-        try:
-            for name, kind in topics.items():
-                rig.client.create_subscription(kind, f'/ik_controller/{name}',
-                                               got[name].append, 1000)
-            references = rig.node.outputs.references
-            rig.wait(lambda: all(references.listening()), 'the four listeners')
-            rig.run(50)
-            rig.wait(lambda: all(len(v) >= 50 for v in got.values()), 'fifty of each')
-            runs.append({name: v[-40:] for name, v in got.items()})
-        finally:
-            rig.close()
-    assert runs[0] == runs[1]
-    velocities = [m.velocity for m in runs[0]['joint_reference']]
-    assert np.abs(velocities).max() > 1e-4          # the arm moved: a real comparison

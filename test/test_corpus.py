@@ -49,7 +49,7 @@ def test_both_nodes_start_on_it_and_the_hand_draws_a_circle(robot, ros_context, 
     sim = ArmSimNode(context=ros_context, parameter_overrides=parameters(
         robot, initial_positions=[float(v) for v in robot.start]))
     controller = IKControllerNode(context=ros_context, parameter_overrides=parameters(
-        robot, collision_avoidance=True))
+        robot, collision_avoidance=True, reference_rate=1000.0))   # poses every tick
     probe = rclpy.create_node('probe', context=ros_context)
     for node in (sim, controller, probe):
         executor.add_node(node)

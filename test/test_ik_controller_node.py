@@ -228,7 +228,7 @@ def test_optional_topics_find_new_listeners(ros_context):
             if make is ClockedRig:   # let the node's next look-up be due (wall time)
                 since = time.monotonic()
                 rig.wait(lambda: time.monotonic() > since + LISTENERS_CHECK_S, 'look-up due')
-            rig.run(1)               # one tick: it publishes to the new listener
+            rig.run(10)              # a reference_rate period: it publishes to the new listener
             rig.wait(lambda: errors, 'the tracking error')
             assert errors[-1].data == rig.node.last_result.tracking_error
         finally:

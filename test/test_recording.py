@@ -197,11 +197,11 @@ def test_demo_recording_holds_the_run(demo_recording):
     states, commands = (sum(since <= t <= until for t in log_times[topic]) for topic in (
         '/joint_states', '/forward_velocity_controller/commands'))
     assert states > 7000 and abs(commands - states) <= 3, (states, commands)
-    # Published together each tick, once the recorder has met both (each topic is matched on
-    # its own, a tick or two apart): over the same span, a pair may straddle either end.
+    # Published together every tenth tick (reference_rate, 100 Hz), once the recorder has met
+    # both (each topic is matched on its own): over the same span, a pair may straddle an end.
     errors, poses = (sum(since <= t <= until for t in log_times[topic]) for topic in (
         '/ik_controller/tracking_error', '/ik_controller/current_pose'))
-    assert poses > 7000 and abs(errors - poses) <= 2, (errors, poses)
+    assert abs(poses - states / 10) <= 2 and abs(errors - poses) <= 2, (errors, poses, states)
     # The two trajectories the demo sent: a circle and a figure-eight, point for point.
     sent = messages['/ik_controller/trajectory']
     start = np.zeros(3)

@@ -53,7 +53,7 @@ def test_circle_over_ros_topics_in_lockstep(ros_context, executor):
     sim = ArmSimNode(context=ros_context, parameter_overrides=[
         Parameter('lockstep', value=True)])
     controller = IKControllerNode(context=ros_context, parameter_overrides=[
-        Parameter('lockstep', value=True)])
+        Parameter('lockstep', value=True), Parameter('reference_rate', value=1000.0)])
     probe = rclpy.create_node('probe', context=ros_context)
     for node in (sim, controller, probe):
         executor.add_node(node)
@@ -107,7 +107,7 @@ def lockstep_pair(ros_context, executor, **controller_parameters):
     sim = ArmSimNode(context=ros_context, parameter_overrides=[
         Parameter('lockstep', value=True)])
     controller = IKControllerNode(context=ros_context, parameter_overrides=[
-        Parameter('lockstep', value=True)] + [
+        Parameter('lockstep', value=True), Parameter('reference_rate', value=1000.0)] + [
         Parameter(k, value=v) for k, v in controller_parameters.items()])
     probe = rclpy.create_node('probe', context=ros_context)
     for node in (sim, controller, probe):

@@ -2,10 +2,10 @@
 
 Each period, ``ik_controller`` takes a ``sensor_msgs/JointState`` and sends a
 ``std_msgs/Float64MultiArray``, and ``arm_sim`` the other way round; to listeners, the
-controller also sends its reference topics every tick (a JointState, two PoseStamped, a
-Float64) and its paths (``nav_msgs/Path``) twice a second. rclpy turns every message into a
-Python object field by field and back, which costs more than the IK step; these readers and
-writers go straight between the bytes DDS carries and NumPy arrays. They handle
+controller also sends its joint reference every tick (a JointState) and its paths
+(``nav_msgs/Path``, 500 poses) twice a second, and ``arm_sim`` its ``/clock``. rclpy turns
+every message into a Python object field by field and back, which costs more than the IK step;
+these readers and writers go straight between the bytes DDS carries and NumPy arrays. They handle
 the common form only (little-endian plain CDR, the layout ROS 2 sends) and say so by
 returning ``None`` for anything else, so the caller falls back to rclpy's own
 conversion: they are a shortcut, never a second parser to trust.
@@ -26,14 +26,12 @@ import struct
 from typing import Optional
 from typing import Sequence
 
-from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 import numpy as np
 from rclpy.serialization import deserialize_message
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64
 from std_msgs.msg import Float64MultiArray
 
 #: The encapsulation header of little-endian plain CDR (kind CDR_LE, no options).
@@ -43,7 +41,6 @@ HEADER_BYTES = len(CDR_LE)
 _UINT32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')        # builtin_interfaces/Time: int32 sec, uint32 nanosec
 _FLOAT64 = np.dtype('<f8')
-_FLOAT64_VALUE = struct.Struct('<d')
 
 
 def _padding(offset: int, size: int) -> int:
@@ -126,45 +123,6 @@ def float64_array_values(data: bytes) -> Optional[np.ndarray]:
 
 
 # -- nav_msgs/Path -------------------------------------------------------------------------------
-
-_POINT = struct.Struct('<3d')
-#: The fewest bytes a PoseStamped takes: stamp, an empty frame_id (length, NUL), padding, pose.
-_POSE_STAMPED_MIN_BYTES = 8 + 5 + 56
-
-
-def path_positions(data: bytes) -> Optional[np.ndarray]:
-    """The positions (N, 3) [m] of a serialized ``nav_msgs/Path``; ``None`` for another form.
-
-    A viewer wants only where the poses are, and rclpy builds five Python objects per pose
-    (hundreds per path). Frame ids are skipped, not compared: the caller checks the shortcut
-    against rclpy's reading once.
-    """
-    size = len(data)
-    if size < HEADER_BYTES + 16 or not data.startswith(CDR_LE):
-        return None
-    try:
-        offset = HEADER_BYTES + _STAMP.size
-        length, = _UINT32.unpack_from(data, offset)
-        offset += 4 + length
-        offset += _padding(offset, 4)
-        count, = _UINT32.unpack_from(data, offset)
-        offset += 4
-        if length < 1 or count > (size - offset) // _POSE_STAMPED_MIN_BYTES:
-            return None
-        points = np.empty((count, 3))
-        for k in range(count):
-            offset += _padding(offset, 4) + _STAMP.size
-            length, = _UINT32.unpack_from(data, offset)
-            if length < 1:
-                return None
-            offset += 4 + length
-            offset += _padding(offset, 8)
-            points[k] = _POINT.unpack_from(data, offset)
-            offset += 56                  # the position and the orientation
-    except struct.error:                  # ran past the end: not this form
-        return None
-    return points if offset <= size else None
-
 
 class PathWriter:
     """Serialized ``nav_msgs/Path`` messages whose poses all share one ``frame_id``.
@@ -265,32 +223,6 @@ class JointStateWriter:
         for array, values in zip(self._arrays, (position, velocity, effort)):
             array[:] = values
         return bytes(self._buffer)
-
-
-class PoseStampedWriter:
-    """Serialized ``geometry_msgs/PoseStamped`` messages in one frame."""
-
-    def __init__(self, frame_id: str):
-        builder = _Builder()
-        builder.buffer += bytes(_STAMP.size)            # header.stamp, filled per message
-        builder.string(frame_id)
-        builder.align(8)
-        self._pose_at = len(builder.buffer)
-        builder.buffer += bytes(56)
-        self._buffer = builder.buffer
-        self._pose = np.frombuffer(self._buffer, dtype=_FLOAT64, count=7, offset=self._pose_at)
-
-    def serialize(self, sec: int, nanosec: int, position, orientation) -> bytes:
-        """The pose at this stamp: ``position`` (3,) [m], ``orientation`` xyzw (4,) [bytes]."""
-        _STAMP.pack_into(self._buffer, HEADER_BYTES, sec, nanosec)
-        self._pose[:3] = position
-        self._pose[3:] = orientation
-        return bytes(self._buffer)
-
-
-def float64_message(value: float) -> bytes:
-    """A serialized ``std_msgs/Float64`` [bytes]."""
-    return CDR_LE + _FLOAT64_VALUE.pack(value)
 
 
 class JointStateReader:
@@ -450,34 +382,6 @@ def joint_state_writer(names: Sequence[str], *,
                        zip((back.position, back.velocity, back.effort), arrays))):
         return None
     return writer
-
-
-def pose_stamped_writer(frame_id: str) -> Optional[PoseStampedWriter]:
-    """A writer of poses in ``frame_id``, if rclpy reads its bytes back as meant."""
-    writer = PoseStampedWriter(frame_id)
-    position, orientation = _sample(3), _sample(4, 1.0)
-    try:
-        back = deserialize_message(writer.serialize(12, 345678901, position, orientation),
-                                   PoseStamped)
-    except Exception:  # whatever the RMW objects to: use its own conversion
-        return None
-    pose = back.pose
-    if (back.header.frame_id != frame_id
-            or (back.header.stamp.sec, back.header.stamp.nanosec) != (12, 345678901)
-            or not _same((pose.position.x, pose.position.y, pose.position.z), position)
-            or not _same((pose.orientation.x, pose.orientation.y, pose.orientation.z,
-                          pose.orientation.w), orientation)):
-        return None
-    return writer
-
-
-def float64_writing_agrees() -> bool:
-    """Whether rclpy reads ``float64_message``'s bytes back as the value meant."""
-    value = float(_sample(1)[0])
-    try:
-        return deserialize_message(float64_message(value), Float64).data == value
-    except Exception:  # whatever the RMW objects to: use its own conversion
-        return False
 
 
 def joint_state_reader(msg: JointState, data: bytes) -> Optional[JointStateReader]:

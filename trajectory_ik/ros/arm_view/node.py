@@ -39,7 +39,6 @@ from trajectory_ik.core.rotations import pose_matrix
 from trajectory_ik.core.rotations import rotation_from_quaternion
 from trajectory_ik.ros import names
 from trajectory_ik.ros.arm_view.scene import ArmScene
-from trajectory_ik.ros.cdr import path_positions
 from trajectory_ik.ros.conversions import pose_arrays
 from trajectory_ik.ros.obstacle_messages import apply_marker_array
 from trajectory_ik.ros.parameter_table import ParameterTable
@@ -135,7 +134,6 @@ class ArmViewNode(Node):
         self._polled = PolledSubscriptions(self)
         self._joint_states = self._polled.add(JointState, names.JOINT_STATES_TOPIC, LATEST_ONLY)
         self._path_subscriptions: list = []
-        self._path_bytes_agree = None   # whether path_positions reads what rclpy reads
         self.create_subscription(MarkerArray, 'ik_controller/waypoint_markers',
                                  self._on_waypoints, names.LATCHED)
         self.create_subscription(MarkerArray, 'ik_controller/obstacles', self._on_obstacles,
@@ -168,23 +166,12 @@ class ArmViewNode(Node):
         for subscription in self._path_subscriptions:
             self.destroy_subscription(subscription)
         self._path_subscriptions = [
-            self.create_subscription(Path, topic, self._path_callback(kind), LATEST_RELIABLE,
-                                     raw=True)
+            self.create_subscription(Path, topic, self._path_callback(kind), LATEST_RELIABLE)
             for topic, kind in PATH_KINDS.items()] if listen else []
 
     def _path_callback(self, kind: str):
-        def on_path(data: bytes) -> None:
-            # Positions straight from the bytes; rclpy's reading the first time, to check.
-            points = path_positions(data) if self._path_bytes_agree is not False else None
-            if points is None or self._path_bytes_agree is None:
-                try:
-                    exact = path_points(deserialize_message(data, Path))
-                except Exception:   # truncated or foreign bytes: wait for the next path
-                    return
-                if points is not None:
-                    self._path_bytes_agree = bool(np.array_equal(finite_rows(points), exact))
-                points = exact
-            self.scene.set_path(kind, finite_rows(points))
+        def on_path(msg: Path) -> None:
+            self.scene.set_path(kind, path_points(msg))
         return on_path
 
     def _on_waypoints(self, msg: MarkerArray) -> None:

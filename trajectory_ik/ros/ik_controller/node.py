@@ -176,7 +176,9 @@ class IKControllerNode(Node):
     def _create_topics(self) -> None:
         self.outputs = ControllerOutputs(
             self, self.model, position_interface=self.options.command_interface == 'position',
-            every_tick=self.lockstep)
+            every_tick=self.lockstep, pose_every=round(
+                self.options.control_rate / min(self.options.reference_rate,
+                                                self.options.control_rate)))
         self.references = ReferenceInputs(
             self.controller, self.measured, self.progress, self.outputs, self.warnings,
             self.get_logger(), self.parameters.values, immediate=self.lockstep)

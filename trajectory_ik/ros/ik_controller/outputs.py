@@ -5,9 +5,16 @@ turns values into messages (the command as bytes where the fast writer agrees wi
 paths only for listeners, since building a Path costs). The messages besides the command are
 built from what a tick produced by the functions here (:func:`controller_diagnostics`,
 :func:`waypoint_markers`, :class:`PathRecorder`). :class:`ReferenceTopics` publishes θ_n and
-ω_n, r_n, the measured hand and the error, only while someone listens: who listens is looked
+ω_n every tick (arm_sim's pliant mode follows them step by step), and r_n, the measured hand
+and the error at ``reference_rate``, each only while someone listens: who listens is looked
 up every ``LISTENERS_CHECK_S`` on a timer-driven node, and every tick in lock-step, where
 arm_sim's pliant mode waits for the joint reference of each step.
+
+The command, the joint reference and the paths are written as bytes straight from the arrays
+(:mod:`trajectory_ik.ros.cdr`): every tick (or, for a path of 500 poses, twice a second in one
+go) rclpy's messages would take a part of the 1 kHz tick that makes it late. The poses and the
+error at 100 Hz are rclpy's messages: they cost the loop nothing measurable
+(docs/performance.md, section 12).
 """
 from __future__ import annotations
 
@@ -33,11 +40,8 @@ from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.rotations import quaternion_from_rotation
 from trajectory_ik.ros import names
 from trajectory_ik.ros.cdr import float64_array_writer
-from trajectory_ik.ros.cdr import float64_message
-from trajectory_ik.ros.cdr import float64_writing_agrees
 from trajectory_ik.ros.cdr import joint_state_writer
 from trajectory_ik.ros.cdr import path_writer
-from trajectory_ik.ros.cdr import pose_stamped_writer
 from trajectory_ik.ros.conversions import fill_pose
 from trajectory_ik.ros.conversions import seconds_to_stamp
 from trajectory_ik.ros.conversions import seconds_to_time
@@ -213,25 +217,24 @@ class ReferenceTopics:
         joint_names: the controlled joints, command order.
         base_frame: the frame of the poses.
         every_tick: look up listeners every tick (lock-step).
+        pose_every: publish the poses and the error every this many ticks.
     """
 
-    def __init__(self, node, joint_names, base_frame: str, *, every_tick: bool):
+    def __init__(self, node, joint_names, base_frame: str, *, every_tick: bool,
+                 pose_every: int = 1):
         self.joint_reference = node.create_publisher(JointState, '~/joint_reference',
                                                      names.STREAM)
         self.reference_pose = node.create_publisher(PoseStamped, '~/reference_pose', names.STREAM)
         self.current_pose = node.create_publisher(PoseStamped, '~/current_pose', names.STREAM)
         self.tracking_error = node.create_publisher(Float64, '~/tracking_error', names.STREAM)
         self._every_tick = every_tick
+        self._pose_every = max(1, int(pose_every))
+        self._ticks = 0
         self._listening, self._checked = (0, 0, 0, 0), -math.inf
-        # Serialized straight from the arrays (rclpy's messages cost a good part of a tick for
-        # the four); each writer is None where rclpy reads its bytes otherwise, and the messages
-        # below are used instead.
+        # None where rclpy reads its bytes otherwise: then the message below is used.
         self._joint_writer = joint_state_writer(list(joint_names), effort=False)
-        self._pose_writer = pose_stamped_writer(base_frame)
-        self._float64_bytes = float64_writing_agrees()
         self._joint_msg = JointState(name=list(joint_names))
-        self._pose_msg = PoseStamped()
-        self._pose_msg.header.frame_id = base_frame
+        self._base_frame = base_frame
 
     def listening(self) -> tuple:
         """Subscriber counts of the four topics, in the order above."""
@@ -246,12 +249,16 @@ class ReferenceTopics:
     def publish(self, now: float, dt: float, result) -> None:
         """Publish what a tick at ``now`` [s] produced (a TickResult), to listeners only."""
         listening = self.listening()
+        poses_due = self._ticks % self._pose_every == 0
+        self._ticks += 1
         if not any(listening):
             return
         # θ_{n+1} and r_{n+1} are targets for the end of this period: stamped so.
         target_stamp = seconds_to_stamp(now + dt)
         if listening[0]:
             self.joint_reference.publish(self._joint_state(target_stamp, result))
+        if not poses_due:
+            return
         if listening[1]:
             self.reference_pose.publish(self._pose(target_stamp, result.reference.position,
                                                    result.reference.orientation))
@@ -260,9 +267,7 @@ class ReferenceTopics:
             self.current_pose.publish(self._pose(seconds_to_stamp(now), hand.translation,
                                                  quaternion_from_rotation(hand.rotation)))
         if listening[3]:
-            error = float(result.tracking_error)
-            self.tracking_error.publish(float64_message(error) if self._float64_bytes
-                                        else Float64(data=error))
+            self.tracking_error.publish(Float64(data=float(result.tracking_error)))
 
     def _joint_state(self, stamp: tuple, result):
         if self._joint_writer is not None:
@@ -273,10 +278,9 @@ class ReferenceTopics:
         msg.velocity = result.omega.tolist()
         return msg
 
-    def _pose(self, stamp: tuple, position, orientation):
-        if self._pose_writer is not None:
-            return self._pose_writer.serialize(*stamp, position, orientation)
-        msg = self._pose_msg
+    def _pose(self, stamp: tuple, position, orientation) -> PoseStamped:
+        msg = PoseStamped()
+        msg.header.frame_id = self._base_frame
         msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
         fill_pose(msg.pose, position, orientation)
         return msg
@@ -291,6 +295,7 @@ class ControllerOutputs:
         position_interface: commands are positions (``forward_position_controller``), not
             velocities.
         every_tick: publish the reference topics every tick (lock-step), not only to listeners.
+        pose_every: publish the reference poses and the error every this many ticks.
 
     Attributes:
         command_pub: the command's publisher; references: the :class:`ReferenceTopics`;
@@ -298,7 +303,8 @@ class ControllerOutputs:
         :class:`PathRecorder`.
     """
 
-    def __init__(self, node, model: RobotModel, *, position_interface: bool, every_tick: bool):
+    def __init__(self, node, model: RobotModel, *, position_interface: bool, every_tick: bool,
+                 pose_every: int = 1):
         self._model = model
         self.position_interface = position_interface
         self.command_pub = node.create_publisher(
@@ -308,7 +314,7 @@ class ControllerOutputs:
         self._command_writer = float64_array_writer(model.dof)   # None: rclpy's way
         self._command_msg = Float64MultiArray()
         self.references = ReferenceTopics(node, model.joint_names, model.base_frame,
-                                          every_tick=every_tick)
+                                          every_tick=every_tick, pose_every=pose_every)
         self._diagnostics = node.create_publisher(DiagnosticArray, names.DIAGNOSTICS_TOPIC, 10)
         self._status = node.create_publisher(DiagnosticStatus, STATUS_TOPIC, STATUS_QOS)
         self.path_pubs = (node.create_publisher(Path, '~/reference_path', 1),

@@ -62,6 +62,10 @@ class ControllerNodeOptions:
     joint_state_timeout: float = setting(
         0.1, 'joint states older than this stop the arm [s]', low=0.0, strict_low=True,
         high=3600.0)
+    reference_rate: float = setting(
+        100.0, '~/reference_pose, ~/current_pose and ~/tracking_error per second [Hz] (at '
+        'most control_rate: every tick; ~/joint_reference goes out every tick)',
+        read_only=True, low=0.0, strict_low=True, high=10000.0)
 
 
 #: The per-joint arrays of ControllerSettings (NumPy arrays, not the parameters' lists).
