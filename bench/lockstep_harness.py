@@ -66,8 +66,10 @@ class PliantRecord(TrackingRecord):
 
 
 def _steps(controller: TrackingController, sim: ArmSimulation, duration: float) -> int:
-    if abs(controller.dt - sim.time_step) > 1e-12:
-        raise ValueError('controller period and simulator time step differ')
+    state_period = sim.time_step * (sim.drive.steps_per_state if sim.drive else 1)
+    if abs(controller.dt - state_period) > 1e-12 and abs(controller.dt - sim.time_step) > 1e-12:
+        raise ValueError('the controller period is neither the time step nor the drives\' '
+                         'state period')
     return int(round(duration / sim.time_step))
 
 
@@ -75,29 +77,34 @@ def run_lockstep(controller: TrackingController, sim: ArmSimulation, duration: f
                  *, on_tick: Optional[Callable] = None) -> TrackingRecord:
     """Run controller and simulator in lock-step for ``duration`` simulated seconds.
 
-    The controller ticks every simulator step (their periods must match). ``on_tick(k, t)``,
-    if given, is called before tick ``k`` at time ``t`` (to send trajectories, change
-    settings, push the arm; not to move the simulated joints themselves: they are read once per
-    step).
+    The controller ticks on every state the simulator's drives send (ideal drives: every
+    step), at the state's stamp, as ``ik_controller`` does in lock-step; its command holds
+    until the next. ``on_tick(k, t)``, if given, is called before the tick at step ``k`` with
+    the controller's time ``t`` (to send trajectories, change settings, push the arm; not to
+    move the simulated joints themselves). The record holds the truth: the hand and joints after
+    each step, and the reference at that step's end.
     """
     steps = _steps(controller, sim, duration)
     n = controller.model.dof
     record = TrackingRecord(times=np.empty(steps), reference=np.empty((steps, 3)),
                             actual=np.empty((steps, 3)), commands=np.empty((steps, n)),
                             positions=np.empty((steps, n)))
-    q = sim.joint_positions()
+    command = np.zeros(n)
     for k in range(steps):
-        t = sim.time
-        if on_tick is not None:
-            on_tick(k, t)
-        result = controller.tick(t, q)
-        sim.step(result.command)
-        q = sim.joint_positions()   # what the next tick measures, read once
+        if sim.sends_state():
+            reading = sim.reading
+            if on_tick is not None:
+                on_tick(k, sim.time)
+            command = controller.tick(sim.time, reading.positions,
+                                      stamp=reading.stamp).command
+        sim.step(command)
         record.times[k] = sim.time
-        record.reference[k] = result.reference.position
         record.actual[k] = sim.tip_pose()[0]
-        record.commands[k] = result.command
-        record.positions[k] = q
+        # (Before the drive's first state the controller has not started: no error then.)
+        record.reference[k] = (controller.hand_state_now(sim.time).position
+                               if controller.seeded else record.actual[k])
+        record.commands[k] = command
+        record.positions[k] = sim.joint_positions()
     return record
 
 

@@ -202,3 +202,34 @@ def test_a_push_stamped_in_wall_clock_time_is_applied_at_once(probe):
             break
     assert np.abs(held - quiet).max() > 1.0, 'the push was never applied'
     assert sim.stamp() < 0.5
+
+
+def test_a_drive_preset_sends_late_rounded_states_at_its_own_rate_in_lockstep(probe):
+    sim = probe(lockstep=True, drive_preset='ur_like')   # 500 Hz, 2 ms late, 1e-5 rad
+    assert sim.get('drive_preset', 'drive_rate') == ['ur_like', 0.0]   # the figures: preset's
+    omega = 0.05 * np.array([0.2, -0.1, 0.1, 0.15, -0.2, 0.1, 0.3])
+    stamps = []
+    for _ in range(6):
+        state = sim.exchange({'forward_velocity_controller': omega})
+        stamps.append(sim.stamp(state))
+        measured = positions(state, ARM)
+        np.testing.assert_allclose(measured, np.round(measured / 1e-5) * 1e-5, atol=1e-12)
+    # One state an answer, two physics steps apart (500 Hz), each measured 2 ms before it
+    # went out: the first after the start's went out at 4 ms (the drive's first state
+    # measured after the start), so it was measured at 2 ms.
+    np.testing.assert_allclose(np.diff(stamps), 0.002, atol=1e-9)
+    assert stamps[0] == pytest.approx(0.002, abs=1e-9)
+    # Late: the first commands moved nothing the states show yet; then the arm moves.
+    moved = positions(sim.states[-1], ARM) - bundled.ready_pose('arm7', 7)
+    assert np.all(np.abs(moved) < np.abs(omega) * 0.012)
+
+
+def test_drive_figures_can_change_while_it_runs_and_zero_means_the_presets(probe):
+    sim = probe(lockstep=True)
+    first = sim.exchange({'forward_velocity_controller': [0.0] * 7})
+    assert [result.successful for result in sim.set(drive_rate=250.0)] == [True]
+    states = [sim.exchange({'forward_velocity_controller': [0.0] * 7}) for _ in range(3)]
+    np.testing.assert_allclose(np.diff([sim.stamp(s) for s in [first] + states]), 0.004,
+                               atol=1e-9)
+    rejected = sim.set(command_delay=-0.01)
+    assert not rejected[0].successful and 'command_delay' in rejected[0].reason

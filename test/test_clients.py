@@ -204,7 +204,8 @@ def test_a_client_that_subscribes_late_still_gets_the_statuses(rig, ros_context)
     late = rclpy.create_node('late_client', context=ros_context)
     got = []
     late.create_subscription(DiagnosticStatus, '/ik_controller/trajectory_status',
-                             lambda m: got.append(m.message), STATUS_QOS)
+                             lambda m: got.append(m.message) if m.message != 'running' else None,
+                             STATUS_QOS)
     rig.executor.add_node(late)
     try:
         wait(rig.executor, lambda: got[-2:] == ['accepted', 'finished'], 'the late statuses')
@@ -294,3 +295,22 @@ def test_the_controller_follows_a_torso_that_another_controller_moves(ros_contex
         assert np.linalg.norm(hand - held) < 1e-4   # the hand stayed put in the base frame
     finally:
         rig.close()
+
+
+def test_a_running_trajectory_reports_how_near_a_singularity_it_goes(rig):
+    hand = rig.hand()
+    rig.send(trajectory_message([0.6, 1.2], [hand + [0.0, 0.06, 0.0], hand]))
+    rig.run(1400)
+    running = [s for s in rig.statuses if s['status'] == 'running']
+    finished = rig.status_of(1, 'finished')
+    assert len(running) >= 2 and finished is not None, rig.statuses
+    smallest = [float(s['smallest_singular_value']) for s in running]
+    for status in running + [finished]:
+        assert float(status['smallest_singular_value']) > 0.0
+        assert float(status['manipulability']) > 0.0
+        assert float(status['min_smallest_singular_value']) <= float(
+            status['smallest_singular_value'])
+        assert float(status['min_manipulability']) <= float(status['manipulability'])
+    # The least is over the whole run, the ticks between statuses too.
+    assert float(finished['min_smallest_singular_value']) <= min(smallest)
+    assert len(set(smallest)) > 1          # it changes as the arm moves

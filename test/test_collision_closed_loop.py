@@ -102,9 +102,10 @@ def test_a_trajectory_that_folds_the_arm_into_itself_stops_short():
     assert gaps[-1] < SAFETY + 0.002                      # stopped at the safety distance
     assert np.abs(record.commands[-100:]).max() < 2e-3   # and coming to rest there
     assert np.linalg.norm(record.actual[-1] - target) > 0.1
-    # PyBullet does not stop a link at another: without avoidance they pass into each other.
+    # PyBullet does not stop a link at another: without avoidance they come well within the
+    # safety distance (the arm rests only where folding further brings the hand no closer).
     _, _, blind = run(trajectory, avoidance=False, duration=3.0, judge=judge)
-    assert min(n['gap'] for n in blind) < 0.002
+    assert min(n['gap'] for n in blind) < 0.5 * SAFETY
 
 
 def test_a_redundant_arm_keeps_its_elbow_off_an_obstacle_while_the_hand_tracks():

@@ -59,7 +59,7 @@ def plain_hand_displacement(reference, previous, hand, dt, max_speed, correction
 
 
 def plain_joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity, dt,
-                       max_acceleration, gain, reach, jacobian):
+                       max_acceleration, gain, reach, jacobian, theta_measured, lag_gain):
     omega, scale = scale_to_velocity_limits(delta_theta / dt, velocity)
     if not np.isfinite(omega).all():
         omega, scale = np.zeros_like(omega), 0.0
@@ -71,7 +71,7 @@ def plain_joint_motion(delta_theta, omega_before, theta, q, lower, upper, veloci
     theta_next = np.clip(theta + omega * dt, lower, upper)
     omega = (theta_next - theta) / dt
     residual = norm(reach - jacobian[:3] @ (omega * dt))
-    command = omega + gain * (theta - q)
+    command = omega + lag_gain * (omega - omega_before) + gain * (theta_measured - q)
     command, _ = scale_to_velocity_limits(command, velocity)
     command = position_safe_velocity(command, q, dt, lower, upper)
     if not np.isfinite(command).all():
@@ -175,9 +175,10 @@ def test_joint_motion_equals_its_plain_form(form):
         omega_before = rng.normal(size=n) * rng.choice([0.0, 0.5])
         jacobian = rng.normal(size=(6, n))
         reach = rng.normal(size=3) * 1e-3
+        theta_measured = theta - rng.choice([0.0, 1.0]) * rng.normal(size=n) * 1e-4
         args = (delta_theta, omega_before, theta, q, lower, upper, velocity, 0.001,
                 float(rng.choice([1.0, 20.0, 1e6])), float(rng.choice([0.0, 10.0])), reach,
-                jacobian)
+                jacobian, theta_measured, float(rng.choice([0.0, 2.0, 10.0])))
         omega, theta_next, command = np.empty(n), np.empty(n), np.empty(n)
         scale, residual = function(*args, omega, theta_next, command)
         expected = plain_joint_motion(*args)
@@ -227,8 +228,8 @@ def test_an_over_limit_step_is_scaled_as_a_whole(form):
         omega, theta_next, command = np.empty(n), np.empty(n), np.empty(n)
         theta = np.zeros(n)
         scale, _ = function(delta_theta, delta_theta / 0.001, theta, theta, lower, upper, limits,
-                            0.001, 1e9, 0.0, np.zeros(3), np.zeros((6, n)), omega, theta_next,
-                            command)
+                            0.001, 1e9, 0.0, np.zeros(3), np.zeros((6, n)), theta, 0.0, omega,
+                            theta_next, command)
         assert scale == pytest.approx(expected_scale)
         np.testing.assert_allclose(omega, delta_theta / 0.001 * expected_scale, rtol=1e-12)
         assert np.all(np.abs(omega) <= limits * (1 + 1e-12))
@@ -248,7 +249,7 @@ def test_one_period_of_the_command_never_crosses_a_limit(form):
         omega, theta_next, command = np.empty(n), np.empty(n), np.empty(n)
         function(rng.normal(size=n) * 0.01, np.zeros(n), theta, q, lower, upper,
                  np.full(n, 1e6), 0.001, 1e9, float(rng.choice([10.0, 1000.0])), np.zeros(3),
-                 np.zeros((6, n)), omega, theta_next, command)
+                 np.zeros((6, n)), theta, 0.0, omega, theta_next, command)
         after = q + command * 0.001
         inside = (q >= lower) & (q <= upper)
         assert np.all(after[inside] <= upper[inside] + 1e-12)
@@ -256,3 +257,40 @@ def test_one_period_of_the_command_never_crosses_a_limit(form):
         assert np.all(command[q > upper] <= 0.0) and np.all(command[q < lower] >= 0.0)
         outside_seen += int(np.sum(~inside & (command != 0.0)))
     assert outside_seen > 50   # joints outside their range were commanded back
+
+
+@pytest.mark.parametrize('form', ['compiled', 'python'])
+def test_the_command_rate_limiter_keeps_every_limit_and_reaches_what_is_wanted(form):
+    """Random wanted commands, jumps and NaN among them: velocity, acceleration, jerk kept."""
+    kernel = controller_kernels.limit_command_rate
+    function = kernel if form == 'compiled' else jit.python_form(kernel)
+    rng = np.random.default_rng(5)
+    n, dt = 7, 0.001
+    velocity = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])   # Franka's
+    jerk = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])
+    jerk[6] = 0.0   # off for one joint: passed as it is
+    accel = 7.5
+    previous, acceleration = np.zeros(n), np.zeros(n)
+    sent = [previous.copy()]
+    wanted = np.zeros(n)
+    passed = []
+    for k in range(4000):
+        if k % 400 == 0:
+            wanted = rng.uniform(-3.0, 3.0, n)   # a jump, some past the velocity limit
+        command = wanted.copy()
+        if k == 2100:
+            command[2] = np.nan
+        function(command, previous, acceleration, dt, velocity, accel, jerk)
+        assert np.array_equal(command, previous)
+        sent.append(command.copy())
+        passed.append(command[6] == wanted[6])
+    sent = np.array(sent)
+    limited = sent[:, :6]
+    assert np.all(np.abs(limited) <= velocity[:6] * (1 + 1e-9))
+    accelerations = np.diff(limited, axis=0) / dt
+    assert np.all(np.abs(accelerations) <= accel * (1 + 1e-9))
+    assert np.all(np.abs(np.diff(accelerations, axis=0)) / dt <= jerk[:6] * (1 + 1e-9))
+    # Where the wanted command is reachable, it is reached and held (no creeping around it).
+    reachable = np.minimum(np.abs(wanted[:6]), velocity[:6]) * np.sign(wanted[:6])
+    np.testing.assert_allclose(limited[-1], reachable, atol=1e-9)
+    assert all(passed)   # the joint without a jerk limit gets what is wanted

@@ -61,7 +61,8 @@ class Client:
             prefix = f'{ns}/' if ns else '/'
             self.node.create_subscription(
                 DiagnosticStatus, f'{prefix}ik_controller/trajectory_status',
-                lambda m, ns=ns: self.statuses[ns].append(m.message), STATUS_QOS)
+                lambda m, ns=ns: m.message != 'running' and self.statuses[ns].append(m.message),
+                STATUS_QOS)
             self.node.create_subscription(
                 JointState, f'{prefix}joint_states',
                 lambda m, ns=ns: self.states[ns].append(np.array(m.position)), 10)

@@ -199,8 +199,8 @@ class Statuses:
         self.messages.append({kv.key: kv.value for kv in msg.values})
 
     def words(self):
-        """The status words received, in order."""
-        return [m['status'] for m in self.messages]
+        """The status words received, in order (the periodic *running* ones left out)."""
+        return [m['status'] for m in self.messages if m['status'] != 'running']
 
 
 class ControllerDiagnostics:

@@ -16,6 +16,7 @@ import numpy as np
 from trajectory_ik.core.declarations import PerJoint
 from trajectory_ik.core.declarations import setting
 from trajectory_ik.core.declarations import UNSET
+from trajectory_ik.core.loop_compensation import MODES as COMPENSATION_MODES
 
 DAMPING_MODES = ('constant', 'manipulability', 'singular_value')
 
@@ -83,6 +84,21 @@ class ControllerSettings:
     max_hand_angular_speed: float = setting(
         3.0, 'likewise for the orientation error, and the limit of ~/target_twist [rad/s]',
         low=0.0, strict_low=True, high=1000.0)
+    max_joint_jerk: float = setting(
+        0.0, "largest change of a joint command's acceleration [rad/s³], one for all joints or "
+        'one per joint; 0: off. No command sequence then exceeds the velocity, acceleration '
+        '(max_joint_acceleration) or jerk limits, stops and switches included',
+        kind='double or double[]', per_joint=True, low=0.0, high=1e9)
+    latency_compensation: str = setting(
+        'measured', 'command for the moment the command takes effect: measured (the delay and '
+        'lag found from the commands and the states that follow them), fixed (loop_delay, '
+        'drive_time_constant), off', choices=COMPENSATION_MODES)
+    loop_delay: float = setting(
+        0.0, 'latency_compensation fixed: the delay from a command to its effect, beyond one '
+        "period and the state's age [s]", low=0.0, high=1.0)
+    drive_time_constant: float = setting(
+        0.0, "latency_compensation fixed: the joint velocity's first-order lag behind its "
+        'command [s]', low=0.0, high=1.0)
     settings_blend_time: float = setting(
         0.25, 'changes of the settings above are cross-faded in over this time, so commands '
         'never jump [s]; 0: at once', low=0.0, high=60.0)

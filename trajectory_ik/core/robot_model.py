@@ -20,7 +20,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Mapping, Sequence, Union
+import os
+from typing import Mapping, Optional, Sequence, Union
 
 import numpy as np
 import pinocchio as pin
@@ -143,6 +144,8 @@ class RobotModel:
         model, data: the Pinocchio model of the chain (every movable joint of the chain, in
             chain order; its world is ``base_frame``) and its workspace; tip_frame_id: the
             tip's frame there.
+        urdf_directory: where the description's relative mesh filenames start (set by
+            :meth:`from_file`; None: unknown).
         locked: the whole robot's Pinocchio joints locked at zero to make :attr:`model` (what
             :meth:`chain_geometry` locks too).
 
@@ -153,6 +156,7 @@ class RobotModel:
     def __init__(self, urdf_xml: str, *, base_frame: str = '', tip_frame: str = '',
                  joints: Sequence[str] = ()):
         self.urdf_xml = urdf_xml
+        self.urdf_directory: Optional[str] = None
         self.tree = KinematicTree(urdf_xml)
         self.robot_name = self.tree.robot_name
         self.base_frame = base_frame or self.tree.root
@@ -206,8 +210,13 @@ class RobotModel:
 
     @classmethod
     def from_file(cls, path: str, **kwargs) -> 'RobotModel':
-        """Load a model from a URDF file path (keyword arguments as for the constructor)."""
-        return cls(read_urdf_file(path), **kwargs)
+        """Load a model from a URDF file path (keyword arguments as for the constructor).
+
+        Its :attr:`urdf_directory` is the file's, where relative mesh filenames start.
+        """
+        model = cls(read_urdf_file(path), **kwargs)
+        model.urdf_directory = os.path.dirname(os.path.abspath(path))
+        return model
 
     def chain_geometry(self, geometry: pin.GeometryModel) -> pin.GeometryModel:
         """A geometry model of the whole robot (:attr:`tree`'s model) placed on the chain.

@@ -34,6 +34,8 @@ class TickResult:
             the virtual hand stays from the reference (out of reach, at a limit).
         step_shortfall: the part (0–1) of this tick's wanted hand step Δr the IK step itself
             cannot make, before speed limits: near 1 at the edge of the workspace.
+        target_time: the time r_{n+1} and θ_{n+1} are for [s]: the end of this period, and
+            on an arm that answers late, the moment the command takes effect.
     """
 
     command: np.ndarray
@@ -47,6 +49,7 @@ class TickResult:
     locked_joints: list = field(default_factory=list)
     reference_residual: float = 0.0
     step_shortfall: float = 0.0
+    target_time: float = 0.0
     # What measured_pose and tracking_error are computed from: the model and r_n's position.
     model: Optional[RobotModel] = field(default=None, repr=False, compare=False)
     reference_now: Optional[np.ndarray] = field(default=None, repr=False, compare=False)

@@ -11,6 +11,11 @@ each tick (period Δt) does §3:
     ω       = Δθ/Δt + K_q (θ_n − q_n)   then scaled into the velocity limits and clipped so that
                                         one period never carries a joint past a position limit.
 
+On an arm that answers late and softly, the tick commands for the moment its command takes
+effect (:mod:`.loop_compensation`: the reference sampled L ahead, the lag's inverse fed
+forward, q_n compared with θ where it was when q_n was measured); with ``max_joint_jerk`` every
+command it sends keeps the velocity, acceleration and jerk limits (:mod:`.command_rate`).
+
 No ROS here: the node feeds it measurements and times and publishes what it returns.
 """
 from __future__ import annotations
@@ -22,6 +27,7 @@ from typing import Optional
 import numpy as np
 import pinocchio as pin
 
+from trajectory_ik.core.command_rate import CommandRate
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.differential_ik import DampingMode
 from trajectory_ik.core.differential_ik import IKSettings
@@ -30,6 +36,7 @@ from trajectory_ik.core.kernels.tick import hand_displacement
 from trajectory_ik.core.kernels.tick import joint_motion
 from trajectory_ik.core.kernels.tick import step_bounds
 from trajectory_ik.core.kernels.tick import step_shortfall
+from trajectory_ik.core.loop_compensation import LoopCompensation
 from trajectory_ik.core.references.hand_reference import fold_first_waypoint
 from trajectory_ik.core.references.hand_reference import HandReference
 from trajectory_ik.core.references.hand_reference import Waypoints
@@ -38,6 +45,8 @@ from trajectory_ik.core.references.trajectory import HandTrajectory
 from trajectory_ik.core.references.twist_jog import TwistJog
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.rotations import quaternion_from_rotation
+from trajectory_ik.core.rotations import rotation_from_quaternion
+from trajectory_ik.core.rotations import rotation_vector
 from trajectory_ik.core.tick_result import TickResult
 
 
@@ -49,6 +58,14 @@ def _norm(vector: np.ndarray) -> float:
 # Past this many periods since the last tick the arm is taken to have stopped (the node
 # commands zero when joint states go stale; the simulator holds after command_timeout).
 MAX_ELAPSED_PERIODS = 20.0
+# Beyond this, after a step, from the reference, a step is taken only if it really brings the
+# virtual hand closer (an arm at the edge of its reach, a joint limit, the safety distance
+# rests instead of creeping) [m] ...
+REACH_CHECK_M = 1e-3
+# ... by at least this share of the distance it moves the hand.
+CLOSER_SHARE = 0.1
+# Orientation counts in that distance at this many metres a radian (track_orientation).
+ORIENTATION_LENGTH_M = 0.1
 # A jog keeps its reference within this of the virtual hand, so a hand held back (a joint
 # limit, the workspace's edge) is not left behind and does not jump once free [m].
 JOG_LEAD_M = 0.002
@@ -79,6 +96,8 @@ class TrackingController:
         time: the time of the last tick [s].
         measured_joints: q_n of the last tick (None before it).
         collision_avoidance: as given.
+        compensation: the :class:`~.loop_compensation.LoopCompensation` of the loop's delay
+            and lag; command_rate: the :class:`~.command_rate.CommandRate` of its commands.
     """
 
     def __init__(self, model: RobotModel, control_period: float,
@@ -94,6 +113,10 @@ class TrackingController:
         self.omega = np.zeros(model.dof)
         self.reference = HandReference(self.dt)
         self.measured_joints: Optional[np.ndarray] = None
+        self.compensation = LoopCompensation(model.dof, self.dt)
+        self.command_rate = CommandRate(model.dof, self.dt, model.limits.velocity)
+        self.command_rate.configure(self.settings.max_joint_acceleration,
+                                    self.settings.max_joint_jerk)
         self._previous_reference: Optional[HandState] = None
         self._blend_from: Optional[ControllerSettings] = None   # settings being faded out
         self._blend_start = 0.0
@@ -115,6 +138,7 @@ class TrackingController:
         """Start the virtual trajectory at the measured angles ``q`` and hold the hand there."""
         self.theta = self.model.limits.clip(np.array(q, dtype=float))
         self.omega = np.zeros(self.model.dof)
+        self.compensation.restart()
         if self.settings.rest_pose is None:
             self.settings = replace(self.settings, rest_pose=self.theta.copy())
         self.hold(t)
@@ -163,6 +187,7 @@ class TrackingController:
             self._blend_from = self.settings
             self._blend_start = self.time
         self.settings = settings
+        self.command_rate.configure(settings.max_joint_acceleration, settings.max_joint_jerk)
 
     @staticmethod
     def _follower_limits(s: ControllerSettings) -> dict:
@@ -339,18 +364,72 @@ class TrackingController:
         x = max(x, 0.0)
         return x * x * (3.0 - 2.0 * x)
 
+    # -- the command --------------------------------------------------------------------------
+
+    def _brings_closer(self, reference, pose, theta_next: np.ndarray) -> bool:
+        """Whether θ_{n+1} brings the virtual hand closer to the reference than θ_n leaves it.
+
+        Closer by :data:`CLOSER_SHARE` of how far it moves the hand (position, and with
+        ``track_orientation`` the angle at :data:`ORIENTATION_LENGTH_M`).
+        """
+        after = self.model.forward_kinematics(theta_next)
+        moved = float(np.linalg.norm(after.translation - pose.translation))
+        now = float(np.linalg.norm(reference.position - pose.translation))
+        then = float(np.linalg.norm(reference.position - after.translation))
+        if self.settings.track_orientation:
+            def angle(a, b):
+                return ORIENTATION_LENGTH_M * float(np.linalg.norm(rotation_vector(a.T @ b)))
+            wanted = rotation_from_quaternion(reference.orientation)
+            moved += angle(after.rotation, pose.rotation)
+            now += angle(wanted, pose.rotation)
+            then += angle(wanted, after.rotation)
+        return now - then >= CLOSER_SHARE * moved
+
+    def _send(self, command: np.ndarray, q: np.ndarray) -> None:
+        """The command as it is sent: within the rate limits, then the position limits."""
+        rate = self.command_rate
+        rate.limit(command)
+        if rate.active:   # a joint position limit comes first (the limiter cannot see ahead)
+            limits = self.model.limits
+            low = np.minimum(0.0, (limits.lower - q) / self.dt)
+            high = np.maximum(0.0, (limits.upper - q) / self.dt)
+            if np.any(command < low) or np.any(command > high):
+                np.clip(command, low, high, out=command)
+                rate.command[:] = command
+
+    def halt(self) -> np.ndarray:
+        """The next command of a stop (stale joint states, shutdown): zero, or a ramp to it.
+
+        With ``max_joint_jerk`` set the ramp keeps the rate limits; it is over when
+        :attr:`command_rate`'s ``at_rest``, within its ``stop_time()``.
+        """
+        return self.command_rate.halt()
+
     # -- the tick -------------------------------------------------------------------------------
 
-    def tick(self, t: float, q: np.ndarray) -> TickResult:
+    def tick(self, t: float, q: np.ndarray, *, stamp: Optional[float] = None) -> TickResult:
         """One control period from measured joint angles ``q`` at time ``t`` [s].
+
+        Args:
+            t: now [s].
+            q: the measured joint positions [rad].
+            stamp: when ``q`` was measured [s]; None: unknown, taken as ``t``. A stamped
+                measurement, with the commands sent before it, tells the loop's delay and lag
+                (:mod:`.loop_response`; a stamp seen before is not taken again).
 
         Seeds itself from ``q`` on the first call. Returns a :class:`TickResult`.
         """
         q = np.array(q, dtype=float)   # our own (writeable) copy: the compiled steps take it
+        stamped = stamp is not None
+        stamp = float(stamp) if stamped else t
         if not self.seeded:
             self.seed(q, t)
         s = self.settings
         limits = self.model.limits
+        compensation = self.compensation
+        compensation.update(s.latency_compensation, s.loop_delay, s.drive_time_constant,
+                            self.dt if self.time is None else t - self.time, t - stamp)
+        lead = compensation.lead
         if self.time is not None:
             # A tick that comes late (or early) on a busy machine: the arm kept the last
             # velocity command for the time that really passed, so the virtual trajectory
@@ -358,7 +437,8 @@ class TrackingController:
             extra = min(t - self.time, MAX_ELAPSED_PERIODS * self.dt) - self.dt
             if extra != 0.0 and extra > -self.dt:
                 self.theta = limits.clip(self.theta + self.omega * extra)
-        target_time = t + self.dt
+        compensation.record(t, self.theta)
+        target_time = t + lead + self.dt
         self.measured_joints = q
         self.reference.start_due(target_time)
         reference = self.hand_state_now(target_time)
@@ -366,7 +446,7 @@ class TrackingController:
         # sampled afresh, so Δr splits into the motion still to come and the distance to close.
         previous = self._previous_reference
         if previous is None or self.time is None or abs(t - self.time - self.dt) > 1e-9:
-            previous = self.hand_state_now(t)
+            previous = self.hand_state_now(t + lead)
         pose, jacobian = self.model.tip_pose_and_jacobian(self.theta)
         ik, shortfall = self._ik_step(s, reference, pose, jacobian, previous)
         feedback_gain = s.joint_feedback_gain
@@ -397,7 +477,23 @@ class TrackingController:
         scale, residual = joint_motion(
             ik.delta_theta, self.omega, self.theta, q, limits.lower, limits.upper,
             limits.velocity, self.dt, acceleration, feedback_gain,
-            reference.position - pose.translation, jacobian, omega, theta_next, command)
+            reference.position - pose.translation, jacobian,
+            compensation.theta_at(stamp - lead, self.theta), compensation.lag_gain(),
+            omega, theta_next, command)
+        if residual > REACH_CHECK_M and not self._brings_closer(reference, pose, theta_next):
+            # Rest where it is: the velocity brought to zero within the acceleration limit.
+            speed = float(np.max(np.abs(self.omega))) if n else 0.0
+            keep = max(0.0, 1.0 - acceleration * self.dt / speed) if speed > 0.0 else 0.0
+            scale, residual = joint_motion(
+                self.omega * (keep * self.dt), self.omega, self.theta, q, limits.lower,
+                limits.upper, limits.velocity, self.dt, acceleration, feedback_gain,
+                reference.position - pose.translation, jacobian,
+                compensation.theta_at(stamp - lead, self.theta), compensation.lag_gain(),
+                omega, theta_next, command)
+        self._send(command, q)
+        if stamped:
+            compensation.response.observe(stamp, q)
+        compensation.response.sent(t, command)
 
         self.theta = theta_next
         self.omega = omega
@@ -407,7 +503,9 @@ class TrackingController:
         self.time = t
         return TickResult(command=command, theta=theta_next.copy(), omega=omega.copy(),
                           reference=reference, measured_joints=q, model=self.model,
-                          reference_now=previous.position, damping=ik.damping,
+                          reference_now=(previous.position if stamp == t and lead == 0.0
+                                         else self.hand_state_now(stamp).position),
+                          target_time=target_time, damping=ik.damping,
                           ik=ik, velocity_scale=scale,
                           locked_joints=ik.locked_joints, reference_residual=residual,
                           step_shortfall=shortfall)

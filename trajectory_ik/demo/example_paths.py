@@ -1,4 +1,4 @@
-"""Test paths for the hand: circle, figure-eight and square, as timed waypoints.
+"""Test paths for the hand: circle, figure-eight, square and line, as timed waypoints.
 
 Each function returns ``(times [s], positions (N,3) [m], velocities (N,3) [m/s])`` sampled
 every ``sample_period`` along a path that starts at ``start`` (the hand's position), speeds up
@@ -102,3 +102,15 @@ def square(start: Sequence[float], *, side: float = 0.1, speed: float = 0.2,
     velocities = (direction[:, :1] * e1 + direction[:, 1:] * e2) * speed
     velocities[-1] = 0.0
     return times, positions, velocities
+
+
+def line(start: Sequence[float], end: Sequence[float], *, speed: float = 0.2,
+         ramp: float = 0.5, sample_period: float = 0.02):
+    """A straight line from ``start`` to ``end`` (unlike the others, it does not come back)."""
+    if speed <= 0 or sample_period <= 0:
+        raise ValueError('speed and sample_period must be positive')
+    start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
+    length = float(np.linalg.norm(end - start))
+    direction = (end - start) / length if length > 0 else np.zeros(3)
+    times, s, v = _arc_length_profile(length, speed, ramp, sample_period)
+    return times, start + s[:, None] * direction, v[:, None] * direction

@@ -16,7 +16,13 @@ in one step, ``q_{n+1} = q_n + Δt·ω`` exactly (the note's footnote *1). ``sol
 iterative solver converges in ``solver_iterations`` depends on the pose. PyBullet enforces the
 URDF position limits as constraints; keeping the arm inside them is the controller's job.
 :meth:`~ArmSimulation.step_torque` and :meth:`~ArmSimulation.step_drive` (a rigid test step)
-are what the pliant drive of :mod:`.pliant_drive` is made of.
+are what the pliant drive of :mod:`.pliant.drive` is made of.
+
+A :class:`~.drive_model.DriveSettings` (``drive``) makes the velocity mode's drives answer as
+a real arm's do, late and softly, at their own rate (:mod:`.drive_model`):
+:meth:`~ArmSimulation.step` then feeds the commands through them, and
+:attr:`~ArmSimulation.reading` is the state they send (delayed, quantised, at the drive rate),
+while :meth:`~ArmSimulation.joint_state` and :meth:`~ArmSimulation.tip_pose` stay the truth.
 
 Units: metres, radians, seconds, kilograms, newtons. Vectors are in command order, the order of
 :attr:`ArmSimulation.joint_names`. Poses are ``(position (3,), quaternion (x, y, z, w))`` of URDF
@@ -37,6 +43,9 @@ from trajectory_ik.core.values import positive_number
 from trajectory_ik.sim import pybullet_loading as loading
 from trajectory_ik.sim.controlled_joints import ControlledJoints
 from trajectory_ik.sim.controlled_joints import default_positions
+from trajectory_ik.sim.drive_model import DriveModel
+from trajectory_ik.sim.drive_model import DriveReading
+from trajectory_ik.sim.drive_model import DriveSettings
 from trajectory_ik.sim.external_wrenches import finite_vector3
 from trajectory_ik.sim.link_poses import Pose
 from trajectory_ik.sim.meshes import prepare_for_pybullet
@@ -69,8 +78,10 @@ class ArmSimulation:
         gui: open PyBullet's GUI instead of a headless (DIRECT) client.
         initial_positions: controlled joint positions for construction and :meth:`reset`,
             finite and within the limits; default :func:`.default_positions`.
-        urdf_directory: where relative mesh filenames start (default: the working directory).
+        urdf_directory: where relative mesh filenames start (default: the model's
+            ``urdf_directory``, else the working directory).
         mesh_cache_dir: where converted meshes are kept (:func:`.meshes.prepare_for_pybullet`).
+        drive: how the drives answer in velocity mode (default: perfectly).
 
     Attributes:
         model, chains: as given; joint_names: the controlled joints, command order; dof.
@@ -84,6 +95,7 @@ class ArmSimulation:
             held joints).
         wrenches: the :class:`.external_wrenches.ExternalWrenches` in force.
         time, steps: simulated time [s] and physics steps since construction or :meth:`reset`.
+        drive: the :class:`~.drive_model.DriveModel` of the velocity mode (None: ideal drives).
 
     Raises:
         SimulationError: on invalid options, or if PyBullet cannot load the URDF (a mesh that
@@ -97,9 +109,11 @@ class ArmSimulation:
                  gravity: Sequence[float] = (0.0, 0.0, -9.81), solver_iterations: int = 50,
                  solver: str = 'iterative', gui: bool = False,
                  initial_positions: Optional[Sequence[float]] = None,
-                 urdf_directory: Optional[str] = None, mesh_cache_dir: Optional[str] = None):
+                 urdf_directory: Optional[str] = None, mesh_cache_dir: Optional[str] = None,
+                 drive: Optional[DriveSettings] = None):
         self._client: Optional[int] = None
         self.model = model
+        urdf_directory = urdf_directory or getattr(model, 'urdf_directory', None)
         self.urdf_directory, self.mesh_cache_dir = urdf_directory, mesh_cache_dir
         chains = list(chains) if chains else [model]
         if chains[0].urdf_xml != model.urdf_xml:
@@ -122,6 +136,9 @@ class ArmSimulation:
             'initial_positions')
         self.time, self.steps = 0.0, 0
         self._stepped = False
+        self.drive = None
+        if drive is not None and not drive.ideal:
+            self.drive = DriveModel(drive, self.dof, self._time_step)
         self._replicas: weakref.WeakSet = weakref.WeakSet()
         try:
             urdf_xml = prepare_for_pybullet(model.urdf_xml, urdf_directory, mesh_cache_dir)
@@ -181,6 +198,20 @@ class ArmSimulation:
         return self._robot.body
 
     # -- settings -----------------------------------------------------------------------------
+
+    def set_drive(self, drive: Optional[DriveSettings]) -> None:
+        """Drive the velocity mode's joints through ``drive`` from the next step on.
+
+        None or ideal: perfectly. The new drives start at rest at the present state.
+
+        Raises:
+            SimulationError: if a figure is invalid (the drives in use stay).
+        """
+        model = (None if drive is None or drive.ideal
+                 else DriveModel(drive, self.dof, self._time_step))
+        if model is not None:
+            model.reset(self.time, self.joint_positions())
+        self.drive = model
 
     def set_solver_iterations(self, n: int) -> None:
         """Set the constraint-solver iterations per step (an integer >= 1).
@@ -246,6 +277,8 @@ class ArmSimulation:
                           else self._joints.positions(positions, 'reset positions'))
         self.time, self.steps = 0.0, 0
         self._stepped = False
+        if self.drive is not None:
+            self.drive.reset(0.0, self.joint_positions())
 
     def checked_vector(self, values, what: str) -> np.ndarray:
         """``values`` as ``dof`` finite floats, or a :class:`SimulationError` saying why not."""
@@ -269,8 +302,28 @@ class ArmSimulation:
             command = self.checked_vector(velocity_command, 'the velocity command')
             limit = self.limits.velocity   # (np.clip's result, without its wrapper)
             omega = np.minimum(np.maximum(command, -limit), limit).tolist()
+        if self.drive is not None:
+            omega = self.drive.applied(np.asarray(omega)).tolist()
         self._robot.motors.velocity(omega)
         self._advance(client)
+        if self.drive is not None:
+            positions, velocities, _ = self.joint_state()
+            self.drive.measured(self.time, positions, velocities)
+
+    @property
+    def reading(self) -> DriveReading:
+        """The controlled joints' state as the drives send it (the latest they sent).
+
+        Ideal drives send the true state after every step.
+        """
+        if self.drive is not None:
+            return self.drive.latest
+        positions, velocities, _ = self.joint_state()
+        return DriveReading(self.time, positions, velocities)
+
+    def sends_state(self) -> bool:
+        """Whether the drives sent a state after the last step (ideal ones: always)."""
+        return self.drive is None or self.drive.sends()
 
     def step_torque(self, torques: Sequence[float]) -> np.ndarray:
         """Advance one step applying joint torques directly, the servos off for the step.

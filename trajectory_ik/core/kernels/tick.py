@@ -142,18 +142,19 @@ def _limit_speed(velocity, limits):
 
 @compiled('UniTuple(float64, 2)(float64[:], float64[:], float64[:], float64[:], float64[:], '
           'float64[:], float64[:], float64, float64, float64, float64[:], float64[:, :], '
-          'float64[:], float64[:], float64[:])')
+          'float64[:], float64, float64[:], float64[:], float64[:])')
 def joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity_limits, dt,
-                 max_joint_acceleration, feedback_gain, reach, jacobian, omega, theta_next,
-                 command):
+                 max_joint_acceleration, feedback_gain, reach, jacobian, theta_measured,
+                 lag_gain, omega, theta_next, command):
     """From the IK step to the target motion and the command: ``(velocity scale, residual)``.
 
     ω = Δθ/Δt scaled as a whole into the velocity limits (0 if not finite), then its change
     from ``omega_before`` scaled as a whole to max_joint_acceleration·Δt; θ_{n+1} = θ_n + ω·Δt
     clipped into the position limits, and ω recomputed from it. The command is
-    ω + K_q (θ_n − q), scaled into the velocity limits and clipped so one period of it cannot
-    carry a joint past a position limit; 0 if not finite. Fills ``omega``, ``theta_next`` and
-    ``command``.
+    ω + lag_gain·(ω − omega_before) + K_q (θ_m − q), θ_m being where the virtual trajectory was
+    when ``q`` was measured (θ_n on an arm that answers at once), scaled into the velocity
+    limits and clipped so one period of it cannot carry a joint past a position limit; 0 if not
+    finite. Fills ``omega``, ``theta_next`` and ``command``.
 
     Returns the velocity scale (1 unlimited, < 1 limited, 0 not finite) and the virtual hand's
     remaining distance |reach − J_p ω Δt| from the reference, ``reach`` being r_{n+1} − f(θ_n)
@@ -183,7 +184,8 @@ def joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity_lim
     for k in range(n):
         theta_next[k] = _minimum(_maximum(theta[k] + omega[k] * dt, lower[k]), upper[k])
         omega[k] = (theta_next[k] - theta[k]) / dt
-        command[k] = omega[k] + feedback_gain * (theta[k] - q[k])
+        command[k] = (omega[k] + lag_gain * (omega[k] - omega_before[k])
+                      + feedback_gain * (theta_measured[k] - q[k]))
     residual = 0.0
     for i in range(3):
         reached = 0.0
@@ -204,3 +206,52 @@ def joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity_lim
         for k in range(n):
             command[k] = 0.0
     return scale, math.sqrt(residual)
+
+
+@compiled('void(float64[:], float64[:], float64[:], float64, float64[:], float64, float64[:])')
+def limit_command_rate(command, previous, acceleration, dt, velocity_limits,
+                       max_acceleration, max_jerk):
+    """The command brought, joint by joint, within the velocity, acceleration and jerk limits.
+
+    Against the last command ``previous`` and its acceleration ``acceleration`` (both updated
+    in place to this command's): the acceleration moves toward the one that reaches the wanted
+    command with the acceleration back at zero, no faster than max_jerk·Δt a period, never past
+    ±max_acceleration, and never so far that, braking at max_jerk from there, the velocity
+    would pass its limit. A joint whose max_jerk is not > 0 is left as it is (its acceleration
+    taken from the difference). A command that is not finite is taken as 0 wanted.
+
+    Args:
+        command: the wanted command [rad/s]; receives the limited one.
+        previous: the last command sent [rad/s]; receives this one.
+        acceleration: the last command's change per second [rad/s²]; receives this one's.
+        dt: Δt [s].
+        velocity_limits: per joint [rad/s].
+        max_acceleration: [rad/s²].
+        max_jerk: per joint [rad/s³] (not > 0: off for that joint).
+    """
+    for k in range(command.shape[0]):
+        jerk = max_jerk[k]
+        wanted = command[k] if math.isfinite(command[k]) else 0.0
+        if not jerk > 0.0:
+            acceleration[k] = (wanted - previous[k]) / dt
+            previous[k] = wanted
+            command[k] = wanted
+            continue
+        error = wanted - previous[k]
+        # Toward the wanted command with the acceleration back at zero on arrival.
+        reach = math.sqrt(2.0 * jerk * abs(error))
+        aim = min(max_acceleration, reach, abs(error) / dt)
+        aim = aim if error >= 0.0 else -aim
+        a = _minimum(_maximum(aim, acceleration[k] - jerk * dt), acceleration[k] + jerk * dt)
+        a = _minimum(_maximum(a, -max_acceleration), max_acceleration)
+        # Braking from a at the jerk limit must not carry the velocity past its limit.
+        limit = velocity_limits[k]
+        room_up = _maximum(limit - previous[k], 0.0)
+        room_down = _maximum(limit + previous[k], 0.0)
+        most = -jerk * dt + math.sqrt((jerk * dt) ** 2 + 2.0 * jerk * room_up)
+        least = jerk * dt - math.sqrt((jerk * dt) ** 2 + 2.0 * jerk * room_down)
+        a = _minimum(_maximum(a, _minimum(least, acceleration[k] + jerk * dt)),
+                     _maximum(most, acceleration[k] - jerk * dt))
+        acceleration[k] = a
+        previous[k] = previous[k] + a * dt
+        command[k] = previous[k]

@@ -61,6 +61,9 @@ from trajectory_ik.sim.command_groups import DEFAULT_GROUP
 from trajectory_ik.sim.command_intake import CommandIntake
 from trajectory_ik.sim.controlled_joints import ControlledJoints
 from trajectory_ik.sim.controlled_joints import default_positions
+from trajectory_ik.sim.drive_model import DriveSettings
+from trajectory_ik.sim.drive_model import FIGURES
+from trajectory_ik.sim.drive_model import with_preset
 from trajectory_ik.sim.lockstep_handshake import HANDSHAKE_PERIOD_S
 from trajectory_ik.sim.lockstep_handshake import LockstepHandshake
 from trajectory_ik.sim.obstacles import SimulatedObstacles
@@ -102,6 +105,7 @@ class ArmSimNode(Node):
                                           .tolist()})
         fixed_obstacles = declare_obstacle_parameters(self, base_frame=self.model.base_frame)
         self._pending = []       # parameters set since the last step (they apply at a step)
+        self._published_stamp = -math.inf
         self.add_post_set_parameters_callback(lambda changed: self._pending.extend(changed))
         self.time_step, self.lockstep = values['time_step'], values['lockstep']
         self.sim = ArmSimulation(
@@ -110,7 +114,8 @@ class ArmSimNode(Node):
             gravity=values['gravity'], solver_iterations=values['solver_iterations'],
             solver=values['solver'], gui=values['gui'],
             urdf_directory=urdf_directory(robot_values),
-            initial_positions=np.array(values['initial_positions'], dtype=float))
+            initial_positions=np.array(values['initial_positions'], dtype=float),
+            drive=self._drive_model(values))
         robot.held_table.resolve({f'held_positions.{joint}': value for joint, value
                                   in self.sim.held_positions.items()
                                   if f'held_positions.{joint}' in robot.held_table.table})
@@ -192,7 +197,14 @@ class ArmSimNode(Node):
         modes = [p.value for p in self._pending if p.name == 'control_mode']
         return modes[-1] if modes else self.control_mode
 
+    @staticmethod
+    def _drive_model(values: dict) -> DriveSettings:
+        return with_preset(values['drive_preset'], **{name: values[name] for name in FIGURES})
+
     def _apply_changes(self) -> None:
+        if any(parameter.name in FIGURES or parameter.name == 'drive_preset'
+               for parameter in self._pending):
+            self.sim.set_drive(self._drive_model(self.parameters.values))
         appliers = {'solver_iterations': self.sim.set_solver_iterations,
                     'gravity': self.sim.set_gravity,
                     'gravity_compensation': self.sim.set_gravity_compensation,
@@ -315,12 +327,24 @@ class ArmSimNode(Node):
                 else:
                     self.warnings.warn(kind, text)
         else:
-            self.sim.step(self.intake.command(timeout))
+            command = self.intake.command(timeout)
+            self.sim.step(command)
+            # In lock-step an answer buys one new state: the drives' next (their rate may be
+            # below the physics'), each step with the same command.
+            while self.lockstep and not self._new_state():
+                self.sim.step(command)
         self.scene.follow()   # obstacles fixed in moving links ride along
         self.handshake.stepped(self.control_mode)
-        self.publish_state()
+        if self.control_mode == 'pliant' or self._new_state():
+            self.publish_state()
+        elif self._listened()[0]:
+            self.clock_pub.publish(self.messages.clock(self.sim.time))
         if self.control_mode == 'pliant':
             self.follower.stepped(started, time.time())
+
+    def _new_state(self) -> bool:
+        """Whether the drives sent a state after the last step that was not published yet."""
+        return self.sim.sends_state() and self.sim.reading.stamp > self._published_stamp
 
     def _on_timer(self) -> None:
         for _ in range(self.pacing.due(self.sim.steps)):
@@ -343,15 +367,25 @@ class ArmSimNode(Node):
         return self._listeners
 
     def publish_state(self) -> None:
-        """Publish joint_states (every joint), /clock and the hand pose, in simulation time."""
-        stamp = self.sim.time
+        """Publish joint_states (every joint), /clock and the hand pose, in simulation time.
+
+        With a drive model the controlled joints are as the drives sent them (stamped when
+        measured, rounded to the encoders); the hand pose is always the true, present one.
+        """
+        now = self.sim.time
         _, position, velocity, effort = self.sim.robot_joint_state()
+        stamp = now
+        if self.sim.drive is not None and self.control_mode == 'velocity':
+            reading, dof = self.sim.reading, self.sim.dof
+            stamp = reading.stamp
+            position[:dof], velocity[:dof] = reading.positions, reading.velocities
         clock, pose = self._listened()       # (converting them costs: only for listeners)
         if clock:
-            self.clock_pub.publish(self.messages.clock(stamp))
+            self.clock_pub.publish(self.messages.clock(now))
         self.state_pub.publish(self.messages.joint_state(stamp, position, velocity, effort))
+        self._published_stamp = stamp
         if pose:
-            self.pose_pub.publish(self.messages.pose(stamp, *self.sim.tip_pose()))
+            self.pose_pub.publish(self.messages.pose(now, *self.sim.tip_pose()))
 
     def shutdown(self) -> None:
         """Release PyBullet."""

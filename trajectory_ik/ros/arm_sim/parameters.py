@@ -40,6 +40,7 @@ from trajectory_ik.sim.command_groups import command_groups
 from trajectory_ik.sim.command_groups import CommandGroup
 from trajectory_ik.sim.command_groups import DEFAULT_GROUP
 from trajectory_ik.sim.command_groups import group_chains
+from trajectory_ik.sim.drive_model import PRESETS
 from trajectory_ik.sim.pliant.drive import OFFSET_SOURCES
 
 
@@ -50,7 +51,7 @@ CONTROL_MODES = ('velocity', 'pliant')
 
 @dataclass
 class ArmSimOptions:
-    """Command groups, physics, pacing, the drive and pliant tracking of the simulated arm."""
+    """Command groups, physics, pacing, the drives and pliant tracking of the simulated arm."""
 
     controllers: list = setting(
         [DEFAULT_GROUP], 'command groups (velocity controllers): each takes '
@@ -84,6 +85,26 @@ class ArmSimOptions:
     command_timeout: float = setting(
         0.1, 'hold still when no command (pliant mode: no joint reference) came for this long '
         '(wall time) [s]', low=0.0, strict_low=True, high=3600.0)
+    drive_preset: str = setting(
+        'ideal', "velocity mode: the drives of a real arm, from the makers' figures: ideal (a "
+        'perfect velocity source) | ur_like (UR e-Series) | franka_like (Franka FCI); each drive '
+        "figure below that is not 0 replaces the preset's", choices=tuple(PRESETS))
+    command_delay: float = setting(
+        0.0, 'drive: from the drive sampling a command to its effect [s], one number or one per '
+        'joint', kind='double or double[]', per_joint=True, low=0.0, high=1.0)
+    state_delay: float = setting(
+        0.0, 'drive: from measuring a state to publishing it (its stamp is the measurement) [s]',
+        low=0.0, high=1.0)
+    velocity_time_constant: float = setting(
+        0.0, "drive: the joint velocity's first-order lag behind the command [s], one number or "
+        'one per joint', kind='double or double[]', per_joint=True, low=0.0, high=10.0)
+    encoder_resolution: float = setting(
+        0.0, 'drive: the step the published positions are rounded to [rad or m] (velocities are '
+        'then differenced from them), one number or one per joint', kind='double or double[]',
+        per_joint=True, low=0.0, high=1.0)
+    drive_rate: float = setting(
+        0.0, 'drive: commands sampled and joint states published per second [Hz]; 0: every '
+        'time_step', low=0.0, high=1e6)
     control_mode: str = setting(
         'velocity', 'velocity (stiff servos take the commands) | pliant (soft joints follow '
         'ik_controller/joint_reference plus an offset torque)', choices=CONTROL_MODES)

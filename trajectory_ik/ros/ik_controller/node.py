@@ -33,6 +33,7 @@ from trajectory_ik.ros import names
 from trajectory_ik.ros.ik_controller.joint_states import JointStateInput
 from trajectory_ik.ros.ik_controller.joint_states import LockstepTicks
 from trajectory_ik.ros.ik_controller.joint_states import MeasuredJoints
+from trajectory_ik.ros.ik_controller.loop_health import LoopHealth
 from trajectory_ik.ros.ik_controller.outputs import controller_diagnostics
 from trajectory_ik.ros.ik_controller.outputs import ControllerOutputs
 from trajectory_ik.ros.ik_controller.outputs import PATH_EVERY
@@ -152,6 +153,7 @@ class IKControllerNode(Node):
         self.last_result = None
         self._ticks = 0
         self.tick_times = TickTimes()
+        self.health = LoopHealth(self.controller.dt)
         self._create_topics()
         listeners = self.outputs.command_pub.get_subscription_count
         self.lockstep_ticks = LockstepTicks(self.measured, listeners) if self.lockstep else None
@@ -274,7 +276,9 @@ class IKControllerNode(Node):
             return
         self.state = self.references.collect(self.state)
         first = not controller.seeded
-        result = controller.tick(now, measured.q)
+        stamp = self._stamp_of_state(now)
+        result = controller.tick(now, measured.q, stamp=stamp)
+        self.health.commanded(now, 0.0 if stamp is None else now - stamp)
         if first:
             self._resolve_rest_pose()
         self.state, warning = state_after_tick(result, self.state,
@@ -287,11 +291,20 @@ class IKControllerNode(Node):
         self._ticks += 1
         if self.progress.active is not None:
             self.outputs.statuses(self.progress.observe(
-                result.tracking_error, now, not controller.reference_moving(now),
-                self.collision.closest))
+                result, now, not controller.reference_moving(now), self.collision.closest))
         if self._ticks % PATH_EVERY == 0 and previous is not None:
             self.outputs.paths.add(now, previous.reference, result.measured_pose)  # r_n, f(q_n)
         self.outputs.references.publish(now, self.controller.dt, result)
+
+    def _stamp_of_state(self, now: float):
+        """The joint state's stamp, when it is in the clock the controller runs on.
+
+        Not zero, not in the future, not older than the timeout (it tells the loop's delay).
+        """
+        stamp = self.measured.stamp
+        if stamp is None or not 0.0 <= now - stamp <= self.measured.timeout:
+            return None
+        return stamp
 
     def _collision_usable(self, now: float) -> bool:
         """Whether the tick may go on: avoidance off, or built (taken over here when new)."""
@@ -360,20 +373,47 @@ class IKControllerNode(Node):
     # -- outputs --------------------------------------------------------------------------------
 
     def publish_zero(self) -> None:
-        """Command the arm to stop: zero velocity (or, on a position interface, to hold)."""
-        self.outputs.stop(self.controller.theta if self.controller.seeded else self.measured.q)
+        """Command the arm to stop: zero velocity (or, on a position interface, to hold).
+
+        With ``max_joint_jerk`` set, each call is the next command of a ramp to zero within the
+        limits (:meth:`TrackingController.halt`).
+        """
+        if self.outputs.position_interface or not self.controller.command_rate.active:
+            self.outputs.stop(self.controller.theta if self.controller.seeded
+                              else self.measured.q)
+        else:
+            self.outputs.command(self.controller.halt())
 
     def _publish_diagnostics(self) -> None:
+        warning = self.health.warning()
+        if warning:
+            self.get_logger().warning(warning)
+        compensation = self.controller.compensation
+        health = self.health.figures(compensation.response.estimate, compensation.lead)
         self.outputs.diagnostics(controller_diagnostics(
             self.state, self.model.robot_name, stamp=self.get_clock().now().to_msg(),
             joint_state_timeout=self.measured.timeout, last_warning=self.warnings.latest,
             tick_times=self.tick_times.take(), timer_ticks=self.periods.ticks,
             missed_periods=self.periods.missed_periods, result=self.last_result,
-            extra=avoidance_diagnostics(self.collision)))
+            extra={**health, **avoidance_diagnostics(self.collision)}))
 
     def shutdown(self) -> None:
-        """Send the final stop command and give DDS a moment to deliver it."""
-        self.publish_zero()
+        """Stop the arm and give DDS a moment to deliver the last command.
+
+        With ``max_joint_jerk`` set the stop ramps to zero within the limits, one command a
+        control period, for at most the rate limiter's ``stop_time()``; then zero.
+        """
+        rate = self.controller.command_rate
+        if rate.active and not self.outputs.position_interface:
+            period = self.controller.dt
+            start = time.monotonic()
+            deadline = start + rate.stop_time() + period
+            sent = 0
+            while not rate.at_rest and time.monotonic() < deadline:
+                self.outputs.command(self.controller.halt())
+                sent += 1
+                time.sleep(max(start + sent * period - time.monotonic(), 0.0))
+        self.outputs.stop(self.controller.theta if self.controller.seeded else self.measured.q)
         self.outputs.command_pub.wait_for_all_acked(rclpy.duration.Duration(seconds=0.5))
 
 

@@ -1,0 +1,131 @@
+"""At the edge of what it can do, the arm rests: out of reach, at a joint limit, at the safety
+distance of collision avoidance (lock-step, exact).
+
+Each case sends the hand along a straight line to a point it cannot reach and holds it there;
+during the last held second the joints must travel less than 0.01 rad in all, with no command
+changing sign. Then the reference comes back where it can be reached, and the hand follows.
+"""
+import os
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from lockstep_harness import run_lockstep
+from robot_corpus import ROBOTS
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core import CollisionAvoidance
+from trajectory_ik.core import Obstacle
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
+from trajectory_ik.demo import example_paths as paths
+from trajectory_ik.sim import ArmSimulation
+from trajectory_ik.sim import SimulatedObstacles
+
+HELD_S = 2.0
+BACK_S = 3.0
+IIWA = next(robot for robot in ROBOTS if robot.name == 'kuka_iiwa')
+
+
+def arm7(limits=None):
+    """The bundled arm, optionally with one joint's limits replaced: (name, lower, upper)."""
+    path = bundled.urdf_path('arm7')
+    if limits is None:
+        return RobotModel.from_file(path)
+    name, lower, upper = limits
+    with open(path, encoding='utf-8') as f:
+        xml = f.read()
+    start = xml.index(f'<joint name="{name}"')
+    end = xml.index('</joint>', start)
+    joint = xml[start:end]
+    old = joint[joint.index('<limit'):joint.index('/>', joint.index('<limit')) + 2]
+    new = old.replace(old[old.index('lower'):old.index('velocity')],
+                      f'lower="{lower}" upper="{upper}" ')
+    model = RobotModel(xml[:start] + joint.replace(old, new) + xml[end:])
+    model.urdf_directory = os.path.dirname(path)
+    return model
+
+
+def beyond_reach(model: RobotModel, q: np.ndarray, margin: float) -> np.ndarray:
+    """A point ``margin`` [m] beyond the longest the arm could reach, straight out (level)."""
+    pin.forwardKinematics(model.model, model.data, np.zeros(model.model.nq))
+    origins = [model.data.oMi[k].translation for k in range(1, model.model.njoints)]
+    origins.append(model.forward_kinematics(np.zeros(model.dof)).translation)
+    longest = sum(np.linalg.norm(b - a) for a, b in zip(origins, origins[1:]))
+    hand = model.forward_kinematics(q).translation
+    shoulder = origins[0]
+    out = hand - shoulder
+    out[2] = 0.0
+    out /= np.linalg.norm(out)
+    return shoulder + out * (longest + margin)
+
+
+def rest_and_return(model, start, far, avoidance=None, obstacles=()):
+    """Out to ``far`` and held, then back: (record, the held second, the end of the return)."""
+    hand = model.forward_kinematics(start).translation
+    out = paths.line(hand, far, speed=0.3, ramp=0.3)
+    controller = TrackingController(model, 0.001, collision_avoidance=avoidance)
+    returned = {}
+    with ArmSimulation(model, initial_positions=start) as sim:
+        SimulatedObstacles(sim).set_obstacles(list(obstacles))
+        held_until = out[0][-1] + 0.1 + HELD_S
+
+        def on_tick(k, t):
+            if k == 0:
+                controller.tick(t, sim.joint_positions())
+                controller.set_trajectory(t + 0.1, *out[:2], linear_velocities=out[2])
+            elif 'end' not in returned and t >= held_until:
+                here = model.forward_kinematics(controller.theta).translation
+                back = paths.line(here, hand, speed=0.3, ramp=0.3)
+                controller.set_trajectory(t, np.r_[0.0, back[0]], np.vstack([here, back[1]]),
+                                          linear_velocities=np.vstack([[0, 0, 0], back[2]]))
+                returned['end'] = t + back[0][-1]
+        record = run_lockstep(controller, sim, held_until + BACK_S, on_tick=on_tick)
+    held = (record.times > held_until - 1.0) & (record.times <= held_until)
+    return record, held, returned['end']
+
+
+def assert_rests_then_follows(record, held, back_end, hand):
+    positions, commands = record.positions[held], record.commands[held]
+    travel = np.abs(np.diff(positions, axis=0)).sum(axis=0)
+    assert travel.max() < 0.01, travel
+    signs = np.sign(np.where(np.abs(commands) > 1e-9, commands, 0.0))
+    flips = np.sum((signs[1:] * signs[:-1]) < 0, axis=0)
+    assert flips.max() == 0, flips
+    assert record.errors[held].min() > 0.01          # it was really held back
+    after = record.times > back_end + 0.2
+    assert record.errors[after].max() < 1e-4          # and follows once it can
+    assert np.linalg.norm(record.actual[-1] - hand) < 1e-4
+
+
+@pytest.mark.parametrize('name', ['arm7', 'kuka_iiwa'])
+def test_out_of_reach_the_arm_rests_stretched_toward_the_reference(name):
+    if name == 'arm7':
+        model, start = arm7(), bundled.ready_pose('arm7', 7)
+    else:
+        model, start = RobotModel.from_file(IIWA.urdf_path), np.array(IIWA.start)
+    far = beyond_reach(model, start, 0.35)
+    record, held, back_end = rest_and_return(model, start, far)
+    assert_rests_then_follows(record, held, back_end, model.forward_kinematics(start).translation)
+    # Stretched toward it: nearer than it started, by most of what it could reach out.
+    start_distance = np.linalg.norm(far - model.forward_kinematics(start).translation)
+    assert record.errors[held].max() < start_distance - 0.15
+
+
+def test_at_a_joint_limit_the_arm_rests():
+    start = bundled.ready_pose('arm7', 7)
+    model = arm7(('joint_a4', 1.4, 1.6))         # the elbow may hardly open
+    hand = model.forward_kinematics(start).translation
+    record, held, back_end = rest_and_return(model, start, hand + [0.25, 0.0, 0.0])
+    assert_rests_then_follows(record, held, back_end, hand)
+    assert record.positions[held][:, 3].min() >= 1.4 - 1e-6
+
+
+def test_at_the_safety_distance_the_arm_rests():
+    model, start = arm7(), bundled.ready_pose('arm7', 7)
+    hand = model.forward_kinematics(start).translation
+    wall = Obstacle('box', (0.05, 0.6, 0.6), (hand[0] + 0.12, hand[1], hand[2]), id=1)
+    avoidance = CollisionAvoidance(model, obstacles=[wall])
+    record, held, back_end = rest_and_return(model, start, hand + [0.3, 0.0, 0.0],
+                                             avoidance=avoidance, obstacles=[wall])
+    assert_rests_then_follows(record, held, back_end, hand)

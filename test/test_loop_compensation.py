@@ -1,0 +1,113 @@
+"""A controller that compensates for an arm that answers late and softly (lock-step, exact).
+
+The arm is arm_sim's drive model (:mod:`trajectory_ik.sim.drive_model`) with the makers'
+presets; the hand draws two laps of a 4 cm circle at 0.1 m/s, and is judged on the second (the
+first is where the loop's delay and lag are measured), against the ideal arm on the same lap.
+"""
+import dataclasses
+import functools
+
+import numpy as np
+import pytest
+
+from lockstep_harness import run_lockstep
+from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core import ControllerSettings
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
+from trajectory_ik.demo import example_paths as paths
+from trajectory_ik.sim import ArmSimulation
+from trajectory_ik.sim.drive_model import PRESETS
+
+ARM = RobotModel.from_file(bundled.urdf_path('arm7'))
+READY = bundled.ready_pose('arm7', 7)
+TIMES, POSITIONS, VELOCITIES = paths.circle(ARM.forward_kinematics(READY).translation,
+                                            radius=0.04, speed=0.1, turns=2)
+START = 0.5
+SECOND_LAP = (START + TIMES[-1] / 2, START + TIMES[-1])
+#: The control period on each drive: its own rate.
+PERIODS = {'ideal': 0.001, 'ur_like': 0.002, 'franka_like': 0.001}
+
+
+def scaled(preset: str, factor: float):
+    """The preset with its delays and lag times ``factor``."""
+    drive = PRESETS[preset]
+    return dataclasses.replace(drive, command_delay=drive.command_delay * factor,
+                               state_delay=drive.state_delay * factor,
+                               velocity_time_constant=drive.velocity_time_constant * factor)
+
+
+@dataclasses.dataclass
+class Run:
+    rms: float           # over the second lap [m]
+    largest: float       # over the whole run [m]
+    roughness: float     # RMS of the commands' second differences, second lap [rad/s]
+    estimate: object     # the controller's ResponseEstimate at the end
+    controller: TrackingController
+
+
+@functools.lru_cache(maxsize=None)
+def circle(preset: str, mode: str, factor: float = 1.0, **settings) -> Run:
+    dt = PERIODS[preset]
+    settings = ControllerSettings(latency_compensation=mode, **settings)
+    controller = TrackingController(ARM, dt, settings)
+    with ArmSimulation(ARM, initial_positions=READY, drive=scaled(preset, factor)) as sim:
+        def on_tick(k, t):
+            if not controller.seeded:   # the drive's first state
+                controller.tick(t, sim.reading.positions)
+                controller.set_trajectory(t + START, TIMES, POSITIONS,
+                                          linear_velocities=VELOCITIES)
+        record = run_lockstep(controller, sim, START + TIMES[-1] + 0.5, on_tick=on_tick)
+    lap = (record.times > SECOND_LAP[0]) & (record.times < SECOND_LAP[1])
+    commands = record.commands[lap][::int(round(dt / 0.001))]   # one per control period
+    return Run(rms=float(np.sqrt(np.mean(record.errors[lap] ** 2))),
+               largest=float(record.errors.max()),
+               roughness=float(np.sqrt(np.mean(np.diff(commands, 2, axis=0) ** 2))),
+               estimate=controller.compensation.response.estimate, controller=controller)
+
+
+@pytest.mark.parametrize('preset, factor', [('ur_like', 1.0), ('franka_like', 1.0),
+                                            ('ur_like', 3.0), ('franka_like', 3.0)])
+def test_the_delay_and_the_lag_are_measured_from_the_commands_and_the_states(preset, factor):
+    """Uncompensated, so the commands are the plain controller's: what the drive really does."""
+    drive = scaled(preset, factor)
+    estimate = circle(preset, 'off', factor).estimate
+    assert estimate is not None
+    # The state's delay is in the stamp, not in the loop: only the command's is measured.
+    assert estimate.delay == pytest.approx(drive.command_delay, abs=0.1e-3)
+    assert estimate.time_constant == pytest.approx(drive.velocity_time_constant, rel=0.05)
+
+
+def test_on_the_ideal_arm_nothing_is_measured_and_nothing_changes():
+    measured, off = circle('ideal', 'measured'), circle('ideal', 'off')
+    estimate = measured.estimate
+    assert estimate is None or estimate.delay + estimate.time_constant < 0.25e-3
+    assert measured.controller.compensation.lead == 0.0
+    assert measured.rms == pytest.approx(off.rms, rel=1e-6)
+
+
+@pytest.mark.parametrize('preset, within', [('ur_like', 1.5), ('franka_like', 1.2)])
+def test_compensated_the_circle_is_within_the_target_of_the_ideal_arm(preset, within):
+    ideal = circle('ideal', 'off').rms
+    compensated, plain = circle(preset, 'measured'), circle(preset, 'off')
+    assert compensated.rms <= within * ideal, (compensated.rms, ideal)
+    assert plain.rms > 50 * compensated.rms        # what compensation buys
+
+
+def test_fixed_values_compensate_as_well_as_measured_ones():
+    drive = PRESETS['ur_like']
+    fixed = circle('ur_like', 'fixed', loop_delay=drive.command_delay,
+                   drive_time_constant=drive.velocity_time_constant)
+    assert fixed.controller.compensation.response.estimate is not None   # measured meanwhile
+    assert fixed.rms <= 1.5 * circle('ideal', 'off').rms
+
+
+@pytest.mark.parametrize('preset, factor', [('ur_like', 0.5), ('ur_like', 3.0),
+                                            ('franka_like', 0.5), ('franka_like', 3.0)])
+def test_stable_without_oscillation_from_half_to_three_times_the_presets(preset, factor):
+    compensated, plain = circle(preset, 'measured', factor), circle(preset, 'off', factor)
+    assert compensated.rms < 0.1 * plain.rms
+    # Never worse than uncompensated, not even while it measures (the first lap) ...
+    assert compensated.largest <= 1.01 * plain.largest
+    # ... and the commands no rougher than the plain controller's: nothing rings.
+    assert compensated.roughness <= 1.2 * plain.roughness

@@ -1,0 +1,156 @@
+"""Commanding for the moment a command takes effect, on an arm that answers late and softly.
+
+The controller's command reaches a real arm's joints some time L after it is sent (transport,
+the drive's cycle, the age of the state it was computed from), and the joint velocity follows it
+with a lag τ. Uncompensated, the hand trails its reference by about v·(L + τ). Knowing L and τ
+(measured by :class:`~.loop_response.LoopResponse`, or fixed by the settings),
+:class:`LoopCompensation` makes the controller:
+
+* aim the virtual trajectory at the reference L ahead: the tick at time t samples traj(t + L +
+  Δt), so the arm, L behind its commands, is where the reference is when it gets there (the
+  *lead*, eased in and out at :data:`LEAD_SLEW` so that a new estimate never makes the
+  reference jump);
+* feed the lag's inverse forward: u = ω + g·(ω_n − ω_{n−1}) with g = 1/(e^{Δt/τ} − 1), the
+  exact inverse of a first-order lag over a period the command is held for (about τ·dω/dt),
+  so the velocity that comes out of the lag is ω at the end of each period; within it, the
+  velocity still trails by τ − g·Δt on average, which the lead takes in too;
+* compare the measured joints with the virtual trajectory where it was when they were measured
+  (:meth:`theta_at` the measurement's time minus L), not where it is now: the joint feedback
+  then corrects only what really went astray, and the state it corrects is the present one
+  predicted from the delayed measurement.
+
+With no delay and no lag (the ideal arm) all three are what the controller did without them.
+
+Units: seconds, radians.
+"""
+from __future__ import annotations
+
+from bisect import bisect_right
+import math
+from typing import Optional
+
+import numpy as np
+
+from trajectory_ik.core.loop_response import agrees
+from trajectory_ik.core.loop_response import LoopResponse
+
+#: The lead and the lag in use move toward new values at most at this rate [s per s]: the
+#: reference then runs at most 10 % fast or slow while the lead changes ...
+LEAD_SLEW = 0.1
+#: ... and within it they settle with this time constant [s].
+SETTLE_S = 0.2
+#: A measured τ is taken up when it is this share away from the one in use.
+RETUNE_LAG = 0.1
+#: Below this share of a period a measured delay or lag is taken as none (the ideal arm).
+NEGLIGIBLE = 0.25
+#: The virtual trajectory is kept this long, for the feedback's look-up [s].
+HISTORY_S = 0.25
+#: The ways a compensation can be set (``latency_compensation``).
+MODES = ('measured', 'fixed', 'off')
+
+
+def ease(change: float, elapsed: float) -> float:
+    """The part of ``change`` [s] taken over ``elapsed`` [s].
+
+    Toward it with the time constant :data:`SETTLE_S`, at most at :data:`LEAD_SLEW`.
+    """
+    most = LEAD_SLEW * elapsed
+    return min(max(change * -math.expm1(-elapsed / SETTLE_S), -most), most)
+
+
+class LoopCompensation:
+    """The lead, the lag's inverse and the delayed comparison (see the module docstring).
+
+    Args:
+        dof: the number of joints.
+        dt: the control period Δt [s].
+
+    Attributes:
+        response: the :class:`LoopResponse` measuring the loop.
+        lead: the lead L in use [s]; lag: the lag τ in use [s].
+        state_age: how old the last measurement was when it was used [s].
+        in_use: the measured :class:`~.loop_response.ResponseEstimate` the lead and lag follow.
+    """
+
+    def __init__(self, dof: int, dt: float):
+        self.dt = dt
+        self.response = LoopResponse(dof)
+        self.lead = 0.0
+        self.lag = 0.0
+        self.state_age = 0.0
+        self.in_use = None
+        self._times: list = []
+        self._thetas: list = []
+
+    def wanted(self, mode: str, fixed_delay: float, fixed_lag: float) -> tuple:
+        """``(L + τ, τ)`` the settings ask for: measured, fixed, or none [s]."""
+        if mode == 'off':
+            return 0.0, 0.0
+        if mode == 'fixed':
+            return fixed_delay + fixed_lag, fixed_lag
+        estimate = self.response.estimate
+        if estimate is None:
+            return 0.0, 0.0
+        # The split of L + τ into L and τ is second order for the hand (it moves the lead and
+        # the lag's inverse the opposite ways), and each change costs a transient: a new τ is
+        # taken up only when it is another. L + τ itself follows every estimate.
+        if self.in_use is None or not agrees(estimate, self.in_use, RETUNE_LAG):
+            self.in_use = estimate
+        negligible = NEGLIGIBLE * self.dt
+        total = estimate.delay + estimate.time_constant
+        lag = self.in_use.time_constant
+        return (total if total > negligible else 0.0, lag if lag > negligible else 0.0)
+
+    def update(self, mode: str, fixed_delay: float, fixed_lag: float, elapsed: float,
+               age: float) -> None:
+        """Before a tick: the measurement's ``age`` [s]; ease the lead toward what is wanted.
+
+        Args:
+            mode: one of :data:`MODES`.
+            fixed_delay: L when fixed [s].
+            fixed_lag: τ when fixed [s].
+            elapsed: the time since the last tick [s].
+            age: how old the measurement is (now minus its stamp) [s].
+        """
+        self.state_age = max(age, 0.0)
+        total, lag = self.wanted(mode, fixed_delay, fixed_lag)
+        elapsed = max(elapsed, 0.0)
+        # Eased in: a lag's inverse switched on at once would jolt the command, and a lead that
+        # jumps shifts the reference under the arm.
+        self.lag += ease(lag - self.lag, elapsed)
+        lead = total - (self.lag_gain() * self.dt if self.lag > 0.0 else 0.0)
+        self.lead += ease(lead - self.lead, elapsed)
+
+    def restart(self) -> None:
+        """The virtual trajectory starts afresh (a resync): forget its past and the commands'."""
+        self.response.reset()
+        self._times.clear()
+        self._thetas.clear()
+
+    def record(self, t: float, theta: np.ndarray) -> None:
+        """θ_n at tick time ``t`` [s], for :meth:`theta_at`."""
+        if self._times and t <= self._times[-1]:   # time went back: a new run
+            self.restart()
+        self._times.append(t)
+        self._thetas.append(theta.copy())
+        if len(self._times) > 64 and self._times[0] < t - 2.0 * HISTORY_S:
+            cut = bisect_right(self._times, t - HISTORY_S) - 1
+            del self._times[:cut], self._thetas[:cut]
+
+    def theta_at(self, t: float, current: np.ndarray) -> np.ndarray:
+        """The virtual trajectory at time ``t`` [s] (interpolated; ``current`` past its end)."""
+        times = self._times
+        if not times or t >= times[-1]:
+            return current
+        k = bisect_right(times, t)
+        if k == 0:
+            return self._thetas[0]
+        t0, t1 = times[k - 1], times[k]
+        share = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+        return self._thetas[k - 1] + share * (self._thetas[k] - self._thetas[k - 1])
+
+    def lag_gain(self, period: Optional[float] = None) -> float:
+        """The share g = 1/(e^{Δt/τ} − 1) of ω's change fed forward (0 without a lag)."""
+        if not self.lag > 0.0:
+            return 0.0
+        return 1.0 / math.expm1((period or self.dt) / self.lag)
