@@ -81,6 +81,7 @@ if ROOT not in sys.path:
 import big_robot  # noqa: E402  (bench/, on the path above)
 from collision_bench import bench_collision  # noqa: E402
 import corpus_bench  # noqa: E402
+import drive_bench  # noqa: E402
 import footprint  # noqa: E402
 import pliant_real_time  # noqa: E402
 import rate_ratio  # noqa: E402
@@ -98,8 +99,8 @@ from trajectory_ik.demo.run import stop_nodes  # noqa: E402
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 BASE_DOMAIN = int(os.environ.get('ROS_DOMAIN_ID', str(100 + os.getpid() % 90)))
 SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup',
-            'view', 'collision', 'memory', 'big_robot', 'pliant_real_time', 'rate_ratio',
-            'corpus')
+            'view', 'collision', 'memory', 'big_robot', 'pliant_real_time', 'drives',
+            'rate_ratio', 'corpus')
 # The order they run in: the short, timing-sensitive ones first, the 60 s sustained rate last.
 # On this shared VM, a minute or more of both cores busy slowed what ran after it by up to 1.5×
 # (the closed loop: 7.5× real time after it, 10–11× before it, in the same session).
@@ -107,7 +108,7 @@ SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 
 # are ratios to a floor measured in its own rounds, so what ran before it matters less to it.
 # corpus (about seven minutes, mostly 1 kHz processes, its ratios from its own rounds too) last.
 RUN_ORDER = ('ik_step', 'big_robot', 'collision', 'closed_loop', 'latency', 'accuracy',
-             'startup', 'memory', 'pliant_real_time',
+             'startup', 'memory', 'pliant_real_time', 'drives',
              'controller_tick', 'view', 'rate_ratio', 'corpus')
 COMMAND_TOPIC = '/forward_velocity_controller/commands'
 ARM = 'arm7'
@@ -924,6 +925,7 @@ def table(results: dict) -> str:
     pliant_real_time.table_rows(HARNESS, results, add)
     rate_ratio.table_rows(HARNESS, results, add)
     corpus_bench.table_rows(HARNESS, results, add)
+    drive_bench.table_rows(HARNESS, results.get('drives', {}), add)
     head = ['| item | figure | ours | baseline / peers (same run) | target |',
             '| --- | --- | --- | --- | --- |']
     per_robot = corpus_bench.robot_table(results, fmt)
@@ -1019,7 +1021,8 @@ def main(argv=None) -> int:
         'pliant_real_time': lambda: pliant_real_time.bench_pliant_real_time(
             HARNESS, args.quick, log_dir),
         'rate_ratio': lambda: rate_ratio.bench_rate_ratio(HARNESS, model, args.quick, log_dir),
-        'corpus': lambda: corpus_bench.bench_corpus(HARNESS, args.quick, log_dir)}
+        'corpus': lambda: corpus_bench.bench_corpus(HARNESS, args.quick, log_dir),
+        'drives': lambda: drive_bench.bench_drives(HARNESS, args.quick, log_dir)}
     failures = {}
     for name in RUN_ORDER:
         if name not in chosen:

@@ -13,7 +13,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, 'bench', 'run_all.py')
 SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup',
             'view', 'collision', 'memory', 'big_robot', 'pliant_real_time', 'rate_ratio',
-            'corpus')
+            'corpus', 'drives')
 
 
 def numbers(value):

@@ -1,5 +1,6 @@
-"""At the edge of what it can do, the arm rests: out of reach, at a joint limit, at the safety
-distance of collision avoidance (lock-step, exact).
+"""At the edge of what it can do, the arm rests (lock-step, exact).
+
+Out of reach, at a joint limit, at the safety distance of collision avoidance.
 
 Each case sends the hand along a straight line to a point it cannot reach and holds it there;
 during the last held second the joints must travel less than 0.01 rad in all, with no command

@@ -286,7 +286,10 @@ def test_diagnostics_topic_reports_the_node(ros_context):
         assert values['state'] == 'holding' and status.level == DiagnosticStatus.OK
         assert values['last_warning'].startswith("trajectory rejected: frame_id 'map'")
         assert values['timer_ticks'] == str(rig.node.periods.ticks)   # every period counted
-        assert int(values['missed_periods']) >= 0
+        # The rig's /clock advances one period a step: no period is missed, each is one.
+        assert values['missed_periods'] == '0' and values['missed_periods_last_s'] == '0'
+        assert values['command_period_max_ms'] == '1.000'
+        assert values['command_period_p99_ms'] == '1.000'
         assert float(values['tick_time_mean_ms']) > 0.0
         assert float(values['tick_time_max_ms']) >= float(values['tick_time_mean_ms'])
         for key, value in (('smallest_singular_value', result.smallest_singular_value),

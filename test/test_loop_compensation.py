@@ -71,7 +71,7 @@ def circle(preset: str, mode: str, factor: float = 1.0, **settings) -> Run:
 def test_the_delay_and_the_lag_are_measured_from_the_commands_and_the_states(preset, factor):
     """Uncompensated, so the commands are the plain controller's: what the drive really does."""
     drive = scaled(preset, factor)
-    estimate = circle(preset, 'off', factor).estimate
+    estimate = circle(preset, 'none', factor).estimate
     assert estimate is not None
     # The state's delay is in the stamp, not in the loop: only the command's is measured.
     assert estimate.delay == pytest.approx(drive.command_delay, abs=0.1e-3)
@@ -79,7 +79,7 @@ def test_the_delay_and_the_lag_are_measured_from_the_commands_and_the_states(pre
 
 
 def test_on_the_ideal_arm_nothing_is_measured_and_nothing_changes():
-    measured, off = circle('ideal', 'measured'), circle('ideal', 'off')
+    measured, off = circle('ideal', 'measured'), circle('ideal', 'none')
     estimate = measured.estimate
     assert estimate is None or estimate.delay + estimate.time_constant < 0.25e-3
     assert measured.controller.compensation.lead == 0.0
@@ -88,8 +88,8 @@ def test_on_the_ideal_arm_nothing_is_measured_and_nothing_changes():
 
 @pytest.mark.parametrize('preset, within', [('ur_like', 1.5), ('franka_like', 1.2)])
 def test_compensated_the_circle_is_within_the_target_of_the_ideal_arm(preset, within):
-    ideal = circle('ideal', 'off').rms
-    compensated, plain = circle(preset, 'measured'), circle(preset, 'off')
+    ideal = circle('ideal', 'none').rms
+    compensated, plain = circle(preset, 'measured'), circle(preset, 'none')
     assert compensated.rms <= within * ideal, (compensated.rms, ideal)
     assert plain.rms > 50 * compensated.rms        # what compensation buys
 
@@ -99,13 +99,13 @@ def test_fixed_values_compensate_as_well_as_measured_ones():
     fixed = circle('ur_like', 'fixed', loop_delay=drive.command_delay,
                    drive_time_constant=drive.velocity_time_constant)
     assert fixed.controller.compensation.response.estimate is not None   # measured meanwhile
-    assert fixed.rms <= 1.5 * circle('ideal', 'off').rms
+    assert fixed.rms <= 1.5 * circle('ideal', 'none').rms
 
 
 @pytest.mark.parametrize('preset, factor', [('ur_like', 0.5), ('ur_like', 3.0),
                                             ('franka_like', 0.5), ('franka_like', 3.0)])
 def test_stable_without_oscillation_from_half_to_three_times_the_presets(preset, factor):
-    compensated, plain = circle(preset, 'measured', factor), circle(preset, 'off', factor)
+    compensated, plain = circle(preset, 'measured', factor), circle(preset, 'none', factor)
     assert compensated.rms < 0.1 * plain.rms
     # Never worse than uncompensated, not even while it measures (the first lap) ...
     assert compensated.largest <= 1.01 * plain.largest

@@ -22,6 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import Transform
+import numpy as np
 import pytest
 from rcl_interfaces.srv import GetParameters
 from rclpy.qos import QoSProfile
@@ -269,17 +270,20 @@ def wait_for_last_zero(executor, probe, commands, controller):
     assert controller.process.poll() is not None
 
 
-@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
-def test_controller_stopped_mid_trajectory_leaves_zero_velocity_last(signum, domain, probe,
-                                                                     executor):
-    commands = Recorder(probe, Float64MultiArray, COMMAND_TOPIC)
+def stop_mid_trajectory(signum, domain, probe, executor, *controller_args):
+    """Stop the controller with ``signum`` while it moves the arm.
+
+    Returns every command it sent and how many had come before the signal.
+    """
+    commands = Recorder(probe, Float64MultiArray, COMMAND_TOPIC,
+                        QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE))
     poses = Recorder(probe, PoseStamped, '/ik_controller/current_pose', 10)
     statuses = Statuses(probe)
     publisher = probe.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory',
                                        QoSProfile(depth=10,
                                                   reliability=ReliabilityPolicy.RELIABLE))
     with NodeProcess.node('arm_sim', domain) as sim, \
-            NodeProcess.node('ik_controller', domain, *PATIENT) as controller:
+            NodeProcess.node('ik_controller', domain, *PATIENT, *controller_args) as controller:
         sim.wait_for_line('simulating')
         controller.wait_for_line('controlling')
         spin_until(executor, lambda: poses.messages and publisher.get_subscription_count() > 0,
@@ -311,6 +315,30 @@ def test_controller_stopped_mid_trajectory_leaves_zero_velocity_last(signum, dom
         assert not is_zero(received[before - 1]), 'the arm was not moving when stopped'
         assert sim.process.poll() is None, sim.describe()
         assert_clean_exit(sim, sim.stop(signal.SIGINT))
+    return received, before
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_controller_stopped_mid_trajectory_leaves_zero_velocity_last(signum, domain, probe,
+                                                                     executor):
+    stop_mid_trajectory(signum, domain, probe, executor)
+
+
+def test_with_a_jerk_limit_the_stop_at_shutdown_ramps_within_the_limits(domain, probe,
+                                                                        executor):
+    jerk, acceleration, dt = 200.0, 2.0, 0.001
+    received, before = stop_mid_trajectory(
+        signal.SIGTERM, domain, probe, executor, '-p', f'max_joint_jerk:={jerk}',
+        '-p', f'max_joint_acceleration:={acceleration}')
+    # From the last command before the signal to the final zero: one command a period, each
+    # within the acceleration and the jerk of the one before (the finite differences a drive
+    # like Franka's checks), and more than one of them: a ramp, not a jump.
+    ramp = np.array(received[before - 3:])
+    assert len(ramp) > 5 and not np.any(ramp[-1])
+    accelerations = np.diff(ramp, axis=0) / dt
+    jerks = np.diff(accelerations, axis=0) / dt
+    assert np.abs(accelerations).max() <= acceleration * (1 + 1e-9)
+    assert np.abs(jerks).max() <= jerk * (1 + 1e-9)
 
 
 # -- start-up failures ----------------------------------------------------------------------------

@@ -188,3 +188,60 @@ def test_retuning_while_the_arm_moves(ros_context, executor):
     for a, b in pairs:
         assert_acceleration_bounded(controller.model, [omegas[a], omegas[b]],
                                     settings.max_joint_acceleration)
+
+
+def test_on_a_ur_like_drive_the_controller_measures_the_loop_and_keeps_to_the_circle(
+        ros_context, executor):
+    """arm_sim's UR-like drive (500 Hz, late, soft, quantised) and the controller at 500 Hz.
+
+    In lock-step the controller's clock is the stamps', so the state's 2 ms count in the
+    delay it measures; the hand is judged on the second of two laps.
+    """
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    sim = ArmSimNode(context=ros_context, parameter_overrides=[
+        Parameter('lockstep', value=True), Parameter('drive_preset', value='ur_like')])
+    controller = IKControllerNode(context=ros_context, parameter_overrides=[
+        Parameter('lockstep', value=True), Parameter('control_rate', value=500.0),
+        Parameter('reference_rate', value=500.0)])
+    probe = rclpy.create_node('probe', context=ros_context)
+    for node in (sim, controller, probe):
+        executor.add_node(node)
+    reference, actual, health = {}, {}, []
+
+    def keep(into):
+        def on_pose(msg):
+            into[round(time_to_seconds(msg.header.stamp), 6)] = np.array(
+                [msg.pose.position.x, msg.pose.position.y, msg.pose.position.z])
+        return on_pose
+
+    def on_diagnostics(msg):
+        health.extend({kv.key: kv.value for kv in status.values} for status in msg.status
+                      if status.name.startswith('ik_controller'))
+    probe.create_subscription(PoseStamped, '/ik_controller/reference_pose', keep(reference), 100)
+    probe.create_subscription(PoseStamped, '/arm_sim/end_effector_pose', keep(actual), 100)
+    probe.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+    publisher = probe.create_publisher(MultiDOFJointTrajectory, '/ik_controller/trajectory', 10)
+    spin_until(executor, lambda: controller.controller.seeded and sim.sim.time > 0.0
+               and publisher.get_subscription_count() > 0, timeout_s=DEADLINE_S)
+    start = controller.controller.hand_state_now(0.0).position
+    times, positions, velocities = paths.circle(start, radius=0.04, speed=0.1, turns=2)
+    publisher.publish(trajectory_message(times, positions, velocities))
+    spin_until(executor, lambda: controller.state == 'tracking', timeout_s=DEADLINE_S)
+    begin = sim.sim.time
+    spin_until(executor, lambda: sim.sim.time >= begin + times[-1] + 0.1, timeout_s=120.0)
+    count = len(health)
+    spin_until(executor, lambda: len(health) > count, timeout_s=DEADLINE_S)
+
+    second_lap = [t for t in sorted(set(reference) & set(actual))
+                  if begin + times[-1] / 2 <= t <= begin + times[-1]]
+    assert len(second_lap) > 0.9 * times[-1] / 2 / 0.002
+    errors = np.array([np.linalg.norm(reference[t] - actual[t]) for t in second_lap])
+    rms = float(np.sqrt(np.mean(errors ** 2)))
+    assert rms < 5e-6, rms        # uncompensated: about 0.3 mm (test_loop_compensation)
+    figures = health[-1]
+    assert float(figures['measured_delay_ms']) == pytest.approx(4.0, abs=0.5)   # 2 + 2 ms
+    assert float(figures['measured_lag_ms']) == pytest.approx(10.0, rel=0.1)
+    assert float(figures['state_age_ms']) == 0.0          # lock-step: now is the stamp
+    assert figures['missed_periods_last_s'] == '0'
+    assert float(figures['command_period_max_ms']) == pytest.approx(2.0, abs=1e-6)

@@ -91,11 +91,12 @@ class ControllerSettings:
         kind='double or double[]', per_joint=True, low=0.0, high=1e9)
     latency_compensation: str = setting(
         'measured', 'command for the moment the command takes effect: measured (the delay and '
-        'lag found from the commands and the states that follow them), fixed (loop_delay, '
-        'drive_time_constant), off', choices=COMPENSATION_MODES)
+        'lag found from the commands and the stamped states that follow them), fixed '
+        '(loop_delay, drive_time_constant), none', choices=COMPENSATION_MODES)
     loop_delay: float = setting(
-        0.0, 'latency_compensation fixed: the delay from a command to its effect, beyond one '
-        "period and the state's age [s]", low=0.0, high=1.0)
+        0.0, 'latency_compensation fixed: from sending a command to its effect at the joints '
+        "[s] (the state's age is taken from its stamp; in lock-step, where the controller's "
+        "clock is the stamps', the state delay counts here too)", low=0.0, high=1.0)
     drive_time_constant: float = setting(
         0.0, "latency_compensation fixed: the joint velocity's first-order lag behind its "
         'command [s]', low=0.0, high=1.0)

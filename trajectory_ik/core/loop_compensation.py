@@ -46,7 +46,7 @@ NEGLIGIBLE = 0.25
 #: The virtual trajectory is kept this long, for the feedback's look-up [s].
 HISTORY_S = 0.25
 #: The ways a compensation can be set (``latency_compensation``).
-MODES = ('measured', 'fixed', 'off')
+MODES = ('measured', 'fixed', 'none')
 
 
 def ease(change: float, elapsed: float) -> float:
@@ -84,7 +84,7 @@ class LoopCompensation:
 
     def wanted(self, mode: str, fixed_delay: float, fixed_lag: float) -> tuple:
         """``(L + τ, τ)`` the settings ask for: measured, fixed, or none [s]."""
-        if mode == 'off':
+        if mode == 'none':
             return 0.0, 0.0
         if mode == 'fixed':
             return fixed_delay + fixed_lag, fixed_lag

@@ -246,8 +246,12 @@ class ReferenceTopics:
                 self.tracking_error))
         return self._listening
 
-    def publish(self, now: float, dt: float, result) -> None:
-        """Publish what a tick at ``now`` [s] produced (a TickResult), to listeners only."""
+    def publish(self, now: float, dt: float, result, reference_at=None) -> None:
+        """Publish what a tick at ``now`` [s] produced (a TickResult), to listeners only.
+
+        ``reference_at(t)`` samples the reference where the tick aimed elsewhere (a loop that
+        answers late: its target is ahead), so that ``~/reference_pose`` is r(now + Δt).
+        """
         listening = self.listening()
         poses_due = self._ticks % self._pose_every == 0
         self._ticks += 1
@@ -260,8 +264,11 @@ class ReferenceTopics:
         if not poses_due:
             return
         if listening[1]:
-            self.reference_pose.publish(self._pose(target_stamp, result.reference.position,
-                                                   result.reference.orientation))
+            reference = result.reference
+            if reference_at is not None and abs(result.target_time - (now + dt)) > 1e-9:
+                reference = reference_at(now + dt)
+            self.reference_pose.publish(self._pose(target_stamp, reference.position,
+                                                   reference.orientation))
         if listening[2]:
             hand = result.measured_pose
             self.current_pose.publish(self._pose(seconds_to_stamp(now), hand.translation,
