@@ -106,7 +106,7 @@ def real_time_run(bench, model, preset: str, mode: str, turns: int, domain: int,
             node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
             publisher = node.create_publisher(MultiDOFJointTrajectory,
                                               '/ik_controller/trajectory', bench.reliable())
-            if not bench.spin_until(executor, lambda: len(reference) > 50
+            if not bench.spin_until(executor, lambda: len(reference) > 50 and actual
                                     and publisher.get_subscription_count() > 0, 60.0):
                 raise RuntimeError(f'{preset}/{mode}: the loop did not start')
             times, positions, velocities = circle(model, turns)
@@ -168,7 +168,7 @@ def table_rows(bench, results: dict, add) -> None:
             delay, lag = run.get('measured_delay_ms'), run.get('measured_lag_ms')
             measured = (f'; measured L {delay:.2f} ms, τ {lag:.2f} ms' if delay is not None
                         else '')
-            add(f'13. drives, {kind.replace("_", " ")}: {name}',
+            add(f'14. drives, {kind.replace("_", " ")}: {name}',
                 'RMS mm, 2nd lap of a 4 cm circle', f"{1e3 * run['rms_m']:.4f}",
                 f"{bench.fmt(run.get('vs_ideal'))}× the ideal arm{measured}",
                 f'≤ {target}× ideal' if target and kind == 'lockstep' else '')

@@ -1,11 +1,32 @@
-"""The docs stay true to the code: the parameter tables are the nodes' declarations."""
-import os
+"""The docs stay true to the code.
 
+The parameter tables are the nodes' declarations, and the README's Python examples run as
+they are written.
+"""
+import os
+import re
+import sys
+
+from conftest import test_domain_id
+from test_processes import NodeProcess
 from trajectory_ik.ros.parameter_docs import refresh
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README = os.path.join(ROOT, 'README.md')
 PARAMETERS = os.path.join(ROOT, 'docs', 'parameters.md')
+
+
+def python_examples() -> list:
+    """The README's ```python blocks, in order."""
+    with open(README, encoding='utf-8') as handle:
+        return re.findall(r'```python\n(.*?)```', handle.read(), re.S)
+
+
+def run_example(code: str, domain: int, timeout_s: float = 120.0) -> NodeProcess:
+    """Run one example as a script of its own; return the finished process."""
+    script = NodeProcess([sys.executable, '-c', code], domain)
+    script.wait(timeout_s)
+    return script
 
 
 def test_parameter_tables_match_the_declarations():
@@ -21,3 +42,27 @@ def test_readme_starts_with_the_two_commands():
         head = handle.read().splitlines()[:8]
     assert any(line.startswith('make demo') for line in head)
     assert any(line.startswith('make test') for line in head)
+
+
+def test_the_library_example_tracks_the_circle():
+    library = [code for code in python_examples() if 'rclpy' not in code]
+    assert len(library) == 1
+    script = run_example(library[0], test_domain_id())
+    assert script.process.returncode == 0, script.describe()
+    rms = float(re.search(r'RMS ([0-9.]+) mm', '\n'.join(script.stdout_lines)).group(1))
+    assert rms < 0.01, script.describe()
+
+
+def test_the_client_example_sends_a_trajectory_and_hears_it_finish():
+    client = [code for code in python_examples() if 'rclpy.init()' in code]
+    assert len(client) == 1
+    domain = test_domain_id()
+    with NodeProcess.node('arm_sim', domain) as sim, \
+            NodeProcess.node('ik_controller', domain) as controller:
+        sim.wait_for_line('simulating')
+        controller.wait_for_line('controlling')
+        script = run_example(client[0], domain)
+        assert script.process.returncode == 0, script.describe()
+        words = '\n'.join(script.stdout_lines).split()
+        assert words[0] == 'finished', script.describe()
+        assert float(words[words.index('error') + 1]) < 0.005   # m, in real time
