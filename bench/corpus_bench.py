@@ -44,8 +44,8 @@ import numpy as np
 import rate_ratio
 
 from robot_corpus import ROBOTS
-from trajectory_ik.core.avoidance_build import AvoidanceBuild
-from trajectory_ik.core.collision_settings import CollisionSettings
+from trajectory_ik.core.collision.build import AvoidanceBuild
+from trajectory_ik.core.collision.settings import CollisionSettings
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.core.xacro_description import expand_xacro

@@ -14,8 +14,8 @@ from trajectory_ik.core import ParameterError
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import solve_step
 from trajectory_ik.core import TrackingController
-from trajectory_ik.core.collision_avoidance import OVERLAP_TOLERANCE
-from trajectory_ik.core.collision_avoidance import SAFETY_SLACK
+from trajectory_ik.core.collision.avoidance import OVERLAP_TOLERANCE
+from trajectory_ik.core.collision.avoidance import SAFETY_SLACK
 from trajectory_ik.core.kernels import least_distance
 from trajectory_ik.core.tracking_controller import ControllerSettings
 from trajectory_ik.demo import example_paths as paths

@@ -11,10 +11,10 @@ from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import Obstacle
 from trajectory_ik.core import ObstacleError
 from trajectory_ik.core import RobotModel
-from trajectory_ik.core.collision_geometry import convex_hull
-from trajectory_ik.core.collision_geometry import MAX_HULL_VERTICES
-from trajectory_ik.core.collision_geometry import MIN_THICKNESS
-from trajectory_ik.core.collision_model import CollisionModel
+from trajectory_ik.core.collision.geometry import convex_hull
+from trajectory_ik.core.collision.geometry import MAX_HULL_VERTICES
+from trajectory_ik.core.collision.geometry import MIN_THICKNESS
+from trajectory_ik.core.collision.model import CollisionModel
 from trajectory_ik.sim import ArmSimulation
 from trajectory_ik.sim import SimulatedObstacles
 

@@ -19,10 +19,10 @@ from test_real_descriptions import urdf_of
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import ParameterError
 from trajectory_ik.core import RobotModel
-from trajectory_ik.core.collision_model import CollisionModel
-from trajectory_ik.core.collision_pairs import parse_link_pairs
-from trajectory_ik.core.collision_pairs import random_configurations
-from trajectory_ik.core.collision_pairs import SelfCollisionPairs
+from trajectory_ik.core.collision.model import CollisionModel
+from trajectory_ik.core.collision.pairs import parse_link_pairs
+from trajectory_ik.core.collision.pairs import random_configurations
+from trajectory_ik.core.collision.pairs import SelfCollisionPairs
 from trajectory_ik.sim import ArmSimulation
 
 MARGIN = 0.02

@@ -16,8 +16,8 @@ from trajectory_ik.core import KinematicTree
 from trajectory_ik.core import MeshError
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import RobotModelError
-from trajectory_ik.core.collision_geometry import MAX_HULL_VERTICES
-from trajectory_ik.core.collision_model import CollisionModel
+from trajectory_ik.core.collision.geometry import MAX_HULL_VERTICES
+from trajectory_ik.core.collision.model import CollisionModel
 from trajectory_ik.core.description import FIXUPS
 from trajectory_ik.core.description import urdfdom_text
 from trajectory_ik.core.description import with_resolved_meshes

@@ -25,8 +25,8 @@ from trajectory_ik.core import CollisionSettings
 from trajectory_ik.core import Obstacle
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
-from trajectory_ik.core.collision_avoidance import OVERLAP_TOLERANCE
-from trajectory_ik.core.collision_avoidance import SAFETY_SLACK
+from trajectory_ik.core.collision.avoidance import OVERLAP_TOLERANCE
+from trajectory_ik.core.collision.avoidance import SAFETY_SLACK
 
 EXAMPLES = max(10, int(os.environ.get('FUZZ_EXAMPLES', '2000')) // 10)
 DERANDOMIZE = os.environ.get('FUZZ_RANDOM', '') == ''

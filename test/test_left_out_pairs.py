@@ -13,8 +13,8 @@ from trajectory_ik.core import CollisionAvoidance
 from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
-from trajectory_ik.core.collision_model import CollisionModel
-from trajectory_ik.core.collision_pairs import SelfCollisionPairs
+from trajectory_ik.core.collision.model import CollisionModel
+from trajectory_ik.core.collision.pairs import SelfCollisionPairs
 from trajectory_ik.sim import ArmSimulation
 
 MARGIN = 0.02

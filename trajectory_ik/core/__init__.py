@@ -3,9 +3,11 @@
 Section numbers (§3 … §8) are those of the technical note the package implements (see
 docs/method.md).
 """
-from trajectory_ik.core.avoidance_build import AvoidanceBuild
-from trajectory_ik.core.collision_avoidance import CollisionAvoidance
-from trajectory_ik.core.collision_settings import CollisionSettings
+from trajectory_ik.core.collision.avoidance import CollisionAvoidance
+from trajectory_ik.core.collision.build import AvoidanceBuild
+from trajectory_ik.core.collision.obstacles import Obstacle
+from trajectory_ik.core.collision.obstacles import ObstacleSet
+from trajectory_ik.core.collision.settings import CollisionSettings
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import Declaration
 from trajectory_ik.core.declarations import setting
@@ -24,8 +26,6 @@ from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.errors import TrajectoryError
 from trajectory_ik.core.errors import TrajectoryIKError
-from trajectory_ik.core.obstacles import Obstacle
-from trajectory_ik.core.obstacles import ObstacleSet
 from trajectory_ik.core.references.hand_reference import HandReference
 from trajectory_ik.core.references.hand_reference import Waypoints
 from trajectory_ik.core.references.pose_target import PoseTargetFollower

@@ -58,12 +58,12 @@ def _norm(vector: np.ndarray) -> float:
 # Past this many periods since the last tick the arm is taken to have stopped (the node
 # commands zero when joint states go stale; the simulator holds after command_timeout).
 MAX_ELAPSED_PERIODS = 20.0
-# Beyond this, after a step, from the reference, a step is taken only if it really brings the
-# virtual hand closer (an arm at the edge of its reach, a joint limit, the safety distance
-# rests instead of creeping) [m] ...
+# Beyond this, after a step, from a reference at rest, a step is taken only if it really brings
+# the virtual hand closer (an arm at the edge of its reach, a joint limit, the safety distance
+# rests instead of creeping; a moving reference is followed as far as it can be) [m] ...
 REACH_CHECK_M = 1e-3
 # ... by at least this share of the distance it moves the hand.
-CLOSER_SHARE = 0.1
+CLOSER_SHARE = 0.2
 # Orientation counts in that distance at this many metres a radian (track_orientation).
 ORIENTATION_LENGTH_M = 0.1
 # A jog keeps its reference within this of the virtual hand, so a hand held back (a joint
@@ -86,7 +86,7 @@ class TrackingController:
         control_period: Δt [s].
         settings: initial :class:`ControllerSettings`.
         collision_avoidance: an optional
-            :class:`~trajectory_ik.core.collision_avoidance.CollisionAvoidance`, consulted
+            :class:`~trajectory_ik.core.collision.avoidance.CollisionAvoidance`, consulted
             right after each IK step (None: no collision avoidance).
 
     Attributes:
@@ -370,7 +370,8 @@ class TrackingController:
         """Whether θ_{n+1} brings the virtual hand closer to the reference than θ_n leaves it.
 
         Closer by :data:`CLOSER_SHARE` of how far it moves the hand (position, and with
-        ``track_orientation`` the angle at :data:`ORIENTATION_LENGTH_M`).
+        ``track_orientation`` the angle at :data:`ORIENTATION_LENGTH_M`): a step that creeps
+        along the edge of the reach (or a limit, or the safety distance) does not.
         """
         after = self.model.forward_kinematics(theta_next)
         moved = float(np.linalg.norm(after.translation - pose.translation))
@@ -480,7 +481,8 @@ class TrackingController:
             reference.position - pose.translation, jacobian,
             compensation.theta_at(stamp - lead, self.theta), compensation.lag_gain(),
             omega, theta_next, command)
-        if residual > REACH_CHECK_M and not self._brings_closer(reference, pose, theta_next):
+        if residual > REACH_CHECK_M and reference.resting and not self._brings_closer(
+                reference, pose, theta_next):
             # Rest where it is: the velocity brought to zero within the acceleration limit.
             speed = float(np.max(np.abs(self.omega))) if n else 0.0
             keep = max(0.0, 1.0 - acceleration * self.dt / speed) if speed > 0.0 else 0.0

@@ -1,7 +1,8 @@
 """Obstacles from ROS: visualization_msgs/MarkerArray messages and parameter-file values.
 
 :func:`apply_marker_array` applies a MarkerArray to an
-:class:`~trajectory_ik.core.obstacles.ObstacleSet` the way RViz 2 applies one to its display:
+:class:`~trajectory_ik.core.collision.obstacles.ObstacleSet` the way RViz 2 applies one to its
+display:
 markers in order, keyed by ``(ns, id)``; ADD (or MODIFY) adds or replaces, DELETE removes,
 DELETEALL removes every marker of its namespace (of every namespace when ``ns`` is empty). Only
 CUBE, SPHERE and CYLINDER markers are obstacles; other types, markers with non-finite numbers
@@ -39,10 +40,10 @@ from geometry_msgs.msg import Vector3
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
+from trajectory_ik.core.collision.obstacles import Obstacle
+from trajectory_ik.core.collision.obstacles import ObstacleSet
+from trajectory_ik.core.collision.obstacles import SIZE_COUNTS
 from trajectory_ik.core.errors import ObstacleError
-from trajectory_ik.core.obstacles import Obstacle
-from trajectory_ik.core.obstacles import ObstacleSet
-from trajectory_ik.core.obstacles import SIZE_COUNTS
 
 #: Marker types that are obstacles, and the obstacle shape each is.
 MARKER_SHAPES = {Marker.CUBE: 'box', Marker.SPHERE: 'sphere', Marker.CYLINDER: 'cylinder'}
@@ -277,7 +278,7 @@ class ObstacleInputs:
 
     Attributes:
         fixed: the parameter file's obstacles (a tuple).
-        topic: the :class:`~trajectory_ik.core.obstacles.ObstacleSet` of the topic's.
+        topic: the :class:`~trajectory_ik.core.collision.obstacles.ObstacleSet` of the topic's.
     """
 
     def __init__(self, fixed: Iterable[Obstacle], base_frame: str, frames: Iterable[str], *,

@@ -11,7 +11,7 @@ import argparse
 import re
 import sys
 
-from trajectory_ik.core.collision_settings import CollisionSettings
+from trajectory_ik.core.collision.settings import CollisionSettings
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import Declaration
 from trajectory_ik.core.declarations import declarations

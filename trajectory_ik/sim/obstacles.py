@@ -1,10 +1,11 @@
 """The obstacles in the simulator: static PyBullet bodies the simulated arm really collides with.
 
 :class:`SimulatedObstacles` keeps one fixed (mass 0) PyBullet body per
-:class:`~trajectory_ik.core.obstacles.Obstacle` in an :class:`~.arm_simulation.ArmSimulation`'s
-world, so that an arm whose controller fails hits them, and so that tests judge clearance and
-contact from PyBullet (:meth:`SimulatedObstacles.closest` and
-:meth:`SimulatedObstacles.contacts`), not from the controller's own collision model.
+:class:`~trajectory_ik.core.collision.obstacles.Obstacle` in an
+:class:`~.arm_simulation.ArmSimulation`'s world, so that an arm whose controller fails hits
+them, and so that tests judge clearance and contact from PyBullet
+(:meth:`SimulatedObstacles.closest` and :meth:`SimulatedObstacles.contacts`), not from the
+controller's own collision model.
 
 Obstacles are posed in a link of the robot (``frame_id``; '' is ``base_frame``). The simulator's
 world is the URDF root link's frame (the arm is loaded there). An obstacle in a link that moves
@@ -20,8 +21,8 @@ from typing import Dict, Iterable, List, Optional, Tuple
 import numpy as np
 import pybullet as p
 
+from trajectory_ik.core.collision.obstacles import Obstacle
 from trajectory_ik.core.errors import SimulationError
-from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.sim.arm_simulation import ArmSimulation
 
 _RGBA = (0.85, 0.2, 0.2, 0.6)

@@ -86,6 +86,11 @@ class HandState:
         """Return the state at ``position`` [m] and ``orientation`` (xyzw) with zero velocity."""
         return cls(position, orientation, np.zeros(3), np.zeros(3))
 
+    @property
+    def resting(self) -> bool:
+        """Whether it does not move (no linear or angular velocity)."""
+        return not (np.any(self.linear_velocity) or np.any(self.angular_velocity))
+
     @classmethod
     def _trusted(cls, position, orientation, linear_velocity, angular_velocity) -> HandState:
         """Return a state from arrays known to be valid, skipping the checks (hot path)."""

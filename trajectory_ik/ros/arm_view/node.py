@@ -32,9 +32,9 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
+from trajectory_ik.core.collision.obstacles import ObstacleSet
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import setting
-from trajectory_ik.core.obstacles import ObstacleSet
 from trajectory_ik.core.rotations import pose_matrix
 from trajectory_ik.core.rotations import rotation_from_quaternion
 from trajectory_ik.ros import names

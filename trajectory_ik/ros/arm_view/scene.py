@@ -15,10 +15,10 @@ from typing import Dict, Iterable, Optional, Sequence
 
 import numpy as np
 
+from trajectory_ik.core.collision.obstacles import Obstacle
 from trajectory_ik.core.errors import ParameterError
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import TrajectoryIKError
-from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.core.rotations import quaternion_from_rotation
 from trajectory_ik.core.rotations import rotation_from_quaternion
 from trajectory_ik.ros.arm_view.urdf_frames import JointFrames

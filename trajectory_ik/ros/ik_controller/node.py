@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
-from trajectory_ik.core.avoidance_build import AvoidanceBuild
+from trajectory_ik.core.collision.build import AvoidanceBuild
 from trajectory_ik.core.errors import TrajectoryIKError
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros import names
@@ -114,7 +114,7 @@ class IKControllerNode(Node):
     Attributes:
         model: the :class:`~trajectory_ik.core.robot_model.RobotModel` controlled.
         controller: the :class:`TrackingController`; collision: the
-        :class:`~trajectory_ik.core.avoidance_build.AvoidanceBuild` of its collision avoidance
+        :class:`~trajectory_ik.core.collision.build.AvoidanceBuild` of its collision avoidance
         (built in the background; the arm holds until it is ready); obstacles: the
         :class:`ObstacleInputs` it avoids.
         measured: the :class:`MeasuredJoints`; progress: the :class:`TrajectoryProgress`.

@@ -10,7 +10,7 @@ tick.
 
 The node's own options are :class:`ControllerNodeOptions` (the IK settings are
 :class:`~trajectory_ik.core.controller_settings.ControllerSettings`, the collision avoidance's
-:class:`~trajectory_ik.core.collision_settings.CollisionSettings`).
+:class:`~trajectory_ik.core.collision.settings.CollisionSettings`).
 """
 from __future__ import annotations
 
@@ -19,8 +19,8 @@ from typing import Optional
 
 import numpy as np
 
-from trajectory_ik.core.avoidance_build import AvoidanceBuild
-from trajectory_ik.core.collision_settings import CollisionSettings
+from trajectory_ik.core.collision.build import AvoidanceBuild
+from trajectory_ik.core.collision.settings import CollisionSettings
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import from_values

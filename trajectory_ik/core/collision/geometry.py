@@ -24,11 +24,11 @@ import coal
 import numpy as np
 import pinocchio as pin
 
+from trajectory_ik.core.collision.obstacles import Obstacle
 from trajectory_ik.core.description import urdfdom_text
 from trajectory_ik.core.description import with_resolved_meshes
 from trajectory_ik.core.errors import MeshError
 from trajectory_ik.core.errors import RobotModelError
-from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.core.rotations import pose_matrix
 from trajectory_ik.core.rotations import rotation_from_quaternion
 

@@ -1,6 +1,6 @@
 """Collision avoidance: the IK step constrained so that no two bodies come closer than d_s.
 
-Each tick, every checked pair (self-collision pairs of :mod:`.collision_pairs`, and every link
+Each tick, every checked pair (self-collision pairs of :mod:`.pairs`, and every link
 against every obstacle) whose distance d is below the influence distance d_i gets a velocity
 damper (Faverjon & Tournassoud 1987; Kanehiro, Lamiraux, Kanoun, Yoshida & Laumond 2008):
 
@@ -56,11 +56,12 @@ from typing import Iterable, List, Optional, Tuple
 
 import numpy as np
 
-from trajectory_ik.core.collision_model import CollisionModel
-from trajectory_ik.core.collision_model import PairDistance
-from trajectory_ik.core.collision_pairs import DEFAULT_SAMPLES
-from trajectory_ik.core.collision_pairs import SelfCollisionPairs
-from trajectory_ik.core.collision_settings import CollisionSettings
+from trajectory_ik.core.collision.model import CollisionModel
+from trajectory_ik.core.collision.model import PairDistance
+from trajectory_ik.core.collision.obstacles import Obstacle
+from trajectory_ik.core.collision.pairs import DEFAULT_SAMPLES
+from trajectory_ik.core.collision.pairs import SelfCollisionPairs
+from trajectory_ik.core.collision.settings import CollisionSettings
 from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import IKStep
 from trajectory_ik.core.differential_ik import solve_step
@@ -69,7 +70,6 @@ from trajectory_ik.core.kernels import pair_bounds
 from trajectory_ik.core.kernels import safe_step as safe_step_kernel
 # What a step may end a pair short of its damper row [m] (the guarantee's 5 µm).
 from trajectory_ik.core.kernels.pair_bounds import SAFETY_SLACK  # noqa: F401
-from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.core.robot_model import RobotModel
 
 # The smallest λ of the QP's metric: with λ = 0 (adaptive damping far from singularities) JᵀJ

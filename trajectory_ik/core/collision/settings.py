@@ -1,6 +1,6 @@
 """The settings of collision avoidance, each declared once (a run-time ROS parameter each).
 
-:class:`CollisionSettings` is what :class:`~trajectory_ik.core.collision_avoidance.
+:class:`CollisionSettings` is what :class:`~trajectory_ik.core.collision.avoidance.
 CollisionAvoidance` runs with; ik_controller declares its parameters from these fields, as it
 does those of :class:`~trajectory_ik.core.controller_settings.ControllerSettings`.
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from trajectory_ik.core.collision_pairs import parse_link_pairs
+from trajectory_ik.core.collision.pairs import parse_link_pairs
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import setting
 from trajectory_ik.core.declarations import UNSET

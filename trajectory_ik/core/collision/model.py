@@ -32,14 +32,14 @@ import coal
 import numpy as np
 import pinocchio as pin
 
-from trajectory_ik.core.collision_geometry import obstacle_shape
-from trajectory_ik.core.collision_geometry import robot_shapes
-from trajectory_ik.core.collision_geometry import Shape
+from trajectory_ik.core.collision.geometry import obstacle_shape
+from trajectory_ik.core.collision.geometry import robot_shapes
+from trajectory_ik.core.collision.geometry import Shape
+from trajectory_ik.core.collision.obstacles import Obstacle
 from trajectory_ik.core.errors import ObstacleError
 from trajectory_ik.core.kernels import pair_bounds
 from trajectory_ik.core.kernels.collision_kernels import broad_phase
 from trajectory_ik.core.kernels.collision_kernels import distance_rows
-from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.core.robot_model import RobotModel
 
 # GJK stops when its duality gap is below this [m]: coal's default (1e-6) leaves distances off
@@ -56,7 +56,7 @@ class Body:
         link: the link it is fixed to (for an obstacle, its frame).
         joint: the Pinocchio joint it rides on (0: the base).
         placement: its pose in that joint's frame (4×4).
-        shape: its :class:`~.collision_geometry.Shape`.
+        shape: its :class:`~.geometry.Shape`.
         obstacle: the :class:`~.obstacles.Obstacle` it is, or None for a link's geometry.
     """
 

@@ -8,7 +8,7 @@ the controller holds the arm and answers its parameters, and hands it over betwe
 (:meth:`AvoidanceBuild.poll`). Once built it stays: switching avoidance off and on again is
 instant.
 
-It stands where the :class:`~.collision_avoidance.CollisionAvoidance` will be: it takes the
+It stands where the :class:`~.avoidance.CollisionAvoidance` will be: it takes the
 settings and the obstacles at any time, keeps the latest, and gives them to the avoidance when
 that is ready.
 
@@ -23,11 +23,11 @@ from typing import Callable, Iterable, List, Optional, Tuple
 
 import numpy as np
 
-from trajectory_ik.core.collision_avoidance import CollisionAvoidance
-from trajectory_ik.core.collision_settings import CollisionSettings
+from trajectory_ik.core.collision.avoidance import CollisionAvoidance
+from trajectory_ik.core.collision.obstacles import Obstacle
+from trajectory_ik.core.collision.settings import CollisionSettings
 from trajectory_ik.core.errors import ParameterError
 from trajectory_ik.core.errors import TrajectoryIKError
-from trajectory_ik.core.obstacles import Obstacle
 from trajectory_ik.core.robot_model import RobotModel
 
 #: The reasons a self pair is left out that a user should hear of (the others, adjacent links

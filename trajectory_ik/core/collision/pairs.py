@@ -35,7 +35,7 @@ from typing import Dict, Iterable, List, Optional, Set, Tuple
 
 import numpy as np
 
-from trajectory_ik.core.collision_model import CollisionModel
+from trajectory_ik.core.collision.model import CollisionModel
 from trajectory_ik.core.errors import ParameterError
 
 #: A pair within the margin in at least this share of the samples is "always" close.
