@@ -16,9 +16,9 @@ import time
 import numpy as np
 
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
-from trajectory_ik.core.tracking_controller import ControllerSettings
 from trajectory_ik.demo import example_paths as paths
 
 JOINTS = 100

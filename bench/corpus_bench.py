@@ -44,10 +44,10 @@ import numpy as np
 import rate_ratio
 
 from robot_corpus import ROBOTS
-from trajectory_ik.core.collision.build import AvoidanceBuild
-from trajectory_ik.core.collision.settings import CollisionSettings
-from trajectory_ik.core.robot_model import RobotModel
-from trajectory_ik.core.tracking_controller import TrackingController
+from trajectory_ik.core import AvoidanceBuild
+from trajectory_ik.core import CollisionSettings
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import TrackingController
 from trajectory_ik.core.xacro_description import expand_xacro
 from trajectory_ik.core.xacro_description import is_xacro
 from trajectory_ik.demo import example_paths as paths
@@ -147,8 +147,8 @@ def tracking(model, robot, avoidance, duration) -> dict:
         avoidance: its collision avoidance (the controller's).
         duration: how long to run [s, simulated]; None: the whole circle and 0.2 s after.
     """
-    from trajectory_ik.sim.arm_simulation import ArmSimulation
-    from trajectory_ik.sim.lockstep_harness import run_lockstep
+    from trajectory_ik.sim import ArmSimulation
+    from lockstep_harness import run_lockstep
     times, positions, velocities = circle(model, robot)
     sim = ArmSimulation(model, time_step=PERIOD, initial_positions=robot.start,
                         urdf_directory=os.path.dirname(robot.urdf_path))

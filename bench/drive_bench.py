@@ -30,7 +30,7 @@ from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.sim import ArmSimulation
-from trajectory_ik.sim.drive_model import PRESETS
+from trajectory_ik.sim import DRIVE_PRESETS
 
 ARM = 'arm7'
 MODES = ('measured', 'none')
@@ -40,7 +40,7 @@ START_S = 0.5
 
 def control_rate(preset: str) -> float:
     """The controller's rate on a drive: the drive's own (1 kHz for the ideal arm)."""
-    return PRESETS[preset].drive_rate or 1000.0
+    return DRIVE_PRESETS[preset].drive_rate or 1000.0
 
 
 def circle(model: RobotModel, turns: int):
@@ -54,7 +54,7 @@ def lockstep_run(model, preset: str, mode: str, turns: int) -> dict:
     controller = TrackingController(model, 1.0 / control_rate(preset),
                                     ControllerSettings(latency_compensation=mode))
     ready = bundled.ready_pose(ARM, model.dof)
-    with ArmSimulation(model, initial_positions=ready, drive=PRESETS[preset]) as sim:
+    with ArmSimulation(model, initial_positions=ready, drive=DRIVE_PRESETS[preset]) as sim:
         def on_tick(k, t):
             if not controller.seeded:
                 controller.tick(t, sim.reading.positions)
@@ -144,11 +144,11 @@ def bench_drives(bench, quick: bool, log_dir: str) -> dict:
     model = RobotModel.from_file(bundled.urdf_path(ARM))
     turns = 2
     out = {'lockstep': {}, 'real_time': {}}
-    for preset in PRESETS:
+    for preset in DRIVE_PRESETS:
         for mode in MODES:
             out['lockstep'][f'{preset}/{mode}'] = lockstep_run(model, preset, mode, turns)
     real_time = [('ideal', 'none'), ('ur_like', 'measured')] if quick else [
-        (preset, mode) for preset in PRESETS for mode in MODES]
+        (preset, mode) for preset in DRIVE_PRESETS for mode in MODES]
     for k, (preset, mode) in enumerate(real_time):
         out['real_time'][f'{preset}/{mode}'] = real_time_run(
             bench, model, preset, mode, 1 if quick else turns, bench.domain_id(60 + k), log_dir)

@@ -37,7 +37,7 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
 def controller_loop(model):
     """A function running ``count`` controller ticks on a circle, and its hot functions."""
-    from trajectory_ik.core.tracking_controller import ControllerSettings
+    from trajectory_ik.core import ControllerSettings
     from trajectory_ik.core import TrackingController
     q0 = bundled.ready_pose(model.robot_name, model.dof)
     controller = TrackingController(model, 0.001, ControllerSettings())

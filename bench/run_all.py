@@ -473,7 +473,7 @@ def bench_controller_tick(model, quick: bool, log_dir: str) -> dict:
 
 def controller_tick(model, ticks: int) -> dict:
     """TrackingController.tick on a circle, no ROS: what the IK side of a tick costs [µs]."""
-    from trajectory_ik.core.tracking_controller import ControllerSettings
+    from trajectory_ik.core import ControllerSettings
     from trajectory_ik.core import TrackingController
     q = bundled.ready_pose(model.robot_name, model.dof)
     controller = TrackingController(model, 0.001, ControllerSettings())
@@ -740,7 +740,7 @@ def ping_pong(model, domain: int, count: int, key: str) -> list:
 def bench_closed_loop(model, quick: bool) -> dict:
     from lockstep_harness import run_lockstep
     from trajectory_ik.sim import ArmSimulation
-    from trajectory_ik.core.tracking_controller import ControllerSettings
+    from trajectory_ik.core import ControllerSettings
     from trajectory_ik.core import TrackingController
     duration = 0.3 if quick else 10.0
     sim = ArmSimulation(model, time_step=0.001)
@@ -784,7 +784,7 @@ def bench_closed_loop(model, quick: bool) -> dict:
 def bench_accuracy(model, quick: bool) -> dict:
     from lockstep_harness import run_lockstep
     from trajectory_ik.sim import ArmSimulation
-    from trajectory_ik.core.tracking_controller import ControllerSettings
+    from trajectory_ik.core import ControllerSettings
     from trajectory_ik.core import TrackingController
     speeds = (0.4,) if quick else (0.1, 0.2, 0.4)
     size = 0.02 if quick else 0.1

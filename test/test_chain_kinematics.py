@@ -14,11 +14,11 @@ import pinocchio as pin
 import pytest
 
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
 from trajectory_ik.core.kernels import chain as chain_kernel
 from trajectory_ik.core.kernels import jit
-from trajectory_ik.core.tracking_controller import ControllerSettings
 from trajectory_ik.demo import example_paths as paths
 
 DESCRIPTIONS = Path(__file__).resolve().parent / 'descriptions'

@@ -4,9 +4,9 @@ import pytest
 
 from lockstep_harness import run_lockstep
 from trajectory_ik.core import bundled_robots as bundled
+from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
-from trajectory_ik.core.tracking_controller import ControllerSettings
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.sim import ArmSimulation
 

@@ -8,6 +8,7 @@ from scipy.optimize import minimize
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import CollisionAvoidance
 from trajectory_ik.core import CollisionSettings
+from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import IKSettings
 from trajectory_ik.core import Obstacle
 from trajectory_ik.core import ParameterError
@@ -17,7 +18,6 @@ from trajectory_ik.core import TrackingController
 from trajectory_ik.core.collision.avoidance import OVERLAP_TOLERANCE
 from trajectory_ik.core.collision.avoidance import SAFETY_SLACK
 from trajectory_ik.core.kernels import least_distance
-from trajectory_ik.core.tracking_controller import ControllerSettings
 from trajectory_ik.demo import example_paths as paths
 
 ARM = RobotModel.from_file(bundled.urdf_path('arm7'))

@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from robot_corpus import ROBOTS
+from trajectory_ik.core import CommandRate
 from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
-from trajectory_ik.core.command_rate import CommandRate
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.sim import ArmSimulation
-from trajectory_ik.sim.drive_model import PRESETS
+from trajectory_ik.sim import DRIVE_PRESETS
 
 VELOCITY = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])           # rad/s
 ACCELERATION = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])             # rad/s²
@@ -41,7 +41,7 @@ def scripted_run():
     """
     controller = TrackingController(ARM, DT, settings())
     commands, phases = [], []
-    with ArmSimulation(ARM, initial_positions=START, drive=PRESETS['franka_like']) as sim:
+    with ArmSimulation(ARM, initial_positions=START, drive=DRIVE_PRESETS['franka_like']) as sim:
         hand = ARM.forward_kinematics(START).translation
 
         def run(seconds, phase, act=None):

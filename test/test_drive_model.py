@@ -12,9 +12,9 @@ from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import SimulationError
 from trajectory_ik.sim import ArmSimulation
-from trajectory_ik.sim.drive_model import DriveSettings
-from trajectory_ik.sim.drive_model import PRESETS
-from trajectory_ik.sim.drive_model import with_preset
+from trajectory_ik.sim import DRIVE_PRESETS
+from trajectory_ik.sim import DriveSettings
+from trajectory_ik.sim import with_preset
 
 ARM = RobotModel.from_file(bundled.urdf_path('planar2'))
 READY = bundled.ready_pose('planar2', 2)
@@ -37,7 +37,7 @@ def velocities_under(sim, command, steps):
 
 
 def test_without_figures_the_drive_is_ideal_and_the_reading_is_the_truth():
-    assert DriveSettings().ideal and PRESETS['ideal'].ideal
+    assert DriveSettings().ideal and DRIVE_PRESETS['ideal'].ideal
     with simulation() as sim:
         assert sim.drive is None
         velocity = velocities_under(sim, COMMAND, 3)
@@ -105,7 +105,7 @@ def test_commands_are_sampled_at_the_drive_rate():
 
 
 def test_the_presets_are_the_makers_figures_and_a_figure_given_replaces_the_presets():
-    ur, franka = PRESETS['ur_like'], PRESETS['franka_like']
+    ur, franka = DRIVE_PRESETS['ur_like'], DRIVE_PRESETS['franka_like']
     assert ur.drive_rate == 500.0 and franka.drive_rate == 1000.0    # RTDE, FCI
     assert ur.command_delay == 0.002 and franka.command_delay == 0.001
     mine = with_preset('ur_like', velocity_time_constant=0.03, state_delay=0.0)
@@ -129,7 +129,7 @@ def test_a_bad_figure_is_refused_with_its_name(figures, words):
 def test_a_new_drive_takes_over_at_rest_at_the_present_state():
     with simulation() as sim:
         velocities_under(sim, COMMAND, 5)
-        sim.set_drive(PRESETS['ur_like'])
+        sim.set_drive(DRIVE_PRESETS['ur_like'])
         assert sim.drive is not None
         np.testing.assert_allclose(sim.reading.positions, np.round(
             sim.joint_positions() / 1e-5) * 1e-5)

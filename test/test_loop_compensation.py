@@ -17,7 +17,7 @@ from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.sim import ArmSimulation
-from trajectory_ik.sim.drive_model import PRESETS
+from trajectory_ik.sim import DRIVE_PRESETS
 
 ARM = RobotModel.from_file(bundled.urdf_path('arm7'))
 READY = bundled.ready_pose('arm7', 7)
@@ -31,7 +31,7 @@ PERIODS = {'ideal': 0.001, 'ur_like': 0.002, 'franka_like': 0.001}
 
 def scaled(preset: str, factor: float):
     """The preset with its delays and lag times ``factor``."""
-    drive = PRESETS[preset]
+    drive = DRIVE_PRESETS[preset]
     return dataclasses.replace(drive, command_delay=drive.command_delay * factor,
                                state_delay=drive.state_delay * factor,
                                velocity_time_constant=drive.velocity_time_constant * factor)
@@ -95,7 +95,7 @@ def test_compensated_the_circle_is_within_the_target_of_the_ideal_arm(preset, wi
 
 
 def test_fixed_values_compensate_as_well_as_measured_ones():
-    drive = PRESETS['ur_like']
+    drive = DRIVE_PRESETS['ur_like']
     fixed = circle('ur_like', 'fixed', loop_delay=drive.command_delay,
                    drive_time_constant=drive.velocity_time_constant)
     assert fixed.controller.compensation.response.estimate is not None   # measured meanwhile

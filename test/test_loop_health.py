@@ -1,7 +1,7 @@
 """The loop's health over the last second: periods, misses, state ages, and the one warning."""
 import pytest
 
-from trajectory_ik.core.loop_response import ResponseEstimate
+from trajectory_ik.core import ResponseEstimate
 from trajectory_ik.ros.ik_controller.loop_health import LoopHealth
 
 DT = 0.001

@@ -10,7 +10,12 @@ import numpy as np
 import pytest
 
 from trajectory_ik.core import bundled_robots as bundled
-from trajectory_ik.core.collision.avoidance import CollisionAvoidance
+from trajectory_ik.core import CollisionAvoidance
+from trajectory_ik.core import IKSettings
+from trajectory_ik.core import Obstacle
+from trajectory_ik.core import RobotModel
+from trajectory_ik.core import solve_step
+from trajectory_ik.core import TrackingController
 from trajectory_ik.core.collision.constrained_step import safe_step
 from trajectory_ik.core.collision.constrained_step import StepBounds
 from trajectory_ik.core.collision.geometry import convex_hull
@@ -20,14 +25,9 @@ from trajectory_ik.core.collision.geometry import primitive_shape
 from trajectory_ik.core.collision.geometry import Shape
 from trajectory_ik.core.collision.model import Body
 from trajectory_ik.core.collision.model import CollisionModel
-from trajectory_ik.core.collision.obstacles import Obstacle
-from trajectory_ik.core.differential_ik import IKSettings
-from trajectory_ik.core.differential_ik import solve_step
 from trajectory_ik.core.kernels import pair_bounds as kernel
 from trajectory_ik.core.kernels import safe_step as safe_step_kernel
-from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.rotations import rotation_from_quaternion
-from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.demo import example_paths as paths
 
 ARM = RobotModel.from_file(bundled.urdf_path('arm7'))

@@ -27,11 +27,11 @@ import trimesh
 import yaml
 
 from lockstep_harness import run_lockstep
+from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import MeshError
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
 from trajectory_ik.core.declarations import declarations
-from trajectory_ik.core.tracking_controller import ControllerSettings
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.ros.arm_sim.parameters import ArmSimOptions
 from trajectory_ik.ros.ik_controller.parameters import ControllerNodeOptions

@@ -8,6 +8,7 @@ from trajectory_ik.core.collision.build import AvoidanceBuild
 from trajectory_ik.core.collision.obstacles import Obstacle
 from trajectory_ik.core.collision.obstacles import ObstacleSet
 from trajectory_ik.core.collision.settings import CollisionSettings
+from trajectory_ik.core.command_rate import CommandRate
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import Declaration
 from trajectory_ik.core.declarations import setting
@@ -26,6 +27,9 @@ from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.errors import TrajectoryError
 from trajectory_ik.core.errors import TrajectoryIKError
+from trajectory_ik.core.loop_compensation import LoopCompensation
+from trajectory_ik.core.loop_response import LoopResponse
+from trajectory_ik.core.loop_response import ResponseEstimate
 from trajectory_ik.core.references.hand_reference import HandReference
 from trajectory_ik.core.references.hand_reference import Waypoints
 from trajectory_ik.core.references.pose_target import PoseTargetFollower
@@ -38,7 +42,8 @@ from trajectory_ik.core.tick_result import TickResult
 from trajectory_ik.core.tracking_controller import TrackingController
 
 __all__ = [
-    'AvoidanceBuild', 'CollisionAvoidance', 'CollisionSettings', 'ControllerSettings',
+    'AvoidanceBuild', 'CollisionAvoidance', 'CollisionSettings', 'CommandRate',
+    'ControllerSettings', 'LoopCompensation', 'LoopResponse', 'ResponseEstimate',
     'DampingMode', 'Declaration', 'HandReference', 'HandState', 'HandTrajectory', 'IKSettings',
     'IKStep', 'JointLimits', 'KinematicTree', 'MeshError', 'Obstacle', 'ObstacleError',
     'ObstacleSet', 'ParameterError', 'PoseTargetFollower', 'RecordingError', 'RobotModel',

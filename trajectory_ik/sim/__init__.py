@@ -3,12 +3,17 @@
 :class:`ArmSimulation` is the robot in a physics client of its own; :mod:`.pliant` is the
 note's §7 (soft joints with offsets from a test simulation); the other modules are its parts
 (the body, its drives and held joints, meshes made loadable, obstacles, the lock-step
-handshake with a controller) and :class:`ArmRenderer`, PyBullet's software renderer.
+handshake with a controller), :class:`DriveSettings` (drives that answer late and softly) and
+:class:`ArmRenderer`, PyBullet's software renderer.
 """
 from trajectory_ik.sim.arm_simulation import ArmSimulation
 from trajectory_ik.sim.command_groups import command_groups
 from trajectory_ik.sim.command_groups import CommandGroup
 from trajectory_ik.sim.command_groups import group_chains
+from trajectory_ik.sim.drive_model import DRIVE_PRESETS
+from trajectory_ik.sim.drive_model import DriveReading
+from trajectory_ik.sim.drive_model import DriveSettings
+from trajectory_ik.sim.drive_model import with_preset
 from trajectory_ik.sim.meshes import prepare_for_pybullet
 from trajectory_ik.sim.obstacles import SimulatedObstacles
 from trajectory_ik.sim.pliant.drive import PliantDrive
@@ -18,6 +23,7 @@ from trajectory_ik.sim.rendering import ArmRenderer
 from trajectory_ik.sim.rendering import CameraView
 from trajectory_ik.sim.robot_dynamics import RobotDynamics
 
-__all__ = ['ArmRenderer', 'ArmSimulation', 'CameraView', 'CommandGroup', 'PliantDrive',
-           'PliantFollower', 'PliantStep', 'RobotDynamics', 'SimulatedObstacles',
-           'command_groups', 'group_chains', 'prepare_for_pybullet']
+__all__ = ['ArmRenderer', 'ArmSimulation', 'CameraView', 'CommandGroup', 'DRIVE_PRESETS',
+           'DriveReading', 'DriveSettings', 'PliantDrive', 'PliantFollower', 'PliantStep',
+           'RobotDynamics', 'SimulatedObstacles', 'command_groups', 'group_chains',
+           'prepare_for_pybullet', 'with_preset']

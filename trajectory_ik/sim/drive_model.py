@@ -17,8 +17,8 @@ between the joints and the states a node publishes:
 
 Delays are whole simulator steps (rounded), so lock-step runs stay exact and repeatable. A
 command delay, a time constant and a resolution may be given per joint; the state delay and
-the rate are the drive's (a JointState has one stamp). :data:`PRESETS` are the makers' public
-figures (docs/real_robots.md). With everything off (:attr:`DriveSettings.ideal`) the model
+the rate are the drive's (a JointState has one stamp). :data:`DRIVE_PRESETS` are the makers'
+public figures (docs/real_robots.md). With everything off (:attr:`DriveSettings.ideal`) the model
 does nothing at all.
 
 Units: seconds, hertz, radians (metres for prismatic joints).
@@ -65,7 +65,7 @@ class DriveSettings:
 
 
 #: The makers' public figures, and the ideal arm (docs/real_robots.md, "Drives").
-PRESETS = {
+DRIVE_PRESETS = {
     'ideal': DriveSettings(),
     # UR e-Series: RTDE at 500 Hz; a command acts at the controller's next 2 ms cycle, a
     # state is read at the start of one; speedj's acceleration-limited response.
@@ -83,21 +83,22 @@ FIGURES = ('command_delay', 'state_delay', 'velocity_time_constant', 'encoder_re
 
 
 def with_preset(preset: str, **figures: Value) -> DriveSettings:
-    """The drive of ``preset`` (one of :data:`PRESETS`), with the figures given.
+    """The drive of ``preset`` (one of :data:`DRIVE_PRESETS`), with the figures given.
 
     Each figure given and not 0 replaces the preset's.
 
     Raises:
         SimulationError: for an unknown preset or figure.
     """
-    if preset not in PRESETS:
-        raise SimulationError(f'unknown drive_preset {preset!r} (one of {", ".join(PRESETS)})')
+    if preset not in DRIVE_PRESETS:
+        raise SimulationError(f'unknown drive_preset {preset!r} '
+                              f'(one of {", ".join(DRIVE_PRESETS)})')
     unknown = set(figures) - set(FIGURES)
     if unknown:
         raise SimulationError(f'unknown drive figures {sorted(unknown)}')
     given = {name: value for name, value in figures.items()
              if np.any(np.asarray(value, dtype=float) != 0.0)}
-    return replace(PRESETS[preset], **given)
+    return replace(DRIVE_PRESETS[preset], **given)
 
 
 @dataclass

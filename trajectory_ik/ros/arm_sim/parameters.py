@@ -40,7 +40,7 @@ from trajectory_ik.sim.command_groups import command_groups
 from trajectory_ik.sim.command_groups import CommandGroup
 from trajectory_ik.sim.command_groups import DEFAULT_GROUP
 from trajectory_ik.sim.command_groups import group_chains
-from trajectory_ik.sim.drive_model import PRESETS
+from trajectory_ik.sim.drive_model import DRIVE_PRESETS
 from trajectory_ik.sim.pliant.drive import OFFSET_SOURCES
 
 
@@ -88,7 +88,7 @@ class ArmSimOptions:
     drive_preset: str = setting(
         'ideal', "velocity mode: the drives of a real arm, from the makers' figures: ideal (a "
         'perfect velocity source) | ur_like (UR e-Series) | franka_like (Franka FCI); each drive '
-        "figure below that is not 0 replaces the preset's", choices=tuple(PRESETS))
+        "figure below that is not 0 replaces the preset's", choices=tuple(DRIVE_PRESETS))
     command_delay: float = setting(
         0.0, 'drive: from the drive sampling a command to its effect [s], one number or one per '
         'joint', kind='double or double[]', per_joint=True, low=0.0, high=1.0)
