@@ -52,6 +52,9 @@ from trajectory_ik.core.xacro_description import expand_xacro
 from trajectory_ik.core.xacro_description import is_xacro
 from trajectory_ik.demo import example_paths as paths
 
+#: The streams of each robot's rounds: the bare timer, avoidance on and off.
+VARIANTS = rate_ratio.VARIANTS[:3]
+
 PERIOD = 0.001          # the control period [s]
 RADIUS = 0.04           # the corpus circle's radius [m]
 SPEED = 0.1             # its hand speed [m/s]
@@ -303,14 +306,13 @@ def as_processes(bench, robot, model, domain: int, sizes: dict, log_dir: str,
             else:
                 runs = rate_ratio.interleaved_rounds(
                     bench, receiver, model, sizes['rounds'], sizes['window_s'], log_dir, sim,
-                    prefix, parameters=ros_parameters(robot), resend_s=RESEND_S,
-                    circle=lambda seconds: circle(model, robot, seconds))
+                    prefix, variants=VARIANTS, parameters=ros_parameters(robot),
+                    resend_s=RESEND_S, circle=lambda seconds: circle(model, robot, seconds))
                 out['runs'] = runs
-                out['variants'] = {v: rate_ratio.variant_summary(runs[v])
-                                   for v in rate_ratio.VARIANTS}
+                out['variants'] = {v: rate_ratio.variant_summary(runs[v]) for v in VARIANTS}
                 out['ratios'] = rate_ratio.ratios_to_bare(runs)
                 out['start_up_rounds'] = {v: [start_up(r) for r in runs[v]]
-                                          for v in rate_ratio.CONTROLLERS}
+                                          for v in VARIANTS[1:]}
         finally:
             out['arm_sim_exit_code'] = bench.stop_processes([sim])[0]
     out['start_up'] = {variant: _medians(rounds)

@@ -142,16 +142,16 @@ def real_time_run(bench, model, preset: str, mode: str, turns: int, domain: int,
 
 def bench_drives(bench, quick: bool, log_dir: str) -> dict:
     model = RobotModel.from_file(bundled.urdf_path(ARM))
-    turns = 2
+    turns = 1 if quick else 2
     out = {'lockstep': {}, 'real_time': {}}
     for preset in DRIVE_PRESETS:
         for mode in MODES:
             out['lockstep'][f'{preset}/{mode}'] = lockstep_run(model, preset, mode, turns)
-    real_time = [('ideal', 'none'), ('ur_like', 'measured')] if quick else [
+    real_time = [('ur_like', 'measured')] if quick else [
         (preset, mode) for preset in DRIVE_PRESETS for mode in MODES]
     for k, (preset, mode) in enumerate(real_time):
         out['real_time'][f'{preset}/{mode}'] = real_time_run(
-            bench, model, preset, mode, 1 if quick else turns, bench.domain_id(60 + k), log_dir)
+            bench, model, preset, mode, turns, bench.domain_id(60 + k), log_dir)
     for kind in ('lockstep', 'real_time'):
         floor = out[kind].get('ideal/none', {}).get('rms_m')
         for run in out[kind].values():

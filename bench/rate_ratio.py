@@ -52,8 +52,11 @@ from trajectory_ik.ros import names
 from trajectory_ik.ros.obstacle_messages import obstacles_from_parameters
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-VARIANTS = ('bare', 'avoidance_on', 'avoidance_off')
+VARIANTS = ('bare', 'avoidance_on', 'avoidance_off', 'avoidance_on_listened')
 CONTROLLERS = VARIANTS[1:]
+#: The reference topics a client listens to in the last variant: the controller then publishes
+#: them, the joint reference every tick (as bytes), the poses and the error at reference_rate.
+REFERENCE_TOPICS = ('joint_reference', 'reference_pose', 'current_pose', 'tracking_error')
 #: The issue's targets, for the ratio of each controller stream to the bare timer's.
 RATE_RATIO_TARGET = 0.99    # rate(controller) / rate(bare) at least this
 P99_RATIO_TARGET = 1.25     # p99 interval(controller) / p99 interval(bare) at most this
@@ -157,6 +160,17 @@ class Receiver:
                                                   '/ik_controller/trajectory', bench.reliable())
         self._trigger = Trigger
         self.reset_client = node.create_client(Trigger, '/arm_sim/reset')
+
+    def listen_to_references(self) -> list:
+        """Subscribe to the controller's reference topics (so it publishes them)."""
+        from geometry_msgs.msg import PoseStamped
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64
+        kinds = {'joint_reference': JointState, 'reference_pose': PoseStamped,
+                 'current_pose': PoseStamped, 'tracking_error': Float64}
+        return [self.node.create_subscription(kinds[topic], f'/ik_controller/{topic}',
+                                              lambda _: None, 100)
+                for topic in REFERENCE_TOPICS]
 
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
@@ -450,8 +464,8 @@ def bench_rate_ratio(bench, model, quick: bool, log_dir: str) -> dict:
 
 
 def interleaved_rounds(bench, receiver: Receiver, model, rounds: int, duration: float,
-                       log_dir: str, sim, prefix: str, **controller) -> dict:
-    """``rounds`` rounds of the three streams, the order rotating from round to round.
+                       log_dir: str, sim, prefix: str, variants=VARIANTS, **controller) -> dict:
+    """``rounds`` rounds of the streams ``variants``, the order rotating from round to round.
 
     Args:
         bench: the ``run_all`` module.
@@ -468,17 +482,23 @@ def interleaved_rounds(bench, receiver: Receiver, model, rounds: int, duration: 
     Returns:
         variant -> the figures of each of its rounds.
     """
-    runs = {variant: [] for variant in VARIANTS}
+    runs = {variant: [] for variant in variants}
+    count = len(variants)
     for k in range(rounds):
-        for variant in VARIANTS[k % 3:] + VARIANTS[:k % 3]:
+        for variant in variants[k % count:] + variants[:k % count]:
             name = f'{prefix}_{variant}_{k}'
             if variant == 'bare':
                 runs[variant].append(measure_bare(bench, receiver, model, duration, log_dir,
                                                   sim, name))
-            else:
+                continue
+            listeners = receiver.listen_to_references() if variant.endswith('listened') else []
+            try:
                 runs[variant].append(measure_controller(
                     bench, receiver, model, duration, log_dir, sim, name,
-                    variant == 'avoidance_on', **controller))
+                    variant.startswith('avoidance_on'), **controller))
+            finally:
+                for subscription in listeners:
+                    receiver.node.destroy_subscription(subscription)
     return runs
 
 
@@ -490,7 +510,7 @@ def ratios_to_bare(runs: dict) -> dict:
     """
     out = {}
     bare = runs['bare']
-    for variant in CONTROLLERS:
+    for variant in (v for v in CONTROLLERS if v in runs):
         rate = spread([c['receiver_rate_hz'] / b['receiver_rate_hz']
                        for b, c in zip(bare, runs[variant])])
         p99 = spread([c['interval_ms']['p99'] / b['interval_ms']['p99']
@@ -508,7 +528,8 @@ def table_rows(bench, results: dict, add) -> None:
         return
     fmt = bench.fmt
     bare = section['variants']['bare']
-    labels = {'avoidance_on': 'collision avoidance on (self + 10 obstacles)',
+    labels = {'avoidance_on_listened': 'the same, a client listening to the reference topics',
+              'avoidance_on': 'collision avoidance on (self + 10 obstacles)',
               'avoidance_off': 'collision avoidance off (same obstacles)'}
     for variant in CONTROLLERS:
         ratios, figures = section['ratios'][variant], section['variants'][variant]

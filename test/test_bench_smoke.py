@@ -1,4 +1,8 @@
-"""``bench/run_all.py --quick`` runs every benchmark section on tiny sizes (no timings judged)."""
+"""``bench/run_all.py --quick`` runs every benchmark section on tiny sizes (no timings judged).
+
+The sections run in two processes side by side, each with its own part of them (their ROS
+domains differ by section): no timing is judged here, and the two cores are kept busy.
+"""
 import json
 import math
 import os
@@ -11,9 +15,12 @@ from conftest import test_domain_id
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = os.path.join(ROOT, 'bench', 'run_all.py')
-SECTIONS = ('ik_step', 'controller_tick', 'latency', 'closed_loop', 'accuracy', 'startup',
-            'view', 'collision', 'memory', 'big_robot', 'pliant_real_time', 'rate_ratio',
-            'corpus', 'drives')
+#: The sections, in two halves of about the same time.
+HALVES = (('view', 'pliant_real_time', 'startup', 'latency', 'ik_step', 'accuracy',
+           'closed_loop'),
+          ('drives', 'controller_tick', 'rate_ratio', 'corpus', 'memory', 'collision',
+           'big_robot'))
+SECTIONS = HALVES[0] + HALVES[1]
 
 
 def numbers(value):
@@ -34,12 +41,22 @@ def numbers(value):
 def test_quick_bench_writes_every_section(tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(test_domain_id()),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    run = subprocess.run([sys.executable, SCRIPT, '--quick', '--output', str(tmp_path)],
-                         env=env, capture_output=True, text=True, timeout=300, cwd=ROOT)
-    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
-    with open(tmp_path / 'results.json') as handle:
-        results = json.load(handle)
-    assert results['failures'] == {}
+    runs = []
+    for k, half in enumerate(HALVES):
+        output = tmp_path / str(k)
+        runs.append((output, subprocess.Popen(
+            [sys.executable, SCRIPT, '--quick', '--output', str(output), '--only', *half],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)))
+    results = {}
+    for output, process in runs:
+        stdout, stderr = process.communicate(timeout=300)
+        assert process.returncode == 0, stdout[-3000:] + stderr[-3000:]
+        with open(output / 'results.json') as handle:
+            part = json.load(handle)
+        assert part['failures'] == {}
+        results.update(part)
+        table = (output / 'results.md').read_text()
+        assert table.startswith('| item |') and table.strip() in stdout
     for section in SECTIONS:
         assert section in results, section
         values = list(numbers(results[section]))
@@ -47,6 +64,4 @@ def test_quick_bench_writes_every_section(tmp_path):
         assert all(math.isfinite(v) for v in values), section
     assert results['ik_step']['identity']['3d']['max_relative_difference'] < 1e-10
     for plot in ('ik_step.png', 'latency.png', 'accuracy.png'):
-        assert (tmp_path / plot).stat().st_size > 0
-    table = (tmp_path / 'results.md').read_text()
-    assert table.startswith('| item |') and table.strip() in run.stdout
+        assert (tmp_path / '0' / plot).stat().st_size > 0
