@@ -50,6 +50,9 @@ SETTLE_AFTER_RESET_S = 1.0
 def undisturbed_rms(receipts, errors) -> tuple:
     """RMS of ``errors`` [m] over the ticks no stall disturbed, and the share left out.
 
+    When stalls disturbed every tick (a machine that busy), the RMS is over all of them and the
+    share left out is 1.
+
     Args:
         receipts: when each error message was received [s, monotonic], in order.
         errors: the controller's ``~/tracking_error`` values [m].
@@ -58,7 +61,10 @@ def undisturbed_rms(receipts, errors) -> tuple:
     kept = np.ones(len(errors), dtype=bool)
     for k in np.flatnonzero(np.diff(receipts) > STALL_GAP_S) + 1:
         kept[k:] &= receipts[k:] > receipts[k] + SETTLE_S
-    return float(np.sqrt(np.mean(errors[kept] ** 2))), 1.0 - float(np.mean(kept))
+    share = 1.0 - float(np.mean(kept)) if len(kept) else 1.0
+    if not np.any(kept):
+        kept[:] = True
+    return float(np.sqrt(np.mean(errors[kept] ** 2))), share
 
 
 def circle(start) -> tuple:
@@ -104,7 +110,10 @@ def compare(runs: int, domain: int, log_dir: str) -> dict:
     from std_srvs.srv import Trigger
     from trajectory_msgs.msg import MultiDOFJointTrajectory
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    processes = [subprocess.Popen([sys.executable, '-m', f'trajectory_ik.ros.{name}'], env=env,
+    # The error of every tick (reference_rate 1 kHz): the stalls are told by gaps between them.
+    arguments = {'arm_sim': [], 'ik_controller': ['--ros-args', '-p', 'reference_rate:=1000.0']}
+    processes = [subprocess.Popen([sys.executable, '-m', f'trajectory_ik.ros.{name}',
+                                   *arguments[name]], env=env,
                                   stdout=open(os.path.join(log_dir, f'{name}.log'), 'w'),
                                   stderr=subprocess.STDOUT, cwd=ROOT)
                  for name in ('arm_sim', 'ik_controller')]

@@ -158,9 +158,6 @@ def test_out_of_reach_goes_as_far_as_it_can_then_resumes(rig):
     hands = rig.run(4600, on_tick=lambda k: states.append(rig.node.state))
     assert 'out_of_reach' in states
     assert 'out of reach' in ' '.join(rig.node.warnings.recent)
-    # Held there (1 to 2.5 s), it rests stretched out, and says so the whole time.
-    assert set(states[1800:2400]) == {'out_of_reach'}
-    assert np.abs(np.diff(hands[1800:2400], axis=0)).sum() < 1e-4
     # As far as it could: much closer to the far point than it started, but not there.
     closest = np.min(np.linalg.norm(hands - far, axis=1))
     assert closest < np.linalg.norm(hand0 - far) - 0.2
@@ -171,6 +168,15 @@ def test_out_of_reach_goes_as_far_as_it_can_then_resumes(rig):
     # Smooth: the velocity targets change by at most max_joint_acceleration·Δt a tick.
     assert_acceleration_bounded(rig.model, rig.omegas,
                                 rig.node.controller.settings.max_joint_acceleration)
+
+
+def test_held_out_of_reach_the_node_says_so_and_the_arm_rests(rig):
+    far = rig.hand() + np.array([1.2, 0.0, 0.0])
+    rig.send(trajectory_message([1.0], [far]))
+    states = []
+    hands = rig.run(2500, on_tick=lambda k: states.append(rig.node.state))
+    assert set(states[-1000:]) == {'out_of_reach'}
+    assert np.abs(np.diff(hands[-1000:], axis=0)).sum() < 1e-6
 
 
 class GatedController(TrackingController):
