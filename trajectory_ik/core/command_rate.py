@@ -35,6 +35,7 @@ class CommandRate:
     Attributes:
         command: the last command sent [rad/s]; acceleration: its change per second [rad/s²].
         max_acceleration: [rad/s²]; max_jerk: per joint [rad/s³] (0: off).
+        active: whether a jerk limit is set for any joint.
     """
 
     def __init__(self, dof: int, dt: float, velocity_limits: np.ndarray):
@@ -44,17 +45,14 @@ class CommandRate:
         self.acceleration = np.zeros(dof)
         self.max_acceleration = math.inf
         self.max_jerk = np.zeros(dof)
+        self.active = False
 
     def configure(self, max_acceleration: float, max_jerk) -> None:
         """The limits from now on: one jerk [rad/s³] for all joints or one per joint."""
         self.max_acceleration = float(max_acceleration)
         jerk = np.asarray(max_jerk, dtype=float).reshape(-1)
         self.max_jerk = np.array(np.broadcast_to(jerk, self.command.shape), dtype=float)
-
-    @property
-    def active(self) -> bool:
-        """Whether a jerk limit is set for any joint."""
-        return bool(np.any(self.max_jerk > 0.0))
+        self.active = bool(np.any(self.max_jerk > 0.0))
 
     def limit(self, command: np.ndarray) -> np.ndarray:
         """``command`` brought within the limits from the last one, noted as sent (in place)."""

@@ -114,6 +114,8 @@ class LoopCompensation:
         """
         self.state_age = max(age, 0.0)
         total, lag = self.wanted(mode, fixed_delay, fixed_lag)
+        if total == self.lead == 0.0 and lag == self.lag == 0.0:
+            return   # nothing to compensate (the ideal arm, or none): the common case, quickly
         elapsed = max(elapsed, 0.0)
         # Eased in: a lag's inverse switched on at once would jolt the command, and a lead that
         # jumps shifts the reference under the arm.
@@ -132,7 +134,7 @@ class LoopCompensation:
         if self._times and t <= self._times[-1]:   # time went back: a new run
             self.restart()
         self._times.append(t)
-        self._thetas.append(theta.copy())
+        self._thetas.append(theta)   # the controller replaces θ_n each tick, never edits it
         if len(self._times) > 64 and self._times[0] < t - 2.0 * HISTORY_S:
             cut = bisect_right(self._times, t - HISTORY_S) - 1
             del self._times[:cut], self._thetas[:cut]

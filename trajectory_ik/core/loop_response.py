@@ -28,7 +28,6 @@ Units: seconds, radians.
 """
 from __future__ import annotations
 
-from collections import deque
 from dataclasses import dataclass
 import math
 from typing import Optional
@@ -37,8 +36,11 @@ import numpy as np
 
 #: Old states count half after this long [s].
 HALF_LIFE_S = 2.0
-#: The estimate is refreshed every this many states.
-REFIT_EVERY = 100
+#: The commands are fitted, and the estimate refreshed, every this many (the tick only keeps
+#: them: the arithmetic is one pass over the batch) ...
+BATCH = 160
+#: ... the last this many staying as the next batch's context (states come late).
+CONTEXT = 16
 #: Least share of the joints' lead over the commands' integral the fit must explain.
 MIN_FIT = 0.99
 #: Least root-mean-square change of the commands [rad/s²] for a fit to tell L from τ.
@@ -51,8 +53,6 @@ ALPHA_TOLERANCE = 0.005
 LAG_TOLERANCE = 0.03
 #: [s] Below this, delays and lags are told apart absolutely, not as shares.
 TOLERANCE_FLOOR_S = 0.001
-#: The commands are kept this long, for the states that come late [s].
-HISTORY_S = 0.5
 #: A command that turns more sharply than this share of its last change, plus
 #: :data:`KINK_FLOOR`, is a kink (a start, a stop, a switch): the expansion does not hold there.
 KINK_SHARE = 0.25
@@ -95,93 +95,89 @@ class LoopResponse:
 
     def reset(self) -> None:
         """Forget every command and state seen (the estimate stays until a new one is found)."""
-        self._times: deque = deque()      # when each command was sent [s]
-        self._commands: deque = deque()   # u_k
-        self._integrals: deque = deque()  # U(t_k), the commands' integral when u_k was sent
-        self._pending: deque = deque()    # (stamp, θ) waiting for the commands around them
-        self._kinks: deque = deque()      # when the commands turned sharply [s]
+        self._sent: list = []             # (t, u_k) since the last batch, and its context
+        self._states: list = []           # (stamp, θ) not fitted yet
+        self._integral: Optional[np.ndarray] = None   # U at the first command kept
+        self._kinks = np.empty(0)         # when the commands turned sharply [s]
         self._sums = None
-        self._count = 0
         self._candidate: Optional[ResponseEstimate] = None
         self._last_stamp: Optional[float] = None
+        self._newest: Optional[float] = None
 
     def sent(self, t: float, command: np.ndarray) -> None:
-        """The command sent at time ``t`` [s]; states older than the one before it are fitted."""
-        command = np.asarray(command, dtype=float)
-        if not np.all(np.isfinite(command)):
-            return
-        times = self._times
-        if times and t <= times[-1]:   # time went back: a new run
+        """The command sent at time ``t`` [s] (kept; fitted in batches of :data:`BATCH`)."""
+        sent = self._sent
+        if sent and t <= sent[-1][0]:   # time went back: a new run
             self.reset()
-            times = self._times
-        integral = np.zeros(self.dof)
-        if times:
-            integral = self._integrals[-1] + self._commands[-1] * (t - times[-1])
-        if len(times) >= 2:
-            change = self._commands[-1] - self._commands[-2]
-            turn = command - self._commands[-1] - change
-            if np.any(np.abs(turn) > KINK_SHARE * np.abs(change) + KINK_FLOOR):
-                self._kinks.append(times[-2])
-        while self._kinks and self._kinks[0] < t - HISTORY_S:
-            self._kinks.popleft()
-        times.append(t)
-        self._commands.append(command.copy())
-        self._integrals.append(integral)
-        while len(times) > 3 and times[1] < t - HISTORY_S:
-            times.popleft()
-            self._commands.popleft()
-            self._integrals.popleft()
-        while self._pending and len(times) >= 3 and self._pending[0][0] <= times[-2]:
-            self._fit_state(*self._pending.popleft())
+            sent = self._sent
+        sent.append((t, command.copy()))
+        if len(sent) >= BATCH + CONTEXT:
+            self._fit_batch()
 
     def observe(self, stamp: float, positions: np.ndarray) -> None:
         """A fresh state: the joint positions [rad] measured at ``stamp`` [s]."""
-        positions = np.asarray(positions, dtype=float)
-        newest = self._pending[-1][0] if self._pending else self._last_stamp
-        if (newest is None or stamp > newest) and np.all(np.isfinite(positions)):
-            self._pending.append((float(stamp), positions.copy()))
-            if len(self._pending) > 1000:
-                self._pending.popleft()
+        if self._newest is None or stamp > self._newest:
+            self._newest = stamp
+            self._states.append((stamp, positions.copy()))
 
-    def _fit_state(self, stamp: float, positions: np.ndarray) -> None:
-        times = self._times
-        if stamp < times[0] or stamp > times[-2]:
-            return
-        if any(stamp - SETTLE_S <= kink for kink in self._kinks):
-            return
-        # k: the command in effect at the stamp; u and u̇ through the middles of the periods
-        # the commands were held for (a held command is, to second order, the smooth one).
-        k = next(i for i in range(len(times) - 2, -1, -1) if times[i] <= stamp)
-        u, u_next = self._commands[k], self._commands[k + 1]
-        middle = 0.5 * (times[k] + times[k + 1])
-        if stamp < middle and k > 0:
-            k -= 1
-            u, u_next = self._commands[k], self._commands[k + 1]
-            middle = 0.5 * (times[k] + times[k + 1])
-        middle_next = 0.5 * (times[k + 1] + times[k + 2])
-        span = middle_next - middle
-        if not span > 0.0:
-            return
-        rate = (u_next - u) / span
-        smooth = u + rate * (stamp - middle)
-        # U(stamp): the integral up to the command in effect, and that command since.
-        j = k + 1 if times[k + 1] <= stamp else k
-        lead = self._integrals[j] + self._commands[j] * (stamp - times[j]) - positions
-        self._accumulate(stamp, smooth, -rate, lead)
+    def _fit_batch(self) -> None:
+        """Fits the states the commands kept so far surround, then refits.
 
-    def _accumulate(self, stamp: float, x1: np.ndarray, x2: np.ndarray, y: np.ndarray) -> None:
-        """Adds one state's rows (per joint: e = α·x1 + β·x2 − c) to the forgetting sums."""
-        rows = np.stack([x1, x2, np.ones(self.dof), y], axis=1)     # (dof, 4)
-        products = rows[:, :, None] * rows[:, None, :]              # (dof, 4, 4)
+        Per state at stamp s: the command in effect, u and u̇ through the middles of the periods
+        the commands were held for (a held command is, to second order, the smooth one), and
+        e = U(s) − θ(s). States within :data:`SETTLE_S` after a kink are left out.
+        """
+        times = np.array([t for t, _ in self._sent])
+        commands = np.array([u for _, u in self._sent])
+        if self._integral is None:
+            self._integral = np.zeros(self.dof)
+        # U at each command: the first one's, then the held commands' integral.
+        integrals = self._integral + np.vstack([np.zeros((1, self.dof)), np.cumsum(
+            commands[:-1] * np.diff(times)[:, None], axis=0)])
+        change = np.diff(commands, axis=0)
+        turn = change[1:] - change[:-1]
+        sharp = np.any(np.abs(turn) > KINK_SHARE * np.abs(change[:-1]) + KINK_FLOOR, axis=1)
+        self._kinks = np.concatenate([self._kinks[self._kinks > times[0] - SETTLE_S],
+                                      times[1:-1][sharp]])
+        stamps = np.array([stamp for stamp, _ in self._states]) if self._states else np.empty(0)
+        ready = (stamps >= times[0]) & (stamps <= times[-2])
+        keep = [state for state, late in zip(self._states, stamps > times[-2]) if late]
+        if np.any(ready) and np.all(np.isfinite(commands)):
+            positions = np.array([q for (_, q), r in zip(self._states, ready) if r])
+            self._fit_states(stamps[ready], positions, times, commands, integrals)
+        self._states = keep
+        # The last commands stay as the next batch's context, with their integral.
+        self._integral = integrals[-CONTEXT]
+        del self._sent[:-CONTEXT]
+
+    def _fit_states(self, stamps, positions, times, commands, integrals) -> None:
+        middles = 0.5 * (times[:-1] + times[1:])
+        j = np.clip(np.searchsorted(middles, stamps, 'right') - 1, 0, len(middles) - 2)
+        span = middles[j + 1] - middles[j]
+        rate = (commands[j + 1] - commands[j]) / span[:, None]
+        smooth = commands[j] + rate * (stamps - middles[j])[:, None]
+        k = np.searchsorted(times, stamps, 'right') - 1
+        lead = integrals[k] + commands[k] * (stamps - times[k])[:, None] - positions
+        kinks = np.sort(self._kinks)
+        period = (times[-1] - times[0]) / (len(times) - 1)
+        settled = (np.searchsorted(kinks, stamps + 2.0 * period, 'right')
+                   == np.searchsorted(kinks, stamps - SETTLE_S, 'left'))
+        good = settled & np.all(np.isfinite(lead), axis=1)
+        if not np.any(good):
+            return
+        stamps, smooth, rate, lead = stamps[good], smooth[good], rate[good], lead[good]
+        newest = float(stamps[-1])
+        weights = 0.5 ** ((newest - stamps) / HALF_LIFE_S)
+        rows = np.stack([smooth, -rate, np.ones_like(smooth), lead])  # (4, n, dof)
+        columns = rows.transpose(2, 0, 1)                                # (dof, 4, n)
+        products = (columns * weights) @ columns.transpose(0, 2, 1)     # (dof, 4, 4)
         if self._sums is None:
             self._sums = products
         else:
-            self._sums *= 0.5 ** ((stamp - self._last_stamp) / HALF_LIFE_S)
-            self._sums += products
-        self._last_stamp = stamp
-        self._count += 1
-        if self._count % REFIT_EVERY == 0:
-            self._refit()
+            self._sums = self._sums * 0.5 ** ((newest - self._last_stamp) / HALF_LIFE_S) \
+                + products
+        self._last_stamp = newest
+        self._refit()
 
     def _refit(self) -> None:
         sums = self._sums
@@ -209,7 +205,7 @@ class LoopResponse:
         follows = fits >= MIN_FIT
         if not np.any(follows):
             return
-        typical = float(np.median(each[follows, 0]))
+        typical = median(each[follows, 0].tolist())
         follows &= np.abs(each[:, 0] - typical) <= ALPHA_SPREAD * abs(typical)
         if not typical > 0.0 or not np.any(follows):
             return
@@ -224,6 +220,13 @@ class LoopResponse:
         if self._candidate is not None and agrees(candidate, self._candidate):
             self.estimate = candidate    # two fits in a row tell the same: it has settled
         self._candidate = candidate
+
+
+def median(values: list) -> float:
+    """The median of a few numbers (NumPy's costs 50 µs, a tick's worth)."""
+    ordered = sorted(values)
+    middle = len(ordered) // 2
+    return ordered[middle] if len(ordered) % 2 else 0.5 * (ordered[middle - 1] + ordered[middle])
 
 
 def agrees(one: ResponseEstimate, other: ResponseEstimate,
