@@ -7,9 +7,18 @@ import os
 import re
 import sys
 
+import yaml
+
 from conftest import test_domain_id
 from test_processes import NodeProcess
+from trajectory_ik.core import CollisionSettings
+from trajectory_ik.core import ControllerSettings
+from trajectory_ik.core.declarations import declarations
+from trajectory_ik.core.declarations import merged
+from trajectory_ik.ros.arm_sim.parameters import ArmSimOptions
+from trajectory_ik.ros.ik_controller.parameters import ControllerNodeOptions
 from trajectory_ik.ros.parameter_docs import refresh
+from trajectory_ik.ros.robot_description import RobotDescription
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README = os.path.join(ROOT, 'README.md')
@@ -66,3 +75,22 @@ def test_the_client_example_sends_a_trajectory_and_hears_it_finish():
         words = '\n'.join(script.stdout_lines).split()
         assert words[0] == 'finished', script.describe()
         assert float(words[words.index('error') + 1]) < 0.005   # m, in real time
+
+
+def test_the_parameter_examples_name_parameters_the_nodes_declare_with_values_they_take():
+    with open(README, encoding='utf-8') as handle:
+        blocks = re.findall(r'```yaml\n(.*?)```', handle.read(), re.S)
+    declared = {'ik_controller': merged(
+        declarations(ControllerNodeOptions), declarations(ControllerSettings),
+        declarations(CollisionSettings), declarations(RobotDescription)),
+        'arm_sim': merged(declarations(ArmSimOptions), declarations(RobotDescription))}
+    checked = 0
+    for block in blocks:
+        for node, body in yaml.safe_load(block).items():
+            if node not in declared:
+                continue        # a controller_manager's, say
+            for name, value in body['ros__parameters'].items():
+                assert name in declared[node], (node, name)
+                assert declared[node][name].check(value, dof=7) is None, (node, name, value)
+                checked += 1
+    assert checked >= 4
