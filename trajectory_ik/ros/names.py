@@ -26,8 +26,9 @@ DIAGNOSTICS_TOPIC = '/diagnostics'
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: The publishers of the streams written every step or tick: a reliable writer drops a message
 #: a slow reader has not yet acknowledged once its history is full, and a lock-step loop makes
-#: several steps a millisecond, so a recorder a moment behind it would lose states and commands.
-STREAM = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+#: 15-20 steps a millisecond. 200 messages (about 10 ms of it) still lost a joint state to a
+#: recorder on a loaded machine; 2000 ride out a reader's 0.1 s stall, for about 1 MB a stream.
+STREAM = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
 #: The last message kept for late subscribers (markers, statuses, the robot description).
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
