@@ -1,9 +1,10 @@
 """arm_view in a real browser: headless Chromium shows the robot, and the robot moves.
 
 The demo's own processes (arm_sim and ik_controller in lock-step, arm_view beside them) run;
-Chromium opens the page; once the robot is drawn a circle is sent, and two screenshots a
-second apart, while the hand goes round, must show the robot in different places. Skipped,
-saying so, where Debian's ``chromium`` is not installed (``.ci/run`` installs it).
+Chromium opens the page; once the robot is drawn the hand moves 0.2 m and holds, and the page
+must come to show the robot elsewhere (within a deadline: software WebGL on a busy machine draws
+late, but it must draw). Skipped, saying so, where Debian's ``chromium`` is not installed
+(``.ci/run`` installs it).
 """
 import socket
 import time
@@ -44,6 +45,11 @@ def robot_mask(image) -> np.ndarray:
     return (hue >= 8) & (hue <= 34) & (saturation >= 60) & (value >= 100)
 
 
+def intersection_over_union(first: np.ndarray, second: np.ndarray) -> float:
+    """How much two masks overlap: 1 for the same pixels, 0 for none in common."""
+    return (first & second).sum() / max((first | second).sum(), 1)
+
+
 @pytest.fixture
 def loop(ros_context, executor, tmp_path, monkeypatch):
     """The demo's nodes and arm_view running; yields (client, port, log folder)."""
@@ -73,22 +79,26 @@ def test_the_view_draws_the_robot_and_it_moves(loop, executor):
             assert time.monotonic() < deadline, (
                 f'no robot on the page after {START_TIMEOUT_S} s: '
                 f'{robot_mask(shot).sum()} robot pixels\n{(logs / "arm_view.log").read_text()}')
-        # The robot is drawn; now make it move: a slow circle, about 13 s long.
-        times, positions, velocities = paths.circle(client.hand().copy(), radius=0.1,
-                                                    speed=0.05)
-        began = client.latest
-        client.send(times, positions, velocities)
-        spin_until(executor, lambda: client.latest - began > 1.0, timeout_s=START_TIMEOUT_S)
-        first = browser.screenshot()
-        time.sleep(1.0)
-        second = browser.screenshot()
-        seen = client.latest
-        spin_until(executor, lambda: client.latest > seen, timeout_s=START_TIMEOUT_S)
-        running = client.latest - began   # at least as long as it ran at the screenshot
+        first = shot
+        # The robot is drawn; now move the hand 0.2 m, across the circle the demo draws, and hold
+        # it there: the page must come to show the robot elsewhere, however slowly it renders.
+        start = client.hand().copy()
+        across = paths.circle(start, radius=0.1)[1]
+        far = across[np.argmax(np.linalg.norm(across - start, axis=1))]
+        times, positions, velocities = paths.line(start, far, speed=0.1)
+        sequence = client.send(times, positions, velocities)
+        spin_until(executor, lambda: 'finished' in client.statuses.get(sequence, {}),
+                   timeout_s=START_TIMEOUT_S)
+        # The hand's paths come a moment after the status: the hand is there when they say so.
+        spin_until(executor, lambda: np.linalg.norm(client.hand() - start) > 0.15,
+                   timeout_s=START_TIMEOUT_S)
+        before = robot_mask(first)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while (overlap := intersection_over_union(before, robot_mask(
+                second := browser.screenshot()))) >= 0.9 and time.monotonic() < deadline:
+            time.sleep(0.2)
     first.save(logs / 'first.png')
     second.save(logs / 'second.png')
-    assert running < times[-1], 'the circle ended before the second screenshot'
-    before, after = robot_mask(first), robot_mask(second)
-    assert before.sum() >= DRAWN_PIXELS and after.sum() >= DRAWN_PIXELS
-    overlap = (before & after).sum() / (before | after).sum()
-    assert overlap < 0.9, f'the robot did not move between the screenshots (IoU {overlap:.2f})'
+    assert robot_mask(second).sum() >= DRAWN_PIXELS
+    assert overlap < 0.9, (f'the page still shows the robot where it was, {START_TIMEOUT_S} s '
+                           f'after the hand moved (IoU {overlap:.2f})')
