@@ -118,6 +118,27 @@ def test_default_tip_skips_fingers_and_sensor_mounts():
     assert model.joint_names == ['joint_1', 'joint_2']
 
 
+def two_legs() -> str:
+    """A body whose root branches at once into two legs of one joint each (a tiny quadruped)."""
+    legs = ''.join(
+        f'<joint name="{side}_hip" type="revolute"><parent link="body"/>'
+        f'<child link="{side}_leg"/><axis xyz="0 1 0"/>'
+        '<limit lower="-1" upper="1" effort="10" velocity="1"/></joint>'
+        f'<link name="{side}_leg"/><joint name="{side}_foot_joint" type="fixed">'
+        f'<parent link="{side}_leg"/><child link="{side}_foot"/></joint>'
+        f'<link name="{side}_foot"/>' for side in ('left', 'right'))
+    return f'<robot name="legs"><link name="body"/>{legs}</robot>'
+
+
+def test_a_robot_that_branches_at_its_root_names_the_tips_to_choose_from():
+    with pytest.raises(RobotModelError, match=(
+            r"from 'body' to 'body' has no movable joints: the robot branches there into 2 "
+            r"chains that move \(ending at 'left_foot', 'right_foot'\); set tip_frame")):
+        RobotModel(two_legs())
+    model = RobotModel(two_legs(), tip_frame='right_foot')
+    assert model.joint_names == ['right_hip']
+
+
 # -- uncontrolled joints of the chain: a torso another controller lifts -----------------------
 
 def arm_on_a_lift():

@@ -282,10 +282,6 @@ class KinematicTree:
         tool0, not the force-torque sensor frame beside them, as in UR descriptions); stop
         where two are equally deep.
         """
-        def has_movable(link: str) -> bool:
-            return any(j.type in MOVABLE_TYPES or has_movable(j.child)
-                       for j in self.child_joints(link))
-
         def depth(link: str) -> int:
             return max((1 + depth(j.child) for j in self.child_joints(link)), default=0)
 
@@ -295,7 +291,7 @@ class KinematicTree:
             if len(below) == 1:
                 link = below[0].child
                 continue
-            moving = [j for j in below if j.type in MOVABLE_TYPES or has_movable(j.child)]
+            moving = [j for j in below if self.moves(j)]
             if len(below) > 1 and len(moving) == 1:
                 link = moving[0].child
                 continue
@@ -305,6 +301,19 @@ class KinematicTree:
                     link = below[depths.index(max(depths))].child
                     continue
             return link
+
+    def branch_ends(self, link: str) -> List[str]:
+        """Where each branch below ``link`` that has movable joints ends (:meth:`default_tip`).
+
+        What to offer as ``tip_frame`` when the robot branches at ``link`` (a quadruped's trunk
+        into its legs, a mobile base into its wheels and its arm).
+        """
+        return [self.default_tip(j.child) for j in self.child_joints(link) if self.moves(j)]
+
+    def moves(self, joint: TreeJoint) -> bool:
+        """Whether ``joint`` or a joint below it is movable."""
+        return joint.type in MOVABLE_TYPES or any(
+            self.moves(below) for below in self.child_joints(joint.child))
 
     def path(self, base: str, tip: str) -> List[TreeJoint]:
         """The joints from link ``base`` down to link ``tip``, base first.

@@ -71,6 +71,10 @@ class JointLimits:
         return (q >= self.lower - tolerance) & (q <= self.upper + tolerance)
 
 
+#: Branch ends a message names at most.
+MAX_NAMED = 6
+
+
 def joint_limits(tree: KinematicTree, joint: TreeJoint) -> tuple:
     """``(lower, upper, velocity, effort)`` of a movable joint, as :class:`JointLimits` holds.
 
@@ -121,6 +125,18 @@ def chain_table(model: pin.Model, tip_frame_id: int, columns: Sequence[int]) -> 
     table[-1, chain_kernel.KIND] = chain_kernel.TIP
     table[-1, chain_kernel.COLUMN] = -1.0
     return table
+
+
+def no_movable_joints(tree: KinematicTree, base: str, tip: str, *, tip_given: bool) -> str:
+    """Why the chain from ``base`` to ``tip`` cannot be controlled, and what to set instead."""
+    message = f"the chain from '{base}' to '{tip}' has no movable joints"
+    ends = tree.branch_ends(tip)
+    if tip_given or len(ends) < 2:
+        return message
+    named = ', '.join(f"'{end}'" for end in ends[:MAX_NAMED])
+    more = f' and {len(ends) - MAX_NAMED} more' if len(ends) > MAX_NAMED else ''
+    return (f'{message}: the robot branches there into {len(ends)} chains that move (ending at '
+            f'{named}{more}); set tip_frame to the one to control')
 
 
 class RobotModel:
@@ -177,8 +193,8 @@ class RobotModel:
         if len(set(joints)) != len(joints):
             raise RobotModelError(f'joints {joints} lists a joint twice')
         if not joints:
-            raise RobotModelError(f"the chain from '{self.base_frame}' to '{self.tip_frame}' "
-                                  'has no movable joints')
+            raise RobotModelError(no_movable_joints(self.tree, self.base_frame, self.tip_frame,
+                                                    tip_given=bool(tip_frame)))
         self.joint_names = list(joints)
         self.dof = len(joints)
         self.uncontrolled_joint_names = [name for name in chain_movable if name not in joints]
