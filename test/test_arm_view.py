@@ -23,7 +23,6 @@ from visualization_msgs.msg import MarkerArray
 from conftest import spin_until
 from trajectory_ik.core import ObstacleSet
 from trajectory_ik.core import ParameterError
-from trajectory_ik.core import RobotModelError
 from trajectory_ik.ros.arm_view import ArmViewNode
 from trajectory_ik.ros.arm_view.node import marker_points
 from trajectory_ik.ros.arm_view.urdf_frames import JointFrames
@@ -208,7 +207,7 @@ def test_a_taken_port_is_refused_with_a_sentence(ros_context):
             ArmViewNode(context=ros_context, parameter_overrides=[Parameter('port', value=port)])
 
 
-def test_a_missing_mesh_is_one_sentence(ros_context, tmp_path):
+def test_a_missing_visual_mesh_is_left_out_and_named(ros_context):
     urdf = ('<robot name="r"><link name="a"/><link name="b"><visual><geometry>'
             '<mesh filename="package://no_such_package/meshes/b.stl"/></geometry></visual>'
             '</link><joint name="j" type="revolute"><parent link="a"/><child link="b"/>'
@@ -216,8 +215,14 @@ def test_a_missing_mesh_is_one_sentence(ros_context, tmp_path):
             '</joint></robot>')
     overrides = [Parameter('robot_description', value=urdf),
                  Parameter('port', value=free_port())]
-    with pytest.raises(RobotModelError, match="package 'no_such_package' is not in the ament"):
-        ArmViewNode(context=ros_context, parameter_overrides=overrides)
+    node = ArmViewNode(context=ros_context, parameter_overrides=overrides)
+    try:
+        assert node.scene.joint_names == ['j']
+        [note] = node.scene.notes
+        assert 'on links b' in note and "package 'no_such_package' is not in the ament" in note
+    finally:
+        node.shutdown()
+        node.destroy_node()
 
 
 def test_marker_points_are_moved_into_the_root_frame():

@@ -21,6 +21,7 @@ from trajectory_ik.core.collision.model import CollisionModel
 from trajectory_ik.core.description import FIXUPS
 from trajectory_ik.core.description import urdfdom_text
 from trajectory_ik.core.description import with_resolved_meshes
+from trajectory_ik.core.description import without_missing_visuals
 from trajectory_ik.core.robot_model import FALLBACK_VELOCITY_LIMIT
 from trajectory_ik.sim import ArmSimulation
 
@@ -265,6 +266,25 @@ def test_a_description_urdfdom_refuses_is_its_one_sentence(text, words, capfd):
         KinematicTree(text)
     assert '\n' not in str(caught.value)
     assert capfd.readouterr().err == ''   # urdfdom's lines are in the sentence, not out
+
+
+def test_a_visual_mesh_that_is_missing_is_left_out_as_pybullet_and_pinocchio_do(tmp_path):
+    """A wrong relative path or a package not installed, in a visual only: the robot loads."""
+    present = write_box(tmp_path / 'hand.stl')
+    hand = (f'<visual><geometry><mesh filename="{present}"/></geometry></visual>'
+            '<visual><geometry><mesh filename="meshes/hand_detail.stl"/></geometry></visual>')
+    text = robot(hand=hand)
+    kept, notes = without_missing_visuals(text, str(tmp_path))
+    assert 'hand_detail' not in kept and present in kept
+    assert len(notes) == 1 and 'on links hand' in notes[0] and 'hand_detail.stl' in notes[0]
+    assert without_missing_visuals(kept, str(tmp_path)) == (kept, [])
+    # The collision model never looks at visuals; the simulator leaves the missing one out.
+    assert CollisionModel(RobotModel(text), urdf_directory=str(tmp_path)).robot_body_count == 1
+    sim = ArmSimulation(RobotModel(text), urdf_directory=str(tmp_path))
+    try:
+        assert any('hand_detail.stl' in note for note in sim.notes)
+    finally:
+        sim.close()
 
 
 def test_a_mesh_that_is_missing_or_broken_is_one_sentence(tmp_path):

@@ -413,13 +413,16 @@ def read_urdf_file(path: str) -> str:
         raise RobotModelError(f"cannot read URDF file '{path}': {exc.strerror}") from None
 
 
-def with_resolved_meshes(urdf_xml: str, urdf_directory: Optional[str] = None) -> str:
+def with_resolved_meshes(urdf_xml: str, urdf_directory: Optional[str] = None, *,
+                         roles: Sequence[str] = ('visual', 'collision')) -> str:
     """``urdf_xml`` with every mesh filename an absolute path, COLLADA units in the scale.
 
     Args:
         urdf_xml: the description.
         urdf_directory: where relative filenames start (the URDF file's directory; default:
             the working directory).
+        roles: the elements whose meshes are resolved (``collision`` alone for a collision
+            model: a visual mesh that is missing does not matter to it); the others are left.
 
     Raises:
         MeshError: one sentence naming the mesh, its link and its package, for a package
@@ -428,7 +431,7 @@ def with_resolved_meshes(urdf_xml: str, urdf_directory: Optional[str] = None) ->
     root = _document(urdf_xml, MeshError)
     resolved: Dict[str, Tuple[str, float]] = {}
     for link in root.iter('link'):
-        for role in ('visual', 'collision'):
+        for role in roles:
             for mesh in link.iterfind(f'{role}/geometry/mesh'):
                 uri = mesh.get('filename') or ''
                 if uri not in resolved:
@@ -443,3 +446,34 @@ def with_resolved_meshes(urdf_xml: str, urdf_directory: Optional[str] = None) ->
                     scale = scale * 3 if len(scale) == 1 else scale
                     mesh.set('scale', ' '.join(repr(float(v) * unit) for v in scale))
     return ElementTree.tostring(root, encoding='unicode')
+
+
+def without_missing_visuals(urdf_xml: str,
+                            urdf_directory: Optional[str] = None) -> Tuple[str, List[str]]:
+    """``urdf_xml`` without the ``<visual>`` elements whose mesh cannot be found.
+
+    A visual only draws the robot, and PyBullet and Pinocchio load a description whose visual
+    mesh is missing (a wrong relative path, a package not installed); so does the simulator,
+    without that visual, saying so.
+
+    Returns:
+        The description (``urdf_xml`` itself when nothing is missing), and a sentence naming
+        the links of the visuals left out and where the first was looked for (or none).
+    """
+    root = _document(urdf_xml, MeshError)
+    missing = []
+    for link in root.iter('link'):
+        for visual in link.findall('visual'):
+            for mesh in visual.iterfind('geometry/mesh'):
+                try:
+                    resolve_uri(mesh.get('filename') or '', urdf_directory, error=MeshError,
+                                what=f"the visual mesh of link '{link.get('name')}'")
+                except MeshError as exc:
+                    link.remove(visual)
+                    missing.append((link.get('name'), str(exc)))
+    if not missing:
+        return urdf_xml, []
+    links = sorted({name for name, _ in missing})
+    note = (f'visuals whose mesh cannot be found are left out (a visual only draws the robot): '
+            f'{len(missing)} on links {", ".join(links)}; the first: {missing[0][1]}')
+    return ElementTree.tostring(root, encoding='unicode'), [note]

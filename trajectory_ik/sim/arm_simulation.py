@@ -36,6 +36,7 @@ import weakref
 import numpy as np
 import pybullet as p
 
+from trajectory_ik.core.description import without_missing_visuals
 from trajectory_ik.core.errors import MeshError
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.robot_model import RobotModel
@@ -141,7 +142,8 @@ class ArmSimulation:
             self.drive = DriveModel(drive, self.dof, self._time_step)
         self._replicas: weakref.WeakSet = weakref.WeakSet()
         try:
-            urdf_xml = prepare_for_pybullet(model.urdf_xml, urdf_directory, mesh_cache_dir)
+            urdf_xml, dropped = without_missing_visuals(model.urdf_xml, urdf_directory)
+            urdf_xml = prepare_for_pybullet(urdf_xml, urdf_directory, mesh_cache_dir)
         except MeshError as exc:
             raise SimulationError(str(exc)) from None
         client = loading.connect(gui)
@@ -160,7 +162,8 @@ class ArmSimulation:
         robot = self._robot
         self.link_names, self.held_joint_names = robot.link_names, robot.held_joint_names
         self.held_positions = dict(zip(robot.held_joint_names, robot.held.targets))
-        self.notes, self.dynamics, self.wrenches = robot.notes, robot.dynamics, robot.wrenches
+        self.notes, self.dynamics, self.wrenches = dropped + robot.notes, robot.dynamics, \
+            robot.wrenches
         self.reset()
 
     def _require_open(self) -> int:

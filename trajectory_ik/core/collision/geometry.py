@@ -205,7 +205,8 @@ def robot_shapes(model, urdf_directory: Optional[str] = None) -> Dict[str, List[
     Raises:
         MeshError: a mesh that cannot be found or loaded (one sentence, naming it).
     """
-    text = urdfdom_text(with_resolved_meshes(model.urdf_xml, urdf_directory)).xml
+    text = urdfdom_text(with_resolved_meshes(model.urdf_xml, urdf_directory,
+                                             roles=('collision',))).xml
     try:
         whole = pin.buildGeomFromUrdfString(model.tree.model, text, pin.GeometryType.COLLISION)
     except (ValueError, RuntimeError) as exc:

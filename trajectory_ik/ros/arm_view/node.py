@@ -128,6 +128,8 @@ class ArmViewNode(Node):
         values = ParameterTable(self, declarations(ArmViewOptions)).declare()
         self.scene = ArmScene(model.urdf_xml, host=values['host'], port=values['port'],
                               urdf_directory=urdf_directory(robot_values))
+        for note in self.scene.notes:
+            self.get_logger().info(note)
         self._base_frame = model.base_frame
         self._frames = model.tree.subtree_links(model.base_frame)
         self._obstacles = ObstacleSet()   # the topic's, by the rules the controller applies

@@ -16,6 +16,7 @@ from typing import Dict, Iterable, Optional, Sequence
 import numpy as np
 
 from trajectory_ik.core.collision.obstacles import Obstacle
+from trajectory_ik.core.description import without_missing_visuals
 from trajectory_ik.core.errors import ParameterError
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import TrajectoryIKError
@@ -74,6 +75,7 @@ class ArmScene:
 
     Attributes:
         url: where the page is (``http://host:port``).
+        notes: what the view leaves out (visuals whose mesh cannot be found), to log once.
         joint_names: the joints the scene poses (the URDF's actuated joints), in its order.
         paths: the paths shown, by kind (``'reference'``, ``'executed'``): (N, 3) [m].
         waypoints: the waypoints shown, (N, 3) [m].
@@ -90,6 +92,7 @@ class ArmScene:
         from viser import _messages as viser_messages
         from viser.extras import ViserUrdf
 
+        urdf_xml, self.notes = without_missing_visuals(urdf_xml, urdf_directory)
         urdf = load_visual_urdf(urdf_xml, urdf_directory)
         self._server = viser.ViserServer(host=host, port=port, verbose=False)
         if self._server.get_port() != port:   # viser moves on to the next free port
@@ -123,7 +126,11 @@ class ArmScene:
 
     def _aim_camera(self, urdf) -> None:
         """Look at the robot from the front right, from about its size away."""
-        low, high = np.asarray(urdf.scene.bounds, dtype=float)
+        bounds = urdf.scene.bounds
+        if bounds is None:   # nothing to draw (no visuals): the box of its links' frames
+            origins = np.array([urdf.get_transform(link)[:3, 3] for link in urdf.link_map])
+            bounds = origins.min(axis=0), origins.max(axis=0)
+        low, high = np.asarray(bounds, dtype=float)
         size = max(float(np.max(high - low)), 0.3)
         # Below the middle of the zero pose's box: arms are tall at zero and work lower down.
         centre = np.array([0.5 * (low[0] + high[0]), 0.5 * (low[1] + high[1]),
