@@ -233,6 +233,7 @@ def test_a_mesh_that_cannot_be_read_stops_the_controller_with_one_sentence(tmp_p
         assert len(sentences) == 1, proc.describe()
         assert 'cannot build the collision model' in sentences[0]
         assert "link 'link_7'" in sentences[0] and 'broken.stl' in sentences[0]
+        assert 'with collision_avoidance false' in sentences[0]   # the way on without it
         assert 'Traceback' not in proc.output
 
 

@@ -345,7 +345,9 @@ class IKControllerNode(Node):
         collision = self.collision
         if collision.error is not None and collision.avoidance is None and \
                 not self.controller.seeded:
-            return TrajectoryIKError(f'cannot build the collision model: {collision.error}')
+            return TrajectoryIKError(f'cannot build the collision model: {collision.error} '
+                                     '(with collision_avoidance false the node reads no collision '
+                                     'geometry)')
         return None
 
     def _hold_for_collision_model(self) -> None:
