@@ -89,6 +89,13 @@ def test_bad_xml_is_one_clear_error(xml, message):
         RobotModel(xml)
 
 
+def test_the_text_ends_at_a_nul_as_urdfdom_reads_it():
+    """Files written by C programs may end in a NUL byte (PyBullet's humanoid does)."""
+    xml = open(bundled.urdf_path('planar2')).read()
+    model = RobotModel(xml + '\x00')
+    assert model.urdf_xml == xml and model.joint_names == ['joint_1', 'joint_2']
+
+
 def test_bad_frames_and_joints():
     xml = open(bundled.urdf_path('arm7')).read()
     with pytest.raises(RobotModelError, match="tip_frame 'hand' is not a link"):

@@ -171,7 +171,9 @@ class RobotModel:
 
     def __init__(self, urdf_xml: str, *, base_frame: str = '', tip_frame: str = '',
                  joints: Sequence[str] = ()):
-        self.urdf_xml = urdf_xml
+        # urdfdom reads the text as a C string, up to its first NUL (PyBullet's humanoid ends in
+        # one, which Python's XML parsers refuse).
+        self.urdf_xml = urdf_xml = urdf_xml.split('\x00', 1)[0]
         self.urdf_directory: Optional[str] = None
         self.tree = KinematicTree(urdf_xml)
         self.robot_name = self.tree.robot_name
