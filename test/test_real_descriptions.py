@@ -552,6 +552,41 @@ def test_five_dof_arm_where_a_6d_task_is_impossible(prefix, cache):
     assert sideways.rms_error() > 0.02
 
 
+def test_a_pose_path_through_the_wrist_singularity_is_followed_to_its_end(prefix, cache):
+    """wrist_2 through 0, where wrist_1 and wrist_3 line up (a UR's wrist singularity), on a
+    pose path the arm can follow: the damping costs millimetres near it, never the path."""
+    model = model_of(prefix, 'six')
+    start = np.array(ARMS['six'][5])
+    start[4] = -0.4
+    end = start + np.array([0.2, 0.0, 0.0, 0.0, 0.8, 0.3])
+    times = np.linspace(0.0, 3.0, 151)
+    share = 0.5 - 0.5 * np.cos(math.pi * times / times[-1])
+    poses = [model.forward_kinematics(start + a * (end - start)) for a in share]
+    positions = np.array([pose.translation for pose in poses])
+    orientations = np.array([pin.Quaternion(pose.rotation).coeffs() for pose in poses])
+    with simulation_of(prefix, cache, 'six', model, initial_positions=start) as sim:
+        controller = TrackingController(model, sim.time_step,
+                                        ControllerSettings(track_orientation=True))
+        turned = []
+
+        def send(k, t):
+            if k == 1:
+                controller.set_trajectory(t, times, positions, orientations)
+            if k > 1:
+                reference = controller.hand_state_now(t).rotation()
+                measured = model.forward_kinematics(sim.joint_positions()).rotation
+                turned.append(np.linalg.norm(pin.log3(reference @ measured.T)))
+        record = run_lockstep(controller, sim, times[-1] + 0.5, on_tick=send)
+        final = model.forward_kinematics(sim.joint_positions())
+    wrist_2 = record.positions[:, 4]
+    assert wrist_2.min() < -0.3 and wrist_2.max() > 0.3   # through the singularity
+    assert record.max_error() < 1e-3, record.max_error()   # 0.04 mm here, in lock-step
+    assert max(turned) < 0.01, max(turned)
+    assert np.linalg.norm(final.translation - poses[-1].translation) < 1e-3
+    assert np.linalg.norm(pin.log3(final.rotation @ poses[-1].rotation.T)) < 0.01
+    assert_within_limits(model, record)
+
+
 # -- pointing the nodes at a description package ------------------------------------------------
 
 EXAMPLE = ROOT / 'config' / 'my_robot.example.yaml'
