@@ -553,8 +553,11 @@ def test_five_dof_arm_where_a_6d_task_is_impossible(prefix, cache):
 
 
 def test_a_pose_path_through_the_wrist_singularity_is_followed_to_its_end(prefix, cache):
-    """wrist_2 through 0, where wrist_1 and wrist_3 line up (a UR's wrist singularity), on a
-    pose path the arm can follow: the damping costs millimetres near it, never the path."""
+    """A UR's wrist singularity (wrist_2 = 0: wrist_1 and wrist_3 line up) crossed on a path.
+
+    The pose path is one the arm can follow; damping may cost millimetres near the
+    singularity, never the path.
+    """
     model = model_of(prefix, 'six')
     start = np.array(ARMS['six'][5])
     start[4] = -0.4
