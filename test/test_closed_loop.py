@@ -149,6 +149,19 @@ def test_retuning_mid_motion_is_cross_faded(arm7, change):
     assert steps[0.0] > 3 * steps[0.25]        # an instant switch would jump
 
 
+def test_settings_are_frozen_and_each_new_set_is_the_one_the_step_uses(arm7):
+    """The IK step's settings are made once per settings object: a new object is new settings."""
+    from dataclasses import FrozenInstanceError
+    from dataclasses import replace
+    controller = TrackingController(arm7, 0.001, ControllerSettings(settings_blend_time=0.0))
+    q = bundled.ready_pose('arm7', 7)
+    assert controller.tick(0.0, q).damping == 0.02
+    with pytest.raises(FrozenInstanceError):
+        controller.settings.epsilon = 0.5   # bypassing update_settings would skip its blend
+    controller.update_settings(replace(controller.settings, epsilon=0.5))
+    assert controller.tick(0.001, q).damping == 0.5
+
+
 def test_late_and_irregular_ticks_still_track(arm7):
     """Ticks every 1–4 simulator steps (real time on a busy machine) still track.
 

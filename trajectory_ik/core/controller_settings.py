@@ -21,12 +21,14 @@ from trajectory_ik.core.loop_compensation import MODES as COMPENSATION_MODES
 DAMPING_MODES = ('constant', 'manipulability', 'singular_value')
 
 
-@dataclass
+@dataclass(frozen=True)
 class ControllerSettings:
     """Settings of the tracking controller; every field is a ROS parameter of ik_controller.
 
     Arrays are per joint, in command order (``joint_weights`` None: all 1; ``rest_pose``
-    None: the first measured pose).
+    None: the first measured pose). Frozen: new settings reach a running controller through
+    ``TrackingController.update_settings(dataclasses.replace(settings, ...))``, which also
+    blends them in.
     """
 
     epsilon: float = setting(

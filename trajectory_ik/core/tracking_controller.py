@@ -58,6 +58,9 @@ def _norm(vector: np.ndarray) -> float:
 # Past this many periods since the last tick the arm is taken to have stopped (the node
 # commands zero when joint states go stale; the simulator holds after command_timeout).
 MAX_ELAPSED_PERIODS = 20.0
+# A tick this close to one period after the last is on time [s] (lock-step: the difference is
+# rounding).
+ON_TIME_S = 1e-9
 # Beyond this, after a step, from a reference at rest, a step is taken only if it really brings
 # the virtual hand closer (an arm at the edge of its reach, a joint limit, the safety distance
 # rests instead of creeping; a moving reference is followed as far as it can be) [m] ...
@@ -119,6 +122,7 @@ class TrackingController:
                                     self.settings.max_joint_jerk)
         self._previous_reference: Optional[HandState] = None
         self._blend_from: Optional[ControllerSettings] = None   # settings being faded out
+        self._made_ik_settings: dict = {}   # id → (settings, their IKSettings)
         self._blend_start = 0.0
         self.time: Optional[float] = None
 
@@ -326,10 +330,7 @@ class TrackingController:
             task_jacobian[3:] *= s.orientation_weight
             delta_r[3:] *= s.orientation_weight
         lower, upper = self._step_bounds(s)
-        ik_settings = IKSettings(
-            epsilon=s.epsilon, damping=DampingMode(s.damping),
-            damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
-            rest_pose=s.rest_pose, pullback_gain=s.pullback_gain)
+        ik_settings = self._ik_settings(s)
         ik = solve_step(task_jacobian, delta_r, self.theta, self.dt, ik_settings,
                         lower=lower, upper=upper)
         if self.collision_avoidance is not None:
@@ -338,6 +339,21 @@ class TrackingController:
                 ik, task_jacobian, delta_r, self.theta, self.dt, ik_settings, lower, upper,
                 self.omega, s.max_joint_acceleration)
         return ik, step_shortfall(delta_r, jacobian, ik.delta_theta)
+
+    def _ik_settings(self, s: ControllerSettings) -> IKSettings:
+        """The IK step's share of ``s``, made once per (frozen) settings object.
+
+        Made every tick, it cost the tick 2 µs.
+        """
+        made = self._made_ik_settings.get(id(s))
+        if made is None or made[0] is not s:
+            if len(self._made_ik_settings) > 1:
+                self._made_ik_settings.clear()   # the present settings, and a blend's old ones
+            made = self._made_ik_settings[id(s)] = (s, IKSettings(
+                epsilon=s.epsilon, damping=DampingMode(s.damping),
+                damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
+                rest_pose=s.rest_pose, pullback_gain=s.pullback_gain))
+        return made[1]
 
     def _step_bounds(self, s: ControllerSettings) -> tuple:
         """Return how far each joint may go this tick, as (lower, upper) positions.
@@ -436,7 +452,7 @@ class TrackingController:
             # velocity command for the time that really passed, so the virtual trajectory
             # does too (in lock-step, elapsed == Δt and this does nothing).
             extra = min(t - self.time, MAX_ELAPSED_PERIODS * self.dt) - self.dt
-            if extra != 0.0 and extra > -self.dt:
+            if abs(extra) > ON_TIME_S and extra > -self.dt:
                 self.theta = limits.clip(self.theta + self.omega * extra)
         compensation.record(t, self.theta)
         target_time = t + lead + self.dt
@@ -446,7 +462,7 @@ class TrackingController:
         # r_n: the reference now. Normally last tick's target; after a late or early tick,
         # sampled afresh, so Δr splits into the motion still to come and the distance to close.
         previous = self._previous_reference
-        if previous is None or self.time is None or abs(t - self.time - self.dt) > 1e-9:
+        if previous is None or self.time is None or abs(t - self.time - self.dt) > ON_TIME_S:
             previous = self.hand_state_now(t + lead)
         pose, jacobian = self.model.tip_pose_and_jacobian(self.theta)
         ik, shortfall = self._ik_step(s, reference, pose, jacobian, previous)
