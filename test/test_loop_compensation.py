@@ -6,6 +6,7 @@ first is where the loop's delay and lag are measured), against the ideal arm on 
 """
 import dataclasses
 import functools
+import math
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ import pytest
 from lockstep_harness import run_lockstep
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import ControllerSettings
+from trajectory_ik.core import LoopCompensation
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
 from trajectory_ik.demo import example_paths as paths
@@ -29,12 +31,12 @@ SECOND_LAP = (START + TIMES[-1] / 2, START + TIMES[-1])
 PERIODS = {'ideal': 0.001, 'ur_like': 0.002, 'franka_like': 0.001}
 
 
-def scaled(preset: str, factor: float):
-    """The preset with its delays and lag times ``factor``."""
+def scaled(preset: str, factor: float, lag: float = 1.0):
+    """The preset with its delays times ``factor``, its lag times ``factor`` and ``lag``."""
     drive = DRIVE_PRESETS[preset]
     return dataclasses.replace(drive, command_delay=drive.command_delay * factor,
                                state_delay=drive.state_delay * factor,
-                               velocity_time_constant=drive.velocity_time_constant * factor)
+                               velocity_time_constant=drive.velocity_time_constant * factor * lag)
 
 
 @dataclasses.dataclass
@@ -47,11 +49,11 @@ class Run:
 
 
 @functools.lru_cache(maxsize=None)
-def circle(preset: str, mode: str, factor: float = 1.0, **settings) -> Run:
+def circle(preset: str, mode: str, factor: float = 1.0, lag: float = 1.0, **settings) -> Run:
     dt = PERIODS[preset]
     settings = ControllerSettings(latency_compensation=mode, **settings)
     controller = TrackingController(ARM, dt, settings)
-    with ArmSimulation(ARM, initial_positions=READY, drive=scaled(preset, factor)) as sim:
+    with ArmSimulation(ARM, initial_positions=READY, drive=scaled(preset, factor, lag)) as sim:
         def on_tick(k, t):
             if not controller.seeded:   # the drive's first state
                 controller.tick(t, sim.reading.positions)
@@ -111,3 +113,18 @@ def test_stable_without_oscillation_from_half_to_three_times_the_presets(preset,
     assert compensated.largest <= 1.01 * plain.largest
     # ... and the commands no rougher than the plain controller's: nothing rings.
     assert compensated.roughness <= 1.2 * plain.roughness
+
+
+def test_a_drive_with_delays_and_no_lag_is_compensated():
+    compensated, plain = circle('ur_like', 'measured', lag=0.0), circle('ur_like', 'none', lag=0.0)
+    assert compensated.estimate.time_constant < 0.5e-3
+    assert compensated.rms < 0.05 * plain.rms
+
+
+def test_a_lag_far_shorter_than_the_period_feeds_nothing_forward():
+    """A lag easing out of use passes through τ ≪ Δt: e^{Δt/τ} would overflow there."""
+    compensation = LoopCompensation(7, 0.002)
+    compensation.lag = 1e-6
+    assert compensation.lag_gain() == 0.0
+    compensation.lag = 0.002
+    assert compensation.lag_gain() == pytest.approx(1.0 / (math.e - 1.0))

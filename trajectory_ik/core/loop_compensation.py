@@ -155,4 +155,7 @@ class LoopCompensation:
         """The share g = 1/(e^{Δt/τ} − 1) of ω's change fed forward (0 without a lag)."""
         if not self.lag > 0.0:
             return 0.0
-        return 1.0 / math.expm1((period or self.dt) / self.lag)
+        # Written so that a lag far shorter than the period (one easing out) gives 0, not an
+        # overflow of e^{Δt/τ}.
+        x = (period or self.dt) / self.lag
+        return math.exp(-x) / -math.expm1(-x)
