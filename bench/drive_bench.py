@@ -12,18 +12,24 @@ and judged on the second (the first is where the loop is measured):
   its /clock): the same figures, judged from arm_sim's true hand pose
   (``~/end_effector_pose``, stamped in simulated time) against the controller's
   ``~/reference_pose`` at the same instants; the ideal arm in the same run is the floor, since
-  a busy 2-core machine is late itself.
+  a busy 2-core machine is late itself;
+* on the corpus arms the targets were not set on (:data:`HELD_OUT`), in lock-step, each
+  preset compensated: the ratio to the ideal arm at 1 kHz, and to the ideal arm at the
+  preset's own rate (a UR's drive takes a command every 2 ms, and a velocity held for 2 ms
+  strays from a curve by itself).
 
 The measured delay and lag are reported beside them. Alone:
 ``.venv/bin/python bench/run_all.py --only drives``.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 import time
 
 import numpy as np
 
 from lockstep_harness import run_lockstep
+from robot_corpus import ROBOTS
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import RobotModel
@@ -33,6 +39,8 @@ from trajectory_ik.sim import ArmSimulation
 from trajectory_ik.sim import DRIVE_PRESETS
 
 ARM = 'arm7'
+#: The corpus arms the drives are also measured on (arm7 is where the targets were set).
+HELD_OUT = ('kuka_iiwa', 'franka_panda', 'xarm6', 'planar3')
 MODES = ('measured', 'none')
 TARGETS = {'ur_like': 1.5, 'franka_like': 1.2}
 START_S = 0.5
@@ -43,18 +51,27 @@ def control_rate(preset: str) -> float:
     return DRIVE_PRESETS[preset].drive_rate or 1000.0
 
 
-def circle(model: RobotModel, turns: int):
-    hand = model.forward_kinematics(bundled.ready_pose(ARM, model.dof)).translation
-    return paths.circle(hand, radius=0.04, speed=0.1, turns=turns)
+def circle(model: RobotModel, turns: int, start=None, axes=None):
+    """The 4 cm circle at 0.1 m/s from the hand at ``start`` (arm7's ready pose)."""
+    start = bundled.ready_pose(ARM, model.dof) if start is None else np.asarray(start)
+    hand = model.forward_kinematics(start).translation
+    return paths.circle(hand, radius=0.04, speed=0.1, turns=turns,
+                        **({} if axes is None else {'axes': axes}))
 
 
-def lockstep_run(model, preset: str, mode: str, turns: int) -> dict:
-    """One lock-step run: the last lap's RMS [m], and what the controller measured."""
-    times, positions, velocities = circle(model, turns)
-    controller = TrackingController(model, 1.0 / control_rate(preset),
+def lockstep_run(model, preset: str, mode: str, turns: int, *, start=None, axes=None,
+                 drive=None, rate=None) -> dict:
+    """One lock-step run: the last lap's RMS [m], and what the controller measured.
+
+    ``drive`` (a DriveSettings) and ``rate`` [Hz] replace the preset's, ``start`` and ``axes``
+    arm7's ready pose and the circle's plane.
+    """
+    times, positions, velocities = circle(model, turns, start, axes)
+    controller = TrackingController(model, 1.0 / (rate or control_rate(preset)),
                                     ControllerSettings(latency_compensation=mode))
-    ready = bundled.ready_pose(ARM, model.dof)
-    with ArmSimulation(model, initial_positions=ready, drive=DRIVE_PRESETS[preset]) as sim:
+    ready = bundled.ready_pose(ARM, model.dof) if start is None else start
+    with ArmSimulation(model, initial_positions=ready,
+                       drive=drive or DRIVE_PRESETS[preset]) as sim:
         def on_tick(k, t):
             if not controller.seeded:
                 controller.tick(t, sim.reading.positions)
@@ -67,6 +84,33 @@ def lockstep_run(model, preset: str, mode: str, turns: int) -> dict:
     return {'rms_m': float(np.sqrt(np.mean(record.errors[last] ** 2))),
             'measured_delay_ms': None if estimate is None else 1e3 * estimate.delay,
             'measured_lag_ms': None if estimate is None else 1e3 * estimate.time_constant}
+
+
+def held_out_runs(turns: int) -> dict:
+    """Each preset, compensated, on the corpus arms arm7 was not tuned on, in lock-step.
+
+    Per robot: the RMS [m] on the ideal arm (1 kHz), on the ideal arm at each preset's own
+    rate, and on each preset compensated, with the ratios to both ideal arms.
+    """
+    out = {}
+    for robot in ROBOTS:
+        if robot.name not in HELD_OUT:
+            continue
+        model = RobotModel.from_file(robot.urdf_path)
+        shape = {'start': robot.start, 'axes': robot.axes}
+        ideal = lockstep_run(model, 'ideal', 'none', turns, **shape)['rms_m']
+        runs = {'ideal_rms_m': ideal}
+        for preset in ('ur_like', 'franka_like'):
+            rate = control_rate(preset)
+            same_rate = lockstep_run(model, 'ideal', 'none', turns, rate=rate, drive=replace(
+                DRIVE_PRESETS['ideal'], drive_rate=DRIVE_PRESETS[preset].drive_rate),
+                **shape)['rms_m']
+            run = lockstep_run(model, preset, 'measured', turns, **shape)
+            run.update(vs_ideal=run['rms_m'] / ideal, vs_same_rate=run['rms_m'] / same_rate,
+                       same_rate_rms_m=same_rate)
+            runs[preset] = run
+        out[robot.name] = runs
+    return out
 
 
 def real_time_run(bench, model, preset: str, mode: str, turns: int, domain: int,
@@ -156,6 +200,8 @@ def bench_drives(bench, quick: bool, log_dir: str) -> dict:
         floor = out[kind].get('ideal/none', {}).get('rms_m')
         for run in out[kind].values():
             run['vs_ideal'] = run['rms_m'] / floor if floor else None
+    if not quick:
+        out['held_out'] = held_out_runs(turns)
     return out
 
 
@@ -172,3 +218,12 @@ def table_rows(bench, results: dict, add) -> None:
                 'RMS mm, 2nd lap of a 4 cm circle', f"{1e3 * run['rms_m']:.4f}",
                 f"{bench.fmt(run.get('vs_ideal'))}× the ideal arm{measured}",
                 f'≤ {target}× ideal' if target and kind == 'lockstep' else '')
+    for robot, runs in results.get('held_out', {}).items():
+        for preset in ('ur_like', 'franka_like'):
+            run = runs[preset]
+            add(f'14. drives, lock-step, held-out arm {robot}: {preset}/measured',
+                'RMS mm, 2nd lap of a 4 cm circle', bench.fmt(1e3 * run['rms_m']),
+                f"{bench.fmt(run['vs_ideal'])}× the ideal arm at 1 kHz "
+                f"({bench.fmt(1e3 * runs['ideal_rms_m'])} mm), {bench.fmt(run['vs_same_rate'])}× "
+                f"at the preset's rate ({bench.fmt(1e3 * run['same_rate_rms_m'])} mm)",
+                f'≤ {TARGETS[preset]}× ideal')
