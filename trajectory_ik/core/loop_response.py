@@ -223,7 +223,7 @@ class LoopResponse:
 
 
 def median(values: list) -> float:
-    """The median of a few numbers (NumPy's costs 50 µs, a tick's worth)."""
+    """The median of a few numbers (sorted in Python: np.median's overhead is a tick's worth)."""
     ordered = sorted(values)
     middle = len(ordered) // 2
     return ordered[middle] if len(ordered) % 2 else 0.5 * (ordered[middle - 1] + ordered[middle])

@@ -341,10 +341,7 @@ class TrackingController:
         return ik, step_shortfall(delta_r, jacobian, ik.delta_theta)
 
     def _ik_settings(self, s: ControllerSettings) -> IKSettings:
-        """The IK step's share of ``s``, made once per (frozen) settings object.
-
-        Made every tick, it cost the tick 2 µs.
-        """
+        """The IK step's share of ``s``, made once per (frozen) settings object, not per tick."""
         made = self._made_ik_settings.get(id(s))
         if made is None or made[0] is not s:
             if len(self._made_ik_settings) > 1:

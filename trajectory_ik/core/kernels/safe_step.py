@@ -113,8 +113,6 @@ def safe_step(theta, x_star, jacobian, weights, damping, lower, upper, omega, ch
     Returns:
         :data:`FOUND` or :data:`.pair_bounds.QUERY` (the pairs in ``ints``' need column).
     """
-    # Why one function of 90 lines: a compiled hot path, the levels, rounds and shortening in
-    # the one order they are tried, over arrays they all share.
     n = x_star.shape[0]
     count = counts[C_ACTIVE]
     dt = settings[G_DT]
