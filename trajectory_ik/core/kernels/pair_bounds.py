@@ -343,6 +343,27 @@ def _world_normal(poses, state, a, b):
             f[6] * x + f[7] * y + f[8] * z)
 
 
+@helper(inline=True)
+def _posed_support(body, vertices, pose, nx, ny, nz, state, witness):
+    """A posed body's support along the world direction (nx, ny, nz).
+
+    Returns ``(h, x, y, z, ux, uy, uz)``: the support value, the support point and the witness
+    point (``state[witness:witness + 3]``, in the body's frame) in the world. The direction
+    goes into the body's frame as Rᵀ n.
+    """
+    vx = pose[0] * nx + pose[3] * ny + pose[6] * nz
+    vy = pose[1] * nx + pose[4] * ny + pose[7] * nz
+    vz = pose[2] * nx + pose[5] * ny + pose[8] * nz
+    wx, wy, wz = state[witness], state[witness + 1], state[witness + 2]
+    h, sx, sy, sz = _support(body, vertices, vx, vy, vz, wx, wy, wz)
+    return (h, pose[0] * sx + pose[1] * sy + pose[2] * sz + pose[9],
+            pose[3] * sx + pose[4] * sy + pose[5] * sz + pose[10],
+            pose[6] * sx + pose[7] * sy + pose[8] * sz + pose[11],
+            pose[0] * wx + pose[1] * wy + pose[2] * wz + pose[9],
+            pose[3] * wx + pose[4] * wy + pose[5] * wz + pose[10],
+            pose[6] * wx + pose[7] * wy + pose[8] * wz + pose[11])
+
+
 @helper
 def _bound(chain, frames, poses, bodies, vertices, a, b, state, row):
     """The gap of bodies a and b along the pair's normal, at ``poses``, and its row.
@@ -356,29 +377,13 @@ def _bound(chain, frames, poses, bodies, vertices, a, b, state, row):
     nx, ny, nz = _world_normal(poses, state, a, b)
     pa = poses[a]
     pb = poses[b]
-    # Body a along +n, body b along −n, each in its own frame (Rᵀ v).
-    vx = pa[0] * nx + pa[3] * ny + pa[6] * nz
-    vy = pa[1] * nx + pa[4] * ny + pa[7] * nz
-    vz = pa[2] * nx + pa[5] * ny + pa[8] * nz
-    wx, wy, wz = state[S_WITNESS_A], state[S_WITNESS_A + 1], state[S_WITNESS_A + 2]
-    ha, sx, sy, sz = _support(bodies[a], vertices, vx, vy, vz, wx, wy, wz)
-    xa = pa[0] * sx + pa[1] * sy + pa[2] * sz + pa[9]
-    ya = pa[3] * sx + pa[4] * sy + pa[5] * sz + pa[10]
-    za = pa[6] * sx + pa[7] * sy + pa[8] * sz + pa[11]
-    ua = (pa[0] * wx + pa[1] * wy + pa[2] * wz + pa[9], pa[3] * wx + pa[4] * wy + pa[5] * wz
-          + pa[10], pa[6] * wx + pa[7] * wy + pa[8] * wz + pa[11])
-    vx = -(pb[0] * nx + pb[3] * ny + pb[6] * nz)
-    vy = -(pb[1] * nx + pb[4] * ny + pb[7] * nz)
-    vz = -(pb[2] * nx + pb[5] * ny + pb[8] * nz)
-    wx, wy, wz = state[S_WITNESS_B], state[S_WITNESS_B + 1], state[S_WITNESS_B + 2]
-    hb, sx, sy, sz = _support(bodies[b], vertices, vx, vy, vz, wx, wy, wz)
-    xb = pb[0] * sx + pb[1] * sy + pb[2] * sz + pb[9]
-    yb = pb[3] * sx + pb[4] * sy + pb[5] * sz + pb[10]
-    zb = pb[6] * sx + pb[7] * sy + pb[8] * sz + pb[11]
-    ub = (pb[0] * wx + pb[1] * wy + pb[2] * wz + pb[9], pb[3] * wx + pb[4] * wy + pb[5] * wz
-          + pb[10], pb[6] * wx + pb[7] * wy + pb[8] * wz + pb[11])
+    # Body a along +n, body b along −n.
+    ha, xa, ya, za, uxa, uya, uza = _posed_support(bodies[a], vertices, pa, nx, ny, nz,
+                                                   state, S_WITNESS_A)
+    hb, xb, yb, zb, uxb, uyb, uzb = _posed_support(bodies[b], vertices, pb, -nx, -ny, -nz,
+                                                   state, S_WITNESS_B)
     gap = (nx * (pb[9] - pa[9]) + ny * (pb[10] - pa[10]) + nz * (pb[11] - pa[11])) - ha - hb
-    upper = math.sqrt((ub[0] - ua[0]) ** 2 + (ub[1] - ua[1]) ** 2 + (ub[2] - ua[2]) ** 2)
+    upper = math.sqrt((uxb - uxa) ** 2 + (uyb - uya) ** 2 + (uzb - uza) ** 2)
     # The row: n·(relative velocity of the other body's support point), over the joints that
     # move one body and not the other (+ where they carry the other, − the carrier).
     for k in range(row.shape[0]):
@@ -552,8 +557,6 @@ def scan(theta, step, lower, upper, omega, chain, settings, bodies, vertices, in
     Returns:
         :data:`NOTHING`, :data:`UNCHANGED`, :data:`CONSTRAINED` or :data:`QUERY`.
     """
-    # Why one function of 120 lines: a compiled hot path, one call per tick; its parts share
-    # every array and run in one order (skip, bound, query, change, check, tighten).
     n = theta.shape[0]
     safety = settings[G_SAFETY]
     influence = settings[G_INFLUENCE]
@@ -907,7 +910,6 @@ def _polished(bodies, vertices, pa, pb, a, b, nx, ny, nz):
     Nelder and Mead's simplex over the plane tangent to n (the gap has kinks: no derivative
     is trusted), from a simplex of :data:`POLISH_STEP`; n itself where nothing gains.
     """
-    # Why one function of 61 lines: Nelder–Mead in two dimensions, its moves on one simplex.
     # A tangent basis (t, w) of n.
     if abs(nx) < 0.9:
         tx, ty, tz = 0.0, -nz, ny
