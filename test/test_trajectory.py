@@ -12,6 +12,7 @@ from trajectory_ik.core import HandState
 from trajectory_ik.core import HandTrajectory
 from trajectory_ik.core import PoseTargetFollower
 from trajectory_ik.core import TrajectoryError
+from trajectory_ik.core import TwistJog
 
 DELTA = 1e-6   # [s] finite-difference step
 
@@ -495,8 +496,17 @@ def test_follower_same_time_returns_the_same_state_and_time_must_not_decrease():
     b = follower.sample(1.01)
     np.testing.assert_array_equal(a.position, b.position)
     np.testing.assert_array_equal(a.linear_velocity, b.linear_velocity)
-    with pytest.raises(TrajectoryError):
+    with pytest.raises(TrajectoryError, match='follower time must not decrease'):
         follower.sample(1.0)
+
+
+def test_a_jog_sampled_back_in_time_is_refused():
+    start = HandState.at_rest([0.0, 0.0, 0.0], [0, 0, 0, 1])
+    jog = TwistJog(start, 1.0, max_linear_speed=0.5, max_angular_speed=1.0,
+                   max_linear_acceleration=1.0, max_angular_acceleration=1.0, timeout=0.5)
+    assert jog.sample(1.01).position.shape == (3,)
+    with pytest.raises(TrajectoryError, match='jog time must not decrease'):
+        jog.sample(1.0)
 
 
 def test_follower_orientation_none_keeps_the_orientation_target():

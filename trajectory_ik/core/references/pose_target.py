@@ -20,6 +20,7 @@ from trajectory_ik.core.rotations import rotation_vector
 from trajectory_ik.core.values import finite_array
 from trajectory_ik.core.values import finite_time
 from trajectory_ik.core.values import positive_number
+from trajectory_ik.core.values import time_step
 from trajectory_ik.core.values import unit_quaternions
 
 
@@ -133,11 +134,7 @@ class PoseTargetFollower:
         ``t`` must not decrease (TrajectoryError otherwise); the same ``t`` returns the same
         state.
         """
-        t = finite_time(t, 't')
-        dt = t - self._time
-        if dt < 0.0:
-            raise TrajectoryError(
-                f'follower time must not decrease, got t = {t} after t = {self._time}.')
+        t, dt = time_step(t, self._time, 'follower time')
         if dt > 0.0:
             position, linear_velocity = self._step_position(dt)
             orientation, angular_velocity = self._step_orientation(dt)

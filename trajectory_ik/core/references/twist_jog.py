@@ -21,6 +21,7 @@ from trajectory_ik.core.rotations import rotation_of_vector
 from trajectory_ik.core.values import finite_array
 from trajectory_ik.core.values import finite_time
 from trajectory_ik.core.values import positive_number
+from trajectory_ik.core.values import time_step
 
 
 def _toward(velocity: np.ndarray, wanted: np.ndarray, largest_change: float,
@@ -110,10 +111,7 @@ class TwistJog:
         ``t`` must not decrease (TrajectoryError otherwise); the same ``t`` returns the same
         state.
         """
-        t = finite_time(t, 't')
-        dt = t - self._time
-        if dt < 0.0:
-            raise TrajectoryError(f'jog time must not decrease, got t = {t} after {self._time}.')
+        t, dt = time_step(t, self._time, 'jog time')
         if dt > 0.0:
             live = not self.stale(t)
             state = self._state
