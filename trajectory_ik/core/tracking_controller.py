@@ -122,7 +122,7 @@ class TrackingController:
                                     self.settings.max_joint_jerk)
         self._previous_reference: Optional[HandState] = None
         self._blend_from: Optional[ControllerSettings] = None   # settings being faded out
-        self._made_ik_settings: dict = {}   # id → (settings, their IKSettings)
+        self._made_ik_settings: list = []   # (settings, their IKSettings), newest first
         self._blend_start = 0.0
         self.time: Optional[float] = None
 
@@ -342,15 +342,15 @@ class TrackingController:
 
     def _ik_settings(self, s: ControllerSettings) -> IKSettings:
         """The IK step's share of ``s``, made once per (frozen) settings object, not per tick."""
-        made = self._made_ik_settings.get(id(s))
-        if made is None or made[0] is not s:
-            if len(self._made_ik_settings) > 1:
-                self._made_ik_settings.clear()   # the present settings, and a blend's old ones
-            made = self._made_ik_settings[id(s)] = (s, IKSettings(
-                epsilon=s.epsilon, damping=DampingMode(s.damping),
-                damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
-                rest_pose=s.rest_pose, pullback_gain=s.pullback_gain))
-        return made[1]
+        for made_for, made in self._made_ik_settings:
+            if made_for is s:
+                return made
+        made = IKSettings(epsilon=s.epsilon, damping=DampingMode(s.damping),
+                          damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
+                          rest_pose=s.rest_pose, pullback_gain=s.pullback_gain)
+        # The present settings and, while a change blends in, the old ones.
+        self._made_ik_settings = [(s, made)] + self._made_ik_settings[:1]
+        return made
 
     def _step_bounds(self, s: ControllerSettings) -> tuple:
         """Return how far each joint may go this tick, as (lower, upper) positions.
