@@ -471,6 +471,7 @@ def without_missing_visuals(urdf_xml: str,
                 except MeshError as exc:
                     link.remove(visual)
                     missing.append((link.get('name'), str(exc)))
+                    break
     if not missing:
         return urdf_xml, []
     links = sorted({name for name, _ in missing})
