@@ -39,6 +39,15 @@ def test_domain_id() -> int:
 test_domain_id.__test__ = False  # a helper, not a test
 
 
+def held_domain_id():
+    """A domain id reserved until the ``with`` ends, for fixtures that outlive one test.
+
+    :func:`test_domain_id`'s reservations end with each test: a module's rig still running in
+    its domain after that would be heard by whichever test, in another worker, takes it next.
+    """
+    return domain_coordinator.domain_id(_selector())
+
+
 @pytest.fixture(autouse=True)
 def _release_domain_ids():
     yield

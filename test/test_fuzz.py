@@ -120,14 +120,15 @@ def rig():
     """One rig for every case: its state carries over, as a long-running node's would."""
     import rclpy
 
-    from conftest import test_domain_id
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=test_domain_id())
-    r = Rig(context)
-    r.run(3)
-    yield r
-    r.close()
-    context.try_shutdown()
+    from conftest import held_domain_id
+    with held_domain_id() as domain:
+        context = rclpy.Context()
+        rclpy.init(context=context, domain_id=domain)
+        r = Rig(context)
+        r.run(3)
+        yield r
+        r.close()
+        context.try_shutdown()
     print(f"\nfuzz: {COUNT['cases']} cases, {COUNT['inputs']} inputs, "
           f"{COUNT['commands']} commands checked, 0 failures")
 
