@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import json
 import math
 import os
@@ -69,7 +70,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Dict
 
+import domain_coordinator
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -116,9 +119,23 @@ ARM = 'arm7'
 HARNESS = sys.modules[__name__]
 
 
+#: The domains this run holds, by section, reserved until the run ends.
+_DOMAINS: Dict[int, int] = {}
+_HELD_DOMAINS = contextlib.ExitStack()
+
+
 def domain_id(section: int) -> int:
-    """A ROS domain for one section of this run, away from the others."""
-    return 1 + (BASE_DOMAIN + 7 * section) % 200
+    """A ROS domain for one section of this run, away from the others.
+
+    One of 101–200 (the tests reserve 1–100 for themselves), reserved machine-wide as the tests'
+    are (domain_coordinator binds a port per id) while the run lasts: a test, or another run
+    beside it (``make test`` runs two halves of the smoke run at once), never shares it.
+    """
+    if section not in _DOMAINS:
+        candidates = itertools.count(BASE_DOMAIN + 7 * section)
+        _DOMAINS[section] = _HELD_DOMAINS.enter_context(
+            domain_coordinator.domain_id(lambda: 101 + next(candidates) % 100))
+    return _DOMAINS[section]
 
 
 # -- statistics -----------------------------------------------------------------------------------
