@@ -49,8 +49,9 @@ class Run:
 
 
 @functools.lru_cache(maxsize=None)
-def circle(preset: str, mode: str, factor: float = 1.0, lag: float = 1.0, **settings) -> Run:
-    dt = PERIODS[preset]
+def circle(preset: str, mode: str, factor: float = 1.0, lag: float = 1.0, period=None,
+           **settings) -> Run:
+    dt = period or PERIODS[preset]
     settings = ControllerSettings(latency_compensation=mode, **settings)
     controller = TrackingController(ARM, dt, settings)
     with ArmSimulation(ARM, initial_positions=READY, drive=scaled(preset, factor, lag)) as sim:
@@ -61,7 +62,8 @@ def circle(preset: str, mode: str, factor: float = 1.0, lag: float = 1.0, **sett
                                           linear_velocities=VELOCITIES)
         record = run_lockstep(controller, sim, START + TIMES[-1] + 0.5, on_tick=on_tick)
     lap = (record.times > SECOND_LAP[0]) & (record.times < SECOND_LAP[1])
-    commands = record.commands[lap][::int(round(dt / 0.001))]   # one per control period
+    state_period = PERIODS[preset] if preset != 'ideal' else dt
+    commands = record.commands[lap][::int(round(state_period / 0.001))]   # one per state
     return Run(rms=float(np.sqrt(np.mean(record.errors[lap] ** 2))),
                largest=float(record.errors.max()),
                roughness=float(np.sqrt(np.mean(np.diff(commands, 2, axis=0) ** 2))),
@@ -94,6 +96,18 @@ def test_compensated_the_circle_is_within_the_target_of_the_ideal_arm(preset, wi
     compensated, plain = circle(preset, 'measured'), circle(preset, 'none')
     assert compensated.rms <= within * ideal, (compensated.rms, ideal)
     assert plain.rms > 50 * compensated.rms        # what compensation buys
+
+
+def test_a_controller_ticked_at_half_its_rate_plans_for_the_time_its_commands_are_held():
+    """A 1 kHz controller ticked by the 500 Hz drive's states, as in lock-step at the default rate.
+
+    Each command is held 2 ms, not the 1 ms Δt, and the tick measures that.
+    """
+    matched, fast = circle('ur_like', 'measured'), circle('ur_like', 'measured', period=0.001)
+    assert fast.controller.period == pytest.approx(0.002, rel=1e-6)
+    assert fast.controller.compensation.response.tick_period == pytest.approx(0.002, rel=1e-6)
+    assert fast.rms <= 1.05 * matched.rms, (fast.rms, matched.rms)
+    assert fast.rms <= 1.5 * circle('ideal', 'none').rms
 
 
 def test_fixed_values_compensate_as_well_as_measured_ones():

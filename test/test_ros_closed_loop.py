@@ -190,9 +190,12 @@ def test_retuning_while_the_arm_moves(ros_context, executor):
                                     settings.max_joint_acceleration)
 
 
+@pytest.mark.parametrize('control_rate', [500.0, 1000.0])
 def test_on_a_ur_like_drive_the_controller_measures_the_loop_and_keeps_to_the_circle(
-        ros_context, executor):
-    """arm_sim's UR-like drive (500 Hz, late, soft, quantised) and the controller at 500 Hz.
+        ros_context, executor, control_rate):
+    """arm_sim's UR-like drive (500 Hz, late, soft, quantised), the controller at 500 Hz or 1 kHz.
+
+    At 1 kHz, ticked by the drive's states, it plans for the 2 ms its commands are held.
 
     In lock-step the controller's clock is the stamps', so the state's 2 ms count in the
     delay it measures; the hand is judged on the second of two laps.
@@ -202,8 +205,8 @@ def test_on_a_ur_like_drive_the_controller_measures_the_loop_and_keeps_to_the_ci
     sim = ArmSimNode(context=ros_context, parameter_overrides=[
         Parameter('lockstep', value=True), Parameter('drive_preset', value='ur_like')])
     controller = IKControllerNode(context=ros_context, parameter_overrides=[
-        Parameter('lockstep', value=True), Parameter('control_rate', value=500.0),
-        Parameter('reference_rate', value=500.0)])
+        Parameter('lockstep', value=True), Parameter('control_rate', value=control_rate),
+        Parameter('reference_rate', value=control_rate)])
     probe = rclpy.create_node('probe', context=ros_context)
     for node in (sim, controller, probe):
         executor.add_node(node)
@@ -243,5 +246,7 @@ def test_on_a_ur_like_drive_the_controller_measures_the_loop_and_keeps_to_the_ci
     assert float(figures['measured_delay_ms']) == pytest.approx(4.0, abs=0.5)   # 2 + 2 ms
     assert float(figures['measured_lag_ms']) == pytest.approx(10.0, rel=0.1)
     assert float(figures['state_age_ms']) == 0.0          # lock-step: now is the stamp
-    assert figures['missed_periods_last_s'] == '0'
+    # At 1 kHz half its periods pass without a state: missed, as the diagnostics say.
+    missed = int(figures['missed_periods_last_s'])
+    assert missed == 0 if control_rate == 500.0 else missed == pytest.approx(500, abs=2)
     assert float(figures['command_period_max_ms']) == pytest.approx(2.0, abs=1e-6)

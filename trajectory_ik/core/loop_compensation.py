@@ -21,6 +21,12 @@ with a lag τ. Uncompensated, the hand trails its reference by about v·(L + τ)
 
 With no delay and no lag (the ideal arm) all three are what the controller did without them.
 
+A command is held until the next one, so the tick plans for the time it will really be held:
+:attr:`LoopCompensation.period`, Δt, or the measured time between ticks where they steadily come
+at another (a controller at 1 kHz ticked by a 500 Hz drive's states in lock-step). Planned for Δt
+and held for 2Δt, every command would carry the arm twice as far as meant, and the hand would
+saw about its path by v·Δt.
+
 Units: seconds, radians.
 """
 from __future__ import annotations
@@ -45,6 +51,12 @@ RETUNE_LAG = 0.1
 NEGLIGIBLE = 0.25
 #: The virtual trajectory is kept this long, for the feedback's look-up [s].
 HISTORY_S = 0.25
+#: Past this many periods since the last tick the arm is taken to have stopped (the node
+#: commands zero when joint states go stale; the simulator holds after command_timeout), and
+#: no command is planned to be held for longer.
+MAX_ELAPSED_PERIODS = 20.0
+#: A measured time between ticks this share or less from Δt is Δt (jitter, rounding).
+PERIOD_TOLERANCE = 0.1
 #: The ways a compensation can be set (``latency_compensation``).
 MODES = ('measured', 'fixed', 'none')
 
@@ -70,10 +82,13 @@ class LoopCompensation:
         lead: the lead L in use [s]; lag: the lag τ in use [s].
         state_age: how old the last measurement was when it was used [s].
         in_use: the measured :class:`~.loop_response.ResponseEstimate` the lead and lag follow.
+        period: the time a command is held for, which the tick plans for [s] (see the module
+            docstring).
     """
 
     def __init__(self, dof: int, dt: float):
         self.dt = dt
+        self.period = dt
         self.response = LoopResponse(dof)
         self.lead = 0.0
         self.lag = 0.0
@@ -113,6 +128,7 @@ class LoopCompensation:
             age: how old the measurement is (now minus its stamp) [s].
         """
         self.state_age = max(age, 0.0)
+        self.period = self.held_for()
         total, lag = self.wanted(mode, fixed_delay, fixed_lag)
         if total == self.lead == 0.0 and lag == self.lag == 0.0:
             return   # nothing to compensate (the ideal arm, or none): the common case, quickly
@@ -120,8 +136,15 @@ class LoopCompensation:
         # Eased in: a lag's inverse switched on at once would jolt the command, and a lead that
         # jumps shifts the reference under the arm.
         self.lag += ease(lag - self.lag, elapsed)
-        lead = total - (self.lag_gain() * self.dt if self.lag > 0.0 else 0.0)
+        lead = total - (self.lag_gain() * self.period if self.lag > 0.0 else 0.0)
         self.lead += ease(lead - self.lead, elapsed)
+
+    def held_for(self) -> float:
+        """How long a command is held [s]: the measured time between ticks, or Δt near it."""
+        measured = self.response.tick_period
+        if measured is None or abs(measured - self.dt) <= PERIOD_TOLERANCE * self.dt:
+            return self.dt
+        return min(measured, MAX_ELAPSED_PERIODS * self.dt)
 
     def restart(self) -> None:
         """The virtual trajectory starts afresh (a resync): forget its past and the commands'."""
@@ -157,5 +180,5 @@ class LoopCompensation:
             return 0.0
         # Written so that a lag far shorter than the period (one easing out) gives 0, not an
         # overflow of e^{Δt/τ}.
-        x = (period or self.dt) / self.lag
+        x = (period or self.period) / self.lag
         return math.exp(-x) / -math.expm1(-x)

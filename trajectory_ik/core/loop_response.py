@@ -86,11 +86,14 @@ class LoopResponse:
 
     Attributes:
         estimate: the latest :class:`ResponseEstimate`, or None until there is one.
+        tick_period: the median time between the commands of the last batch [s], or None
+            before the first batch: how long a command is really held for.
     """
 
     def __init__(self, dof: int):
         self.dof = dof
         self.estimate: Optional[ResponseEstimate] = None
+        self.tick_period: Optional[float] = None
         self.reset()
 
     def reset(self) -> None:
@@ -129,6 +132,7 @@ class LoopResponse:
         """
         times = np.array([t for t, _ in self._sent])
         commands = np.array([u for _, u in self._sent])
+        self.tick_period = float(np.median(np.diff(times)))
         if self._integral is None:
             self._integral = np.zeros(self.dof)
         # U at each command: the first one's, then the held commands' integral.

@@ -37,6 +37,7 @@ from trajectory_ik.core.kernels.tick import joint_motion
 from trajectory_ik.core.kernels.tick import step_bounds
 from trajectory_ik.core.kernels.tick import step_shortfall
 from trajectory_ik.core.loop_compensation import LoopCompensation
+from trajectory_ik.core.loop_compensation import MAX_ELAPSED_PERIODS
 from trajectory_ik.core.references.hand_reference import fold_first_waypoint
 from trajectory_ik.core.references.hand_reference import HandReference
 from trajectory_ik.core.references.hand_reference import Waypoints
@@ -55,9 +56,6 @@ def _norm(vector: np.ndarray) -> float:
     return math.sqrt(vector.dot(vector))
 
 
-# Past this many periods since the last tick the arm is taken to have stopped (the node
-# commands zero when joint states go stale; the simulator holds after command_timeout).
-MAX_ELAPSED_PERIODS = 20.0
 # A tick this close to one period after the last is on time [s] (lock-step: the difference is
 # rounding).
 ON_TIME_S = 1e-9
@@ -99,6 +97,9 @@ class TrackingController:
         time: the time of the last tick [s].
         measured_joints: q_n of the last tick (None before it).
         collision_avoidance: as given.
+        period: the time the last tick planned its command to be held for [s]: Δt, or the
+            measured time between ticks where they steadily come at another
+            (:attr:`.LoopCompensation.period`).
         compensation: the :class:`~.loop_compensation.LoopCompensation` of the loop's delay
             and lag; command_rate: the :class:`~.command_rate.CommandRate` of its commands.
     """
@@ -117,6 +118,7 @@ class TrackingController:
         self.reference = HandReference(self.dt)
         self.measured_joints: Optional[np.ndarray] = None
         self.compensation = LoopCompensation(model.dof, self.dt)
+        self.period = self.dt
         self.command_rate = CommandRate(model.dof, self.dt, model.limits.velocity)
         self.command_rate.configure(self.settings.max_joint_acceleration,
                                     self.settings.max_joint_jerk)
@@ -313,7 +315,7 @@ class TrackingController:
         # step stays small. Only a share of the distance is closed per tick (correction_gain;
         # 1 is dead-beat): a command held for k periods by a late tick multiplies it by k, and
         # the loop stays stable while k·gain < 2.
-        hand_displacement(reference.position, previous.position, pose.translation, self.dt,
+        hand_displacement(reference.position, previous.position, pose.translation, self.period,
                           s.max_hand_speed, s.model_correction, s.correction_gain,
                           s.max_hand_acceleration, delta_r)
         if rows == 6:
@@ -321,7 +323,7 @@ class TrackingController:
             if s.model_correction:
                 delta_r[3:] += s.correction_gain * pin.log3(previous.rotation()
                                                             @ pose.rotation.T)
-            _clamp_norm(delta_r[3:], s.max_hand_angular_speed * self.dt)
+            _clamp_norm(delta_r[3:], s.max_hand_angular_speed * self.period)
         task_jacobian = jacobian[:rows]
         if rows == 6 and s.orientation_weight != 1.0:
             # Metres and radians in one least-squares task: the weight [m/rad] sets the trade
@@ -331,12 +333,12 @@ class TrackingController:
             delta_r[3:] *= s.orientation_weight
         lower, upper = self._step_bounds(s)
         ik_settings = self._ik_settings(s)
-        ik = solve_step(task_jacobian, delta_r, self.theta, self.dt, ik_settings,
+        ik = solve_step(task_jacobian, delta_r, self.theta, self.period, ik_settings,
                         lower=lower, upper=upper)
         if self.collision_avoidance is not None:
             # No pair near: the same step object back. Else a step no closer than allowed.
             ik = self.collision_avoidance.constrain(
-                ik, task_jacobian, delta_r, self.theta, self.dt, ik_settings, lower, upper,
+                ik, task_jacobian, delta_r, self.theta, self.period, ik_settings, lower, upper,
                 self.omega, s.max_joint_acceleration)
         return ik, step_shortfall(delta_r, jacobian, ik.delta_theta)
 
@@ -361,8 +363,8 @@ class TrackingController:
         limits = self.model.limits
         lower = np.empty(self.model.dof)
         upper = np.empty(self.model.dof)
-        step_bounds(self.theta, limits.lower, limits.upper, s.max_joint_acceleration, self.dt,
-                    lower, upper)
+        step_bounds(self.theta, limits.lower, limits.upper, s.max_joint_acceleration,
+                    self.period, lower, upper)
         return lower, upper
 
     def _blend_weight(self, t: float) -> float:
@@ -405,8 +407,8 @@ class TrackingController:
         rate.limit(command)
         if rate.active:   # a joint position limit comes first (the limiter cannot see ahead)
             limits = self.model.limits
-            low = np.minimum(0.0, (limits.lower - q) / self.dt)
-            high = np.maximum(0.0, (limits.upper - q) / self.dt)
+            low = np.minimum(0.0, (limits.lower - q) / self.period)
+            high = np.maximum(0.0, (limits.upper - q) / self.period)
             if np.any(command < low) or np.any(command > high):
                 np.clip(command, low, high, out=command)
                 rate.command[:] = command
@@ -444,22 +446,24 @@ class TrackingController:
         compensation.update(s.latency_compensation, s.loop_delay, s.drive_time_constant,
                             self.dt if self.time is None else t - self.time, t - stamp)
         lead = compensation.lead
+        planned = self.period   # what the last tick planned its command to be held for
         if self.time is not None:
             # A tick that comes late (or early) on a busy machine: the arm kept the last
             # velocity command for the time that really passed, so the virtual trajectory
-            # does too (in lock-step, elapsed == Δt and this does nothing).
-            extra = min(t - self.time, MAX_ELAPSED_PERIODS * self.dt) - self.dt
-            if abs(extra) > ON_TIME_S and extra > -self.dt:
+            # does too (in lock-step, elapsed == the period planned and this does nothing).
+            extra = min(t - self.time, MAX_ELAPSED_PERIODS * self.dt) - planned
+            if abs(extra) > ON_TIME_S and extra > -planned:
                 self.theta = limits.clip(self.theta + self.omega * extra)
+        self.period = compensation.period
         compensation.record(t, self.theta)
-        target_time = t + lead + self.dt
+        target_time = t + lead + self.period
         self.measured_joints = q
         self.reference.start_due(target_time)
         reference = self.hand_state_now(target_time)
         # r_n: the reference now. Normally last tick's target; after a late or early tick,
         # sampled afresh, so Δr splits into the motion still to come and the distance to close.
         previous = self._previous_reference
-        if previous is None or self.time is None or abs(t - self.time - self.dt) > ON_TIME_S:
+        if previous is None or self.time is None or abs(t - self.time - planned) > ON_TIME_S:
             previous = self.hand_state_now(t + lead)
         pose, jacobian = self.model.tip_pose_and_jacobian(self.theta)
         ik, shortfall = self._ik_step(s, reference, pose, jacobian, previous)
@@ -490,7 +494,7 @@ class TrackingController:
             acceleration = math.inf   # a collision ahead: stopping short comes first
         scale, residual = joint_motion(
             ik.delta_theta, self.omega, self.theta, q, limits.lower, limits.upper,
-            limits.velocity, self.dt, acceleration, feedback_gain,
+            limits.velocity, self.period, acceleration, feedback_gain,
             reference.position - pose.translation, jacobian,
             compensation.theta_at(stamp - lead, self.theta), compensation.lag_gain(),
             omega, theta_next, command)
@@ -498,10 +502,10 @@ class TrackingController:
                 reference, pose, theta_next):
             # Rest where it is: the velocity brought to zero within the acceleration limit.
             speed = float(np.max(np.abs(self.omega))) if n else 0.0
-            keep = max(0.0, 1.0 - acceleration * self.dt / speed) if speed > 0.0 else 0.0
+            keep = max(0.0, 1.0 - acceleration * self.period / speed) if speed > 0.0 else 0.0
             scale, residual = joint_motion(
-                self.omega * (keep * self.dt), self.omega, self.theta, q, limits.lower,
-                limits.upper, limits.velocity, self.dt, acceleration, feedback_gain,
+                self.omega * (keep * self.period), self.omega, self.theta, q, limits.lower,
+                limits.upper, limits.velocity, self.period, acceleration, feedback_gain,
                 reference.position - pose.translation, jacobian,
                 compensation.theta_at(stamp - lead, self.theta), compensation.lag_gain(),
                 omega, theta_next, command)

@@ -294,7 +294,7 @@ class IKControllerNode(Node):
                 result, now, not controller.reference_moving(now), self.collision.closest))
         if self._ticks % PATH_EVERY == 0 and previous is not None:
             self.outputs.paths.add(now, previous.reference, result.measured_pose)  # r_n, f(q_n)
-        self.outputs.references.publish(now, self.controller.dt, result,
+        self.outputs.references.publish(now, self.controller.period, result,
                                         self.controller.hand_state_now)
 
     def _stamp_of_state(self, now: float):

@@ -250,7 +250,8 @@ class ReferenceTopics:
         """Publish what a tick at ``now`` [s] produced (a TickResult), to listeners only.
 
         ``reference_at(t)`` samples the reference where the tick aimed elsewhere (a loop that
-        answers late: its target is ahead), so that ``~/reference_pose`` is r(now + Δt).
+        answers late: its target is ahead), so that ``~/reference_pose`` is r(now + dt), dt
+        being the period the tick planned for.
         """
         listening = self.listening()
         poses_due = self._ticks % self._pose_every == 0
