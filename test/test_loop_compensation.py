@@ -7,8 +7,10 @@ first is where the loop's delay and lag are measured), against the ideal arm on 
 import dataclasses
 import functools
 import math
+import os
 
 import numpy as np
+import pybullet_data
 import pytest
 
 from lockstep_harness import run_lockstep
@@ -108,6 +110,34 @@ def test_a_controller_ticked_at_half_its_rate_plans_for_the_time_its_commands_ar
     assert fast.controller.compensation.response.tick_period == pytest.approx(0.002, rel=1e-6)
     assert fast.rms <= 1.05 * matched.rms, (fast.rms, matched.rms)
     assert fast.rms <= 1.5 * circle('ideal', 'none').rms
+
+
+def panda_circle(preset: str, mode: str) -> float:
+    """The second lap's RMS [m] of PyBullet's Franka Panda, from mid-range (arm_sim's start)."""
+    urdf = os.path.join(pybullet_data.getDataPath(), 'franka_panda', 'panda.urdf')
+    panda = RobotModel.from_file(urdf)
+    start = 0.5 * (panda.limits.lower + panda.limits.upper)
+    times, positions, velocities = paths.circle(panda.forward_kinematics(start).translation,
+                                                radius=0.04, speed=0.1, turns=2)
+    controller = TrackingController(panda, 0.001, ControllerSettings(latency_compensation=mode))
+
+    def on_tick(k, t):
+        if not controller.seeded:
+            controller.tick(t, sim.reading.positions)
+            controller.set_trajectory(t + START, times, positions, linear_velocities=velocities)
+    with ArmSimulation(panda, initial_positions=start, drive=DRIVE_PRESETS[preset],
+                       urdf_directory=os.path.dirname(urdf)) as sim:
+        record = run_lockstep(controller, sim, START + times[-1] + 0.1, on_tick=on_tick)
+    lap = (record.times > START + times[-1] / 2) & (record.times < START + times[-1])
+    return float(np.sqrt(np.mean(record.errors[lap] ** 2)))
+
+
+def test_a_franka_panda_as_pybullet_ships_it_is_compensated_within_the_target():
+    """A held-out arm: the targets were set on arm7.
+
+    On it the estimate's split of L + τ moves as the circle goes round.
+    """
+    assert panda_circle('franka_like', 'measured') <= 1.2 * panda_circle('ideal', 'none')
 
 
 def test_fixed_values_compensate_as_well_as_measured_ones():

@@ -45,8 +45,11 @@ from trajectory_ik.core.loop_response import LoopResponse
 LEAD_SLEW = 0.1
 #: ... and within it they settle with this time constant [s].
 SETTLE_S = 0.2
-#: A measured τ is taken up when it is this share away from the one in use.
-RETUNE_LAG = 0.1
+#: A measured τ is taken up when it is this share away from the one in use. A τ 15 % off tracks
+#: as well as the true one, but each new τ costs the hand micrometres for a fraction of a second,
+#: and on some arms (a Franka Panda from mid-range) the estimate of τ wanders by ±15 % as a
+#: circle goes round.
+RETUNE_LAG = 0.3
 #: Below this share of a period a measured delay or lag is taken as none (the ideal arm).
 NEGLIGIBLE = 0.25
 #: The virtual trajectory is kept this long, for the feedback's look-up [s].
@@ -79,7 +82,8 @@ class LoopCompensation:
 
     Attributes:
         response: the :class:`LoopResponse` measuring the loop.
-        lead: the lead L in use [s]; lag: the lag τ in use [s].
+        lead: the lead L in use [s]; lag: the lag τ in use [s]; total: the L + τ in use [s]
+            (the lead and the lag's inverse together).
         state_age: how old the last measurement was when it was used [s].
         in_use: the measured :class:`~.loop_response.ResponseEstimate` the lead and lag follow.
         period: the time a command is held for, which the tick plans for [s] (see the module
@@ -92,6 +96,7 @@ class LoopCompensation:
         self.response = LoopResponse(dof)
         self.lead = 0.0
         self.lag = 0.0
+        self.total = 0.0
         self.state_age = 0.0
         self.in_use = None
         self._times: list = []
@@ -130,14 +135,18 @@ class LoopCompensation:
         self.state_age = max(age, 0.0)
         self.period = self.held_for()
         total, lag = self.wanted(mode, fixed_delay, fixed_lag)
-        if total == self.lead == 0.0 and lag == self.lag == 0.0:
+        if total == self.total == 0.0 and lag == self.lag == 0.0:
             return   # nothing to compensate (the ideal arm, or none): the common case, quickly
         elapsed = max(elapsed, 0.0)
         # Eased in: a lag's inverse switched on at once would jolt the command, and a lead that
-        # jumps shifts the reference under the arm.
+        # jumps shifts the reference under the arm. The lead is then what the eased L + τ
+        # leaves to it beside the eased lag's inverse, so that the two add up to L + τ while
+        # they ease: eased each on its own, they parted for a while, and the hand trailed by v
+        # times their gap.
+        self.total += ease(total - self.total, elapsed)
         self.lag += ease(lag - self.lag, elapsed)
-        lead = total - (self.lag_gain() * self.period if self.lag > 0.0 else 0.0)
-        self.lead += ease(lead - self.lead, elapsed)
+        self.lead = max(self.total - (self.lag_gain() * self.period if self.lag > 0.0 else 0.0),
+                        0.0)
 
     def held_for(self) -> float:
         """How long a command is held [s]: the measured time between ticks, or Δt near it."""
