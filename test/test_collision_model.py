@@ -204,3 +204,26 @@ def test_an_obstacle_in_a_moving_link_rides_with_it():
         assert ours == pytest.approx(fixed.distance(1, fixed.robot_body_count).distance,
                                      abs=1e-8)
     assert not math.isnan(ours)
+
+
+def test_an_arm_on_a_lift_it_does_not_command_has_the_arm_alone_s_levers():
+    """The lift carries every body but is not commanded: it is no column of the levers.
+
+    Its velocity index had no command-order column, and the column read was whatever memory
+    held (once an IndexError in the build, otherwise a wrong lever or a write out of bounds).
+    """
+    with open(bundled.urdf_path('arm7'), encoding='utf-8') as handle:
+        xml = handle.read()
+    lifted = ('<robot name="arm7_on_a_lift"><link name="base"/>'
+              '<joint name="torso_lift" type="prismatic"><parent link="base"/>'
+              '<child link="base_link"/><axis xyz="0 0 1"/>'
+              '<limit lower="0" upper="0.5" effort="1000" velocity="0.2"/></joint>'
+              + xml[xml.index('<link name="base_link">'):])
+    joints = [f'joint_a{i}' for i in range(1, 8)]
+    alone = CollisionModel(RobotModel.from_file(bundled.urdf_path('arm7')))
+    on_lift = CollisionModel(RobotModel(lifted, base_frame='base', joints=joints))
+    assert on_lift.model.uncontrolled_joint_names == ['torso_lift']
+    rows = {body.name: row for body, row in zip(alone.bodies, alone.levers)}
+    for body, row in zip(on_lift.bodies, on_lift.levers):
+        if body.name in rows:
+            np.testing.assert_allclose(row, rows[body.name], rtol=1e-12)

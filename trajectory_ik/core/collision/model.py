@@ -130,7 +130,8 @@ class CollisionModel:
         names = [pinocchio.names[i] for i in range(1, pinocchio.njoints)]
         # Command order -> Pinocchio order, and each velocity index's command-order column.
         self._pin_index = np.array([names.index(name) for name in model.joint_names])
-        self._column = np.empty(pinocchio.nv, dtype=np.int64)
+        # −1: a joint the controller does not command (a torso another controller moves).
+        self._column = np.full(pinocchio.nv, -1, dtype=np.int64)
         self._column[self._pin_index] = np.arange(model.dof)
         self._supports = np.zeros((pinocchio.njoints, pinocchio.nv), dtype=bool)
         for joint in range(1, pinocchio.njoints):
@@ -229,6 +230,8 @@ class CollisionModel:
             for position, joint in enumerate(chain):
                 prismatic = pinocchio.joints[joint].shortname().startswith('JointModelP')
                 column = self._column[pinocchio.joints[joint].idx_v]
+                if column < 0:
+                    continue   # not commanded: its motion is measured, not chosen
                 self.levers[b, column] = 1.0 if prismatic else (
                     sum(offsets[i] for i in chain[position + 1:]) + extent)
         self.body_table, self.vertex_table = support_tables(self.bodies)

@@ -132,7 +132,8 @@ def distance_rows(jacobian, joint_a, joint_b, points_a, points_b, normals, suppo
         points_b: the witness points on the bodies b [m] (K×3).
         normals: the unit normals (K×3).
         supports: supports[j, v]: whether velocity v moves joint j (J×nv).
-        column: the command-order column of each velocity index (nv,).
+        column: the command-order column of each velocity index, −1 for one not commanded
+            (nv,).
         rows: receives the K rows, command order (K×n).
     """
     for i in range(rows.shape[0]):
@@ -157,4 +158,5 @@ def distance_rows(jacobian, joint_a, joint_b, points_a, points_b, normals, suppo
             if supports[joint_a[i], v]:
                 value -= linear + ma0 * jacobian[3, v] + ma1 * jacobian[4, v] \
                     + ma2 * jacobian[5, v]
-            rows[i, column[v]] = value
+            if column[v] >= 0:   # a joint the controller commands
+                rows[i, column[v]] = value
