@@ -55,10 +55,18 @@ from trajectory_ik.sim.robot_body import RobotBody
 SOLVERS = loading.SOLVERS
 
 
-def _solver_iterations(n) -> int:
+def iteration_count(n, what: str) -> int:
+    """``n`` as an int >= 1 (solver iterations), or a :class:`SimulationError` naming ``what``."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise SimulationError(f'solver_iterations must be an integer >= 1, got {n!r}')
+        raise SimulationError(f'{what} must be an integer >= 1, got {n!r}')
     return int(n)
+
+
+def one_of(value, choices, what: str):
+    """``value`` if it is one of ``choices``, or a :class:`SimulationError` naming ``what``."""
+    if value not in choices:
+        raise SimulationError(f"{what} must be one of {', '.join(choices)}, got {value!r}")
+    return value
 
 
 class ArmSimulation:
@@ -124,10 +132,8 @@ class ArmSimulation:
         self.dof, self.limits = self._joints.dof, self._joints.limits
         self._time_step = positive_number(time_step, 'time_step', SimulationError)
         self._gravity = finite_vector3(gravity, 'gravity')
-        self._solver_iterations = _solver_iterations(solver_iterations)
-        if solver not in SOLVERS:
-            raise SimulationError(f"solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
-        self._solver = solver
+        self._solver_iterations = iteration_count(solver_iterations, 'solver_iterations')
+        self._solver = one_of(solver, SOLVERS, 'solver')
         self._options = dict(held_positions=dict(held_positions or {}),
                              gravity_compensation=gravity_compensation, time_step=time_step,
                              solver=solver, urdf_directory=urdf_directory,
@@ -223,7 +229,7 @@ class ArmSimulation:
             SimulationError: if ``n`` is not an integer >= 1.
         """
         client = self._require_open()
-        self._solver_iterations = _solver_iterations(n)
+        self._solver_iterations = iteration_count(n, 'solver_iterations')
         p.setPhysicsEngineParameter(numSolverIterations=self._solver_iterations,
                                     physicsClientId=client)
 

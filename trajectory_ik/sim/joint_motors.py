@@ -97,10 +97,6 @@ class JointMotors:
                 for name, need, effort in zip(names, needed, self._efforts)
                 if need > effort * (1.0 + 1e-9)]
 
-    def applied_torques(self) -> np.ndarray:
-        """The torques the last step applied besides the motors, controlled then held joints."""
-        return self._applied
-
     # -- commanding -----------------------------------------------------------------------------
 
     def _compensation(self) -> Optional[np.ndarray]:

@@ -53,23 +53,13 @@ import numpy as np
 
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.arm_simulation import iteration_count
+from trajectory_ik.sim.arm_simulation import one_of
 from trajectory_ik.sim.pliant.soft_joints import Gain
 from trajectory_ik.sim.pliant.soft_joints import SoftJoints
 
 #: Where the offset torque comes from.
 OFFSET_SOURCES = ('test_simulation', 'inverse_dynamics')
-
-
-def _iterations(n) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise SimulationError(f'test_iterations must be an integer >= 1, got {n!r}')
-    return int(n)
-
-
-def _choice(value, choices, what: str) -> str:
-    if value not in choices:
-        raise SimulationError(f"{what} must be one of {', '.join(choices)}, got {value!r}")
-    return value
 
 
 @dataclass
@@ -150,9 +140,9 @@ class PliantDrive:
             SimulationError: on an invalid value (then nothing changes).
         """
         source = (self.offset_source if offset_source is None
-                  else _choice(offset_source, OFFSET_SOURCES, 'offset_source'))
+                  else one_of(offset_source, OFFSET_SOURCES, 'offset_source'))
         iterations = (self.test_iterations if test_iterations is None
-                      else _iterations(test_iterations))
+                      else iteration_count(test_iterations, 'test_iterations'))
         if warm_start is not None and not isinstance(warm_start, (bool, np.bool_)):
             raise SimulationError(f'warm_start must be true or false, got {warm_start!r}')
         self.soft.set_gains(stiffness, damping)
@@ -245,17 +235,12 @@ class PliantDrive:
 
     def mass_matrix(self, positions: Sequence[float]) -> np.ndarray:
         """The joint-space inertia M(q) [kg·m²] of the controlled joints, command order."""
-        return self._mass(self._whole(np.asarray(positions, dtype=float))[0])
-
-    def _mass(self, q_all: np.ndarray) -> np.ndarray:
         n = self.dof
+        q_all = self._whole(np.asarray(positions, dtype=float))[0]
         return self.sim.dynamics.mass_matrix(q_all)[:n, :n]
 
-    def wrench_torques(self, positions: np.ndarray) -> Optional[np.ndarray]:
-        """Joint torques of the external wrenches in force, Σ Jᵀ w at ``positions`` (or None)."""
-        return self._wrench_torques(self._whole(np.asarray(positions, dtype=float))[0])
-
     def _wrench_torques(self, q_all: np.ndarray) -> Optional[np.ndarray]:
+        """Joint torques of the external wrenches in force, Σ Jᵀ w at ``q_all`` (or None)."""
         wrenches = self.sim.wrenches.active
         if not wrenches:
             return None
