@@ -54,31 +54,13 @@ def command_groups(named_joints: Sequence[Tuple[str, Sequence[str]]]) -> List[Co
     return groups
 
 
-def _depths(joints) -> dict:
-    """Each link's number of joints from the root."""
-    parent = {joint.child: joint.parent for joint in joints}
-    depth: dict = {}
-
-    def of(link: str) -> int:
-        if link not in depth:
-            depth[link] = 0 if link not in parent else 1 + of(parent[link])
-        return depth[link]
-    for link in parent:
-        of(link)
-    return depth
-
-
-def _past_fixed_joints(joints, link: str) -> str:
+def _past_fixed_joints(tree: KinematicTree, link: str) -> str:
     """From ``link``, down its fixed joints to the end (the deepest branch): the tool frame."""
-    children: dict = {}
-    for joint in joints:
-        children.setdefault(joint.parent, []).append(joint)
-
     def depth(name: str) -> int:
-        return max((1 + depth(j.child) for j in children.get(name, []) if j.type == 'fixed'),
+        return max((1 + depth(j.child) for j in tree.child_joints(name) if j.type == 'fixed'),
                    default=0)
     while True:
-        fixed = [j for j in children.get(link, []) if j.type == 'fixed']
+        fixed = [j for j in tree.child_joints(link) if j.type == 'fixed']
         if not fixed:
             return link
         link = max(fixed, key=lambda j: depth(j.child)).child
@@ -104,9 +86,8 @@ def group_chains(urdf_xml: str, named_joints: Sequence[Tuple[str, Sequence[str]]
             robot or is in two groups, or a group whose joints are not on one chain (one
             sentence naming the group).
     """
-    joints = list(KinematicTree(urdf_xml).joints.values())
-    by_name = {joint.name: joint for joint in joints}
-    depth = _depths(joints)
+    tree = KinematicTree(urdf_xml)
+    by_name = tree.joints
     seen: dict = {}
     chains = []
     for name, group in named_joints:
@@ -121,8 +102,8 @@ def group_chains(urdf_xml: str, named_joints: Sequence[Tuple[str, Sequence[str]]
                 raise RobotModelError(f"joint '{joint}' is in command groups '{seen[joint]}' "
                                       f"and '{name}'")
             seen[joint] = name
-        tip = _past_fixed_joints(joints, max((by_name[joint].child for joint in group),
-                                             key=lambda link: depth[link]))
+        tip = _past_fixed_joints(tree, max((by_name[joint].child for joint in group),
+                                           key=lambda link: len(tree.path(tree.root, link))))
         try:
             chains.append(RobotModel(urdf_xml, base_frame=base_frame, tip_frame=tip,
                                      joints=group))
