@@ -90,13 +90,7 @@ class ArmRenderer:
         self.tip_frame = model.tip_frame
         # No gravity and never stepped: the simulation is only a posable, drawable body.
         self._sim = ArmSimulation(model, gravity=(0.0, 0.0, 0.0), urdf_directory=urdf_directory)
-        client, body = self._sim.client, self._sim.body
-        self._joint_index = {}
-        for index in range(p.getNumJoints(body, physicsClientId=client)):
-            info = p.getJointInfo(body, index, physicsClientId=client)
-            if info[2] != p.JOINT_FIXED:
-                self._joint_index[info[1].decode()] = index
-        self.joint_names = list(self._joint_index)
+        self.joint_names = self._sim.joint_names + self._sim.held_joint_names
         self._view = camera.view_matrix()
         self._projection = camera.projection_matrix()
         view = np.array(self._view, dtype=float).reshape(4, 4).T
@@ -131,11 +125,9 @@ class ArmRenderer:
 
     def pose(self, positions: Mapping[str, float]) -> None:
         """Set joints by name [rad or m]; names the robot does not have are ignored."""
-        client, body = self._sim.client, self._sim.body
-        for name, value in positions.items():
-            index = self._joint_index.get(name)
-            if index is not None:
-                p.resetJointState(body, index, float(value), physicsClientId=client)
+        now = self._sim.movable_state()[0]   # in the order of joint_names
+        posed = [float(positions.get(name, value)) for name, value in zip(self.joint_names, now)]
+        self._sim.set_movable_state((posed, [0.0] * len(posed)))
 
     def link_pose(self, link_name: str) -> Tuple[np.ndarray, np.ndarray]:
         """A link's frame in the world as posed: position [m], quaternion (x, y, z, w).
