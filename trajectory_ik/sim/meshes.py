@@ -41,8 +41,7 @@ import re
 import struct
 import tempfile
 from typing import Dict, Optional
-
-from lxml import etree
+import xml.etree.ElementTree as ElementTree
 
 from trajectory_ik.core.description import with_resolved_meshes
 from trajectory_ik.core.errors import MeshError
@@ -154,28 +153,6 @@ def _usable_cache_dir(cache_dir: Optional[str]) -> str:
     return fallback
 
 
-def _local(element) -> str:
-    """An element's tag without its namespace ('' for comments and processing instructions)."""
-    return etree.QName(element).localname if isinstance(element.tag, str) else ''
-
-
-def _describe(element) -> str:
-    """'the visual mesh of link 'x'' for a <mesh> (or <texture>) element."""
-    role, link = None, None
-    parent = element.getparent()
-    while parent is not None:
-        if _local(parent) in ('visual', 'collision') and role is None:
-            role = _local(parent)
-        if _local(parent) == 'link':
-            link = parent.get('name')
-            break
-        parent = parent.getparent()
-    kind = _local(element)
-    if link is None:
-        return f'a {kind} of the robot description'
-    return f"the {role + ' ' if role else ''}{kind} of link '{link}'"
-
-
 def prepare_for_pybullet(urdf_xml: str, urdf_directory: Optional[str] = None,
                          cache_dir: Optional[str] = None) -> str:
     """URDF XML whose meshes PyBullet loads as they are meant (see the module notes).
@@ -201,21 +178,24 @@ def prepare_for_pybullet(urdf_xml: str, urdf_directory: Optional[str] = None,
             that is not in the ament index, a missing file or a file that cannot be
             converted; or if the text is not URDF XML.
     """
-    root = etree.fromstring(with_resolved_meshes(urdf_xml, urdf_directory))
-    for element in [child for child in root if _local(child) in IGNORED_ELEMENTS]:
+    root = ElementTree.fromstring(with_resolved_meshes(urdf_xml, urdf_directory))
+    for element in [child for child in root if child.tag in IGNORED_ELEMENTS]:
         root.remove(element)
     converted: Dict[str, str] = {}
-    for mesh in root.iter('{*}mesh'):
-        path = mesh.get('filename')
-        if path not in converted:
-            converted[path] = (convert_to_obj(path, cache_dir, what=_describe(mesh))
-                               if needs_conversion(path) else path)
-        mesh.set('filename', converted[path])
-    for texture in list(root.iter('{*}texture')):
-        uri = texture.get('filename')
-        try:
-            texture.set('filename', resolve_uri(uri or '', urdf_directory,
-                                                what=_describe(texture), error=MeshError))
-        except MeshError:
-            texture.getparent().remove(texture)
-    return etree.tostring(root, encoding='unicode')
+    for link in root.iter('link'):
+        for role in ('visual', 'collision'):
+            for mesh in link.iterfind(f'{role}/geometry/mesh'):
+                path = mesh.get('filename')
+                if path not in converted:
+                    what = f"the {role} mesh of link '{link.get('name')}'"
+                    converted[path] = (convert_to_obj(path, cache_dir, what=what)
+                                       if needs_conversion(path) else path)
+                mesh.set('filename', converted[path])
+    for material in root.iter('material'):
+        for texture in material.findall('texture'):
+            try:
+                texture.set('filename', resolve_uri(texture.get('filename') or '',
+                                                    urdf_directory, error=MeshError))
+            except MeshError:
+                material.remove(texture)
+    return ElementTree.tostring(root, encoding='unicode')
