@@ -12,10 +12,11 @@ import time
 import headless_browser
 import numpy as np
 import pytest
+import rclpy
 
 from conftest import spin_until
 from trajectory_ik.demo import example_paths as paths
-from trajectory_ik.demo.run import DemoClient
+from trajectory_ik.demo.controller_client import ControllerClient
 from trajectory_ik.demo.run import start_nodes
 from trajectory_ik.demo.run import start_view
 from trajectory_ik.demo.run import stop_nodes
@@ -56,7 +57,7 @@ def loop(ros_context, executor, tmp_path, monkeypatch):
     monkeypatch.setenv('ROS_DOMAIN_ID', str(ros_context.get_domain_id()))
     port = free_port()
     processes = start_nodes(True, str(tmp_path)) + [start_view(port, str(tmp_path))]
-    client = DemoClient(ros_context)
+    client = ControllerClient(rclpy.create_node('trajectory_ik_demo', context=ros_context))
     executor.add_node(client.node)
     try:
         # Up: the loop runs (we hear its paths) and arm_view has joined its joint states.

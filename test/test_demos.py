@@ -9,13 +9,14 @@ judge is what the controller reports: the reference and the measured hand.
 from geometry_msgs.msg import WrenchStamped
 import numpy as np
 import pytest
+import rclpy
 
 from conftest import spin_until
+from trajectory_ik.demo.controller_client import ControllerClient
 from trajectory_ik.demo.motions import ModeSwitch
 from trajectory_ik.demo.motions import Motion
 from trajectory_ik.demo.motions import Push
 from trajectory_ik.demo.motions import WRENCH_TOPIC
-from trajectory_ik.demo.run import DemoClient
 from trajectory_ik.demo.run import main
 from trajectory_ik.demo.run import parser
 from trajectory_ik.demo.run import run_shapes
@@ -34,7 +35,7 @@ def pushed(ros_context, executor, tmp_path, monkeypatch):
     """The demo's run_shapes over MOTIONS: its results by label."""
     monkeypatch.setenv('ROS_DOMAIN_ID', str(ros_context.get_domain_id()))
     processes = start_nodes(True, str(tmp_path), ['-p', 'control_mode:=pliant'])
-    client = DemoClient(ros_context)
+    client = ControllerClient(rclpy.create_node('trajectory_ik_demo', context=ros_context))
     executor.add_node(client.node)
     wrenches = client.node.create_publisher(WrenchStamped, WRENCH_TOPIC, 10)
     try:

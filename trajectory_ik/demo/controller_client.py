@@ -39,7 +39,7 @@ class ControllerClient:
         name: the controller's node name.
 
     Attributes:
-        name: as given.
+        node, name: as given.
         reference: stamp [s] -> reference position r_n [m].
         executed: stamp [s] -> measured hand position f(q_n) [m].
         statuses: trajectory statuses (``values`` as a dict) by sequence number.
@@ -53,7 +53,7 @@ class ControllerClient:
 
         from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 
-        self.name = name
+        self.node, self.name = node, name
         self.reference: Dict[float, np.ndarray] = {}
         self.executed: Dict[float, np.ndarray] = {}
         self.statuses: Dict[int, dict] = {}
@@ -85,6 +85,15 @@ class ControllerClient:
         common = self.reference.keys() & self.executed.keys()
         return max(common) if common else -1.0
 
+    def answers(self, path_listeners: int) -> bool:
+        """Whether the controller is up: its paths come, and its trajectory topic is heard.
+
+        Args:
+            path_listeners: how many must listen to its executed path (this client among them).
+        """
+        return (self.latest > 0.0 and self.publisher.get_subscription_count() > 0
+                and self.node.count_subscribers(f'/{self.name}/executed_path') >= path_listeners)
+
     def hand(self) -> np.ndarray:
         """The latest measured hand position [m]."""
         return self.executed[max(self.executed)]
@@ -95,6 +104,20 @@ class ControllerClient:
                         if since <= t <= until)
         return (np.array(stamps), np.array([self.reference[t] for t in stamps]).reshape(-1, 3),
                 np.array([self.executed[t] for t in stamps]).reshape(-1, 3))
+
+    def drawn(self, began: float, times: np.ndarray, positions: np.ndarray) -> dict:
+        """The result of a trajectory (waypoints ``times``, ``positions``) begun at ``began``.
+
+        Returns:
+            ``reference`` and ``actual`` hand paths (N, 3) [m] until 0.3 s past its end, their
+            ``times`` since ``began`` [s] and ``errors`` [m], its ``duration`` [s], ``length``
+            [m] and ``began`` (:mod:`.report` shows them).
+        """
+        stamps, reference, executed = self.pairs(began, began + times[-1] + 0.3)
+        return dict(reference=reference, actual=executed, times=stamps - began,
+                    errors=np.linalg.norm(reference - executed, axis=1), duration=times[-1],
+                    length=float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1))),
+                    began=began)
 
     def send(self, times, positions, velocities) -> int:
         """Send timed hand waypoints (base frame), to start on receipt.

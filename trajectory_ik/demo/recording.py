@@ -1,19 +1,17 @@
-"""The demo's recordings: started beside the nodes, read back as arrays afterwards.
+"""The demo's recordings: what is recorded beside the nodes, read back as arrays afterwards.
 
 The recorder (:mod:`trajectory_ik.ros.recorder.node`) runs as a process of its own, like
-``ros2 bag record``. ``--record`` records every topic of the loop; without it, the demo still
-records what its animation is drawn from (joint states, the controller's two paths, the robot),
-so the animation shows what really ran, rendered after the run, off the control loop.
-:class:`RecordedRun` reads a recording (any rosbag2 MCAP with those topics, so another demo's
-too).
+``ros2 bag record`` (:func:`.run.start_recorder`). ``--record`` records every topic of the
+loop; without it, the demo still records what its animation is drawn from (joint states, the
+controller's two paths, the robot), so the animation shows what really ran, rendered after the
+run, off the control loop. :class:`RecordedRun` reads a recording (any rosbag2 MCAP with those
+topics, so another demo's too).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from dataclasses import field
 import os
-import subprocess
-import sys
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -40,20 +38,6 @@ def animation_topics(controllers: Sequence[str] = ('ik_controller',),
     for name in controllers:
         topics += [f'{name}/reference_path', f'{name}/executed_path']
     return topics + ([WRENCH_TOPIC] if pushes else [])
-
-
-def start_recorder(path: str, log_dir: str, topics=None, env=None,
-                   ros_args: Sequence[str] = ()) -> subprocess.Popen:
-    """Start the recorder process, writing to ``path`` (``topics``: default all it knows).
-
-    ``ros_args`` come first after ``--ros-args`` (a ``--params-file`` naming the robot).
-    """
-    command = [sys.executable, '-m', 'trajectory_ik.ros.recorder', '--ros-args', *ros_args,
-               '-p', f'path:={path}']
-    if topics is not None:
-        command += ['-p', f"topics:=[{', '.join(topics)}]"]
-    log = open(os.path.join(log_dir, 'recorder.log'), 'w')
-    return subprocess.Popen(command, env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
 def _mcap_file(path: str) -> str:

@@ -25,6 +25,7 @@ the deviations the pushes caused, and its pictures are ``DIR/pliant.png`` and
 from __future__ import annotations
 
 import argparse
+from contextlib import contextmanager
 from dataclasses import dataclass
 import os
 import signal
@@ -42,40 +43,58 @@ from trajectory_ik.demo.motions import DEMO_MOTIONS
 from trajectory_ik.demo.motions import ModeSwitch
 from trajectory_ik.demo.motions import Motion
 from trajectory_ik.demo.motions import motions_for
+from trajectory_ik.demo.motions import PLIANT_PUSH
 from trajectory_ik.demo.motions import push_deviations
 from trajectory_ik.demo.motions import shape_path
 from trajectory_ik.demo.motions import WRENCH_TOPIC
 from trajectory_ik.demo.recording import animation_topics
-from trajectory_ik.demo.recording import start_recorder
 from trajectory_ik.demo.report import PLOT_TITLES
 from trajectory_ik.demo.report import print_table
 from trajectory_ik.demo.report import write_plot
 
-EXECUTED_PATH = '/ik_controller/executed_path'
 JOINT_STATES = '/joint_states'
 #: How long a trajectory may take to be accepted [s of wall time].
 ACCEPT_TIMEOUT_S = 30.0
 ROBOTS = ('arm7', 'dual_arm')
 
 
+def start_process(module: str, ros_args: Sequence[str], log_dir: str,
+                  name: str = '') -> subprocess.Popen:
+    """``trajectory_ik.ros.<module>`` as a process of its own (as `ros2 run` would).
+
+    Its output goes to ``log_dir/<name>.log`` (``name``: default the module's).
+    """
+    log = open(os.path.join(log_dir, (name or module) + '.log'), 'w')
+    return subprocess.Popen([sys.executable, '-m', f'trajectory_ik.ros.{module}', '--ros-args',
+                             *ros_args], stdout=log, stderr=subprocess.STDOUT)
+
+
 def start_nodes(lockstep: bool, log_dir: str, arm_sim_args: Sequence[str] = ()) -> list:
-    """Start arm_sim and ik_controller as their own processes (as `ros2 run` would)."""
-    env = dict(os.environ)
-    common = ['--ros-args', '-p', f'lockstep:={str(lockstep).lower()}']
+    """Start arm_sim and ik_controller as their own processes."""
+    common = ['-p', f'lockstep:={str(lockstep).lower()}']
     # The controller runs on the simulator's /clock, so a simulator that falls behind the
     # wall clock slows the reference with it instead of leaving the arm behind.
-    extra = {'arm_sim': list(arm_sim_args), 'ik_controller': ['-p', 'use_sim_time:=true']}
-    processes = []
-    for module in ('arm_sim', 'ik_controller'):
-        log = open(os.path.join(log_dir, module + '.log'), 'w')
-        processes.append(subprocess.Popen(
-            [sys.executable, '-m', f'trajectory_ik.ros.{module}'] + common + extra[module],
-            env=env, stdout=log, stderr=subprocess.STDOUT))
-    return processes
+    return [start_process('arm_sim', common + list(arm_sim_args), log_dir),
+            start_process('ik_controller', common + ['-p', 'use_sim_time:=true'], log_dir)]
+
+
+def start_view(port: int, log_dir: str) -> subprocess.Popen:
+    """Start ``arm_view`` serving its page on localhost:``port``."""
+    return start_process('arm_view', ['-p', f'port:={port}'], log_dir)
+
+
+def start_recorder(path: str, log_dir: str, topics: Optional[Sequence[str]] = None,
+                   ros_args: Sequence[str] = ()) -> subprocess.Popen:
+    """Start the recorder process, writing to ``path`` (``topics``: default all it knows).
+
+    ``ros_args`` come first after ``--ros-args`` (a ``--params-file`` naming the robot).
+    """
+    topic_args = [] if topics is None else ['-p', f"topics:=[{', '.join(topics)}]"]
+    return start_process('recorder', [*ros_args, '-p', f'path:={path}', *topic_args], log_dir)
 
 
 def stop_nodes(processes: list) -> list:
-    """SIGINT both nodes (they send zero velocity and exit 0); return their exit codes."""
+    """SIGINT the processes (nodes send zero velocity and exit 0); return their exit codes."""
     for process in processes:
         if process.poll() is None:
             process.send_signal(signal.SIGINT)
@@ -90,28 +109,19 @@ def stop_nodes(processes: list) -> list:
     return codes
 
 
-class DemoClient(ControllerClient):
-    """The demo's node and its :class:`.ControllerClient` of ``ik_controller``."""
-
-    def __init__(self, context):
-        import rclpy
-
-        self.node = rclpy.create_node('trajectory_ik_demo', context=context)
-        super().__init__(self.node)
-
-
 @dataclass
 class DemoOptions:
     """What ``python -m trajectory_ik.demo`` was asked for (see the module docstring).
 
     Attributes:
         output: folder for the table's plot, the animation, the logs.
-        lockstep: run the two nodes in lock-step (else real time at 1 kHz).
+        lockstep: run the nodes in lock-step (else real time at 1 kHz).
         speed: hand speed [m/s].
         record: where to record every topic (a ``.mcap`` file or a bag folder), or None.
         view: start ``arm_view`` on ``port`` (localhost).
         animation: render ``output/<name>.gif`` after the run.
         pliant: the pliant demo (arm_sim in pliant mode, pushes; see :mod:`.motions`).
+        robot: ``arm7``, or ``dual_arm`` for the two-arm demo (:mod:`.dual_arm`).
     """
 
     output: str = 'demo_output'
@@ -122,10 +132,13 @@ class DemoOptions:
     port: int = 8080
     animation: bool = True
     pliant: bool = False
+    robot: str = 'arm7'
 
     @property
     def name(self) -> str:
-        """The name of the demo's plot and animation: ``demo`` or ``pliant``."""
+        """The name of the demo's plot and animation: ``demo``, ``pliant`` or ``dual_arm``."""
+        if self.robot == 'dual_arm':
+            return 'dual_arm'
         return 'pliant' if self.pliant else 'demo'
 
     @property
@@ -136,13 +149,6 @@ class DemoOptions:
         return os.path.join(self.output, 'animation.mcap') if self.animation else None
 
 
-def start_view(port: int, log_dir: str) -> subprocess.Popen:
-    """Start ``arm_view`` serving its page on localhost:``port``."""
-    log = open(os.path.join(log_dir, 'arm_view.log'), 'w')
-    return subprocess.Popen([sys.executable, '-m', 'trajectory_ik.ros.arm_view', '--ros-args',
-                             '-p', f'port:={port}'], stdout=log, stderr=subprocess.STDOUT)
-
-
 def ros_domain() -> int:
     """Stay on this machine, in a domain of our own unless the caller chose one."""
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -150,25 +156,59 @@ def ros_domain() -> int:
     return int(os.environ['ROS_DOMAIN_ID'])
 
 
+def begin(options: DemoOptions, banner: str) -> int:
+    """Make the output folder, drop an earlier run's animation recording, say what starts.
+
+    Returns:
+        The ROS domain the run is in (:func:`ros_domain`).
+    """
+    os.makedirs(options.output, exist_ok=True)
+    domain = ros_domain()
+    recording = options.recording
+    if recording and not options.record and os.path.exists(recording):
+        os.remove(recording)   # the animation's recording of an earlier run
+    print(f"{banner} ({'lock-step' if options.lockstep else 'real time, 1 kHz'}); logs in "
+          f'{options.output}/', flush=True)
+    return domain
+
+
+@contextmanager
+def demo_node(domain: int, name: str, executor_type):
+    """The demo's own node in ``domain``, spun by an ``executor_type``; yields both."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    node = rclpy.create_node(name, context=context)
+    executor = executor_type(context=context)
+    executor.add_node(node)
+    try:
+        yield node, executor
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        context.try_shutdown()
+
+
+def came_up(executor, processes: list, timeout_s: float, condition) -> bool:
+    """Spin until ``condition()`` holds with every process alive; else say so (False)."""
+    if spin_for(executor, timeout_s, condition) and all(p.poll() is None for p in processes):
+        return True
+    print('the nodes did not come up; see the logs', file=sys.stderr)
+    return False
+
+
 def run_demo(options: DemoOptions) -> int:
     """Run the whole demo; return the process exit status."""
     from geometry_msgs.msg import WrenchStamped
-    import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
-    output = options.output
-    os.makedirs(output, exist_ok=True)
-    domain = ros_domain()
-    recording = options.recording
     if options.record and os.path.exists(options.record):
         print(f'{options.record} exists already: record to a new name', file=sys.stderr)
         return 2
-    if recording and not options.record and os.path.exists(recording):
-        os.remove(recording)   # the animation's recording of an earlier run
-    print(f'trajectory_ik demo: starting arm_sim{" in pliant mode" if options.pliant else ""} '
-          f"and ik_controller ({'lock-step' if options.lockstep else 'real time, 1 kHz'}); "
-          f'logs in {output}/', flush=True)
-    motions = motions_for(options.pliant)
+    domain = begin(options, 'trajectory_ik demo: starting arm_sim'
+                   f"{' in pliant mode' if options.pliant else ''} and ik_controller")
+    recording, output = options.recording, options.output
     processes = start_nodes(options.lockstep, output,
                             ['-p', 'control_mode:=pliant'] if options.pliant else ())
     helpers = []   # stopped after the nodes, so the recording holds their last messages
@@ -177,54 +217,51 @@ def run_demo(options: DemoOptions) -> int:
                                       else animation_topics(pushes=options.pliant)))
     if options.view:
         helpers.append(start_view(options.port, output))
-    context = rclpy.Context()
-    rclpy.init(context=context, domain_id=domain)
-    executor = SingleThreadedExecutor(context=context)
-    client = DemoClient(context)
-    executor.add_node(client.node)
-    wrenches = (client.node.create_publisher(WrenchStamped, WRENCH_TOPIC, 10)
-                if options.pliant else None)
-    # Who must be listening before the trajectories go: to the paths, us and the recorder (the
-    # view listens to them only while a browser is connected); to the joint states, the
-    # controller, the recorder and the view; to the pushes, arm_sim.
-    path_listeners = 1 + bool(recording)
-    state_listeners = 1 + bool(recording) + options.view
     results = None
     try:
-        ready = spin_for(executor, 30.0, lambda: client.latest > 0.0
-                         and client.publisher.get_subscription_count() > 0
-                         and client.node.count_subscribers(EXECUTED_PATH) >= path_listeners
-                         and client.node.count_subscribers(JOINT_STATES) >= state_listeners
-                         and (wrenches is None or wrenches.get_subscription_count() > 0))
-        if not ready or any(p.poll() is not None for p in processes + helpers):
-            print('the nodes did not come up; see the logs', file=sys.stderr)
-            return 1
-        if options.view:
-            _announce_view(options.port)
-        spin_for(executor, 0.5)
-        switch = ModeSwitch(client.node, executor) if options.pliant else None
-        if switch is not None:
-            switch.mode = 'pliant'   # as started
-        results = run_shapes(executor, client, options.speed, motions, switch, wrenches)
-        if options.view:
-            _hold_view()
+        with demo_node(domain, 'trajectory_ik_demo', SingleThreadedExecutor) as (node, executor):
+            client = ControllerClient(node)
+            wrenches = (node.create_publisher(WrenchStamped, WRENCH_TOPIC, 10)
+                        if options.pliant else None)
+            # Who must be listening before the trajectories go: to the paths, us and the
+            # recorder (the view listens to them only while a browser is connected); to the
+            # joint states, the controller, the recorder and the view; to the pushes, arm_sim.
+            listeners = 1 + bool(recording)
+            if not came_up(executor, processes + helpers, 30.0, lambda: (
+                    client.answers(listeners)
+                    and node.count_subscribers(JOINT_STATES) >= listeners + options.view
+                    and (wrenches is None or wrenches.get_subscription_count() > 0))):
+                return 1
+            if options.view:
+                _announce_view(options.port)
+            spin_for(executor, 0.5)
+            switch = ModeSwitch(node, executor) if options.pliant else None
+            if switch is not None:
+                switch.mode = 'pliant'   # as started
+            results = run_shapes(executor, client, options.speed, motions_for(options.pliant),
+                                 switch, wrenches)
+            if options.view:
+                _hold_view()
     finally:
-        client.node.destroy_node()
-        context.try_shutdown()
         codes = stop_nodes(processes)
         helper_codes = stop_nodes(helpers)
     if results is None:
         return 1
-    return _report(options, motions, results, codes, helper_codes)
+    return report(options, results, codes, helper_codes,
+                  [(label, r['began'], r['began'] + r['duration'] + 0.3)
+                   for label, r in results.items()])
 
 
-def _report(options: DemoOptions, motions: Sequence[Motion], results: dict, codes: list,
-            helper_codes: list) -> int:
-    """Table, plot and animation of a finished run; return the exit status."""
+def report(options: DemoOptions, results: dict, codes: list, helper_codes: list,
+           segments: Sequence[tuple]) -> int:
+    """Table, plot and animation of a finished run; return the exit status.
+
+    ``segments``: what the animation shows, ``(caption, start, end)`` each (:class:`.Segment`).
+    """
     output, recording = options.output, options.recording
     print_table(results)
     if options.pliant:
-        print(f'push: {motions[0].push.describe()} of each trajectory; end: the hand '
+        print(f'push: {PLIANT_PUSH.describe()} of each trajectory; end: the hand '
               'error at the end\n')
     plot = os.path.join(output, options.name + '.png')
     write_plot(results, plot, PLOT_TITLES[options.name])
@@ -239,8 +276,7 @@ def _report(options: DemoOptions, motions: Sequence[Motion], results: dict, code
         from trajectory_ik.demo.animation import Segment
         from trajectory_ik.demo.animation import write_demo_animation
         write_demo_animation(recording, os.path.join(output, options.name + '.gif'),
-                             [Segment(label, r['began'], r['began'] + r['duration'] + 0.3)
-                              for label, r in results.items()])
+                             [Segment(*segment) for segment in segments], robot=options.robot)
     return 0 if all(code == 0 for code in codes) else 1
 
 
@@ -286,14 +322,10 @@ def run_shapes(executor, client: ControllerClient, speed: float,
         duration = times[-1] + 0.3
         if not _follow(executor, client, motion.label, began, duration):
             return None
-        stamps, reference, executed = client.pairs(began, began + duration)
-        errors = np.linalg.norm(reference - executed, axis=1)
-        results[motion.label] = result = dict(
-            reference=reference, actual=executed, times=stamps - began, errors=errors,
-            duration=times[-1], length=_path_length(positions), began=began)
+        results[motion.label] = result = client.drawn(began, times, positions)
         if motion.push is not None:
             result.update(push=float(np.linalg.norm(motion.push.force)),
-                          **push_deviations(stamps - began, errors, motion.push))
+                          **push_deviations(result['times'], result['errors'], motion.push))
         spin_for(executor, 0.3)
     return results
 
@@ -331,10 +363,6 @@ def _hold_view() -> None:
             input('done: press Enter (or Ctrl-C) to close the view ')
         except EOFError:
             pass
-
-
-def _path_length(positions: np.ndarray) -> float:
-    return float(np.sum(np.linalg.norm(np.diff(positions, axis=0), axis=1)))
 
 
 def parser() -> argparse.ArgumentParser:
@@ -378,11 +406,9 @@ def main(argv=None) -> None:
             command_line.error(f"--robot dual_arm does not take {', '.join(others)}")
     options = DemoOptions(output=args.output, lockstep=not args.realtime, speed=args.speed,
                           record=args.record, view=args.view, port=args.port,
-                          animation=args.animation, pliant=args.pliant)
+                          animation=args.animation, pliant=args.pliant, robot=args.robot)
     try:
-        if args.robot == 'dual_arm':
-            sys.exit(dual_arm.run(options))
-        sys.exit(run_demo(options))
+        sys.exit(dual_arm.run(options) if args.robot == 'dual_arm' else run_demo(options))
     except KeyboardInterrupt:
         sys.exit(130)
     except TrajectoryIKError as exc:
