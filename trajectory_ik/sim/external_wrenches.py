@@ -93,6 +93,6 @@ class ExternalWrenches:
         """Apply the wrenches for the coming step."""
         for link, (force, torque) in self.active.items():
             index = self._link_index[link]
-            p.applyExternalForce(body, index, force, poses.world_origin(index), p.WORLD_FRAME,
+            p.applyExternalForce(body, index, force, poses.world(index).translation, p.WORLD_FRAME,
                                  physicsClientId=client)
             p.applyExternalTorque(body, index, torque, p.WORLD_FRAME, physicsClientId=client)

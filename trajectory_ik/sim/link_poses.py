@@ -69,13 +69,6 @@ class LinkPoses:
                                physicsClientId=self._client)
         return se3_of(state[4], state[5])
 
-    def world_origin(self, index: int) -> Sequence[float]:
-        """The origin [m] of link ``index``'s URDF frame in the world, as PyBullet gives it."""
-        if index < 0:
-            return self._root.translation.tolist()
-        return p.getLinkState(self._body, index, computeForwardKinematics=True,
-                              physicsClientId=self._client)[4]
-
     def base(self) -> pin.SE3:
         """``base_frame`` in the world."""
         return self.world(self._base_index)
