@@ -130,18 +130,13 @@ def render_frame(renderer, run: RecordedRun, segment: Segment, t: float, font):
     rgb, depth = renderer.render()
     picture = Image.fromarray(rgb).convert('RGBA')
     layer = Image.new('RGBA', picture.size, (0, 0, 0, 0))
-    for topic in sorted(run.paths):
-        if topic.endswith('reference_path'):
-            points = run.path_between(topic, segment.start, segment.end)
+    for suffix, until, rgb, width in (('reference_path', segment.end, REFERENCE_RGB, 2),
+                                      ('executed_path', t, TRACE_RGB, 3)):
+        for topic in sorted(name for name in run.paths if name.endswith(suffix)):
+            points = run.path_between(topic, segment.start, until)
             _draw_polyline(layer, renderer, depth,
-                           in_world(renderer, run.path_frames.get(topic, ''), points),
-                           REFERENCE_RGB, 2)
-    for topic in sorted(run.paths):
-        if topic.endswith('executed_path'):
-            points = run.path_between(topic, segment.start, t)
-            _draw_polyline(layer, renderer, depth,
-                           in_world(renderer, run.path_frames.get(topic, ''), points),
-                           TRACE_RGB, 3)
+                           in_world(renderer, run.path_frames.get(topic, ''), points), rgb,
+                           width)
     picture = Image.alpha_composite(picture, layer)
     draw = ImageDraw.Draw(picture)
     _draw_push(draw, renderer, run, t, font)

@@ -26,7 +26,6 @@ from trajectory_ik.demo.controller_client import ControllerClient
 from trajectory_ik.demo.controller_client import spin_for
 from trajectory_ik.demo.motions import shape_path
 from trajectory_ik.demo.recording import animation_topics
-from trajectory_ik.demo.run import ACCEPT_TIMEOUT_S
 from trajectory_ik.demo.run import begin
 from trajectory_ik.demo.run import came_up
 from trajectory_ik.demo.run import demo_node
@@ -35,6 +34,7 @@ from trajectory_ik.demo.run import JOINT_STATES
 from trajectory_ik.demo.run import report
 from trajectory_ik.demo.run import start_process
 from trajectory_ik.demo.run import start_recorder
+from trajectory_ik.demo.run import started
 from trajectory_ik.demo.run import stop_nodes
 
 #: Each arm: its controller's name, its command group, and the shape its hand draws.
@@ -73,12 +73,10 @@ def draw_shapes(executor, hands: dict) -> dict:
         times, positions, velocities = shape_path(shape, hand.hand().copy(), SPEED,
                                                   radius=0.08, size=0.1)
         plans[name] = (shape, hand.send(times, positions, velocities), times, positions)
-    if not spin_for(executor, ACCEPT_TIMEOUT_S, lambda: all(
-            hands[name].start_time(sequence) is not None
-            for name, (_, sequence, _, _) in plans.items())):
+    began = {name: started(executor, hands[name], plan[1]) for name, plan in plans.items()}
+    if None in began.values():
         print('the trajectories were not accepted', file=sys.stderr)
         return {}
-    began = {name: hands[name].start_time(plan[1]) for name, plan in plans.items()}
     duration = max(plan[2][-1] for plan in plans.values()) + 0.3
     if not spin_for(executor, 30 * duration + 30, lambda: all(
             hands[name].latest - began[name] >= duration for name in plans)):

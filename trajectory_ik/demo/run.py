@@ -404,9 +404,8 @@ def main(argv=None) -> None:
                   if getattr(args, name) != getattr(defaults, name)]
         if others:
             command_line.error(f"--robot dual_arm does not take {', '.join(others)}")
-    options = DemoOptions(output=args.output, lockstep=not args.realtime, speed=args.speed,
-                          record=args.record, view=args.view, port=args.port,
-                          animation=args.animation, pliant=args.pliant, robot=args.robot)
+    given = vars(args)
+    options = DemoOptions(lockstep=not given.pop('realtime'), **given)
     try:
         sys.exit(dual_arm.run(options) if args.robot == 'dual_arm' else run_demo(options))
     except KeyboardInterrupt:
