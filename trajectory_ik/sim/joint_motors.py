@@ -125,60 +125,52 @@ class JointMotors:
                                     positionGains=[1.0] * count, velocityGains=[1.0] * count,
                                     forces=forces.tolist(), physicsClientId=self._client)
 
+    def _command(self, torques: Optional[np.ndarray], velocities: Optional[list] = None,
+                 forces: Optional[list] = None) -> None:
+        """The controlled joints' torques for the next step (None: none) and velocity motors.
+
+        The motors drive to ``velocities`` within ``forces`` (None: they stay as they are).
+        """
+        if torques is not None:
+            p.setJointMotorControlArray(self._body, self._controlled, p.TORQUE_CONTROL,
+                                        forces=torques.tolist(), physicsClientId=self._client)
+        self._applied[:self._dof] = 0.0 if torques is None else torques
+        if velocities is not None:
+            p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
+                                        targetVelocities=velocities, forces=forces,
+                                        physicsClientId=self._client)
+            self._torque_mode = False
+
     def rest(self) -> None:
         """Servos at zero velocity with their whole effort, held joints held; no torques.
 
         (For a reset: torques set now would add to those of the next step.)
         """
-        p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
-                                    targetVelocities=[0.0] * self._dof,
-                                    forces=self._controlled_efforts,
-                                    physicsClientId=self._client)
-        self._torque_mode = False
-        self._applied[:] = 0.0
+        self._command(None, [0.0] * self._dof, self._controlled_efforts)
         self.hold()
 
     def velocity(self, omega: list) -> None:
         """Velocity servos at ``omega`` [rad/s or m/s] for the next step, gravity compensated."""
         compensation = self._compensation()
-        forces = self._controlled_efforts
-        if compensation is not None:
-            tau = compensation[:self._dof]
-            p.setJointMotorControlArray(self._body, self._controlled, p.TORQUE_CONTROL,
-                                        forces=tau.tolist(), physicsClientId=self._client)
-            forces = (self._efforts[:self._dof] - np.abs(tau)).tolist()
-            self._applied[:self._dof] = tau
-            self.hold(compensation)
-        else:
-            self._applied[:self._dof] = 0.0
-        p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
-                                    targetVelocities=omega, forces=forces,
-                                    physicsClientId=self._client)
-        self._torque_mode = False
+        if compensation is None:
+            self._command(None, omega, self._controlled_efforts)
+            return
+        tau = compensation[:self._dof]
+        self._command(tau, omega, (self._efforts[:self._dof] - np.abs(tau)).tolist())
+        self.hold(compensation)
 
     def torque(self, tau: np.ndarray) -> None:
         """Joint torques ``tau`` (within the efforts) for the next step, motors off."""
         if not self._torque_mode:
-            p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
-                                        targetVelocities=[0.0] * self._dof,
-                                        forces=[0.0] * self._dof, physicsClientId=self._client)
+            self._command(None, [0.0] * self._dof, [0.0] * self._dof)   # the motors off
             self._torque_mode = True
-        p.setJointMotorControlArray(self._body, self._controlled, p.TORQUE_CONTROL,
-                                    forces=tau.tolist(), physicsClientId=self._client)
-        self._applied[:self._dof] = tau
+        self._command(tau)
         if self.gravity_compensation and self._held:
             self.hold(self._compensation())
 
     def rigid(self, targets: list, base: Optional[np.ndarray]) -> None:
         """Velocity motors at the effort limits driving to ``targets``, plus ``base`` torques."""
-        if base is not None:
-            p.setJointMotorControlArray(self._body, self._controlled, p.TORQUE_CONTROL,
-                                        forces=base.tolist(), physicsClientId=self._client)
-        p.setJointMotorControlArray(self._body, self._controlled, p.VELOCITY_CONTROL,
-                                    targetVelocities=targets, forces=self._controlled_efforts,
-                                    physicsClientId=self._client)
-        self._torque_mode = False
-        self._applied[:self._dof] = 0.0 if base is None else base
+        self._command(base, targets, self._controlled_efforts)
         if self.gravity_compensation and self._held:
             self.hold(self._compensation())
 
