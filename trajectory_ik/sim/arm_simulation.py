@@ -4,7 +4,7 @@
 (:mod:`.robot_body`), with a fixed base and an explicit time step, and steps it. The controlled
 joints are those of one chain (a :class:`~trajectory_ik.core.robot_model.RobotModel`) or of
 several (two arms, an arm and a torso: ``chains``, in command order); every other movable joint
-is *held* at a position of its own (``held_positions``; :mod:`.held_joints`).
+is *held* at a position of its own (``held_positions``; :class:`.robot_body.HeldJoints`).
 
 In velocity mode each controlled joint has a velocity servo whose target is the command
 (clipped to the URDF velocity limit) and whose torque, gravity compensation included, stays
