@@ -13,7 +13,7 @@ it lands on the same physics step in every run.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Sequence, Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 
@@ -153,8 +153,3 @@ class ModeSwitch:
             reason = results[0].reason if results else 'no answer'
             raise SimulationError(f'arm_sim did not switch to {mode} mode: {reason}')
         self.mode = mode
-
-
-def motions_for(pliant: bool) -> Sequence[Motion]:
-    """The main demo's motions, or the pliant demo's."""
-    return PLIANT_MOTIONS if pliant else DEMO_MOTIONS

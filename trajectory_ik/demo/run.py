@@ -42,7 +42,7 @@ from trajectory_ik.demo.controller_client import spin_for
 from trajectory_ik.demo.motions import DEMO_MOTIONS
 from trajectory_ik.demo.motions import ModeSwitch
 from trajectory_ik.demo.motions import Motion
-from trajectory_ik.demo.motions import motions_for
+from trajectory_ik.demo.motions import PLIANT_MOTIONS
 from trajectory_ik.demo.motions import PLIANT_PUSH
 from trajectory_ik.demo.motions import push_deviations
 from trajectory_ik.demo.motions import shape_path
@@ -238,8 +238,8 @@ def run_demo(options: DemoOptions) -> int:
             switch = ModeSwitch(node, executor) if options.pliant else None
             if switch is not None:
                 switch.mode = 'pliant'   # as started
-            results = run_shapes(executor, client, options.speed, motions_for(options.pliant),
-                                 switch, wrenches)
+            motions = PLIANT_MOTIONS if options.pliant else DEMO_MOTIONS
+            results = run_shapes(executor, client, options.speed, motions, switch, wrenches)
             if options.view:
                 _hold_view()
     finally:

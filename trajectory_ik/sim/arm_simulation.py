@@ -123,7 +123,6 @@ class ArmSimulation:
         self._client: Optional[int] = None
         self.model = model
         urdf_directory = urdf_directory or getattr(model, 'urdf_directory', None)
-        self.urdf_directory, self.mesh_cache_dir = urdf_directory, mesh_cache_dir
         chains = list(chains) if chains else [model]
         if chains[0].urdf_xml != model.urdf_xml:
             raise SimulationError('every chain must be of the same robot description')
