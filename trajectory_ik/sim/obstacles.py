@@ -24,12 +24,11 @@ import pybullet as p
 from trajectory_ik.core.collision.obstacles import Obstacle
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.link_poses import Pose
+from trajectory_ik.sim.link_poses import pose_of
+from trajectory_ik.sim.link_poses import se3_of
 
 _RGBA = (0.85, 0.2, 0.2, 0.6)
-
-
-def _compose(first: tuple, second: tuple) -> tuple:
-    return p.multiplyTransforms(first[0], first[1], second[0], second[1])
 
 
 class SimulatedObstacles:
@@ -54,18 +53,17 @@ class SimulatedObstacles:
             raise SimulationError('the simulation is closed')
         return self._sim.client
 
-    def _frame_in_world(self, frame_id: str) -> tuple:
-        """The pose of a robot link in the world (the root link's frame)."""
-        sim = self._sim
-        frame = frame_id or sim.model.base_frame
-        root_in_base = sim.link_pose(sim.link_names[0])
-        frame_in_base = sim.link_pose(frame)
-        base_in_root = p.invertTransform(root_in_base[0], root_in_base[1])
-        return _compose(base_in_root, frame_in_base)
+    def _world_pose(self, obstacle: Obstacle) -> Pose:
+        """Where an obstacle is in the world (the root link's frame), as its link is now.
 
-    def _world_pose(self, obstacle: Obstacle) -> tuple:
-        return _compose(self._frame_in_world(obstacle.frame_id),
-                        (obstacle.position, obstacle.orientation))
+        Raises:
+            SimulationError: if the robot has no link ``obstacle.frame_id``.
+        """
+        sim = self._sim
+        root_in_base = se3_of(*sim.link_pose(sim.link_names[0]))
+        frame_in_base = se3_of(*sim.link_pose(obstacle.frame_id or sim.model.base_frame))
+        return pose_of(root_in_base.actInv(frame_in_base)
+                       * se3_of(obstacle.position, obstacle.orientation))
 
     def _create(self, obstacle: Obstacle) -> int:
         client = self._client
@@ -117,7 +115,7 @@ class SimulatedObstacles:
         wanted, rejected = {}, []
         for obstacle in obstacles:
             try:
-                self._frame_in_world(obstacle.frame_id)
+                self._world_pose(obstacle)
             except SimulationError as exc:
                 rejected.append((obstacle, str(exc)))
                 continue
