@@ -126,11 +126,12 @@ class ControllerClient:
             The sequence number the controller's statuses give it (if it gets trajectories
             from this client only).
         """
-        from builtin_interfaces.msg import Duration
         from geometry_msgs.msg import Transform
         from geometry_msgs.msg import Twist
         from trajectory_msgs.msg import MultiDOFJointTrajectory
         from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
+        from rclpy.duration import Duration
+
         msg = MultiDOFJointTrajectory()
         for t, p, v in zip(times, positions, velocities):
             transform, twist = Transform(), Twist()
@@ -139,7 +140,7 @@ class ControllerClient:
             twist.linear.x, twist.linear.y, twist.linear.z = (float(x) for x in v)
             msg.points.append(MultiDOFJointTrajectoryPoint(
                 transforms=[transform], velocities=[twist],
-                time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1) * 1e9)))))
+                time_from_start=Duration(nanoseconds=int(round(t * 1e9))).to_msg()))
         self.publisher.publish(msg)
         self._sent += 1
         return self._sent

@@ -39,12 +39,12 @@ class HeldJoints:
         robot: the loaded robot.
         names: the held joints, in the simulator's order.
         positions: target positions [rad or m] by joint name, for some or all of them.
-        default_effort: the holding motor's effort where the URDF gives none [N·m or N].
 
     Attributes:
         names, indices: the held joints and their PyBullet joint indices.
         targets: where each is held [rad or m].
-        efforts: the largest torque or force of each holding motor.
+        efforts: the largest torque or force of each holding motor (its URDF effort, or
+            :data:`DEFAULT_MAX_EFFORT`).
 
     Raises:
         SimulationError: a position for a joint that is not held, not finite, or outside the
@@ -52,7 +52,7 @@ class HeldJoints:
     """
 
     def __init__(self, robot: loading.LoadedRobot, names: Sequence[str],
-                 positions: Mapping[str, float], default_effort: float):
+                 positions: Mapping[str, float]):
         self.names = list(names)
         unknown = sorted(set(positions) - set(self.names))
         if unknown:
@@ -78,7 +78,7 @@ class HeldJoints:
                                           f'outside its limits [{lower:g}, {upper:g}]')
             self.indices.append(info[0])
             self.targets.append(target)
-            self.efforts.append(effort if effort > 0.0 else default_effort)
+            self.efforts.append(effort if effort > 0.0 else DEFAULT_MAX_EFFORT)
 
 
 class RobotBody:
@@ -127,7 +127,7 @@ class RobotBody:
             raise SimulationError(f'PyBullet did not load the joints {missing} as movable')
         self.held_joint_names = [name for name in robot.movable_joints
                                  if name not in joints.joint_names]
-        self.held = HeldJoints(robot, self.held_joint_names, held_positions, DEFAULT_MAX_EFFORT)
+        self.held = HeldJoints(robot, self.held_joint_names, held_positions)
         self.notes = robot.notes + loading.joint_limit_notes(
             robot, joints.joint_names, joints.limits.velocity, DEFAULT_MAX_EFFORT)
         self.controlled = [robot.joint_index[name] for name in joints.joint_names]
