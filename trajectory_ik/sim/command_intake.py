@@ -29,8 +29,7 @@ class CommandIntake:
     def __init__(self, groups: Sequence[CommandGroup]):
         self.groups = list(groups)
         self._dof = sum(group.dof for group in self.groups)
-        self._commands: List[Optional[np.ndarray]] = [None] * len(self.groups)
-        self._received = [-math.inf] * len(self.groups)      # monotonic time [s]
+        self.clear()
 
     def take(self, group: int, values: Sequence[float],
              now: Optional[float] = None) -> Optional[str]:
@@ -58,8 +57,8 @@ class CommandIntake:
 
     def clear(self) -> None:
         """Forget every command (after a reset: hold still until new ones come)."""
-        self._commands = [None] * len(self.groups)
-        self._received = [-math.inf] * len(self.groups)
+        self._commands: List[Optional[np.ndarray]] = [None] * len(self.groups)
+        self._received = [-math.inf] * len(self.groups)      # monotonic time [s]
 
     def ever_commanded(self, group: int) -> bool:
         """Whether group ``group`` has been sent a command (since the last :meth:`clear`)."""

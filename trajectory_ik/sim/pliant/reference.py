@@ -209,14 +209,11 @@ class PliantFollower:
         bound = MAX_ACCELERATION_PER_VELOCITY_LIMIT * limits
         self._tracks = [ReferenceTrack(bound[g.start:g.stop]) for g in self.groups]
         self._dt = time_step
-        self._received = [-math.inf] * len(self.groups)      # monotonic time [s]
         self._in_sim_time = [True] * len(self.groups)
         self._rejoin = [RejoinFilter(time_step) for _ in self.groups]
         # On the wall clock, when each group's controller reads the state a step makes.
         self.read_delays = [ReadDelay(time_step) for _ in self.groups]
-        self.following = [False] * len(self.groups)
-        self._hold = np.array(positions, dtype=float)
-        self._omega = np.zeros_like(self._hold)      # the last targets' ω
+        self.hold(positions)
 
     def take(self, group: int, stamp: float, theta: np.ndarray, omega: np.ndarray, *,
              sim_time: float, wall_time: float, now: float) -> None:
@@ -247,10 +244,10 @@ class PliantFollower:
         """Every group holds at ``positions`` and forgets its references (reset, mode switch)."""
         self._hold = np.array(positions, dtype=float)
         self._omega = np.zeros_like(self._hold)      # the last targets' ω
-        for g in range(len(self.groups)):
-            self._tracks[g].clear()
-            self._received[g] = -math.inf
-            self.following[g] = False
+        for track in self._tracks:
+            track.clear()
+        self._received = [-math.inf] * len(self.groups)      # monotonic time [s]
+        self.following = [False] * len(self.groups)
 
     def targets(self, *, sim_time: float, wall_time: float, positions: np.ndarray,
                 now: float, timeout: Optional[float]) -> tuple:
