@@ -1,4 +1,4 @@
-"""Collision geometry and distances: hulls, URDF shapes, coal against PyBullet, rates by FD."""
+"""Collision geometry and distances: hulls, URDF shapes, coal against PyBullet, broad phase."""
 import math
 
 from lxml import etree
@@ -147,33 +147,6 @@ def with_every_pair():
     bodies = range(len(collision.bodies))
     return collision, [(a, b) for a in bodies for b in bodies
                        if a < b and collision.bodies[a].joint != collision.bodies[b].joint]
-
-
-def test_distance_rows_agree_with_finite_differences():
-    collision, pairs = with_every_pair()
-    h = 1e-4
-    compared = 0
-    for q in random_poses(ARM, 12, seed=3):
-        collision.update(q)
-        found = [collision.distance(*pair) for pair in pairs]
-        rows = collision.distance_rows(pairs, found)
-        step = {}
-        for sign in (1, -1):
-            for k in range(ARM.dof):
-                dq = np.zeros(ARM.dof)
-                dq[k] = sign * h
-                collision.update(q + dq)
-                step[sign, k] = np.array([collision.distance(*pair).distance for pair in pairs])
-        d = np.array([f.distance for f in found])
-        for k in range(ARM.dof):
-            forward, backward = (step[1, k] - d) / h, (d - step[-1, k]) / h
-            # Where the distance has a kink (a witness point that jumps along a flat contact,
-            # overlapping shapes) it has no derivative: compare where it has one.
-            smooth = (np.abs(forward - backward) < 1e-3) & (d > 1e-3)
-            central = (step[1, k] - step[-1, k]) / (2 * h)
-            np.testing.assert_allclose(rows[smooth, k], central[smooth], atol=1e-4)
-            compared += int(np.sum(smooth))
-    assert compared > 0.4 * 12 * ARM.dof * len(pairs)   # most places have a derivative
 
 
 def test_broad_phase_never_misses_a_close_pair():

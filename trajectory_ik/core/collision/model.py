@@ -4,17 +4,14 @@ A :class:`CollisionModel` holds one :class:`Body` per ``<collision>`` element of
 :class:`~.robot_model.RobotModel` (links below ``base_frame``), and one per obstacle. Each body
 rides on a Pinocchio joint of the model (joint 0: the base, which does not move) at a fixed
 placement. :meth:`CollisionModel.update` poses every body at joint angles q (Pinocchio's forward
-kinematics and WORLD-frame joint Jacobians, once); then, for any pair,
-
-* :meth:`CollisionModel.distance` gives coal's signed distance d (negative when they overlap),
-  the witness points p_a, p_b and the unit normal n from a to b (d = n·(p_b − p_a));
-* :meth:`CollisionModel.distance_rows` gives the row J_d with d' = J_d θ' (first order), from
-  the witness points: J_d = nᵀ (J_b(p_b) − J_a(p_a)).
+kinematics); then, for any pair, :meth:`CollisionModel.distance` gives coal's signed distance d
+(negative when they overlap), the witness points p_a, p_b and the unit normal n from a to b
+(d = n·(p_b − p_a)).
 
 :meth:`CollisionModel.candidates` is the broad phase: the pairs whose bounding capsules come
-within a given reach, in one compiled call, so the exact distance (coal, through Pinocchio's
-GeometryModel, whose distance functors keep GJK's last guess per pair) is only computed where it
-can matter.
+within a given reach, in one compiled call (:func:`.kernels.pair_bounds.capsule_gaps`), so the
+exact distance (coal, through Pinocchio's GeometryModel, whose distance functors keep GJK's last
+guess per pair) is only computed where it can matter.
 
 For the controller's tick, the bodies are also a table of support functions
 (:attr:`CollisionModel.body_table`, :attr:`CollisionModel.vertex_table`: the shapes coal
@@ -38,8 +35,6 @@ from trajectory_ik.core.collision.geometry import Shape
 from trajectory_ik.core.collision.obstacles import Obstacle
 from trajectory_ik.core.errors import ObstacleError
 from trajectory_ik.core.kernels import pair_bounds
-from trajectory_ik.core.kernels.collision_kernels import broad_phase
-from trajectory_ik.core.kernels.collision_kernels import distance_rows
 from trajectory_ik.core.robot_model import RobotModel
 
 # GJK stops when its duality gap is below this [m]: coal's default (1e-6) leaves distances off
@@ -66,26 +61,6 @@ class Body:
     placement: np.ndarray
     shape: Shape
     obstacle: Optional[Obstacle] = None
-
-
-class PairMemory:
-    """The last known distance of each pair of a pair list, and the joint angles it was at.
-
-    Attributes:
-        theta: per pair, the joint angles [rad] (P×n).
-        distance: per pair, the distance [m]; −inf where none is known (P,).
-        levers: per pair, :meth:`CollisionModel.pair_levers` (P×n; zeros: none given).
-    """
-
-    def __init__(self, count: int, dof: int, levers: Optional[np.ndarray] = None):
-        self.theta = np.zeros((count, dof))
-        self.distance = np.full(count, -np.inf)
-        self.levers = np.zeros((count, dof)) if levers is None else levers
-
-    def remember(self, index: int, q: np.ndarray, distance: float) -> None:
-        """Pair ``index`` was ``distance`` apart at ``q``."""
-        self.theta[index] = q
-        self.distance[index] = distance
 
 
 @dataclass
@@ -128,15 +103,9 @@ class CollisionModel:
         pinocchio = model.model
         self._data = pinocchio.createData()
         names = [pinocchio.names[i] for i in range(1, pinocchio.njoints)]
-        # Command order -> Pinocchio order, and each velocity index's command-order column.
-        self._pin_index = np.array([names.index(name) for name in model.joint_names])
-        # −1: a joint the controller does not command (a torso another controller moves).
-        self._column = np.full(pinocchio.nv, -1, dtype=np.int64)
-        self._column[self._pin_index] = np.arange(model.dof)
-        self._supports = np.zeros((pinocchio.njoints, pinocchio.nv), dtype=bool)
-        for joint in range(1, pinocchio.njoints):
-            for support in list(pinocchio.supports[joint])[1:]:
-                self._supports[joint, pinocchio.joints[support].idx_v] = True
+        # Each velocity index's command-order column.
+        self._column = np.empty(pinocchio.nv, dtype=np.int64)
+        self._column[[names.index(name) for name in model.joint_names]] = np.arange(model.dof)
         self.link_names = model.tree.subtree_links(model.base_frame)
         self._links = set(self.link_names)
         shapes = robot_shapes(model, urdf_directory)
@@ -181,10 +150,9 @@ class CollisionModel:
         self._rebuild()
 
     def _rebuild(self) -> None:
-        """Rebuild Pinocchio's geometry model of the bodies and their bounding capsules.
+        """Rebuild Pinocchio's geometry model of the bodies, their levers and support tables.
 
-        Every pair of bodies on different joints is a collision pair; the capsules are kept in
-        their joints' frames, for the broad phase.
+        Every pair of bodies on different joints is a collision pair.
         """
         geometry = pin.GeometryModel()
         for k, body in enumerate(self.bodies):
@@ -202,13 +170,11 @@ class CollisionModel:
         for request in self._geometry_data.distanceRequests:
             request.gjk_tolerance = GJK_TOLERANCE
         count = len(self.bodies)
-        self.body_joint = np.array([b.joint for b in self.bodies], dtype=np.int64)
+        # Each body's capsule ends, in its joint's frame.
         ends = np.zeros((2, count, 3))
         for k, body in enumerate(self.bodies):
             for e in (0, 1):
                 ends[e, k] = body.placement[:3, :3] @ body.shape.segment[e] + body.placement[:3, 3]
-        self._segment_start, self._segment_end = ends[0].copy(), ends[1].copy()
-        self._radius = np.array([b.shape.radius for b in self.bodies], dtype=float)
         # How far from the base any point of a moving body can be: the joint offsets along its
         # chain (and a prismatic joint's travel), then its capsule.
         pinocchio = self.model.model
@@ -230,11 +196,11 @@ class CollisionModel:
             for position, joint in enumerate(chain):
                 prismatic = pinocchio.joints[joint].shortname().startswith('JointModelP')
                 column = self._column[pinocchio.joints[joint].idx_v]
-                if column < 0:
-                    continue   # not commanded: its motion is measured, not chosen
                 self.levers[b, column] = 1.0 if prismatic else (
                     sum(offsets[i] for i in chain[position + 1:]) + extent)
         self.body_table, self.vertex_table = support_tables(self.bodies)
+        self._frames = np.zeros((self.model.kinematic_chain.shape[0], pair_bounds.FRAME_WIDTH))
+        self._poses = np.zeros((count, pair_bounds.POSE_WIDTH))
 
     def pair_levers(self, pairs: Iterable[Tuple[int, int]]) -> np.ndarray:
         """Per pair and joint, how fast the pair's distance can change [m per rad or m] (P×n).
@@ -259,19 +225,10 @@ class CollisionModel:
 
     # -- at a configuration -------------------------------------------------------------------
 
-    def update(self, q: np.ndarray, *, bounds: bool = True) -> None:
-        """Pose every body at the joint angles ``q`` (command order) [rad or m].
-
-        ``bounds``: also read the joint poses the broad phase (:meth:`candidates`) needs.
-        """
-        model = self.model.model
-        self._q_command = np.asarray(q, dtype=float)
-        self._placed = None
-        pin.computeJointJacobians(model, self._data, self.model.configuration(q))
-        pin.updateGeometryPlacements(model, self._data, self._geometry, self._geometry_data)
-        if bounds:
-            self._joint_poses = np.array([pose.homogeneous for pose in self._data.oMi.tolist()])
-        self._jacobian = None
+    def update(self, q: np.ndarray) -> None:
+        """Pose every body at the joint angles ``q`` (command order) [rad or m]."""
+        self._q_command = np.array(q, dtype=float).reshape(-1)
+        self.place(self._q_command)
 
     def place(self, q: np.ndarray) -> None:
         """Pose every body at ``q`` for :meth:`exact` (forward kinematics only).
@@ -300,23 +257,18 @@ class CollisionModel:
         return (result.min_distance, result.getNearestPoint1(), result.getNearestPoint2(),
                 result.normal)
 
-    def candidates(self, pair_a: np.ndarray, pair_b: np.ndarray, reach: float,
-                   memory: Optional['PairMemory'] = None) -> tuple:
+    def candidates(self, pair_a: np.ndarray, pair_b: np.ndarray, reach: float) -> tuple:
         """The pairs that may be within ``reach`` [m] at the last :meth:`update`.
 
-        By their bounding capsules, and by what ``memory`` remembers of their distances.
-        Returns ``(indices into the pair arrays, every pair's lower bound of its distance
-        [m])``.
+        By their bounding capsules. Returns ``(indices into the pair arrays, every pair's lower
+        bound of its distance [m])``.
         """
         count = pair_a.shape[0]
         found = np.empty(count, dtype=np.int64)
         gaps = np.empty(count)
-        if memory is None or memory.distance.shape[0] != count:
-            memory = PairMemory(count, self.model.dof)
-        count = broad_phase(self._joint_poses, self.body_joint, self._segment_start,
-                            self._segment_end, self._radius, pair_a, pair_b, float(reach),
-                            self._q_command, memory.theta, memory.distance, memory.levers,
-                            found, gaps)
+        count = pair_bounds.capsule_gaps(self._q_command, self.model.kinematic_chain,
+                                         self.body_table, pair_a, pair_b, float(reach),
+                                         self._frames, self._poses, found, gaps)
         return found[:count], gaps
 
     def distance(self, a: int, b: int) -> PairDistance:
@@ -333,23 +285,6 @@ class CollisionModel:
         # The result's arrays are views into it: copy them before the next query.
         return PairDistance(result.min_distance, result.getNearestPoint1().copy(),
                             result.getNearestPoint2().copy(), result.normal.copy())
-
-    def distance_rows(self, pairs: List[Tuple[int, int]],
-                      distances: List[PairDistance]) -> np.ndarray:
-        """The rows J_d (K×n, command order) of the pairs' distances, d' = J_d θ'."""
-        count = len(pairs)
-        rows = np.empty((count, self.model.dof))
-        if count:
-            if self._jacobian is None:
-                self._jacobian = np.asarray(self._data.J)
-            joints = self.body_joint
-            distance_rows(self._jacobian, joints[[p[0] for p in pairs]],
-                          joints[[p[1] for p in pairs]],
-                          np.array([d.point_a for d in distances]),
-                          np.array([d.point_b for d in distances]),
-                          np.array([d.normal for d in distances]), self._supports,
-                          self._column, rows)
-        return rows
 
 
 def support_tables(bodies: List[Body]) -> Tuple[np.ndarray, np.ndarray]:

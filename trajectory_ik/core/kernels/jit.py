@@ -31,8 +31,8 @@ import types
 import warnings
 
 #: The modules whose @compiled functions make up the kernels (and the AOT module).
-KERNEL_MODULES = ('chain', 'collision_kernels', 'ik_step', 'least_distance', 'pair_bounds',
-                  'safe_step', 'tick', 'trajectory_sample')
+KERNEL_MODULES = ('chain', 'ik_step', 'least_distance', 'pair_bounds', 'safe_step', 'tick',
+                  'trajectory_sample')
 #: The AOT extension module's name.
 AOT_MODULE = 'trajectory_ik.core.kernels.aot'
 _HERE = os.path.dirname(os.path.abspath(__file__))

@@ -55,7 +55,6 @@ from trajectory_ik.core.kernels.chain import HELD
 from trajectory_ik.core.kernels.chain import KIND
 from trajectory_ik.core.kernels.chain import PRISMATIC
 from trajectory_ik.core.kernels.chain import TRANSLATION
-from trajectory_ik.core.kernels.collision_kernels import segment_distance
 from trajectory_ik.core.kernels.jit import compiled
 from trajectory_ik.core.kernels.jit import helper
 
@@ -277,6 +276,43 @@ def _pose_bodies(bodies, frames, poses, moving):
             for i in range(3):
                 out[12 + 3 * e + i] = (out[3 * i] * body[s] + out[3 * i + 1] * body[s + 1]
                                        + out[3 * i + 2] * body[s + 2] + out[9 + i])
+
+
+@helper
+def _clamp01(x):
+    return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+
+
+@helper
+def segment_distance(p, q, r, t):
+    """Distance between the segments p→q and r→t (Ericson, Real-Time Collision Detection)."""
+    d1x, d1y, d1z = q[0] - p[0], q[1] - p[1], q[2] - p[2]
+    d2x, d2y, d2z = t[0] - r[0], t[1] - r[1], t[2] - r[2]
+    rx, ry, rz = p[0] - r[0], p[1] - r[1], p[2] - r[2]
+    a = d1x * d1x + d1y * d1y + d1z * d1z
+    e = d2x * d2x + d2y * d2y + d2z * d2z
+    f = d2x * rx + d2y * ry + d2z * rz
+    if a <= 1e-18 and e <= 1e-18:
+        u, v = 0.0, 0.0
+    elif a <= 1e-18:
+        u, v = 0.0, _clamp01(f / e)
+    else:
+        c = d1x * rx + d1y * ry + d1z * rz
+        if e <= 1e-18:
+            u, v = _clamp01(-c / a), 0.0
+        else:
+            b = d1x * d2x + d1y * d2y + d1z * d2z
+            denominator = a * e - b * b
+            u = _clamp01((b * f - c * e) / denominator) if denominator > 0.0 else 0.0
+            v = (b * u + f) / e
+            if v < 0.0:
+                u, v = _clamp01(-c / a), 0.0
+            elif v > 1.0:
+                u, v = _clamp01((b - c) / a), 1.0
+    dx = rx + d1x * u - d2x * v
+    dy = ry + d1y * u - d2y * v
+    dz = rz + d1z * u - d2z * v
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 @helper(inline=True)
@@ -762,6 +798,40 @@ def evaluate(theta, chain, bodies, vertices, ints, state, frames, poses, pairs, 
                           ints[k, I_B], state[k], out[i, VALUES:])
         out[i, V_BOUND] = gap
         out[i, V_UPPER] = top
+
+
+@compiled('int64(float64[:], float64[:, ::1], float64[:, ::1], int64[:], int64[:], float64, '
+          'float64[:, ::1], float64[:, ::1], int64[:], float64[:])')
+def capsule_gaps(theta, chain, bodies, pair_a, pair_b, reach, frames, poses, candidates, gaps):
+    """The broad phase: the pairs whose bounding capsules come within ``reach`` at θ.
+
+    Args:
+        theta: θ, command order [rad] (n,).
+        chain: the chain table (:mod:`.chain`), held positions included.
+        bodies: the body table.
+        pair_a: the first body of each pair to check (P,).
+        pair_b: the second body of each pair (P,).
+        reach: the distance [m] within which a pair is a candidate.
+        frames: receives the joint frames at θ (J × :data:`FRAME_WIDTH`).
+        poses: receives the body poses at θ (B × :data:`POSE_WIDTH`).
+        candidates: receives the indices of the candidate pairs, in order (P,).
+        gaps: receives every pair's capsule distance, a lower bound of its distance [m] (P,).
+
+    Returns:
+        How many candidates were written.
+    """
+    _frames(chain, theta, frames)
+    _pose_bodies(bodies, frames, poses, False)
+    count = 0
+    for k in range(pair_a.shape[0]):
+        a = pair_a[k]
+        b = pair_b[k]
+        gap = _capsule_gap(poses[a], poses[b], bodies[a, B_RADIUS], bodies[b, B_RADIUS])
+        gaps[k] = gap
+        if gap < reach:
+            candidates[count] = k
+            count += 1
+    return count
 
 
 @helper
