@@ -4,8 +4,11 @@ Every shape the collision model has (box, cylinder, sphere, capsule, convex hull
 links and in the base, at random configurations, along coal's normals and along random ones;
 and the tick built on the bounds: where nothing constrains the step, a tick that queried
 nothing gives the step of one that queried every pair; its compiled constrained step is the
-Python form of :func:`constrained_step.safe_step` with the bounds' check.
+Python form of the constrained step (:func:`safe_step`, here) with the bounds' check.
 """
+from dataclasses import dataclass
+from typing import Callable, Optional
+
 import numpy as np
 import pytest
 
@@ -16,8 +19,6 @@ from trajectory_ik.core import Obstacle
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import solve_step
 from trajectory_ik.core import TrackingController
-from trajectory_ik.core.collision.constrained_step import safe_step
-from trajectory_ik.core.collision.constrained_step import StepBounds
 from trajectory_ik.core.collision.geometry import convex_hull
 from trajectory_ik.core.collision.geometry import points_capsule
 from trajectory_ik.core.collision.geometry import pose_matrix
@@ -25,8 +26,12 @@ from trajectory_ik.core.collision.geometry import primitive_shape
 from trajectory_ik.core.collision.geometry import Shape
 from trajectory_ik.core.collision.model import Body
 from trajectory_ik.core.collision.model import CollisionModel
+from trajectory_ik.core.kernels import least_distance
 from trajectory_ik.core.kernels import pair_bounds as kernel
 from trajectory_ik.core.kernels import safe_step as safe_step_kernel
+from trajectory_ik.core.kernels.safe_step import LEVEL_FACTORS
+from trajectory_ik.core.kernels.safe_step import MAX_ROUNDS
+from trajectory_ik.core.kernels.safe_step import SHORTENING
 from trajectory_ik.core.rotations import rotation_from_quaternion
 from trajectory_ik.demo import example_paths as paths
 
@@ -37,6 +42,126 @@ OBSTACLES = [Obstacle('box', (0.12, 0.2, 0.08), (0.45, 0.1, 0.5), (0.1, 0.2, 0.0
              Obstacle('sphere', (0.06,), (0.3, -0.3, 0.7), id=2),
              Obstacle('cylinder', (0.05, 0.3), (0.5, -0.1, 0.3), (0.5, 0.0, 0.0, 0.87), id=3),
              Obstacle('box', (0.05, 0.1, 0.04), (0.05, 0.0, 0.08), frame_id='link_6', id=4)]
+
+
+# -- the constrained step's Python form, that the compiled one is tested against ---------------
+#
+# The step nearest today's that keeps every close pair's distance where the damper allows:
+# given today's step Δθ* (the unconstrained minimum of the damped least-squares objective),
+# its metric M = Jᵀ J + λ² W, linear rows A Δθ ≥ b (first-order distance rates) and per-joint
+# bounds, :func:`safe_step` returns the step minimising ½ (Δθ − Δθ*)ᵀ M (Δθ − Δθ*) under them,
+# then checks it against the distances (not their linearisation) through a callback. Each pair
+# that falls short adds a row linearised at the trial step, and the QP is solved again, a few
+# rounds at most; a step still failing the check is shortened until it passes. Fallbacks when
+# the constraints cannot all hold, safety before smoothness: first the damper's rows are
+# relaxed to the safety distance itself, then the acceleration bounds go, then the step is
+# zero. The controller's tick runs the same levels, rounds and shortening compiled
+# (:mod:`trajectory_ik.core.kernels.safe_step`).
+
+# How far the acceleration bounds are widened, in turn, before they are dropped.
+RELEASE_FACTORS = LEVEL_FACTORS[2:5]
+
+
+@dataclass
+class StepBounds:
+    """Per-joint bounds on the step Δθ [rad].
+
+    Attributes:
+        low, high: the hard bounds (position limits as the tick approaches them, velocity
+            limits times Δt).
+        last: the last step (ω_n Δt) [rad].
+        change: how much the step may differ from the last one, per joint, at the
+            acceleration limit (a Δt²) [rad].
+    """
+
+    low: np.ndarray
+    high: np.ndarray
+    last: np.ndarray
+    change: float
+
+    def accelerating(self, factor: float = 1.0) -> tuple:
+        """``(low, high)``: the hard bounds within ``factor`` times the acceleration limit."""
+        return (np.maximum(self.low, self.last - factor * self.change),
+                np.minimum(self.high, self.last + factor * self.change))
+
+
+@dataclass
+class SafeStep:
+    """What :func:`safe_step` found.
+
+    Attributes:
+        delta_theta: the step [rad].
+        releases_acceleration: the acceleration bounds had to be widened or dropped (the
+            caller must not apply its own acceleration limit to this step either).
+        rounds: QP solves used; shortened: whether the step had to be shortened.
+    """
+
+    delta_theta: np.ndarray
+    releases_acceleration: bool
+    rounds: int
+    shortened: bool = False
+
+
+def _solve(metric, x_star, rows, rhs, low, high) -> Optional[np.ndarray]:
+    """The QP's solution, or None when its constraints cannot all hold."""
+    out = np.empty(x_star.shape[0])
+    if not np.all(low <= high):
+        return None
+    status = least_distance.constrained_step(
+        *(np.ascontiguousarray(a, dtype=float) for a in (metric, x_star, rows, rhs, low, high)),
+        out)
+    return out if status == least_distance.SOLVED else None
+
+
+def safe_step(metric: np.ndarray, x_star: np.ndarray, rows: np.ndarray, rhs: np.ndarray,
+              floor_rhs: np.ndarray, bounds: StepBounds, missed: Callable) -> SafeStep:
+    """The step nearest ``x_star`` in ``metric`` meeting the rows, checked by ``missed``.
+
+    Args:
+        metric: M, symmetric positive definite (n×n).
+        x_star: Δθ*, today's step (n,).
+        rows: A of the rows A Δθ ≥ b (K×n).
+        rhs: their b, the damper's (K,).
+        floor_rhs: the least they may be relaxed to: the safety distance itself (K,).
+        bounds: the :class:`StepBounds`.
+        missed: ``missed(Δθ, b) -> (rows, rhs)``: the pairs whose true distances at θ + Δθ
+            fall short of what the rows' ``b`` asked, each as a row linearised there (empty
+            arrays: none).
+
+    The levels tried, in order: the damper's rows within the acceleration bounds; the rows
+    relaxed to the safety distance, within them; the relaxed rows within 4, 16 and 64 times
+    the acceleration bounds (the smallest jump of the command that keeps the distance), then
+    within the hard bounds only.
+    """
+    n = x_star.shape[0]
+    levels = ((rhs,) + bounds.accelerating(), (floor_rhs,) + bounds.accelerating()) + tuple(
+        (floor_rhs,) + bounds.accelerating(factor) for factor in RELEASE_FACTORS) + (
+        (floor_rhs, bounds.low, bounds.high),)
+    level, step = 0, None
+    extra_rows, extra_rhs = np.empty((0, n)), np.empty(0)
+    for round_ in range(1, MAX_ROUNDS + 1):
+        step = None
+        while step is None and level < len(levels):
+            b, low, high = levels[level]
+            step = _solve(metric, x_star, np.vstack([rows, extra_rows]),
+                          np.concatenate([b, extra_rhs]), low, high)
+            if step is None:
+                # A looser level: the rows added for the stricter one no longer apply.
+                level += 1
+                extra_rows, extra_rhs = np.empty((0, n)), np.empty(0)
+        if step is None:
+            break
+        more_rows, more_rhs = missed(step, levels[level][0])
+        if not len(more_rhs):
+            return SafeStep(step, level >= 2, round_)
+        extra_rows = np.vstack([extra_rows, more_rows])
+        extra_rhs = np.concatenate([extra_rhs, more_rhs])
+    if step is not None:
+        b = levels[min(level, len(levels) - 1)][0]
+        for factor in SHORTENING:
+            if not len(missed(factor * step, b)[1]):
+                return SafeStep(factor * step, True, MAX_ROUNDS, shortened=True)
+    return SafeStep(np.zeros(n), True, MAX_ROUNDS, shortened=True)
 
 
 def extra_body(link, shape, position, quaternion):

@@ -4,6 +4,6 @@
 through coal and :mod:`.model` poses it with the arm; :mod:`.pairs` says which pairs are
 checked; :mod:`.obstacles` holds the obstacles (and the RViz marker rules they arrive by);
 :mod:`.avoidance` makes each IK step keep the pairs at least ``safety_distance`` apart, through
-:mod:`.constrained_step` (and the compiled ``kernels.pair_bounds`` and ``kernels.safe_step``);
-:mod:`.build` builds all that in the background while the arm holds.
+the compiled ``kernels.pair_bounds`` and ``kernels.safe_step``; :mod:`.build` builds all that in
+the background while the arm holds.
 """

@@ -22,7 +22,7 @@ bound puts it inside d_s (so "no closer" is measured from where it is), when its
 fallen well behind its bounding capsule's, and, on a tick whose step must change, when its
 bound may have grown loose (its bodies moved more than its budget since its query, the budget
 learnt from how loose it was found). Every step is checked on the bounds
-(:func:`constrained_step.safe_step`), which is what makes the promise hold where first order
+(:func:`.kernels.safe_step.safe_step`), which is what makes the promise hold where first order
 does not (curved surfaces, a support point jumping along a flat contact): no pair's bound ends
 lower than its row allowed, less :data:`SAFETY_SLACK`, and the true distance is above it.
 

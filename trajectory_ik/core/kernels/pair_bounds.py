@@ -836,24 +836,14 @@ def capsule_gaps(theta, chain, bodies, pair_a, pair_b, reach, frames, poses, can
 
 @helper
 def _gap_along(bodies, vertices, pa, pb, a, b, nx, ny, nz):
-    """``(gap, d)``: the gap of bodies a and b (posed at ``pa``, ``pb``) along the unit n [m].
-
-    And d (3 numbers): the support point of b less that of a, in base_frame.
-    """
-    ha, ax, ay, az = _support(bodies[a], vertices, pa[0] * nx + pa[3] * ny + pa[6] * nz,
-                              pa[1] * nx + pa[4] * ny + pa[7] * nz,
-                              pa[2] * nx + pa[5] * ny + pa[8] * nz, 0.0, 0.0, 0.0)
-    hb, bx, by, bz = _support(bodies[b], vertices, -(pb[0] * nx + pb[3] * ny + pb[6] * nz),
-                              -(pb[1] * nx + pb[4] * ny + pb[7] * nz),
-                              -(pb[2] * nx + pb[5] * ny + pb[8] * nz), 0.0, 0.0, 0.0)
-    gap = nx * (pb[9] - pa[9]) + ny * (pb[10] - pa[10]) + nz * (pb[11] - pa[11]) - ha - hb
-    dx = (pb[0] * bx + pb[1] * by + pb[2] * bz + pb[9]) - (pa[0] * ax + pa[1] * ay
-                                                           + pa[2] * az + pa[9])
-    dy = (pb[3] * bx + pb[4] * by + pb[5] * bz + pb[10]) - (pa[3] * ax + pa[4] * ay
-                                                            + pa[5] * az + pa[10])
-    dz = (pb[6] * bx + pb[7] * by + pb[8] * bz + pb[11]) - (pa[6] * ax + pa[7] * ay
-                                                            + pa[8] * az + pa[11])
-    return gap, dx, dy, dz
+    """The gap of bodies a and b (posed at ``pa``, ``pb``) along the unit n [m]."""
+    ha, _, _, _ = _support(bodies[a], vertices, pa[0] * nx + pa[3] * ny + pa[6] * nz,
+                           pa[1] * nx + pa[4] * ny + pa[7] * nz,
+                           pa[2] * nx + pa[5] * ny + pa[8] * nz, 0.0, 0.0, 0.0)
+    hb, _, _, _ = _support(bodies[b], vertices, -(pb[0] * nx + pb[3] * ny + pb[6] * nz),
+                           -(pb[1] * nx + pb[4] * ny + pb[7] * nz),
+                           -(pb[2] * nx + pb[5] * ny + pb[8] * nz), 0.0, 0.0, 0.0)
+    return nx * (pb[9] - pa[9]) + ny * (pb[10] - pa[10]) + nz * (pb[11] - pa[11]) - ha - hb
 
 
 @helper
@@ -966,7 +956,7 @@ def _best_snap(bodies, vertices, pa, pb, a, b, nx, ny, nz):
             cx, cy, cz = _snapped(bodies[a], vertices, pa, cx, cy, cz, 1.0)
         if candidate & 2:
             cx, cy, cz = _snapped(bodies[b], vertices, pb, cx, cy, cz, -1.0)
-        gap, _, _, _ = _gap_along(bodies, vertices, pa, pb, a, b, cx, cy, cz)
+        gap = _gap_along(bodies, vertices, pa, pb, a, b, cx, cy, cz)
         if gap > best:
             best = gap
             bx, by, bz = cx, cy, cz
@@ -1050,7 +1040,7 @@ def _tangent_gap(bodies, vertices, pa, pb, a, b, nx, ny, nz, tx, ty, tz, wx, wy,
     cy = ny + u * ty + v * wy
     cz = nz + u * tz + v * wz
     norm = math.sqrt(cx * cx + cy * cy + cz * cz)
-    gap, _, _, _ = _gap_along(bodies, vertices, pa, pb, a, b, cx / norm, cy / norm, cz / norm)
+    gap = _gap_along(bodies, vertices, pa, pb, a, b, cx / norm, cy / norm, cz / norm)
     return gap
 
 
