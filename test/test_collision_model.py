@@ -200,3 +200,9 @@ def test_an_arm_on_a_lift_it_does_not_command_has_the_arm_alone_s_levers():
     for body, row in zip(on_lift.bodies, on_lift.levers):
         if body.name in rows:
             np.testing.assert_allclose(row, rows[body.name], rtol=1e-12)
+
+
+def test_a_joint_another_controller_moves_has_no_lever_column():
+    # The first joint held (uncontrolled): the others' levers are those of the whole arm.
+    held = RobotModel.from_file(bundled.urdf_path('arm7'), joints=ARM.joint_names[1:])
+    np.testing.assert_array_equal(CollisionModel(held).levers, CollisionModel(ARM).levers[:, 1:])

@@ -34,6 +34,7 @@ from trajectory_ik.core.collision.geometry import robot_shapes
 from trajectory_ik.core.collision.geometry import Shape
 from trajectory_ik.core.collision.obstacles import Obstacle
 from trajectory_ik.core.errors import ObstacleError
+from trajectory_ik.core.kernels import chain as chain_kernel
 from trajectory_ik.core.kernels import pair_bounds
 from trajectory_ik.core.robot_model import RobotModel
 
@@ -102,10 +103,6 @@ class CollisionModel:
         self.model = model
         pinocchio = model.model
         self._data = pinocchio.createData()
-        names = [pinocchio.names[i] for i in range(1, pinocchio.njoints)]
-        # Each velocity index's command-order column.
-        self._column = np.empty(pinocchio.nv, dtype=np.int64)
-        self._column[[names.index(name) for name in model.joint_names]] = np.arange(model.dof)
         self.link_names = model.tree.subtree_links(model.base_frame)
         self._links = set(self.link_names)
         shapes = robot_shapes(model, urdf_directory)
@@ -188,14 +185,18 @@ class CollisionModel:
             offsets.append(offset)
         # levers[b, k]: joint k (command order) turning by 1 rad moves no point of body b by
         # more than this [m]: the joint offsets from k down to b's joint, then b's capsule
-        # (sliding by 1 m moves it by 1 m); 0 for joints that do not carry b.
+        # (sliding by 1 m moves it by 1 m); 0 for joints that do not carry b. The chain
+        # table's row of Pinocchio joint j (j − 1) has its command column (−1: not controlled).
         self.levers = np.zeros((count, self.model.dof))
+        columns = self.model.kinematic_chain[:, chain_kernel.COLUMN].astype(int)
         for b, body in enumerate(self.bodies):
             chain = list(pinocchio.supports[body.joint])[1:]
             extent = float(np.max(np.linalg.norm(ends[:, b], axis=1))) + body.shape.radius
             for position, joint in enumerate(chain):
                 prismatic = pinocchio.joints[joint].shortname().startswith('JointModelP')
-                column = self._column[pinocchio.joints[joint].idx_v]
+                column = columns[joint - 1]
+                if column < 0:   # another controller moves it: no column of ours
+                    continue
                 self.levers[b, column] = 1.0 if prismatic else (
                     sum(offsets[i] for i in chain[position + 1:]) + extent)
         self.body_table, self.vertex_table = support_tables(self.bodies)
