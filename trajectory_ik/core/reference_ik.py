@@ -59,12 +59,20 @@ def damped_pseudo_inverse_svd(jacobian: np.ndarray, damping: float) -> np.ndarra
     return vt.T @ np.diag(damped_reciprocal(s, damping)) @ u.T
 
 
+def row_space_basis(s: np.ndarray, vt: np.ndarray) -> np.ndarray:
+    """An orthonormal basis (columns) of J's row space, from its SVD's σ (largest first) and Vᵀ.
+
+    Singular values below :data:`RANK_TOLERANCE` (relative to max(1, σ_max)) count as zero.
+    """
+    rank = int(np.sum(s > RANK_TOLERANCE * max(1.0, s[0] if s.size else 0.0)))
+    return vt[:rank].T
+
+
 def null_space_projector(jacobian: np.ndarray) -> np.ndarray:
     """I − J⁺J from the SVD: the exact projector onto J's null space."""
     _, s, vt = np.linalg.svd(jacobian, full_matrices=True)
-    rank = int(np.sum(s > RANK_TOLERANCE * max(1.0, s[0] if s.size else 0.0)))
-    range_basis = vt[:rank].T
-    return np.eye(jacobian.shape[1]) - range_basis @ range_basis.T
+    basis = row_space_basis(s, vt)
+    return np.eye(jacobian.shape[1]) - basis @ basis.T
 
 
 def damping_in_use(mode: str, epsilon: float, singular_values: np.ndarray,
@@ -105,8 +113,7 @@ def solve_weighted(jacobian, delta_r, scale, pull, settings) -> tuple:
     v_task = vt[:k].T
     step = v_task @ (damped_reciprocal(s_task, damping) * (u[:, :k].T @ delta_r))
     if pull is not None:
-        rank = int(np.sum(s_task > RANK_TOLERANCE * max(1.0, s_task[0] if k else 0.0)))
-        range_basis = vt[:rank].T
+        range_basis = row_space_basis(s_task, vt)
         free_pull = np.where(scale > 0.0, pull / np.where(scale > 0.0, scale, 1.0), 0.0)
         step = step + free_pull - range_basis @ (range_basis.T @ free_pull)
     return scale * step, damping, float(s_task[-1]) if k else 0.0, float(np.prod(s_task))

@@ -209,13 +209,9 @@ class CollisionModel:
         A joint that carries both bodies moves them rigidly together: it changes nothing. So
         |Δd| ≤ Σ_k levers[k]·|Δθ_k|, whatever the geometry.
         """
-        pairs = list(pairs)
-        out = np.zeros((len(pairs), self.model.dof))
-        for row, (a, b) in enumerate(pairs):
-            carried_a, carried_b = self.levers[a] > 0.0, self.levers[b] > 0.0
-            out[row] = np.where(carried_a & ~carried_b, self.levers[a], 0.0) + np.where(
-                carried_b & ~carried_a, self.levers[b], 0.0)
-        return out
+        a, b = self.pair_index_arrays(pairs)
+        levers_a, levers_b = self.levers[a], self.levers[b]
+        return np.where(levers_b > 0.0, 0.0, levers_a) + np.where(levers_a > 0.0, 0.0, levers_b)
 
     def pair_index_arrays(self, pairs: Iterable[Tuple[int, int]]) -> Tuple[np.ndarray, ...]:
         """``(a, b)`` body index arrays of ``pairs``, as :meth:`candidates` takes them."""
