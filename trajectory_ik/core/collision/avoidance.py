@@ -294,17 +294,8 @@ class CollisionAvoidance:
 
         Exact queries (bounding capsules first); what the steps know of the pairs is untouched.
         """
-        collision = self.collision
-        collision.update(theta)
-        found, _ = collision.candidates(self._ints[:, 0].copy(), self._ints[:, 1].copy(),
-                                        reach)
-        close = []
-        for index in found.tolist():
-            pair = self._pairs[index]
-            distance = collision.distance(*pair)
-            if distance.distance < reach:
-                close.append((pair, distance))
-        return close
+        return [(self._pairs[index], distance) for index, distance
+                in self.collision.close_pairs(theta, self._ints[:, :2], reach)]
 
     def _scan(self, theta, step, lower, upper, omega) -> int:
         """:func:`pair_bounds.scan` of this tick, querying what it asks for, until it answers."""

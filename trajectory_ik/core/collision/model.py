@@ -260,6 +260,8 @@ class CollisionModel:
         By their bounding capsules. Returns ``(indices into the pair arrays, every pair's lower
         bound of its distance [m])``.
         """
+        # The kernel's form (its ahead-of-time one trusts dtypes and strides).
+        pair_a, pair_b = (np.ascontiguousarray(p, dtype=np.int64) for p in (pair_a, pair_b))
         count = pair_a.shape[0]
         found = np.empty(count, dtype=np.int64)
         gaps = np.empty(count)
@@ -267,6 +269,22 @@ class CollisionModel:
                                          self.body_table, pair_a, pair_b, float(reach),
                                          self._frames, self._poses, found, gaps)
         return found[:count], gaps
+
+    def close_pairs(self, q: np.ndarray, pairs: np.ndarray,
+                    reach: float) -> List[Tuple[int, PairDistance]]:
+        """The pairs of ``pairs`` (P×2 body indices) closer than ``reach`` [m] at ``q``.
+
+        Exact queries (coal) of the pairs whose capsules come within reach (:meth:`candidates`),
+        as ``(index into pairs, their distance)``. Leaves the bodies posed at ``q``.
+        """
+        self.update(q)
+        found, _ = self.candidates(pairs[:, 0], pairs[:, 1], reach)
+        close = []
+        for index, (a, b) in zip(found.tolist(), pairs[found].tolist()):
+            distance = self.distance(a, b)
+            if distance.distance < reach:
+                close.append((index, distance))
+        return close
 
     def distance(self, a: int, b: int) -> PairDistance:
         """The signed distance between bodies ``a`` and ``b`` (coal), after :meth:`update`."""

@@ -139,15 +139,10 @@ class SelfCollisionPairs:
                       for b in self.bodies_of[s.links[1]]]
         owner = [k for k, s in enumerate(open_pairs) for _ in self.bodies_of[s.links[0]]
                  for _ in self.bodies_of[s.links[1]]]
-        pair_a, pair_b = self._collision.pair_index_arrays(body_pairs)
-        collision = self._collision
+        body_pairs = np.array(body_pairs, dtype=np.int64).reshape(-1, 2)
         for row, q in enumerate(configurations):
-            collision.update(q)
-            close, _ = collision.candidates(pair_a, pair_b, DISTANCE_CAP)
-            for index in close.tolist():
-                d = collision.distance(*body_pairs[index]).distance
-                if d < distances[row, owner[index]]:
-                    distances[row, owner[index]] = d
+            for index, found in self._collision.close_pairs(q, body_pairs, DISTANCE_CAP):
+                distances[row, owner[index]] = min(distances[row, owner[index]], found.distance)
         return distances
 
     def _sample(self, configurations: np.ndarray) -> None:
