@@ -313,7 +313,7 @@ class CollisionAvoidance:
     def _query(self, theta: np.ndarray) -> None:
         """Query the pairs the last scan listed (coal), and remember what they are."""
         collision = self.collision
-        collision.place(theta)
+        collision.update(theta)
         need = self._ints[:self._counts[pair_bounds.C_NEED], pair_bounds.I_NEED].tolist()
         self.queries += len(need)
         for k in need:

@@ -15,8 +15,8 @@ guess per pair) is only computed where it can matter.
 
 For the controller's tick, the bodies are also a table of support functions
 (:attr:`CollisionModel.body_table`, :attr:`CollisionModel.vertex_table`: the shapes coal
-measures, as :mod:`.kernels.pair_bounds` takes them), and :meth:`CollisionModel.place` with
-:meth:`CollisionModel.exact` give one exact query at a time without building its result.
+measures, as :mod:`.kernels.pair_bounds` takes them), and :meth:`CollisionModel.exact` gives
+one exact query at a time without building its result.
 
 Units: metres, radians; everything is expressed in ``base_frame``.
 """
@@ -223,25 +223,22 @@ class CollisionModel:
     # -- at a configuration -------------------------------------------------------------------
 
     def update(self, q: np.ndarray) -> None:
-        """Pose every body at the joint angles ``q`` (command order) [rad or m]."""
-        self._q_command = np.array(q, dtype=float).reshape(-1)
-        self.place(self._q_command)
+        """Pose every body at the joint angles ``q`` (command order) [rad or m].
 
-    def place(self, q: np.ndarray) -> None:
-        """Pose every body at ``q`` for :meth:`exact` (forward kinematics only).
-
-        Nothing to do where the bodies are posed at ``q`` already.
+        Nothing to do where the bodies are posed at ``q`` already (the uncontrolled joints'
+        positions included).
         """
-        key = np.asarray(q, dtype=float).tobytes() + self.model.kinematic_chain.tobytes()
+        q = np.array(q, dtype=float).reshape(-1)
+        key = q.tobytes() + self.model.kinematic_chain.tobytes()
         if key == self._placed:
             return
         model = self.model.model
         pin.forwardKinematics(model, self._data, self.model.configuration(q))
         pin.updateGeometryPlacements(model, self._data, self._geometry, self._geometry_data)
-        self._placed = key
+        self._q_command, self._placed = q, key
 
     def exact(self, a: int, b: int) -> tuple:
-        """``(d, p_a, p_b, n)`` of bodies ``a`` and ``b`` (coal), after :meth:`place`.
+        """``(d, p_a, p_b, n)`` of bodies ``a`` and ``b`` (coal), after :meth:`update`.
 
         As :meth:`distance`, but the arrays may be views into coal's result: valid until the
         next query.
@@ -288,18 +285,12 @@ class CollisionModel:
 
     def distance(self, a: int, b: int) -> PairDistance:
         """The signed distance between bodies ``a`` and ``b`` (coal), after :meth:`update`."""
-        index = self._pair_index.get((a, b))
-        if index is None:
-            if (b, a) not in self._pair_index:
-                raise ValueError(f'bodies {a} and {b} ride on the same joint: their distance '
-                                 'never changes')
-            swapped = self.distance(b, a)
-            return PairDistance(swapped.distance, swapped.point_b, swapped.point_a,
-                                -swapped.normal)
-        result = pin.computeDistance(self._geometry, self._geometry_data, index)
-        # The result's arrays are views into it: copy them before the next query.
-        return PairDistance(result.min_distance, result.getNearestPoint1().copy(),
-                            result.getNearestPoint2().copy(), result.normal.copy())
+        if (a, b) not in self._pair_index and (b, a) not in self._pair_index:
+            raise ValueError(f'bodies {a} and {b} ride on the same joint: their distance '
+                             'never changes')
+        distance, point_a, point_b, normal = self.exact(a, b)
+        # Views into coal's result: copied before the next query.
+        return PairDistance(distance, point_a.copy(), point_b.copy(), normal.copy())
 
 
 def support_tables(bodies: List[Body]) -> Tuple[np.ndarray, np.ndarray]:
