@@ -101,6 +101,13 @@ class Obstacle:
         return f'{self.namespace}/{self.id}' if self.namespace else str(self.id)
 
 
+def _an_obstacle(value) -> Obstacle:
+    """``value``, which must be an :class:`Obstacle` (else ObstacleError)."""
+    if not isinstance(value, Obstacle):
+        raise ObstacleError(f'an ObstacleSet holds Obstacles, not {type(value).__name__}')
+    return value
+
+
 class ObstacleSet:
     """Obstacles by ``(namespace, id)``, with RViz's ADD / DELETE / DELETEALL semantics.
 
@@ -117,9 +124,7 @@ class ObstacleSet:
 
     def add(self, obstacle: Obstacle) -> None:
         """Add ``obstacle``, replacing the one with the same key if there is one."""
-        if not isinstance(obstacle, Obstacle):
-            raise ObstacleError(f'an ObstacleSet holds Obstacles, not {type(obstacle).__name__}')
-        if self._obstacles.get(obstacle.key) != obstacle:
+        if self._obstacles.get(_an_obstacle(obstacle).key) != obstacle:
             self._obstacles[obstacle.key] = obstacle
             self.revision += 1
 
@@ -144,12 +149,7 @@ class ObstacleSet:
 
     def replace_all(self, obstacles: Iterable[Obstacle]) -> None:
         """Make the set exactly ``obstacles`` (one revision step if anything changed)."""
-        new = {}
-        for obstacle in obstacles:
-            if not isinstance(obstacle, Obstacle):
-                raise ObstacleError('an ObstacleSet holds Obstacles, not '
-                                    f'{type(obstacle).__name__}')
-            new[obstacle.key] = obstacle
+        new = {_an_obstacle(obstacle).key: obstacle for obstacle in obstacles}
         if new != self._obstacles:
             self._obstacles = new
             self.revision += 1
