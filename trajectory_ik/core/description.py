@@ -442,8 +442,7 @@ def with_resolved_meshes(urdf_xml: str, urdf_directory: Optional[str] = None, *,
                 path, unit = resolved[uri]
                 mesh.set('filename', path)
                 if unit != 1.0:
-                    scale = (mesh.get('scale') or '1 1 1').split()
-                    scale = scale * 3 if len(scale) == 1 else scale
+                    scale = (mesh.get('scale') or '1 1 1').split()   # one number: all axes
                     mesh.set('scale', ' '.join(repr(float(v) * unit) for v in scale))
     return ElementTree.tostring(root, encoding='unicode')
 
