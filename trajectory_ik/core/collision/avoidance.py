@@ -179,10 +179,6 @@ class CollisionAvoidance:
         """Replace the obstacles; they take effect at the next step (safe from any thread)."""
         self._pending = tuple(obstacles)
 
-    def check_obstacle(self, obstacle: Obstacle) -> None:
-        """Raise :class:`ObstacleError` if ``obstacle``'s frame is not a link of the robot."""
-        self.collision.frame_placement(obstacle.frame_id)
-
     def _apply_obstacles(self) -> None:
         pending, self._pending = self._pending, None
         if pending is None:
@@ -190,7 +186,7 @@ class CollisionAvoidance:
         usable, self.rejected = [], []
         for obstacle in pending:
             try:
-                self.check_obstacle(obstacle)
+                self.collision.frame_placement(obstacle.frame_id)   # a link of the robot?
                 usable.append(obstacle)
             except ObstacleError as exc:
                 self.rejected.append((obstacle, str(exc)))
