@@ -26,6 +26,8 @@ on the bound at θ + Δθ. It asks for exact queries first (:data:`QUERY`, the p
 safety distance (so that "no closer" is measured from its true distance), of one whose bound
 has fallen behind its capsule's, and, when today's step fails, of every failing pair whose
 bound may have grown loose (:func:`_tight`). :func:`remember` stores a query's result.
+:func:`capsule_gaps` is the broad phase of exact queries outside the tick (the bounding
+capsules' distances of any pairs).
 
 Shapes (:data:`CAPSULE`, :data:`BOX`, :data:`CYLINDER`, :data:`CONVEX`) are rows of a body
 table (:data:`BODY_WIDTH` numbers each); support points at ties (a face along n) are the
