@@ -123,6 +123,10 @@ def test_a_step_into_an_obstacle_stops_at_the_damper_and_slides(avoidance, sidew
     box, link_7 = hand_above_box(0.03)
     avoidance.set_obstacles([box])
     try:
+        # One tick with the box in place first: on the first tick after new obstacles the step
+        # stands still (a test run alone, or on its own xdist worker, saw that tick).
+        still, still_args = today(READY - 1e-9, np.zeros(3))
+        avoidance.constrain(still, *still_args)
         ik, args = today(READY, np.array([0.0, sideways, -1e-3]))   # 1 m/s down (and aside)
         free = ik.delta_theta.copy()
         avoidance.constrain(ik, *args)
