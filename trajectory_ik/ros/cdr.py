@@ -26,13 +26,15 @@ import struct
 from typing import Optional
 from typing import Sequence
 
-from nav_msgs.msg import Path
+from builtin_interfaces.msg import Time
 import numpy as np
 from rclpy.serialization import deserialize_message
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+
+from trajectory_ik.ros.conversions import path_message
 
 #: The encapsulation header of little-endian plain CDR (kind CDR_LE, no options).
 CDR_LE = b'\x00\x01\x00\x00'
@@ -305,8 +307,12 @@ def _sample(count: int, offset: float = 0.0) -> np.ndarray:
     return np.linspace(-1.25, 2.75, count) + offset + np.pi * 1e-3
 
 
-def _same(a, b) -> bool:
-    return np.array_equal(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
+def _reads_back(data: bytes, expected) -> bool:
+    """Whether rclpy reads ``data`` as the message ``expected``, field by field."""
+    try:
+        return deserialize_message(data, type(expected)) == expected
+    except Exception:  # whatever the RMW objects to: use its own conversion
+        return False
 
 
 def float64_array_reading_agrees(count: int) -> bool:
@@ -316,29 +322,21 @@ def float64_array_reading_agrees(count: int) -> bool:
         ours = float64_array_values(serialize_message(Float64MultiArray(data=sample.tolist())))
     except Exception:  # whatever the RMW objects to: use its own conversion
         return False
-    return ours is not None and _same(ours, sample)
+    return ours is not None and np.array_equal(ours, sample)
 
 
 def float64_array_writer(count: int) -> Optional[Float64ArrayWriter]:
     """A writer of ``count``-value commands, if rclpy reads its bytes back as meant."""
     writer = Float64ArrayWriter(count)
     sample = _sample(count)
-    try:
-        back = deserialize_message(writer.serialize(sample), Float64MultiArray)
-    except Exception:  # whatever the RMW objects to: use its own conversion
-        return None
-    if not _same(back.data, sample) or back.layout.dim or back.layout.data_offset != 0:
-        return None
-    return writer
+    expected = Float64MultiArray(data=sample.tolist())
+    return writer if _reads_back(writer.serialize(sample), expected) else None
 
 
 def clock_writing_agrees() -> bool:
     """Whether rclpy reads ``clock_message``'s bytes back as the time meant."""
-    try:
-        back = deserialize_message(clock_message(1234567, 890123456), Clock)
-    except Exception:  # whatever the RMW objects to: use its own conversion
-        return False
-    return (back.clock.sec, back.clock.nanosec) == (1234567, 890123456)
+    return _reads_back(clock_message(1234567, 890123456),
+                       Clock(clock=Time(sec=1234567, nanosec=890123456)))
 
 
 def path_writer(frame_id: str) -> Optional[PathWriter]:
@@ -348,20 +346,8 @@ def path_writer(frame_id: str) -> Optional[PathWriter]:
         stamps = 1e3 * _sample(count, 1.5)
         positions = np.stack([_sample(count, k) for k in range(3)], axis=1)
         orientations = np.stack([_sample(count, k) for k in range(3, 7)], axis=1)
-        try:
-            back = deserialize_message(writer.serialize(stamps, positions, orientations), Path)
-        except Exception:  # whatever the RMW objects to: use its own conversion
-            return None
-        nanoseconds = np.round(stamps * 1e9).astype(np.int64)
-        got = [(p.header.stamp.sec * 1_000_000_000 + p.header.stamp.nanosec, p.header.frame_id,
-                (p.pose.position.x, p.pose.position.y, p.pose.position.z),
-                (p.pose.orientation.x, p.pose.orientation.y, p.pose.orientation.z,
-                 p.pose.orientation.w)) for p in back.poses]
-        want = [(int(ns), frame_id, tuple(position), tuple(orientation)) for ns, position,
-                orientation in zip(nanoseconds, positions, orientations)]
-        if (got != want or back.header.frame_id != frame_id
-                or (back.header.stamp.sec, back.header.stamp.nanosec)
-                != divmod(int(nanoseconds[-1]), 1_000_000_000)):
+        if not _reads_back(writer.serialize(stamps, positions, orientations),
+                           path_message(frame_id, stamps, positions, orientations)):
             return None
     return writer
 
@@ -371,17 +357,11 @@ def joint_state_writer(names: Sequence[str], *,
     """A writer of joint states for ``names``, if rclpy reads its bytes back as meant."""
     writer = JointStateWriter(names, effort=effort)
     arrays = [_sample(len(names), k) for k in range(3 if effort else 2)]
-    try:
-        back = deserialize_message(writer.serialize(12, 345678901, *arrays), JointState)
-    except Exception:  # whatever the RMW objects to: use its own conversion
-        return None
-    if (list(back.name) != list(names) or back.header.frame_id != ''
-            or (back.header.stamp.sec, back.header.stamp.nanosec) != (12, 345678901)
-            or len(back.effort) != (len(names) if effort else 0)
-            or not all(_same(got, want) for got, want in
-                       zip((back.position, back.velocity, back.effort), arrays))):
-        return None
-    return writer
+    expected = JointState(name=list(names), position=arrays[0].tolist(),
+                          velocity=arrays[1].tolist(),
+                          effort=arrays[2].tolist() if effort else [])
+    expected.header.stamp = Time(sec=12, nanosec=345678901)
+    return writer if _reads_back(writer.serialize(12, 345678901, *arrays), expected) else None
 
 
 def joint_state_reader(msg: JointState, data: bytes) -> Optional[JointStateReader]:

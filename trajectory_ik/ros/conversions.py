@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Pose
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
 import numpy as np
 
 
@@ -28,6 +30,23 @@ def fill_pose(pose: Pose, position, quaternion_xyzw) -> Pose:
     (pose.orientation.x, pose.orientation.y, pose.orientation.z,
      pose.orientation.w) = (float(v) for v in quaternion_xyzw)
     return pose
+
+
+def path_message(frame_id: str, stamps, positions, orientations) -> Path:
+    """A nav_msgs/Path of poses in ``frame_id``, stamped ``stamps`` [s, < 0 as 0].
+
+    ``positions`` (N, 3) [m], ``orientations`` (N, 4) xyzw; the path's header is its newest
+    pose's (N ≥ 1).
+    """
+    path = Path()
+    for stamp, position, orientation in zip(stamps, positions, orientations):
+        pose = PoseStamped()
+        pose.header.frame_id = frame_id
+        pose.header.stamp = seconds_to_time(max(float(stamp), 0.0))
+        fill_pose(pose.pose, position, orientation)
+        path.poses.append(pose)
+    path.header = path.poses[-1].header
+    return path
 
 
 def pose_arrays(pose: Pose) -> tuple:

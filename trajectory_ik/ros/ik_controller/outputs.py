@@ -43,8 +43,8 @@ from trajectory_ik.ros.cdr import float64_array_writer
 from trajectory_ik.ros.cdr import joint_state_writer
 from trajectory_ik.ros.cdr import path_writer
 from trajectory_ik.ros.conversions import fill_pose
+from trajectory_ik.ros.conversions import path_message
 from trajectory_ik.ros.conversions import seconds_to_stamp
-from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.ik_controller.state import ControllerState
 from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 from trajectory_ik.ros.ik_controller.status import STATUS_TOPIC
@@ -112,15 +112,7 @@ class PathRecorder:
         stamps, positions, orientations = self.poses(kind)
         if self._writer is not None:
             return self._writer.serialize(stamps, positions, orientations)
-        path = Path()
-        for stamp, position, orientation in zip(stamps, positions, orientations):
-            pose = PoseStamped()
-            pose.header.frame_id = self.frame_id
-            pose.header.stamp = seconds_to_time(max(float(stamp), 0.0))
-            fill_pose(pose.pose, position, orientation)
-            path.poses.append(pose)
-        path.header = path.poses[-1].header
-        return path
+        return path_message(self.frame_id, stamps, positions, orientations)
 
 
 def waypoint_markers(positions: np.ndarray, frame_id: str, stamp) -> MarkerArray:
