@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import os
 import time
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 from rclpy.executors import SingleThreadedExecutor
@@ -21,6 +21,7 @@ from rclpy.qos import ReliabilityPolicy
 from std_msgs.msg import String
 
 from trajectory_ik.core import bundled_robots
+from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import setting
 from trajectory_ik.core.declarations import UNSET
 from trajectory_ik.core.resources import resolve_uri
@@ -28,6 +29,7 @@ from trajectory_ik.core.robot_model import read_urdf_file
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.xacro_description import expand_xacro
 from trajectory_ik.core.xacro_description import is_xacro
+from trajectory_ik.ros.parameter_table import ParameterTable
 from trajectory_ik.ros.process import stop_requested
 
 #: How often the wait for the robot_description topic says so in the log [s].
@@ -94,14 +96,36 @@ def load_robot_model(node, values: dict) -> RobotModel:
                       tip_frame=values['tip_frame'], joints=values['joints'] or ())
 
 
-#: The robot parameters whose values in use the model resolves.
-RESOLVED_ROBOT_PARAMETERS = ('joints', 'base_frame', 'tip_frame')
+def robot_parameters(node) -> ParameterTable:
+    """Declare the robot parameters on ``node``; its ``values`` are the user's.
+
+    ``joints``, ``base_frame`` and ``tip_frame`` become read-only once the node resolves them
+    (``resolve``), to read back the values in use.
+
+    Raises:
+        ParameterError: a value that cannot be used (one sentence).
+    """
+    table = ParameterTable(node, declarations(RobotDescription),
+                           resolved_later=('joints', 'base_frame', 'tip_frame'))
+    table.declare()
+    return table
 
 
-def resolved_robot_values(model: RobotModel) -> dict:
-    """The robot parameters as the model resolved them, to read back."""
-    return {'joints': list(model.joint_names), 'base_frame': model.base_frame,
-            'tip_frame': model.tip_frame}
+def declare_robot(node) -> Tuple[RobotModel, Optional[str]]:
+    """Declare the robot parameters, load the model, read back the joints and frames in use.
+
+    Returns:
+        The model, and where the URDF's relative mesh paths start (:func:`urdf_directory`).
+
+    Raises:
+        ParameterError, RobotModelError: a parameter or description that cannot be used.
+    """
+    table = robot_parameters(node)
+    values = dict(table.values)
+    model = load_robot_model(node, values)
+    table.resolve({'joints': list(model.joint_names), 'base_frame': model.base_frame,
+                   'tip_frame': model.tip_frame})
+    return model, urdf_directory(values)
 
 
 def within_joint_limits(model: RobotModel):

@@ -51,8 +51,7 @@ from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
 from trajectory_ik.ros.obstacle_messages import ObstacleInputs
 from trajectory_ik.ros.parameter_table import ParameterTable
 from trajectory_ik.ros.process import run_node
-from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
-from trajectory_ik.ros.robot_description import RobotDescription
+from trajectory_ik.ros.robot_description import robot_parameters
 from trajectory_ik.ros.robot_description import urdf_directory
 from trajectory_ik.ros.robot_description import within_joint_limits
 from trajectory_ik.ros.throttled_log import ThrottledWarnings
@@ -89,9 +88,8 @@ class ArmSimNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('arm_sim', **kwargs)
-        robot_table = ParameterTable(self, declarations(RobotDescription),
-                                     resolved_later=RESOLVED_ROBOT_PARAMETERS)
-        robot_values = robot_table.declare()
+        robot_table = robot_parameters(self)
+        robot_values = dict(robot_table.values)
         options = declarations(ArmSimOptions)
         controllers = ParameterTable(self, {'controllers': options.pop('controllers')}).declare()
         robot = load_simulated_robot(self, robot_values, controllers['controllers'])

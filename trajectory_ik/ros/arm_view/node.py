@@ -44,11 +44,7 @@ from trajectory_ik.ros.obstacle_messages import apply_marker_array
 from trajectory_ik.ros.parameter_table import ParameterTable
 from trajectory_ik.ros.polled_subscriptions import PolledSubscriptions
 from trajectory_ik.ros.process import run_node
-from trajectory_ik.ros.robot_description import load_robot_model
-from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
-from trajectory_ik.ros.robot_description import resolved_robot_values
-from trajectory_ik.ros.robot_description import RobotDescription
-from trajectory_ik.ros.robot_description import urdf_directory
+from trajectory_ik.ros.robot_description import declare_robot
 
 
 @dataclass
@@ -120,14 +116,10 @@ class ArmViewNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('arm_view', **kwargs)
-        robot = ParameterTable(self, declarations(RobotDescription),
-                               resolved_later=RESOLVED_ROBOT_PARAMETERS)
-        robot_values = robot.declare()
-        model = load_robot_model(self, robot_values)
-        robot.resolve(resolved_robot_values(model))
+        model, directory = declare_robot(self)
         values = ParameterTable(self, declarations(ArmViewOptions)).declare()
         self.scene = ArmScene(model.urdf_xml, host=values['host'], port=values['port'],
-                              urdf_directory=urdf_directory(robot_values))
+                              urdf_directory=directory)
         for note in self.scene.notes:
             self.get_logger().info(note)
         self._base_frame = model.base_frame

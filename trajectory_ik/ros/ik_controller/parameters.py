@@ -31,11 +31,7 @@ from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros.ik_controller.joint_states import MeasuredJoints
 from trajectory_ik.ros.parameter_table import ParameterTable
-from trajectory_ik.ros.robot_description import load_robot_model
-from trajectory_ik.ros.robot_description import RESOLVED_ROBOT_PARAMETERS
-from trajectory_ik.ros.robot_description import resolved_robot_values
-from trajectory_ik.ros.robot_description import RobotDescription
-from trajectory_ik.ros.robot_description import urdf_directory
+from trajectory_ik.ros.robot_description import declare_robot
 from trajectory_ik.ros.robot_description import within_joint_limits
 
 
@@ -96,17 +92,13 @@ def declare_controller_parameters(node) -> DeclaredParameters:
         ParameterError: a parameter value that cannot be used (one sentence).
         RobotModelError: a robot description that cannot be used (one sentence).
     """
-    robot = ParameterTable(node, declarations(RobotDescription),
-                           resolved_later=RESOLVED_ROBOT_PARAMETERS)
-    robot_values = robot.declare()
-    model = load_robot_model(node, robot_values)
-    robot.resolve(resolved_robot_values(model))
+    model, directory = declare_robot(node)
     table = ParameterTable(
         node, merged(declarations(ControllerNodeOptions), declarations(ControllerSettings),
                      declarations(CollisionSettings)),
         model.dof, checks={'rest_pose': within_joint_limits(model)})
     values = table.declare()
-    return DeclaredParameters(model, urdf_directory(robot_values), table,
+    return DeclaredParameters(model, directory, table,
                               from_values(ControllerNodeOptions, values))
 
 
