@@ -15,9 +15,6 @@ from typing import Optional, Tuple
 
 import numpy as np
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.qos import DurabilityPolicy
-from rclpy.qos import QoSProfile
-from rclpy.qos import ReliabilityPolicy
 from std_msgs.msg import String
 
 from trajectory_ik.core import bundled_robots
@@ -29,6 +26,7 @@ from trajectory_ik.core.robot_model import read_urdf_file
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.xacro_description import expand_xacro
 from trajectory_ik.core.xacro_description import is_xacro
+from trajectory_ik.ros import names
 from trajectory_ik.ros.parameter_table import ParameterTable
 from trajectory_ik.ros.process import stop_requested
 
@@ -143,11 +141,10 @@ def wait_for_robot_description(node) -> str:
     Raises:
         KeyboardInterrupt: if the process is asked to stop meanwhile.
     """
-    qos = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
-                     reliability=ReliabilityPolicy.RELIABLE)
     received = []
     subscription = node.create_subscription(String, 'robot_description',
-                                            lambda msg: received.append(msg.data), qos)
+                                            lambda msg: received.append(msg.data),
+                                            names.LATCHED)
     topic = subscription.topic_name
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)

@@ -17,11 +17,14 @@ import threading
 from typing import Optional
 
 import numpy as np
-import pinocchio as pin
 
 from trajectory_ik.core.errors import TrajectoryError
 from trajectory_ik.core.references.hand_reference import Waypoints
+from trajectory_ik.core.rotations import quaternion_from_rotation
+from trajectory_ik.core.rotations import rotation_from_quaternion
+from trajectory_ik.ros.conversions import pose_arrays
 from trajectory_ik.ros.conversions import time_to_seconds
+from trajectory_ik.ros.conversions import vector_array
 
 #: A quaternion this far from unit length is worth a word in the log (it is normalised anyway).
 QUATERNION_NORM_TOLERANCE = 1e-3
@@ -54,10 +57,6 @@ class ReceivedTrajectory:
         return self.stamp[0] + 1e-9 * self.stamp[1]
 
 
-def _arrays(points, getter) -> np.ndarray:
-    return np.array([getter(p) for p in points], dtype=float).reshape(len(points), -1)
-
-
 def trajectory_from_message(msg) -> ReceivedTrajectory:
     """Check and convert a MultiDOFJointTrajectory.
 
@@ -71,18 +70,14 @@ def trajectory_from_message(msg) -> ReceivedTrajectory:
     empty = next((i for i, p in enumerate(points) if not p.transforms), None)
     if empty is not None:
         raise TrajectoryError(f'point {empty} has no transform')
-    transforms = [p.transforms[0] for p in points]
     times = np.array([time_to_seconds(p.time_from_start) for p in points])
-    positions = _arrays(transforms,
-                        lambda t: (t.translation.x, t.translation.y, t.translation.z))
-    orientations = _arrays(transforms, lambda t: (
-        t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w))
+    poses = [pose_arrays(p.transforms[0]) for p in points]
+    positions = np.array([position for position, _ in poses])
+    orientations = np.array([orientation for _, orientation in poses])
     linear = angular = None
     if all(p.velocities for p in points):
-        twists = [p.velocities[0] for p in points]
-        linear = _arrays(twists, lambda v: (v.linear.x, v.linear.y, v.linear.z))
-        angular = _arrays(twists,
-                          lambda v: (v.angular.x, v.angular.y, v.angular.z))
+        linear = np.array([vector_array(p.velocities[0].linear) for p in points])
+        angular = np.array([vector_array(p.velocities[0].angular) for p in points])
     for name, values in (('positions', positions), ('orientations', orientations),
                          ('velocities', linear), ('angular velocities', angular)):
         if values is not None and not np.all(np.isfinite(values)):
@@ -159,7 +154,7 @@ def in_base_frame(received: ReceivedTrajectory, placement, base_frame: str
         return received
     rotation, origin = placement.rotation, placement.translation
     old = received.waypoints
-    orientations = np.array([pin.Quaternion(rotation @ pin.Quaternion(o).matrix()).coeffs()
+    orientations = np.array([quaternion_from_rotation(rotation @ rotation_from_quaternion(o))
                              for o in old.orientations])
 
     def rotated(vectors):
@@ -289,11 +284,16 @@ class TrajectoryIntake:
             placement = frame_placement(controller.model, msg.header.frame_id, q)
         except TrajectoryError as exc:
             return IntakeOutcome(stamp, error=str(exc))
+
+        def checked():
+            # Pure code, no node and no model: it may run in a worker thread.
+            received = in_base_frame(trajectory_from_message(msg), placement, base)
+            arrays, velocities = _for_tracking(received.waypoints, track)
+            return received, start_time(received, receipt, max_start_delay), arrays, velocities
+
         if immediate or len(msg.points) <= self._background_points:
             try:
-                received = in_base_frame(trajectory_from_message(msg), placement, base)
-                wanted = start_time(received, receipt, max_start_delay)
-                arrays, velocities = _for_tracking(received.waypoints, track)
+                received, wanted, arrays, velocities = checked()
                 used = controller.set_trajectory(wanted, *arrays, **velocities)
             except TrajectoryError as exc:
                 return IntakeOutcome(stamp, error=str(exc))
@@ -303,11 +303,8 @@ class TrajectoryIntake:
         measured = controller.measured_hand()
 
         def convert():
-            # A worker thread: nothing here touches the node or the model, only pure code.
-            received = in_base_frame(trajectory_from_message(msg), placement, base)
-            wanted = start_time(received, receipt, max_start_delay)
+            received, wanted, arrays, velocities = checked()
             start = max(wanted, receipt + BACKGROUND_MARGIN_S)
-            arrays, velocities = _for_tracking(received.waypoints, track)
             prepared = controller.prepare_trajectory(start, *arrays, **velocities,
                                                      measured_hand=measured)
             return received, wanted, start, arrays, velocities, prepared

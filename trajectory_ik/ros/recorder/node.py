@@ -29,7 +29,6 @@ from nav_msgs.msg import Path
 from rclpy.clock import Clock
 from rclpy.clock import ClockType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import serialize_message
@@ -112,8 +111,7 @@ def known_topic(name: str) -> Optional[RecordedTopic]:
 def subscription_qos(topic: RecordedTopic) -> QoSProfile:
     """Reliable, deep for streams; transient local for latched topics (to get their past)."""
     if topic.latched:
-        return QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        return names.LATCHED
     return QoSProfile(depth=QUEUE_DEPTH, reliability=ReliabilityPolicy.RELIABLE)
 
 
