@@ -7,5 +7,6 @@ bytes), :mod:`.names` (topics and QoS), :mod:`.parameter_table` (declarations as
 parameters), :mod:`.process` (the shared ``main``), :mod:`.robot_description` (the robot
 parameters and the model from them), :mod:`.obstacle_messages` (obstacles from markers and
 parameter files), :mod:`.joint_state_decoding`, :mod:`.conversions`, :mod:`.throttled_log`,
-:mod:`.polled_subscriptions` and :mod:`.parameter_docs` (docs/parameters.md).
+:mod:`.listeners` (who subscribes), :mod:`.polled_subscriptions` and :mod:`.parameter_docs`
+(docs/parameters.md).
 """

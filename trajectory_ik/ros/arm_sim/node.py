@@ -47,6 +47,7 @@ from trajectory_ik.ros.arm_sim.messages import StateMessages
 from trajectory_ik.ros.arm_sim.parameters import ArmSimOptions
 from trajectory_ik.ros.arm_sim.parameters import load_simulated_robot
 from trajectory_ik.ros.conversions import vector_array
+from trajectory_ik.ros.listeners import Listeners
 from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
 from trajectory_ik.ros.obstacle_messages import ObstacleInputs
 from trajectory_ik.ros.parameter_table import ParameterTable
@@ -72,8 +73,6 @@ from trajectory_ik.sim.pliant.reference import MAX_REFERENCE_GAP_S
 from trajectory_ik.sim.pliant.reference import pliant_step
 from trajectory_ik.sim.pliant.reference import PliantFollower
 
-#: How often arm_sim looks up whether /clock and ~/end_effector_pose have listeners [s].
-LISTENER_CHECK_S = 0.1
 #: A wrench stamped further ahead of the simulated time is not scheduled but applied at once
 #: (its stamp is likely wall-clock time, as ``now()`` gives it) [s].
 MAX_WRENCH_LEAD_S = 10.0
@@ -159,7 +158,8 @@ class ArmSimNode(Node):
         self.clock_pub = (self.create_publisher(Clock, names.CLOCK_TOPIC, 10)
                           if publish_clock else None)
         self.pose_pub = self.create_publisher(PoseStamped, '~/end_effector_pose', 10)
-        self._listeners, self._listeners_checked = (False, False), -math.inf
+        # Whether /clock and ~/end_effector_pose have listeners.
+        self._listened = Listeners((self.clock_pub, self.pose_pub))
         for index, group in enumerate(self.groups):
             reader = CommandReader(group.dof)
             self.create_subscription(
@@ -353,16 +353,6 @@ class ArmSimNode(Node):
             self.step()
         elif self.handshake.offer_due(self.handshake.silence()):
             self.publish_state()
-
-    def _listened(self) -> tuple:
-        """Whether /clock and ~/end_effector_pose have listeners (looked up every 0.1 s)."""
-        now = time.monotonic()
-        if now - self._listeners_checked >= LISTENER_CHECK_S:
-            self._listeners_checked = now
-            self._listeners = (self.clock_pub is not None
-                               and self.clock_pub.get_subscription_count() > 0,
-                               self.pose_pub.get_subscription_count() > 0)
-        return self._listeners
 
     def publish_state(self) -> None:
         """Publish joint_states (every joint), /clock and the hand pose, in simulation time.

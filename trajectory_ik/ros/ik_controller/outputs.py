@@ -18,8 +18,6 @@ error at 100 Hz are rclpy's messages: they cost the loop nothing measurable
 """
 from __future__ import annotations
 
-import math
-import time
 from typing import Optional
 from typing import Union
 
@@ -48,6 +46,8 @@ from trajectory_ik.ros.conversions import seconds_to_stamp
 from trajectory_ik.ros.ik_controller.state import ControllerState
 from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 from trajectory_ik.ros.ik_controller.status import STATUS_TOPIC
+from trajectory_ik.ros.listeners import Listeners
+from trajectory_ik.ros.listeners import LISTENERS_CHECK_S
 
 
 #: The RViz paths keep one pose per this many ticks, the last PATH_LENGTH of them (10 s at
@@ -197,10 +197,6 @@ def controller_diagnostics(state: ControllerState, robot_name: str, *, stamp,
     return array
 
 
-#: How often a timer-driven node looks up who listens [s].
-LISTENERS_CHECK_S = 0.1
-
-
 class ReferenceTopics:
     """``~/joint_reference``, ``~/reference_pose``, ``~/current_pose``, ``~/tracking_error``.
 
@@ -219,24 +215,16 @@ class ReferenceTopics:
         self.reference_pose = node.create_publisher(PoseStamped, '~/reference_pose', names.STREAM)
         self.current_pose = node.create_publisher(PoseStamped, '~/current_pose', names.STREAM)
         self.tracking_error = node.create_publisher(Float64, '~/tracking_error', names.STREAM)
-        self._every_tick = every_tick
+        #: Whether the four topics have listeners, in the order above.
+        self.listening = Listeners(
+            (self.joint_reference, self.reference_pose, self.current_pose, self.tracking_error),
+            0.0 if every_tick else LISTENERS_CHECK_S)
         self._pose_every = max(1, int(pose_every))
         self._ticks = 0
-        self._listening, self._checked = (0, 0, 0, 0), -math.inf
         # None where rclpy reads its bytes otherwise: then the message below is used.
         self._joint_writer = joint_state_writer(list(joint_names), effort=False)
         self._joint_msg = JointState(name=list(joint_names))
         self._base_frame = base_frame
-
-    def listening(self) -> tuple:
-        """Subscriber counts of the four topics, in the order above."""
-        now = time.monotonic()
-        if self._every_tick or now >= self._checked + LISTENERS_CHECK_S:
-            self._checked = now
-            self._listening = tuple(publisher.get_subscription_count() for publisher in (
-                self.joint_reference, self.reference_pose, self.current_pose,
-                self.tracking_error))
-        return self._listening
 
     def publish(self, now: float, dt: float, result, reference_at=None) -> None:
         """Publish what a tick at ``now`` [s] produced (a TickResult), to listeners only.
