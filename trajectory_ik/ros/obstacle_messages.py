@@ -247,24 +247,6 @@ def declare_obstacle_parameters(node, *, base_frame: str = '',
     return obstacles_from_parameters(values, base_frame=base_frame, prefix=prefix)
 
 
-def avoidance_diagnostics(avoidance) -> dict:
-    """The /diagnostics key-values of a collision avoidance (an AvoidanceBuild, or None)."""
-    if avoidance is None or not avoidance.settings.collision_avoidance:
-        return {'collision_avoidance': 'off'}
-    if not avoidance.ready:
-        model = (f'failed: {avoidance.error}' if avoidance.error else
-                 f'building ({avoidance.building_for():.1f} s so far)')
-        return {'collision_avoidance': 'on', 'collision_model': model}
-    closest = avoidance.closest
-    within = f'none within {avoidance.settings.influence_distance:g} m'
-    return {'collision_avoidance': 'on',
-            'closest_collision_pair': f'{closest.body_a} – {closest.body_b}' if closest
-            else within,
-            'closest_collision_distance_m': f'{closest.distance:.6g}' if closest else '',
-            'collision_pairs_within_influence': str(avoidance.active_pairs),
-            'collision_constrained': str(avoidance.constrained).lower()}
-
-
 class ObstacleInputs:
     """A node's obstacles: the parameter file's, fixed, and the obstacle topic's.
 

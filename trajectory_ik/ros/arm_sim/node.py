@@ -46,6 +46,7 @@ from trajectory_ik.ros.arm_sim.messages import ReferenceReader
 from trajectory_ik.ros.arm_sim.messages import StateMessages
 from trajectory_ik.ros.arm_sim.parameters import ArmSimOptions
 from trajectory_ik.ros.arm_sim.parameters import load_simulated_robot
+from trajectory_ik.ros.conversions import time_to_seconds
 from trajectory_ik.ros.conversions import vector_array
 from trajectory_ik.ros.listeners import Listeners
 from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
@@ -276,7 +277,7 @@ class ArmSimNode(Node):
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         # Stamped (simulated time): from the step nearest the stamp; zero or past: the next.
-        start = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        start = time_to_seconds(msg.header.stamp)
         if start - self.sim.time > MAX_WRENCH_LEAD_S:
             self.warnings.warn('wrench_stamp', f'external wrench stamped '
                                f'{start - self.sim.time:.4g} s ahead of the simulated time: '

@@ -25,6 +25,11 @@ MISSED_SHARE = 0.01
 MISSED_AFTER = 1.5
 
 
+def skipped_periods(gap: float, period: float) -> int:
+    """The control periods a gap of ``gap`` [s] between two ticks or commands skipped."""
+    return int(round(gap / period)) - 1 if gap >= MISSED_AFTER * period else 0
+
+
 class LoopHealth:
     """The last second of the loop (see the module docstring).
 
@@ -54,8 +59,7 @@ class LoopHealth:
 
     def missed(self) -> int:
         """Periods missed in the window: each long period counts those it skipped."""
-        return sum(int(round(gap / self.period)) - 1 for _, gap, _ in self._sent
-                   if gap >= MISSED_AFTER * self.period)
+        return sum(skipped_periods(gap, self.period) for _, gap, _ in self._sent)
 
     def missed_share(self) -> float:
         """Missed periods as a share of all the periods of the window (0 with none)."""

@@ -34,6 +34,8 @@ from trajectory_ik.ros.ik_controller.joint_states import JointStateInput
 from trajectory_ik.ros.ik_controller.joint_states import LockstepTicks
 from trajectory_ik.ros.ik_controller.joint_states import MeasuredJoints
 from trajectory_ik.ros.ik_controller.loop_health import LoopHealth
+from trajectory_ik.ros.ik_controller.loop_health import skipped_periods
+from trajectory_ik.ros.ik_controller.outputs import avoidance_diagnostics
 from trajectory_ik.ros.ik_controller.outputs import controller_diagnostics
 from trajectory_ik.ros.ik_controller.outputs import ControllerOutputs
 from trajectory_ik.ros.ik_controller.outputs import PATH_EVERY
@@ -46,7 +48,6 @@ from trajectory_ik.ros.ik_controller.references import ReferenceInputs
 from trajectory_ik.ros.ik_controller.state import ControllerState
 from trajectory_ik.ros.ik_controller.state import state_after_tick
 from trajectory_ik.ros.ik_controller.status import TrajectoryProgress
-from trajectory_ik.ros.obstacle_messages import avoidance_diagnostics
 from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
 from trajectory_ik.ros.obstacle_messages import ObstacleInputs
 from trajectory_ik.ros.process import run_node
@@ -86,9 +87,7 @@ class ControlTimer:
     def count(self, now: float) -> None:
         """Count a timer callback at monotonic time ``now`` [s]."""
         if self._last is not None:
-            late = (now - self._last) / self.period
-            if late > 1.5:
-                self.missed_periods += int(round(late)) - 1
+            self.missed_periods += skipped_periods(now - self._last, self.period)
         self._last = now
         self.ticks += 1
 

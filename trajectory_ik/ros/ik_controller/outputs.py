@@ -155,6 +155,24 @@ class TickTimes:
         return mean, longest
 
 
+def avoidance_diagnostics(avoidance) -> dict:
+    """The /diagnostics key-values of a collision avoidance (an AvoidanceBuild, or None)."""
+    if avoidance is None or not avoidance.settings.collision_avoidance:
+        return {'collision_avoidance': 'off'}
+    if not avoidance.ready:
+        model = (f'failed: {avoidance.error}' if avoidance.error else
+                 f'building ({avoidance.building_for():.1f} s so far)')
+        return {'collision_avoidance': 'on', 'collision_model': model}
+    closest = avoidance.closest
+    within = f'none within {avoidance.settings.influence_distance:g} m'
+    return {'collision_avoidance': 'on',
+            'closest_collision_pair': f'{closest.body_a} – {closest.body_b}' if closest
+            else within,
+            'closest_collision_distance_m': f'{closest.distance:.6g}' if closest else '',
+            'collision_pairs_within_influence': str(avoidance.active_pairs),
+            'collision_constrained': str(avoidance.constrained).lower()}
+
+
 def controller_diagnostics(state: ControllerState, robot_name: str, *, stamp,
                            joint_state_timeout: float, last_warning: str, tick_times: tuple,
                            timer_ticks: int, missed_periods: int, result=None,
