@@ -238,7 +238,7 @@ def declare_obstacle_parameters(node, *, base_frame: str = '',
     names = node.declare_parameter(f'{prefix}.names', Parameter.Type.STRING_ARRAY,
                                    ParameterDescriptor(read_only=True)).value or []
     values = {f'{prefix}.names': list(names)}
-    for name in names if isinstance(names, (list, tuple)) else ():
+    for name in names:
         for field in PARAMETER_FIELDS:
             key = f'{prefix}.{name}.{field}'
             parameter = node.declare_parameter(key, None, fixed)

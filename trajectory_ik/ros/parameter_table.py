@@ -183,11 +183,8 @@ class ParameterTable:
     # -- run time ------------------------------------------------------------------------------
 
     def error(self, name: str, value) -> Optional[str]:
-        """Why ``value`` cannot be used for ``name`` (one sentence), or None."""
-        declaration = self.table.get(name)
-        if declaration is None:
-            return None
-        error = declaration.check(value, self.dof)
+        """Why ``value`` cannot be used for the table's ``name`` (one sentence), or None."""
+        error = self.table[name].check(value, self.dof)
         if error is None and name in self.checks:
             error = self.checks[name](value)
         return error
@@ -197,9 +194,9 @@ class ParameterTable:
         self._batch_check = check
 
     def converted(self, parameter: Parameter) -> Parameter:
-        """``parameter`` with integers for a double converted exactly (else unchanged)."""
-        declaration = self.table.get(parameter.name)
-        if (declaration is not None and 'double' in declaration.kind
+        """``parameter`` (of the table) with integers for a double converted exactly."""
+        declaration = self.table[parameter.name]
+        if ('double' in declaration.kind
                 and parameter.type_ in (Parameter.Type.INTEGER, Parameter.Type.INTEGER_ARRAY)):
             return Parameter(parameter.name, value=declaration.coerce(parameter.value))
         return parameter
