@@ -13,19 +13,16 @@ import pytest
 from trajectory_ik.core import AvoidanceBuild
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import CollisionAvoidance
-from trajectory_ik.core import CollisionSettings
 from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
-from trajectory_ik.core.declarations import declarations
-from trajectory_ik.core.declarations import merged
 from trajectory_ik.ros.cdr import JointStateWriter
 from trajectory_ik.ros.ik_controller.joint_states import JointStateInput
 from trajectory_ik.ros.ik_controller.joint_states import LockstepTicks
 from trajectory_ik.ros.ik_controller.joint_states import MeasuredJoints
 from trajectory_ik.ros.ik_controller.parameters import collision_settings
+from trajectory_ik.ros.ik_controller.parameters import controller_declarations
 from trajectory_ik.ros.ik_controller.parameters import controller_settings
-from trajectory_ik.ros.ik_controller.parameters import ControllerNodeOptions
 from trajectory_ik.ros.ik_controller.parameters import ParameterChanges
 from trajectory_ik.ros.throttled_log import ThrottledWarnings
 
@@ -40,9 +37,8 @@ def warnings():
 
 def default_values(dof: int) -> dict:
     """Every ik_controller parameter at its default, as the node's table holds them."""
-    table = merged(declarations(ControllerNodeOptions), declarations(ControllerSettings),
-                   declarations(CollisionSettings))
-    return {name: declaration.default_for(dof) for name, declaration in table.items()}
+    return {name: declaration.default_for(dof)
+            for name, declaration in controller_declarations().items()}
 
 
 def arm_on_a_lift() -> RobotModel:

@@ -11,12 +11,10 @@ import yaml
 
 from conftest import test_domain_id
 from test_processes import NodeProcess
-from trajectory_ik.core import CollisionSettings
-from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import merged
 from trajectory_ik.ros.arm_sim.parameters import ArmSimOptions
-from trajectory_ik.ros.ik_controller.parameters import ControllerNodeOptions
+from trajectory_ik.ros.ik_controller.parameters import controller_declarations
 from trajectory_ik.ros.parameter_docs import refresh
 from trajectory_ik.ros.robot_description import RobotDescription
 
@@ -80,9 +78,8 @@ def test_the_client_example_sends_a_trajectory_and_hears_it_finish():
 def test_the_parameter_examples_name_parameters_the_nodes_declare_with_values_they_take():
     with open(README, encoding='utf-8') as handle:
         blocks = re.findall(r'```yaml\n(.*?)```', handle.read(), re.S)
-    declared = {'ik_controller': merged(
-        declarations(ControllerNodeOptions), declarations(ControllerSettings),
-        declarations(CollisionSettings), declarations(RobotDescription)),
+    declared = {
+        'ik_controller': merged(controller_declarations(), declarations(RobotDescription)),
         'arm_sim': merged(declarations(ArmSimOptions), declarations(RobotDescription))}
     checked = 0
     for block in blocks:

@@ -11,15 +11,12 @@ import argparse
 import re
 import sys
 
-from trajectory_ik.core.collision.settings import CollisionSettings
-from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.declarations import Declaration
 from trajectory_ik.core.declarations import declarations
-from trajectory_ik.core.declarations import merged
 from trajectory_ik.core.declarations import PerJoint
 from trajectory_ik.ros.arm_sim.parameters import ArmSimOptions
 from trajectory_ik.ros.arm_view.node import ArmViewOptions
-from trajectory_ik.ros.ik_controller.parameters import ControllerNodeOptions
+from trajectory_ik.ros.ik_controller.parameters import controller_declarations
 from trajectory_ik.ros.robot_description import RobotDescription
 
 
@@ -67,9 +64,7 @@ def tables() -> dict:
     """The page's tables by marker name."""
     return {
         'shared parameters': markdown_table(declarations(RobotDescription)),
-        'ik_controller parameters': markdown_table(merged(
-            declarations(ControllerNodeOptions), declarations(ControllerSettings),
-            declarations(CollisionSettings))),
+        'ik_controller parameters': markdown_table(controller_declarations()),
         'arm_sim parameters': markdown_table(declarations(ArmSimOptions)),
         'arm_view parameters': markdown_table(declarations(ArmViewOptions)),
     }

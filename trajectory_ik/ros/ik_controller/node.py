@@ -27,6 +27,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from trajectory_ik.core.collision.build import AvoidanceBuild
+from trajectory_ik.core.declarations import from_values
 from trajectory_ik.core.errors import TrajectoryIKError
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros import names
@@ -41,8 +42,9 @@ from trajectory_ik.ros.ik_controller.outputs import ControllerOutputs
 from trajectory_ik.ros.ik_controller.outputs import PATH_EVERY
 from trajectory_ik.ros.ik_controller.outputs import TickTimes
 from trajectory_ik.ros.ik_controller.parameters import collision_settings
+from trajectory_ik.ros.ik_controller.parameters import controller_declarations
 from trajectory_ik.ros.ik_controller.parameters import controller_settings
-from trajectory_ik.ros.ik_controller.parameters import declare_controller_parameters
+from trajectory_ik.ros.ik_controller.parameters import ControllerNodeOptions
 from trajectory_ik.ros.ik_controller.parameters import ParameterChanges
 from trajectory_ik.ros.ik_controller.references import ReferenceInputs
 from trajectory_ik.ros.ik_controller.state import ControllerState
@@ -50,7 +52,10 @@ from trajectory_ik.ros.ik_controller.state import state_after_tick
 from trajectory_ik.ros.ik_controller.status import TrajectoryProgress
 from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
 from trajectory_ik.ros.obstacle_messages import ObstacleInputs
+from trajectory_ik.ros.parameter_table import ParameterTable
 from trajectory_ik.ros.process import run_node
+from trajectory_ik.ros.robot_description import declare_robot
+from trajectory_ik.ros.robot_description import within_joint_limits
 from trajectory_ik.ros.throttled_log import LOG_THROTTLE_S
 from trajectory_ik.ros.throttled_log import ThrottledWarnings
 
@@ -125,14 +130,15 @@ class IKControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('ik_controller', **kwargs)
-        declared = declare_controller_parameters(self)
-        self.model, self.parameters, self.options = (declared.model, declared.table,
-                                                     declared.options)
+        self.model, urdf_directory = declare_robot(self)
+        self.parameters = ParameterTable(self, controller_declarations(), self.model.dof,
+                                         checks={'rest_pose': within_joint_limits(self.model)})
+        self.options = from_values(ControllerNodeOptions, self.parameters.declare())
         self.lockstep = self.options.lockstep
         values = self.parameters.values
         fixed = declare_obstacle_parameters(self, base_frame=self.model.base_frame)
         self.collision = AvoidanceBuild(self.model, collision_settings(values), fixed,
-                                        urdf_directory=declared.urdf_directory)
+                                        urdf_directory=urdf_directory)
         self.controller = TrackingController(self.model, 1.0 / self.options.control_rate,
                                              controller_settings(values))
         self._start_pose_seen = False

@@ -1,12 +1,11 @@
 """ik_controller's parameters: declared at start-up, checked together, applied between ticks.
 
-:func:`declare_controller_parameters` declares them all on the node (the robot description,
-then the node's options, the controller's and the collision avoidance's settings) and loads
-the robot. At run time the node's :class:`~trajectory_ik.ros.parameter_table.ParameterTable` checks
-each value and keeps the values in use; :class:`ParameterChanges` (ROS-free) adds the check
-across parameters (the collision pair lists against the robot's links) and hands new values to
-the controller, its collision avoidance and the joint-state watch, never in the middle of a
-tick.
+The node declares the robot parameters, then :func:`controller_declarations` (the node's
+options, the controller's and the collision avoidance's settings). At run time the node's
+:class:`~trajectory_ik.ros.parameter_table.ParameterTable` checks each value and keeps the
+values in use; :class:`ParameterChanges` (ROS-free) adds the check across parameters (the
+collision pair lists against the robot's links) and hands new values to the controller, its
+collision avoidance and the joint-state watch, never in the middle of a tick.
 
 The node's own options are :class:`ControllerNodeOptions` (the IK settings are
 :class:`~trajectory_ik.core.controller_settings.ControllerSettings`, the collision avoidance's
@@ -27,12 +26,8 @@ from trajectory_ik.core.declarations import from_values
 from trajectory_ik.core.declarations import merged
 from trajectory_ik.core.declarations import setting
 from trajectory_ik.core.errors import ParameterError
-from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tracking_controller import TrackingController
 from trajectory_ik.ros.ik_controller.joint_states import MeasuredJoints
-from trajectory_ik.ros.parameter_table import ParameterTable
-from trajectory_ik.ros.robot_description import declare_robot
-from trajectory_ik.ros.robot_description import within_joint_limits
 
 
 COMMAND_INTERFACES = ('velocity', 'position')
@@ -68,38 +63,13 @@ class ControllerNodeOptions:
 _ARRAYS = ('joint_weights', 'rest_pose')
 
 
-@dataclass
-class DeclaredParameters:
-    """What ik_controller starts from.
+def controller_declarations() -> dict:
+    """ik_controller's parameters by name, the robot's apart.
 
-    Attributes:
-        model: the robot, loaded from the robot description parameters.
-        urdf_directory: where its relative mesh filenames start (None: nowhere).
-        table: the :class:`ParameterTable` of the options and settings.
-        options: the node's :class:`ControllerNodeOptions`.
+    The node's options, the controller's settings and the collision avoidance's.
     """
-
-    model: RobotModel
-    urdf_directory: Optional[str]
-    table: ParameterTable
-    options: ControllerNodeOptions
-
-
-def declare_controller_parameters(node) -> DeclaredParameters:
-    """Declare ik_controller's parameters on ``node``, load the robot, read the values.
-
-    Raises:
-        ParameterError: a parameter value that cannot be used (one sentence).
-        RobotModelError: a robot description that cannot be used (one sentence).
-    """
-    model, directory = declare_robot(node)
-    table = ParameterTable(
-        node, merged(declarations(ControllerNodeOptions), declarations(ControllerSettings),
-                     declarations(CollisionSettings)),
-        model.dof, checks={'rest_pose': within_joint_limits(model)})
-    values = table.declare()
-    return DeclaredParameters(model, directory, table,
-                              from_values(ControllerNodeOptions, values))
+    return merged(declarations(ControllerNodeOptions), declarations(ControllerSettings),
+                  declarations(CollisionSettings))
 
 
 def controller_settings(values: dict) -> ControllerSettings:
