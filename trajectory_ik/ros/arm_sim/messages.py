@@ -119,12 +119,11 @@ class StateMessages:
         base_frame: the frame of the hand pose.
 
     Attributes:
-        bytes_for_states, bytes_for_clock: whether the fast serialized forms are used.
+        bytes_for_clock: whether the clock's fast serialized form is used.
     """
 
     def __init__(self, joint_names: Sequence[str], base_frame: str):
         self._writer = joint_state_writer(list(joint_names))
-        self.bytes_for_states = self._writer is not None
         self.bytes_for_clock = clock_writing_agrees()
         self._state = JointState(name=list(joint_names))
         self._clock = Clock()
