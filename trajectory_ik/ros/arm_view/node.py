@@ -159,14 +159,9 @@ class ArmViewNode(Node):
         """Subscribe to the controller's paths (latest only), or stop."""
         for subscription in self._path_subscriptions:
             self.destroy_subscription(subscription)
-        self._path_subscriptions = [
-            self.create_subscription(Path, topic, self._path_callback(kind), LATEST_RELIABLE)
-            for topic, kind in PATH_KINDS.items()] if listen else []
-
-    def _path_callback(self, kind: str):
-        def on_path(msg: Path) -> None:
-            self.scene.set_path(kind, path_points(msg))
-        return on_path
+        self._path_subscriptions = [self.create_subscription(
+            Path, topic, lambda msg, kind=kind: self.scene.set_path(kind, path_points(msg)),
+            LATEST_RELIABLE) for topic, kind in PATH_KINDS.items()] if listen else []
 
     def _on_waypoints(self, msg: MarkerArray) -> None:
         self.scene.set_waypoints(marker_points(msg, self.scene.link_pose))
