@@ -21,7 +21,6 @@ value. Run-time sets pass a pre-set callback (conversion) and an on-set callback
 from __future__ import annotations
 
 from typing import Callable, Dict, Optional
-import weakref
 
 from rcl_interfaces.msg import FloatingPointRange
 from rcl_interfaces.msg import IntegerRange
@@ -45,25 +44,6 @@ BIG = 1.0e9
 
 #: A check across parameters or against the robot: (name -> value) -> error or None.
 Check = Callable[[object], Optional[str]]
-
-#: The tables of each node (weakly). rclpy concatenates the lists its pre-set callbacks
-#: return, so a node with two tables (robot description, node options) gets one callback
-#: converting for both: a callback per table listed each parameter twice, once unconverted.
-_TABLES_OF_NODE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def _converter(tables: list) -> Callable:
-    """The pre-set callback of a node: integers for doubles, by whichever table declares them."""
-    def convert(parameters):
-        converted = []
-        for parameter in parameters:
-            for table in filter(None, (ref() for ref in tables)):
-                if parameter.name in table.table:
-                    parameter = table.converted(parameter)
-                    break
-            converted.append(parameter)
-        return converted
-    return convert
 
 
 def descriptor_of(declaration: Declaration) -> ParameterDescriptor:
@@ -97,61 +77,70 @@ def descriptor_of(declaration: Declaration) -> ParameterDescriptor:
 class ParameterTable:
     """A node's declared parameters, their checks and the values in use.
 
+    One table a node, declared in groups (:meth:`declare`): the robot's first, then those the
+    robot decides. Its callbacks convert and check every set of its parameters.
+
     Args:
         node: the rclpy node.
-        table: declarations by name.
-        dof: joints of the robot (for per-joint arrays), if known.
-        checks: further checks by parameter name (against the robot, say), value -> error.
-        resolved_later: parameters whose value in use the node resolves after start-up
-            (:meth:`resolve`); they become read-only only then.
 
     Attributes:
+        table: the declarations by name.
         values: the values in use, by name (None for a parameter still unset).
+        dof: joints of the robot (for per-joint arrays), once known.
+        checks: further checks by parameter name (against the robot, say), value -> error.
     """
 
-    def __init__(self, node, table: Dict[str, Declaration], dof: Optional[int] = None,
-                 checks: Optional[Dict[str, Check]] = None, resolved_later: tuple = ()):
+    def __init__(self, node):
         self._node = node
-        self._later = set(resolved_later)
-        self.table = dict(table)
-        self.dof = dof
-        self.checks = dict(checks or {})
+        self.table: Dict[str, Declaration] = {}
         self.values: dict = {}
+        self.dof: Optional[int] = None
+        self.checks: Dict[str, Check] = {}
         self._batch_check: Optional[Callable] = None
+        self._listening = False
 
     # -- start-up ------------------------------------------------------------------------------
 
-    def declare(self, defaults: Optional[dict] = None) -> dict:
-        """Declare every parameter, taking the user's values; return the values in use.
+    def declare(self, table: Dict[str, Declaration], defaults: Optional[dict] = None, *,
+                dof: Optional[int] = None, checks: Optional[Dict[str, Check]] = None,
+                resolved_later: tuple = ()) -> dict:
+        """Declare a group of parameters, taking the user's values; return their values in use.
 
         Args:
+            table: declarations by name.
             defaults: defaults that replace the declared ones (resolved from the robot).
+            dof: joints of the robot (for per-joint arrays), if known now.
+            checks: further checks by parameter name (against the robot, say), value -> error.
+            resolved_later: parameters whose value in use the node resolves after start-up
+                (:meth:`resolve`); they become read-only only then.
 
         Raises:
             ParameterError: a value that cannot be used (one sentence).
         """
         node = self._node
-        for name, declaration in self.table.items():
+        self.dof = self.dof if dof is None else dof
+        self.checks.update(checks or {})
+        for name, declaration in table.items():
             default = (defaults or {}).get(name, declaration.default_for(self.dof))
             node.declare_parameter(name, default,
                                    ParameterDescriptor(dynamic_typing=True))
             value = self._given(name)
             if value is not None:
                 value = declaration.coerce(value)
-                error = self.error(name, value)
+                error = self._error(name, declaration, value)
                 if error:
                     raise ParameterError(f"parameter '{name}' = {value!r}: {error}")
             self.values[name] = value
-        self._redeclare({name: declaration for name, declaration in self.table.items()
-                         if name not in self._later})
-        tables = _TABLES_OF_NODE.get(node)
-        if tables is None:
-            tables = _TABLES_OF_NODE[node] = []
-            node.add_pre_set_parameters_callback(_converter(tables))
-        tables.append(weakref.ref(self))
-        node.add_on_set_parameters_callback(self._on_set)
-        node.add_post_set_parameters_callback(self._taken)
-        return dict(self.values)
+        self._redeclare({name: declaration for name, declaration in table.items()
+                         if name not in resolved_later})
+        # Only now the callbacks' (declaring calls them): the user's values were checked above.
+        self.table.update(table)
+        if not self._listening:
+            self._listening = True
+            node.add_pre_set_parameters_callback(self._convert)
+            node.add_on_set_parameters_callback(self._on_set)
+            node.add_post_set_parameters_callback(self._taken)
+        return {name: self.values[name] for name in table}
 
     def resolve(self, values: dict) -> None:
         """Make parameters resolved later read back what the node uses (joints, frames...)."""
@@ -184,7 +173,10 @@ class ParameterTable:
 
     def error(self, name: str, value) -> Optional[str]:
         """Why ``value`` cannot be used for the table's ``name`` (one sentence), or None."""
-        error = self.table[name].check(value, self.dof)
+        return self._error(name, self.table[name], value)
+
+    def _error(self, name: str, declaration: Declaration, value) -> Optional[str]:
+        error = declaration.check(value, self.dof)
         if error is None and name in self.checks:
             error = self.checks[name](value)
         return error
@@ -192,6 +184,9 @@ class ParameterTable:
     def check_batch_with(self, check: Callable) -> None:
         """Also run ``check(values_after)`` on every set (checks across parameters)."""
         self._batch_check = check
+
+    def _convert(self, parameters) -> list:
+        return [self.converted(p) if p.name in self.table else p for p in parameters]
 
     def converted(self, parameter: Parameter) -> Parameter:
         """``parameter`` (of the table) with integers for a double converted exactly."""

@@ -95,7 +95,7 @@ def load_robot_model(node, values: dict) -> RobotModel:
 
 
 def robot_parameters(node) -> ParameterTable:
-    """Declare the robot parameters on ``node``; its ``values`` are the user's.
+    """The node's parameter table, the robot parameters declared; its ``values`` the user's.
 
     ``joints``, ``base_frame`` and ``tip_frame`` become read-only once the node resolves them
     (``resolve``), to read back the values in use.
@@ -103,17 +103,18 @@ def robot_parameters(node) -> ParameterTable:
     Raises:
         ParameterError: a value that cannot be used (one sentence).
     """
-    table = ParameterTable(node, declarations(RobotDescription),
-                           resolved_later=('joints', 'base_frame', 'tip_frame'))
-    table.declare()
+    table = ParameterTable(node)
+    table.declare(declarations(RobotDescription),
+                  resolved_later=('joints', 'base_frame', 'tip_frame'))
     return table
 
 
-def declare_robot(node) -> Tuple[RobotModel, Optional[str]]:
+def declare_robot(node) -> Tuple[ParameterTable, RobotModel, Optional[str]]:
     """Declare the robot parameters, load the model, read back the joints and frames in use.
 
     Returns:
-        The model, and where the URDF's relative mesh paths start (:func:`urdf_directory`).
+        The node's parameter table (:func:`robot_parameters`), the model, and where the URDF's
+        relative mesh paths start (:func:`urdf_directory`).
 
     Raises:
         ParameterError, RobotModelError: a parameter or description that cannot be used.
@@ -123,7 +124,7 @@ def declare_robot(node) -> Tuple[RobotModel, Optional[str]]:
     model = load_robot_model(node, values)
     table.resolve({'joints': list(model.joint_names), 'base_frame': model.base_frame,
                    'tip_frame': model.tip_frame})
-    return model, urdf_directory(values)
+    return table, model, urdf_directory(values)
 
 
 def within_joint_limits(model: RobotModel):

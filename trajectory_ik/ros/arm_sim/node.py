@@ -51,7 +51,6 @@ from trajectory_ik.ros.conversions import vector_array
 from trajectory_ik.ros.listeners import Listeners
 from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
 from trajectory_ik.ros.obstacle_messages import ObstacleInputs
-from trajectory_ik.ros.parameter_table import ParameterTable
 from trajectory_ik.ros.process import run_node
 from trajectory_ik.ros.robot_description import robot_parameters
 from trajectory_ik.ros.robot_description import urdf_directory
@@ -88,19 +87,20 @@ class ArmSimNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('arm_sim', **kwargs)
-        robot_table = robot_parameters(self)
-        robot_values = dict(robot_table.values)
+        self.parameters = robot_parameters(self)
+        robot_values = dict(self.parameters.values)
         options = declarations(ArmSimOptions)
-        controllers = ParameterTable(self, {'controllers': options.pop('controllers')}).declare()
-        robot = load_simulated_robot(self, robot_values, controllers['controllers'])
+        controllers = self.parameters.declare({'controllers': options.pop('controllers')})
+        robot = load_simulated_robot(self, self.parameters, robot_values,
+                                     controllers['controllers'])
         self.model, self.groups = robot.model, robot.groups
         joints = ControlledJoints(robot.chains)
-        robot_table.resolve({'joints': joints.joint_names, 'base_frame': self.model.base_frame,
-                             'tip_frame': self.model.tip_frame})
-        self.parameters = ParameterTable(self, options, joints.dof,
-                                         checks={'initial_positions': within_joint_limits(joints)})
-        values = self.parameters.declare({'initial_positions': default_positions(robot.chains)
-                                          .tolist()})
+        self.parameters.resolve({'joints': joints.joint_names,
+                                 'base_frame': self.model.base_frame,
+                                 'tip_frame': self.model.tip_frame})
+        values = self.parameters.declare(
+            options, {'initial_positions': default_positions(robot.chains).tolist()},
+            dof=joints.dof, checks={'initial_positions': within_joint_limits(joints)})
         fixed_obstacles = declare_obstacle_parameters(self, base_frame=self.model.base_frame)
         self._pending = []       # parameters set since the last step (they apply at a step)
         self._published_stamp = -math.inf
@@ -114,9 +114,9 @@ class ArmSimNode(Node):
             urdf_directory=urdf_directory(robot_values),
             initial_positions=np.array(values['initial_positions'], dtype=float),
             drive=self._drive_model(values))
-        robot.held_table.resolve({f'held_positions.{joint}': value for joint, value
-                                  in self.sim.held_positions.items()
-                                  if f'held_positions.{joint}' in robot.held_table.table})
+        self.parameters.resolve({f'held_positions.{joint}': value for joint, value
+                                 in self.sim.held_positions.items()
+                                 if f'held_positions.{joint}' in self.parameters.table})
         self.drive = PliantDrive(self.sim, **{keyword: values[name]
                                               for name, keyword in DRIVE_SETTINGS.items()})
         self.drive.prepare()     # the test simulation: loaded now, not in the first pliant step

@@ -157,22 +157,23 @@ class SimulatedRobot:
         model: the robot with the ``base_frame`` and ``tip_frame`` poses are reported in.
         chains: one model per command group, in ``controllers`` order.
         groups: the command groups, placed in the simulator's command order.
-        held_positions: the held positions the user gave, by joint name.
-        held_table: the ``held_positions.*`` parameters (resolved once the simulator is up).
+        held_positions: the held positions the user gave, by joint name (the
+            ``held_positions.*`` parameters, resolved once the simulator is up).
     """
 
     model: RobotModel
     chains: List[RobotModel]
     groups: List[CommandGroup]
     held_positions: Dict[str, float]
-    held_table: ParameterTable
 
 
-def load_simulated_robot(node, robot_values: dict, controllers: List[str]) -> SimulatedRobot:
+def load_simulated_robot(node, table: ParameterTable, robot_values: dict,
+                         controllers: List[str]) -> SimulatedRobot:
     """Declare the groups' and held joints' parameters and build the robot they describe.
 
     Args:
-        node: the arm_sim node (its robot parameters are declared).
+        node: the arm_sim node.
+        table: its parameter table (the robot parameters declared).
         robot_values: the shared robot parameters' values.
         controllers: the command groups' names.
 
@@ -180,9 +181,8 @@ def load_simulated_robot(node, robot_values: dict, controllers: List[str]) -> Si
         RobotModelError: a description or a group that cannot be used (one sentence).
         ParameterError: a parameter value that cannot be used.
     """
-    table = ParameterTable(node, group_declarations(controllers),
-                           resolved_later=tuple(f'{g}.joints' for g in controllers))
-    given = table.declare()
+    given = table.declare(group_declarations(controllers),
+                          resolved_later=tuple(f'{g}.joints' for g in controllers))
     if controllers == [DEFAULT_GROUP] and not given[f'{DEFAULT_GROUP}.joints']:
         model = load_robot_model(node, robot_values)
         chains = [model]
@@ -203,8 +203,7 @@ def load_simulated_robot(node, robot_values: dict, controllers: List[str]) -> Si
     controlled = {name for chain in chains for name in chain.joint_names}
     held = [name for name in model.tree.movable_joint_names if name not in controlled]
     declarations = held_declarations(held)
-    held_table = ParameterTable(node, declarations, resolved_later=tuple(declarations))
-    held_values = held_table.declare()
+    held_values = table.declare(declarations, resolved_later=tuple(declarations))
     held_positions = {name[len('held_positions.'):]: value
                       for name, value in held_values.items() if value is not None}
-    return SimulatedRobot(model, chains, groups, held_positions, held_table)
+    return SimulatedRobot(model, chains, groups, held_positions)

@@ -41,7 +41,6 @@ from trajectory_ik.ros import names
 from trajectory_ik.ros.arm_view.scene import ArmScene
 from trajectory_ik.ros.conversions import pose_arrays
 from trajectory_ik.ros.obstacle_messages import apply_marker_array
-from trajectory_ik.ros.parameter_table import ParameterTable
 from trajectory_ik.ros.polled_subscriptions import PolledSubscriptions
 from trajectory_ik.ros.process import run_node
 from trajectory_ik.ros.robot_description import declare_robot
@@ -116,8 +115,8 @@ class ArmViewNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('arm_view', **kwargs)
-        model, directory = declare_robot(self)
-        values = ParameterTable(self, declarations(ArmViewOptions)).declare()
+        parameters, model, directory = declare_robot(self)
+        values = parameters.declare(declarations(ArmViewOptions))
         self.scene = ArmScene(model.urdf_xml, host=values['host'], port=values['port'],
                               urdf_directory=directory)
         for note in self.scene.notes:

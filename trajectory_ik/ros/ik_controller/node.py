@@ -52,7 +52,6 @@ from trajectory_ik.ros.ik_controller.state import state_after_tick
 from trajectory_ik.ros.ik_controller.status import TrajectoryProgress
 from trajectory_ik.ros.obstacle_messages import declare_obstacle_parameters
 from trajectory_ik.ros.obstacle_messages import ObstacleInputs
-from trajectory_ik.ros.parameter_table import ParameterTable
 from trajectory_ik.ros.process import run_node
 from trajectory_ik.ros.robot_description import declare_robot
 from trajectory_ik.ros.robot_description import within_joint_limits
@@ -130,10 +129,10 @@ class IKControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('ik_controller', **kwargs)
-        self.model, urdf_directory = declare_robot(self)
-        self.parameters = ParameterTable(self, controller_declarations(), self.model.dof,
-                                         checks={'rest_pose': within_joint_limits(self.model)})
-        self.options = from_values(ControllerNodeOptions, self.parameters.declare())
+        self.parameters, self.model, urdf_directory = declare_robot(self)
+        self.options = from_values(ControllerNodeOptions, self.parameters.declare(
+            controller_declarations(), dof=self.model.dof,
+            checks={'rest_pose': within_joint_limits(self.model)}))
         self.lockstep = self.options.lockstep
         values = self.parameters.values
         fixed = declare_obstacle_parameters(self, base_frame=self.model.base_frame)

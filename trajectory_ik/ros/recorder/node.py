@@ -142,8 +142,9 @@ class RecorderNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('trajectory_ik_recorder', **kwargs)
-        robot_values = ParameterTable(self, declarations(RobotDescription)).declare()
-        values = ParameterTable(self, declarations(RecorderOptions)).declare()
+        parameters = ParameterTable(self)
+        robot_values = parameters.declare(declarations(RobotDescription))
+        values = parameters.declare(declarations(RecorderOptions))
         path, topics = values['path'], list(values['topics'])
         if not path:
             raise ParameterError('path is empty: give the recording a file (.mcap) or folder')
