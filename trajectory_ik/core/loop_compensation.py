@@ -33,7 +33,6 @@ from __future__ import annotations
 
 from bisect import bisect_right
 import math
-from typing import Optional
 
 import numpy as np
 
@@ -183,11 +182,11 @@ class LoopCompensation:
         share = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
         return self._thetas[k - 1] + share * (self._thetas[k] - self._thetas[k - 1])
 
-    def lag_gain(self, period: Optional[float] = None) -> float:
+    def lag_gain(self) -> float:
         """The share g = 1/(e^{Δt/τ} − 1) of ω's change fed forward (0 without a lag)."""
         if not self.lag > 0.0:
             return 0.0
         # Written so that a lag far shorter than the period (one easing out) gives 0, not an
         # overflow of e^{Δt/τ}.
-        x = (period or self.period) / self.lag
+        x = self.period / self.lag
         return math.exp(-x) / -math.expm1(-x)

@@ -97,9 +97,6 @@ class TrackingController:
         time: the time of the last tick [s].
         measured_joints: q_n of the last tick (None before it).
         collision_avoidance: as given.
-        period: the time the last tick planned its command to be held for [s]: Δt, or the
-            measured time between ticks where they steadily come at another
-            (:attr:`.LoopCompensation.period`).
         compensation: the :class:`~.loop_compensation.LoopCompensation` of the loop's delay
             and lag; command_rate: the :class:`~.command_rate.CommandRate` of its commands.
     """
@@ -118,7 +115,6 @@ class TrackingController:
         self.reference = HandReference(self.dt)
         self.measured_joints: Optional[np.ndarray] = None
         self.compensation = LoopCompensation(model.dof, self.dt)
-        self.period = self.dt
         self.command_rate = CommandRate(model.dof, self.dt, model.limits.velocity)
         self.command_rate.configure(self.settings.max_joint_acceleration,
                                     self.settings.max_joint_jerk)
@@ -129,6 +125,15 @@ class TrackingController:
         self.time: Optional[float] = None
 
     # -- state ----------------------------------------------------------------------------------
+
+    @property
+    def period(self) -> float:
+        """The time the last tick planned its command to be held for [s].
+
+        Δt, or the measured time between ticks where they steadily come at another
+        (:attr:`.LoopCompensation.period`).
+        """
+        return self.compensation.period
 
     @property
     def seeded(self) -> bool:
@@ -443,10 +448,10 @@ class TrackingController:
         s = self.settings
         limits = self.model.limits
         compensation = self.compensation
+        planned = compensation.period   # what the last tick planned its command to be held for
         compensation.update(s.latency_compensation, s.loop_delay, s.drive_time_constant,
                             self.dt if self.time is None else t - self.time, t - stamp)
         lead = compensation.lead
-        planned = self.period   # what the last tick planned its command to be held for
         if self.time is not None:
             # A tick that comes late (or early) on a busy machine: the arm kept the last
             # velocity command for the time that really passed, so the virtual trajectory
@@ -454,7 +459,6 @@ class TrackingController:
             extra = min(t - self.time, MAX_ELAPSED_PERIODS * self.dt) - planned
             if abs(extra) > ON_TIME_S and extra > -planned:
                 self.theta = limits.clip(self.theta + self.omega * extra)
-        self.period = compensation.period
         compensation.record(t, self.theta)
         target_time = t + lead + self.period
         self.measured_joints = q
