@@ -19,6 +19,7 @@ from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import LoopCompensation
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
+from trajectory_ik.core.tracking_controller import correction_share
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.sim import ArmSimulation
 from trajectory_ik.sim import DRIVE_PRESETS
@@ -108,8 +109,19 @@ def test_a_controller_ticked_at_half_its_rate_plans_for_the_time_its_commands_ar
     matched, fast = circle('ur_like', 'measured'), circle('ur_like', 'measured', period=0.001)
     assert fast.controller.period == pytest.approx(0.002, rel=1e-6)
     assert fast.controller.compensation.response.tick_period == pytest.approx(0.002, rel=1e-6)
-    assert fast.rms <= 1.05 * matched.rms, (fast.rms, matched.rms)
+    # Closing 1 − (1 − g)² of the distance per 2 ms tick, as two of its own periods would, it
+    # tracks better than a controller set to 500 Hz, which closes g.
+    assert fast.rms < 0.97 * matched.rms, (fast.rms, matched.rms)
     assert fast.rms <= 1.5 * circle('ideal', 'none').rms
+
+
+def test_the_correction_has_one_time_constant_however_often_the_ticks_come():
+    assert correction_share(0.5, 1.0) == 0.5
+    assert correction_share(0.5, 2.0) == pytest.approx(0.75)
+    assert correction_share(1.0, 3.0) == 1.0          # dead-beat stays dead-beat
+    gain = 0.3                                         # two ticks of Δt close what one of 2Δt does
+    assert 1.0 - (1.0 - correction_share(gain, 1.0)) ** 2 == pytest.approx(
+        correction_share(gain, 2.0))
 
 
 def panda_circle(preset: str, mode: str) -> float:

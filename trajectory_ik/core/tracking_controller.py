@@ -79,6 +79,18 @@ def _clamp_norm(vector: np.ndarray, largest: float) -> None:
         vector *= largest / norm
 
 
+def correction_share(gain: float, periods: float) -> float:
+    """The share of the virtual hand's distance closed by a tick planned for ``periods`` Δt.
+
+    ``gain`` (correction_gain) is the share one control period Δt closes, so the correction has
+    one time constant however often the ticks come: a 1 kHz controller ticked by a 500 Hz
+    drive's states closes 1 − (1 − g)² per tick, what two of its own periods would.
+    """
+    if periods == 1.0 or gain >= 1.0:
+        return gain
+    return -math.expm1(math.log1p(-gain) * periods)
+
+
 class TrackingController:
     """Differential-IK tracking of a hand reference (see the module docstring).
 
@@ -317,17 +329,17 @@ class TrackingController:
         # distance from the reference (model correction; the literal note form has none).
         # A far reference (out of reach, after a jump) is closed at a speed it can brake from,
         # v ≤ √(2 a d): no overshoot under the joint acceleration limit, and each linearised
-        # step stays small. Only a share of the distance is closed per tick (correction_gain;
-        # 1 is dead-beat): a command held for k periods by a late tick multiplies it by k, and
-        # the loop stays stable while k·gain < 2.
+        # step stays small. Only a share of the distance is closed per control period
+        # (correction_gain; 1 is dead-beat): a command held for k periods by a late tick
+        # multiplies it by k, and the loop stays stable while k·gain < 2.
+        gain = correction_share(s.correction_gain, self.period / self.dt)
         hand_displacement(reference.position, previous.position, pose.translation, self.period,
-                          s.max_hand_speed, s.model_correction, s.correction_gain,
+                          s.max_hand_speed, s.model_correction, gain,
                           s.max_hand_acceleration, delta_r)
         if rows == 6:
             delta_r[3:] = pin.log3(reference.rotation() @ previous.rotation().T)
             if s.model_correction:
-                delta_r[3:] += s.correction_gain * pin.log3(previous.rotation()
-                                                            @ pose.rotation.T)
+                delta_r[3:] += gain * pin.log3(previous.rotation() @ pose.rotation.T)
             _clamp_norm(delta_r[3:], s.max_hand_angular_speed * self.period)
         task_jacobian = jacobian[:rows]
         if rows == 6 and s.orientation_weight != 1.0:
