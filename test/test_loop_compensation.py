@@ -160,10 +160,14 @@ def test_fixed_values_compensate_as_well_as_measured_ones():
     assert fixed.rms <= 1.5 * circle('ideal', 'none').rms
 
 
-@pytest.mark.parametrize('preset, factor', [('ur_like', 0.5), ('ur_like', 3.0),
-                                            ('franka_like', 0.5), ('franka_like', 3.0)])
-def test_stable_without_oscillation_from_half_to_three_times_the_presets(preset, factor):
-    compensated, plain = circle(preset, 'measured', factor), circle(preset, 'none', factor)
+@pytest.mark.parametrize('preset, factor, period', [
+    ('ur_like', 0.5, None), ('ur_like', 3.0, None), ('franka_like', 0.5, None),
+    ('franka_like', 3.0, None),
+    # A 1 kHz controller ticked by the 500 Hz states closes 1 − (1 − g)² a tick.
+    ('ur_like', 0.5, 0.001), ('ur_like', 3.0, 0.001)])
+def test_stable_without_oscillation_from_half_to_three_times_the_presets(preset, factor, period):
+    compensated = circle(preset, 'measured', factor, period=period)
+    plain = circle(preset, 'none', factor, period=period)
     assert compensated.rms < 0.1 * plain.rms
     # Never worse than uncompensated, not even while it measures (the first lap) ...
     assert compensated.largest <= 1.01 * plain.largest
