@@ -294,3 +294,30 @@ def test_the_command_rate_limiter_keeps_every_limit_and_reaches_what_is_wanted(f
     reachable = np.minimum(np.abs(wanted[:6]), velocity[:6]) * np.sign(wanted[:6])
     np.testing.assert_allclose(limited[-1], reachable, atol=1e-9)
     assert all(passed)   # the joint without a jerk limit gets what is wanted
+
+
+@pytest.mark.parametrize('form', FORMS)
+def test_the_encoder_step_is_the_smallest_change_seen(form):
+    function = kernel('encoder_steps', form)
+    step, last = np.zeros(3), np.array([0.0, 1.0, 2.0])
+    for q in ([3e-5, 1.0, 2.0], [4e-5, 1.0, 2.0], [2e-5, 1.0, 2.0 + 1e-12]):
+        function(np.array(q), last, step)
+        np.testing.assert_array_equal(last, q)
+    # Steps of 3e-5 then 1e-5 and 2e-5: 1e-5 (up to rounding); joint 2 never moved: unknown.
+    assert step[0] == pytest.approx(1e-5, rel=1e-9) and step[1] == 0.0
+    assert step[2] == pytest.approx(1e-12, rel=1e-3)
+
+
+@pytest.mark.parametrize('form', FORMS)
+def test_the_feedback_rests_within_an_encoder_step_only_while_the_arm_rests(form):
+    function = kernel('rest_deadband', form)
+    step = np.array([1e-5, 1e-5, 0.0])
+    theta_measured = np.array([0.5 + 0.6e-5, 0.5 + 2e-5, 0.5])
+    q = np.full(3, 0.5)
+    out = np.empty(3)
+    # At rest (the third joint's step unknown, its velocity exactly 0): within one step, q.
+    function(theta_measured, q, np.array([0.0, 1e-4, 0.0]), 0.001, step, out)
+    np.testing.assert_array_equal(out, [0.5, theta_measured[1], 0.5])
+    # Moving (one joint faster than a step a period): the feedback keeps all of it.
+    function(theta_measured, q, np.array([0.0, 0.0, 1e-6]), 0.001, step, out)
+    np.testing.assert_array_equal(out, theta_measured)

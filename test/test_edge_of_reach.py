@@ -21,6 +21,7 @@ from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.sim import ArmSimulation
+from trajectory_ik.sim import DRIVE_PRESETS
 from trajectory_ik.sim import SimulatedObstacles
 
 HELD_S = 2.0
@@ -61,19 +62,19 @@ def beyond_reach(model: RobotModel, q: np.ndarray, margin: float) -> np.ndarray:
     return shoulder + out * (longest + margin)
 
 
-def rest_and_return(model, start, far, avoidance=None, obstacles=()):
+def rest_and_return(model, start, far, avoidance=None, obstacles=(), drive=None):
     """Out to ``far`` and held, then back: (record, the held second, the end of the return)."""
     hand = model.forward_kinematics(start).translation
     out = paths.line(hand, far, speed=0.3, ramp=0.3)
     controller = TrackingController(model, 0.001, collision_avoidance=avoidance)
     returned = {}
-    with ArmSimulation(model, initial_positions=start) as sim:
+    with ArmSimulation(model, initial_positions=start, drive=drive) as sim:
         SimulatedObstacles(sim).set_obstacles(list(obstacles))
         held_until = out[0][-1] + 0.1 + HELD_S
 
         def on_tick(k, t):
-            if k == 0:
-                controller.tick(t, sim.joint_positions())
+            if not controller.seeded:   # the drive's first state
+                controller.tick(t, sim.reading.positions)
                 controller.set_trajectory(t + 0.1, *out[:2], linear_velocities=out[2])
             elif 'end' not in returned and t >= held_until:
                 here = model.forward_kinematics(controller.theta).translation
@@ -111,6 +112,19 @@ def test_out_of_reach_the_arm_rests_stretched_toward_the_reference(name):
     # Stretched toward it: nearer than it started, by most of what it could reach out.
     start_distance = np.linalg.norm(far - model.forward_kinematics(start).translation)
     assert record.errors[held].max() < start_distance - 0.15
+
+
+@pytest.mark.parametrize('preset', ['ur_like', 'franka_like'])
+def test_out_of_reach_the_arm_rests_on_a_drive_whose_encoders_round(preset):
+    """The drive's encoders step by 1e-5 or 1e-6 rad, its velocity lags, its answer is late.
+
+    At rest, the joint feedback would chase the rounding: the command flipped sign 38 (UR-like)
+    and 152 (Franka-like) times in the held second, about zero.
+    """
+    model, start = arm7(), bundled.ready_pose('arm7', 7)
+    far = beyond_reach(model, start, 0.35)
+    record, held, back_end = rest_and_return(model, start, far, drive=DRIVE_PRESETS[preset])
+    assert_rests_then_follows(record, held, back_end, model.forward_kinematics(start).translation)
 
 
 def test_at_a_joint_limit_the_arm_rests():

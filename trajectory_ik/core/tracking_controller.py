@@ -32,8 +32,10 @@ from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.differential_ik import DampingMode
 from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import solve_step
+from trajectory_ik.core.kernels.tick import encoder_steps
 from trajectory_ik.core.kernels.tick import hand_displacement
 from trajectory_ik.core.kernels.tick import joint_motion
+from trajectory_ik.core.kernels.tick import rest_deadband
 from trajectory_ik.core.kernels.tick import step_bounds
 from trajectory_ik.core.kernels.tick import step_shortfall
 from trajectory_ik.core.loop_compensation import LoopCompensation
@@ -161,6 +163,10 @@ class TrackingController:
         """Start the virtual trajectory at the measured angles ``q`` and hold the hand there."""
         self.theta = self.model.limits.clip(np.array(q, dtype=float))
         self.omega = np.zeros(self.model.dof)
+        # The encoders' steps, learnt from the measurements (the feedback's deadband at rest).
+        self._last_measured = np.array(q, dtype=float)
+        self._encoder_step = np.zeros(self.model.dof)
+        self._measured_at = np.empty(self.model.dof)
         self.compensation.restart()
         if self.settings.rest_pose is None:
             self.settings = replace(self.settings, rest_pose=self.theta.copy())
@@ -474,6 +480,7 @@ class TrackingController:
         compensation.record(t, self.theta)
         target_time = t + lead + self.period
         self.measured_joints = q
+        encoder_steps(q, self._last_measured, self._encoder_step)
         self.reference.start_due(target_time)
         reference = self.hand_state_now(target_time)
         # r_n: the reference now. Normally last tick's target; after a late or early tick,
@@ -508,11 +515,16 @@ class TrackingController:
         if self.collision_avoidance is not None and \
                 self.collision_avoidance.releases_acceleration:
             acceleration = math.inf   # a collision ahead: stopping short comes first
+        # The feedback compares q with where the virtual trajectory was when q was measured;
+        # a joint at rest within an encoder step of it is taken as there.
+        measured_at = self._measured_at
+        rest_deadband(compensation.theta_at(stamp - lead, self.theta), q, self.omega,
+                      self.period, self._encoder_step, measured_at)
         scale, residual = joint_motion(
             ik.delta_theta, self.omega, self.theta, q, limits.lower, limits.upper,
             limits.velocity, self.period, acceleration, feedback_gain,
             reference.position - pose.translation, jacobian,
-            compensation.theta_at(stamp - lead, self.theta), compensation.lag_gain(),
+            measured_at, compensation.lag_gain(),
             omega, theta_next, command)
         if residual > REACH_CHECK_M and reference.resting and not self._brings_closer(
                 reference, pose, theta_next):
@@ -523,7 +535,7 @@ class TrackingController:
                 self.omega * (keep * self.period), self.omega, self.theta, q, limits.lower,
                 limits.upper, limits.velocity, self.period, acceleration, feedback_gain,
                 reference.position - pose.translation, jacobian,
-                compensation.theta_at(stamp - lead, self.theta), compensation.lag_gain(),
+                measured_at, compensation.lag_gain(),
                 omega, theta_next, command)
         self._send(command, q)
         if stamped:

@@ -87,6 +87,42 @@ def step_bounds(theta, lower, upper, max_joint_acceleration, dt, step_lower, ste
         step_lower[k] = theta[k] - (room_down if room_down < down else down)
 
 
+@compiled('void(float64[:], float64[:], float64[:])')
+def encoder_steps(q, last, step):
+    """The smallest change seen in each measured joint [rad or m], kept in ``step``.
+
+    An encoder's step, once the joint has moved by one (0 until a change is seen; a
+    measurement that is not quantised gives a step far below anything that matters). ``last``
+    holds the previous measurement, and takes ``q``.
+    """
+    for k in range(q.shape[0]):
+        change = abs(q[k] - last[k])
+        if change > 0.0 and (step[k] == 0.0 or change < step[k]):
+            step[k] = change
+        last[k] = q[k]
+
+
+@compiled('void(float64[:], float64[:], float64[:], float64, float64[:], float64[:])')
+def rest_deadband(theta_measured, q, omega, dt, step, out):
+    """θ_m for the joint feedback into ``out``: at rest, q itself where it is within a step.
+
+    While the virtual trajectory rests (no joint moves, or less than its encoder ``step`` a
+    period), a joint measured within one step of where it should be is taken as there: the
+    feedback would otherwise chase the encoder's rounding, and the command flip sign about
+    zero. While the arm moves, the rounding averages out and the feedback keeps it all.
+    """
+    n = q.shape[0]
+    resting = True
+    for k in range(n):
+        if omega[k] != 0.0 and not abs(omega[k]) * dt < step[k]:
+            resting = False
+    for k in range(n):
+        if resting and abs(theta_measured[k] - q[k]) <= step[k]:
+            out[k] = q[k]
+        else:
+            out[k] = theta_measured[k]
+
+
 @compiled('float64(float64[:], float64[:, :], float64[:])')
 def step_shortfall(delta_r, jacobian, delta_theta):
     """|Δr_p − J_p Δθ| / |Δr_p| for the position rows p (0 where Δr_p is about zero)."""
