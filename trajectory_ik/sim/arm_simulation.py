@@ -4,7 +4,10 @@
 (:mod:`.robot_body`), with a fixed base and an explicit time step, and steps it. The controlled
 joints are those of one chain (a :class:`~trajectory_ik.core.robot_model.RobotModel`) or of
 several (two arms, an arm and a torso: ``chains``, in command order); every other movable joint
-is *held* at a position of its own (``held_positions``; :class:`.robot_body.HeldJoints`).
+is *held* at a position of its own (``held_positions``; :class:`.joint_motors.HeldJoints`).
+The robot's parts: its body (:mod:`.pybullet_loading`), the drives of its controlled and held
+joints (:mod:`.joint_motors`), the whole robot's dynamics (:mod:`.robot_dynamics`), link poses
+(:mod:`.link_poses`) and external wrenches (:mod:`.external_wrenches`).
 
 In velocity mode each controlled joint has a velocity servo whose target is the command
 (clipped to the URDF velocity limit) and whose torque, gravity compensation included, stays
@@ -42,15 +45,20 @@ from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.values import positive_number
 from trajectory_ik.sim import pybullet_loading as loading
-from trajectory_ik.sim.controlled_joints import ControlledJoints
-from trajectory_ik.sim.controlled_joints import default_positions
+from trajectory_ik.sim.command_groups import ControlledJoints
+from trajectory_ik.sim.command_groups import default_positions
 from trajectory_ik.sim.drive_model import DriveModel
 from trajectory_ik.sim.drive_model import DriveReading
 from trajectory_ik.sim.drive_model import DriveSettings
+from trajectory_ik.sim.external_wrenches import ExternalWrenches
 from trajectory_ik.sim.external_wrenches import finite_vector3
+from trajectory_ik.sim.joint_motors import DEFAULT_MAX_EFFORT
+from trajectory_ik.sim.joint_motors import HeldJoints
+from trajectory_ik.sim.joint_motors import JointMotors
+from trajectory_ik.sim.link_poses import LinkPoses
 from trajectory_ik.sim.link_poses import Pose
 from trajectory_ik.sim.meshes import prepare_for_pybullet
-from trajectory_ik.sim.robot_body import RobotBody
+from trajectory_ik.sim.robot_dynamics import RobotDynamics
 
 SOLVERS = loading.SOLVERS
 
@@ -155,21 +163,50 @@ class ArmSimulation:
         files: List[str] = []
         self._client = client
         self._finalizer = weakref.finalize(self, loading.release, client, files)
+        self.notes = dropped
         try:
             loading.configure_physics(client, self._time_step, self._solver_iterations, solver)
             p.setGravity(*self._gravity, physicsClientId=client)
-            self._robot = RobotBody(client, urdf_xml, model, self._joints, held_positions or {},
-                                    self._gravity, gravity_compensation)
+            self._load(client, urdf_xml, held_positions or {}, gravity_compensation, files)
         except BaseException:
             self.close()
             raise
-        files.append(self._robot.urdf_file)
-        robot = self._robot
-        self.link_names, self.held_joint_names = robot.link_names, robot.held_joint_names
-        self.held_positions = dict(zip(robot.held_joint_names, robot.held.targets))
-        self.notes, self.dynamics, self.wrenches = dropped + robot.notes, robot.dynamics, \
-            robot.wrenches
         self.reset()
+
+    def _load(self, client: int, urdf_xml: str, held_positions: Mapping[str, float],
+              gravity_compensation: bool, files: List[str]) -> None:
+        """Load the robot into ``client`` (its file into ``files``) and make its parts.
+
+        Raises:
+            SimulationError: if PyBullet cannot load it, or a controlled joint is not movable
+                there.
+        """
+        model, names = self.model, self.joint_names
+        massless = {link for link, mass in model.tree.link_masses().items() if not mass > 0.0}
+        robot = loading.load_robot(client, urdf_xml, robot_name=model.robot_name,
+                                   massless_links=massless,
+                                   velocity_limits=self.limits.velocity.tolist())
+        files.append(robot.urdf_file)
+        missing = [name for name in names if name not in robot.movable_joints]
+        if missing:
+            raise SimulationError(f'PyBullet did not load the joints {missing} as movable')
+        self._body, self.link_names = robot.body, robot.link_names
+        self.held_joint_names = [name for name in robot.movable_joints if name not in names]
+        held = HeldJoints(robot, self.held_joint_names, held_positions)
+        self.held_positions = dict(zip(held.names, held.targets))
+        self.notes = self.notes + robot.notes + loading.joint_limit_notes(
+            robot, names, self.limits.velocity, DEFAULT_MAX_EFFORT)
+        # URDF damping as PyBullet applies it (explicitly, τ = −d·v_n, every step).
+        self._joint_damping = np.array([robot.joint_info(name)[6] for name in names])
+        self._effort_limits = np.where(np.isfinite(self.limits.effort), self.limits.effort,
+                                       DEFAULT_MAX_EFFORT)
+        self.dynamics = RobotDynamics(model.urdf_xml, names + self.held_joint_names,
+                                      self._gravity)
+        self._motors = JointMotors(client, robot.body, [robot.joint_index[n] for n in names],
+                                   self._effort_limits, held, self.dynamics,
+                                   gravity_compensation)
+        self._poses = LinkPoses(client, robot.body, robot.link_index, model.base_frame)
+        self.wrenches = ExternalWrenches(robot.link_index)
 
     def _require_open(self) -> int:
         if self._client is None:
@@ -185,11 +222,11 @@ class ArmSimulation:
                                  doc='Constraint-solver iterations per step.')
     solver = property(lambda self: self._solver,
                       doc="The constraint solver: ``'iterative'`` or ``'direct'``.")
-    gravity_compensation = property(lambda self: self._robot.motors.gravity_compensation,
+    gravity_compensation = property(lambda self: self._motors.gravity_compensation,
                                     doc='Whether the drives compensate gravity.')
-    effort_limits = property(lambda self: self._robot.effort_limits.copy(),
+    effort_limits = property(lambda self: self._effort_limits.copy(),
                              doc='Largest torque [N·m] or force [N] per joint (a copy).')
-    joint_damping = property(lambda self: self._robot.joint_damping.copy(),
+    joint_damping = property(lambda self: self._joint_damping.copy(),
                              doc='URDF joint damping [N·m·s/rad] per joint, as PyBullet applies '
                                  'it (τ = −d·v, a copy).')
     closed = property(lambda self: self._client is None, doc='Whether it has been closed.')
@@ -203,7 +240,7 @@ class ArmSimulation:
     def body(self) -> int:
         """The PyBullet body id of the robot."""
         self._require_open()
-        return self._robot.body
+        return self._body
 
     # -- settings -----------------------------------------------------------------------------
 
@@ -247,7 +284,7 @@ class ArmSimulation:
 
     def set_gravity_compensation(self, enabled: bool) -> None:
         """Turn the drives' gravity compensation on or off from the next step on."""
-        self._robot.motors.gravity_compensation = bool(enabled)
+        self._motors.gravity_compensation = bool(enabled)
         for replica in self._replicas:
             replica.set_gravity_compensation(enabled)
 
@@ -281,8 +318,11 @@ class ArmSimulation:
                 the joint limits.
         """
         self._require_open()
-        self._robot.place(self.initial_positions if positions is None
-                          else self._joints.positions(positions, 'reset positions'))
+        q = list(self.initial_positions if positions is None
+                 else self._joints.positions(positions, 'reset positions'))
+        held = self._motors.held_targets
+        self._motors.place((q + held, [0.0] * (len(q) + len(held))))
+        self._motors.rest()
         self.time, self.steps = 0.0, 0
         self._stepped = False
         if self.drive is not None:
@@ -312,7 +352,7 @@ class ArmSimulation:
             omega = np.minimum(np.maximum(command, -limit), limit).tolist()
         if self.drive is not None:
             omega = self.drive.applied(np.asarray(omega)).tolist()
-        self._robot.motors.velocity(omega)
+        self._motors.velocity(omega)
         self._advance(client)
         if self.drive is not None:
             positions, velocities, _ = self.joint_state()
@@ -346,9 +386,9 @@ class ArmSimulation:
             SimulationError: on the wrong length or a non-finite entry (nothing is stepped).
         """
         client = self._require_open()
-        limit = self._robot.effort_limits
+        limit = self._effort_limits
         tau = np.clip(self.checked_vector(torques, 'the torque command'), -limit, limit)
-        self._robot.motors.torque(tau)
+        self._motors.torque(tau)
         self._advance(client)
         return tau.copy()
 
@@ -373,9 +413,9 @@ class ArmSimulation:
         targets = self.checked_vector(target_velocities, 'the drive velocity').tolist()
         base = None
         if base_torques is not None:
-            limit = self._robot.effort_limits
+            limit = self._effort_limits
             base = np.clip(self.checked_vector(base_torques, 'the base torques'), -limit, limit)
-        motors = self._robot.motors
+        motors = self._motors
         motors.rigid(targets, base)
         p.stepSimulation(physicsClientId=client)
         torques = motors.motor_torques()
@@ -383,8 +423,7 @@ class ArmSimulation:
 
     def _advance(self, client: int) -> None:
         """Apply the external wrenches, step the physics once and count the step."""
-        robot = self._robot
-        robot.wrenches.apply(client, robot.body, robot.poses)
+        self.wrenches.apply(client, self._body, self._poses)
         p.stepSimulation(physicsClientId=client)
         self.steps += 1
         self.time = self.steps * self._time_step
@@ -395,7 +434,7 @@ class ArmSimulation:
     def movable_state(self) -> Tuple[list, list]:
         """``([q], [v])`` of every movable joint, controlled then held: the whole state."""
         self._require_open()
-        return self._robot.motors.states()
+        return self._motors.states()
 
     def set_movable_state(self, state: Tuple[list, list]) -> None:
         """Put every movable joint at a :meth:`movable_state` (of this or a replica).
@@ -403,7 +442,7 @@ class ArmSimulation:
         :attr:`time`, :attr:`steps`, the motors and the wrenches are unchanged; no checks.
         """
         self._require_open()
-        self._robot.set_movable_state(state)
+        self._motors.place(state)
 
     # -- wrenches -----------------------------------------------------------------------------
 
@@ -436,13 +475,13 @@ class ArmSimulation:
         after construction or :meth:`reset` until the first step.
         """
         self._require_open()
-        return self._robot.motors.read(self.dof, self._stepped)
+        return self._motors.read(self.dof, self._stepped)
 
     def robot_joint_state(self) -> Tuple[list, np.ndarray, np.ndarray, np.ndarray]:
         """Names, positions, velocities and efforts of every movable joint (held ones last)."""
         self._require_open()
         names = self.joint_names + self.held_joint_names
-        return (names, *self._robot.motors.read(len(names), self._stepped))
+        return (names, *self._motors.read(len(names), self._stepped))
 
     def joint_positions(self) -> np.ndarray:
         """Joint positions [rad or m], command order."""
@@ -463,7 +502,7 @@ class ArmSimulation:
             ``(joint, torque needed [N·m or N], effort limit)`` for each such joint.
         """
         self._require_open()
-        return self._robot.motors.shortfalls(self.joint_names + self.held_joint_names)
+        return self._motors.shortfalls(self.joint_names + self.held_joint_names)
 
     def link_pose(self, link_name: str) -> Pose:
         """Pose of a link's URDF frame in the model's ``base_frame``, as PyBullet computes it.
@@ -472,7 +511,7 @@ class ArmSimulation:
             SimulationError: if the robot has no such link.
         """
         self._require_open()
-        return self._robot.poses.pose(link_name)
+        return self._poses.pose(link_name)
 
     def tip_pose(self) -> Pose:
         """Pose of the model's ``tip_frame`` in ``base_frame`` (see :meth:`link_pose`)."""

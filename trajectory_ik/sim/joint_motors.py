@@ -13,8 +13,10 @@ where it would otherwise leave the arm sagging. Without it, the motors alone hol
 (as far as their iterations allow).
 
 Held joints (movable joints in no command group: the other arm, a torso nobody drives,
-fingers) are held at their target positions by a stiff position motor (one that corrects the
-whole error in one step, at most the joint's URDF effort), gravity-compensated likewise.
+fingers: a chain in a large tree leaves many) are held at their target positions
+(:class:`HeldJoints`: set by joint name, default 0, or the nearest limit when 0 is outside
+them) by a stiff position motor (one that corrects the whole error in one step, at most the
+joint's URDF effort), gravity-compensated likewise.
 
 PyBullet facts used: ``TORQUE_CONTROL`` torques act once, in the next step, on top of any
 motor, and torques set twice before a step add up (so they are set only right before one); a
@@ -22,12 +24,67 @@ joint's reported motor torque (``getJointState(...)[3]``) is the motor's alone.
 """
 from __future__ import annotations
 
-from typing import List, Optional, Sequence, Tuple
+import math
+from typing import List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 import pybullet as p
 
+from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.sim import pybullet_loading as loading
 from trajectory_ik.sim.robot_dynamics import RobotDynamics
+
+#: Motor torque [N·m] or force [N] used for joints whose URDF gives no effort limit.
+DEFAULT_MAX_EFFORT = 1e4
+
+
+class HeldJoints:
+    """The held joints of a loaded robot: PyBullet indices, target positions, efforts.
+
+    Args:
+        robot: the loaded robot.
+        names: the held joints, in the simulator's order.
+        positions: target positions [rad or m] by joint name, for some or all of them.
+
+    Attributes:
+        names, indices: the held joints and their PyBullet joint indices.
+        targets: where each is held [rad or m].
+        efforts: the largest torque or force of each holding motor (its URDF effort, or
+            :data:`DEFAULT_MAX_EFFORT`).
+
+    Raises:
+        SimulationError: a position for a joint that is not held, not finite, or outside the
+            joint's limits (one sentence).
+    """
+
+    def __init__(self, robot: loading.LoadedRobot, names: Sequence[str],
+                 positions: Mapping[str, float]):
+        self.names = list(names)
+        unknown = sorted(set(positions) - set(self.names))
+        if unknown:
+            raise SimulationError(f'held positions are given for {unknown}, which are not held '
+                                  f"joints (held: {', '.join(self.names) or 'none'})")
+        self.indices: List[int] = []
+        self.targets: List[float] = []
+        self.efforts: List[float] = []
+        for name in self.names:
+            info = robot.joint_info(name)
+            lower, upper, effort = info[8], info[9], info[10]
+            limited = lower <= upper   # PyBullet's way of saying the joint has limits
+            target = positions.get(name)
+            if target is None:
+                target = min(max(0.0, lower), upper) if limited else 0.0
+            else:
+                target = float(target)
+                if not math.isfinite(target):
+                    raise SimulationError(f"the held position of '{name}' must be finite, "
+                                          f'got {target}')
+                if limited and not lower - 1e-9 <= target <= upper + 1e-9:
+                    raise SimulationError(f"the held position of '{name}', {target:g}, is "
+                                          f'outside its limits [{lower:g}, {upper:g}]')
+            self.indices.append(info[0])
+            self.targets.append(target)
+            self.efforts.append(effort if effort > 0.0 else DEFAULT_MAX_EFFORT)
 
 
 class JointMotors:
@@ -36,8 +93,8 @@ class JointMotors:
     Args:
         client, body: the PyBullet client and body.
         controlled: PyBullet joint indices of the controlled joints, command order.
-        held: PyBullet joint indices of the held joints.
-        efforts: the largest torque or force [N·m, N] of each controlled then held joint.
+        efforts: the largest torque or force [N·m, N] of each controlled joint.
+        held: the held joints.
         dynamics: the whole robot's dynamics, in the order controlled then held.
         gravity_compensation: compensate gravity inside the effort limits (see above).
 
@@ -46,19 +103,19 @@ class JointMotors:
         gravity_compensation: whether gravity is compensated.
     """
 
-    def __init__(self, client: int, body: int, controlled: List[int], held: List[int],
-                 efforts: np.ndarray, dynamics: RobotDynamics, gravity_compensation: bool):
+    def __init__(self, client: int, body: int, controlled: List[int], efforts: np.ndarray,
+                 held: HeldJoints, dynamics: RobotDynamics, gravity_compensation: bool):
         self._client = client
         self._body = body
         self._controlled = list(controlled)
-        self._held = list(held)
+        self._held = list(held.indices)
         self._all = self._controlled + self._held
         self._dof = len(controlled)
-        self._efforts = np.asarray(efforts, dtype=float)
+        self._efforts = np.concatenate([efforts, held.efforts])
         self._controlled_efforts = self._efforts[:self._dof].tolist()
         self._dynamics = dynamics
         self.gravity_compensation = bool(gravity_compensation)
-        self.held_targets = [0.0] * len(held)
+        self.held_targets = list(held.targets)
         self._torque_mode = False
         # The torques the next (or last) step applies besides the motors, controlled then held.
         self._applied = np.zeros(len(self._all))
@@ -69,6 +126,12 @@ class JointMotors:
         """``([q], [v])`` of every controlled then held joint (lists of floats)."""
         states = p.getJointStates(self._body, self._all, physicsClientId=self._client)
         return [state[0] for state in states], [state[1] for state in states]
+
+    def place(self, state: Tuple[Sequence[float], Sequence[float]]) -> None:
+        """Every controlled then held joint at ``([q], [v])`` (no checks)."""
+        positions, velocities = state
+        p.resetJointStatesMultiDof(self._body, self._all, [[q] for q in positions],
+                                   [[v] for v in velocities], physicsClientId=self._client)
 
     def read(self, count: int, stepped: bool) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions, velocities and efforts of the first ``count`` joints (controlled first).

@@ -57,10 +57,10 @@ from trajectory_ik.ros.robot_description import urdf_directory
 from trajectory_ik.ros.robot_description import within_joint_limits
 from trajectory_ik.ros.throttled_log import ThrottledWarnings
 from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.command_groups import ControlledJoints
 from trajectory_ik.sim.command_groups import DEFAULT_GROUP
+from trajectory_ik.sim.command_groups import default_positions
 from trajectory_ik.sim.command_intake import CommandIntake
-from trajectory_ik.sim.controlled_joints import ControlledJoints
-from trajectory_ik.sim.controlled_joints import default_positions
 from trajectory_ik.sim.drive_model import DriveSettings
 from trajectory_ik.sim.drive_model import FIGURES
 from trajectory_ik.sim.drive_model import with_preset
