@@ -27,13 +27,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from dataclasses import replace
-import math
 from typing import Optional, Sequence, Union
 
 import numpy as np
 
 from trajectory_ik.core.errors import SimulationError
 
+#: One number for every joint, or one per joint (a figure, a gain).
 Value = Union[float, Sequence[float]]
 
 
@@ -116,14 +116,28 @@ class DriveReading:
     velocities: np.ndarray
 
 
-def _per_joint(value: Value, dof: int, what: str) -> np.ndarray:
-    values = np.asarray(value, dtype=float).reshape(-1)
-    if values.size == 1:
-        values = np.full(dof, values[0])
-    if values.size != dof or not np.all(np.isfinite(values)) or np.any(values < 0.0):
-        raise SimulationError(f'{what} must be one number ≥ 0 or one per joint ({dof}), got '
-                              f'{np.asarray(value).tolist()}')
-    return values
+def per_joint(value: Value, dof: int, what: str) -> np.ndarray:
+    """One value per joint from a number or a list of ``dof`` numbers, each finite and ≥ 0.
+
+    (Drive figures, pliant gains.)
+
+    Raises:
+        SimulationError: on anything else (one sentence naming ``what``).
+    """
+    if isinstance(value, (bool, str)):
+        raise SimulationError(f'{what} must be a number or {dof} numbers, got {value!r}')
+    try:
+        result = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise SimulationError(f'{what} must be a number or {dof} numbers, got {value!r}') from None
+    if result.size == 1:
+        result = np.full(dof, result.item())
+    if result.shape != (dof,):
+        raise SimulationError(f'{what} needs one number or {dof} (one per joint), '
+                              f'got {result.size}')
+    if not np.all(np.isfinite(result)) or np.any(result < 0.0):
+        raise SimulationError(f'{what} must be finite and >= 0, got {result.tolist()}')
+    return result
 
 
 class DriveModel:
@@ -143,22 +157,19 @@ class DriveModel:
         self.settings = settings
         self.dof = dof
         self._dt = time_step
-        rate = float(settings.drive_rate)
-        if not (math.isfinite(rate) and rate >= 0.0) or not (
-                math.isfinite(settings.state_delay) and settings.state_delay >= 0.0):
-            raise SimulationError('drive_rate and state_delay must be numbers ≥ 0, got '
-                                  f'{settings.drive_rate!r} and {settings.state_delay!r}')
+        rate = float(per_joint(settings.drive_rate, 1, 'drive_rate')[0])
+        state_delay = float(per_joint(settings.state_delay, 1, 'state_delay')[0])
         self.steps_per_state = max(1, int(round(1.0 / (rate * time_step)))) if rate > 0 else 1
-        self._command_delay = np.round(_per_joint(settings.command_delay, dof, 'command_delay')
+        self._command_delay = np.round(per_joint(settings.command_delay, dof, 'command_delay')
                                        / time_step).astype(int)
-        self._state_delay = int(round(settings.state_delay / time_step))
-        tau = _per_joint(settings.velocity_time_constant, dof, 'velocity_time_constant')
+        self._state_delay = int(round(state_delay / time_step))
+        tau = per_joint(settings.velocity_time_constant, dof, 'velocity_time_constant')
         with np.errstate(divide='ignore'):
             # Over a step the lag closes this share of the gap at its end, and on average:
             self._alpha = np.where(tau > 0.0, -np.expm1(-time_step / np.maximum(tau, 1e-300)),
                                    1.0)
             self._mean_alpha = np.where(tau > 0.0, 1.0 - self._alpha * tau / time_step, 1.0)
-        self._resolution = _per_joint(settings.encoder_resolution, dof, 'encoder_resolution')
+        self._resolution = per_joint(settings.encoder_resolution, dof, 'encoder_resolution')
         self._commands = np.zeros((int(self._command_delay.max()) + 1, dof))
         self._states = [(0.0, np.zeros(dof), np.zeros(dof))] * (self._state_delay + 1)
         self._held = np.zeros(dof)       # the command the drive sampled last

@@ -55,7 +55,7 @@ from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.sim.arm_simulation import ArmSimulation
 from trajectory_ik.sim.arm_simulation import iteration_count
 from trajectory_ik.sim.arm_simulation import one_of
-from trajectory_ik.sim.pliant.soft_joints import Gain
+from trajectory_ik.sim.drive_model import Value
 from trajectory_ik.sim.pliant.soft_joints import SoftJoints
 
 #: Where the offset torque comes from.
@@ -99,7 +99,7 @@ class PliantDrive:
         SimulationError: on invalid options.
     """
 
-    def __init__(self, sim: ArmSimulation, *, stiffness: Gain = 50.0, damping: Gain = 20.0,
+    def __init__(self, sim: ArmSimulation, *, stiffness: Value = 50.0, damping: Value = 20.0,
                  offset_source: str = 'test_simulation', test_iterations: int = 100,
                  warm_start: bool = True):
         self.sim = sim
@@ -130,7 +130,7 @@ class PliantDrive:
         """D [N·m·s/rad] per joint."""
         return self.soft.damping
 
-    def configure(self, *, stiffness: Optional[Gain] = None, damping: Optional[Gain] = None,
+    def configure(self, *, stiffness: Optional[Value] = None, damping: Optional[Value] = None,
                   offset_source: Optional[str] = None,
                   test_iterations: Optional[int] = None,
                   warm_start: Optional[bool] = None) -> None:

@@ -29,38 +29,15 @@ Units: radians, seconds, newton-metres. Vectors are in command order.
 """
 from __future__ import annotations
 
-from typing import Callable, Optional, Sequence, Union
+from typing import Callable, Optional
 
 import numpy as np
 
-from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.sim.drive_model import per_joint
+from trajectory_ik.sim.drive_model import Value
 
-#: One gain for every joint, or one per joint.
-Gain = Union[float, Sequence[float]]
 #: ``solve(diagonal, y)``: (M + diag(diagonal))⁻¹ y, with M = M(q_n) the joint-space inertia.
 InertiaSolve = Callable[[np.ndarray, np.ndarray], np.ndarray]
-
-
-def gains(value, dof: int, what: str) -> np.ndarray:
-    """One gain per joint from a number or a list of ``dof`` numbers, each finite and ≥ 0.
-
-    Raises:
-        SimulationError: on anything else (one sentence naming ``what``).
-    """
-    if isinstance(value, (bool, str)):
-        raise SimulationError(f'{what} must be a number or {dof} numbers, got {value!r}')
-    try:
-        result = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise SimulationError(f'{what} must be a number or {dof} numbers, got {value!r}') from None
-    if result.ndim == 0:
-        result = np.full(dof, float(result))
-    if result.shape != (dof,):
-        raise SimulationError(f'{what} needs one number or {dof} (one per joint), '
-                              f'got {result.size}')
-    if not np.all(np.isfinite(result)) or np.any(result < 0.0):
-        raise SimulationError(f'{what} must be finite and >= 0, got {result.tolist()}')
-    return result
 
 
 class SoftJoints:
@@ -82,15 +59,16 @@ class SoftJoints:
         self.damping = np.zeros(dof)
         self._g = np.zeros(dof)
 
-    def set_gains(self, stiffness: Optional[Gain] = None,
-                  damping: Optional[Gain] = None) -> None:
+    def set_gains(self, stiffness: Optional[Value] = None,
+                  damping: Optional[Value] = None) -> None:
         """Change K, D or both (None keeps one).
 
         Raises:
             SimulationError: on an invalid gain (then neither changes).
         """
-        new_k = self.stiffness if stiffness is None else gains(stiffness, self.dof, 'stiffness')
-        new_d = self.damping if damping is None else gains(damping, self.dof, 'damping')
+        new_k = (self.stiffness if stiffness is None
+                 else per_joint(stiffness, self.dof, 'stiffness'))
+        new_d = self.damping if damping is None else per_joint(damping, self.dof, 'damping')
         self.stiffness, self.damping = new_k, new_d
         self._g = new_d + self._dt * new_k                    # G = D + Δt·K
 
