@@ -28,8 +28,8 @@ from trajectory_ik.sim.lockstep_handshake import LockstepHandshake
 from trajectory_ik.sim.pacing import MAX_CATCH_UP
 from trajectory_ik.sim.pacing import Pacing
 from trajectory_ik.sim.pliant.reference import ReferenceTrack
+from trajectory_ik.sim.pliant.reference import RejoinFilter
 from trajectory_ik.sim.pliant.reference import Sample
-from trajectory_ik.sim.pliant.rejoin_filter import RejoinFilter
 
 LEFT = [f'left_joint_a{i}' for i in range(1, 8)]
 RIGHT = [f'right_joint_a{i}' for i in range(1, 8)]

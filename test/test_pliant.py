@@ -32,7 +32,7 @@ from trajectory_ik.ros.conversions import vector_array
 from trajectory_ik.ros.ik_controller import IKControllerNode
 from trajectory_ik.sim import ArmSimulation
 from trajectory_ik.sim import PliantDrive
-from trajectory_ik.sim.pliant.read_delay import ReadDelay
+from trajectory_ik.sim.pliant.reference import ReadDelay
 from unsynchronised_harness import ClockModel
 from unsynchronised_harness import run_unsynchronised
 from unsynchronised_harness import WALL_START_S
@@ -220,8 +220,9 @@ def test_after_stalls_of_either_process_pliant_tracks_as_well_as_the_stiff_servo
 
     Soft joints alone would take the best part of a second to undo the jump between where the
     reference was extrapolated to and where it resumes (about 3 mm RMS here, 5× the stiff
-    servos'); the target that re-joins it (:mod:`trajectory_ik.sim.pliant.rejoin_filter`) with the
-    controller's own extrapolation keeps the pliant arm within the stiff servos' error.
+    servos'); the target that re-joins it
+    (:class:`trajectory_ik.sim.pliant.reference.RejoinFilter`) with the controller's own
+    extrapolation keeps the pliant arm within the stiff servos' error.
     """
     busy = ClockModel(stall_probability=0.003, stall_s=0.06)
     for seed in (0, 1):
@@ -236,7 +237,7 @@ def test_at_any_phase_of_the_two_timers_pliant_tracks_as_the_stiff_servos(arm7):
     ROS timers keep their grids, so the phase between the controller's and the simulator's
     stays what it was at start, anywhere within a period, and with it the age of the state the
     controller reads. The follower measures that age
-    (:mod:`trajectory_ik.sim.pliant.read_delay`) and
+    (:class:`trajectory_ik.sim.pliant.reference.ReadDelay`) and
     leads the reference by it: the pliant hand is as good as the stiff servos at every phase
     (with a lead of one period instead, it was 2–4× worse at some).
     """

@@ -21,7 +21,7 @@ clock they are closest to:
 
 On the wall clock, τ is the wall time at the step's end. The drive does not follow the
 reference there itself but a target that re-joins it by a stiff second-order law whose
-acceleration it feeds forward (:mod:`.rejoin_filter`): after a stall of either process (a
+acceleration it feeds forward (:class:`RejoinFilter`, below): after a stall of either process (a
 loaded machine) the reference resumes somewhere else than where it was extrapolated to, or the
 simulator finds it well ahead, and soft joints left to correct that jump would take the best
 part of a second; the target takes it up in about 30 ms with the arm on it.
@@ -36,6 +36,47 @@ reference is stale (none for ``command_timeout``, wall time), and does not follo
 further than :data:`REFERENCE_JUMP_RAD` from the arm (a controller that has not yet noticed a
 reset). ROS-free.
 
+The re-join (:class:`RejoinFilter`): the wall-clock target, re-joined smoothly
+------------------------------------------------------------------------------
+Soft joints correct a deviation from their target only at the gains' own pace (K = 50 N·m/rad
+and D = 20 N·m·s/rad take about D/K = 0.4 s): what makes them track like stiff ones is the
+offset torque, which feeds the target's acceleration forward. So the target must be a motion
+the arm can follow, with the acceleration that gets it there. On the wall clock the reference
+is not one: after a stall of either process it resumes somewhere else than where it was
+extrapolated to, and fed as it is, that jump either kicks the arm (its "acceleration" spikes)
+or stays in the arm for the best part of a second (not fed).
+
+:class:`RejoinFilter` gives the drive a target x that follows the reference r by a stiff,
+critically damped second-order law with the reference's own acceleration fed forward,
+
+    ẍ = a_r + ω_n² (θ_r − x) + 2 ω_n (ω_r − ẋ),
+
+integrated once per step (semi-implicit Euler, the errors taken after a_r's own step). When r
+is smooth and x is on it, x = r exactly; a jump is taken up in a few 1/ω_n, by a motion whose
+acceleration the offset feeds forward, so the arm stays on x.
+(Pushes still meet the soft joints: x does not depend on where the arm is.)
+
+The read delay (:class:`ReadDelay`): a wall-clock lead, when the controller reads a state
+-----------------------------------------------------------------------------------------
+In real time a pliant arm is driven to the reference at the time the controller will *read*
+the state of the step, not at the step's own time: the controller's tracking error compares
+its reference at its tick with the newest state it has then, which is that much older. Stiff
+velocity servos get the same for free, from their feedback on the measured joints (the arm
+ends up leading by the measurement's age, so what the controller measures is on its
+reference). The age is not one period: the simulator's and the controller's timers each keep
+their own grid, so it is the phase between the two grids plus the transport time, anywhere
+between about zero and a period and a half, and fixed for as long as both run. A lead of
+the wrong size is a constant error of the hand's speed times the difference.
+
+:class:`ReadDelay` measures it from what the simulator has anyway: when it started and
+published each step, and the controller's references, stamped for its tick time plus its
+period. From the stamps: the controller's period and tick times; so, for each reference, the
+newest step whose state the controller had at its tick, and how long before the tick that
+step started. The lead is the median of those ages over the recent references. A state is
+taken to reach the controller :data:`STATE_TRANSIT_S` after its publication: the simulator
+cannot see when it does, and a reference's transport is no measure of it (it includes the
+controller's own tick before it publishes). ROS-free; times are wall-clock (system) seconds.
+
 Units: radians, seconds.
 """
 from __future__ import annotations
@@ -48,8 +89,6 @@ import numpy as np
 
 from trajectory_ik.sim.command_groups import CommandGroup
 from trajectory_ik.sim.pliant.drive import PliantDrive
-from trajectory_ik.sim.pliant.read_delay import ReadDelay
-from trajectory_ik.sim.pliant.rejoin_filter import RejoinFilter
 
 #: A reference further than this from the arm is not followed [rad].
 REFERENCE_JUMP_RAD = 0.5
@@ -187,6 +226,112 @@ def _hermite(first: Sample, second: Sample, tau: float) -> Tuple[np.ndarray, np.
     omega = ((d00 * first.theta + d01 * second.theta) / span + d10 * first.omega
              + d11 * second.omega)
     return theta, omega
+
+
+#: ω_n of the re-join [rad/s]: a jump is 80 % taken up in 3/ω_n (30 ms), 95 % in 60 ms.
+REJOIN_FREQUENCY = 100.0
+
+
+class RejoinFilter:
+    """Second-order tracking of a reference by the target (see the module docstring).
+
+    Args:
+        time_step: the simulator's Δt [s].
+        natural_frequency: ω_n [rad/s].
+    """
+
+    def __init__(self, time_step: float, natural_frequency: float = REJOIN_FREQUENCY):
+        self._dt = time_step
+        self._kp = natural_frequency * natural_frequency
+        self._kd = 2.0 * natural_frequency
+        self.theta: Optional[np.ndarray] = None
+        self.omega: Optional[np.ndarray] = None
+
+    def reset(self) -> None:
+        """Forget the target: the next :meth:`step` starts on the reference."""
+        self.theta = self.omega = None
+
+    def step(self, theta: np.ndarray, omega: np.ndarray,
+             acceleration: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The target at the end of this step, for the reference (θ_r, ω_r, a_r) there.
+
+        Returns:
+            ``(theta, omega, acceleration)`` of the target: where it is, how fast it moves and
+            the acceleration that took it there this step (the drive's feedforward).
+        """
+        if self.theta is None:
+            self.theta, self.omega = np.array(theta, dtype=float), np.array(omega, dtype=float)
+            return self.theta.copy(), self.omega.copy(), np.zeros_like(self.theta)
+        dt = self._dt
+        # Where the reference's own acceleration alone takes the target this step; the
+        # correction acts on what is left, so a target on a smooth reference stays on it.
+        omega_fed = self.omega + dt * acceleration
+        theta_fed = self.theta + dt * omega_fed
+        correction = self._kp * (theta - theta_fed) + self._kd * (omega - omega_fed)
+        self.omega = omega_fed + dt * correction
+        self.theta = theta_fed + dt * dt * correction
+        return self.theta.copy(), self.omega.copy(), acceleration + correction
+
+
+#: References further apart than this are not consecutive ticks [s].
+MAX_TICK_GAP_S = 0.1
+#: How many recent steps, references and ages are kept.
+STEPS_KEPT = 64
+AGES_KEPT = 256
+#: The lead is re-estimated after this many new ages (a median costs; the phase drifts slowly).
+REESTIMATE_EVERY = 32
+#: How long a state takes from the simulator to a waiting controller on one machine [s].
+STATE_TRANSIT_S = 0.0001
+
+
+class ReadDelay:
+    """How long after a step starts the controller reads the state it makes.
+
+    Args:
+        default: the lead until there is an estimate [s] (one period of the simulator).
+
+    Attributes:
+        lead: the current estimate [s].
+    """
+
+    def __init__(self, default: float):
+        self.default = float(default)
+        self.lead = self.default
+        self._step_starts = np.full(STEPS_KEPT, -math.inf)
+        self._published = np.full(STEPS_KEPT, math.inf)
+        self._next_step = 0
+        self._periods = np.full(AGES_KEPT, np.nan)
+        self._ages = np.full(AGES_KEPT, np.nan)
+        self._next = 0
+        self._period: Optional[float] = None
+        self._last_stamp: Optional[float] = None
+
+    def stepped(self, started: float, published: float) -> None:
+        """A step started at ``started`` and its state was published at ``published`` [s]."""
+        self._step_starts[self._next_step] = started
+        self._published[self._next_step] = published
+        self._next_step = (self._next_step + 1) % STEPS_KEPT
+
+    def reference(self, stamp: float) -> None:
+        """A reference stamped ``stamp`` arrived [s].
+
+        The stamp is the controller's tick time plus its period (what the reference is for).
+        """
+        last, self._last_stamp = self._last_stamp, stamp
+        if last is None or not 0.0 < stamp - last <= MAX_TICK_GAP_S:
+            return
+        k = self._next
+        self._next = (k + 1) % AGES_KEPT
+        self._periods[k] = stamp - last
+        if self._period is None:
+            self._period = stamp - last
+        tick = stamp - self._period
+        had = self._published <= tick - STATE_TRANSIT_S   # the states the controller had then
+        self._ages[k] = tick - float(self._step_starts[had].max()) if had.any() else np.nan
+        if self._next % REESTIMATE_EVERY == 0:
+            self._period = float(np.nanmedian(self._periods))
+            if not np.all(np.isnan(self._ages)):
+                self.lead = float(np.nanmedian(self._ages))
 
 
 class PliantFollower:
