@@ -15,6 +15,7 @@ from typing import Dict, Optional
 import numpy as np
 
 from trajectory_ik.core import TrajectoryError
+from trajectory_ik.demo.recording import add_path
 
 
 def spin_for(executor, seconds: float, condition=None) -> bool:
@@ -25,10 +26,6 @@ def spin_for(executor, seconds: float, condition=None) -> bool:
         if condition is not None and condition():
             return True
     return condition is None
-
-
-def _stamp_seconds(stamp) -> float:
-    return round(stamp.sec + 1e-9 * stamp.nanosec, 6)
 
 
 class ControllerClient:
@@ -59,19 +56,13 @@ class ControllerClient:
         self.statuses: Dict[int, dict] = {}
         self._sent = 0
         node.create_subscription(Path, f'/{name}/reference_path',
-                                 lambda m: self._on_path(m, self.reference), 10)
+                                 lambda m: add_path(m, self.reference), 10)
         node.create_subscription(Path, f'/{name}/executed_path',
-                                 lambda m: self._on_path(m, self.executed), 10)
+                                 lambda m: add_path(m, self.executed), 10)
         node.create_subscription(DiagnosticStatus, f'/{name}/trajectory_status',
                                  self._on_status, STATUS_QOS)
         self.publisher = node.create_publisher(MultiDOFJointTrajectory, f'/{name}/trajectory',
                                                10)
-
-    @staticmethod
-    def _on_path(msg, into: dict) -> None:
-        for pose in msg.poses:
-            p = pose.pose.position
-            into[_stamp_seconds(pose.header.stamp)] = np.array([p.x, p.y, p.z])
 
     def _on_status(self, msg) -> None:
         values = {kv.key: kv.value for kv in msg.values}

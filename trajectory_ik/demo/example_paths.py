@@ -17,6 +17,8 @@ DEFAULT_AXES = ((0.0, 1.0, 0.0), (0.0, 0.0, 1.0))   # the y-z plane, in front of
 
 def _arc_length_profile(length: float, speed: float, ramp: float, sample_period: float):
     """s(t) and ds/dt along a path of ``length``: cosine speed ramps, then cruise."""
+    if speed <= 0 or sample_period <= 0:
+        raise ValueError('speed and sample_period must be positive')
     ramp = min(ramp, length / speed)  # short paths: ramp up and straight down
     cruise = max(0.0, (length - speed * ramp) / speed)  # each ramp covers speed·ramp/2
     duration = 2.0 * ramp + cruise
@@ -40,8 +42,6 @@ def _arc_length_profile(length: float, speed: float, ramp: float, sample_period:
 
 def _sample(shape: Callable, length: float, start, axes, speed, ramp, sample_period):
     """Sample a unit-speed-parametrised closed shape (s in [0, length]) in the plane."""
-    if speed <= 0 or sample_period <= 0:
-        raise ValueError('speed and sample_period must be positive')
     e1, e2 = (np.asarray(a, dtype=float) / np.linalg.norm(a) for a in axes)
     times, s, v = _arc_length_profile(length, speed, ramp, sample_period)
     uv, duv = shape(s)
@@ -107,8 +107,6 @@ def square(start: Sequence[float], *, side: float = 0.1, speed: float = 0.2,
 def line(start: Sequence[float], end: Sequence[float], *, speed: float = 0.2,
          ramp: float = 0.5, sample_period: float = 0.02):
     """A straight line from ``start`` to ``end`` (unlike the others, it does not come back)."""
-    if speed <= 0 or sample_period <= 0:
-        raise ValueError('speed and sample_period must be positive')
     start, end = np.asarray(start, dtype=float), np.asarray(end, dtype=float)
     length = float(np.linalg.norm(end - start))
     direction = (end - start) / length if length > 0 else np.zeros(3)

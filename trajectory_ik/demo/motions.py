@@ -48,14 +48,15 @@ class Push:
     def messages(self, began: float) -> list:
         """The two WrenchStamped messages of a trajectory that began at ``began`` [s]."""
         from geometry_msgs.msg import WrenchStamped
-        from rclpy.time import Time
+
+        from trajectory_ik.ros.conversions import seconds_to_time
 
         start, end = WrenchStamped(), WrenchStamped()
         start.wrench.force.x, start.wrench.force.y, start.wrench.force.z = (
             float(f) for f in self.force)
         for msg, at in ((start, self.start), (end, self.end)):
             msg.header.frame_id = self.link
-            msg.header.stamp = Time(nanoseconds=int(round((began + at) * 1e9))).to_msg()
+            msg.header.stamp = seconds_to_time(began + at)
         return [start, end]
 
     def describe(self) -> str:

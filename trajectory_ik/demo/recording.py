@@ -17,6 +17,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from trajectory_ik.core import RecordingError
+from trajectory_ik.ros.conversions import time_to_seconds
+from trajectory_ik.ros.conversions import vector_array
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 PATH_TYPE = 'nav_msgs/msg/Path'
@@ -50,8 +52,10 @@ def _mcap_file(path: str) -> str:
     return path
 
 
-def _stamp(header) -> float:
-    return header.stamp.sec + 1e-9 * header.stamp.nanosec
+def add_path(msg, into: dict) -> None:
+    """Add a nav_msgs/Path's poses to ``into``: stamp [s, to the µs] -> position (3,) [m]."""
+    for pose in msg.poses:
+        into[round(time_to_seconds(pose.header.stamp), 6)] = vector_array(pose.pose.position)
 
 
 @dataclass
@@ -108,18 +112,15 @@ class RecordedRun:
                         if names is None:
                             names = list(msg.name)
                         if list(msg.name) == names and len(msg.position) == len(names):
-                            stamps.append(_stamp(msg.header))
+                            stamps.append(time_to_seconds(msg.header.stamp))
                             positions.append(np.asarray(msg.position, dtype=float))
                     elif kind == WRENCH_TYPE:
-                        pushes.append((_stamp(msg.header), msg.header.frame_id, np.array(
-                            [msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z])))
+                        pushes.append((time_to_seconds(msg.header.stamp), msg.header.frame_id,
+                                       vector_array(msg.wrench.force)))
                     elif kind == PATH_TYPE:
                         if msg.poses:
                             frames[topic] = msg.header.frame_id
-                        poses = paths.setdefault(topic, {})
-                        for pose in msg.poses:
-                            p = pose.pose.position
-                            poses[round(_stamp(pose.header), 6)] = np.array([p.x, p.y, p.z])
+                        add_path(msg, paths.setdefault(topic, {}))
                     elif topic.endswith(DESCRIPTION_TOPIC_SUFFIX) and urdf_xml is None:
                         urdf_xml = msg.data
         except Exception as exc:   # OSError, the mcap libraries' errors: all unreadable

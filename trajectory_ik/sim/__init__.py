@@ -8,22 +8,17 @@ handshake with a controller), :class:`DriveSettings` (drives that answer late an
 """
 from trajectory_ik.sim.arm_simulation import ArmSimulation
 from trajectory_ik.sim.command_groups import command_groups
-from trajectory_ik.sim.command_groups import CommandGroup
 from trajectory_ik.sim.command_groups import group_chains
 from trajectory_ik.sim.drive_model import DRIVE_PRESETS
-from trajectory_ik.sim.drive_model import DriveReading
 from trajectory_ik.sim.drive_model import DriveSettings
 from trajectory_ik.sim.drive_model import with_preset
 from trajectory_ik.sim.meshes import prepare_for_pybullet
 from trajectory_ik.sim.obstacles import SimulatedObstacles
 from trajectory_ik.sim.pliant.drive import PliantDrive
-from trajectory_ik.sim.pliant.drive import PliantStep
 from trajectory_ik.sim.pliant.reference import PliantFollower
 from trajectory_ik.sim.rendering import ArmRenderer
 from trajectory_ik.sim.rendering import CameraView
-from trajectory_ik.sim.robot_dynamics import RobotDynamics
 
-__all__ = ['ArmRenderer', 'ArmSimulation', 'CameraView', 'CommandGroup', 'DRIVE_PRESETS',
-           'DriveReading', 'DriveSettings', 'PliantDrive', 'PliantFollower', 'PliantStep',
-           'RobotDynamics', 'SimulatedObstacles', 'command_groups', 'group_chains',
-           'prepare_for_pybullet', 'with_preset']
+__all__ = ['ArmRenderer', 'ArmSimulation', 'CameraView', 'DRIVE_PRESETS', 'DriveSettings',
+           'PliantDrive', 'PliantFollower', 'SimulatedObstacles', 'command_groups',
+           'group_chains', 'prepare_for_pybullet', 'with_preset']

@@ -151,8 +151,6 @@ class ArmSimulation:
         self.time, self.steps = 0.0, 0
         self._stepped = False
         self.drive = None
-        if drive is not None and not drive.ideal:
-            self.drive = DriveModel(drive, self.dof, self._time_step)
         self._replicas: weakref.WeakSet = weakref.WeakSet()
         try:
             urdf_xml, dropped = without_missing_visuals(model.urdf_xml, urdf_directory)
@@ -168,10 +166,11 @@ class ArmSimulation:
             loading.configure_physics(client, self._time_step, self._solver_iterations, solver)
             p.setGravity(*self._gravity, physicsClientId=client)
             self._load(client, urdf_xml, held_positions or {}, gravity_compensation, files)
+            self.reset()
+            self.set_drive(drive)
         except BaseException:
             self.close()
             raise
-        self.reset()
 
     def _load(self, client: int, urdf_xml: str, held_positions: Mapping[str, float],
               gravity_compensation: bool, files: List[str]) -> None:
@@ -183,10 +182,9 @@ class ArmSimulation:
         """
         model, names = self.model, self.joint_names
         massless = {link for link, mass in model.tree.link_masses().items() if not mass > 0.0}
-        robot = loading.load_robot(client, urdf_xml, robot_name=model.robot_name,
+        robot = loading.load_robot(client, urdf_xml, files, robot_name=model.robot_name,
                                    massless_links=massless,
                                    velocity_limits=self.limits.velocity.tolist())
-        files.append(robot.urdf_file)
         missing = [name for name in names if name not in robot.movable_joints]
         if missing:
             raise SimulationError(f'PyBullet did not load the joints {missing} as movable')

@@ -52,11 +52,7 @@ class ExternalWrenches:
         Raises:
             SimulationError: if the link is unknown or the vectors are not three finite numbers.
         """
-        if link_name not in self._link_index:
-            raise SimulationError(f"cannot apply a wrench to '{link_name}': the robot has no "
-                                  f'such link (links: {", ".join(self._link_index)})')
-        force = finite_vector3(force, 'the external force')
-        torque = finite_vector3(torque, 'the external torque')
+        force, torque = self._checked(link_name, force, torque)
         if not force.any() and not torque.any():
             self.active.pop(link_name, None)
         else:
@@ -70,13 +66,18 @@ class ExternalWrenches:
             SimulationError: at once, if the link is unknown or the vectors are not three
                 finite numbers.
         """
-        if link_name not in self._link_index:
-            self.set(link_name, force, torque)   # raises, saying why
-        force = finite_vector3(force, 'the external force')
-        torque = finite_vector3(torque, 'the external torque')
+        force, torque = self._checked(link_name, force, torque)
         self._scheduled.append((float(start_time), next(self._received), link_name, force,
                                 torque))
         self._scheduled.sort(key=lambda entry: entry[:2])
+
+    def _checked(self, link_name: str, force, torque) -> Tuple[np.ndarray, np.ndarray]:
+        """``(force, torque)`` for a link of the robot, or a SimulationError saying why not."""
+        if link_name not in self._link_index:
+            raise SimulationError(f"cannot apply a wrench to '{link_name}': the robot has no "
+                                  f'such link (links: {", ".join(self._link_index)})')
+        return (finite_vector3(force, 'the external force'),
+                finite_vector3(torque, 'the external torque'))
 
     def start_due(self, time: float) -> None:
         """Put in force, in time order, the scheduled wrenches due by ``time`` [s]."""

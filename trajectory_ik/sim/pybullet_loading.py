@@ -32,7 +32,7 @@ from dataclasses import field
 import os
 import re
 import tempfile
-from typing import Dict, List, Optional
+from typing import Dict, List
 
 import pybullet as p
 
@@ -65,7 +65,6 @@ class LoadedRobot:
     Attributes:
         client: the PyBullet physics client id.
         body: the body id.
-        urdf_file: the temporary URDF file PyBullet read (deleted on release).
         link_index: PyBullet link index by link name (the root link is −1).
         link_names: every link, root first.
         joint_index: PyBullet joint index by joint name (joint i moves link i).
@@ -75,7 +74,6 @@ class LoadedRobot:
 
     client: int
     body: int
-    urdf_file: str
     link_index: Dict[str, int]
     link_names: List[str]
     joint_index: Dict[str, int]
@@ -100,15 +98,6 @@ def connect(gui: bool = False) -> int:
     return client
 
 
-def release_file(urdf_file: Optional[str]) -> None:
-    """Delete a temporary URDF file, if there is one, ignoring failures."""
-    if urdf_file:
-        try:
-            os.remove(urdf_file)
-        except OSError:
-            pass
-
-
 def release(client: int, files: List[str]) -> None:
     """Disconnect a physics client and delete its temporary URDF files, ignoring failures."""
     try:
@@ -116,7 +105,10 @@ def release(client: int, files: List[str]) -> None:
     except p.error:  # already disconnected (e.g. the GUI window was closed)
         pass
     for urdf_file in files:
-        release_file(urdf_file)
+        try:
+            os.remove(urdf_file)
+        except OSError:
+            pass
 
 
 def configure_physics(client: int, time_step: float, solver_iterations: int,
@@ -131,13 +123,14 @@ def configure_physics(client: int, time_step: float, solver_iterations: int,
                                     physicsClientId=client)
 
 
-def load_robot(client: int, urdf_xml: str, *, robot_name: str, massless_links: set,
-               velocity_limits: List[float]) -> LoadedRobot:
+def load_robot(client: int, urdf_xml: str, files: List[str], *, robot_name: str,
+               massless_links: set, velocity_limits: List[float]) -> LoadedRobot:
     """Load ``urdf_xml`` (meshes already resolved) into ``client`` with the fix-ups above.
 
     Args:
         client: a connected physics client, configured (:func:`configure_physics`).
         urdf_xml: the URDF text, every mesh filename an absolute path PyBullet reads.
+        files: where the temporary file PyBullet reads it from is noted (for :func:`release`).
         robot_name: for error sentences.
         massless_links: links the URDF gives no mass.
         velocity_limits: the finite URDF velocity limits [rad/s, m/s] (for the speed clamp).
@@ -147,6 +140,7 @@ def load_robot(client: int, urdf_xml: str, *, robot_name: str, massless_links: s
             its importer said).
     """
     handle, urdf_file = tempfile.mkstemp(prefix='trajectory_ik_', suffix='.urdf')
+    files.append(urdf_file)
     with os.fdopen(handle, 'w', encoding='utf-8') as stream:
         # One element per line: PyBullet's importer refuses some descriptions written on one
         # long line ("XML_ERROR_PARSING_ATTRIBUTE") that it reads broken into lines.
@@ -157,11 +151,10 @@ def load_robot(client: int, urdf_xml: str, *, robot_name: str, massless_links: s
                               baseOrientation=(0.0, 0.0, 0.0, 1.0), useFixedBase=True,
                               flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=client)
     except p.error as exc:
-        os.remove(urdf_file)
         words = _last_words(said[0] if said else '')
         raise SimulationError(f"PyBullet cannot load the URDF of '{robot_name}': {exc}"
                               + (f' (its importer said: {words})' if words else '')) from None
-    robot = _tables(client, body, urdf_file)
+    robot = _tables(client, body)
     clamp = max([MIN_JOINT_VELOCITY_CLAMP] + [10.0 * v for v in velocity_limits])
     fixed_frames, light_links = [], []
     for name, index in robot.link_index.items():
@@ -187,7 +180,7 @@ def load_robot(client: int, urdf_xml: str, *, robot_name: str, massless_links: s
     return robot
 
 
-def _tables(client: int, body: int, urdf_file: str) -> LoadedRobot:
+def _tables(client: int, body: int) -> LoadedRobot:
     """Names ↔ PyBullet indices. Link i is the child of joint i; the root link is −1."""
     root_name = p.getBodyInfo(body, physicsClientId=client)[0].decode()
     link_index, link_names = {root_name: -1}, [root_name]
@@ -200,7 +193,7 @@ def _tables(client: int, body: int, urdf_file: str) -> LoadedRobot:
         link_names.append(link)
         if info[2] in SINGLE_DOF_TYPES:
             movable.append(name)
-    return LoadedRobot(client=client, body=body, urdf_file=urdf_file, link_index=link_index,
+    return LoadedRobot(client=client, body=body, link_index=link_index,
                        link_names=link_names, joint_index=joint_index, movable_joints=movable)
 
 
