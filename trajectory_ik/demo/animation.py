@@ -32,9 +32,9 @@ from trajectory_ik.core.c_output import captured_c_output
 from trajectory_ik.demo.recording import RecordedRun
 
 with captured_c_output():   # PyBullet prints its build banner when it is first imported
-    from trajectory_ik.sim.link_poses import se3_of
     from trajectory_ik.sim import ArmRenderer
     from trajectory_ik.sim import CameraView
+    from trajectory_ik.sim.pybullet_loading import se3_of
 
 #: The camera of each robot's demo animation, by the name of the demo's robot.
 CAMERAS: Dict[str, CameraView] = {

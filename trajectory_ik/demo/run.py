@@ -149,21 +149,16 @@ class DemoOptions:
         return os.path.join(self.output, 'animation.mcap') if self.animation else None
 
 
-def ros_domain() -> int:
-    """Stay on this machine, in a domain of our own unless the caller chose one."""
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50))
-    return int(os.environ['ROS_DOMAIN_ID'])
-
-
 def begin(options: DemoOptions, banner: str) -> int:
     """Make the output folder, drop an earlier run's animation recording, say what starts.
 
     Returns:
-        The ROS domain the run is in (:func:`ros_domain`).
+        The ROS domain the run is in: this machine only, in a domain of our own unless the
+        caller chose one.
     """
     os.makedirs(options.output, exist_ok=True)
-    domain = ros_domain()
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    domain = int(os.environ.setdefault('ROS_DOMAIN_ID', str(150 + os.getpid() % 50)))
     recording = options.recording
     if recording and not options.record and os.path.exists(recording):
         os.remove(recording)   # the animation's recording of an earlier run

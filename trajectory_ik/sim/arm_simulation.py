@@ -5,9 +5,9 @@
 joints are those of one chain (a :class:`~trajectory_ik.core.robot_model.RobotModel`) or of
 several (two arms, an arm and a torso: ``chains``, in command order); every other movable joint
 is *held* at a position of its own (``held_positions``; :class:`.joint_motors.HeldJoints`).
-The robot's parts: its body (:mod:`.pybullet_loading`), the drives of its controlled and held
-joints (:mod:`.joint_motors`), the whole robot's dynamics (:mod:`.robot_dynamics`), link poses
-(:mod:`.link_poses`) and external wrenches (:mod:`.external_wrenches`).
+The robot's parts: its body and link poses (:mod:`.pybullet_loading`), the drives of its
+controlled and held joints (:mod:`.joint_motors`), the whole robot's dynamics
+(:mod:`.robot_dynamics`) and external wrenches (:mod:`.external_wrenches`).
 
 In velocity mode each controlled joint has a velocity servo whose target is the command
 (clipped to the URDF velocity limit) and whose torque, gravity compensation included, stays
@@ -29,7 +29,7 @@ while :meth:`~ArmSimulation.joint_state` and :meth:`~ArmSimulation.tip_pose` sta
 
 Units: metres, radians, seconds, kilograms, newtons. Vectors are in command order, the order of
 :attr:`ArmSimulation.joint_names`. Poses are ``(position (3,), quaternion (x, y, z, w))`` of URDF
-link frames in the model's ``base_frame`` (:mod:`.link_poses`).
+link frames in the model's ``base_frame`` (:class:`.pybullet_loading.LoadedRobot`).
 """
 from __future__ import annotations
 
@@ -55,9 +55,8 @@ from trajectory_ik.sim.external_wrenches import finite_vector3
 from trajectory_ik.sim.joint_motors import DEFAULT_MAX_EFFORT
 from trajectory_ik.sim.joint_motors import HeldJoints
 from trajectory_ik.sim.joint_motors import JointMotors
-from trajectory_ik.sim.link_poses import LinkPoses
-from trajectory_ik.sim.link_poses import Pose
 from trajectory_ik.sim.meshes import prepare_for_pybullet
+from trajectory_ik.sim.pybullet_loading import Pose
 from trajectory_ik.sim.robot_dynamics import RobotDynamics
 
 SOLVERS = loading.SOLVERS
@@ -132,7 +131,7 @@ class ArmSimulation:
         self.model = model
         urdf_directory = urdf_directory or getattr(model, 'urdf_directory', None)
         chains = list(chains) if chains else [model]
-        if chains[0].urdf_xml != model.urdf_xml:
+        if any(chain.urdf_xml != model.urdf_xml for chain in chains):
             raise SimulationError('every chain must be of the same robot description')
         self._joints = ControlledJoints(chains)
         self.chains, self.joint_names = self._joints.chains, self._joints.joint_names
@@ -148,8 +147,6 @@ class ArmSimulation:
         self.initial_positions = self._joints.positions(
             default_positions(chains) if initial_positions is None else initial_positions,
             'initial_positions')
-        self.time, self.steps = 0.0, 0
-        self._stepped = False
         self.drive = None
         self._replicas: weakref.WeakSet = weakref.WeakSet()
         try:
@@ -183,12 +180,12 @@ class ArmSimulation:
         model, names = self.model, self.joint_names
         massless = {link for link, mass in model.tree.link_masses().items() if not mass > 0.0}
         robot = loading.load_robot(client, urdf_xml, files, robot_name=model.robot_name,
-                                   massless_links=massless,
+                                   base_frame=model.base_frame, massless_links=massless,
                                    velocity_limits=self.limits.velocity.tolist())
         missing = [name for name in names if name not in robot.movable_joints]
         if missing:
             raise SimulationError(f'PyBullet did not load the joints {missing} as movable')
-        self._body, self.link_names = robot.body, robot.link_names
+        self._robot, self._body, self.link_names = robot, robot.body, robot.link_names
         self.held_joint_names = [name for name in robot.movable_joints if name not in names]
         held = HeldJoints(robot, self.held_joint_names, held_positions)
         self.held_positions = dict(zip(held.names, held.targets))
@@ -203,7 +200,6 @@ class ArmSimulation:
         self._motors = JointMotors(client, robot.body, [robot.joint_index[n] for n in names],
                                    self._effort_limits, held, self.dynamics,
                                    gravity_compensation)
-        self._poses = LinkPoses(client, robot.body, robot.link_index, model.base_frame)
         self.wrenches = ExternalWrenches(robot.link_index)
 
     def _require_open(self) -> int:
@@ -421,7 +417,7 @@ class ArmSimulation:
 
     def _advance(self, client: int) -> None:
         """Apply the external wrenches, step the physics once and count the step."""
-        self.wrenches.apply(client, self._body, self._poses)
+        self.wrenches.apply(self._robot)
         p.stepSimulation(physicsClientId=client)
         self.steps += 1
         self.time = self.steps * self._time_step
@@ -509,7 +505,7 @@ class ArmSimulation:
             SimulationError: if the robot has no such link.
         """
         self._require_open()
-        return self._poses.pose(link_name)
+        return self._robot.pose(link_name)
 
     def tip_pose(self) -> Pose:
         """Pose of the model's ``tip_frame`` in ``base_frame`` (see :meth:`link_pose`)."""

@@ -142,13 +142,11 @@ class ControlledJoints:
         limits: their :class:`~trajectory_ik.core.robot_model.JointLimits`.
 
     Raises:
-        SimulationError: chains of different descriptions, or a joint in two chains.
+        SimulationError: a joint in two chains.
     """
 
     def __init__(self, chains: Sequence[RobotModel]):
         self.chains = list(chains)
-        if any(chain.urdf_xml != self.chains[0].urdf_xml for chain in self.chains):
-            raise SimulationError('every chain must be of the same robot description')
         self.joint_names = [name for chain in self.chains for name in chain.joint_names]
         self.dof = len(self.joint_names)
         if len(set(self.joint_names)) != self.dof:

@@ -15,7 +15,7 @@ import numpy as np
 import pybullet as p
 
 from trajectory_ik.core.errors import SimulationError
-from trajectory_ik.sim.link_poses import LinkPoses
+from trajectory_ik.sim.pybullet_loading import LoadedRobot
 
 
 def finite_vector3(value, what: str) -> np.ndarray:
@@ -90,10 +90,11 @@ class ExternalWrenches:
         self.active.clear()
         self._scheduled.clear()
 
-    def apply(self, client: int, body: int, poses: LinkPoses) -> None:
-        """Apply the wrenches for the coming step."""
+    def apply(self, robot: LoadedRobot) -> None:
+        """Apply the wrenches to ``robot`` for the coming step."""
         for link, (force, torque) in self.active.items():
             index = self._link_index[link]
-            p.applyExternalForce(body, index, force, poses.world(index).translation, p.WORLD_FRAME,
-                                 physicsClientId=client)
-            p.applyExternalTorque(body, index, torque, p.WORLD_FRAME, physicsClientId=client)
+            p.applyExternalForce(robot.body, index, force, robot.world(index).translation,
+                                 p.WORLD_FRAME, physicsClientId=robot.client)
+            p.applyExternalTorque(robot.body, index, torque, p.WORLD_FRAME,
+                                  physicsClientId=robot.client)

@@ -24,9 +24,9 @@ import pybullet as p
 from trajectory_ik.core.collision.obstacles import Obstacle
 from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.sim.arm_simulation import ArmSimulation
-from trajectory_ik.sim.link_poses import Pose
-from trajectory_ik.sim.link_poses import pose_of
-from trajectory_ik.sim.link_poses import se3_of
+from trajectory_ik.sim.pybullet_loading import Pose
+from trajectory_ik.sim.pybullet_loading import pose_of
+from trajectory_ik.sim.pybullet_loading import se3_of
 
 _RGBA = (0.85, 0.2, 0.2, 0.6)
 

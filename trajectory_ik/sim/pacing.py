@@ -31,11 +31,6 @@ class Pacing:
         self.restart(steps, real_time_factor)
 
     @property
-    def real_time_factor(self) -> float:
-        """Simulated seconds per wall second (0: as fast as possible)."""
-        return self._rtf
-
-    @property
     def timer_period(self) -> float:
         """The wall period [s] of the timer that drives the steps (0: as often as it can)."""
         return self._dt / self._rtf if self._rtf > 0.0 else 0.0

@@ -2,8 +2,14 @@
 
 :func:`load_robot` connects a physics client (never PyBullet's global default one), sets the
 time step and the solver, loads the URDF with a fixed base at the origin (the world frame is
-the URDF root link's frame) and returns a :class:`LoadedRobot`: the client, the body and the
-name ↔ index tables.
+the URDF root link's frame) and returns a :class:`LoadedRobot`: the client, the body, the
+name ↔ index tables and the link poses.
+
+Link poses are expressed in the model's ``base_frame`` in double precision. PyBullet reports
+link frames in the world (the URDF root link's frame, where the robot is loaded) in single
+precision, about 1e-7 m and rad; the frame algebra here is Pinocchio's SE3 in double precision
+(PyBullet's own ``multiplyTransforms`` and ``invertTransform`` would add single-precision
+rounding on top). Quaternions are (x, y, z, w), as ROS and PyBullet write them.
 
 Fix-ups, and why:
 
@@ -27,13 +33,13 @@ told in :attr:`LoadedRobot.notes`, once each, in this package's words.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from dataclasses import field
 import os
 import re
 import tempfile
-from typing import Dict, List
+from typing import List, Sequence, Tuple
 
+import numpy as np
+import pinocchio as pin
 import pybullet as p
 
 from trajectory_ik.core.c_output import captured_c_output
@@ -49,6 +55,21 @@ SOLVERS = {'iterative': p.CONSTRAINT_SOLVER_LCP_SI, 'direct': p.CONSTRAINT_SOLVE
 _BETWEEN_ELEMENTS = re.compile(r'>\s*<')
 #: Joint types with one coordinate (revolute, continuous, prismatic in the URDF).
 SINGLE_DOF_TYPES = (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)
+#: ``(position (3,) [m], unit quaternion (x, y, z, w))``.
+Pose = Tuple[np.ndarray, np.ndarray]
+
+
+def se3_of(position: Sequence[float], quaternion: Sequence[float]) -> pin.SE3:
+    """The SE3 of a position and a quaternion (x, y, z, w), normalised in double precision."""
+    q = np.asarray(quaternion, dtype=float)
+    return pin.XYZQUATToSE3(np.concatenate([np.asarray(position, dtype=float),
+                                            q / np.linalg.norm(q)]))
+
+
+def pose_of(placement: pin.SE3) -> Pose:
+    """``(position, quaternion (x, y, z, w))`` of an SE3, as numpy arrays."""
+    xyzquat = pin.SE3ToXYZQUAT(placement)
+    return xyzquat[:3].copy(), xyzquat[3:].copy()
 
 
 def _last_words(text: str) -> str:
@@ -58,31 +79,79 @@ def _last_words(text: str) -> str:
     return lines[-1] if lines else ''
 
 
-@dataclass
 class LoadedRobot:
-    """A robot body in a physics client of its own, and its name ↔ index tables.
+    """A robot body in a physics client of its own: its name ↔ index tables, its link poses.
+
+    Args:
+        client, body: the PyBullet client and body.
+        base_frame: the link poses are expressed in.
 
     Attributes:
-        client: the PyBullet physics client id.
-        body: the body id.
-        link_index: PyBullet link index by link name (the root link is −1).
+        client, body: as given.
+        link_index: PyBullet link index by link name (the root link is −1; link i is the
+            child of joint i).
         link_names: every link, root first.
         joint_index: PyBullet joint index by joint name (joint i moves link i).
         movable_joints: joints with one coordinate, in PyBullet's order.
         notes: what the fix-ups changed, one sentence each (for a node to log once).
+
+    Raises:
+        SimulationError: if ``base_frame`` is not a link of the body.
     """
 
-    client: int
-    body: int
-    link_index: Dict[str, int]
-    link_names: List[str]
-    joint_index: Dict[str, int]
-    movable_joints: List[str]
-    notes: List[str] = field(default_factory=list)
+    def __init__(self, client: int, body: int, base_frame: str):
+        self.client, self.body = client, body
+        root_name = p.getBodyInfo(body, physicsClientId=client)[0].decode()
+        self.link_index, self.link_names = {root_name: -1}, [root_name]
+        self.joint_index, self.movable_joints = {}, []
+        self.notes: List[str] = []
+        for i in range(p.getNumJoints(body, physicsClientId=client)):
+            info = p.getJointInfo(body, i, physicsClientId=client)
+            name, link = info[1].decode(), info[12].decode()
+            self.joint_index[name] = i
+            self.link_index[link] = i
+            self.link_names.append(link)
+            if info[2] in SINGLE_DOF_TYPES:
+                self.movable_joints.append(name)
+        if base_frame not in self.link_index:
+            raise SimulationError(f"base_frame '{base_frame}' is not a link PyBullet loaded")
+        self._base_index = self.link_index[base_frame]
+        # PyBullet reports the base's inertial frame; the root link frame is that times the
+        # inverse of the inertial frame's placement in the link.
+        com_position, com_orientation = p.getBasePositionAndOrientation(
+            body, physicsClientId=client)
+        info = p.getDynamicsInfo(body, -1, physicsClientId=client)
+        self._root = (se3_of(com_position, com_orientation)
+                      * se3_of(info[3], info[4]).inverse())
+        # Poses in the root frame, which is the world's (to rounding): PyBullet's, as they are.
+        self._in_world = self._base_index < 0 and self._root.isIdentity(1e-15)
 
     def joint_info(self, name: str) -> tuple:
         """Return ``getJointInfo`` of a joint (limits at 8, 9; effort 10; velocity 11)."""
         return p.getJointInfo(self.body, self.joint_index[name], physicsClientId=self.client)
+
+    def world(self, index: int) -> pin.SE3:
+        """The URDF frame of link ``index`` in the world."""
+        if index < 0:
+            return self._root
+        state = p.getLinkState(self.body, index, computeForwardKinematics=True,
+                               physicsClientId=self.client)
+        return se3_of(state[4], state[5])
+
+    def pose(self, link_name: str) -> Pose:
+        """A link's URDF frame in ``base_frame``.
+
+        Raises:
+            SimulationError: if there is no such link.
+        """
+        index = self.link_index.get(link_name)
+        if index is None:
+            raise SimulationError(f"the robot has no link '{link_name}'")
+        if self._in_world and index >= 0:
+            state = p.getLinkState(self.body, index, computeForwardKinematics=True,
+                                   physicsClientId=self.client)
+            return np.array(state[4]), np.array(state[5])
+        return pose_of(self.world(self._base_index).actInv(self.world(index)))
 
 
 def connect(gui: bool = False) -> int:
@@ -124,7 +193,8 @@ def configure_physics(client: int, time_step: float, solver_iterations: int,
 
 
 def load_robot(client: int, urdf_xml: str, files: List[str], *, robot_name: str,
-               massless_links: set, velocity_limits: List[float]) -> LoadedRobot:
+               base_frame: str, massless_links: set,
+               velocity_limits: List[float]) -> LoadedRobot:
     """Load ``urdf_xml`` (meshes already resolved) into ``client`` with the fix-ups above.
 
     Args:
@@ -132,12 +202,13 @@ def load_robot(client: int, urdf_xml: str, files: List[str], *, robot_name: str,
         urdf_xml: the URDF text, every mesh filename an absolute path PyBullet reads.
         files: where the temporary file PyBullet reads it from is noted (for :func:`release`).
         robot_name: for error sentences.
+        base_frame: the link poses are expressed in.
         massless_links: links the URDF gives no mass.
         velocity_limits: the finite URDF velocity limits [rad/s, m/s] (for the speed clamp).
 
     Raises:
-        SimulationError: if PyBullet cannot load the URDF (one sentence, with the last thing
-            its importer said).
+        SimulationError: if ``base_frame`` is not a link of it, or PyBullet cannot load the
+            URDF (one sentence, with the last thing its importer said).
     """
     handle, urdf_file = tempfile.mkstemp(prefix='trajectory_ik_', suffix='.urdf')
     files.append(urdf_file)
@@ -154,7 +225,7 @@ def load_robot(client: int, urdf_xml: str, files: List[str], *, robot_name: str,
         words = _last_words(said[0] if said else '')
         raise SimulationError(f"PyBullet cannot load the URDF of '{robot_name}': {exc}"
                               + (f' (its importer said: {words})' if words else '')) from None
-    robot = _tables(client, body)
+    robot = LoadedRobot(client, body, base_frame)
     clamp = max([MIN_JOINT_VELOCITY_CLAMP] + [10.0 * v for v in velocity_limits])
     fixed_frames, light_links = [], []
     for name, index in robot.link_index.items():
@@ -178,23 +249,6 @@ def load_robot(client: int, urdf_xml: str, files: List[str], *, robot_name: str,
         robot.notes.append(f'links without mass on movable joints get {NEGLIGIBLE_MASS:g} kg '
                            f"(PyBullet would give each 1 kg): {', '.join(light_links)}")
     return robot
-
-
-def _tables(client: int, body: int) -> LoadedRobot:
-    """Names ↔ PyBullet indices. Link i is the child of joint i; the root link is −1."""
-    root_name = p.getBodyInfo(body, physicsClientId=client)[0].decode()
-    link_index, link_names = {root_name: -1}, [root_name]
-    joint_index, movable = {}, []
-    for i in range(p.getNumJoints(body, physicsClientId=client)):
-        info = p.getJointInfo(body, i, physicsClientId=client)
-        name, link = info[1].decode(), info[12].decode()
-        joint_index[name] = i
-        link_index[link] = i
-        link_names.append(link)
-        if info[2] in SINGLE_DOF_TYPES:
-            movable.append(name)
-    return LoadedRobot(client=client, body=body, link_index=link_index,
-                       link_names=link_names, joint_index=joint_index, movable_joints=movable)
 
 
 def joint_limit_notes(robot: LoadedRobot, controlled: List[str], velocity_limits,
