@@ -25,7 +25,9 @@ Units: seconds, hertz, radians (metres for prismatic joints).
 """
 from __future__ import annotations
 
+from dataclasses import astuple
 from dataclasses import dataclass
+from dataclasses import fields
 from dataclasses import replace
 from typing import Optional, Sequence, Union
 
@@ -59,9 +61,8 @@ class DriveSettings:
     @property
     def ideal(self) -> bool:
         """Whether the drives answer perfectly (nothing to model)."""
-        return not any(np.any(np.asarray(value, dtype=float) != 0.0) for value in (
-            self.command_delay, self.state_delay, self.velocity_time_constant,
-            self.encoder_resolution, self.drive_rate))
+        return not any(np.any(np.asarray(value, dtype=float) != 0.0)
+                       for value in astuple(self))
 
 
 #: The makers' public figures, and the ideal arm (docs/real_robots.md, "Drives").
@@ -78,8 +79,7 @@ DRIVE_PRESETS = {
                                  drive_rate=1000.0),
 }
 #: The figures a drive is made of, by name (arm_sim's parameters).
-FIGURES = ('command_delay', 'state_delay', 'velocity_time_constant', 'encoder_resolution',
-           'drive_rate')
+FIGURES = tuple(figure.name for figure in fields(DriveSettings))
 
 
 def with_preset(preset: str, **figures: Value) -> DriveSettings:

@@ -47,12 +47,6 @@ class SimulatedObstacles:
         self._obstacles: Dict[Tuple[str, int], Obstacle] = {}
         self._carried: List[Tuple[str, int]] = []   # obstacles in links other than the base
 
-    @property
-    def _client(self) -> int:
-        if self._sim.closed:
-            raise SimulationError('the simulation is closed')
-        return self._sim.client
-
     def _world_pose(self, obstacle: Obstacle) -> Pose:
         """Where an obstacle is in the world (the root link's frame), as its link is now.
 
@@ -66,7 +60,7 @@ class SimulatedObstacles:
                        * se3_of(obstacle.position, obstacle.orientation))
 
     def _create(self, obstacle: Obstacle) -> int:
-        client = self._client
+        client = self._sim.client
         if obstacle.shape == 'box':
             options = {'halfExtents': [0.5 * v for v in obstacle.size]}
             kind = p.GEOM_BOX
@@ -77,11 +71,9 @@ class SimulatedObstacles:
             options = {'radius': obstacle.size[0], 'height': obstacle.size[1]}
             kind = p.GEOM_CYLINDER
         collision = p.createCollisionShape(kind, physicsClientId=client, **options)
-        visual_options = dict(options)
-        if kind == p.GEOM_CYLINDER:
-            visual_options = {'radius': options['radius'], 'length': options['height']}
-        visual = p.createVisualShape(kind, rgbaColor=_RGBA, physicsClientId=client,
-                                     **visual_options)
+        # (A visual cylinder's height is its "length".)
+        visual = p.createVisualShape(kind, rgbaColor=_RGBA, physicsClientId=client, **{
+            'length' if name == 'height' else name: value for name, value in options.items()})
         position, orientation = self._world_pose(obstacle)
         body = p.createMultiBody(baseMass=0.0, baseCollisionShapeIndex=collision,
                                  baseVisualShapeIndex=visual, basePosition=position,
@@ -111,7 +103,7 @@ class SimulatedObstacles:
 
         Returns the obstacles left out (a frame the robot does not have), with the reason.
         """
-        client = self._client
+        client = self._sim.client
         wanted, rejected = {}, []
         for obstacle in obstacles:
             try:
@@ -145,7 +137,7 @@ class SimulatedObstacles:
         """Move the obstacles fixed in links other than the base to where those links are now."""
         if not self._carried:
             return
-        client = self._client
+        client = self._sim.client
         for key in self._carried:
             position, orientation = self._world_pose(self._obstacles[key])
             p.resetBasePositionAndOrientation(self.bodies[key], position, orientation,
@@ -157,7 +149,7 @@ class SimulatedObstacles:
         Returns ``(distance [m], obstacle key, arm link name)`` of the closest pair within
         ``within`` [m], or None when nothing is that close.
         """
-        client = self._client
+        client = self._sim.client
         best = None
         names = self._sim.link_names
         for key, body in self.bodies.items():
@@ -172,7 +164,7 @@ class SimulatedObstacles:
         Returns ``(obstacle key, arm link name, contact distance [m])`` for each contact point
         PyBullet's solver used (distance ≤ 0: touching or penetrating).
         """
-        client = self._client
+        client = self._sim.client
         names = self._sim.link_names
         out = []
         for key, body in self.bodies.items():
@@ -187,6 +179,6 @@ class SimulatedObstacles:
 
     def positions(self) -> Dict[Tuple[str, int], np.ndarray]:
         """Each obstacle body's position in the world [m], as PyBullet has it."""
-        client = self._client
+        client = self._sim.client
         return {key: np.array(p.getBasePositionAndOrientation(body, physicsClientId=client)[0])
                 for key, body in self.bodies.items()}

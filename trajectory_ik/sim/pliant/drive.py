@@ -1,7 +1,7 @@
 """Pliant tracking (the note's §7): soft joints that follow a virtual trajectory like stiff ones.
 
 Each physics step, :class:`PliantDrive` drives the controlled joints with soft joints (spring K,
-damper D per joint, :class:`SoftJoints`) toward the virtual trajectory θ_{n+1}, ω_{n+1} of the
+damper D per joint) toward the virtual trajectory θ_{n+1}, ω_{n+1} of the
 controller, plus an *offset* torque that a test simulation found, after Tokizaki, Tazaki,
 Mitake and Hasegawa, "Pliant motion" (SIGGRAPH 2009) and Springhead's implementation of it:
 
@@ -38,8 +38,8 @@ Pinocchio's RNEA of the whole robot instead, RNEA(q_n, v_n, (v* − v_n)/Δt) + 
 joint damping PyBullet applies explicitly); it agrees with a converged test simulation to
 ~1e-12 N·m.
 
-The soft joints (:class:`SoftJoints`): an implicit spring-damper, stable always
-------------------------------------------------------------------------------
+The soft joints: an implicit spring-damper, stable always
+--------------------------------------------------------
 Over a physics step, with e = θ − q and s = ω − v and an offset torque that already carries the
 arm along the virtual trajectory, the spring-damper torque τ_pd and the external joint torques
 τ_ext leave M(s_{n+1} − s_n) = −Δt (τ_pd + τ_ext), and the integrator e_{n+1} = e_n + Δt·s_{n+1}.
@@ -74,7 +74,7 @@ Units: radians, seconds, newton-metres. Vectors are in command order.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional, Sequence
+from typing import Optional, Sequence
 
 import numpy as np
 
@@ -87,70 +87,6 @@ from trajectory_ik.sim.drive_model import Value
 
 #: Where the offset torque comes from.
 OFFSET_SOURCES = ('test_simulation', 'inverse_dynamics')
-
-
-#: ``solve(diagonal, y)``: (M + diag(diagonal))⁻¹ y, with M = M(q_n) the joint-space inertia.
-InertiaSolve = Callable[[np.ndarray, np.ndarray], np.ndarray]
-
-
-class SoftJoints:
-    """A spring K and a damper D per joint, evaluated implicitly (see the module docstring).
-
-    Args:
-        dof: number of joints.
-        time_step: Δt [s].
-
-    Attributes:
-        stiffness: K [N·m/rad] per joint.
-        damping: D [N·m·s/rad] per joint.
-    """
-
-    def __init__(self, dof: int, time_step: float):
-        self.dof = dof
-        self._dt = time_step
-        self.stiffness = np.zeros(dof)
-        self.damping = np.zeros(dof)
-        self._g = np.zeros(dof)
-
-    def set_gains(self, stiffness: Optional[Value] = None,
-                  damping: Optional[Value] = None) -> None:
-        """Change K, D or both (None keeps one).
-
-        Raises:
-            SimulationError: on an invalid gain (then neither changes).
-        """
-        new_k = (self.stiffness if stiffness is None
-                 else per_joint(stiffness, self.dof, 'stiffness'))
-        new_d = self.damping if damping is None else per_joint(damping, self.dof, 'damping')
-        self.stiffness, self.damping = new_k, new_d
-        self._g = new_d + self._dt * new_k                    # G = D + Δt·K
-
-    @property
-    def active(self) -> bool:
-        """Whether any joint has a spring or a damper."""
-        return bool(self._g.any())
-
-    def torque(self, solve: InertiaSolve, error: np.ndarray, velocity_error: np.ndarray,
-               external: Optional[np.ndarray] = None) -> np.ndarray:
-        """The implicit spring-damper torque K e_{n+1} + D s_{n+1} for the step it causes.
-
-        Args:
-            solve: (M + diag(d))⁻¹ y at q_n (see :data:`InertiaSolve`).
-            error: θ_{n+1} − q_n − Δt v* [rad] (= θ_n − q_n when v* follows the trajectory).
-            velocity_error: ω_{n+1} − v* [rad/s].
-            external: τ_ext [N·m] known before the step, or None for none.
-
-        Returns:
-            τ_pd = M A⁻¹ (K e + G s + τ_ext) − τ_ext [N·m].
-        """
-        g = self._g
-        predicted = self.stiffness * error + self.damping * velocity_error
-        if not g.any():
-            return predicted
-        total = predicted if external is None else predicted + external
-        x = solve(self._dt * g, total)
-        # M A⁻¹ y = y − Δt G A⁻¹ y; minus τ_ext, that is:
-        return predicted - self._dt * g * x
 
 
 @dataclass
@@ -186,6 +122,10 @@ class PliantDrive:
         test_iterations: solver iterations of the test simulation (≥ 1).
         warm_start: start the test solver from the previous offset.
 
+    Attributes:
+        stiffness: K [N·m/rad] per joint.
+        damping: D [N·m·s/rad] per joint.
+
     Raises:
         SimulationError: on invalid options.
     """
@@ -197,7 +137,7 @@ class PliantDrive:
         self.dof = sim.dof
         self._dt = sim.time_step
         self._test: Optional[ArmSimulation] = None
-        self.soft = SoftJoints(self.dof, self._dt)
+        self.stiffness = self.damping = self._g = np.zeros(self.dof)
         self.offset_source = OFFSET_SOURCES[0]
         self.test_iterations = 100
         self.warm_start = True
@@ -210,16 +150,6 @@ class PliantDrive:
         self._last_offset: Optional[np.ndarray] = None    # the warm start of the next test
 
     # -- settings -------------------------------------------------------------------------------
-
-    @property
-    def stiffness(self) -> np.ndarray:
-        """K [N·m/rad] per joint."""
-        return self.soft.stiffness
-
-    @property
-    def damping(self) -> np.ndarray:
-        """D [N·m·s/rad] per joint."""
-        return self.soft.damping
 
     def configure(self, *, stiffness: Optional[Value] = None, damping: Optional[Value] = None,
                   offset_source: Optional[str] = None,
@@ -236,7 +166,11 @@ class PliantDrive:
                       else iteration_count(test_iterations, 'test_iterations'))
         if warm_start is not None and not isinstance(warm_start, (bool, np.bool_)):
             raise SimulationError(f'warm_start must be true or false, got {warm_start!r}')
-        self.soft.set_gains(stiffness, damping)
+        new_k = (self.stiffness if stiffness is None
+                 else per_joint(stiffness, self.dof, 'stiffness'))
+        new_d = self.damping if damping is None else per_joint(damping, self.dof, 'damping')
+        self.stiffness, self.damping = new_k, new_d
+        self._g = new_d + self._dt * new_k                    # G = D + Δt·K
         if warm_start is not None:
             self.warm_start = bool(warm_start)
         self.offset_source = source
@@ -340,17 +274,30 @@ class PliantDrive:
     def spring_damper(self, positions: np.ndarray, error: np.ndarray,
                       velocity_error: np.ndarray,
                       external: Optional[np.ndarray] = None) -> np.ndarray:
-        """The implicit spring-damper torque at ``positions`` (see :meth:`.SoftJoints.torque`)."""
+        """The implicit spring-damper torque K e_{n+1} + D s_{n+1} for the step it causes.
+
+        Args:
+            positions: q_n, the controlled joints' positions [rad].
+            error: θ_{n+1} − q_n − Δt v* [rad] (= θ_n − q_n when v* follows the trajectory).
+            velocity_error: ω_{n+1} − v* [rad/s].
+            external: τ_ext [N·m] known before the step, or None for none.
+
+        Returns:
+            τ_pd = M A⁻¹ (K e + G s + τ_ext) − τ_ext [N·m] (the module docstring).
+        """
         return self._spring_damper(self._whole(np.asarray(positions, dtype=float))[0], error,
                                    velocity_error, external)
 
     def _spring_damper(self, q_all: np.ndarray, error: np.ndarray, velocity_error: np.ndarray,
                        external: Optional[np.ndarray]) -> np.ndarray:
-        if not self.soft.active:       # K = D = 0: no spring-damper (and no M to compute)
+        g = self._g
+        if not g.any():       # K = D = 0: no spring-damper (and no M to compute)
             return np.zeros(self.dof)
-        dynamics = self.sim.dynamics
-        return self.soft.torque(lambda diagonal, y: dynamics.solve_inertia(q_all, diagonal, y),
-                                error, velocity_error, external)
+        predicted = self.stiffness * error + self.damping * velocity_error
+        total = predicted if external is None else predicted + external
+        x = self.sim.dynamics.solve_inertia(q_all, self._dt * g, total)   # A⁻¹ y
+        # M A⁻¹ y = y − Δt G A⁻¹ y; minus τ_ext, that is:
+        return predicted - self._dt * g * x
 
     # -- the step -------------------------------------------------------------------------------
 
