@@ -53,15 +53,6 @@ IGNORED_ELEMENTS = ('gazebo', 'transmission', 'ros2_control')
 CONVERSION_VERSION = b'trajectory_ik-meshes-2'
 
 
-def default_cache_dir() -> str:
-    """Where converted meshes are kept: ``$XDG_CACHE_HOME/trajectory_ik/meshes``.
-
-    ``~/.cache`` when ``XDG_CACHE_HOME`` is not set.
-    """
-    base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
-    return os.path.join(base, 'trajectory_ik', 'meshes')
-
-
 def _is_binary_stl(path: str) -> bool:
     """Whether an STL file is binary: 80-byte header, triangle count, 50 bytes a triangle."""
     size = os.path.getsize(path)
@@ -86,7 +77,7 @@ def convert_to_obj(path: str, cache_dir: Optional[str] = None, *,
                    what: str = 'the mesh') -> str:
     """Convert a mesh file to an OBJ file PyBullet reads, once; return the OBJ's path.
 
-    The OBJ goes into ``cache_dir`` (default :func:`default_cache_dir`) under a name made from
+    The OBJ goes into ``cache_dir`` (default: see :func:`_usable_cache_dir`) under a name made from
     the file name and a SHA-256 of its content, and is reused when it is already there. All
     the file's triangle meshes are joined, each placed by its scene transform; a COLLADA
     file's unit is applied, so the OBJ is in metres.
@@ -139,8 +130,13 @@ def convert_to_obj(path: str, cache_dir: Optional[str] = None, *,
 
 
 def _usable_cache_dir(cache_dir: Optional[str]) -> str:
-    """``cache_dir`` (or the default) created; a per-user temporary one if that fails."""
-    directory = cache_dir or default_cache_dir()
+    """``cache_dir`` created; a per-user temporary one if that fails.
+
+    By default converted meshes are kept in ``$XDG_CACHE_HOME/trajectory_ik/meshes``
+    (``~/.cache`` when ``XDG_CACHE_HOME`` is not set).
+    """
+    base = os.environ.get('XDG_CACHE_HOME') or os.path.join(os.path.expanduser('~'), '.cache')
+    directory = cache_dir or os.path.join(base, 'trajectory_ik', 'meshes')
     try:
         os.makedirs(directory, exist_ok=True)
         if os.access(directory, os.W_OK):
@@ -168,7 +164,7 @@ def prepare_for_pybullet(urdf_xml: str, urdf_directory: Optional[str] = None,
         urdf_xml: the URDF text.
         urdf_directory: the directory of the URDF file, where relative filenames start
             (default: the current working directory).
-        cache_dir: where converted meshes are kept (default :func:`default_cache_dir`).
+        cache_dir: where converted meshes are kept (default: see :func:`convert_to_obj`).
 
     Returns:
         The URDF text for PyBullet.
