@@ -9,7 +9,7 @@ that; without it each period's jitter carries over, and the phase wanders. Runs
 like that are not repeatable, so tests and the bench model them: :func:`run_unsynchronised`
 plays both timers as a discrete-event simulation on a pretend wall clock, with seeded jitter,
 stalls and latency, and the simulator side made of the parts the arm_sim node is made of
-(:class:`.pacing.Pacing`, :class:`.command_intake.CommandIntake` in velocity mode,
+(:class:`.pacing.Pacing`, :class:`.command_groups.CommandIntake` in velocity mode,
 :class:`.pliant_reference.PliantFollower` and :func:`.pliant_reference.pliant_step` in pliant
 mode). Deterministic for a seed.
 """
@@ -26,7 +26,7 @@ from trajectory_ik.sim import ArmSimulation
 from trajectory_ik.sim import command_groups
 from trajectory_ik.sim import PliantDrive
 from trajectory_ik.sim import PliantFollower
-from trajectory_ik.sim.command_intake import CommandIntake
+from trajectory_ik.sim.command_groups import CommandIntake
 from trajectory_ik.sim.pacing import Pacing
 from trajectory_ik.sim.pliant.reference import pliant_step
 

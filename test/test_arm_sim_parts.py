@@ -22,7 +22,7 @@ from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.sim import command_groups
 from trajectory_ik.sim import group_chains
 from trajectory_ik.sim import PliantFollower
-from trajectory_ik.sim.command_intake import CommandIntake
+from trajectory_ik.sim.command_groups import CommandIntake
 from trajectory_ik.sim.external_wrenches import ExternalWrenches
 from trajectory_ik.sim.lockstep_handshake import LockstepHandshake
 from trajectory_ik.sim.pacing import MAX_CATCH_UP

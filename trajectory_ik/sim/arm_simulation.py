@@ -1,10 +1,10 @@
 """PyBullet simulation of a robot driven by joint velocity commands (the ``arm_sim`` core).
 
-:class:`ArmSimulation` loads a robot's URDF into a physics client of its own
-(:mod:`.robot_body`), with a fixed base and an explicit time step, and steps it. The controlled
-joints are those of one chain (a :class:`~trajectory_ik.core.robot_model.RobotModel`) or of
-several (two arms, an arm and a torso: ``chains``, in command order); every other movable joint
-is *held* at a position of its own (``held_positions``; :class:`.joint_motors.HeldJoints`).
+:class:`ArmSimulation` loads a robot's URDF into a physics client of its own, with a fixed
+base and an explicit time step, and steps it. The controlled joints are those of one chain (a
+:class:`~trajectory_ik.core.robot_model.RobotModel`) or of several (two arms, an arm and a
+torso: ``chains``, in command order); every other movable joint is *held* at a position of its
+own (``held_positions``; :class:`.joint_motors.HeldJoints`).
 The robot's parts: its body and link poses (:mod:`.pybullet_loading`), the drives of its
 controlled and held joints (:mod:`.joint_motors`), the whole robot's dynamics
 (:mod:`.robot_dynamics`) and external wrenches (:mod:`.external_wrenches`).

@@ -2,7 +2,7 @@
 
 Wiring and the tick around :class:`~trajectory_ik.sim.arm_simulation.ArmSimulation`; what it
 is made of lives in ROS-free classes: the command groups' commands
-(:mod:`~trajectory_ik.sim.command_intake`), the lock-step handshake
+(:class:`~trajectory_ik.sim.command_groups.CommandIntake`), the lock-step handshake
 (:mod:`~trajectory_ik.sim.lockstep_handshake`), the joint references of pliant mode
 (:mod:`~trajectory_ik.sim.pliant.reference`), the pacing (:mod:`~trajectory_ik.sim.pacing`),
 the messages (:mod:`.arm_sim_messages`) and the robot from parameters (:mod:`.arm_sim_robot`).
@@ -57,10 +57,10 @@ from trajectory_ik.ros.robot_description import urdf_directory
 from trajectory_ik.ros.robot_description import within_joint_limits
 from trajectory_ik.ros.throttled_log import ThrottledWarnings
 from trajectory_ik.sim.arm_simulation import ArmSimulation
+from trajectory_ik.sim.command_groups import CommandIntake
 from trajectory_ik.sim.command_groups import ControlledJoints
 from trajectory_ik.sim.command_groups import DEFAULT_GROUP
 from trajectory_ik.sim.command_groups import default_positions
-from trajectory_ik.sim.command_intake import CommandIntake
 from trajectory_ik.sim.drive_model import DriveSettings
 from trajectory_ik.sim.drive_model import FIGURES
 from trajectory_ik.sim.drive_model import with_preset
