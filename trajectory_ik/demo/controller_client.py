@@ -102,7 +102,7 @@ class ControllerClient:
         Returns:
             ``reference`` and ``actual`` hand paths (N, 3) [m] until 0.3 s past its end, their
             ``times`` since ``began`` [s] and ``errors`` [m], its ``duration`` [s], ``length``
-            [m] and ``began`` (:mod:`.report` shows them).
+            [m] and ``began`` (:func:`.run.print_table` shows them).
         """
         stamps, reference, executed = self.pairs(began, began + times[-1] + 0.3)
         return dict(reference=reference, actual=executed, times=stamps - began,

@@ -17,6 +17,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 from trajectory_ik.core import RecordingError
+from trajectory_ik.demo.motions import WRENCH_TOPIC
 from trajectory_ik.ros.conversions import time_to_seconds
 from trajectory_ik.ros.conversions import vector_array
 
@@ -24,7 +25,6 @@ JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
 PATH_TYPE = 'nav_msgs/msg/Path'
 WRENCH_TYPE = 'geometry_msgs/msg/WrenchStamped'
 DESCRIPTION_TOPIC_SUFFIX = 'robot_description'
-WRENCH_TOPIC = 'arm_sim/external_wrench'
 
 
 def animation_topics(controllers: Sequence[str] = ('ik_controller',),
@@ -39,7 +39,7 @@ def animation_topics(controllers: Sequence[str] = ('ik_controller',),
     topics = ['robot_description', 'joint_states']
     for name in controllers:
         topics += [f'{name}/reference_path', f'{name}/executed_path']
-    return topics + ([WRENCH_TOPIC] if pushes else [])
+    return topics + ([WRENCH_TOPIC.lstrip('/')] if pushes else [])
 
 
 def _mcap_file(path: str) -> str:
