@@ -54,17 +54,6 @@ class CameraView:
     near: float = 0.05
     far: float = 10.0
 
-    def view_matrix(self) -> list:
-        """The view matrix for PyBullet (16 floats, column-major)."""
-        return p.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=list(self.target), distance=self.distance, yaw=self.yaw,
-            pitch=self.pitch, roll=0.0, upAxisIndex=2)
-
-    def projection_matrix(self) -> list:
-        """The projection matrix for PyBullet (16 floats, column-major)."""
-        return p.computeProjectionMatrixFOV(fov=self.fov, aspect=self.width / self.height,
-                                            nearVal=self.near, farVal=self.far)
-
 
 class ArmRenderer:
     """A robot in a headless PyBullet client, posed by joint name and photographed.
@@ -91,8 +80,13 @@ class ArmRenderer:
         # No gravity and never stepped: the simulation is only a posable, drawable body.
         self._sim = ArmSimulation(model, gravity=(0.0, 0.0, 0.0), urdf_directory=urdf_directory)
         self.joint_names = self._sim.joint_names + self._sim.held_joint_names
-        self._view = camera.view_matrix()
-        self._projection = camera.projection_matrix()
+        # PyBullet's view and projection matrices (16 floats each, column-major).
+        self._view = p.computeViewMatrixFromYawPitchRoll(
+            cameraTargetPosition=list(camera.target), distance=camera.distance, yaw=camera.yaw,
+            pitch=camera.pitch, roll=0.0, upAxisIndex=2)
+        self._projection = p.computeProjectionMatrixFOV(
+            fov=camera.fov, aspect=camera.width / camera.height, nearVal=camera.near,
+            farVal=camera.far)
         view = np.array(self._view, dtype=float).reshape(4, 4).T
         self._world_to_clip = np.array(self._projection, dtype=float).reshape(4, 4).T @ view
         self._world_to_eye = view
