@@ -32,10 +32,10 @@ from trajectory_ik.core.loop_response import LoopResponse
 from trajectory_ik.core.loop_response import ResponseEstimate
 from trajectory_ik.core.references.hand_reference import HandReference
 from trajectory_ik.core.references.hand_reference import Waypoints
-from trajectory_ik.core.references.pose_target import PoseTargetFollower
+from trajectory_ik.core.references.streamed import PoseTargetFollower
+from trajectory_ik.core.references.streamed import TwistJog
 from trajectory_ik.core.references.trajectory import HandState
 from trajectory_ik.core.references.trajectory import HandTrajectory
-from trajectory_ik.core.references.twist_jog import TwistJog
 from trajectory_ik.core.robot_model import JointLimits
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.tick_result import TickResult

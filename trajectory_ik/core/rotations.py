@@ -1,9 +1,10 @@
 """Rotations as the package passes them around, computed by Pinocchio.
 
 Quaternions are unit, in ROS order ``(x, y, z, w)`` (Pinocchio's ``coeffs()`` order too);
-rotation vectors are in radians; matrices rotate from the moving frame into the base frame.
-The compiled trajectory sampler (:mod:`.kernels.trajectory_sample`) has its own inlined
-quaternion product; everything else comes from here.
+rotation vectors are in radians (``pin.log3``, ``pin.exp3``, used as they are); matrices rotate
+from the moving frame into the base frame. The compiled trajectory sampler
+(:mod:`.kernels.trajectory_sample`) has its own inlined quaternion product; every conversion
+of a quaternion comes from here.
 """
 from __future__ import annotations
 
@@ -32,22 +33,7 @@ def rotation_from_quaternion(quaternion) -> np.ndarray:
     return pin.Quaternion(np.asarray(quaternion, dtype=float)).normalized().matrix()
 
 
-def rotation_vector(rotation: np.ndarray) -> np.ndarray:
-    """log3: the rotation vector [rad] of a rotation matrix (angle ≤ π)."""
-    return pin.log3(rotation)
-
-
-def rotation_of_vector(vector) -> np.ndarray:
-    """exp3: the rotation matrix of a rotation vector [rad]."""
-    return pin.exp3(np.asarray(vector, dtype=float))
-
-
 def angle_between(a, b) -> float:
     """The angle [rad] of the rotation from quaternion ``a`` to quaternion ``b`` (≤ π)."""
     return float(np.linalg.norm(pin.log3(rotation_from_quaternion(a).T
                                          @ rotation_from_quaternion(b))))
-
-
-def inverse_right_jacobian(vector) -> np.ndarray:
-    """Jlog3 at exp3(vector): maps a body angular velocity to the rotation vector's rate."""
-    return pin.Jlog3(rotation_of_vector(vector))

@@ -43,13 +43,12 @@ from trajectory_ik.core.loop_compensation import MAX_ELAPSED_PERIODS
 from trajectory_ik.core.references.hand_reference import fold_first_waypoint
 from trajectory_ik.core.references.hand_reference import HandReference
 from trajectory_ik.core.references.hand_reference import Waypoints
+from trajectory_ik.core.references.streamed import TwistJog
 from trajectory_ik.core.references.trajectory import HandState
 from trajectory_ik.core.references.trajectory import HandTrajectory
-from trajectory_ik.core.references.twist_jog import TwistJog
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.rotations import quaternion_from_rotation
 from trajectory_ik.core.rotations import rotation_from_quaternion
-from trajectory_ik.core.rotations import rotation_vector
 from trajectory_ik.core.tick_result import TickResult
 
 
@@ -417,7 +416,7 @@ class TrackingController:
         then = float(np.linalg.norm(reference.position - after.translation))
         if self.settings.track_orientation:
             def angle(a, b):
-                return ORIENTATION_LENGTH_M * float(np.linalg.norm(rotation_vector(a.T @ b)))
+                return ORIENTATION_LENGTH_M * float(np.linalg.norm(pin.log3(a.T @ b)))
             wanted = rotation_from_quaternion(reference.orientation)
             moved += angle(after.rotation, pose.rotation)
             now += angle(wanted, pose.rotation)

@@ -1,8 +1,8 @@
 """traj(t), the hand reference: where it comes from, and switching sources without a jump.
 
 One source at a time gives the reference: timed waypoints (:class:`~.trajectory.
-HandTrajectory`), a streamed target pose (:class:`~.pose_target.PoseTargetFollower`) or a
-jogging twist (:class:`~.twist_jog.TwistJog`). Each new source starts from the reference's
+HandTrajectory`), a streamed target pose (:class:`~.streamed.PoseTargetFollower`) or a
+jogging twist (:class:`~.streamed.TwistJog`). Each new source starts from the reference's
 present state (pose and velocity), so replacing one by another never makes the reference, and
 so the command, jump. A trajectory stamped to start later waits as *pending* and takes over at
 its start time.
@@ -23,10 +23,11 @@ from typing import Callable, Optional
 import numpy as np
 
 from trajectory_ik.core.errors import TrajectoryError
-from trajectory_ik.core.references.pose_target import PoseTargetFollower
+from trajectory_ik.core.references.streamed import PoseTargetFollower
+from trajectory_ik.core.references.streamed import StreamedReference
+from trajectory_ik.core.references.streamed import TwistJog
 from trajectory_ik.core.references.trajectory import HandState
 from trajectory_ik.core.references.trajectory import HandTrajectory
-from trajectory_ik.core.references.twist_jog import TwistJog
 from trajectory_ik.core.rotations import angle_between
 from trajectory_ik.core.rotations import quaternion_from_rotation
 
@@ -121,8 +122,8 @@ class HandReference:
     def sample(self, t: float) -> HandState:
         """The reference at time ``t`` [s]."""
         source = self.source
-        if isinstance(source, (PoseTargetFollower, TwistJog)):
-            t = max(t, source.time)   # a follower integrates forward only
+        if isinstance(source, StreamedReference):
+            t = max(t, source.time)   # it integrates forward only
         state = source.sample(t)
         if self._offset is _IDENTITY:
             return state
@@ -137,7 +138,7 @@ class HandReference:
             return True
         if self._holding:
             return False
-        if isinstance(source, (PoseTargetFollower, TwistJog)):
+        if isinstance(source, StreamedReference):
             return not source.reached()
         return source is not None and not source.finished(t)
 
@@ -165,19 +166,20 @@ class HandReference:
             start, build = self._pending
             self.install(build(start, self.sample(start)))
 
+    def _streaming(self, kind, t: float, limits: dict):
+        """The source as a ``kind`` of :class:`StreamedReference`: itself, or a new one now."""
+        if self._offset is not _IDENTITY or not isinstance(self.source, kind):
+            self.install(kind(self.sample(t), t, **limits))
+        self._pending = None
+        return self.source
+
     def follow_pose(self, t: float, position, orientation, limits: dict) -> None:
         """Stream a target pose (orientation None: keep it), approached within ``limits``."""
-        if self._offset is not _IDENTITY or not isinstance(self.source, PoseTargetFollower):
-            self.install(PoseTargetFollower(self.sample(t), t, **limits))
-        self._pending = None
-        self.source.set_target(position, orientation)
+        self._streaming(PoseTargetFollower, t, limits).set_target(position, orientation)
 
     def jog(self, t: float, linear, angular, limits: dict) -> None:
         """Move the reference at the twist (linear [m/s], angular [rad/s], base frame)."""
-        if self._offset is not _IDENTITY or not isinstance(self.source, TwistJog):
-            self.install(TwistJog(self.sample(t), t, **limits))
-        self._pending = None
-        self.source.set_twist(t, linear, angular)
+        self._streaming(TwistJog, t, limits).set_twist(t, linear, angular)
 
     def set_limits(self, follower_limits: dict, jog_limits: dict) -> None:
         """New limits for a streamed target or a jog in progress."""

@@ -16,13 +16,12 @@ import bisect
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from trajectory_ik.core.errors import TrajectoryError
 from trajectory_ik.core.kernels.trajectory_sample import sample_segment
 from trajectory_ik.core.rotations import angle_between
-from trajectory_ik.core.rotations import inverse_right_jacobian
 from trajectory_ik.core.rotations import rotation_from_quaternion
-from trajectory_ik.core.rotations import rotation_vector
 from trajectory_ik.core.values import finite_array
 from trajectory_ik.core.values import finite_time
 from trajectory_ik.core.values import unit_quaternions
@@ -229,7 +228,7 @@ class HandTrajectory:
         start = self._start.orientation
         quaternions = np.vstack([start, _short_way_signs(orientations, start)])
         rotations = np.array([rotation_from_quaternion(q) for q in quaternions])
-        phi = np.array([rotation_vector(a.T @ b) for a, b in zip(rotations[:-1], rotations[1:])])
+        phi = np.array([pin.log3(a.T @ b) for a, b in zip(rotations[:-1], rotations[1:])])
         if velocities is None:
             rates = np.einsum('nij,nj->ni', rotations[:-1], phi) / durations[:, None]
             velocities = np.vstack([_three_point_slopes(rates, durations), np.zeros(3)])
@@ -238,7 +237,7 @@ class HandTrajectory:
         body_end = np.einsum('nji,nj->ni', rotations[1:], knot_velocities[1:])
         h = durations[:, None]
         m0 = h * body_start
-        m1 = h * np.array([inverse_right_jacobian(v) @ w for v, w in zip(phi, body_end)])
+        m1 = h * np.array([pin.Jlog3(pin.exp3(v)) @ w for v, w in zip(phi, body_end)])
         coefficients = np.stack(
             [np.zeros_like(phi), m0, 3.0 * phi - 2.0 * m0 - m1, -2.0 * phi + m0 + m1], axis=1)
         return quaternions, rotations, coefficients
