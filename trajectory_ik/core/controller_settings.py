@@ -16,9 +16,8 @@ import numpy as np
 from trajectory_ik.core.declarations import PerJoint
 from trajectory_ik.core.declarations import setting
 from trajectory_ik.core.declarations import UNSET
+from trajectory_ik.core.differential_ik import DampingMode
 from trajectory_ik.core.loop_compensation import MODES as COMPENSATION_MODES
-
-DAMPING_MODES = ('constant', 'manipulability', 'singular_value')
 
 
 @dataclass(frozen=True)
@@ -36,7 +35,7 @@ class ControllerSettings:
         high=10.0)
     damping: str = setting(
         'constant', 'damping mode: constant | manipulability | singular_value',
-        choices=DAMPING_MODES)
+        choices=tuple(mode.value for mode in DampingMode))
     damping_threshold: float = setting(
         0.01, 'w₀ (manipulability) or σ₀ (singular_value): damping fades out above it',
         low=0.0, strict_low=True, high=100.0)

@@ -46,6 +46,10 @@ class DampingMode(str, enum.Enum):
 class IKSettings:
     """What shapes a step. Arrays are per joint, in command order.
 
+    The step reads these fields by name: any settings that have them shape it as well (the
+    tracking controller's :class:`~.controller_settings.ControllerSettings`, whose ``damping``
+    is the mode's value).
+
     Attributes:
         epsilon: ε of §4 (≥ 0).
         damping: a :class:`DampingMode` (or its value).

@@ -29,8 +29,6 @@ import pinocchio as pin
 
 from trajectory_ik.core.command_rate import CommandRate
 from trajectory_ik.core.controller_settings import ControllerSettings
-from trajectory_ik.core.differential_ik import DampingMode
-from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import solve_step
 from trajectory_ik.core.kernels.tick import encoder_steps
 from trajectory_ik.core.kernels.tick import hand_displacement
@@ -133,7 +131,6 @@ class TrackingController:
                                     self.settings.max_joint_jerk)
         self._previous_reference: Optional[HandState] = None
         self._blend_from: Optional[ControllerSettings] = None   # settings being faded out
-        self._made_ik_settings: list = []   # (settings, their IKSettings), newest first
         self._blend_start = 0.0
         self.time: Optional[float] = None
 
@@ -171,17 +168,18 @@ class TrackingController:
             self.settings = replace(self.settings, rest_pose=self.theta.copy())
         self.hold(t)
 
+    def _hand_at(self, q: np.ndarray) -> HandState:
+        """The hand f(q) at rest."""
+        pose = self.model.forward_kinematics(q)
+        return HandState.at_rest(pose.translation, quaternion_from_rotation(pose.rotation))
+
     def virtual_hand(self) -> HandState:
         """The virtual hand f(θ_n) at rest."""
-        pose = self.model.forward_kinematics(self.theta)
-        return HandState.at_rest(pose.translation.copy(), quaternion_from_rotation(pose.rotation))
+        return self._hand_at(self.theta)
 
     def measured_hand(self) -> Optional[HandState]:
         """The measured hand f(q_n) of the last tick at rest (None before the first)."""
-        if self.measured_joints is None:
-            return None
-        pose = self.model.forward_kinematics(self.measured_joints)
-        return HandState.at_rest(pose.translation.copy(), quaternion_from_rotation(pose.rotation))
+        return None if self.measured_joints is None else self._hand_at(self.measured_joints)
 
     def reference_moving(self, t: float) -> bool:
         """Whether the reference still moves at ``t`` (or a trajectory waits to start)."""
@@ -354,27 +352,15 @@ class TrackingController:
             task_jacobian[3:] *= s.orientation_weight
             delta_r[3:] *= s.orientation_weight
         lower, upper = self._step_bounds(s)
-        ik_settings = self._ik_settings(s)
-        ik = solve_step(task_jacobian, delta_r, self.theta, self.period, ik_settings,
-                        lower=lower, upper=upper)
+        # The settings are the IK step's too: it reads its own (IKSettings') fields by name.
+        ik = solve_step(task_jacobian, delta_r, self.theta, self.period, s, lower=lower,
+                        upper=upper)
         if self.collision_avoidance is not None:
             # No pair near: the same step object back. Else a step no closer than allowed.
             ik = self.collision_avoidance.constrain(
-                ik, task_jacobian, delta_r, self.theta, self.period, ik_settings, lower, upper,
+                ik, task_jacobian, delta_r, self.theta, self.period, s, lower, upper,
                 self.omega, s.max_joint_acceleration)
         return ik, step_shortfall(delta_r, jacobian, ik.delta_theta)
-
-    def _ik_settings(self, s: ControllerSettings) -> IKSettings:
-        """The IK step's share of ``s``, made once per (frozen) settings object, not per tick."""
-        for made_for, made in self._made_ik_settings:
-            if made_for is s:
-                return made
-        made = IKSettings(epsilon=s.epsilon, damping=DampingMode(s.damping),
-                          damping_threshold=s.damping_threshold, joint_weights=s.joint_weights,
-                          rest_pose=s.rest_pose, pullback_gain=s.pullback_gain)
-        # The present settings and, while a change blends in, the old ones.
-        self._made_ik_settings = [(s, made)] + self._made_ik_settings[:1]
-        return made
 
     def _step_bounds(self, s: ControllerSettings) -> tuple:
         """Return how far each joint may go this tick, as (lower, upper) positions.
@@ -519,23 +505,17 @@ class TrackingController:
         measured_at = self._measured_at
         rest_deadband(compensation.theta_at(stamp - lead, self.theta), q, self.omega,
                       self.period, self._encoder_step, measured_at)
-        scale, residual = joint_motion(
-            ik.delta_theta, self.omega, self.theta, q, limits.lower, limits.upper,
-            limits.velocity, self.period, acceleration, feedback_gain,
-            reference.position - pose.translation, jacobian,
-            measured_at, compensation.lag_gain(),
-            omega, theta_next, command)
+        # What both calls of joint_motion share: all but the step.
+        motion = (self.omega, self.theta, q, limits.lower, limits.upper, limits.velocity,
+                  self.period, acceleration, feedback_gain, reference.position - pose.translation,
+                  jacobian, measured_at, compensation.lag_gain(), omega, theta_next, command)
+        scale, residual = joint_motion(ik.delta_theta, *motion)
         if residual > REACH_CHECK_M and reference.resting and not self._brings_closer(
                 reference, pose, theta_next):
             # Rest where it is: the velocity brought to zero within the acceleration limit.
             speed = float(np.max(np.abs(self.omega))) if n else 0.0
             keep = max(0.0, 1.0 - acceleration * self.period / speed) if speed > 0.0 else 0.0
-            scale, residual = joint_motion(
-                self.omega * (keep * self.period), self.omega, self.theta, q, limits.lower,
-                limits.upper, limits.velocity, self.period, acceleration, feedback_gain,
-                reference.position - pose.translation, jacobian,
-                measured_at, compensation.lag_gain(),
-                omega, theta_next, command)
+            scale, residual = joint_motion(self.omega * (keep * self.period), *motion)
         self._send(command, q)
         if stamped:
             compensation.response.observe(stamp, q)
