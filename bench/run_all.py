@@ -5,7 +5,7 @@
 Sections (each measured in this one run, next to the baseline it is compared with):
 
 1. ``ik_step``: one IK step on the 7-DOF arm, position-only (3D) and 6D: ours vs. the plain
-   NumPy SVD implementation of the note's formulas (``trajectory_ik.core.reference_ik``, the
+   NumPy SVD implementation of the note's formulas (``differential_ik.reference_step``, the
    baseline) vs. pink (frame task + posture task, ``solve_ik``) vs. PyBullet's own
    ``calculateInverseKinematics`` (one iteration, a peer); and ours from θ and the target pose
    (``StepToward``: forward kinematics, the Jacobian and the step, what PyBullet's call
@@ -91,7 +91,7 @@ import rate_ratio  # noqa: E402
 import view_load  # noqa: E402
 
 from trajectory_ik.core import bundled_robots as bundled  # noqa: E402
-from trajectory_ik.core import reference_ik  # noqa: E402
+from trajectory_ik.core import differential_ik  # noqa: E402
 from trajectory_ik.core import IKSettings  # noqa: E402
 from trajectory_ik.core import solve_step  # noqa: E402
 from trajectory_ik.core import StepToward  # noqa: E402
@@ -350,9 +350,9 @@ def bench_ik_step(model, quick: bool) -> dict:
 
     def baseline(rows):
         def f(i):
-            return reference_ik.solve_step(jacobians[i % pool_size][:rows],
-                                           steps6[i % pool_size][:rows], poses[i % pool_size],
-                                           dt, settings, lower=lower, upper=upper)
+            return differential_ik.reference_step(
+                jacobians[i % pool_size][:rows], steps6[i % pool_size][:rows],
+                poses[i % pool_size], dt, settings, lower=lower, upper=upper)
         return f
 
     toward = StepToward(model, dt, settings, lower=lower, upper=upper)
@@ -411,19 +411,18 @@ def bench_ik_step(model, quick: bool) -> dict:
 
 def identity_check(model, count: int) -> dict:
     """Ours against the plain SVD implementation on random poses and settings."""
-    from trajectory_ik.core import differential_ik
     rng = np.random.default_rng(7)
     low = np.maximum(model.limits.lower, -2.8)
     high = np.minimum(model.limits.upper, 2.8)
     modes = list(differential_ik.DampingMode)
     out = {}
     fallback = []
-    reference = reference_ik.solve_step
+    reference = differential_ik.reference_step
 
     def counting(*args, **kwargs):   # solve_step falls back to the reference form through this
         fallback.append(1)
         return reference(*args, **kwargs)
-    reference_ik.solve_step = counting
+    differential_ik.reference_step = counting
     try:
         for rows in (3, 6):
             errors, others = [], []
@@ -458,7 +457,7 @@ def identity_check(model, count: int) -> dict:
                 'max_other_difference': float(np.max(others)),
                 'fast_path_fraction': 1.0 - len(fallback) / count}
     finally:
-        reference_ik.solve_step = reference
+        differential_ik.reference_step = reference
     return out
 
 

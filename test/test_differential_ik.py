@@ -12,15 +12,14 @@ from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import DampingMode
 from trajectory_ik.core import differential_ik
 from trajectory_ik.core import IKSettings
-from trajectory_ik.core import reference_ik
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import solve_step
 from trajectory_ik.core import step_toward
+from trajectory_ik.core.differential_ik import damping_in_use
+from trajectory_ik.core.differential_ik import reference_step
+from trajectory_ik.core.differential_ik import row_space_basis
 from trajectory_ik.core.kernels import ik_step
 from trajectory_ik.core.kernels import jit
-from trajectory_ik.core.reference_ik import damped_pseudo_inverse_svd
-from trajectory_ik.core.reference_ik import damping_in_use
-from trajectory_ik.core.reference_ik import null_space_projector
 
 RNG = np.random.default_rng(7)
 
@@ -43,12 +42,12 @@ def fast_path(request, monkeypatch):
 def svd_calls(monkeypatch):
     """Count how often solve_step falls back to the reference form."""
     calls = []
-    original = reference_ik.solve_step
+    original = differential_ik.reference_step
 
     def counting(*args, **kwargs):
         calls.append(args)
         return original(*args, **kwargs)
-    monkeypatch.setattr(reference_ik, 'solve_step', counting)
+    monkeypatch.setattr(differential_ik, 'reference_step', counting)
     return calls
 
 
@@ -61,9 +60,12 @@ def random_poses(model, count):
 @pytest.mark.parametrize('rows', [3, 6])
 @pytest.mark.parametrize('epsilon', [0.0, 0.02, 0.5])
 def test_svd_form_equals_mxm_solve_form(arm7, rows, epsilon):
+    """The reference (SVD) form's J#, column by column, is Jᵀ(JJᵀ + λ²I)⁻¹."""
     for q in random_poses(arm7, 5):
         jacobian = arm7.jacobian(q)[:rows]
-        expected = damped_pseudo_inverse_svd(jacobian, epsilon)
+        expected = np.column_stack([reference_step(
+            jacobian, delta_r, q, 0.001, IKSettings(epsilon=epsilon)).delta_theta
+            for delta_r in np.eye(rows)])
         # Jᵀ (J Jᵀ + λ² I)⁻¹ by an m×m solve (λ > 0 where J loses rank; not at these poses).
         gram = jacobian @ jacobian.T + epsilon ** 2 * np.eye(rows)
         np.testing.assert_allclose(np.linalg.solve(gram, jacobian).T, expected, atol=1e-9)
@@ -120,8 +122,10 @@ def test_pullback_never_moves_the_hand(arm7, epsilon):
         assert np.allclose(without.delta_theta, 0.0)
         assert np.linalg.norm(pulled.delta_theta) > 1e-4          # it does act (KDL #46)
         np.testing.assert_allclose(jacobian @ pulled.delta_theta, 0.0, atol=1e-12)
-        projector = null_space_projector(jacobian)
-        np.testing.assert_allclose(jacobian @ projector, 0.0, atol=1e-12)
+        _, s, vt = np.linalg.svd(jacobian)
+        basis = row_space_basis(s, vt)   # the projector I − J⁺J of the pullback
+        np.testing.assert_allclose(jacobian @ (np.eye(arm7.dof) - basis @ basis.T), 0.0,
+                                   atol=1e-12)
 
 
 @pytest.mark.usefixtures('fast_path')
@@ -202,7 +206,7 @@ def test_joint_locked_at_limit_and_others_compensate(arm7):
 
 # -- the fast path against the reference (SVD) form ----------------------------------------------
 
-_REFERENCE_STEP = reference_ik.solve_step   # not the one svd_calls counts
+_REFERENCE_STEP = reference_step   # not the one svd_calls counts
 
 
 def reference_solve_step(jacobian, delta_r, theta, dt, settings, lower=None, upper=None):
@@ -211,7 +215,8 @@ def reference_solve_step(jacobian, delta_r, theta, dt, settings, lower=None, upp
 
 def assert_same_step(step, expected, tolerance=2e-11):
     """Fast and plain steps agree: Δθ to ``tolerance`` of its size, λ and diagnostics closely."""
-    delta, damping, sigma_min, manipulability, locked = expected
+    delta, damping, locked = expected.delta_theta, expected.damping, expected.locked_joints
+    sigma_min, manipulability = expected.smallest_singular_value, expected.manipulability
     assert isinstance(step, differential_ik.IKStep)
     size = max(float(np.max(np.abs(delta))), 1e-300)
     assert np.max(np.abs(step.delta_theta - delta)) <= tolerance * size
@@ -250,7 +255,7 @@ def test_fast_step_equals_the_plain_svd_step(arm7, rows, svd_calls):
         step = solve_step(jacobian, delta_r, q, 0.001, settings, lower=lower, upper=upper)
         expected = reference_solve_step(jacobian, delta_r, q, 0.001, settings, lower, upper)
         assert_same_step(step, expected)
-        delta = expected[0]
+        delta = expected.delta_theta
         errors.append(np.max(np.abs(step.delta_theta - delta)) / np.max(np.abs(delta)))
     assert np.median(errors) < 1e-13 and np.percentile(errors, 99) < 5e-12
     assert len(svd_calls) < 0.5 * count   # the fast path did most of them
@@ -331,7 +336,8 @@ def test_fast_step_accepts_what_the_plain_one_accepts(arm7):
                  (jacobian, delta_r.tolist()), (jacobian.astype(np.float32), delta_r)):
         step = solve_step(j, r, q, 0.001, settings)
         tolerance = 1e-6 if getattr(j, 'dtype', None) == np.float32 else 1e-12
-        np.testing.assert_allclose(step.delta_theta, expected[0], rtol=tolerance, atol=1e-18)
+        np.testing.assert_allclose(step.delta_theta, expected.delta_theta, rtol=tolerance,
+                                   atol=1e-18)
 
 
 def replace_weights(settings):

@@ -1,18 +1,26 @@
-"""One differential-IK step (§3–§6 of the note): what shapes it, what it returns, the fast call.
+"""One differential-IK step (§3–§6 of the note): what shapes it, what it returns, how it is solved.
 
 The step has Tikhonov damping, joint weights and the rest-pose pullback through an exact
 null-space projector, and locks joints at their position limits (clamp-and-resolve):
 
     Δθ = D [ (JD)# Δr + P̃ D⁻¹ ω_pb Δt ],   D = diag(1/√W_ii),   P̃ = I − (JD)⁺(JD),
+    (JD)# = V diag(σ_i / (σ_i² + λ²)) Uᵀ     (JD = U Σ Vᵀ),     ω_pb = k_pb (θ_rest − θ).
 
-with the formulas and their reference (SVD) form in :mod:`trajectory_ik.core.reference_ik`.
-:func:`solve_step` computes it by the compiled Cholesky path of :mod:`.kernels.ik_step`,
-which agrees with the reference form to about 1e-12 where it runs, and takes the reference
-form itself where that path refuses (near singularities, rank-deficient Jacobians, more than
-six rows). :func:`step_toward` (and :class:`StepToward`, for many calls) does the same from
-joint angles and a target hand pose, the forward kinematics and the Jacobian included in the
-one compiled call. The smallest singular value and the manipulability reported in
-:class:`IKStep` come from an SVD of JD, computed when first read.
+The projector is built from the undamped null space of JD, so the pullback never moves the hand
+(J·D·P̃ = 0), whatever the damping. Joints about to cross a position limit are locked at it and
+the step is solved again without them (Springhead's clamp-and-resolve), so the rest of the arm
+keeps the hand on its path.
+
+:func:`reference_step` is the reference form: one full SVD of JD per solve, the formulas as
+written, plain and robust at any rank (what the tests and the bench compare the fast path
+against). :func:`solve_step` computes the step by the compiled
+Cholesky path of :mod:`.kernels.ik_step`, which agrees with the reference form to about 1e-12
+where it runs, and takes the reference form itself where that path refuses (near
+singularities, rank-deficient Jacobians, more than six rows). :func:`step_toward` (and
+:class:`StepToward`, for many calls) does the same from joint angles and a target hand pose,
+the forward kinematics and the Jacobian included in the one compiled call. The smallest
+singular value and the manipulability reported in :class:`IKStep` of a fast step come from an
+SVD of JD, computed when first read.
 
 The kernels trust the dimensions and dtypes of their arrays (an ahead-of-time compiled one does
 not check them), so every array is checked here first, inline: a helper function per check
@@ -25,13 +33,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import enum
+import math
 from typing import Optional
 
 import numpy as np
 import pinocchio as pin
 
-from trajectory_ik.core import reference_ik
 from trajectory_ik.core.kernels import ik_step as kernels
+
+# Singular values below this (relative to 1) count as zero for the null-space projector.
+RANK_TOLERANCE = 1e-9
 
 
 class DampingMode(str, enum.Enum):
@@ -99,14 +110,6 @@ class IKStep:
         self.locked_joints = locked_joints
         self._source = weighted_source
 
-    @classmethod
-    def of(cls, step: reference_ik.ReferenceStep) -> 'IKStep':
-        """The :class:`IKStep` of a step of the reference form (diagnostics known)."""
-        result = cls(step.delta_theta, step.damping, step.locked_joints, None)
-        result._sigma_min = step.smallest_singular_value
-        result._manipulability = step.manipulability
-        return result
-
     def _diagnose(self) -> None:
         out = self._source
         jw = out[1:-2]
@@ -137,6 +140,105 @@ class IKStep:
                 f'manipulability={self.manipulability!r}, '
                 f'locked_joints={self.locked_joints!r})')
 
+
+# -- the reference form ------------------------------------------------------------------------
+
+def damped_reciprocal(s: np.ndarray, damping: float) -> np.ndarray:
+    """σ/(σ² + λ²), with 0 where both are 0."""
+    denominator = s * s + damping * damping
+    safe = np.where(denominator > 0.0, denominator, 1.0)
+    return np.where(denominator > 0.0, s / safe, 0.0)
+
+
+def row_space_basis(s: np.ndarray, vt: np.ndarray) -> np.ndarray:
+    """An orthonormal basis (columns) of J's row space, from its SVD's σ (largest first) and Vᵀ.
+
+    Singular values below :data:`RANK_TOLERANCE` (relative to max(1, σ_max)) count as zero.
+    """
+    rank = int(np.sum(s > RANK_TOLERANCE * max(1.0, s[0] if s.size else 0.0)))
+    return vt[:rank].T
+
+
+def damping_in_use(mode: str, epsilon: float, singular_values: np.ndarray,
+                   threshold: float) -> float:
+    """λ for this step (§4 and the adaptive modes beyond it).
+
+    Args:
+        mode: 'constant' (λ = ε), 'manipulability' (λ = ε(1 − w/w₀) below w₀, else 0) or
+            'singular_value' (λ² = ε²(1 − (σ_min/σ₀)²) below σ₀, else 0; as KDL); or the
+            ``DampingMode`` of that value.
+        epsilon: ε, the largest damping [same unit as J's singular values].
+        singular_values: σ of the (weighted) Jacobian, largest first.
+        threshold: w₀ (manipulability mode) or σ₀ (singular-value mode); damping fades to 0
+            above it. At or below 0: constant damping.
+    """
+    if mode == 'constant' or threshold <= 0.0:
+        return epsilon
+    if mode == 'manipulability':
+        w = float(np.prod(singular_values))
+        return epsilon * (1.0 - w / threshold) if w < threshold else 0.0
+    sigma_min = float(singular_values[-1]) if singular_values.size else 0.0
+    if sigma_min >= threshold:
+        return 0.0
+    return epsilon * math.sqrt(1.0 - (sigma_min / threshold) ** 2)
+
+
+def solve_weighted(jacobian, delta_r, scale, pull, settings) -> tuple:
+    """The weighted, damped step with pullback for column scales ``scale`` (D; 0 = locked).
+
+    Returns ``(Δθ, λ, σ_min, w)``.
+    """
+    weighted = jacobian * scale
+    u, s, vt = np.linalg.svd(weighted, full_matrices=True)
+    k = min(weighted.shape)
+    s_task = s[:k]
+    damping = damping_in_use(settings.damping, settings.epsilon, s_task,
+                             settings.damping_threshold)
+    v_task = vt[:k].T
+    step = v_task @ (damped_reciprocal(s_task, damping) * (u[:, :k].T @ delta_r))
+    if pull is not None:
+        range_basis = row_space_basis(s_task, vt)
+        free_pull = np.where(scale > 0.0, pull / np.where(scale > 0.0, scale, 1.0), 0.0)
+        step = step + free_pull - range_basis @ (range_basis.T @ free_pull)
+    return scale * step, damping, float(s_task[-1]) if k else 0.0, float(np.prod(s_task))
+
+
+def reference_step(jacobian, delta_r, theta, dt, settings, *, lower=None,
+                   upper=None) -> IKStep:
+    """The step of :func:`solve_step` (same arguments) in its reference form (module docstring).
+
+    Its :class:`IKStep` has the diagnostics of the SVD already.
+    """
+    jacobian = np.asarray(jacobian, dtype=float)
+    delta_r = np.asarray(delta_r, dtype=float)
+    n = jacobian.shape[1]
+    weights = settings.joint_weights if settings.joint_weights is not None else np.ones(n)
+    scale = 1.0 / np.sqrt(np.asarray(weights, dtype=float))
+    pull = None
+    if settings.rest_pose is not None and settings.pullback_gain > 0.0:
+        pull = settings.pullback_gain * (settings.rest_pose - theta) * dt
+    delta, damping, sigma_min, manipulability = solve_weighted(
+        jacobian, delta_r, scale, pull, settings)
+    locked = []
+    if lower is not None and upper is not None:
+        target = theta + delta
+        outside = (target < lower) | (target > upper)
+        if np.any(outside):
+            locked = np.flatnonzero(outside).tolist()
+            # Move locked joints just to their limit, and let the others make up the rest.
+            stop = np.clip(target, lower, upper) - theta
+            stop[~outside] = 0.0
+            scale = np.where(outside, 0.0, scale)
+            delta, damping, sigma_min, manipulability = solve_weighted(
+                jacobian, delta_r - jacobian @ stop, scale, pull, settings)
+            delta = delta + stop
+            delta = np.clip(theta + delta, lower, upper) - theta
+    step = IKStep(delta, damping, locked, None)
+    step._sigma_min, step._manipulability = sigma_min, manipulability
+    return step
+
+
+# -- the fast path ------------------------------------------------------------------------------
 
 _MODES = {}
 for _mode, _code in ((DampingMode.CONSTANT, kernels.CONSTANT),
@@ -209,11 +311,6 @@ def _locked(out: np.ndarray) -> list:
     return np.flatnonzero(out[-2]).tolist()
 
 
-def _reference(jacobian, delta_r, theta, dt, settings, lower, upper) -> IKStep:
-    return IKStep.of(reference_ik.solve_step(jacobian, delta_r, theta, dt, settings,
-                                             lower=lower, upper=upper))
-
-
 def solve_step(jacobian: np.ndarray, delta_r: np.ndarray, theta: np.ndarray, dt: float,
                settings: IKSettings, *, lower: Optional[np.ndarray] = None,
                upper: Optional[np.ndarray] = None) -> IKStep:
@@ -243,7 +340,7 @@ def solve_step(jacobian: np.ndarray, delta_r: np.ndarray, theta: np.ndarray, dt:
         status, damping = kernels.solve_fast(jacobian, delta_r, theta, *arguments, out)
         if status >= 0:
             return IKStep(out[0], damping, [] if status == _SOLVED else _locked(out), out)
-    return _reference(jacobian, delta_r, theta, dt, settings, lower, upper)
+    return reference_step(jacobian, delta_r, theta, dt, settings, lower=lower, upper=upper)
 
 
 class StepToward:
@@ -322,8 +419,9 @@ class StepToward:
         delta_r = position - pose.translation
         if target_rotation is not None:
             delta_r = np.concatenate([delta_r, pin.log3(rotation @ pose.rotation.T)])
-        return _reference(jacobian[:len(delta_r)], delta_r, theta, self._dt, self._settings,
-                          *self._limits)
+        lower, upper = self._limits
+        return reference_step(jacobian[:len(delta_r)], delta_r, theta, self._dt, self._settings,
+                              lower=lower, upper=upper)
 
     def _misfit(self) -> str:
         return (f'step_toward takes θ ({self._model.dof},), a position (3,) and a rotation '
