@@ -172,7 +172,7 @@ class TreeJoint:
     index: int
 
 
-def _urdf_type(joint_model) -> str:
+def urdf_type(joint_model) -> str:
     """The URDF type of a Pinocchio joint model, as urdfdom's parse makes them."""
     name = joint_model.shortname()[len('JointModel'):]
     if name.startswith('RUB') or name.startswith('RevoluteUnbounded'):
@@ -191,7 +191,7 @@ def joint_axis(joint_model) -> np.ndarray:
     neutral[0] = 1.0 if joint_model.nq == 2 else 0.0   # (cos, sin) of a continuous joint
     joint_model.calc(data, neutral)
     motion = np.asarray(data.S, dtype=float).reshape(-1)
-    return motion[:3] if _urdf_type(joint_model) == 'prismatic' else motion[3:]
+    return motion[:3] if urdf_type(joint_model) == 'prismatic' else motion[3:]
 
 
 class KinematicTree:
@@ -230,7 +230,7 @@ class KinematicTree:
                 self.root = self.root or frame.name   # the root hangs from the universe
                 continue
             kind = ('fixed' if above.type == pin.FrameType.FIXED_JOINT
-                    else _urdf_type(self.model.joints[above.parentJoint]))
+                    else urdf_type(self.model.joints[above.parentJoint]))
             joint = TreeJoint(above.name, kind, frames[above.parentFrame].name, frame.name,
                               0 if kind == 'fixed' else int(above.parentJoint))
             self.joints[joint.name] = joint

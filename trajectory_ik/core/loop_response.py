@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import statistics
 from typing import Optional
 
 import numpy as np
@@ -209,7 +210,8 @@ class LoopResponse:
         follows = fits >= MIN_FIT
         if not np.any(follows):
             return
-        typical = median(each[follows, 0].tolist())
+        # Of a few numbers: sorted in Python (np.median's overhead is a tick's worth).
+        typical = statistics.median(each[follows, 0].tolist())
         follows &= np.abs(each[:, 0] - typical) <= ALPHA_SPREAD * abs(typical)
         if not typical > 0.0 or not np.any(follows):
             return
@@ -224,13 +226,6 @@ class LoopResponse:
         if self._candidate is not None and agrees(candidate, self._candidate):
             self.estimate = candidate    # two fits in a row tell the same: it has settled
         self._candidate = candidate
-
-
-def median(values: list) -> float:
-    """The median of a few numbers (sorted in Python: np.median's overhead is a tick's worth)."""
-    ordered = sorted(values)
-    middle = len(ordered) // 2
-    return ordered[middle] if len(ordered) % 2 else 0.5 * (ordered[middle - 1] + ordered[middle])
 
 
 def agrees(one: ResponseEstimate, other: ResponseEstimate,

@@ -35,6 +35,7 @@ from trajectory_ik.core.description import read_urdf_file
 from trajectory_ik.core.description import reroot
 from trajectory_ik.core.description import reroot_geometry
 from trajectory_ik.core.description import TreeJoint
+from trajectory_ik.core.description import urdf_type
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.kernels import chain as chain_kernel
 
@@ -111,13 +112,13 @@ def chain_table(model: pin.Model, tip_frame_id: int, columns: Sequence[int]) -> 
     table = np.zeros((model.njoints, chain_kernel.ROW))
     for i in range(1, model.njoints):
         joint = model.joints[i]
-        prismatic = joint.shortname().startswith('JointModelP')
         placement = model.jointPlacements[i]
         row = table[i - 1]
         row[:chain_kernel.TRANSLATION] = placement.rotation.reshape(-1)
         row[chain_kernel.TRANSLATION:chain_kernel.AXIS] = placement.translation
         row[chain_kernel.AXIS:chain_kernel.KIND] = joint_axis(joint)
-        row[chain_kernel.KIND] = chain_kernel.PRISMATIC if prismatic else chain_kernel.REVOLUTE
+        row[chain_kernel.KIND] = (chain_kernel.PRISMATIC if urdf_type(joint) == 'prismatic'
+                                  else chain_kernel.REVOLUTE)
         row[chain_kernel.COLUMN] = columns[i - 1]
     tip = model.frames[tip_frame_id].placement
     table[-1, :chain_kernel.TRANSLATION] = tip.rotation.reshape(-1)

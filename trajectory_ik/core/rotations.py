@@ -16,11 +16,8 @@ import pinocchio as pin
 
 def pose_matrix(position=(0.0, 0.0, 0.0), rotation: Optional[np.ndarray] = None) -> np.ndarray:
     """The 4×4 homogeneous matrix of a position [m] and a rotation matrix (None: identity)."""
-    matrix = np.eye(4)
-    if rotation is not None:
-        matrix[:3, :3] = rotation
-    matrix[:3, 3] = position
-    return matrix
+    return pin.SE3(np.eye(3) if rotation is None else np.asarray(rotation, dtype=float),
+                   np.asarray(position, dtype=float)).homogeneous
 
 
 def quaternion_from_rotation(rotation: np.ndarray) -> np.ndarray:

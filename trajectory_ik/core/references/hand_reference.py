@@ -28,7 +28,6 @@ from trajectory_ik.core.references.streamed import StreamedReference
 from trajectory_ik.core.references.streamed import TwistJog
 from trajectory_ik.core.references.trajectory import HandState
 from trajectory_ik.core.references.trajectory import HandTrajectory
-from trajectory_ik.core.rotations import angle_between
 from trajectory_ik.core.rotations import quaternion_from_rotation
 
 _IDENTITY = np.eye(3)   # shared and read-only: "no orientation offset"
@@ -86,15 +85,10 @@ def fold_first_waypoint(waypoints: Waypoints, reference: HandState,
         return waypoints
     position = waypoints.positions[0]
     orientation = None if waypoints.orientations is None else waypoints.orientations[0]
-
-    def distances(state: HandState) -> tuple:
-        angle = 0.0 if orientation is None else angle_between(state.orientation, orientation)
-        return float(np.linalg.norm(position - state.position)), angle
-
     metres, radians = float(tolerance[0]), float(tolerance[1])
-    candidates = [('the reference', distances(reference))]
+    candidates = [('the reference', reference.distance_to(position, orientation))]
     if measured is not None:
-        candidates.append(('the measured hand', distances(measured)))
+        candidates.append(('the measured hand', measured.distance_to(position, orientation)))
     if any(d <= metres and a <= radians for _, (d, a) in candidates):
         if len(waypoints.times) == 1:
             raise TrajectoryError('a trajectory needs a waypoint with a time > 0')

@@ -18,7 +18,6 @@ import pinocchio as pin
 
 from trajectory_ik.core.errors import TrajectoryError
 from trajectory_ik.core.references.trajectory import HandState
-from trajectory_ik.core.rotations import angle_between
 from trajectory_ik.core.rotations import quaternion_from_rotation
 from trajectory_ik.core.rotations import rotation_from_quaternion
 from trajectory_ik.core.values import finite_array
@@ -164,8 +163,7 @@ class PoseTargetFollower(StreamedReference):
             tolerance: bound on the distance [m], the angle [rad] and the speeds [m/s, rad/s].
         """
         state = self._state
-        distance = float(np.linalg.norm(self._target_position - state.position))
-        angle = angle_between(state.orientation, self._target_orientation)
+        distance, angle = state.distance_to(self._target_position, self._target_orientation)
         return (distance <= tolerance and angle <= tolerance
                 and float(np.linalg.norm(state.linear_velocity)) <= tolerance
                 and float(np.linalg.norm(state.angular_velocity)) <= tolerance)

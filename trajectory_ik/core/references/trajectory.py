@@ -109,6 +109,11 @@ class HandState:
         """Return the orientation as a 3x3 rotation matrix (base ← tip)."""
         return rotation_from_quaternion(self.orientation)
 
+    def distance_to(self, position, orientation=None) -> tuple:
+        """``(metres, radians)`` from this pose to ``position`` and ``orientation`` (None: 0)."""
+        angle = 0.0 if orientation is None else angle_between(self.orientation, orientation)
+        return float(np.linalg.norm(position - self.position)), angle
+
 
 class HandTrajectory:
     """traj(t): C1 cubic Hermite for position, C1 tangent-space Hermite for orientation.
@@ -175,7 +180,11 @@ class HandTrajectory:
                 f'times must be strictly increasing, but times[{index}] = {times[index]} '
                 f'follows {times[index - 1]}.')
         if times[0] == 0.0:
-            self._check_first_point_is_start(positions[0], orientations[0])
+            distance, angle = self._start.distance_to(positions[0], orientations[0])
+            if distance > _POSE_MATCH_TOLERANCE or angle > _POSE_MATCH_TOLERANCE:
+                raise TrajectoryError(
+                    f'a waypoint at time 0 must equal the start pose, but it is {distance:.3g} '
+                    f'm and {angle:.3g} rad away from it.')
             if count == 1:
                 raise TrajectoryError('a trajectory needs a waypoint with a time > 0.')
             times, positions, orientations = times[1:], positions[1:], orientations[1:]
@@ -197,15 +206,6 @@ class HandTrajectory:
         self._end_time = self._knot_times[-1]
         self._end_state = HandState._trusted(positions[-1].copy(), self._quaternions[-1].copy(),
                                              np.zeros(3), np.zeros(3))
-
-    def _check_first_point_is_start(self, position: np.ndarray, orientation: np.ndarray):
-        """Raise TrajectoryError unless a waypoint at time 0 equals the start pose."""
-        distance = float(np.linalg.norm(position - self._start.position))
-        angle = angle_between(self._start.orientation, orientation)
-        if distance > _POSE_MATCH_TOLERANCE or angle > _POSE_MATCH_TOLERANCE:
-            raise TrajectoryError(
-                f'a waypoint at time 0 must equal the start pose, but it is {distance:.3g} m '
-                f'and {angle:.3g} rad away from it.')
 
     def _position_coefficients(self, positions, velocities, durations) -> np.ndarray:
         """Return the per-segment cubic coefficients of the position, (N, 4, 3)."""
