@@ -242,18 +242,9 @@ class KinematicTree:
                 raise RobotModelError(f"joint '{joint.name}' has a zero axis")
 
     @property
-    def robot_name(self) -> str:
-        """The robot's name in the URDF."""
-        return self.model.name
-
-    @property
     def movable_joint_names(self) -> List[str]:
         """The joints that move along one coordinate, in tree order."""
         return [j.name for j in self.joints.values() if j.type in MOVABLE_TYPES]
-
-    def has_link(self, name: str) -> bool:
-        """Whether the robot has a link ``name``."""
-        return name in self._parent or name == self.root
 
     def child_joints(self, link: str) -> List[TreeJoint]:
         """The joints whose parent is ``link``."""
@@ -322,7 +313,7 @@ class KinematicTree:
             RobotModelError: if either is not a link, or ``tip`` is not below ``base``.
         """
         for role, name in (('base_frame', base), ('tip_frame', tip)):
-            if not self.has_link(name):
+            if name not in self.links:
                 raise RobotModelError(f"{role} '{name}' is not a link of the URDF")
         path = []
         link = tip

@@ -177,7 +177,7 @@ class RobotModel:
         self.urdf_xml = urdf_xml = urdf_xml.split('\x00', 1)[0]
         self.urdf_directory: Optional[str] = None
         self.tree = KinematicTree(urdf_xml)
-        self.robot_name = self.tree.robot_name
+        self.robot_name = self.tree.model.name
         self.base_frame = base_frame or self.tree.root
         self.tip_frame = tip_frame or self.tree.default_tip(self.base_frame)
         path = self.tree.path(self.base_frame, self.tip_frame)

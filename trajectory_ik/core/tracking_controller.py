@@ -50,11 +50,6 @@ from trajectory_ik.core.rotations import rotation_from_quaternion
 from trajectory_ik.core.tick_result import TickResult
 
 
-def _norm(vector: np.ndarray) -> float:
-    """|v| of a 1-D float array: what np.linalg.norm computes (√(v·v)), without its wrapper."""
-    return math.sqrt(vector.dot(vector))
-
-
 # A tick this close to one period after the last is on time [s] (lock-step: the difference is
 # rounding).
 ON_TIME_S = 1e-9
@@ -73,7 +68,7 @@ JOG_LEAD_M = 0.002
 
 def _clamp_norm(vector: np.ndarray, largest: float) -> None:
     """Scale ``vector`` in place down to norm ``largest`` if it is longer."""
-    norm = _norm(vector)
+    norm = math.sqrt(vector.dot(vector))   # np.linalg.norm's arithmetic, without its wrapper
     if norm > largest:
         vector *= largest / norm
 
