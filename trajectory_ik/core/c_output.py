@@ -14,12 +14,10 @@ import ctypes
 import os
 import sys
 import tempfile
-from typing import Iterator, List, Optional
+from typing import Iterator, List
 
-try:   # fflush(NULL): C stdio buffers are flushed into the redirected descriptors
-    _LIBC: Optional[ctypes.CDLL] = ctypes.CDLL(None)
-except OSError:   # no C library to load symbols from (not seen on Linux)
-    _LIBC = None
+# fflush(NULL): C stdio buffers are flushed into the redirected descriptors.
+_LIBC = ctypes.CDLL(None)
 
 
 @contextlib.contextmanager
@@ -44,8 +42,7 @@ def captured_c_output() -> Iterator[List[str]]:
             os.dup2(sink.fileno(), 2)
             yield captured
         finally:
-            if _LIBC is not None:
-                _LIBC.fflush(None)
+            _LIBC.fflush(None)
             os.dup2(saved[0], 1)
             os.dup2(saved[1], 2)
             for descriptor in saved:

@@ -203,7 +203,7 @@ class TrackingController:
             self.reference.align_orientation(
                 self.time, self.model.forward_kinematics(self.theta).rotation,
                 None if previous is None else previous.rotation())
-        if self.seeded and self.time is not None and settings.settings_blend_time > 0.0:
+        if self.seeded and settings.settings_blend_time > 0.0:
             # Fade from what is in force now (itself perhaps a mix: restart from the new end).
             self._blend_from = self.settings
             self._blend_start = self.time
@@ -442,21 +442,20 @@ class TrackingController:
         stamped = stamp is not None
         stamp = float(stamp) if stamped else t
         if not self.seeded:
-            self.seed(q, t)
+            self.seed(q, t)   # which sets the time and the last reference too
         s = self.settings
         limits = self.model.limits
         compensation = self.compensation
         planned = compensation.period   # what the last tick planned its command to be held for
         compensation.update(s.latency_compensation, s.loop_delay, s.drive_time_constant,
-                            self.dt if self.time is None else t - self.time, t - stamp)
+                            t - self.time, t - stamp)
         lead = compensation.lead
-        if self.time is not None:
-            # A tick that comes late (or early) on a busy machine: the arm kept the last
-            # velocity command for the time that really passed, so the virtual trajectory
-            # does too (in lock-step, elapsed == the period planned and this does nothing).
-            extra = min(t - self.time, MAX_ELAPSED_PERIODS * self.dt) - planned
-            if abs(extra) > ON_TIME_S and extra > -planned:
-                self.theta = limits.clip(self.theta + self.omega * extra)
+        # A tick that comes late (or early) on a busy machine: the arm kept the last velocity
+        # command for the time that really passed, so the virtual trajectory does too (in
+        # lock-step, elapsed == the period planned and this does nothing).
+        extra = min(t - self.time, MAX_ELAPSED_PERIODS * self.dt) - planned
+        if abs(extra) > ON_TIME_S and extra > -planned:
+            self.theta = limits.clip(self.theta + self.omega * extra)
         compensation.record(t, self.theta)
         target_time = t + lead + self.period
         self.measured_joints = q
@@ -466,7 +465,7 @@ class TrackingController:
         # r_n: the reference now. Normally last tick's target; after a late or early tick,
         # sampled afresh, so Δr splits into the motion still to come and the distance to close.
         previous = self._previous_reference
-        if previous is None or self.time is None or abs(t - self.time - planned) > ON_TIME_S:
+        if abs(t - self.time - planned) > ON_TIME_S:
             previous = self.hand_state_now(t + lead)
         pose, jacobian = self.model.tip_pose_and_jacobian(self.theta)
         ik, shortfall = self._ik_step(s, reference, pose, jacobian, previous)
@@ -508,7 +507,7 @@ class TrackingController:
         if residual > REACH_CHECK_M and reference.resting and not self._brings_closer(
                 reference, pose, theta_next):
             # Rest where it is: the velocity brought to zero within the acceleration limit.
-            speed = float(np.max(np.abs(self.omega))) if n else 0.0
+            speed = float(np.max(np.abs(self.omega)))
             keep = max(0.0, 1.0 - acceleration * self.period / speed) if speed > 0.0 else 0.0
             scale, residual = joint_motion(self.omega * (keep * self.period), *motion)
         self._send(command, q)
