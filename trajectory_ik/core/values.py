@@ -51,18 +51,6 @@ def finite_time(value, name: str) -> float:
     return result
 
 
-def time_step(value, last: float, what: str) -> tuple:
-    """``(t, t − last)`` for a time ``value`` [s] that must not come before ``last``.
-
-    Raises:
-        TrajectoryError: naming ``what`` (``'jog time'``), for a time not finite or earlier.
-    """
-    t = finite_time(value, 't')
-    if t < last:
-        raise TrajectoryError(f'{what} must not decrease, got t = {t} after t = {last}.')
-    return t, t - last
-
-
 def positive_number(value, name: str, error: type = TrajectoryError) -> float:
     """Return ``value`` as a finite float > 0, or raise ``error`` saying why not."""
     try:

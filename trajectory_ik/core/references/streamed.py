@@ -23,7 +23,6 @@ from trajectory_ik.core.rotations import rotation_from_quaternion
 from trajectory_ik.core.values import finite_array
 from trajectory_ik.core.values import finite_time
 from trajectory_ik.core.values import positive_number
-from trajectory_ik.core.values import time_step
 from trajectory_ik.core.values import unit_quaternions
 
 
@@ -92,9 +91,12 @@ class StreamedReference:
         ``t`` must not decrease (TrajectoryError otherwise); the same ``t`` returns the same
         state.
         """
-        t, dt = time_step(t, self._time, self.CLOCK)
-        if dt > 0.0:
-            self._state = self._step(t, dt)
+        t = finite_time(t, 't')
+        if t < self._time:
+            raise TrajectoryError(f'{self.CLOCK} must not decrease, got t = {t} after t = '
+                                  f'{self._time}.')
+        if t > self._time:
+            self._state = self._step(t, t - self._time)
             self._time = t
         return self._state.copy()
 
