@@ -252,11 +252,12 @@ class TrackingController:
         start = max(float(start_time), now)
         waypoints = self._waypoints(now, times, positions, orientations, linear_velocities,
                                     angular_velocities)
-        # Validate now (against the present reference) so the caller hears of errors at once.
-        waypoints.build(self.hand_state_now(now) if self.seeded else HandState.at_rest(
-            np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0])), start)
+        # Built now, from the present reference, so the caller hears of errors at once.
+        present = self.hand_state_now(now) if self.seeded else HandState.at_rest(
+            np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]))
+        trajectory = waypoints.build(present, start)
         if start <= now + 1e-12 and self.seeded:
-            self.reference.install(waypoints.build(self.hand_state_now(start), start))
+            self.reference.install(trajectory)   # it starts now: the reference now is its start
         else:
             self.reference.schedule(start, lambda at, state: waypoints.build(state, at))
         return start
