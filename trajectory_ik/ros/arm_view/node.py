@@ -32,7 +32,6 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
-from trajectory_ik.core.collision.obstacles import ObstacleSet
 from trajectory_ik.core.declarations import declarations
 from trajectory_ik.core.declarations import setting
 from trajectory_ik.core.rotations import pose_matrix
@@ -40,10 +39,11 @@ from trajectory_ik.core.rotations import rotation_from_quaternion
 from trajectory_ik.ros import names
 from trajectory_ik.ros.arm_view.scene import ArmScene
 from trajectory_ik.ros.conversions import pose_arrays
-from trajectory_ik.ros.obstacle_messages import apply_marker_array
+from trajectory_ik.ros.obstacle_messages import ObstacleInputs
 from trajectory_ik.ros.polled_subscriptions import PolledSubscriptions
 from trajectory_ik.ros.process import run_node
 from trajectory_ik.ros.robot_description import declare_robot
+from trajectory_ik.ros.throttled_log import ThrottledWarnings
 
 
 @dataclass
@@ -121,15 +121,18 @@ class ArmViewNode(Node):
                               urdf_directory=directory)
         for note in self.scene.notes:
             self.get_logger().info(note)
-        self._base_frame = model.base_frame
-        self._frames = model.tree.subtree_links(model.base_frame)
-        self._obstacles = ObstacleSet()   # the topic's, by the rules the controller applies
+        self._warnings = ThrottledWarnings(self.get_logger())
+        # The topic's obstacles, by the rules the controller applies.
+        self._obstacles = ObstacleInputs(
+            (), model.base_frame, model.tree.subtree_links(model.base_frame),
+            place=lambda obstacles: self.scene.set_obstacles(obstacles, model.base_frame),
+            warnings=self._warnings)
         self._polled = PolledSubscriptions(self)
         self._joint_states = self._polled.add(JointState, names.JOINT_STATES_TOPIC, LATEST_ONLY)
         self._path_subscriptions: list = []
         self.create_subscription(MarkerArray, 'ik_controller/waypoint_markers',
                                  self._on_waypoints, names.LATCHED)
-        self.create_subscription(MarkerArray, 'ik_controller/obstacles', self._on_obstacles,
+        self.create_subscription(MarkerArray, 'ik_controller/obstacles', self._obstacles.take,
                                  names.RELIABLE)
         self.create_timer(1.0 / values['display_rate'], self._refresh)
         self.get_logger().info(f'showing {model.robot_name} at {self.scene.url}')
@@ -144,13 +147,11 @@ class ArmViewNode(Node):
         try:
             msg = deserialize_message(data, JointState)
         except Exception:   # truncated or foreign bytes: wait for the next state
-            self.get_logger().warning('unreadable joint state dropped',
-                                      throttle_duration_sec=2.0)
+            self._warnings.warn('joint_state', 'unreadable joint state dropped')
             return
         if len(msg.position) != len(msg.name):
-            self.get_logger().warning(f'joint state with {len(msg.name)} names and '
-                                      f'{len(msg.position)} positions dropped',
-                                      throttle_duration_sec=2.0)
+            self._warnings.warn('joint_state', f'joint state with {len(msg.name)} names and '
+                                f'{len(msg.position)} positions dropped')
             return
         self.scene.set_joints(msg.name, msg.position)
 
@@ -164,13 +165,6 @@ class ArmViewNode(Node):
 
     def _on_waypoints(self, msg: MarkerArray) -> None:
         self.scene.set_waypoints(marker_points(msg, self.scene.link_pose))
-
-    def _on_obstacles(self, msg: MarkerArray) -> None:
-        for sentence in apply_marker_array(self._obstacles, msg, base_frame=self._base_frame,
-                                           frames=self._frames):
-            self.get_logger().warning(f'obstacle ignored: {sentence}',
-                                      throttle_duration_sec=2.0)
-        self.scene.set_obstacles(self._obstacles, self._base_frame)
 
     def shutdown(self) -> None:
         """Stop serving the page."""
