@@ -18,6 +18,7 @@ from std_msgs.msg import MultiArrayDimension
 
 from rig import Rig
 from trajectory_ik.ros import cdr
+from trajectory_ik.ros import conversions
 from trajectory_ik.ros import joint_state_decoding
 from trajectory_ik.ros.conversions import fill_pose
 from trajectory_ik.ros.conversions import seconds_to_time
@@ -102,10 +103,11 @@ def test_joint_state_writer_is_read_back_by_rclpy(count):
 @pytest.mark.parametrize('count', [1, 7])
 def test_joint_state_writer_without_effort_is_read_back_by_rclpy(count):
     joint_names = names(count)
-    writer = cdr.joint_state_writer(joint_names, effort=False)
-    assert writer is not None
+    message = cdr.joint_state_messages(joint_names, effort=False)
     position, velocity = values(count), values(count)
-    back = deserialize_message(writer.serialize(3, 4, position, velocity), JointState)
+    data = message(3, 4, position, velocity)
+    assert isinstance(data, bytes)   # rclpy agrees: the shortcut is used
+    back = deserialize_message(data, JointState)
     assert list(back.name) == joint_names and len(back.effort) == 0
     assert same(back.position, position) and same(back.velocity, velocity)
 
@@ -147,15 +149,25 @@ def test_clock_message_is_read_back_by_rclpy():
 
 
 def test_serialized_io_accepts_the_forms_rclpy_agrees_with():
-    assert cdr.clock_writing_agrees()
+    assert isinstance(cdr.clock_messages()(1, 2), bytes)
     assert cdr.float64_array_reading_agrees(7)
-    assert cdr.float64_array_writer(7) is not None
-    assert cdr.joint_state_writer(names(7)) is not None
+    assert isinstance(cdr.float64_array_messages(7)(np.zeros(7)), bytes)
+    assert isinstance(cdr.joint_state_messages(names(7))(1, 2, *np.zeros((3, 7))), bytes)
     msg = joint_state(names(7), 'base_link', (7, 0, 7))
     assert cdr.joint_state_reader(msg, serialize_message(msg)) is not None
     # A reader that would misread the bytes (here: built for a message they do not carry).
     other = joint_state(list(msg.name), 'base_link', (7, 7, 7))
     assert cdr.joint_state_reader(other, serialize_message(msg)) is None
+
+
+def test_a_shortcut_rclpy_disagrees_with_gives_way_to_rclpy_messages():
+    def build(value):
+        return Float64MultiArray(data=[value])
+    right = cdr.float64_array_messages(1)
+    assert cdr.checked(lambda value: right([value]), build, [(0.5,), (2.0,)]) is not build
+    assert cdr.checked(lambda value: right([value + 1.0]), build, [(0.5,)]) is build
+    assert cdr.checked(lambda value: b'\x00\x01', build, [(0.5,)]) is build   # unreadable
+    assert cdr.checked(lambda value: 1 / 0, build, [(0.5,)]) is build         # raises
 
 
 # -- the joint-state decoder: the serialized fast path and rclpy's ----------------------------
@@ -319,10 +331,11 @@ def test_commands_are_the_same_without_the_serialized_writer(ros_context, monkey
     """
     runs, asked = [], []
     for fast in (True, False):
-        def writer(count, fast=fast):
+        def messages(count, fast=fast):
             asked.append((count, fast))
-            return cdr.float64_array_writer(count) if fast else None
-        monkeypatch.setattr(controller_outputs, 'float64_array_writer', writer)
+            made = cdr.float64_array_messages(count)
+            return made if fast else (lambda values: Float64MultiArray(data=values.tolist()))
+        monkeypatch.setattr(controller_outputs, 'float64_array_messages', messages)
         rig = Rig(ros_context, rest_pose=[0.0, 0.4, 0.0, -1.2, 0.0, 0.9, 0.0])
         try:
             assert all(r.successful for r in rig.set_parameters(
@@ -388,8 +401,7 @@ def path_message(count: int, frame: str, pose_frames) -> Path:
 @pytest.mark.parametrize('count', [1, 2, 3, 500])
 def test_path_writer_writes_what_rclpy_writes(frame, count):
     # Every frame id length modulo 8 (each moves the poses' padding); one pose and many.
-    writer = cdr.path_writer(frame)
-    assert writer is not None
+    writer = cdr.path_messages(frame)
     stamps = np.linspace(0.0, 12.345678901, count) + 3e-10
     positions, orientations = RNG.normal(size=(count, 3)), RNG.normal(size=(count, 4))
     msg = Path()
@@ -400,7 +412,8 @@ def test_path_writer_writes_what_rclpy_writes(frame, count):
         fill_pose(pose.pose, position, orientation)
         msg.poses.append(pose)
     msg.header = msg.poses[-1].header
-    ours = writer.serialize(stamps, positions, orientations)
+    ours = writer(stamps, positions, orientations)
+    assert isinstance(ours, bytes)   # rclpy agrees: the shortcut is used
     assert deserialize_message(ours, Path) == msg   # field by field (rclpy's padding varies)
     assert len(ours) == len(serialize_message(msg))
 
@@ -417,7 +430,8 @@ class Hand:
 def test_recorded_paths_hold_the_newest_poses_oldest_first(serialized, monkeypatch):
     from trajectory_ik.ros.ik_controller import outputs as controller_messages
     if not serialized:   # as where the shortcut disagrees with the RMW
-        monkeypatch.setattr(controller_messages, 'path_writer', lambda frame: None)
+        monkeypatch.setattr(controller_messages, 'path_messages',
+                            lambda frame: lambda *poses: conversions.path_message(frame, *poses))
     recorder = controller_messages.PathRecorder('base', length=4)
     assert recorder.message('executed') is None
     for k in range(6):   # wraps around the ring

@@ -10,9 +10,10 @@ the common form only (little-endian plain CDR, the layout ROS 2 sends) and say s
 returning ``None`` for anything else, so the caller falls back to rclpy's own
 conversion: they are a shortcut, never a second parser to trust.
 
-Each ``*_agrees``/``*_writer``/``*_reader`` constructor below checks its shortcut against
-rclpy's own (de)serializer, which is the RMW's, and returns ``None`` or False if the two
-disagree: the node then converts messages the usual way.
+Each ``*_messages``/``*_agrees``/``*_reader`` constructor below checks its shortcut against
+rclpy's own (de)serializer, which is the RMW's, and where the two disagree gives rclpy's own
+conversion instead (:func:`checked`), or False or ``None``: the node then converts messages
+the usual way.
 
 The form (OMG XCDR version 1, as Fast DDS and Cyclone DDS send ROS 2 messages): a 4-byte
 encapsulation header, then the fields in order, each aligned to its size counted from the end
@@ -23,6 +24,7 @@ may hold anything, and the serializer may leave a few bytes after the message.
 from __future__ import annotations
 
 import struct
+from typing import Callable
 from typing import Optional
 from typing import Sequence
 
@@ -315,6 +317,28 @@ def _reads_back(data: bytes, expected) -> bool:
         return False
 
 
+def checked(write: Callable, build: Callable, samples: Sequence[tuple]) -> Callable:
+    """What to publish a kind of message with: ``write`` if rclpy agrees with it, else ``build``.
+
+    Args:
+        write: the shortcut: arguments -> the serialized message [bytes].
+        build: rclpy's message of the same arguments.
+        samples: argument tuples; ``write`` is used only if rclpy reads its bytes of every
+            one back as ``build`` makes that message.
+
+    Returns:
+        ``write`` or ``build``: arguments -> what ``Publisher.publish`` takes.
+    """
+    for sample in samples:
+        try:
+            data = write(*sample)
+        except Exception:  # a shortcut that cannot write this: rclpy's conversion
+            return build
+        if not _reads_back(data, build(*sample)):
+            return build
+    return write
+
+
 def float64_array_reading_agrees(count: int) -> bool:
     """Whether ``float64_array_values`` reads rclpy's bytes of ``count`` values as rclpy does."""
     sample = _sample(count)
@@ -325,43 +349,47 @@ def float64_array_reading_agrees(count: int) -> bool:
     return ours is not None and np.array_equal(ours, sample)
 
 
-def float64_array_writer(count: int) -> Optional[Float64ArrayWriter]:
-    """A writer of ``count``-value commands, if rclpy reads its bytes back as meant."""
-    writer = Float64ArrayWriter(count)
-    sample = _sample(count)
-    expected = Float64MultiArray(data=sample.tolist())
-    return writer if _reads_back(writer.serialize(sample), expected) else None
+def float64_array_messages(count: int) -> Callable:
+    """``values`` (``count`` floats) -> a Float64MultiArray to publish (see :func:`checked`)."""
+    def build(values) -> Float64MultiArray:
+        return Float64MultiArray(data=np.asarray(values, dtype=float).tolist())
+    return checked(Float64ArrayWriter(count).serialize, build, [(_sample(count),)])
 
 
-def clock_writing_agrees() -> bool:
-    """Whether rclpy reads ``clock_message``'s bytes back as the time meant."""
-    return _reads_back(clock_message(1234567, 890123456),
-                       Clock(clock=Time(sec=1234567, nanosec=890123456)))
+def clock_messages() -> Callable:
+    """``(sec, nanosec)`` -> a rosgraph_msgs/Clock to publish (see :func:`checked`)."""
+    def build(sec: int, nanosec: int) -> Clock:
+        return Clock(clock=Time(sec=sec, nanosec=nanosec))
+    return checked(clock_message, build, [(1234567, 890123456)])
 
 
-def path_writer(frame_id: str) -> Optional[PathWriter]:
-    """A writer of paths in ``frame_id``, if rclpy reads its bytes back as meant."""
-    writer = PathWriter(frame_id)
-    for count in (1, 2, 3):   # the first pose has its own layout, the rest one more
-        stamps = 1e3 * _sample(count, 1.5)
-        positions = np.stack([_sample(count, k) for k in range(3)], axis=1)
-        orientations = np.stack([_sample(count, k) for k in range(3, 7)], axis=1)
-        if not _reads_back(writer.serialize(stamps, positions, orientations),
-                           path_message(frame_id, stamps, positions, orientations)):
-            return None
-    return writer
+def path_messages(frame_id: str) -> Callable:
+    """``(stamps, positions, orientations)`` -> a Path in ``frame_id`` (see :func:`checked`).
+
+    The arguments are :meth:`PathWriter.serialize`'s.
+    """
+    samples = [(1e3 * _sample(count, 1.5),
+                np.stack([_sample(count, k) for k in range(3)], axis=1),
+                np.stack([_sample(count, k) for k in range(3, 7)], axis=1))
+               for count in (1, 2, 3)]   # the first pose has its own layout, the rest one more
+    return checked(PathWriter(frame_id).serialize,
+                   lambda *poses: path_message(frame_id, *poses), samples)
 
 
-def joint_state_writer(names: Sequence[str], *,
-                       effort: bool = True) -> Optional[JointStateWriter]:
-    """A writer of joint states for ``names``, if rclpy reads its bytes back as meant."""
-    writer = JointStateWriter(names, effort=effort)
+def joint_state_messages(names: Sequence[str], *, effort: bool = True) -> Callable:
+    """``(sec, nanosec, position, velocity[, effort])`` -> a JointState of ``names`` to publish.
+
+    The arguments are :meth:`JointStateWriter.serialize`'s (see :func:`checked`).
+    """
+    def build(sec: int, nanosec: int, position, velocity, efforts=()) -> JointState:
+        msg = JointState(name=list(names), position=np.asarray(position, dtype=float).tolist(),
+                         velocity=np.asarray(velocity, dtype=float).tolist(),
+                         effort=np.asarray(efforts, dtype=float).tolist())
+        msg.header.stamp = Time(sec=sec, nanosec=nanosec)
+        return msg
     arrays = [_sample(len(names), k) for k in range(3 if effort else 2)]
-    expected = JointState(name=list(names), position=arrays[0].tolist(),
-                          velocity=arrays[1].tolist(),
-                          effort=arrays[2].tolist() if effort else [])
-    expected.header.stamp = Time(sec=12, nanosec=345678901)
-    return writer if _reads_back(writer.serialize(12, 345678901, *arrays), expected) else None
+    return checked(JointStateWriter(names, effort=effort).serialize, build,
+                   [(12, 345678901, *arrays)])
 
 
 def joint_state_reader(msg: JointState, data: bytes) -> Optional[JointStateReader]:

@@ -15,16 +15,15 @@ from typing import List, Optional, Sequence, Tuple
 from geometry_msgs.msg import PoseStamped
 import numpy as np
 from rclpy.serialization import deserialize_message
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from trajectory_ik.ros.cdr import clock_message
-from trajectory_ik.ros.cdr import clock_writing_agrees
+from trajectory_ik.ros.cdr import clock_messages
 from trajectory_ik.ros.cdr import float64_array_reading_agrees
 from trajectory_ik.ros.cdr import float64_array_values
-from trajectory_ik.ros.cdr import joint_state_writer
+from trajectory_ik.ros.cdr import joint_state_messages
 from trajectory_ik.ros.conversions import fill_pose
+from trajectory_ik.ros.conversions import seconds_to_stamp
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
 from trajectory_ik.ros.joint_state_decoding import JointStateError
@@ -117,38 +116,22 @@ class StateMessages:
     Args:
         joint_names: every joint ``joint_states`` carries, in order.
         base_frame: the frame of the hand pose.
-
-    Attributes:
-        bytes_for_clock: whether the clock's fast serialized form is used.
     """
 
     def __init__(self, joint_names: Sequence[str], base_frame: str):
-        self._writer = joint_state_writer(list(joint_names))
-        self.bytes_for_clock = clock_writing_agrees()
-        self._state = JointState(name=list(joint_names))
-        self._clock = Clock()
+        self._joint_state = joint_state_messages(list(joint_names))
+        self._clock = clock_messages()
         self._pose = PoseStamped()
         self._pose.header.frame_id = base_frame
 
     def joint_state(self, stamp: float, position: np.ndarray, velocity: np.ndarray,
                     effort: np.ndarray):
         """A JointState at ``stamp`` [s], as bytes or as a message."""
-        time = seconds_to_time(stamp)
-        if self._writer is not None:
-            return self._writer.serialize(time.sec, time.nanosec, position, velocity, effort)
-        state = self._state
-        state.header.stamp = time
-        state.position, state.velocity, state.effort = (
-            position.tolist(), velocity.tolist(), effort.tolist())
-        return state
+        return self._joint_state(*seconds_to_stamp(stamp), position, velocity, effort)
 
     def clock(self, stamp: float):
         """A Clock at ``stamp`` [s], as bytes or as a message."""
-        time = seconds_to_time(stamp)
-        if self.bytes_for_clock:
-            return clock_message(time.sec, time.nanosec)
-        self._clock.clock = time
-        return self._clock
+        return self._clock(*seconds_to_stamp(stamp))
 
     def pose(self, stamp: float, position: np.ndarray, orientation: np.ndarray) -> PoseStamped:
         """The hand's PoseStamped at ``stamp`` [s]."""

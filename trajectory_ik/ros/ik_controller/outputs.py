@@ -37,11 +37,10 @@ from visualization_msgs.msg import MarkerArray
 from trajectory_ik.core.robot_model import RobotModel
 from trajectory_ik.core.rotations import quaternion_from_rotation
 from trajectory_ik.ros import names
-from trajectory_ik.ros.cdr import float64_array_writer
-from trajectory_ik.ros.cdr import joint_state_writer
-from trajectory_ik.ros.cdr import path_writer
+from trajectory_ik.ros.cdr import float64_array_messages
+from trajectory_ik.ros.cdr import joint_state_messages
+from trajectory_ik.ros.cdr import path_messages
 from trajectory_ik.ros.conversions import fill_pose
-from trajectory_ik.ros.conversions import path_message
 from trajectory_ik.ros.conversions import seconds_to_stamp
 from trajectory_ik.ros.ik_controller.state import ControllerState
 from trajectory_ik.ros.ik_controller.status import STATUS_QOS
@@ -79,7 +78,7 @@ class PathRecorder:
         self._positions = np.zeros((len(self.KINDS), length, 3))
         self._orientations = np.zeros((len(self.KINDS), length, 4))
         self._added = 0
-        self._writer = path_writer(frame_id)   # None: rclpy's own conversion
+        self._path_message = path_messages(frame_id)   # bytes, or rclpy's message
 
     def __len__(self) -> int:
         """How many poses each path holds."""
@@ -107,12 +106,7 @@ class PathRecorder:
 
         Serialized, or a Path message where the shortcut disagrees with rclpy; None while empty.
         """
-        if not len(self):
-            return None
-        stamps, positions, orientations = self.poses(kind)
-        if self._writer is not None:
-            return self._writer.serialize(stamps, positions, orientations)
-        return path_message(self.frame_id, stamps, positions, orientations)
+        return self._path_message(*self.poses(kind)) if len(self) else None
 
 
 def waypoint_markers(positions: np.ndarray, frame_id: str, stamp) -> MarkerArray:
@@ -239,9 +233,7 @@ class ReferenceTopics:
             0.0 if every_tick else LISTENERS_CHECK_S)
         self._pose_every = max(1, int(pose_every))
         self._ticks = 0
-        # None where rclpy reads its bytes otherwise: then the message below is used.
-        self._joint_writer = joint_state_writer(list(joint_names), effort=False)
-        self._joint_msg = JointState(name=list(joint_names))
+        self._joint_state = joint_state_messages(list(joint_names), effort=False)
         self._base_frame = base_frame
 
     def publish(self, now: float, dt: float, result, reference_at=None) -> None:
@@ -259,7 +251,8 @@ class ReferenceTopics:
         # θ_{n+1} and r_{n+1} are targets for the end of this period: stamped so.
         target_stamp = seconds_to_stamp(now + dt)
         if listening[0]:
-            self.joint_reference.publish(self._joint_state(target_stamp, result))
+            self.joint_reference.publish(self._joint_state(*target_stamp, result.theta,
+                                                           result.omega))
         if not poses_due:
             return
         if listening[1]:
@@ -274,15 +267,6 @@ class ReferenceTopics:
                                                  quaternion_from_rotation(hand.rotation)))
         if listening[3]:
             self.tracking_error.publish(Float64(data=float(result.tracking_error)))
-
-    def _joint_state(self, stamp: tuple, result):
-        if self._joint_writer is not None:
-            return self._joint_writer.serialize(*stamp, result.theta, result.omega)
-        msg = self._joint_msg
-        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
-        msg.position = result.theta.tolist()
-        msg.velocity = result.omega.tolist()
-        return msg
 
     def _pose(self, stamp: tuple, position, orientation) -> PoseStamped:
         msg = PoseStamped()
@@ -317,8 +301,7 @@ class ControllerOutputs:
             Float64MultiArray,
             names.POSITION_COMMAND_TOPIC if position_interface else names.COMMAND_TOPIC,
             names.STREAM)
-        self._command_writer = float64_array_writer(model.dof)   # None: rclpy's way
-        self._command_msg = Float64MultiArray()
+        self._command_message = float64_array_messages(model.dof)   # bytes, or rclpy's
         self.references = ReferenceTopics(node, model.joint_names, model.base_frame,
                                           every_tick=every_tick, pose_every=pose_every)
         self._diagnostics = node.create_publisher(DiagnosticArray, names.DIAGNOSTICS_TOPIC, 10)
@@ -331,11 +314,7 @@ class ControllerOutputs:
 
     def command(self, values: np.ndarray) -> None:
         """Publish the joint command: velocities [rad/s], or positions [rad]."""
-        if self._command_writer is not None:
-            self.command_pub.publish(self._command_writer.serialize(values))
-        else:
-            self._command_msg.data = values.tolist()
-            self.command_pub.publish(self._command_msg)
+        self.command_pub.publish(self._command_message(values))
 
     def stop(self, hold: Optional[np.ndarray]) -> None:
         """Command a stop: zero velocity, or on a position interface holding at ``hold``."""
