@@ -194,12 +194,15 @@ class IKControllerNode(Node):
             JointState, names.JOINT_STATES_TOPIC, guarded(
                 self._on_lockstep_joint_state if self.lockstep else self.joint_states.take,
                 'joint state'), names.RELIABLE, raw=True)
-        for kind, topic, callback, what in (
-                (MultiDOFJointTrajectory, '~/trajectory', self._on_trajectory, 'trajectory'),
-                (PoseStamped, '~/target_pose', self._on_target_pose, 'target pose'),
-                (TwistStamped, '~/target_twist', self._on_target_twist, 'target twist'),
-                (MarkerArray, '~/obstacles', self.obstacles.take, 'obstacles')):
-            self.create_subscription(kind, topic, guarded(callback, what), names.RELIABLE)
+        references = self.references
+        for kind, topic, take, what in (
+                (MultiDOFJointTrajectory, '~/trajectory', references.trajectory, 'trajectory'),
+                (PoseStamped, '~/target_pose', references.target_pose, 'target pose'),
+                (TwistStamped, '~/target_twist', references.target_twist, 'target twist')):
+            self.create_subscription(kind, topic, guarded(
+                lambda msg, take=take: self._take_reference(take, msg), what), names.RELIABLE)
+        self.create_subscription(MarkerArray, '~/obstacles',
+                                 guarded(self.obstacles.take, 'obstacles'), names.RELIABLE)
 
     # -- inputs ---------------------------------------------------------------------------------
 
@@ -217,14 +220,9 @@ class IKControllerNode(Node):
             return clock.now().nanoseconds * 1e-9
         return time.time()   # what the ROS clock reads then, without building a Time
 
-    def _on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
-        self.state = self.references.trajectory(msg, self._now(), self.state)
-
-    def _on_target_pose(self, msg: PoseStamped) -> None:
-        self.state = self.references.target_pose(msg, self._now(), self.state)
-
-    def _on_target_twist(self, msg: TwistStamped) -> None:
-        self.state = self.references.target_twist(msg, self._now(), self.state)
+    def _take_reference(self, take, msg) -> None:
+        # A trajectory, target pose or twist, at the controller's time now.
+        self.state = take(msg, self._now(), self.state)
 
     # -- the control tick -----------------------------------------------------------------------
 
