@@ -10,10 +10,10 @@ tens of milliseconds, which would stall a 1 kHz loop), the result collected by t
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from dataclasses import field
 import sys
-import threading
 from typing import Optional
 
 import numpy as np
@@ -32,6 +32,9 @@ QUATERNION_NORM_TOLERANCE = 1e-3
 BACKGROUND_POINTS = 200
 #: A trajectory converted in the background starts this long after receipt at the earliest [s].
 BACKGROUND_MARGIN_S = 0.05
+#: A short GIL switch interval keeps the control thread's latency low while a big conversion
+#: runs (Python's default, 5 ms, would delay a 1 kHz tick by several periods) [s].
+SWITCH_INTERVAL_S = 0.0002
 
 
 @dataclass
@@ -167,50 +170,6 @@ def in_base_frame(received: ReceivedTrajectory, placement, base_frame: str
                                                 f"transformed into '{base_frame}'"])
 
 
-class BackgroundLoader:
-    """Run one conversion job at a time in a worker thread; the newest request wins.
-
-    ``submit(job)`` starts ``job()`` (a callable returning a result or raising); ``poll()``
-    returns ``(result, error)`` once, when the newest job has finished, else None. A job
-    submitted while another runs supersedes it (the older result is dropped).
-    """
-
-    # A short GIL switch interval keeps the control thread's latency low while a big job
-    # runs (Python's default, 5 ms, would delay a 1 kHz tick by several periods).
-    SWITCH_INTERVAL_S = 0.0002
-
-    def __init__(self):
-        self._lock = threading.Lock()
-        self._generation = 0
-        self._done: Optional[tuple] = None
-        if sys.getswitchinterval() > self.SWITCH_INTERVAL_S:
-            sys.setswitchinterval(self.SWITCH_INTERVAL_S)
-
-    def submit(self, job) -> None:
-        """Start ``job`` in a new daemon thread, superseding any running one."""
-        with self._lock:
-            self._generation += 1
-            generation = self._generation
-            self._done = None
-
-        def run():
-            try:
-                outcome = (job(), None)
-            except Exception as exc:  # handed to the control thread to report
-                outcome = (None, exc)
-            with self._lock:
-                if generation == self._generation:
-                    self._done = outcome
-
-        threading.Thread(target=run, name='trajectory-loader', daemon=True).start()
-
-    def poll(self) -> Optional[tuple]:
-        """``(result, error)`` of the newest finished job, once; None while none is ready."""
-        with self._lock:
-            done, self._done = self._done, None
-        return done
-
-
 @dataclass
 class IntakeOutcome:
     """What became of a trajectory message.
@@ -266,8 +225,11 @@ class TrajectoryIntake:
     def __init__(self, controller, background_points: int = BACKGROUND_POINTS):
         self._controller = controller
         self._background_points = background_points
-        self._loader = BackgroundLoader()
-        self._waiting: Optional[tuple] = None    # stamp of the message being converted
+        # Each conversion in a worker thread; only the newest message's result is collected.
+        self._workers = ThreadPoolExecutor(thread_name_prefix='trajectory-loader')
+        self._converting: Optional[tuple] = None   # (its stamp, its Future)
+        if sys.getswitchinterval() > SWITCH_INTERVAL_S:
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
 
     def receive(self, msg, receipt: float, *, max_start_delay: float, q: np.ndarray,
                 immediate: bool = False) -> Optional[IntakeOutcome]:
@@ -308,20 +270,18 @@ class TrajectoryIntake:
             prepared = controller.prepare_trajectory(start, *arrays, **velocities,
                                                      measured_hand=measured)
             return received, wanted, start, arrays, velocities, prepared
-        self._waiting = stamp
-        self._loader.submit(convert)
+        self._converting = (stamp, self._workers.submit(convert))
         return None
 
     def collect(self) -> Optional[IntakeOutcome]:
         """The outcome of a background conversion that finished, installed (call per tick)."""
-        done = self._loader.poll()
-        if done is None:
+        if self._converting is None or not self._converting[1].done():
             return None
-        stamp, self._waiting = self._waiting, None
-        outcome, error = done
+        (stamp, converted), self._converting = self._converting, None
+        error = converted.exception()
         if error is not None:
             return IntakeOutcome(stamp, error=str(error))
-        received, wanted, start, arrays, velocities, prepared = outcome
+        received, wanted, start, arrays, velocities, prepared = converted.result()
         controller = self._controller
         try:
             if prepared is None:   # the reference could not be sampled ahead: build here
