@@ -31,12 +31,10 @@ the topic's come and go (a DELETEALL there clears only them).
 """
 from __future__ import annotations
 
-import math
 from typing import Any, Callable, Iterable, List, Mapping, Optional
 
-from geometry_msgs.msg import Point
-from geometry_msgs.msg import Quaternion
 from geometry_msgs.msg import Vector3
+import numpy as np
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
@@ -44,6 +42,9 @@ from trajectory_ik.core.collision.obstacles import Obstacle
 from trajectory_ik.core.collision.obstacles import ObstacleSet
 from trajectory_ik.core.collision.obstacles import SIZE_COUNTS
 from trajectory_ik.core.errors import ObstacleError
+from trajectory_ik.ros.conversions import fill_pose
+from trajectory_ik.ros.conversions import pose_arrays
+from trajectory_ik.ros.conversions import vector_array
 
 #: Marker types that are obstacles, and the obstacle shape each is.
 MARKER_SHAPES = {Marker.CUBE: 'box', Marker.SPHERE: 'sphere', Marker.CYLINDER: 'cylinder'}
@@ -80,15 +81,15 @@ def marker_obstacle(marker, base_frame: str = '') -> Obstacle:
         kind = _TYPE_NAMES.get(marker.type, str(marker.type))
         raise ObstacleError(f'{_label(marker)} is of type {kind}: only CUBE, SPHERE and '
                             'CYLINDER markers are obstacles')
-    scale = (marker.scale.x, marker.scale.y, marker.scale.z)
+    scale = vector_array(marker.scale).tolist()
     if not all(v > 0.0 for v in scale):
-        raise ObstacleError(f'{_label(marker)} has scale {list(scale)}: every size must be '
+        raise ObstacleError(f'{_label(marker)} has scale {scale}: every size must be '
                             '> 0 m')
     if shape == 'box':
         size = scale
     elif shape == 'sphere':
         if not (_equal(scale[0], scale[1]) and _equal(scale[0], scale[2])):
-            raise ObstacleError(f'{_label(marker)} is an ellipsoid (scale {list(scale)}): a '
+            raise ObstacleError(f'{_label(marker)} is an ellipsoid (scale {scale}): a '
                                 'SPHERE obstacle needs three equal diameters')
         size = (0.5 * scale[0],)
     else:
@@ -97,22 +98,16 @@ def marker_obstacle(marker, base_frame: str = '') -> Obstacle:
                                 f'{scale[0]} and scale.y {scale[1]} differ): a CYLINDER '
                                 'obstacle needs one diameter')
         size = (0.5 * scale[0], scale[2])
-    pose = marker.pose
     try:
-        return Obstacle(shape, size, (pose.position.x, pose.position.y, pose.position.z),
-                        (pose.orientation.x, pose.orientation.y, pose.orientation.z,
-                         pose.orientation.w), _frame(marker.header.frame_id, base_frame),
-                        marker.ns, marker.id)
+        return Obstacle(shape, size, *pose_arrays(marker.pose),
+                        _frame(marker.header.frame_id, base_frame), marker.ns, marker.id)
     except ObstacleError as exc:
         raise ObstacleError(f'{_label(marker)}: {exc}') from None
 
 
 def _finite(marker) -> bool:
-    pose, scale = marker.pose, marker.scale
-    numbers = (pose.position.x, pose.position.y, pose.position.z, pose.orientation.x,
-               pose.orientation.y, pose.orientation.z, pose.orientation.w, scale.x, scale.y,
-               scale.z)
-    return all(math.isfinite(v) for v in numbers)
+    return bool(np.isfinite(np.concatenate([*pose_arrays(marker.pose),
+                                            vector_array(marker.scale)])).all())
 
 
 def apply_marker_array(obstacles: ObstacleSet, message, *, base_frame: str = '',
@@ -164,10 +159,7 @@ def obstacle_markers(obstacles: Iterable[Obstacle], base_frame: str) -> MarkerAr
         marker = Marker(ns=obstacle.namespace, id=obstacle.id, type=shapes[obstacle.shape],
                         action=Marker.ADD)
         marker.header.frame_id = obstacle.frame_id or base_frame
-        marker.pose.position = Point(x=obstacle.position[0], y=obstacle.position[1],
-                                     z=obstacle.position[2])
-        x, y, z, w = obstacle.orientation
-        marker.pose.orientation = Quaternion(x=x, y=y, z=z, w=w)
+        fill_pose(marker.pose, obstacle.position, obstacle.orientation)
         size = obstacle.size
         if obstacle.shape == 'box':
             marker.scale = Vector3(x=size[0], y=size[1], z=size[2])
