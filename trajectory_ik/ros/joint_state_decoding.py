@@ -81,13 +81,8 @@ class JointStateDecoder:
             count = reader.count
             if (len(position) == count and len(velocity) in (0, count)
                     and effort_count in (0, count)):
-                order, optional = self._reader_order
-                velocities = (velocity[order] if self._with_velocities and len(velocity)
-                              else None)
-                return JointStateReading(
-                    positions=position[order], stamp=sec + nanosec * 1e-9,
-                    velocities=velocities,
-                    optional={name: float(position[i]) for name, i in optional} or None)
+                return self._reading(self._reader_order, sec + nanosec * 1e-9, position,
+                                     velocity)
         # Another form, other names, or something to complain about: the full path.
         try:
             msg = deserialize_message(data, JointState)
@@ -110,7 +105,7 @@ class JointStateDecoder:
             JointStateError: if it cannot be used (one sentence).
         """
         names = tuple(msg.name)
-        order, optional = self._order(names)
+        order = self._order(names)
         if len(msg.position) != len(names):
             raise JointStateError(f'joint state ignored: {len(names)} names but '
                                   f'{len(msg.position)} positions')
@@ -119,13 +114,18 @@ class JointStateDecoder:
             # Only positions are needed; say once in a while that the rest was malformed.
             note = ('joint state velocity/effort arrays do not match its names: ignored '
                     '(positions are used)')
-        positions = np.asarray(msg.position, dtype=float)
-        velocities = None
-        if self._with_velocities and len(msg.velocity) == len(names):
-            velocities = np.asarray(msg.velocity, dtype=float)[order]
+        velocities = msg.velocity if len(msg.velocity) == len(names) else ()
+        return self._reading(order, time_to_seconds(msg.header.stamp),
+                             np.asarray(msg.position, dtype=float),
+                             np.asarray(velocities, dtype=float), note)
+
+    def _reading(self, order: tuple, stamp: float, positions: np.ndarray,
+                 velocities: np.ndarray, note: str = '') -> JointStateReading:
+        # ``order`` from _order; ``velocities`` one per name, or none.
+        index, optional = order
         return JointStateReading(
-            positions=positions[order], stamp=time_to_seconds(msg.header.stamp),
-            velocities=velocities, note=note,
+            positions=positions[index], stamp=stamp, note=note,
+            velocities=velocities[index] if self._with_velocities and len(velocities) else None,
             optional={name: float(positions[i]) for name, i in optional} or None)
 
     def _order(self, names: tuple) -> tuple:
