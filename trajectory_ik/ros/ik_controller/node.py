@@ -74,7 +74,8 @@ class ControlTimer:
     Args:
         period: the control period Δt [s].
         jobs: work to run right after a tick, at most one per period, so the slack before the
-            next period absorbs it (on timers of their own they would make the next tick late).
+            next period absorbs it (on timers of their own they would make the next tick late);
+            in lock-step, from the timer that watches for a lost simulator.
 
     Attributes:
         ticks: timer callbacks so far.
@@ -106,6 +107,8 @@ class ControlTimer:
 
 PATH_PERIOD_S = 0.5
 DIAGNOSTICS_PERIOD_S = 1.0
+#: In lock-step, how often a timer looks for a lost simulator and runs the periodic jobs [s].
+LOCKSTEP_WATCH_S = 0.02
 #: How the warning names why a self-collision pair is left out.
 REASON_WORDS = {'always': 'in almost every pose', 'default': 'in the default pose',
                 'start': 'in the start pose'}
@@ -161,15 +164,13 @@ class IKControllerNode(Node):
         self._create_topics()
         listeners = self.outputs.command_pub.get_subscription_count
         self.lockstep_ticks = LockstepTicks(self.measured, listeners) if self.lockstep else None
-        if self.lockstep:   # ticks come with joint states; timers only watch and report
-            steady = RosClock(clock_type=ClockType.STEADY_TIME)
-            self.create_timer(0.02, self._watch_lockstep, clock=steady)
-            self.create_timer(DIAGNOSTICS_PERIOD_S, self._publish_diagnostics, clock=steady)
-            self.create_timer(PATH_PERIOD_S, lambda: self.outputs.publish_paths(), clock=steady)
         now = time.monotonic()
-        self.periods = ControlTimer(self.controller.dt, [] if self.lockstep else [
+        self.periods = ControlTimer(self.controller.dt, [
             PeriodicJob(DIAGNOSTICS_PERIOD_S, now + 1.0, self._publish_diagnostics),
             PeriodicJob(PATH_PERIOD_S, now + PATH_PERIOD_S, self.outputs.publish_paths)])
+        if self.lockstep:   # ticks come with joint states; a timer only watches and reports
+            self.create_timer(LOCKSTEP_WATCH_S, self._watch_lockstep,
+                              clock=RosClock(clock_type=ClockType.STEADY_TIME))
         self.timer = None if self.lockstep else self.create_timer(self.controller.dt,
                                                                   self._on_timer)
         for fix in self.model.tree.fixes:
@@ -239,6 +240,7 @@ class IKControllerNode(Node):
     def _watch_lockstep(self) -> None:
         if self.lockstep_ticks.gone():
             self._go_stale()
+        self.periods.run_due_job(time.monotonic())
 
     def _go_stale(self) -> None:
         if self.state != ControllerState.STALE:
