@@ -25,6 +25,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import Transform
 from geometry_msgs.msg import TwistStamped
+from geometry_msgs.msg import Vector3
 import numpy as np
 import rclpy
 from rclpy.experimental import EventsExecutor
@@ -37,11 +38,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
+from visualization_msgs.msg import Marker
+from visualization_msgs.msg import MarkerArray
 
 from trajectory_ik.ros import names
+from trajectory_ik.ros.conversions import fill_pose
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.ik_controller import IKControllerNode
 from trajectory_ik.ros.ik_controller.status import STATUS_QOS
+from trajectory_ik.ros.obstacle_messages import MARKER_SHAPES
 from trajectory_ik.sim import ArmSimulation
 
 #: Longest wait for an answer from the node (wall time) before a test fails [s].
@@ -394,6 +399,26 @@ def trajectory_message(times, positions, *, stamp=0.0, frame_id='', quaternions=
             point.time_from_start = Duration(sec=-1, nanosec=0)
         msg.points.append(point)
     return msg
+
+
+def obstacle_markers(obstacles, base_frame: str) -> MarkerArray:
+    """A MarkerArray of ``obstacles`` (the inverse of ``apply_marker_array``), to send them."""
+    shapes = {shape: kind for kind, shape in MARKER_SHAPES.items()}
+    message = MarkerArray()
+    for obstacle in obstacles:
+        marker = Marker(ns=obstacle.namespace, id=obstacle.id, type=shapes[obstacle.shape],
+                        action=Marker.ADD)
+        marker.header.frame_id = obstacle.frame_id or base_frame
+        fill_pose(marker.pose, obstacle.position, obstacle.orientation)
+        size = obstacle.size
+        if obstacle.shape == 'box':
+            marker.scale = Vector3(x=size[0], y=size[1], z=size[2])
+        elif obstacle.shape == 'sphere':
+            marker.scale = Vector3(x=2 * size[0], y=2 * size[0], z=2 * size[0])
+        else:
+            marker.scale = Vector3(x=2 * size[0], y=2 * size[0], z=size[1])
+        message.markers.append(marker)
+    return message
 
 
 def assert_safe(model, commands, positions, dt=0.001):

@@ -13,11 +13,11 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
+from rig import obstacle_markers
 from rig import Rig
 from rig import wait
 from trajectory_ik.core import Obstacle
 from trajectory_ik.ros import names
-from trajectory_ik.ros.obstacle_messages import obstacle_markers
 from trajectory_ik.sim import SimulatedObstacles
 
 SAFETY = 0.02

@@ -10,13 +10,13 @@ from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 import yaml
 
+from rig import obstacle_markers
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import Obstacle
 from trajectory_ik.core import ObstacleError
 from trajectory_ik.core import ObstacleSet
 from trajectory_ik.core import RobotModel
 from trajectory_ik.ros.obstacle_messages import apply_marker_array
-from trajectory_ik.ros.obstacle_messages import obstacle_markers
 from trajectory_ik.ros.obstacle_messages import ObstacleInputs
 from trajectory_ik.ros.obstacle_messages import obstacles_from_parameters
 from trajectory_ik.ros.throttled_log import ThrottledWarnings

@@ -33,16 +33,13 @@ from __future__ import annotations
 
 from typing import Any, Callable, Iterable, List, Mapping, Optional
 
-from geometry_msgs.msg import Vector3
 import numpy as np
 from visualization_msgs.msg import Marker
-from visualization_msgs.msg import MarkerArray
 
 from trajectory_ik.core.collision.obstacles import Obstacle
 from trajectory_ik.core.collision.obstacles import ObstacleSet
 from trajectory_ik.core.collision.obstacles import SIZE_COUNTS
 from trajectory_ik.core.errors import ObstacleError
-from trajectory_ik.ros.conversions import fill_pose
 from trajectory_ik.ros.conversions import pose_arrays
 from trajectory_ik.ros.conversions import vector_array
 
@@ -149,27 +146,6 @@ def apply_marker_array(obstacles: ObstacleSet, message, *, base_frame: str = '',
             rejected.append(f'{_label(marker)} has action {marker.action}, which is none of '
                             'ADD (0), DELETE (2) and DELETEALL (3)')
     return rejected
-
-
-def obstacle_markers(obstacles: Iterable[Obstacle], base_frame: str) -> MarkerArray:
-    """A MarkerArray showing ``obstacles`` in RViz (the inverse of :func:`apply_marker_array`)."""
-    shapes = {shape: kind for kind, shape in MARKER_SHAPES.items()}
-    message = MarkerArray()
-    for obstacle in obstacles:
-        marker = Marker(ns=obstacle.namespace, id=obstacle.id, type=shapes[obstacle.shape],
-                        action=Marker.ADD)
-        marker.header.frame_id = obstacle.frame_id or base_frame
-        fill_pose(marker.pose, obstacle.position, obstacle.orientation)
-        size = obstacle.size
-        if obstacle.shape == 'box':
-            marker.scale = Vector3(x=size[0], y=size[1], z=size[2])
-        elif obstacle.shape == 'sphere':
-            marker.scale = Vector3(x=2 * size[0], y=2 * size[0], z=2 * size[0])
-        else:
-            marker.scale = Vector3(x=2 * size[0], y=2 * size[0], z=size[1])
-        marker.color.r, marker.color.g, marker.color.b, marker.color.a = 0.85, 0.2, 0.2, 0.6
-        message.markers.append(marker)
-    return message
 
 
 def obstacles_from_parameters(values: Mapping[str, Any], *, base_frame: str = '',
