@@ -167,7 +167,6 @@ def test_a_shortcut_rclpy_disagrees_with_gives_way_to_rclpy_messages():
     assert cdr.checked(lambda value: right([value]), build, [(0.5,), (2.0,)]) is not build
     assert cdr.checked(lambda value: right([value + 1.0]), build, [(0.5,)]) is build
     assert cdr.checked(lambda value: b'\x00\x01', build, [(0.5,)]) is build   # unreadable
-    assert cdr.checked(lambda value: 1 / 0, build, [(0.5,)]) is build         # raises
 
 
 # -- the joint-state decoder: the serialized fast path and rclpy's ----------------------------

@@ -329,14 +329,8 @@ def checked(write: Callable, build: Callable, samples: Sequence[tuple]) -> Calla
     Returns:
         ``write`` or ``build``: arguments -> what ``Publisher.publish`` takes.
     """
-    for sample in samples:
-        try:
-            data = write(*sample)
-        except Exception:  # a shortcut that cannot write this: rclpy's conversion
-            return build
-        if not _reads_back(data, build(*sample)):
-            return build
-    return write
+    agrees = all(_reads_back(write(*sample), build(*sample)) for sample in samples)
+    return write if agrees else build
 
 
 def float64_array_reading_agrees(count: int) -> bool:
