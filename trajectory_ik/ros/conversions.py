@@ -32,19 +32,24 @@ def fill_pose(pose: Pose, position, quaternion_xyzw) -> Pose:
     return pose
 
 
+def pose_stamped(frame_id: str, stamp: Time, position, quaternion_xyzw) -> PoseStamped:
+    """A PoseStamped in ``frame_id`` of a position (3,) [m] and an xyzw quaternion (4,)."""
+    msg = PoseStamped()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = stamp
+    fill_pose(msg.pose, position, quaternion_xyzw)
+    return msg
+
+
 def path_message(frame_id: str, stamps, positions, orientations) -> Path:
     """A nav_msgs/Path of poses in ``frame_id``, stamped ``stamps`` [s, < 0 as 0].
 
     ``positions`` (N, 3) [m], ``orientations`` (N, 4) xyzw; the path's header is its newest
     pose's (N ≥ 1).
     """
-    path = Path()
-    for stamp, position, orientation in zip(stamps, positions, orientations):
-        pose = PoseStamped()
-        pose.header.frame_id = frame_id
-        pose.header.stamp = seconds_to_time(max(float(stamp), 0.0))
-        fill_pose(pose.pose, position, orientation)
-        path.poses.append(pose)
+    path = Path(poses=[pose_stamped(frame_id, seconds_to_time(max(float(stamp), 0.0)),
+                                    position, orientation)
+                       for stamp, position, orientation in zip(stamps, positions, orientations)])
     path.header = path.poses[-1].header
     return path
 

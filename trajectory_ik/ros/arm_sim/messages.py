@@ -22,7 +22,7 @@ from trajectory_ik.ros.cdr import clock_messages
 from trajectory_ik.ros.cdr import float64_array_reading_agrees
 from trajectory_ik.ros.cdr import float64_array_values
 from trajectory_ik.ros.cdr import joint_state_messages
-from trajectory_ik.ros.conversions import fill_pose
+from trajectory_ik.ros.conversions import pose_stamped
 from trajectory_ik.ros.conversions import seconds_to_stamp
 from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
@@ -121,8 +121,7 @@ class StateMessages:
     def __init__(self, joint_names: Sequence[str], base_frame: str):
         self._joint_state = joint_state_messages(list(joint_names))
         self._clock = clock_messages()
-        self._pose = PoseStamped()
-        self._pose.header.frame_id = base_frame
+        self._base_frame = base_frame
 
     def joint_state(self, stamp: float, position: np.ndarray, velocity: np.ndarray,
                     effort: np.ndarray):
@@ -135,6 +134,4 @@ class StateMessages:
 
     def pose(self, stamp: float, position: np.ndarray, orientation: np.ndarray) -> PoseStamped:
         """The hand's PoseStamped at ``stamp`` [s]."""
-        self._pose.header.stamp = seconds_to_time(stamp)
-        fill_pose(self._pose.pose, position, orientation)
-        return self._pose
+        return pose_stamped(self._base_frame, seconds_to_time(stamp), position, orientation)

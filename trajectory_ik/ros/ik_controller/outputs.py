@@ -40,8 +40,9 @@ from trajectory_ik.ros import names
 from trajectory_ik.ros.cdr import float64_array_messages
 from trajectory_ik.ros.cdr import joint_state_messages
 from trajectory_ik.ros.cdr import path_messages
-from trajectory_ik.ros.conversions import fill_pose
+from trajectory_ik.ros.conversions import pose_stamped
 from trajectory_ik.ros.conversions import seconds_to_stamp
+from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.ik_controller.state import ControllerState
 from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 from trajectory_ik.ros.ik_controller.status import STATUS_TOPIC
@@ -249,31 +250,25 @@ class ReferenceTopics:
         if not any(listening):
             return
         # θ_{n+1} and r_{n+1} are targets for the end of this period: stamped so.
-        target_stamp = seconds_to_stamp(now + dt)
         if listening[0]:
-            self.joint_reference.publish(self._joint_state(*target_stamp, result.theta,
-                                                           result.omega))
+            self.joint_reference.publish(self._joint_state(*seconds_to_stamp(now + dt),
+                                                           result.theta, result.omega))
         if not poses_due:
             return
         if listening[1]:
             reference = result.reference
             if reference_at is not None and abs(result.target_time - (now + dt)) > 1e-9:
                 reference = reference_at(now + dt)
-            self.reference_pose.publish(self._pose(target_stamp, reference.position,
-                                                   reference.orientation))
+            self.reference_pose.publish(pose_stamped(
+                self._base_frame, seconds_to_time(now + dt), reference.position,
+                reference.orientation))
         if listening[2]:
             hand = result.measured_pose
-            self.current_pose.publish(self._pose(seconds_to_stamp(now), hand.translation,
-                                                 quaternion_from_rotation(hand.rotation)))
+            self.current_pose.publish(pose_stamped(
+                self._base_frame, seconds_to_time(now), hand.translation,
+                quaternion_from_rotation(hand.rotation)))
         if listening[3]:
             self.tracking_error.publish(Float64(data=float(result.tracking_error)))
-
-    def _pose(self, stamp: tuple, position, orientation) -> PoseStamped:
-        msg = PoseStamped()
-        msg.header.frame_id = self._base_frame
-        msg.header.stamp.sec, msg.header.stamp.nanosec = stamp
-        fill_pose(msg.pose, position, orientation)
-        return msg
 
 
 class ControllerOutputs:
