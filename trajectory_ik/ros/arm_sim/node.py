@@ -193,8 +193,7 @@ class ArmSimNode(Node):
 
     def _pending_mode(self) -> str:
         """The control mode the next step will run in (a change applies at the step)."""
-        modes = [p.value for p in self._pending if p.name == 'control_mode']
-        return modes[-1] if modes else self.control_mode
+        return self.parameters.values['control_mode']
 
     @staticmethod
     def _drive_model(values: dict) -> DriveSettings:
@@ -209,8 +208,7 @@ class ArmSimNode(Node):
                     'gravity_compensation': self.sim.set_gravity_compensation,
                     'real_time_factor': self._repace, 'control_mode': self._switch_mode}
         for parameter in self._pending:
-            value = self.parameters.table[parameter.name].coerce(parameter.value) \
-                if parameter.name in self.parameters.table else None
+            value = self.parameters.values.get(parameter.name)   # as the table took it
             if parameter.name in appliers:
                 appliers[parameter.name](value)
             elif parameter.name in DRIVE_SETTINGS:
