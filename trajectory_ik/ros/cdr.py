@@ -336,10 +336,7 @@ def checked(write: Callable, build: Callable, samples: Sequence[tuple]) -> Calla
 def float64_array_reading_agrees(count: int) -> bool:
     """Whether ``float64_array_values`` reads rclpy's bytes of ``count`` values as rclpy does."""
     sample = _sample(count)
-    try:
-        ours = float64_array_values(serialize_message(Float64MultiArray(data=sample.tolist())))
-    except Exception:  # whatever the RMW objects to: use its own conversion
-        return False
+    ours = float64_array_values(serialize_message(Float64MultiArray(data=sample.tolist())))
     return ours is not None and np.array_equal(ours, sample)
 
 
