@@ -10,7 +10,8 @@ MarkerArray). Topic names are relative, so a namespace moves the view with its n
 
 Off the control loop: joint states (1 kHz) are taken best effort, one deep, serialized and
 without a callback (:mod:`.polled_subscriptions`), so the simulator never waits for the view
-and the view wakes up only at ``display_rate``, to decode the newest. While no browser is
+and the view wakes up only at ``display_rate``, to decode the newest (as the controller does:
+:class:`~trajectory_ik.ros.joint_state_decoding.JointStateDecoder`). While no browser is
 connected it decodes nothing, and it listens to the controller's paths (which the controller
 builds only for listeners) only while one is. Its process runs only on CPU time the loop leaves
 over (Linux's idle scheduling class, else ``nice``): when they compete for the CPU the view
@@ -27,7 +28,6 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
-from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
@@ -39,6 +39,8 @@ from trajectory_ik.core.rotations import rotation_from_quaternion
 from trajectory_ik.ros import names
 from trajectory_ik.ros.arm_view.scene import ArmScene
 from trajectory_ik.ros.conversions import pose_arrays
+from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
+from trajectory_ik.ros.joint_state_decoding import JointStateError
 from trajectory_ik.ros.obstacle_messages import ObstacleInputs
 from trajectory_ik.ros.polled_subscriptions import PolledSubscriptions
 from trajectory_ik.ros.process import run_node
@@ -129,6 +131,8 @@ class ArmViewNode(Node):
             warnings=self._warnings)
         self._polled = PolledSubscriptions(self)
         self._joint_states = self._polled.add(JointState, names.JOINT_STATES_TOPIC, LATEST_ONLY)
+        # Any of the robot's joints a state names poses the view; none is required.
+        self._decoder = JointStateDecoder((), self.scene.joint_names)
         self._path_subscriptions: list = []
         self.create_subscription(MarkerArray, 'ik_controller/waypoint_markers',
                                  self._on_waypoints, names.LATCHED)
@@ -145,15 +149,12 @@ class ArmViewNode(Node):
         if data is None or not watched:
             return
         try:
-            msg = deserialize_message(data, JointState)
-        except Exception:   # truncated or foreign bytes: wait for the next state
-            self._warnings.warn('joint_state', 'unreadable joint state dropped')
+            reading = self._decoder.decode_bytes(data)
+        except JointStateError as exc:   # wait for the next state
+            self._warnings.warn('joint_state', str(exc))
             return
-        if len(msg.position) != len(msg.name):
-            self._warnings.warn('joint_state', f'joint state with {len(msg.name)} names and '
-                                f'{len(msg.position)} positions dropped')
-            return
-        self.scene.set_joints(msg.name, msg.position)
+        shown = reading.optional or {}
+        self.scene.set_joints(list(shown), list(shown.values()))
 
     def _listen_to_paths(self, listen: bool) -> None:
         """Subscribe to the controller's paths (latest only), or stop."""
