@@ -4,10 +4,11 @@ The view poses the robot one joint frame at a time (each link hangs under its pa
 frame), so a new configuration needs only the local transform of the joints that moved: a
 revolute joint turns its frame about its axis (a new orientation, the same position), a
 prismatic one slides it (a new position, the same orientation). Computing those few from
-each joint's origin and axis is what the view does 30 times a second; a whole-scene forward
-kinematics pass (yourdfpy's ``update_cfg``) and a pose message for every frame, moved or not,
-were most of the view's CPU while the arm moved. Mimic joints follow their leader as yourdfpy
-has them follow it (``multiplier · q + offset``). No rclpy and no viser here.
+each joint's origin and axis (Pinocchio's exp3, a joint at a time) is what the view does 30
+times a second; a whole-scene forward kinematics pass (yourdfpy's ``update_cfg``) and a pose
+message for every frame, moved or not, were most of the view's CPU while the arm moved. Mimic
+joints follow their leader as yourdfpy has them follow it (``multiplier · q + offset``). No
+rclpy and no viser here.
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import numpy as np
 
 from trajectory_ik.core.description import MOVABLE_TYPES
 from trajectory_ik.core.rotations import quaternion_from_rotation
+from trajectory_ik.core.rotations import rotation_of_vector
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,7 @@ class MovingJoint:
         multiplier, offset: q = multiplier · value + offset (1 and 0 unless it mimics).
         prismatic: whether it slides (else it turns).
         rotation: the origin's rotation (3×3); translation: its translation (3,) [m].
+        origin_wxyz: the origin's rotation as a quaternion, w first (as viser takes it).
         axis: the joint axis in the joint frame (unit for a turning joint) (3,).
     """
 
@@ -42,7 +45,22 @@ class MovingJoint:
     prismatic: bool
     rotation: np.ndarray
     translation: np.ndarray
+    origin_wxyz: tuple
     axis: np.ndarray
+
+    def pose(self, value: float) -> Tuple[tuple, tuple]:
+        """Its child frame in its parent when its driving value is ``value`` [rad or m].
+
+        Returns:
+            (wxyz, position [m]).
+        """
+        q = self.multiplier * value + self.offset
+        if self.prismatic:   # a slide moves the frame, a turn turns it
+            position = self.translation + self.rotation @ (q * self.axis)
+            return self.origin_wxyz, tuple(position.tolist())
+        x, y, z, w = quaternion_from_rotation(
+            self.rotation @ rotation_of_vector(q * self.axis)).tolist()
+        return (w, x, y, z), tuple(self.translation.tolist())
 
 
 def _moving_joint(frame: int, joint, actuated: dict) -> Optional[MovingJoint]:
@@ -60,15 +78,13 @@ def _moving_joint(frame: int, joint, actuated: dict) -> Optional[MovingJoint]:
     prismatic = joint.type == 'prismatic'
     if not prismatic:
         axis = axis / np.linalg.norm(axis)
+    x, y, z, w = quaternion_from_rotation(origin[:3, :3]).tolist()
     return MovingJoint(frame, joint.name, source, multiplier, offset, prismatic,
-                       origin[:3, :3].copy(), origin[:3, 3].copy(), axis)
+                       origin[:3, :3].copy(), origin[:3, 3].copy(), (w, x, y, z), axis)
 
 
 class JointFrames:
     """The local poses of a URDF's moving joint frames for given actuated joint values.
-
-    All joints at once, in NumPy: a frame of the view costs tens of microseconds, not a
-    rotation matrix and a quaternion conversion per joint.
 
     Args:
         urdf: a ``yourdfpy.URDF``; its ``actuated_joint_names`` order the configuration, its
@@ -84,40 +100,7 @@ class JointFrames:
             moving for moving in (_moving_joint(frame, joint, actuated)
                                   for frame, joint in enumerate(urdf.joint_map.values()))
             if moving is not None]
-        joints = self.joints
-        self._sources = np.array([j.source for j in joints], dtype=int)
-        self._multipliers = np.array([j.multiplier for j in joints])
-        self._offsets = np.array([j.offset for j in joints])
-        self._prismatic = np.array([j.prismatic for j in joints], dtype=bool)
-        self._axes = np.array([j.axis for j in joints]).reshape(-1, 3)
-        self._rotations = np.array([j.rotation for j in joints]).reshape(-1, 3, 3)
-        self._translations = np.array([j.translation for j in joints]).reshape(-1, 3)
-        self._origin_wxyz = np.array([np.roll(quaternion_from_rotation(j.rotation), 1)
-                                      for j in joints]).reshape(-1, 4)   # w first, as viser
-
-    def poses(self, configuration, which=None) -> Tuple[np.ndarray, np.ndarray]:
-        """The joints' child frames in their parents for ``configuration``.
-
-        Args:
-            configuration: the actuated joint values [rad or m].
-            which: indices into :attr:`joints` (default: all).
-
-        Returns:
-            (wxyz (M, 4), positions (M, 3) [m]), one row per joint asked for.
-        """
-        which = np.arange(len(self.joints)) if which is None else np.asarray(which, dtype=int)
-        q = (self._multipliers[which] * np.asarray(configuration, dtype=float)[
-            self._sources[which]] + self._offsets[which])
-        prismatic = self._prismatic[which]
-        half = np.where(prismatic, 0.0, 0.5 * q)   # a slide does not turn its frame
-        turn = np.concatenate([np.cos(half)[:, None],
-                               np.sin(half)[:, None] * self._axes[which]], axis=1)
-        wxyz = _multiply(self._origin_wxyz[which], turn)
-        positions = self._translations[which]
-        if prismatic.any():
-            slide = np.where(prismatic, q, 0.0)[:, None] * self._axes[which]
-            positions = positions + np.einsum('kij,kj->ki', self._rotations[which], slide)
-        return wxyz, positions
+        self._sources = np.array([j.source for j in self.joints], dtype=int)
 
     def moved(self, configuration, before) -> List[Tuple[MovingJoint, tuple, tuple]]:
         """The joints whose value differs between ``before`` and ``configuration``, posed.
@@ -128,18 +111,5 @@ class JointFrames:
         configuration = np.asarray(configuration, dtype=float)
         which = np.flatnonzero(configuration[self._sources]
                                != np.asarray(before, dtype=float)[self._sources])
-        if not len(which):
-            return []
-        wxyz, positions = self.poses(configuration, which)
-        return [(self.joints[k], tuple(w), tuple(p))
-                for k, w, p in zip(which.tolist(), wxyz.tolist(), positions.tolist())]
-
-
-def _multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise quaternion products a ⊗ b, w first: (M, 4) each."""
-    aw, ax, ay, az = a.T
-    bw, bx, by, bz = b.T
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
-                     aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx,
-                     aw * bz + ax * by - ay * bx + az * bw], axis=1)
+        return [(joint, *joint.pose(configuration[joint.source]))
+                for joint in (self.joints[k] for k in which)]
