@@ -151,8 +151,8 @@ class TickTimes:
 
 
 def avoidance_diagnostics(avoidance) -> dict:
-    """The /diagnostics key-values of a collision avoidance (an AvoidanceBuild, or None)."""
-    if avoidance is None or not avoidance.settings.collision_avoidance:
+    """The /diagnostics key-values of a collision avoidance (an AvoidanceBuild)."""
+    if not avoidance.settings.collision_avoidance:
         return {'collision_avoidance': 'off'}
     if not avoidance.ready:
         model = (f'failed: {avoidance.error}' if avoidance.error else

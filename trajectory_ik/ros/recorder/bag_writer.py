@@ -90,7 +90,6 @@ class BagWriter:
         self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._writer.open()
         self._file = os.path.join(directory, os.path.basename(directory) + '.mcap')
-        self._closed = False
 
     def add_topic(self, topic: str, msgtype: str, offered_qos: Sequence[QoSProfile] = ()):
         """Declare a topic; return the handle :meth:`write` takes.
@@ -116,10 +115,7 @@ class BagWriter:
         self.counts[connection.topic] += 1
 
     def close(self) -> None:
-        """Finish the recording (index, statistics, metadata); later calls do nothing."""
-        if self._closed:
-            return
-        self._closed = True
+        """Finish the recording (index, statistics, metadata)."""
         self._writer.close()
         if self._single_file:
             os.replace(self._file, self.path)
