@@ -1,30 +1,23 @@
-"""arm_sim's messages: velocity commands and joint references read, joint states written.
+"""arm_sim's messages in: velocity commands and joint references read.
 
 Commands come as bytes (a subscription with ``raw=True``) and are read straight into arrays
 where rclpy agrees with that (:mod:`.cdr`), else through rclpy's deserializer. Joint references
 (pliant mode) are matched by name to the command groups whose joints they carry
-(:class:`~.joint_state_decoding.JointStateDecoder`, with velocities). The simulator's state goes
-out as bytes written into a buffer built once, or as a message where rclpy would not read those
-bytes back. Functions and classes here know messages, not nodes: tests call them directly.
+(:class:`~.joint_state_decoding.JointStateDecoder`, with velocities). Functions and classes
+here know messages, not nodes: tests call them directly.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import List, Optional, Sequence, Tuple
 
-from geometry_msgs.msg import PoseStamped
 import numpy as np
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from trajectory_ik.ros.cdr import clock_messages
 from trajectory_ik.ros.cdr import float64_array_reading_agrees
 from trajectory_ik.ros.cdr import float64_array_values
-from trajectory_ik.ros.cdr import joint_state_messages
-from trajectory_ik.ros.conversions import pose_stamped
-from trajectory_ik.ros.conversions import seconds_to_stamp
-from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.joint_state_decoding import JointStateDecoder
 from trajectory_ik.ros.joint_state_decoding import JointStateError
 from trajectory_ik.sim.command_groups import CommandGroup
@@ -108,30 +101,3 @@ class ReferenceReader:
             found.append(GroupReference(index, reading.stamp, reading.positions, omega))
         return found, (None if found else problem or 'joint reference ignored: it names no '
                        'command group')
-
-
-class StateMessages:
-    """The simulator's outgoing messages for one robot: joint states, clock, hand pose.
-
-    Args:
-        joint_names: every joint ``joint_states`` carries, in order.
-        base_frame: the frame of the hand pose.
-    """
-
-    def __init__(self, joint_names: Sequence[str], base_frame: str):
-        self._joint_state = joint_state_messages(list(joint_names))
-        self._clock = clock_messages()
-        self._base_frame = base_frame
-
-    def joint_state(self, stamp: float, position: np.ndarray, velocity: np.ndarray,
-                    effort: np.ndarray):
-        """A JointState at ``stamp`` [s], as bytes or as a message."""
-        return self._joint_state(*seconds_to_stamp(stamp), position, velocity, effort)
-
-    def clock(self, stamp: float):
-        """A Clock at ``stamp`` [s], as bytes or as a message."""
-        return self._clock(*seconds_to_stamp(stamp))
-
-    def pose(self, stamp: float, position: np.ndarray, orientation: np.ndarray) -> PoseStamped:
-        """The hand's PoseStamped at ``stamp`` [s]."""
-        return pose_stamped(self._base_frame, seconds_to_time(stamp), position, orientation)

@@ -5,7 +5,8 @@ is made of lives in ROS-free classes: the command groups' commands
 (:class:`~trajectory_ik.sim.command_groups.CommandIntake`), the lock-step handshake
 (:mod:`~trajectory_ik.sim.lockstep_handshake`), the joint references of pliant mode
 (:mod:`~trajectory_ik.sim.pliant.reference`), the pacing (:mod:`~trajectory_ik.sim.pacing`),
-the messages (:mod:`.arm_sim_messages`) and the robot from parameters (:mod:`.arm_sim_robot`).
+the messages read (:mod:`.messages`; those written are :mod:`trajectory_ik.ros.cdr`'s) and the
+robot from parameters (:mod:`.parameters`).
 
 Two ways to run: paced (default), a wall timer steps the physics at ``time_step /
 real_time_factor`` (0: as fast as it can) with the latest commands; or ``lockstep: true``, one
@@ -43,9 +44,13 @@ from trajectory_ik.core.errors import SimulationError
 from trajectory_ik.ros import names
 from trajectory_ik.ros.arm_sim.messages import CommandReader
 from trajectory_ik.ros.arm_sim.messages import ReferenceReader
-from trajectory_ik.ros.arm_sim.messages import StateMessages
 from trajectory_ik.ros.arm_sim.parameters import ArmSimOptions
 from trajectory_ik.ros.arm_sim.parameters import load_simulated_robot
+from trajectory_ik.ros.cdr import clock_messages
+from trajectory_ik.ros.cdr import joint_state_messages
+from trajectory_ik.ros.conversions import pose_stamped
+from trajectory_ik.ros.conversions import seconds_to_stamp
+from trajectory_ik.ros.conversions import seconds_to_time
 from trajectory_ik.ros.conversions import time_to_seconds
 from trajectory_ik.ros.conversions import vector_array
 from trajectory_ik.ros.listeners import Listeners
@@ -153,7 +158,9 @@ class ArmSimNode(Node):
         # endpoints are announced in the order they are made).
         self.create_service(Trigger, '~/reset', self._on_reset)
         joint_names = self.sim.joint_names + self.sim.held_joint_names
-        self.messages = StateMessages(joint_names, self.model.base_frame)
+        # Written as bytes where rclpy reads them back as meant, else rclpy's messages.
+        self._joint_state_message = joint_state_messages(joint_names)
+        self._clock_message = clock_messages()
         self.state_pub = self.create_publisher(JointState, names.JOINT_STATES_TOPIC,
                                                names.STREAM)
         self.clock_pub = (self.create_publisher(Clock, names.CLOCK_TOPIC, 10)
@@ -335,7 +342,7 @@ class ArmSimNode(Node):
         if self.control_mode == 'pliant' or self._new_state():
             self.publish_state()
         elif self._listened()[0]:
-            self.clock_pub.publish(self.messages.clock(self.sim.time))
+            self.clock_pub.publish(self._clock_message(*seconds_to_stamp(self.sim.time)))
         if self.control_mode == 'pliant':
             self.follower.stepped(started, time.time())
 
@@ -368,11 +375,13 @@ class ArmSimNode(Node):
             position[:dof], velocity[:dof] = reading.positions, reading.velocities
         clock, pose = self._listened()       # (converting them costs: only for listeners)
         if clock:
-            self.clock_pub.publish(self.messages.clock(now))
-        self.state_pub.publish(self.messages.joint_state(stamp, position, velocity, effort))
+            self.clock_pub.publish(self._clock_message(*seconds_to_stamp(now)))
+        self.state_pub.publish(self._joint_state_message(*seconds_to_stamp(stamp), position,
+                                                         velocity, effort))
         self._published_stamp = stamp
         if pose:
-            self.pose_pub.publish(self.messages.pose(now, *self.sim.tip_pose()))
+            self.pose_pub.publish(pose_stamped(self.model.base_frame, seconds_to_time(now),
+                                               *self.sim.tip_pose()))
 
     def shutdown(self) -> None:
         """Release PyBullet."""
