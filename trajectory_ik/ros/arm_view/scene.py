@@ -58,12 +58,6 @@ def load_visual_urdf(urdf_xml: str, urdf_directory: Optional[str] = None):
         raise RobotModelError(f'the robot description cannot be drawn: {exc}') from None
 
 
-def polyline_segments(points: np.ndarray) -> np.ndarray:
-    """A polyline (N, 3) as the (N-1, 2, 3) segments viser draws."""
-    points = np.asarray(points, dtype=np.float32).reshape(-1, 3)
-    return np.stack([points[:-1], points[1:]], axis=1)
-
-
 class ArmScene:
     """A robot and its paths in a viser web view.
 
@@ -196,13 +190,14 @@ class ArmScene:
     def set_path(self, kind: str, points: np.ndarray) -> None:
         """Draw the ``'reference'`` or ``'executed'`` path (N, 3) [m] (fewer than 2: none)."""
         name = f'/paths/{kind}'
-        self.paths[kind] = np.asarray(points, dtype=float).reshape(-1, 3)
+        points = self.paths[kind] = np.asarray(points, dtype=float).reshape(-1, 3)
         if len(points) < 2:
             self._server.scene.remove_by_name(name)
             return
         colour = REFERENCE_RGB if kind == 'reference' else EXECUTED_RGB
-        self._server.scene.add_line_segments(name, polyline_segments(points), colour,
-                                             thickness=LINE_PX, thickness_units='screen')
+        segments = np.stack([points[:-1], points[1:]], axis=1).astype(np.float32)   # (N-1, 2, 3)
+        self._server.scene.add_line_segments(name, segments, colour, thickness=LINE_PX,
+                                             thickness_units='screen')
 
     def set_waypoints(self, points: np.ndarray) -> None:
         """Draw the waypoints (N, 3) [m] as points (none: remove them)."""
@@ -235,22 +230,18 @@ class ArmScene:
         self.obstacles = obstacles
 
     def _add_obstacle(self, name: str, obstacle: Obstacle, frame: np.ndarray):
-        import trimesh
-
-        size = obstacle.size
-        if obstacle.shape == 'box':
-            mesh = trimesh.creation.box(extents=size)
-        elif obstacle.shape == 'sphere':
-            mesh = trimesh.creation.icosphere(subdivisions=3, radius=size[0])
-        else:   # along its local z, as a ROS CYLINDER marker (and trimesh's cylinder) is
-            mesh = trimesh.creation.cylinder(radius=size[0], height=size[1], sections=32)
         rotation = frame[:3, :3] @ rotation_from_quaternion(obstacle.orientation)
-        position = frame[:3, :3] @ np.asarray(obstacle.position) + frame[:3, 3]
-        return self._server.scene.add_mesh_simple(
-            name, np.asarray(mesh.vertices, dtype=np.float32), np.asarray(mesh.faces),
-            color=OBSTACLE_RGB, opacity=OBSTACLE_OPACITY,
-            wxyz=tuple(np.roll(quaternion_from_rotation(rotation), 1)),
-            position=tuple(position))
+        x, y, z, w = quaternion_from_rotation(rotation).tolist()
+        pose = dict(color=OBSTACLE_RGB, opacity=OBSTACLE_OPACITY, wxyz=(w, x, y, z),
+                    position=tuple(frame[:3, :3] @ np.asarray(obstacle.position) + frame[:3, 3]))
+        scene, size = self._server.scene, obstacle.size
+        if obstacle.shape == 'box':
+            return scene.add_box(name, dimensions=size, **pose)
+        if obstacle.shape == 'sphere':
+            return scene.add_icosphere(name, radius=size[0], subdivisions=3, **pose)
+        # Along its local z, as a ROS CYLINDER marker (and viser's cylinder) is.
+        return scene.add_cylinder(name, radius=size[0], height=size[1], radial_segments=32,
+                                  **pose)
 
     @property
     def clients(self) -> int:
