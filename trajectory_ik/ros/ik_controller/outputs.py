@@ -73,7 +73,6 @@ class PathRecorder:
     KINDS = ('reference', 'executed')
 
     def __init__(self, frame_id: str, length: int = PATH_LENGTH):
-        self.frame_id = frame_id
         self.length = length
         self._stamps = np.zeros(length)
         self._positions = np.zeros((len(self.KINDS), length, 3))
