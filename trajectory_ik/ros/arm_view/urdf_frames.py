@@ -16,10 +16,10 @@ from dataclasses import dataclass
 from typing import List, Optional, Tuple
 
 import numpy as np
+import pinocchio as pin
 
 from trajectory_ik.core.description import MOVABLE_TYPES
 from trajectory_ik.core.rotations import quaternion_from_rotation
-from trajectory_ik.core.rotations import rotation_of_vector
 
 
 @dataclass(frozen=True)
@@ -59,7 +59,7 @@ class MovingJoint:
             position = self.translation + self.rotation @ (q * self.axis)
             return self.origin_wxyz, tuple(position.tolist())
         x, y, z, w = quaternion_from_rotation(
-            self.rotation @ rotation_of_vector(q * self.axis)).tolist()
+            self.rotation @ pin.exp3(q * self.axis)).tolist()
         return (w, x, y, z), tuple(self.translation.tolist())
 
 
