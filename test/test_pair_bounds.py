@@ -29,6 +29,7 @@ from trajectory_ik.core.collision.model import CollisionModel
 from trajectory_ik.core.kernels import least_distance
 from trajectory_ik.core.kernels import pair_bounds as kernel
 from trajectory_ik.core.kernels import safe_step as safe_step_kernel
+from trajectory_ik.core.kernels.chain import FRAME_WIDTH
 from trajectory_ik.core.kernels.safe_step import LEVEL_FACTORS
 from trajectory_ik.core.kernels.safe_step import MAX_ROUNDS
 from trajectory_ik.core.kernels.safe_step import SHORTENING
@@ -205,7 +206,7 @@ def tables(collision, pairs):
     ints[:, :2] = pairs
     state = np.zeros((len(pairs), kernel.state_width(n)))
     state[:, kernel.S_FIXED:kernel.S_FIXED + n] = collision.pair_levers(pairs)
-    frames = np.zeros((2, ARM.kinematic_chain.shape[0], kernel.FRAME_WIDTH))
+    frames = np.zeros((2, ARM.kinematic_chain.shape[0], FRAME_WIDTH))
     poses = np.zeros((2, len(collision.bodies), kernel.POSE_WIDTH))
     return ints, state, frames, poses
 

@@ -68,6 +68,7 @@ from trajectory_ik.core.differential_ik import solve_step
 from trajectory_ik.core.errors import ObstacleError
 from trajectory_ik.core.kernels import pair_bounds
 from trajectory_ik.core.kernels import safe_step as safe_step_kernel
+from trajectory_ik.core.kernels.chain import FRAME_WIDTH
 # What a step may end a pair short of its damper row [m] (the guarantee's 5 µm).
 from trajectory_ik.core.kernels.pair_bounds import SAFETY_SLACK  # noqa: F401
 from trajectory_ik.core.robot_model import RobotModel
@@ -246,7 +247,7 @@ class CollisionAvoidance:
         self._ints[:, :2] = np.array(pairs, dtype=np.int64).reshape(count, 2)
         self._bodies = self.collision.body_table
         self._vertices = self.collision.vertex_table
-        self._frames = np.zeros((2, chain.shape[0], pair_bounds.FRAME_WIDTH))
+        self._frames = np.zeros((2, chain.shape[0], FRAME_WIDTH))
         self._poses = np.zeros((2, len(self.collision.bodies), pair_bounds.POSE_WIDTH))
         self._out = np.zeros((count, pair_bounds.VALUES + n))
         self._counts = np.zeros(pair_bounds.COUNTS, dtype=np.int64)

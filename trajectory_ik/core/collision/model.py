@@ -200,7 +200,7 @@ class CollisionModel:
                 self.levers[b, column] = 1.0 if prismatic else (
                     sum(offsets[i] for i in chain[position + 1:]) + extent)
         self.body_table, self.vertex_table = support_tables(self.bodies)
-        self._frames = np.zeros((self.model.kinematic_chain.shape[0], pair_bounds.FRAME_WIDTH))
+        self._frames = np.zeros((self.model.kinematic_chain.shape[0], chain_kernel.FRAME_WIDTH))
         self._poses = np.zeros((count, pair_bounds.POSE_WIDTH))
 
     def pair_levers(self, pairs: Iterable[Tuple[int, int]]) -> np.ndarray:

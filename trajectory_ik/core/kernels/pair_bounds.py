@@ -39,7 +39,7 @@ then the last θ, the θ of the two last ticks, the velocity limits, each n, and
 positions, J: :func:`settings_size`); ``ints`` (P×4: the two bodies, then the pairs within
 reach, then the pairs to query, in order); ``state`` (P × :func:`state_width`: the
 :data:`S_FIXED` numbers, then the levers, θ at the last query, and the tick's history of two
-ticks, each the tick, the bound and its row); ``frames`` (2×J×:data:`FRAME_WIDTH`) and
+ticks, each the tick, the bound and its row); ``frames`` (2×J×:data:`.chain.FRAME_WIDTH`) and
 ``poses`` (2×B×:data:`POSE_WIDTH`), at θ and at a trial step; ``out`` (P × (:data:`VALUES` +
 n)), per pair within reach, in order, its :data:`VALUES` then its row; ``counts`` (5).
 
@@ -51,12 +51,15 @@ import math
 
 import numpy as np
 
-from trajectory_ik.core.kernels.chain import AXIS
+from trajectory_ik.core.kernels.chain import _compose
+from trajectory_ik.core.kernels.chain import _frames
+from trajectory_ik.core.kernels.chain import _to_world
+from trajectory_ik.core.kernels.chain import _turn
+from trajectory_ik.core.kernels.chain import _turn_back
 from trajectory_ik.core.kernels.chain import COLUMN
 from trajectory_ik.core.kernels.chain import HELD
 from trajectory_ik.core.kernels.chain import KIND
 from trajectory_ik.core.kernels.chain import PRISMATIC
-from trajectory_ik.core.kernels.chain import TRANSLATION
 from trajectory_ik.core.kernels.jit import compiled
 from trajectory_ik.core.kernels.jit import helper
 
@@ -82,8 +85,6 @@ B_RADIUS = 25
 BODY_WIDTH = 26
 #: Columns of a posed body (``poses``): rotation, translation, capsule ends.
 POSE_WIDTH = 18
-#: Columns of a posed joint (``frames``): rotation, translation, axis in base_frame.
-FRAME_WIDTH = 15
 #: ``settings``: d_s, d_i, ξ, Δt, the acceleration's reach a Δt² per joint, the tick's number,
 #: the joints' travel (Σ over scans of max_j |Δθ_j|) [rad], and whether the bodies on the base
 #: are posed (0: not yet, or the tables changed).
@@ -183,77 +184,6 @@ def state_width(dof: int) -> int:
 
 
 @helper
-def _frames(chain, q, frames):
-    """Every joint's pose and axis at ``q`` into ``frames`` (row 0 the base, row i joint i)."""
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
-    px, py, pz = 0.0, 0.0, 0.0
-    for c in range(FRAME_WIDTH):
-        frames[0, c] = 0.0
-    frames[0, 0] = 1.0
-    frames[0, 4] = 1.0
-    frames[0, 8] = 1.0
-    for i in range(chain.shape[0] - 1):
-        row = chain[i]
-        column = int(row[COLUMN])
-        position = row[HELD] if column < 0 else q[column]
-        tx, ty, tz = row[TRANSLATION], row[TRANSLATION + 1], row[TRANSLATION + 2]
-        px += r00 * tx + r01 * ty + r02 * tz
-        py += r10 * tx + r11 * ty + r12 * tz
-        pz += r20 * tx + r21 * ty + r22 * tz
-        a00 = r00 * row[0] + r01 * row[3] + r02 * row[6]
-        a01 = r00 * row[1] + r01 * row[4] + r02 * row[7]
-        a02 = r00 * row[2] + r01 * row[5] + r02 * row[8]
-        a10 = r10 * row[0] + r11 * row[3] + r12 * row[6]
-        a11 = r10 * row[1] + r11 * row[4] + r12 * row[7]
-        a12 = r10 * row[2] + r11 * row[5] + r12 * row[8]
-        a20 = r20 * row[0] + r21 * row[3] + r22 * row[6]
-        a21 = r20 * row[1] + r21 * row[4] + r22 * row[7]
-        a22 = r20 * row[2] + r21 * row[5] + r22 * row[8]
-        x, y, z = row[AXIS], row[AXIS + 1], row[AXIS + 2]
-        wx = a00 * x + a01 * y + a02 * z
-        wy = a10 * x + a11 * y + a12 * z
-        wz = a20 * x + a21 * y + a22 * z
-        if row[KIND] == PRISMATIC:
-            px += wx * position
-            py += wy * position
-            pz += wz * position
-            r00, r01, r02, r10, r11, r12, r20, r21, r22 = a00, a01, a02, a10, a11, a12, \
-                a20, a21, a22
-        else:   # pose ← pose · exp(position [a]×) (Rodrigues, as chain._rotate)
-            cs = math.cos(position)
-            sn = math.sin(position)
-            v = 1.0 - cs
-            m00, m01, m02 = cs + v * x * x, v * x * y - sn * z, v * x * z + sn * y
-            m10, m11, m12 = v * x * y + sn * z, cs + v * y * y, v * y * z - sn * x
-            m20, m21, m22 = v * x * z - sn * y, v * y * z + sn * x, cs + v * z * z
-            r00 = a00 * m00 + a01 * m10 + a02 * m20
-            r01 = a00 * m01 + a01 * m11 + a02 * m21
-            r02 = a00 * m02 + a01 * m12 + a02 * m22
-            r10 = a10 * m00 + a11 * m10 + a12 * m20
-            r11 = a10 * m01 + a11 * m11 + a12 * m21
-            r12 = a10 * m02 + a11 * m12 + a12 * m22
-            r20 = a20 * m00 + a21 * m10 + a22 * m20
-            r21 = a20 * m01 + a21 * m11 + a22 * m21
-            r22 = a20 * m02 + a21 * m12 + a22 * m22
-        f = frames[i + 1]
-        f[0] = r00
-        f[1] = r01
-        f[2] = r02
-        f[3] = r10
-        f[4] = r11
-        f[5] = r12
-        f[6] = r20
-        f[7] = r21
-        f[8] = r22
-        f[9] = px
-        f[10] = py
-        f[11] = pz
-        f[12] = wx
-        f[13] = wy
-        f[14] = wz
-
-
-@helper
 def _pose_bodies(bodies, frames, poses, moving):
     """Each body's pose (joint pose · placement) and capsule ends into ``poses``.
 
@@ -263,26 +193,15 @@ def _pose_bodies(bodies, frames, poses, moving):
         joint = int(bodies[b, B_JOINT])
         if moving and joint == 0:
             continue
-        f = frames[joint]
         body = bodies[b]
         out = poses[b]
-        for i in range(3):
-            for j in range(3):
-                out[3 * i + j] = (f[3 * i] * body[B_ROTATION + j]
-                                  + f[3 * i + 1] * body[B_ROTATION + 3 + j]
-                                  + f[3 * i + 2] * body[B_ROTATION + 6 + j])
-            out[9 + i] = (f[3 * i] * body[B_TRANSLATION] + f[3 * i + 1] * body[B_TRANSLATION + 1]
-                          + f[3 * i + 2] * body[B_TRANSLATION + 2] + f[9 + i])
+        _compose(frames[joint], body[B_ROTATION:B_SEGMENT], out)
         for e in range(2):
             s = B_SEGMENT + 3 * e
-            for i in range(3):
-                out[12 + 3 * e + i] = (out[3 * i] * body[s] + out[3 * i + 1] * body[s + 1]
-                                       + out[3 * i + 2] * body[s + 2] + out[9 + i])
-
-
-@helper
-def _clamp01(x):
-    return 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+            x, y, z = _to_world(out, body[s], body[s + 1], body[s + 2])
+            out[12 + 3 * e] = x
+            out[13 + 3 * e] = y
+            out[14 + 3 * e] = z
 
 
 @helper
@@ -297,20 +216,20 @@ def segment_distance(p, q, r, t):
     if a <= 1e-18 and e <= 1e-18:
         u, v = 0.0, 0.0
     elif a <= 1e-18:
-        u, v = 0.0, _clamp01(f / e)
+        u, v = 0.0, min(max(f / e, 0.0), 1.0)
     else:
         c = d1x * rx + d1y * ry + d1z * rz
         if e <= 1e-18:
-            u, v = _clamp01(-c / a), 0.0
+            u, v = min(max(-c / a, 0.0), 1.0), 0.0
         else:
             b = d1x * d2x + d1y * d2y + d1z * d2z
             denominator = a * e - b * b
-            u = _clamp01((b * f - c * e) / denominator) if denominator > 0.0 else 0.0
+            u = min(max((b * f - c * e) / denominator, 0.0), 1.0) if denominator > 0.0 else 0.0
             v = (b * u + f) / e
             if v < 0.0:
-                u, v = _clamp01(-c / a), 0.0
+                u, v = min(max(-c / a, 0.0), 1.0), 0.0
             elif v > 1.0:
-                u, v = _clamp01((b - c) / a), 1.0
+                u, v = min(max((b - c) / a, 0.0), 1.0), 1.0
     dx = rx + d1x * u - d2x * v
     dy = ry + d1y * u - d2y * v
     dz = rz + d1z * u - d2z * v
@@ -376,9 +295,7 @@ def _support(body, vertices, vx, vy, vz, wx, wy, wz):
 def _world_normal(poses, state, a, b):
     """A pair's stored normal in base_frame (kept in the frame of the body that carries it)."""
     f = poses[b] if state[S_CARRIER] != 0.0 else poses[a]
-    x, y, z = state[S_NORMAL], state[S_NORMAL + 1], state[S_NORMAL + 2]
-    return (f[0] * x + f[1] * y + f[2] * z, f[3] * x + f[4] * y + f[5] * z,
-            f[6] * x + f[7] * y + f[8] * z)
+    return _turn(f, state[S_NORMAL], state[S_NORMAL + 1], state[S_NORMAL + 2])
 
 
 @helper(inline=True)
@@ -389,17 +306,12 @@ def _posed_support(body, vertices, pose, nx, ny, nz, state, witness):
     point (``state[witness:witness + 3]``, in the body's frame) in the world. The direction
     goes into the body's frame as Rᵀ n.
     """
-    vx = pose[0] * nx + pose[3] * ny + pose[6] * nz
-    vy = pose[1] * nx + pose[4] * ny + pose[7] * nz
-    vz = pose[2] * nx + pose[5] * ny + pose[8] * nz
+    vx, vy, vz = _turn_back(pose, nx, ny, nz)
     wx, wy, wz = state[witness], state[witness + 1], state[witness + 2]
     h, sx, sy, sz = _support(body, vertices, vx, vy, vz, wx, wy, wz)
-    return (h, pose[0] * sx + pose[1] * sy + pose[2] * sz + pose[9],
-            pose[3] * sx + pose[4] * sy + pose[5] * sz + pose[10],
-            pose[6] * sx + pose[7] * sy + pose[8] * sz + pose[11],
-            pose[0] * wx + pose[1] * wy + pose[2] * wz + pose[9],
-            pose[3] * wx + pose[4] * wy + pose[5] * wz + pose[10],
-            pose[6] * wx + pose[7] * wy + pose[8] * wz + pose[11])
+    x, y, z = _to_world(pose, sx, sy, sz)
+    ux, uy, uz = _to_world(pose, wx, wy, wz)
+    return h, x, y, z, ux, uy, uz
 
 
 @helper
@@ -814,7 +726,7 @@ def capsule_gaps(theta, chain, bodies, pair_a, pair_b, reach, frames, poses, can
         pair_a: the first body of each pair to check (P,).
         pair_b: the second body of each pair (P,).
         reach: the distance [m] within which a pair is a candidate.
-        frames: receives the joint frames at θ (J × :data:`FRAME_WIDTH`).
+        frames: receives the joint frames at θ (J × :data:`.chain.FRAME_WIDTH`).
         poses: receives the body poses at θ (B × :data:`POSE_WIDTH`).
         candidates: receives the indices of the candidate pairs, in order (P,).
         gaps: receives every pair's capsule distance, a lower bound of its distance [m] (P,).
@@ -839,12 +751,10 @@ def capsule_gaps(theta, chain, bodies, pair_a, pair_b, reach, frames, poses, can
 @helper
 def _gap_along(bodies, vertices, pa, pb, a, b, nx, ny, nz):
     """The gap of bodies a and b (posed at ``pa``, ``pb``) along the unit n [m]."""
-    ha, _, _, _ = _support(bodies[a], vertices, pa[0] * nx + pa[3] * ny + pa[6] * nz,
-                           pa[1] * nx + pa[4] * ny + pa[7] * nz,
-                           pa[2] * nx + pa[5] * ny + pa[8] * nz, 0.0, 0.0, 0.0)
-    hb, _, _, _ = _support(bodies[b], vertices, -(pb[0] * nx + pb[3] * ny + pb[6] * nz),
-                           -(pb[1] * nx + pb[4] * ny + pb[7] * nz),
-                           -(pb[2] * nx + pb[5] * ny + pb[8] * nz), 0.0, 0.0, 0.0)
+    ax, ay, az = _turn_back(pa, nx, ny, nz)
+    bx, by, bz = _turn_back(pb, -nx, -ny, -nz)
+    ha, _, _, _ = _support(bodies[a], vertices, ax, ay, az, 0.0, 0.0, 0.0)
+    hb, _, _, _ = _support(bodies[b], vertices, bx, by, bz, 0.0, 0.0, 0.0)
     return nx * (pb[9] - pa[9]) + ny * (pb[10] - pa[10]) + nz * (pb[11] - pa[11]) - ha - hb
 
 
@@ -915,9 +825,7 @@ def _snapped(body, vertices, pose, nx, ny, nz, sign):
     edge along the normal) become 0; a hull's direction becomes the normal of the face (or
     loses its component along the edge) its vertices nearly tie on.
     """
-    x = sign * (pose[0] * nx + pose[3] * ny + pose[6] * nz)
-    y = sign * (pose[1] * nx + pose[4] * ny + pose[7] * nz)
-    z = sign * (pose[2] * nx + pose[5] * ny + pose[8] * nz)
+    x, y, z = _turn_back(pose, sign * nx, sign * ny, sign * nz)
     kind = body[B_KIND]
     if kind == BOX:
         x = 0.0 if abs(x) < FLAT else x
@@ -942,9 +850,7 @@ def _snapped(body, vertices, pose, nx, ny, nz, sign):
     norm = math.sqrt(x * x + y * y + z * z)
     if not norm > 0.5:
         return nx, ny, nz
-    x, y, z = sign * x / norm, sign * y / norm, sign * z / norm
-    return (pose[0] * x + pose[1] * y + pose[2] * z, pose[3] * x + pose[4] * y + pose[5] * z,
-            pose[6] * x + pose[7] * y + pose[8] * z)
+    return _turn(pose, sign * x / norm, sign * y / norm, sign * z / norm)
 
 
 @helper
@@ -1049,10 +955,10 @@ def _tangent_gap(bodies, vertices, pa, pb, a, b, nx, ny, nz, tx, ty, tz, wx, wy,
 @helper(inline=True)
 def _to_body(pose, point, out, column):
     """``point`` (base_frame) in the frame of the body posed at ``pose``, into ``out``."""
-    dx, dy, dz = point[0] - pose[9], point[1] - pose[10], point[2] - pose[11]
-    out[column] = pose[0] * dx + pose[3] * dy + pose[6] * dz
-    out[column + 1] = pose[1] * dx + pose[4] * dy + pose[7] * dz
-    out[column + 2] = pose[2] * dx + pose[5] * dy + pose[8] * dz
+    x, y, z = _turn_back(pose, point[0] - pose[9], point[1] - pose[10], point[2] - pose[11])
+    out[column] = x
+    out[column + 1] = y
+    out[column + 2] = z
 
 
 @compiled('void(float64[:], int64, float64, float64[:], float64[:], float64[:], float64[::1], '
@@ -1114,19 +1020,17 @@ def remember(theta, k, distance, point_a, point_b, normal, settings, bodies, ver
         nx, ny, nz = _best_snap(bodies, vertices, pa, pb, a, b, nx, ny, nz)
     # The normal turns with the body flat along it (the larger flat, if both are): with the
     # body nearer the base where neither is.
-    flat_a = _flat(bodies[a], vertices, pa[0] * nx + pa[3] * ny + pa[6] * nz,
-                   pa[1] * nx + pa[4] * ny + pa[7] * nz, pa[2] * nx + pa[5] * ny + pa[8] * nz)
-    flat_b = _flat(bodies[b], vertices, pb[0] * nx + pb[3] * ny + pb[6] * nz,
-                   pb[1] * nx + pb[4] * ny + pb[7] * nz, pb[2] * nx + pb[5] * ny + pb[8] * nz)
+    ax, ay, az = _turn_back(pa, nx, ny, nz)
+    bx, by, bz = _turn_back(pb, nx, ny, nz)
+    flat_a = _flat(bodies[a], vertices, ax, ay, az)
+    flat_b = _flat(bodies[b], vertices, bx, by, bz)
     if flat_a != flat_b:
         carrier = 1.0 if flat_b > flat_a else 0.0
     else:
         carrier = 1.0 if bodies[b, B_JOINT] < bodies[a, B_JOINT] else 0.0
     s[S_CARRIER] = carrier
-    f = pb if carrier != 0.0 else pa
-    s[S_NORMAL] = f[0] * nx + f[3] * ny + f[6] * nz
-    s[S_NORMAL + 1] = f[1] * nx + f[4] * ny + f[7] * nz
-    s[S_NORMAL + 2] = f[2] * nx + f[5] * ny + f[8] * nz
+    s[S_NORMAL], s[S_NORMAL + 1], s[S_NORMAL + 2] = (bx, by, bz) if carrier != 0.0 else \
+        (ax, ay, az)
     moved = _motion(s, theta)
     budget = BUDGET_INITIAL
     if s[S_KNOWN] != 0.0 and s[S_EVALUATED] == tick and moved > 0.0:
