@@ -167,38 +167,31 @@ class CollisionModel:
         for request in self._geometry_data.distanceRequests:
             request.gjk_tolerance = GJK_TOLERANCE
         count = len(self.bodies)
-        # Each body's capsule ends, in its joint's frame.
-        ends = np.zeros((2, count, 3))
-        for k, body in enumerate(self.bodies):
-            for e in (0, 1):
-                ends[e, k] = body.placement[:3, :3] @ body.shape.segment[e] + body.placement[:3, 3]
         # How far from the base any point of a moving body can be: the joint offsets along its
-        # chain (and a prismatic joint's travel), then its capsule.
+        # chain (and a prismatic joint's travel), then its capsule. The chain table's row
+        # j − 1 is Pinocchio joint j (a serial chain), with its command column (−1: not
+        # controlled).
         pinocchio = self.model.model
-        offsets = [0.0]
-        for j in range(1, pinocchio.njoints):
-            offset = float(np.linalg.norm(pinocchio.jointPlacements[j].translation))
-            if pinocchio.joints[j].shortname().startswith('JointModelP'):
-                k = pinocchio.joints[j].idx_q
-                offset += max(abs(pinocchio.lowerPositionLimit[k]),
-                              abs(pinocchio.upperPositionLimit[k]))
-            offsets.append(offset)
+        table = self.model.kinematic_chain[:-1]
+        prismatic = table[:, chain_kernel.KIND] == chain_kernel.PRISMATIC
+        offsets = np.linalg.norm(table[:, chain_kernel.TRANSLATION:chain_kernel.AXIS], axis=1)
+        for row in np.flatnonzero(prismatic):
+            k = pinocchio.joints[int(row) + 1].idx_q
+            offsets[row] += max(abs(pinocchio.lowerPositionLimit[k]),
+                                abs(pinocchio.upperPositionLimit[k]))
+        columns = table[:, chain_kernel.COLUMN].astype(int)
         # levers[b, k]: joint k (command order) turning by 1 rad moves no point of body b by
         # more than this [m]: the joint offsets from k down to b's joint, then b's capsule
-        # (sliding by 1 m moves it by 1 m); 0 for joints that do not carry b. The chain
-        # table's row of Pinocchio joint j (j − 1) has its command column (−1: not controlled).
+        # (sliding by 1 m moves it by 1 m); 0 for joints that do not carry b, or that another
+        # controller moves (no column of ours).
         self.levers = np.zeros((count, self.model.dof))
-        columns = self.model.kinematic_chain[:, chain_kernel.COLUMN].astype(int)
         for b, body in enumerate(self.bodies):
-            chain = list(pinocchio.supports[body.joint])[1:]
-            extent = float(np.max(np.linalg.norm(ends[:, b], axis=1))) + body.shape.radius
-            for position, joint in enumerate(chain):
-                prismatic = pinocchio.joints[joint].shortname().startswith('JointModelP')
-                column = columns[joint - 1]
-                if column < 0:   # another controller moves it: no column of ours
-                    continue
-                self.levers[b, column] = 1.0 if prismatic else (
-                    sum(offsets[i] for i in chain[position + 1:]) + extent)
+            ends = body.shape.segment @ body.placement[:3, :3].T + body.placement[:3, 3]
+            extent = float(np.max(np.linalg.norm(ends, axis=1))) + body.shape.radius
+            for row in range(body.joint):
+                if columns[row] >= 0:
+                    self.levers[b, columns[row]] = 1.0 if prismatic[row] else (
+                        float(np.sum(offsets[row + 1:body.joint])) + extent)
         self.body_table, self.vertex_table = support_tables(self.bodies)
         self._frames = np.zeros((self.model.kinematic_chain.shape[0], chain_kernel.FRAME_WIDTH))
         self._poses = np.zeros((count, pair_bounds.POSE_WIDTH))

@@ -72,6 +72,24 @@ def _cholesky(g, shift, lower, inverse_diagonal):
 
 
 @helper(inline=True)
+def _invert_lower(lower, inverse_diagonal, inverse):
+    """X = L⁻¹ into the lower triangle of ``inverse`` (L lower triangular); returns ‖X‖²_F."""
+    m = inverse_diagonal.shape[0]
+    total = 0.0
+    for i in range(m):
+        for j in range(i + 1):
+            if i == j:
+                inverse[i, i] = inverse_diagonal[i]
+            else:
+                known = 0.0
+                for k in range(j, i):
+                    known += lower[i, k] * inverse[k, j]
+                inverse[i, j] = -known * inverse_diagonal[i]
+            total += inverse[i, j] * inverse[i, j]
+    return total
+
+
+@helper(inline=True)
 def _substitute(lower, inverse_diagonal, v, out, y):
     """Solve (L Lᵀ) out = v by forward and back substitution (``y``: scratch, m)."""
     m = v.shape[0]
@@ -146,17 +164,7 @@ def _coefficients(jacobian, r, w_inv, offset, use_pull, kdt, mode, epsilon, thre
         return False, 0.0
     # X = L⁻¹ (lower triangular; only that part is read); tr G⁻¹ = ‖X‖²_F, and
     # κ(G) ≤ tr G · tr G⁻¹.
-    trace_inverse = 0.0
-    for i in range(m):
-        for j in range(i + 1):
-            if i == j:
-                inverse[i, i] = inverse_diagonal[i]
-            else:
-                known = 0.0
-                for k in range(j, i):
-                    known += lower[i, k] * inverse[k, j]
-                inverse[i, j] = -known * inverse_diagonal[i]
-            trace_inverse += inverse[i, j] * inverse[i, j]
+    trace_inverse = _invert_lower(lower, inverse_diagonal, inverse)
     if not trace * trace_inverse <= FAST_CONDITION_LIMIT:
         return False, 0.0
     if mode == CONSTANT:

@@ -128,7 +128,8 @@ if BACKEND == 'jit':
 
 #: (export name, Numba signature, Python function) of every @compiled function, for aot_build.
 EXPORTS = []
-# Each kernel (the object callers hold) -> the Python function it was made from.
+# Each kernel (the id of the object callers hold: they live as long as their modules) -> the
+# Python function it was made from.
 _ORIGINALS: dict = {}
 
 
@@ -167,7 +168,7 @@ def compiled(signature: str):
         else:
             kernel = function
             kernel.py_func = function
-        _ORIGINALS[kernel] = function
+        _ORIGINALS[id(kernel)] = function
         return kernel
     return decorate
 
@@ -181,7 +182,7 @@ def helper(function=None, *, inline: bool = False):
     def decorate(function):
         kernel = (_njit(function, None, inline) if BACKEND in ('jit', 'build')
                   else function)
-        _ORIGINALS[kernel] = function
+        _ORIGINALS[id(kernel)] = function
         return kernel
     return decorate if function is None else decorate(function)
 
@@ -212,7 +213,7 @@ def python_form(kernel):
     Whatever :data:`BACKEND` is (a Numba-compiled kernel's ``py_func`` would still call the
     compiled helpers).
     """
-    function = _ORIGINALS.get(kernel, kernel)
+    function = _ORIGINALS.get(id(kernel), kernel)
     return _plain_namespace(function.__module__)[function.__name__]
 
 
@@ -222,7 +223,7 @@ def _plain_namespace(module_name: str) -> dict:
     if namespace is None:
         namespace = _PLAIN_NAMESPACES[module_name] = dict(vars(sys.modules[module_name]))
         for name, value in list(namespace.items()):
-            original = _ORIGINALS.get(value) if _hashable(value) else None
+            original = _ORIGINALS.get(id(value))
             if original is None:
                 continue
             if original.__module__ == module_name:
@@ -231,11 +232,3 @@ def _plain_namespace(module_name: str) -> dict:
             else:
                 namespace[name] = python_form(value)
     return namespace
-
-
-def _hashable(value) -> bool:
-    try:
-        hash(value)
-    except TypeError:
-        return False
-    return True

@@ -22,6 +22,8 @@ import math
 
 import numpy as np
 
+from trajectory_ik.core.kernels.ik_step import _cholesky
+from trajectory_ik.core.kernels.ik_step import _invert_lower
 from trajectory_ik.core.kernels.jit import compiled
 from trajectory_ik.core.kernels.jit import helper
 
@@ -168,30 +170,15 @@ def _nnls(e, f, u, max_iterations):
 def _back_transform(m_matrix, back):
     """L⁻ᵀ of the Cholesky factor L of M into ``back``; False if M is not positive definite."""
     n = m_matrix.shape[0]
-    lower = np.zeros((n, n))
-    for j in range(n):
-        value = m_matrix[j, j]
-        for k in range(j):
-            value -= lower[j, k] * lower[j, k]
-        if not value > 0.0:
-            return False
-        lower[j, j] = math.sqrt(value)
-        for i in range(j + 1, n):
-            value = m_matrix[i, j]
-            for k in range(j):
-                value -= lower[i, k] * lower[j, k]
-            lower[i, j] = value / lower[j, j]
-    # X = L⁻¹ (lower triangular), then back = Xᵀ.
-    for j in range(n):
-        for i in range(n):
-            back[j, i] = 0.0
+    lower = np.empty((n, n))
+    inverse = np.zeros((n, n))
+    diagonal = np.empty(n)
+    if not _cholesky(m_matrix, 0.0, lower, diagonal):
+        return False
+    _invert_lower(lower, diagonal, inverse)   # X = L⁻¹, then back = Xᵀ
     for i in range(n):
-        back[i, i] = 1.0 / lower[i, i]
-        for j in range(i):
-            value = 0.0
-            for k in range(j, i):
-                value += lower[i, k] * back[j, k]
-            back[j, i] = -value / lower[i, i]
+        for j in range(n):
+            back[i, j] = inverse[j, i]
     return True
 
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from trajectory_ik.core.kernels.jit import compiled
 from trajectory_ik.core.kernels.jit import helper
 
@@ -139,22 +141,6 @@ def step_shortfall(delta_r, jacobian, delta_theta):
 
 
 @helper
-def _maximum(a, b):
-    """np.maximum for two floats (NaN wins)."""
-    if a != a or b != b:
-        return a + b
-    return a if a >= b else b
-
-
-@helper
-def _minimum(a, b):
-    """np.minimum for two floats (NaN wins)."""
-    if a != a or b != b:
-        return a + b
-    return a if a <= b else b
-
-
-@helper
 def _limit_speed(velocity, limits):
     """Divide ``velocity`` in place by its worst ratio |v|/limit where that exceeds 1.
 
@@ -211,14 +197,14 @@ def joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity_lim
     # The change of ω, scaled as a whole: ω stays between the last ω and the wanted one.
     worst = 0.0
     for k in range(n):
-        worst = _maximum(worst, abs(omega[k] - omega_before[k]))
+        worst = np.maximum(worst, abs(omega[k] - omega_before[k]))
     worst = worst / (max_joint_acceleration * dt)
     if worst > 1.0:
         for k in range(n):
             omega[k] = omega_before[k] + (omega[k] - omega_before[k]) / worst
         scale = min(scale, 1.0 - 1e-12)   # limited: say so
     for k in range(n):
-        theta_next[k] = _minimum(_maximum(theta[k] + omega[k] * dt, lower[k]), upper[k])
+        theta_next[k] = np.minimum(np.maximum(theta[k] + omega[k] * dt, lower[k]), upper[k])
         omega[k] = (theta_next[k] - theta[k]) / dt
         command[k] = (omega[k] + lag_gain * (omega[k] - omega_before[k])
                       + feedback_gain * (theta_measured[k] - q[k]))
@@ -233,9 +219,9 @@ def joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity_lim
     for k in range(n):
         # One period of the command never carries a joint past a limit (from outside, only
         # back toward it).
-        most_down = _minimum(0.0, (lower[k] - q[k]) / dt)
-        most_up = _maximum(0.0, (upper[k] - q[k]) / dt)
-        command[k] = _minimum(_maximum(command[k], most_down), most_up)
+        most_down = np.minimum(0.0, (lower[k] - q[k]) / dt)
+        most_up = np.maximum(0.0, (upper[k] - q[k]) / dt)
+        command[k] = np.minimum(np.maximum(command[k], most_down), most_up)
         if not math.isfinite(command[k]):
             finite = False
     if not finite:
@@ -278,16 +264,16 @@ def limit_command_rate(command, previous, acceleration, dt, velocity_limits,
         reach = math.sqrt(2.0 * jerk * abs(error))
         aim = min(max_acceleration, reach, abs(error) / dt)
         aim = aim if error >= 0.0 else -aim
-        a = _minimum(_maximum(aim, acceleration[k] - jerk * dt), acceleration[k] + jerk * dt)
-        a = _minimum(_maximum(a, -max_acceleration), max_acceleration)
+        a = np.minimum(np.maximum(aim, acceleration[k] - jerk * dt), acceleration[k] + jerk * dt)
+        a = np.minimum(np.maximum(a, -max_acceleration), max_acceleration)
         # Braking from a at the jerk limit must not carry the velocity past its limit.
         limit = velocity_limits[k]
-        room_up = _maximum(limit - previous[k], 0.0)
-        room_down = _maximum(limit + previous[k], 0.0)
+        room_up = np.maximum(limit - previous[k], 0.0)
+        room_down = np.maximum(limit + previous[k], 0.0)
         most = -jerk * dt + math.sqrt((jerk * dt) ** 2 + 2.0 * jerk * room_up)
         least = jerk * dt - math.sqrt((jerk * dt) ** 2 + 2.0 * jerk * room_down)
-        a = _minimum(_maximum(a, _minimum(least, acceleration[k] + jerk * dt)),
-                     _maximum(most, acceleration[k] - jerk * dt))
+        a = np.minimum(np.maximum(a, np.minimum(least, acceleration[k] + jerk * dt)),
+                       np.maximum(most, acceleration[k] - jerk * dt))
         acceleration[k] = a
         previous[k] = previous[k] + a * dt
         command[k] = previous[k]
