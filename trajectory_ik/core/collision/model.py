@@ -311,18 +311,13 @@ def support_tables(bodies: List[Body]) -> Tuple[np.ndarray, np.ndarray]:
                                                               geometry.halfLength)
         elif isinstance(geometry, coal.ConvexBase):
             points = np.asarray(geometry.points(), dtype=float).reshape(-1, 3)
-            if points.shape[0]:
-                row[pair_bounds.B_KIND] = pair_bounds.CONVEX
-                row[pair_bounds.B_FIRST] = first
-                row[pair_bounds.B_COUNT] = points.shape[0]
-                vertices.append(points)
-                first += points.shape[0]
-        segment, radius = np.asarray(body.shape.segment, dtype=float), body.shape.radius
-        if isinstance(geometry, (coal.Sphere, coal.Capsule)):   # the capsule is the shape
-            half = geometry.halfLength if isinstance(geometry, coal.Capsule) else 0.0
-            segment, radius = np.array([[0.0, 0.0, -half], [0.0, 0.0, half]]), geometry.radius
+            row[pair_bounds.B_KIND] = pair_bounds.CONVEX
+            row[pair_bounds.B_FIRST] = first
+            row[pair_bounds.B_COUNT] = points.shape[0]
+            vertices.append(points)
+            first += points.shape[0]
         row[pair_bounds.B_ROTATION:pair_bounds.B_ROTATION + 9] = body.placement[:3, :3].reshape(-1)
         row[pair_bounds.B_TRANSLATION:pair_bounds.B_TRANSLATION + 3] = body.placement[:3, 3]
-        row[pair_bounds.B_SEGMENT:pair_bounds.B_SEGMENT + 6] = segment.reshape(-1)
-        row[pair_bounds.B_RADIUS] = radius
+        row[pair_bounds.B_SEGMENT:pair_bounds.B_SEGMENT + 6] = np.ravel(body.shape.segment)
+        row[pair_bounds.B_RADIUS] = body.shape.radius
     return table, np.ascontiguousarray(np.vstack(vertices))

@@ -25,12 +25,6 @@ import warnings
 PACKAGE = 'trajectory_ik.core.kernels'
 
 
-def _hash_function(value: int):
-    def source_hash():
-        return value
-    return source_hash
-
-
 def build(output_directory: str) -> str:
     """Compile the AOT module into ``output_directory``; return its path.
 
@@ -61,7 +55,11 @@ def build(output_directory: str) -> str:
     cc = CC(module_name, source_module=jit)
     for export, signature, function in jit.EXPORTS:
         cc.export(export, signature)(function)
-    cc.export('source_hash', 'int64()')(_hash_function(jit.SOURCE_HASH))
+    built_from = jit.SOURCE_HASH
+
+    def source_hash():   # the hash, a constant in the machine code
+        return built_from
+    cc.export('source_hash', 'int64()')(source_hash)
     os.makedirs(output_directory, exist_ok=True)
     scratch = tempfile.mkdtemp(prefix='trajectory_ik_aot_', dir=output_directory)
     try:

@@ -102,24 +102,21 @@ I_A = 0
 I_B = 1
 I_ACTIVE = 2
 I_NEED = 3
-#: Columns of a pair's state: whether a query is known, its normal (in the frame of the joint
-#: nearer the base), its witness points (each in its body's frame), the distance it found, the
-#: motion budget, the tick of the query, the bound's last value, its tick, the motion then, the
-#: joints' travel up to which the pair is beyond the influence distance, and which body carries
-#: the normal (0: a, 1: b).
+#: Columns of a pair's state: whether a query is known, its normal (in the frame of the body
+#: that carries it), its witness points (each in its body's frame), the motion budget, the
+#: tick of the query, the bound's last value, its tick, the joints' travel up to which the
+#: pair is beyond the influence distance, and which body carries the normal (0: a, 1: b).
 S_KNOWN = 0
 S_NORMAL = 1
 S_WITNESS_A = 4
 S_WITNESS_B = 7
-S_DISTANCE = 10
-S_BUDGET = 11
-S_QUERIED = 12
-S_BOUND = 13
-S_EVALUATED = 14
-S_MOTION = 15
-S_DEADLINE = 16
-S_CARRIER = 17
-S_FIXED = 18
+S_BUDGET = 10
+S_QUERIED = 11
+S_BOUND = 12
+S_EVALUATED = 13
+S_DEADLINE = 14
+S_CARRIER = 15
+S_FIXED = 16
 #: ``out`` columns, per pair within reach: its bound, the allowed change, its floor (the change
 #: that keeps d_s), the motion since its query, its upper bound; then its row.
 V_BOUND = 0
@@ -560,7 +557,6 @@ def scan(theta, step, lower, upper, omega, chain, settings, bodies, vertices, in
         moved = _motion(pair, theta)
         pair[S_BOUND] = gap
         pair[S_EVALUATED] = tick
-        pair[S_MOTION] = moved
         if gap >= influence:
             continue
         if pair[S_QUERIED] != tick and (gap < safety - SAFETY_SLACK or gap < capsule - STALE):
@@ -1038,7 +1034,6 @@ def remember(theta, k, distance, point_a, point_b, normal, settings, bodies, ver
         budget = min(moved * math.sqrt(LOOSENESS / loose), BUDGET_MAX)
     s[S_BUDGET] = budget
     s[S_KNOWN] = 1.0
-    s[S_DISTANCE] = distance
     s[S_QUERIED] = tick
     s[S_BOUND] = distance
     s[S_DEADLINE] = -np.inf

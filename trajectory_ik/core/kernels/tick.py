@@ -77,16 +77,10 @@ def step_bounds(theta, lower, upper, max_joint_acceleration, dt, step_lower, ste
     """
     brake = 2.0 * max_joint_acceleration
     for k in range(theta.shape[0]):
-        room_up = upper[k] - theta[k]
-        if room_up < 0.0:
-            room_up = 0.0
-        room_down = theta[k] - lower[k]
-        if room_down < 0.0:
-            room_down = 0.0
-        up = math.sqrt(brake * room_up) * dt
-        down = math.sqrt(brake * room_down) * dt
-        step_upper[k] = theta[k] + (room_up if room_up < up else up)
-        step_lower[k] = theta[k] - (room_down if room_down < down else down)
+        room_up = np.maximum(upper[k] - theta[k], 0.0)
+        room_down = np.maximum(theta[k] - lower[k], 0.0)
+        step_upper[k] = theta[k] + np.minimum(room_up, math.sqrt(brake * room_up) * dt)
+        step_lower[k] = theta[k] - np.minimum(room_down, math.sqrt(brake * room_down) * dt)
 
 
 @compiled('void(float64[:], float64[:], float64[:])')
