@@ -105,22 +105,6 @@ def _substitute(lower, inverse_diagonal, v, out, y):
         out[j] = (y[j] - known) * inverse_diagonal[j]
 
 
-@helper(inline=True)
-def _triangular_product(inverse, v, out, y):
-    """Set out = Xᵀ X v for the lower-triangular X = L⁻¹: G⁻¹ v (``y``: scratch, m)."""
-    m = v.shape[0]
-    for i in range(m):
-        total = 0.0
-        for j in range(i + 1):
-            total += inverse[i, j] * v[j]
-        y[i] = total
-    for j in range(m):
-        total = 0.0
-        for i in range(j, m):
-            total += inverse[i, j] * y[i]
-        out[j] = total
-
-
 @helper
 def _coefficients(jacobian, r, w_inv, offset, use_pull, kdt, mode, epsilon, threshold, jw, x,
                   matrices, vectors):
@@ -182,10 +166,10 @@ def _coefficients(jacobian, r, w_inv, offset, use_pull, kdt, mode, epsilon, thre
         # x = G⁻¹ (Δr − kdt·J offset).
         for i in range(m):
             b[i] = r[i] - kdt * p[i]
-        _triangular_product(inverse, b, x, y)
+        _substitute(lower, inverse_diagonal, b, x, y)
         return True, 0.0
     # x = (G + λ²I)⁻¹ Δr − kdt·G⁻¹ J offset.
-    _triangular_product(inverse, p, b, y)
+    _substitute(lower, inverse_diagonal, p, b, y)
     if not _cholesky(g, damping * damping, lower, inverse_diagonal):
         return False, 0.0
     _substitute(lower, inverse_diagonal, r, x, y)
