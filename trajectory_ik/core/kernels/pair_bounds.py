@@ -442,6 +442,25 @@ def _tight(state, value, tick, influence):
         and value[V_UPPER] < influence)
 
 
+@helper(inline=True)
+def _step_range(j, theta, lower, upper, omega, settings, factor):
+    """``(low, high)``: the step joint j may take this tick [rad].
+
+    Within its position limits (``lower``, ``upper``: how far it may go this tick, as
+    positions) and its velocity limit, and within ``factor`` times the acceleration's reach of
+    its last target step ω Δt (``factor`` 0: the limits alone).
+    """
+    dt = settings[G_DT]
+    speed = settings[G_FIXED + 3 * theta.shape[0] + j] * dt
+    low = max(lower[j] - theta[j], -speed)
+    high = min(upper[j] - theta[j], speed)
+    if factor > 0.0:
+        reach = factor * settings[G_ACCELERATION]
+        low = max(low, omega[j] * dt - reach)
+        high = min(high, omega[j] * dt + reach)
+    return low, high
+
+
 @helper
 def _short(chain, theta, trial, settings, bodies, vertices, ints, state, frames, poses, out,
            count, b, rows, rhs, which):
@@ -509,7 +528,6 @@ def scan(theta, step, lower, upper, omega, chain, settings, bodies, vertices, in
     influence = settings[G_INFLUENCE]
     tick = settings[G_TICK]
     last = G_FIXED                     # the last θ scanned
-    velocity = G_FIXED + 3 * n
     held = G_FIXED + 4 * n
     travel = 0.0
     for j in range(n):
@@ -580,7 +598,6 @@ def scan(theta, step, lower, upper, omega, chain, settings, bodies, vertices, in
     span = influence - safety
     speed = settings[G_SPEED]
     dt = settings[G_DT]
-    reach = settings[G_ACCELERATION]
     slot = int(tick) % 2
     now_history = S_FIXED + 2 * n + slot * (n + 2)
     last_history = S_FIXED + 2 * n + (1 - slot) * (n + 2)
@@ -600,10 +617,7 @@ def scan(theta, step, lower, upper, omega, chain, settings, bodies, vertices, in
             reachable = 0.0
             for j in range(n):
                 ramp += row[j] * omega[j] * dt
-                low = max(max(lower[j] - theta[j], -settings[velocity + j] * dt),
-                          omega[j] * dt - reach)
-                high = min(min(upper[j] - theta[j], settings[velocity + j] * dt),
-                           omega[j] * dt + reach)
+                low, high = _step_range(j, theta, lower, upper, omega, settings, 1.0)
                 reachable += max(row[j] * low, row[j] * high)
             if not math.isfinite(reachable):
                 reachable = 0.0

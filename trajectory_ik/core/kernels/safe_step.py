@@ -26,14 +26,12 @@ from trajectory_ik.core.kernels.jit import helper
 from trajectory_ik.core.kernels.least_distance import solve
 from trajectory_ik.core.kernels.least_distance import SOLVED
 from trajectory_ik.core.kernels.pair_bounds import _short
+from trajectory_ik.core.kernels.pair_bounds import _step_range
 from trajectory_ik.core.kernels.pair_bounds import _tight
 from trajectory_ik.core.kernels.pair_bounds import C_ACTIVE
 from trajectory_ik.core.kernels.pair_bounds import C_NEED
 from trajectory_ik.core.kernels.pair_bounds import C_RELEASED
 from trajectory_ik.core.kernels.pair_bounds import C_SHORTENED
-from trajectory_ik.core.kernels.pair_bounds import G_ACCELERATION
-from trajectory_ik.core.kernels.pair_bounds import G_DT
-from trajectory_ik.core.kernels.pair_bounds import G_FIXED
 from trajectory_ik.core.kernels.pair_bounds import G_INFLUENCE
 from trajectory_ik.core.kernels.pair_bounds import G_TICK
 from trajectory_ik.core.kernels.pair_bounds import I_ACTIVE
@@ -58,18 +56,6 @@ SHORTENING = (0.5, 0.25, 0.125, 0.0625, 0.0)
 BINDING = 1e-9
 #: :func:`safe_step`'s answer when it found a step (else :data:`.pair_bounds.QUERY`).
 FOUND = 0
-
-
-@helper(inline=True)
-def _level_bounds(factor, hard_low, hard_high, omega, dt, reach, low, high):
-    """The per-joint bounds of a level: the hard ones within ``factor`` times ``reach``."""
-    for j in range(hard_low.shape[0]):
-        if factor > 0.0:
-            low[j] = max(hard_low[j], omega[j] * dt - factor * reach)
-            high[j] = min(hard_high[j], omega[j] * dt + factor * reach)
-        else:
-            low[j] = hard_low[j]
-            high[j] = hard_high[j]
 
 
 @helper
@@ -115,9 +101,6 @@ def safe_step(theta, x_star, jacobian, weights, damping, lower, upper, omega, ch
     """
     n = x_star.shape[0]
     count = counts[C_ACTIVE]
-    dt = settings[G_DT]
-    reach = settings[G_ACCELERATION]
-    velocity = G_FIXED + 3 * n
     metric = np.empty((n, n))
     for i in range(n):
         for j in range(n):
@@ -126,11 +109,6 @@ def safe_step(theta, x_star, jacobian, weights, damping, lower, upper, omega, ch
                 value += jacobian[r, i] * jacobian[r, j]
             metric[i, j] = value
         metric[i, i] += damping * damping * weights[i]
-    hard_low = np.empty(n)
-    hard_high = np.empty(n)
-    for j in range(n):
-        hard_low[j] = max(lower[j] - theta[j], -settings[velocity + j] * dt)
-        hard_high[j] = min(upper[j] - theta[j], settings[velocity + j] * dt)
     capacity = count * (MAX_ROUNDS + 1)
     a_rows = np.empty((capacity, n))
     rhs = np.empty(capacity)
@@ -154,8 +132,9 @@ def safe_step(theta, x_star, jacobian, weights, damping, lower, upper, omega, ch
     for _ in range(MAX_ROUNDS):
         found = False
         while not found and level < LEVELS:
-            _level_bounds(LEVEL_FACTORS[level], hard_low, hard_high, omega, dt, reach, low,
-                          high)
+            for j in range(n):
+                low[j], high[j] = _step_range(j, theta, lower, upper, omega, settings,
+                                              LEVEL_FACTORS[level])
             asked = out[:, V_CHANGE] if LEVEL_DAMPER[level] == 1 else out[:, V_FLOOR]
             for i in range(count):
                 rhs[i] = asked[i]
