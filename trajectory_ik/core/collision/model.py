@@ -208,9 +208,7 @@ class CollisionModel:
 
     def pair_index_arrays(self, pairs: Iterable[Tuple[int, int]]) -> Tuple[np.ndarray, ...]:
         """``(a, b)`` body index arrays of ``pairs``, as :meth:`candidates` takes them."""
-        pairs = list(pairs)
-        a = np.array([p[0] for p in pairs], dtype=np.int64)
-        b = np.array([p[1] for p in pairs], dtype=np.int64)
+        a, b = np.array(list(pairs), dtype=np.int64).reshape(-1, 2).T
         return a, b
 
     # -- at a configuration -------------------------------------------------------------------

@@ -674,10 +674,7 @@ def check(theta, trial, b, chain, settings, bodies, vertices, ints, state, frame
           counts, rows, rhs, which):
     """The check of a trial step: which of the last scan's pairs within reach fall short.
 
-    A pair at bound g asked for the change b must end at g + b − :data:`SAFETY_SLACK` or
-    beyond; one inside the safety distance at min(g, g + b) or beyond: no closer. Each pair
-    that does not (beyond :data:`DISTANCE_TOLERANCE`) gets its row at θ + trial in ``rows``
-    and, in ``rhs``, what it must reach there: AIM·wanted − AIM·reached + row·trial.
+    What each must reach, and what a short one gets, as :func:`_short` says.
 
     Args:
         theta: θ [rad] (n,).
