@@ -4,7 +4,8 @@ With G = J D² Jᵀ (m×m), D² = W⁻¹ and the pull p = k_pb Δt (θ_rest − 
 
     Δθ = D [ (JD)# Δr + P̃ D⁻¹ p ],   P̃ = I − (JD)⁺(JD)
 
-of :mod:`trajectory_ik.core.reference_ik` (the SVD of the note's formulas) is exactly
+of :func:`trajectory_ik.core.differential_ik.reference_step` (the SVD of the note's formulas)
+is exactly
 
     Δθ = D² Jᵀ [ (G + λ²I)⁻¹ Δr − G⁻¹ J p ] + p          (G invertible)
 
