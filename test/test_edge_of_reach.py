@@ -22,6 +22,7 @@ from trajectory_ik.core import TrackingController
 from trajectory_ik.demo import example_paths as paths
 from trajectory_ik.sim import ArmSimulation
 from trajectory_ik.sim import DRIVE_PRESETS
+from trajectory_ik.sim import DriveSettings
 from trajectory_ik.sim import SimulatedObstacles
 
 HELD_S = 2.0
@@ -62,11 +63,27 @@ def beyond_reach(model: RobotModel, q: np.ndarray, margin: float) -> np.ndarray:
     return shoulder + out * (longest + margin)
 
 
-def rest_and_return(model, start, far, avoidance=None, obstacles=(), drive=None):
-    """Out to ``far`` and held, then back: (record, the held second, the end of the return)."""
+def closest_reachable(model: RobotModel, far: np.ndarray) -> float:
+    """How near [m] the hand can come to ``far``.
+
+    For an arm straight up at zero whose second joint is its shoulder's pitch: to the sphere
+    about that joint through the straightened hand.
+    """
+    pin.forwardKinematics(model.model, model.data, np.zeros(model.model.nq))
+    shoulder = model.data.oMi[2].translation
+    straight = model.forward_kinematics(np.zeros(model.dof)).translation
+    return float(np.linalg.norm(far - shoulder) - np.linalg.norm(straight - shoulder))
+
+
+def rest_and_return(model, start, far, avoidance=None, obstacles=(), drive=None,
+                    period=0.001):
+    """Out to ``far`` and held, then back: (record, the held second, the end of the return).
+
+    ``period``: the controller's [s], ticked by each of the drive's states in lock-step.
+    """
     hand = model.forward_kinematics(start).translation
     out = paths.line(hand, far, speed=0.3, ramp=0.3)
-    controller = TrackingController(model, 0.001, collision_avoidance=avoidance)
+    controller = TrackingController(model, period, collision_avoidance=avoidance)
     returned = {}
     with ArmSimulation(model, initial_positions=start, drive=drive) as sim:
         SimulatedObstacles(sim).set_obstacles(list(obstacles))
@@ -100,18 +117,26 @@ def assert_rests_then_follows(record, held, back_end, hand):
     assert np.linalg.norm(record.actual[-1] - hand) < 1e-4
 
 
-@pytest.mark.parametrize('name', ['arm7', 'kuka_iiwa'])
-def test_out_of_reach_the_arm_rests_stretched_toward_the_reference(name):
+@pytest.mark.parametrize('name, drive, period', [
+    ('arm7', None, 0.001),
+    ('kuka_iiwa', None, 0.001),
+    # The controller at 500 Hz, and on a UR's drive: the damped step near the stretched
+    # singularity carried the KUKA's joints through it and back at up to 3.5 rad/s, and it
+    # still travelled 0.07 rad in the held second (at 500 Hz), or came to rest 0.14 m short of
+    # its closest pose (UR-like).
+    ('kuka_iiwa', DriveSettings(drive_rate=500.0), 0.002),
+    ('kuka_iiwa', DRIVE_PRESETS['ur_like'], 0.001),
+], ids=['arm7', 'kuka_iiwa', 'kuka_iiwa-500Hz', 'kuka_iiwa-ur_like'])
+def test_out_of_reach_the_arm_rests_stretched_toward_the_reference(name, drive, period):
     if name == 'arm7':
         model, start = arm7(), bundled.ready_pose('arm7', 7)
     else:
         model, start = RobotModel.from_file(IIWA.urdf_path), np.array(IIWA.start)
     far = beyond_reach(model, start, 0.35)
-    record, held, back_end = rest_and_return(model, start, far)
+    record, held, back_end = rest_and_return(model, start, far, drive=drive, period=period)
     assert_rests_then_follows(record, held, back_end, model.forward_kinematics(start).translation)
-    # Stretched toward it: nearer than it started, by most of what it could reach out.
-    start_distance = np.linalg.norm(far - model.forward_kinematics(start).translation)
-    assert record.errors[held].max() < start_distance - 0.15
+    # Stretched toward it: at its closest reachable pose.
+    assert record.errors[held].max() < closest_reachable(model, far) + 0.002
 
 
 @pytest.mark.parametrize('preset', ['ur_like', 'franka_like'])

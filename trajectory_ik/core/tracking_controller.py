@@ -55,7 +55,8 @@ from trajectory_ik.core.tick_result import TickResult
 ON_TIME_S = 1e-9
 # Beyond this, after a step, from a reference at rest, a step is taken only if it really brings
 # the virtual hand closer (an arm at the edge of its reach, a joint limit, the safety distance
-# rests instead of creeping; a moving reference is followed as far as it can be) [m] ...
+# rests instead of creeping; a moving reference is followed as far as it can be), and from any
+# reference the joints brake ahead of where the hand would pass its closest approach [m] ...
 REACH_CHECK_M = 1e-3
 # ... by at least this share of the distance it moves the hand.
 CLOSER_SHARE = 0.2
@@ -405,6 +406,38 @@ class TrackingController:
             then += angle(wanted, after.rotation)
         return now - then >= CLOSER_SHARE * moved
 
+    def _would_pass_closest(self, target_time: float, pose: pin.SE3, jacobian: np.ndarray,
+                            theta_next: np.ndarray, omega: np.ndarray,
+                            acceleration: float) -> bool:
+        """Whether braking from ω_{n+1} would carry the virtual hand past its closest approach.
+
+        Braking at the acceleration limit a, that is. The hand's progress e·(J ω) (e: its
+        distance to the reference; orientation rows weighted as in the step, with
+        ``track_orientation``) is positive now and negative where the brake would stop the
+        joints: at θ_{n+1} + ω·|ω|_∞/(2a) [rad], against the reference at the time they stop.
+        A stretched arm pushed on toward a reference it cannot reach is where this happens:
+        the damped step's gain peaks near its singularity, the joints gather speed toward the
+        straight pose, and without braking ahead the acceleration limit carries them through
+        it and back (a KUKA iiwa swung at 3.5 rad/s). A step that makes no progress now is left
+        alone: it serves another row of the task.
+        """
+        speed = float(np.max(np.abs(omega)))
+        if not speed > 0.0 or not math.isfinite(acceleration):
+            return False
+        stop = self.model.limits.clip(theta_next + omega * (speed / (2.0 * acceleration)))
+        reference = self.hand_state_now(target_time + speed / acceleration)
+        s = self.settings
+        wanted = rotation_from_quaternion(reference.orientation) if s.track_orientation else None
+
+        def progress(pose: pin.SE3, jacobian: np.ndarray) -> float:
+            rate = float((reference.position - pose.translation) @ (jacobian[:3] @ omega))
+            if wanted is not None:
+                turn = pin.log3(wanted @ pose.rotation.T)
+                rate += s.orientation_weight ** 2 * float(turn @ (jacobian[3:] @ omega))
+            return rate
+        return (progress(pose, jacobian) > 0.0
+                and progress(*self.model.tip_pose_and_jacobian(stop)) < 0.0)
+
     def _send(self, command: np.ndarray, q: np.ndarray) -> None:
         """The command as it is sent: within the rate limits, then the position limits."""
         rate = self.command_rate
@@ -505,9 +538,12 @@ class TrackingController:
                   self.period, acceleration, feedback_gain, reference.position - pose.translation,
                   jacobian, measured_at, compensation.lag_gain(), omega, theta_next, command)
         scale, residual = joint_motion(ik.delta_theta, *motion)
-        if residual > REACH_CHECK_M and reference.resting and not self._brings_closer(
-                reference, pose, theta_next):
-            # Rest where it is: the velocity brought to zero within the acceleration limit.
+        if residual > REACH_CHECK_M and (
+                (reference.resting and not self._brings_closer(reference, pose, theta_next))
+                or self._would_pass_closest(target_time, pose, jacobian, theta_next, omega,
+                                            acceleration)):
+            # Rest (brake) where it is: the velocity brought to zero within the acceleration
+            # limit.
             speed = float(np.max(np.abs(self.omega)))
             keep = max(0.0, 1.0 - acceleration * self.period / speed) if speed > 0.0 else 0.0
             scale, residual = joint_motion(self.omega * (keep * self.period), *motion)
