@@ -76,13 +76,14 @@ def closest_reachable(model: RobotModel, far: np.ndarray) -> float:
 
 
 def rest_and_return(model, start, far, avoidance=None, obstacles=(), drive=None,
-                    period=0.001):
+                    period=0.001, speed=0.3):
     """Out to ``far`` and held, then back: (record, the held second, the end of the return).
 
-    ``period``: the controller's [s], ticked by each of the drive's states in lock-step.
+    ``period``: the controller's [s], ticked by each of the drive's states in lock-step;
+    ``speed``: the reference's on the way out [m/s].
     """
     hand = model.forward_kinematics(start).translation
-    out = paths.line(hand, far, speed=0.3, ramp=0.3)
+    out = paths.line(hand, far, speed=speed, ramp=0.3)
     controller = TrackingController(model, period, collision_avoidance=avoidance)
     returned = {}
     with ArmSimulation(model, initial_positions=start, drive=drive) as sim:
@@ -117,23 +118,27 @@ def assert_rests_then_follows(record, held, back_end, hand):
     assert np.linalg.norm(record.actual[-1] - hand) < 1e-4
 
 
-@pytest.mark.parametrize('name, drive, period', [
-    ('arm7', None, 0.001),
-    ('kuka_iiwa', None, 0.001),
+@pytest.mark.parametrize('name, drive, period, speed', [
+    ('arm7', None, 0.001, 0.3),
+    ('kuka_iiwa', None, 0.001, 0.3),
     # The controller at 500 Hz, and on a UR's drive: the damped step near the stretched
     # singularity carried the KUKA's joints through it and back at up to 3.5 rad/s, and it
     # still travelled 0.07 rad in the held second (at 500 Hz), or came to rest 0.14 m short of
     # its closest pose (UR-like).
-    ('kuka_iiwa', DriveSettings(drive_rate=500.0), 0.002),
-    ('kuka_iiwa', DRIVE_PRESETS['ur_like'], 0.001),
-], ids=['arm7', 'kuka_iiwa', 'kuka_iiwa-500Hz', 'kuka_iiwa-ur_like'])
-def test_out_of_reach_the_arm_rests_stretched_toward_the_reference(name, drive, period):
+    ('kuka_iiwa', DriveSettings(drive_rate=500.0), 0.002, 0.3),
+    ('kuka_iiwa', DRIVE_PRESETS['ur_like'], 0.001, 0.3),
+    # Pushed out at 1 m/s, the damped step's gain near the singularity passed 1 a tick: the
+    # joints still swung 0.09 rad in the held second.
+    ('arm7', None, 0.001, 1.0),
+], ids=['arm7', 'kuka_iiwa', 'kuka_iiwa-500Hz', 'kuka_iiwa-ur_like', 'arm7-1m/s'])
+def test_out_of_reach_the_arm_rests_stretched_toward_the_reference(name, drive, period, speed):
     if name == 'arm7':
         model, start = arm7(), bundled.ready_pose('arm7', 7)
     else:
         model, start = RobotModel.from_file(IIWA.urdf_path), np.array(IIWA.start)
     far = beyond_reach(model, start, 0.35)
-    record, held, back_end = rest_and_return(model, start, far, drive=drive, period=period)
+    record, held, back_end = rest_and_return(model, start, far, drive=drive, period=period,
+                                             speed=speed)
     assert_rests_then_follows(record, held, back_end, model.forward_kinematics(start).translation)
     # Stretched toward it: at its closest reachable pose.
     assert record.errors[held].max() < closest_reachable(model, far) + 0.002

@@ -27,6 +27,21 @@ def test_bundled_arms_defaults():
 
 
 @pytest.mark.parametrize('arm', ARMS)
+def test_reach_bounds_the_tip_from_the_first_joint(arm):
+    model = load(arm)
+    pin.forwardKinematics(model.model, model.data, np.zeros(model.model.nq))
+    first = model.data.oMi[1].translation
+    farthest = max(
+        np.linalg.norm(model.forward_kinematics(model.limits.clip(q)).translation - first)
+        for q in RNG.uniform(-np.pi, np.pi, (200, model.dof)))
+    assert farthest <= model.reach
+    straight = np.linalg.norm(model.forward_kinematics(np.zeros(model.dof)).translation - first)
+    assert model.reach == pytest.approx(straight)   # these arms stand straight at zero
+    if arm == 'planar2':
+        assert model.reach == pytest.approx(1.0)    # two links of 0.5 m
+
+
+@pytest.mark.parametrize('arm', ARMS)
 def test_jacobian_matches_finite_differences(arm):
     model = load(arm)
     for _ in range(5):

@@ -317,6 +317,15 @@ class RobotModel:
         """
         return self._chain
 
+    @property
+    def reach(self) -> float:
+        """The farthest the tip could be from the first joint [m] (an upper bound).
+
+        The sum of the distances from each joint to the next and from the last to the tip.
+        """
+        offsets = self._chain[1:, chain_kernel.TRANSLATION:chain_kernel.AXIS]
+        return float(np.linalg.norm(offsets, axis=1).sum())
+
     def _kinematics(self, q, jacobian: np.ndarray) -> np.ndarray:
         """Tip pose (R; p) as a new (4, 3) array and, into ``jacobian``, its Jacobian."""
         pose = np.empty((4, 3))   # per call: the tip kinematics share no buffer between threads

@@ -16,6 +16,10 @@ effect (:mod:`.loop_compensation`: the reference sampled L ahead, the lag's inve
 forward, q_n compared with θ where it was when q_n was measured); with ``max_joint_jerk`` every
 command it sends keeps the velocity, acceleration and jerk limits (:mod:`.command_rate`).
 
+Far from the reference (out of reach, at a joint limit or the safety distance, after a jump),
+the arm rests rather than creep, brakes ahead of the hand's closest approach, and the step is
+damped enough not to swing across a singularity (:data:`REACH_CHECK_M`).
+
 No ROS here: the node feeds it measurements and times and publishes what it returns.
 """
 from __future__ import annotations
@@ -60,6 +64,8 @@ ON_TIME_S = 1e-9
 REACH_CHECK_M = 1e-3
 # ... by at least this share of the distance it moves the hand.
 CLOSER_SHARE = 0.2
+# While that far, the damping is at least √(FAR_DAMPING · reach · |Δr|): see _far_damping.
+FAR_DAMPING = 2.0
 # Orientation counts in that distance at this many metres a radian (track_orientation).
 ORIENTATION_LENGTH_M = 0.1
 # A jog keeps its reference within this of the virtual hand, so a hand held back (a joint
@@ -159,6 +165,7 @@ class TrackingController:
         self._last_measured = np.array(q, dtype=float)
         self._encoder_step = np.zeros(self.model.dof)
         self._measured_at = np.empty(self.model.dof)
+        self._far = False   # the last tick's residual was past REACH_CHECK_M
         self.compensation.restart()
         if self.settings.rest_pose is None:
             self.settings = replace(self.settings, rest_pose=self.theta.copy())
@@ -349,6 +356,8 @@ class TrackingController:
             task_jacobian[3:] *= s.orientation_weight
             delta_r[3:] *= s.orientation_weight
         lower, upper = self._step_bounds(s)
+        if self._far:
+            s = self._far_damping(s, delta_r)
         # The settings are the IK step's too: it reads its own (IKSettings') fields by name.
         ik = solve_step(task_jacobian, delta_r, self.theta, self.period, s, lower=lower,
                         upper=upper)
@@ -358,6 +367,19 @@ class TrackingController:
                 ik, task_jacobian, delta_r, self.theta, self.period, s, lower, upper,
                 self.omega, s.max_joint_acceleration)
         return ik, step_shortfall(delta_r, jacobian, ik.delta_theta)
+
+    def _far_damping(self, s: ControllerSettings, delta_r: np.ndarray) -> ControllerSettings:
+        """``s`` with ε raised to √(FAR_DAMPING · reach · |Δr|) [m] where that is larger.
+
+        A far reference is closed at up to max_hand_speed (1.5 mm a tick at 1 kHz), and near a
+        singularity the damped step then has a local gain of about ℓ·|Δr|/λ² a tick (ℓ: the
+        arm's length): past 1, the joints step across the straight pose and back instead of
+        settling (arm7 pushed out of reach at 1 m/s still swung 0.09 rad in the second after
+        the reference stopped). With λ² ≥ 2·reach·|Δr| the gain stays below ½; a reference
+        tracked closely (Δr a tenth of a millimetre a tick) keeps ε.
+        """
+        wanted = math.sqrt(FAR_DAMPING * self.model.reach * float(np.linalg.norm(delta_r[:3])))
+        return replace(s, epsilon=wanted) if wanted > s.epsilon else s
 
     def _step_bounds(self, s: ControllerSettings) -> tuple:
         """Return how far each joint may go this tick, as (lower, upper) positions.
@@ -548,6 +570,7 @@ class TrackingController:
             keep = max(0.0, 1.0 - acceleration * self.period / speed) if speed > 0.0 else 0.0
             scale, residual = joint_motion(self.omega * (keep * self.period), *motion)
         self._send(command, q)
+        self._far = residual > REACH_CHECK_M
         if stamped:
             compensation.response.observe(stamp, q)
         compensation.response.sent(t, command)
