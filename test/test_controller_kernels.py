@@ -309,37 +309,6 @@ def test_the_encoder_step_is_the_smallest_change_seen(form):
 
 
 @pytest.mark.parametrize('form', FORMS)
-def test_the_encoder_estimate_is_finer_than_a_step_while_the_arm_moves(form):
-    function = kernel('encoder_estimate', form)
-    step = np.array([1e-5, 1e-5, 0.0])
-    low, high, out = np.full(3, -np.inf), np.full(3, np.inf), np.empty(3)
-    offset = np.array([3.1e-6, -4.4e-6, 2e-6])   # where the arm is, from θ_m
-    raw, estimated = [], []
-    for k in range(200):
-        theta_measured = 0.5 + 1.37e-5 * k * np.array([1.0, -0.7, 1.0])   # moving
-        true = theta_measured + offset
-        q = np.where(step > 0.0, np.round(true / np.where(step > 0.0, step, 1.0)) * step, true)
-        function(theta_measured, q, step, 0.015, low, high, out)
-        raw.append(np.abs(q - true)[:2].max())
-        estimated.append(np.abs(out - true)[:2].max())
-        assert out[2] == q[2]                       # no step known: as measured
-    raw, estimated = np.array(raw[100:]), np.array(estimated[100:])
-    rms = np.sqrt(np.mean(raw ** 2)), np.sqrt(np.mean(estimated ** 2))
-    assert raw.max() > 4.9e-6 and rms[0] > 2.8e-6   # the rounding: up to half a step
-    assert rms[1] < 0.3 * rms[0] and estimated.max() < 3e-6   # the estimate: finer
-    # The arm strays by three steps: the intervals do not meet, the new measurement counts.
-    theta_measured = np.full(3, 0.6)
-    q = theta_measured + np.array([3e-5, 3e-5, 0.0])
-    function(theta_measured, q, step, 0.015, low, high, out)
-    np.testing.assert_allclose(out, q, atol=1e-12)
-    # A measurement that is not a number gives none, and the next one starts afresh.
-    function(theta_measured, np.full(3, np.nan), step, 0.015, low, high, out)
-    assert np.all(np.isnan(out))
-    function(theta_measured, q, step, 0.015, low, high, out)
-    np.testing.assert_allclose(out, q, atol=1e-12)
-
-
-@pytest.mark.parametrize('form', FORMS)
 def test_the_feedback_rests_within_an_encoder_step_only_while_the_arm_rests(form):
     function = kernel('rest_deadband', form)
     step = np.array([1e-5, 1e-5, 0.0])

@@ -53,15 +53,11 @@ class Run:
 
 @functools.lru_cache(maxsize=None)
 def circle(preset: str, mode: str, factor: float = 1.0, lag: float = 1.0, period=None,
-           rounding: bool = True, **settings) -> Run:
-    """The circle on ``preset`` (scaled), its encoders exact unless ``rounding``."""
+           **settings) -> Run:
     dt = period or PERIODS[preset]
     settings = ControllerSettings(latency_compensation=mode, **settings)
     controller = TrackingController(ARM, dt, settings)
-    drive = scaled(preset, factor, lag)
-    if not rounding:
-        drive = dataclasses.replace(drive, encoder_resolution=0.0)
-    with ArmSimulation(ARM, initial_positions=READY, drive=drive) as sim:
+    with ArmSimulation(ARM, initial_positions=READY, drive=scaled(preset, factor, lag)) as sim:
         def on_tick(k, t):
             if not controller.seeded:   # the drive's first state
                 controller.tick(t, sim.reading.positions)
@@ -162,21 +158,6 @@ def test_fixed_values_compensate_as_well_as_measured_ones():
                    drive_time_constant=drive.velocity_time_constant)
     assert fixed.controller.compensation.response.estimate is not None   # measured meanwhile
     assert fixed.rms <= 1.5 * circle('ideal', 'none').rms
-
-
-@pytest.mark.parametrize('period', [0.002, 0.001])
-def test_encoders_that_round_cost_the_compensated_circle_little(period):
-    """UR-like encoders step by 1e-5 rad, and the joint feedback chased the rounding.
-
-    Fed each joint where its measurements together put it, finer than a step, it does not:
-    rounding cost this circle 1.19× the exact encoders' RMS at 500 Hz and 1.28× with the
-    controller at 1 kHz ticked at 500 Hz (now 1.09× and 1.12×).
-    """
-    drive = DRIVE_PRESETS['ur_like']
-    fixed = dict(loop_delay=drive.command_delay, drive_time_constant=drive.velocity_time_constant)
-    rounding = circle('ur_like', 'fixed', period=period, **fixed)
-    exact = circle('ur_like', 'fixed', period=period, rounding=False, **fixed)
-    assert rounding.rms <= 1.15 * exact.rms, (rounding.rms, exact.rms)
 
 
 @pytest.mark.parametrize('preset, factor, period', [

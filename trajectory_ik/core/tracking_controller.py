@@ -34,7 +34,6 @@ import pinocchio as pin
 from trajectory_ik.core.command_rate import CommandRate
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.differential_ik import solve_step
-from trajectory_ik.core.kernels.tick import encoder_estimate
 from trajectory_ik.core.kernels.tick import encoder_steps
 from trajectory_ik.core.kernels.tick import hand_displacement
 from trajectory_ik.core.kernels.tick import joint_motion
@@ -69,9 +68,6 @@ CLOSER_SHARE = 0.2
 FAR_DAMPING = 2.0
 # Orientation counts in that distance at this many metres a radian (track_orientation).
 ORIENTATION_LENGTH_M = 0.1
-# A joint may stray this share of its encoder step a measurement from where the offsets
-# measured before put it (kernels.tick.encoder_estimate).
-ENCODER_DRIFT_SHARE = 0.015
 # A jog keeps its reference within this of the virtual hand, so a hand held back (a joint
 # limit, the workspace's edge) is not left behind and does not jump once free [m].
 JOG_LEAD_M = 0.002
@@ -169,10 +165,6 @@ class TrackingController:
         self._last_measured = np.array(q, dtype=float)
         self._encoder_step = np.zeros(self.model.dof)
         self._measured_at = np.empty(self.model.dof)
-        # Where the measurements put each joint's offset from θ_m, finer than a step, and q so.
-        self._offset_low = np.full(self.model.dof, -math.inf)
-        self._offset_high = np.full(self.model.dof, math.inf)
-        self._estimated = np.empty(self.model.dof)
         self._far = False   # the last tick's residual was past REACH_CHECK_M
         self.compensation.restart()
         if self.settings.rest_pose is None:
@@ -558,18 +550,13 @@ class TrackingController:
         if self.collision_avoidance is not None and \
                 self.collision_avoidance.releases_acceleration:
             acceleration = math.inf   # a collision ahead: stopping short comes first
-        # The feedback compares q, refined within the encoders' steps by the measurements
-        # before it, with where the virtual trajectory was when q was measured; a joint at rest
-        # within an encoder step of it is taken as there.
+        # The feedback compares q with where the virtual trajectory was when q was measured;
+        # a joint at rest within an encoder step of it is taken as there.
         measured_at = self._measured_at
-        theta_measured = compensation.theta_at(stamp - lead, self.theta)
-        estimated = self._estimated
-        encoder_estimate(theta_measured, q, self._encoder_step, ENCODER_DRIFT_SHARE,
-                         self._offset_low, self._offset_high, estimated)
-        rest_deadband(theta_measured, estimated, self.omega, self.period, self._encoder_step,
-                      measured_at)
+        rest_deadband(compensation.theta_at(stamp - lead, self.theta), q, self.omega,
+                      self.period, self._encoder_step, measured_at)
         # What both calls of joint_motion share: all but the step.
-        motion = (self.omega, self.theta, estimated, limits.lower, limits.upper, limits.velocity,
+        motion = (self.omega, self.theta, q, limits.lower, limits.upper, limits.velocity,
                   self.period, acceleration, feedback_gain, reference.position - pose.translation,
                   jacobian, measured_at, compensation.lag_gain(), omega, theta_next, command)
         scale, residual = joint_motion(ik.delta_theta, *motion)

@@ -98,35 +98,6 @@ def encoder_steps(q, last, step):
         last[k] = q[k]
 
 
-@compiled('void(float64[:], float64[:], float64[:], float64, float64[:], float64[:], '
-          'float64[:])')
-def encoder_estimate(theta_measured, q, step, drift_share, low, high, out):
-    """Each joint where its measurements say, finer than its encoder's ``step``, into ``out``.
-
-    A position rounded to a step s says the joint is within ±s/2 of it: its offset from where
-    the virtual trajectory was, ``q − theta_measured``, is within ±s/2 of the measured one.
-    The offsets measured before it, each widened by ``drift_share``·s a measurement (as far as
-    the arm may have strayed since), narrow that down: ``[low, high]`` (updated in place) is
-    their intersection, and ``out`` is θ_m plus its middle. While the arm moves, the rounding
-    falls at another place each measurement, and the joint feedback is spared chasing it.
-    Where the intervals do not meet (the arm strayed further) or were not set (±inf, NaN), the
-    new measurement alone counts. A joint whose step is 0 (not learnt yet, or not quantised) is
-    taken as measured.
-    """
-    for k in range(q.shape[0]):
-        half = 0.5 * step[k]
-        offset = q[k] - theta_measured[k]
-        drift = drift_share * step[k]
-        lo = np.maximum(low[k] - drift, offset - half)
-        hi = np.minimum(high[k] + drift, offset + half)
-        if not (lo <= hi) or not math.isfinite(lo) or not math.isfinite(hi):
-            lo = offset - half
-            hi = offset + half
-        low[k] = lo
-        high[k] = hi
-        out[k] = theta_measured[k] + 0.5 * (lo + hi)
-
-
 @compiled('void(float64[:], float64[:], float64[:], float64, float64[:], float64[:])')
 def rest_deadband(theta_measured, q, omega, dt, step, out):
     """θ_m for the joint feedback into ``out``: at rest, q itself where it is within a step.
