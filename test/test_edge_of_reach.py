@@ -52,15 +52,11 @@ def arm7(limits=None):
 def beyond_reach(model: RobotModel, q: np.ndarray, margin: float) -> np.ndarray:
     """A point ``margin`` [m] beyond the longest the arm could reach, straight out (level)."""
     pin.forwardKinematics(model.model, model.data, np.zeros(model.model.nq))
-    origins = [model.data.oMi[k].translation for k in range(1, model.model.njoints)]
-    origins.append(model.forward_kinematics(np.zeros(model.dof)).translation)
-    longest = sum(np.linalg.norm(b - a) for a, b in zip(origins, origins[1:]))
-    hand = model.forward_kinematics(q).translation
-    shoulder = origins[0]
-    out = hand - shoulder
+    shoulder = model.data.oMi[1].translation.copy()
+    out = model.forward_kinematics(q).translation - shoulder
     out[2] = 0.0
     out /= np.linalg.norm(out)
-    return shoulder + out * (longest + margin)
+    return shoulder + out * (model.reach + margin)
 
 
 def closest_reachable(model: RobotModel, far: np.ndarray) -> float:

@@ -226,6 +226,8 @@ class RobotModel:
         columns = np.full(self.model.nv, -1)
         columns[self._pin_index] = np.arange(self.dof)
         self._chain = chain_table(self.model, self.tip_frame_id, columns)
+        self._reach = float(np.linalg.norm(
+            self._chain[1:, chain_kernel.TRANSLATION:chain_kernel.AXIS], axis=1).sum())
 
     @classmethod
     def from_file(cls, path: str, **kwargs) -> 'RobotModel':
@@ -323,8 +325,7 @@ class RobotModel:
 
         The sum of the distances from each joint to the next and from the last to the tip.
         """
-        offsets = self._chain[1:, chain_kernel.TRANSLATION:chain_kernel.AXIS]
-        return float(np.linalg.norm(offsets, axis=1).sum())
+        return self._reach
 
     def _kinematics(self, q, jacobian: np.ndarray) -> np.ndarray:
         """Tip pose (R; p) as a new (4, 3) array and, into ``jacobian``, its Jacobian."""
