@@ -11,6 +11,7 @@ docs/topics.md.
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 import sys
 import time
 from typing import Callable, Optional, Sequence
@@ -408,17 +409,19 @@ class IKControllerNode(Node):
         """Stop the arm and give DDS a moment to deliver the last command.
 
         With ``max_joint_jerk`` set the stop ramps to zero within the limits, one command a
-        control period, for at most the rate limiter's ``stop_time()``; then zero.
+        control period, for at most the rate limiter's ``stop_time()`` in commands; then zero.
+        The bound counts commands, not wall time: a drive checks each command against the one
+        before, so a ramp cut short by a slow machine's late wake-ups would end in a jump.
         """
         rate = self.controller.command_rate
         if rate.active and not self.outputs.position_interface:
             period = self.controller.dt
             start = time.monotonic()
-            deadline = start + rate.stop_time() + period
-            sent = 0
-            while not rate.at_rest and time.monotonic() < deadline:
+            commands = math.ceil(rate.stop_time() / period) + 1
+            for sent in range(1, commands + 1):
+                if rate.at_rest:
+                    break
                 self.outputs.command(self.controller.halt())
-                sent += 1
                 time.sleep(max(start + sent * period - time.monotonic(), 0.0))
         self.outputs.stop(self.controller.theta if self.controller.seeded else self.measured.q)
         self.outputs.command_pub.wait_for_all_acked(rclpy.duration.Duration(seconds=0.5))
