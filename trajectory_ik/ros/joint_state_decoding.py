@@ -3,8 +3,8 @@
 Joint states are matched by name, in any order; names a node does not use are ignored. The
 1 kHz path reads the bytes DDS delivers (:mod:`.cdr`: stamp and positions straight into an
 array) whenever the message has the names and frame of the last one read that way; anything
-else goes through rclpy's deserializer and the checks below, and a reader for the new kind of
-message is built once.
+else goes through rclpy's deserializer, and a reader for the new kind of message is built
+once. Either way the arrays pass the same checks.
 """
 from __future__ import annotations
 
@@ -78,12 +78,9 @@ class JointStateDecoder:
         read = reader.read(data) if reader is not None else None
         if read is not None:
             sec, nanosec, position, velocity, effort_count = read
-            count = reader.count
-            if (len(position) == count and len(velocity) in (0, count)
-                    and effort_count in (0, count)):
-                return self._reading(self._reader_order, sec + nanosec * 1e-9, position,
-                                     velocity)
-        # Another form, other names, or something to complain about: the full path.
+            return self._reading(self._reader_order, reader.count, sec + nanosec * 1e-9,
+                                 position, velocity, effort_count)
+        # Another form or other names: the full path.
         try:
             msg = deserialize_message(data, JointState)
         except RuntimeError:   # rclpy's RMWError: bytes from the wire, not our fault
@@ -105,27 +102,26 @@ class JointStateDecoder:
             JointStateError: if it cannot be used (one sentence).
         """
         names = tuple(msg.name)
-        order = self._order(names)
-        if len(msg.position) != len(names):
-            raise JointStateError(f'joint state ignored: {len(names)} names but '
-                                  f'{len(msg.position)} positions')
+        return self._reading(self._order(names), len(names), time_to_seconds(msg.header.stamp),
+                             np.asarray(msg.position, dtype=float),
+                             np.asarray(msg.velocity, dtype=float), len(msg.effort))
+
+    def _reading(self, order: tuple, count: int, stamp: float, positions: np.ndarray,
+                 velocities: np.ndarray, effort_count: int) -> JointStateReading:
+        # ``order`` from _order, for a message of ``count`` names; the same checks either way.
+        if len(positions) != count:
+            raise JointStateError(f'joint state ignored: {count} names but '
+                                  f'{len(positions)} positions')
         note = ''
-        if not (len(msg.velocity) in (0, len(names)) and len(msg.effort) in (0, len(names))):
+        if not (len(velocities) in (0, count) and effort_count in (0, count)):
             # Only positions are needed; say once in a while that the rest was malformed.
             note = ('joint state velocity/effort arrays do not match its names: ignored '
                     '(positions are used)')
-        velocities = msg.velocity if len(msg.velocity) == len(names) else ()
-        return self._reading(order, time_to_seconds(msg.header.stamp),
-                             np.asarray(msg.position, dtype=float),
-                             np.asarray(velocities, dtype=float), note)
-
-    def _reading(self, order: tuple, stamp: float, positions: np.ndarray,
-                 velocities: np.ndarray, note: str = '') -> JointStateReading:
-        # ``order`` from _order; ``velocities`` one per name, or none.
         index, optional = order
         return JointStateReading(
             positions=positions[index], stamp=stamp, note=note,
-            velocities=velocities[index] if self._with_velocities and len(velocities) else None,
+            velocities=(velocities[index] if self._with_velocities
+                        and len(velocities) == count and count else None),
             optional={name: float(positions[i]) for name, i in optional} or None)
 
     def _order(self, names: tuple) -> tuple:
