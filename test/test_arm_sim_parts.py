@@ -197,33 +197,33 @@ def test_references_are_matched_to_groups_by_name():
     msg = JointState(name=list(reversed(RIGHT)), position=[float(i) for i in range(7)],
                      velocity=[0.5] * 7)
     msg.header.stamp = seconds_to_time(2.5)
-    found, problem = reader.read(msg)
+    found, problem = reader.read_bytes(serialize_message(msg))
     assert [r.group for r in found] == [1] and found[0].stamp == 2.5
     np.testing.assert_array_equal(found[0].theta, np.arange(7.0)[::-1])
     assert problem is None            # (a reference for one of the groups is no problem)
     msg.position[0] = math.nan
-    found, problem = reader.read(msg)
+    found, problem = reader.read_bytes(serialize_message(msg))
     assert found == [] and problem == 'joint reference ignored: non-finite values'
-    found, problem = reader.read(JointState(name=['head_pan_joint'], position=[0.0]))
+    found, problem = reader.read_bytes(serialize_message(
+        JointState(name=['head_pan_joint'], position=[0.0])))
     assert found == [] and 'lacks joints' in problem
 
 
-def test_serialized_references_read_as_the_messages_do():
-    """The 1 kHz path: bytes read by the CDR shortcut, velocities included, as rclpy reads."""
-    reader, by_message = ReferenceReader(GROUPS), ReferenceReader(GROUPS)
+def test_serialized_references_read_as_the_messages_say():
+    """The 1 kHz path: bytes read by the CDR shortcut, velocities included."""
+    reader = ReferenceReader(GROUPS)
     for k in range(3):          # the first read sets the shortcut up; the others use it
         msg = JointState(name=list(LEFT) + list(reversed(RIGHT)),
                          position=[0.1 * i + k for i in range(14)],
                          velocity=[0.01 * i - k for i in range(14)])
         msg.header.stamp = seconds_to_time(2.5 + k)
-        fast, problem = reader.read_bytes(serialize_message(msg))
-        slow, _ = by_message.read(msg)
-        assert problem is None and [r.group for r in fast] == [0, 1]
-        for ours, theirs in zip(fast, slow):
-            assert ours.stamp == theirs.stamp == 2.5 + k
-            np.testing.assert_array_equal(ours.theta, theirs.theta)
-            np.testing.assert_array_equal(ours.omega, theirs.omega)
-        np.testing.assert_array_equal(fast[1].omega, [0.01 * i - k for i in range(13, 6, -1)])
+        found, problem = reader.read_bytes(serialize_message(msg))
+        assert problem is None and [r.group for r in found] == [0, 1]
+        assert found[0].stamp == found[1].stamp == 2.5 + k
+        np.testing.assert_array_equal(found[0].theta, msg.position[:7])
+        np.testing.assert_array_equal(found[0].omega, msg.velocity[:7])
+        np.testing.assert_array_equal(found[1].theta, msg.position[:6:-1])
+        np.testing.assert_array_equal(found[1].omega, [0.01 * i - k for i in range(13, 6, -1)])
     found, problem = reader.read_bytes(b'not a joint state')
     assert found == [] and 'cannot be deserialized' in problem
 

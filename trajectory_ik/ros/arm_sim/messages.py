@@ -13,7 +13,6 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from trajectory_ik.ros.cdr import float64_array_reading_agrees
@@ -71,25 +70,18 @@ class ReferenceReader:
         self._decoders = [JointStateDecoder(group.joint_names, with_velocities=True)
                           for group in self.groups]
 
-    def read(self, msg: JointState) -> Tuple[List[GroupReference], Optional[str]]:
-        """The references a message holds, for every group whose joints it names.
+    def read_bytes(self, data: bytes) -> Tuple[List[GroupReference], Optional[str]]:
+        """The references a serialized JointState holds, for every group whose joints it names.
 
         Returns:
             ``(references, problem)``: when there are none, problem says why in one sentence
             (else it is None: a reference for some of the groups is no problem).
         """
-        return self._read(lambda decoder: decoder.decode(msg))
-
-    def read_bytes(self, data: bytes) -> Tuple[List[GroupReference], Optional[str]]:
-        """As :meth:`read`, from the serialized message (the fast path at 1 kHz)."""
-        return self._read(lambda decoder: decoder.decode_bytes(data))
-
-    def _read(self, decode) -> Tuple[List[GroupReference], Optional[str]]:
         found: List[GroupReference] = []
         problem = None
         for index, decoder in enumerate(self._decoders):
             try:
-                reading = decode(decoder)
+                reading = decoder.decode_bytes(data)
             except JointStateError as exc:
                 problem = problem or str(exc).replace('joint state', 'joint reference')
                 continue
