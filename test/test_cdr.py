@@ -141,15 +141,7 @@ def test_joint_state_reader_reads_only_its_names_and_frame():
         assert reader.read(data[:cut]) is None                # truncated: never an exception
 
 
-def test_clock_message_is_read_back_by_rclpy():
-    from rosgraph_msgs.msg import Clock
-    for sec, nanosec in [(0, 0), (1, 999_999_999), (2**31 - 1, 5), (1797200000, 123456789)]:
-        back = deserialize_message(cdr.clock_message(sec, nanosec), Clock)
-        assert (back.clock.sec, back.clock.nanosec) == (sec, nanosec)
-
-
 def test_serialized_io_accepts_the_forms_rclpy_agrees_with():
-    assert isinstance(cdr.clock_messages()(1, 2), bytes)
     assert cdr.float64_array_reading_agrees(7)
     assert isinstance(cdr.float64_array_messages(7)(np.zeros(7)), bytes)
     assert isinstance(cdr.joint_state_messages(names(7))(1, 2, *np.zeros((3, 7))), bytes)

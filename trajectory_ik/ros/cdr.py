@@ -3,12 +3,13 @@
 Each period, ``ik_controller`` takes a ``sensor_msgs/JointState`` and sends a
 ``std_msgs/Float64MultiArray``, and ``arm_sim`` the other way round; to listeners, the
 controller also sends its joint reference every tick (a JointState) and its paths
-(``nav_msgs/Path``, 500 poses) twice a second, and ``arm_sim`` its ``/clock``. rclpy turns
-every message into a Python object field by field and back, which costs more than the IK step;
-these readers and writers go straight between the bytes DDS carries and NumPy arrays. They handle
-the common form only (little-endian plain CDR, the layout ROS 2 sends) and say so by
-returning ``None`` for anything else, so the caller falls back to rclpy's own
-conversion: they are a shortcut, never a second parser to trust.
+(``nav_msgs/Path``, 500 poses) twice a second (``arm_sim``'s ``/clock``, two integers, is
+rclpy's own message: 5 µs, 3 µs more than its bytes). rclpy turns every message into a Python
+object field by field and back, which costs more than the IK step; these readers and writers
+go straight between the bytes DDS carries and NumPy arrays. They handle the common form only
+(little-endian plain CDR, the layout ROS 2 sends) and say so by returning ``None`` for
+anything else, so the caller falls back to rclpy's own conversion: they are a shortcut, never
+a second parser to trust.
 
 Each ``*_messages``/``*_agrees``/``*_reader`` constructor below checks its shortcut against
 rclpy's own (de)serializer, which is the RMW's, and where the two disagree gives rclpy's own
@@ -32,7 +33,6 @@ from builtin_interfaces.msg import Time
 import numpy as np
 from rclpy.serialization import deserialize_message
 from rclpy.serialization import serialize_message
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -189,13 +189,6 @@ class PathWriter:
         return bytes(prefix) + records[0].tobytes() + records[1].tobytes()
 
 
-# -- rosgraph_msgs/Clock -------------------------------------------------------------------------
-
-def clock_message(sec: int, nanosec: int) -> bytes:
-    """A serialized ``rosgraph_msgs/Clock`` at ``sec`` s + ``nanosec`` ns [bytes]."""
-    return CDR_LE + _STAMP.pack(sec, nanosec)
-
-
 # -- sensor_msgs/JointState -----------------------------------------------------------------------
 
 class JointStateWriter:
@@ -345,13 +338,6 @@ def float64_array_messages(count: int) -> Callable:
     def build(values) -> Float64MultiArray:
         return Float64MultiArray(data=np.asarray(values, dtype=float).tolist())
     return checked(Float64ArrayWriter(count).serialize, build, [(_sample(count),)])
-
-
-def clock_messages() -> Callable:
-    """``(sec, nanosec)`` -> a rosgraph_msgs/Clock to publish (see :func:`checked`)."""
-    def build(sec: int, nanosec: int) -> Clock:
-        return Clock(clock=Time(sec=sec, nanosec=nanosec))
-    return checked(clock_message, build, [(1234567, 890123456)])
 
 
 def path_messages(frame_id: str) -> Callable:

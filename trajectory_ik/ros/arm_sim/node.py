@@ -46,7 +46,6 @@ from trajectory_ik.ros.arm_sim.messages import CommandReader
 from trajectory_ik.ros.arm_sim.messages import ReferenceReader
 from trajectory_ik.ros.arm_sim.parameters import ArmSimOptions
 from trajectory_ik.ros.arm_sim.parameters import load_simulated_robot
-from trajectory_ik.ros.cdr import clock_messages
 from trajectory_ik.ros.cdr import joint_state_messages
 from trajectory_ik.ros.conversions import pose_stamped
 from trajectory_ik.ros.conversions import seconds_to_stamp
@@ -160,7 +159,6 @@ class ArmSimNode(Node):
         joint_names = self.sim.joint_names + self.sim.held_joint_names
         # Written as bytes where rclpy reads them back as meant, else rclpy's messages.
         self._joint_state_message = joint_state_messages(joint_names)
-        self._clock_message = clock_messages()
         self.state_pub = self.create_publisher(JointState, names.JOINT_STATES_TOPIC,
                                                names.STREAM)
         self.clock_pub = (self.create_publisher(Clock, names.CLOCK_TOPIC, 10)
@@ -342,7 +340,7 @@ class ArmSimNode(Node):
         if self.control_mode == 'pliant' or self._new_state():
             self.publish_state()
         elif self._listened()[0]:
-            self.clock_pub.publish(self._clock_message(*seconds_to_stamp(self.sim.time)))
+            self.clock_pub.publish(Clock(clock=seconds_to_time(self.sim.time)))
         if self.control_mode == 'pliant':
             self.follower.stepped(started, time.time())
 
@@ -375,7 +373,7 @@ class ArmSimNode(Node):
             position[:dof], velocity[:dof] = reading.positions, reading.velocities
         clock, pose = self._listened()       # (converting them costs: only for listeners)
         if clock:
-            self.clock_pub.publish(self._clock_message(*seconds_to_stamp(now)))
+            self.clock_pub.publish(Clock(clock=seconds_to_time(now)))
         self.state_pub.publish(self._joint_state_message(*seconds_to_stamp(stamp), position,
                                                          velocity, effort))
         self._published_stamp = stamp
