@@ -58,21 +58,34 @@ def _string(text: str) -> bytes:
 
 
 class _Builder:
-    """Appends CDR fields with their alignment (zero padding); records value offsets."""
+    """Appends CDR fields with their alignment (zero padding); records value offsets.
+
+    Attributes:
+        fields: ``(start, end)`` of the bytes the integers and strings took, fields with no
+            padding between them as one.
+    """
 
     def __init__(self):
         self.buffer = bytearray(CDR_LE)
+        self.fields: list = []
 
     def align(self, size: int) -> None:
         self.buffer += bytes(_padding(len(self.buffer), size))
 
     def uint32(self, value: int) -> None:
         self.align(4)
-        self.buffer += _UINT32.pack(value)
+        self._field(_UINT32.pack(value))
 
     def string(self, text: str) -> None:
         self.align(4)
-        self.buffer += _string(text)
+        self._field(_string(text))
+
+    def _field(self, data: bytes) -> None:
+        start = len(self.buffer)
+        self.buffer += data
+        if self.fields and self.fields[-1][1] == start:
+            start = self.fields.pop()[0]
+        self.fields.append((start, len(self.buffer)))
 
     def doubles(self, count: int) -> int:
         """Append a sequence of ``count`` zero floats; return the offset of the first."""
@@ -191,6 +204,17 @@ class PathWriter:
 
 # -- sensor_msgs/JointState -----------------------------------------------------------------------
 
+def _joint_state_header(names: Sequence[str], frame_id: str) -> _Builder:
+    """A JointState up to its arrays: a zero stamp (filled per message), the frame, the names."""
+    builder = _Builder()
+    builder.buffer += bytes(_STAMP.size)
+    builder.string(frame_id)
+    builder.uint32(len(names))
+    for name in names:
+        builder.string(name)
+    return builder
+
+
 class JointStateWriter:
     """Serialized ``sensor_msgs/JointState`` messages for fixed joint names and frame.
 
@@ -199,12 +223,7 @@ class JointStateWriter:
     """
 
     def __init__(self, names: Sequence[str], frame_id: str = '', *, effort: bool = True):
-        builder = _Builder()
-        builder.buffer += bytes(_STAMP.size)            # header.stamp, filled per message
-        builder.string(frame_id)
-        builder.uint32(len(names))
-        for name in names:
-            builder.string(name)
+        builder = _joint_state_header(names, frame_id)
         count = len(names)
         offsets = [builder.doubles(count) for _ in range(3 if effort else 2)]
         if not effort:
@@ -234,23 +253,12 @@ class JointStateReader:
         self.names = tuple(names)
         self.frame_id = frame_id
         self.count = len(self.names)
-        # The bytes that must match, as (offset, bytes) pieces between padding.
-        pieces = []
-        offset = HEADER_BYTES + _STAMP.size
-        for text in [frame_id, None] + list(self.names):
-            offset += _padding(offset, 4)
-            piece = _UINT32.pack(self.count) if text is None else _string(text)
-            pieces.append((offset, offset + len(piece), piece))
-            offset += len(piece)
-        merged = [pieces[0]]
-        for start, end, piece in pieces[1:]:
-            if start == merged[-1][1]:        # no padding between: one comparison
-                first, _, bytes_ = merged[-1]
-                merged[-1] = (first, end, bytes_ + piece)
-            else:
-                merged.append((start, end, piece))
-        self._pieces = tuple(merged)
-        self._arrays_at = offset + _padding(offset, 4)   # where the position count sits
+        # The bytes that must match (the frame, the names): (start, end, bytes) between padding.
+        builder = _joint_state_header(self.names, frame_id)
+        self._pieces = tuple((start, end, bytes(builder.buffer[start:end]))
+                             for start, end in builder.fields)
+        builder.align(4)
+        self._arrays_at = len(builder.buffer)   # where the position count sits
 
     def read(self, data: bytes):
         """Read the stamp, positions and velocities; ``None`` for a message of another form.
