@@ -50,7 +50,8 @@ _TYPE_NAMES = {value: name for name, value in vars(Marker).items()
                    'ADD', 'MODIFY', 'DELETE', 'DELETEALL')}
 # Sizes that differ by less than this (relative) count as equal (a sphere's three diameters).
 _EQUAL = 1e-9
-#: The parameters of one obstacle named N: obstacles.N.<field>.
+#: The parameters of one obstacle named N: obstacles.N.<field>, listed in obstacles.names.
+PARAMETER_PREFIX = 'obstacles'
 PARAMETER_FIELDS = ('type', 'size', 'position', 'orientation', 'frame_id')
 
 
@@ -148,15 +149,14 @@ def apply_marker_array(obstacles: ObstacleSet, message, *, base_frame: str = '',
     return rejected
 
 
-def obstacles_from_parameters(values: Mapping[str, Any], *, base_frame: str = '',
-                              prefix: str = 'obstacles') -> List[Obstacle]:
+def obstacles_from_parameters(values: Mapping[str, Any], *,
+                              base_frame: str = '') -> List[Obstacle]:
     """The obstacles of a parameter file, from its flat parameter names and values.
 
     Args:
         values: parameter name -> value, such as ``{'obstacles.names': ['table'],
             'obstacles.table.type': 'box', 'obstacles.table.size': [1.0, 0.6, 0.05], ...}``.
         base_frame: the robot's base frame (an obstacle in it gets ``frame_id`` '').
-        prefix: the parameters' common prefix.
 
     Returns:
         The obstacles, in ``names`` order, each keyed ``(name, 0)``.
@@ -164,6 +164,7 @@ def obstacles_from_parameters(values: Mapping[str, Any], *, base_frame: str = ''
     Raises:
         ObstacleError: one sentence naming the parameter that is missing or wrong.
     """
+    prefix = PARAMETER_PREFIX
     names = values.get(f'{prefix}.names') or []
     if isinstance(names, str) or not all(isinstance(n, str) and n for n in names):
         raise ObstacleError(f'{prefix}.names must be a list of obstacle names, got {names!r}')
@@ -189,8 +190,7 @@ def obstacles_from_parameters(values: Mapping[str, Any], *, base_frame: str = ''
     return out
 
 
-def declare_obstacle_parameters(node, *, base_frame: str = '',
-                                prefix: str = 'obstacles') -> List[Obstacle]:
+def declare_obstacle_parameters(node, *, base_frame: str = '') -> List[Obstacle]:
     """Declare ``obstacles.names`` and each named obstacle's parameters on ``node``; read them.
 
     The values come from the parameter file (overrides); each obstacle's fields are declared
@@ -202,6 +202,7 @@ def declare_obstacle_parameters(node, *, base_frame: str = '',
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.parameter import Parameter
 
+    prefix = PARAMETER_PREFIX
     fixed = ParameterDescriptor(read_only=True, dynamic_typing=True)
     names = node.declare_parameter(f'{prefix}.names', Parameter.Type.STRING_ARRAY,
                                    ParameterDescriptor(read_only=True)).value or []
@@ -212,7 +213,7 @@ def declare_obstacle_parameters(node, *, base_frame: str = '',
             parameter = node.declare_parameter(key, None, fixed)
             if parameter.type_ != Parameter.Type.NOT_SET:
                 values[key] = parameter.value
-    return obstacles_from_parameters(values, base_frame=base_frame, prefix=prefix)
+    return obstacles_from_parameters(values, base_frame=base_frame)
 
 
 class ObstacleInputs:
