@@ -13,14 +13,15 @@ import pytest
 from trajectory_ik.core import AvoidanceBuild
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import CollisionAvoidance
+from trajectory_ik.core import CollisionSettings
 from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
+from trajectory_ik.core.declarations import from_values
 from trajectory_ik.ros.cdr import JointStateWriter
 from trajectory_ik.ros.ik_controller.joint_states import JointStateInput
 from trajectory_ik.ros.ik_controller.joint_states import LockstepTicks
 from trajectory_ik.ros.ik_controller.joint_states import MeasuredJoints
-from trajectory_ik.ros.ik_controller.parameters import collision_settings
 from trajectory_ik.ros.ik_controller.parameters import controller_declarations
 from trajectory_ik.ros.ik_controller.parameters import controller_settings
 from trajectory_ik.ros.ik_controller.parameters import ParameterChanges
@@ -161,7 +162,7 @@ def test_parameter_changes_are_checked_together_and_applied_at_the_next_tick(avo
     assert controller.settings.epsilon == 0.05 and measured.timeout == 0.5
     np.testing.assert_array_equal(controller.settings.joint_weights, [2.0] * ARM.dof)
     assert avoidance.settings.safety_distance == 0.03
-    avoidance.update_settings(collision_settings(default_values(ARM.dof)))
+    avoidance.update_settings(from_values(CollisionSettings, default_values(ARM.dof)))
 
 
 # -- guarded callbacks ----------------------------------------------------------------------------

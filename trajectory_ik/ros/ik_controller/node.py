@@ -28,6 +28,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from visualization_msgs.msg import MarkerArray
 
 from trajectory_ik.core.collision.build import AvoidanceBuild
+from trajectory_ik.core.collision.settings import CollisionSettings
 from trajectory_ik.core.declarations import from_values
 from trajectory_ik.core.errors import TrajectoryIKError
 from trajectory_ik.core.tracking_controller import TrackingController
@@ -42,7 +43,6 @@ from trajectory_ik.ros.ik_controller.outputs import controller_diagnostics
 from trajectory_ik.ros.ik_controller.outputs import ControllerOutputs
 from trajectory_ik.ros.ik_controller.outputs import PATH_EVERY
 from trajectory_ik.ros.ik_controller.outputs import TickTimes
-from trajectory_ik.ros.ik_controller.parameters import collision_settings
 from trajectory_ik.ros.ik_controller.parameters import controller_declarations
 from trajectory_ik.ros.ik_controller.parameters import controller_settings
 from trajectory_ik.ros.ik_controller.parameters import ControllerNodeOptions
@@ -140,7 +140,7 @@ class IKControllerNode(Node):
         self.lockstep = self.options.lockstep
         values = self.parameters.values
         fixed = declare_obstacle_parameters(self, base_frame=self.model.base_frame)
-        self.collision = AvoidanceBuild(self.model, collision_settings(values), fixed,
+        self.collision = AvoidanceBuild(self.model, from_values(CollisionSettings, values), fixed,
                                         urdf_directory=urdf_directory)
         self.controller = TrackingController(self.model, 1.0 / self.options.control_rate,
                                              controller_settings(values))

@@ -81,15 +81,6 @@ def controller_settings(values: dict) -> ControllerSettings:
     return from_values(ControllerSettings, values)
 
 
-def collision_settings(values: dict) -> CollisionSettings:
-    """The :class:`CollisionSettings` of parameter values by name.
-
-    Raises:
-        ParameterError: when they do not fit together (influence within safety distance).
-    """
-    return from_values(CollisionSettings, values)
-
-
 class ParameterChanges:
     """Parameter sets, checked across parameters and applied at the next tick.
 
@@ -115,8 +106,8 @@ class ParameterChanges:
     def error(self, values: dict) -> Optional[str]:
         """Why ``values`` (all of them, after a set) cannot be used together, or None."""
         try:
-            return self._collision.link_pairs_error(collision_settings(values))
-        except ParameterError as exc:
+            return self._collision.link_pairs_error(from_values(CollisionSettings, values))
+        except ParameterError as exc:   # the settings refuse each other (influence ≤ safety)
             return str(exc)
 
     def taken(self, _parameters=None) -> None:
@@ -130,4 +121,4 @@ class ParameterChanges:
             values = self._values
             self._measured.timeout = values['joint_state_timeout']
             self._controller.update_settings(controller_settings(values))
-            self._collision.update_settings(collision_settings(values))
+            self._collision.update_settings(from_values(CollisionSettings, values))
