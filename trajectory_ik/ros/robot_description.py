@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import os
-import time
 from typing import Optional, Tuple
 
 import numpy as np
@@ -149,15 +148,13 @@ def wait_for_robot_description(node) -> str:
     topic = subscription.topic_name
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
-    last_log = -WAIT_LOG_PERIOD_S
     try:
         while not received:
             if stop_requested():
                 raise KeyboardInterrupt   # Ctrl-C while waiting: a normal stop
-            if time.monotonic() - last_log >= WAIT_LOG_PERIOD_S:
-                last_log = time.monotonic()
-                node.get_logger().info(f'robot_description and urdf_path are empty: waiting '
-                                       f'for the URDF on {topic} (transient local)')
+            node.get_logger().info(f'robot_description and urdf_path are empty: waiting for '
+                                   f'the URDF on {topic} (transient local)',
+                                   throttle_duration_sec=WAIT_LOG_PERIOD_S)
             executor.spin_once(timeout_sec=0.1)
     finally:
         executor.remove_node(node)
