@@ -31,6 +31,7 @@ the topic's come and go (a DELETEALL there clears only them).
 """
 from __future__ import annotations
 
+import math
 from typing import Any, Callable, Iterable, List, Mapping, Optional
 
 import numpy as np
@@ -64,10 +65,6 @@ def _frame(frame_id: str, base_frame: str) -> str:
     return '' if frame == base_frame else frame
 
 
-def _equal(a: float, b: float) -> bool:
-    return abs(a - b) <= _EQUAL * max(abs(a), abs(b))
-
-
 def marker_obstacle(marker, base_frame: str = '') -> Obstacle:
     """The obstacle an ADD marker describes.
 
@@ -86,12 +83,13 @@ def marker_obstacle(marker, base_frame: str = '') -> Obstacle:
     if shape == 'box':
         size = scale
     elif shape == 'sphere':
-        if not (_equal(scale[0], scale[1]) and _equal(scale[0], scale[2])):
+        if not (math.isclose(scale[0], scale[1], rel_tol=_EQUAL)
+                and math.isclose(scale[0], scale[2], rel_tol=_EQUAL)):
             raise ObstacleError(f'{_label(marker)} is an ellipsoid (scale {scale}): a '
                                 'SPHERE obstacle needs three equal diameters')
         size = (0.5 * scale[0],)
     else:
-        if not _equal(scale[0], scale[1]):
+        if not math.isclose(scale[0], scale[1], rel_tol=_EQUAL):
             raise ObstacleError(f'{_label(marker)} is an elliptic cylinder (scale.x '
                                 f'{scale[0]} and scale.y {scale[1]} differ): a CYLINDER '
                                 'obstacle needs one diameter')
