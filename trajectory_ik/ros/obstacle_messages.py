@@ -51,8 +51,7 @@ _TYPE_NAMES = {value: name for name, value in vars(Marker).items()
                    'ADD', 'MODIFY', 'DELETE', 'DELETEALL')}
 # Sizes that differ by less than this (relative) count as equal (a sphere's three diameters).
 _EQUAL = 1e-9
-#: The parameters of one obstacle named N: obstacles.N.<field>, listed in obstacles.names.
-PARAMETER_PREFIX = 'obstacles'
+#: The parameters of one obstacle named N: obstacles.N.<field>.
 PARAMETER_FIELDS = ('type', 'size', 'position', 'orientation', 'frame_id')
 
 
@@ -162,15 +161,14 @@ def obstacles_from_parameters(values: Mapping[str, Any], *,
     Raises:
         ObstacleError: one sentence naming the parameter that is missing or wrong.
     """
-    prefix = PARAMETER_PREFIX
-    names = values.get(f'{prefix}.names') or []
+    names = values.get('obstacles.names') or []
     if isinstance(names, str) or not all(isinstance(n, str) and n for n in names):
-        raise ObstacleError(f'{prefix}.names must be a list of obstacle names, got {names!r}')
+        raise ObstacleError(f'obstacles.names must be a list of obstacle names, got {names!r}')
     if len(set(names)) != len(names):
-        raise ObstacleError(f'{prefix}.names lists a name twice: {list(names)}')
+        raise ObstacleError(f'obstacles.names lists a name twice: {list(names)}')
     out = []
     for name in names:
-        key = f'{prefix}.{name}'
+        key = f'obstacles.{name}'
         shape = values.get(f'{key}.type')
         if shape not in SIZE_COUNTS:
             raise ObstacleError(f"{key}.type must be one of {', '.join(SIZE_COUNTS)}, got "
@@ -200,14 +198,13 @@ def declare_obstacle_parameters(node, *, base_frame: str = '') -> List[Obstacle]
     from rcl_interfaces.msg import ParameterDescriptor
     from rclpy.parameter import Parameter
 
-    prefix = PARAMETER_PREFIX
     fixed = ParameterDescriptor(read_only=True, dynamic_typing=True)
-    names = node.declare_parameter(f'{prefix}.names', Parameter.Type.STRING_ARRAY,
+    names = node.declare_parameter('obstacles.names', Parameter.Type.STRING_ARRAY,
                                    ParameterDescriptor(read_only=True)).value or []
-    values = {f'{prefix}.names': list(names)}
+    values = {'obstacles.names': list(names)}
     for name in names:
         for field in PARAMETER_FIELDS:
-            key = f'{prefix}.{name}.{field}'
+            key = f'obstacles.{name}.{field}'
             parameter = node.declare_parameter(key, None, fixed)
             if parameter.type_ != Parameter.Type.NOT_SET:
                 values[key] = parameter.value
