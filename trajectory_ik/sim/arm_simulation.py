@@ -96,7 +96,6 @@ class ArmSimulation:
             finite and within the limits; default :func:`.default_positions`.
         urdf_directory: where relative mesh filenames start (default: the model's
             ``urdf_directory``, else the working directory).
-        mesh_cache_dir: where converted meshes are kept (:func:`.meshes.prepare_for_pybullet`).
         drive: how the drives answer in velocity mode (default: perfectly).
 
     Attributes:
@@ -125,8 +124,7 @@ class ArmSimulation:
                  gravity: Sequence[float] = (0.0, 0.0, -9.81), solver_iterations: int = 50,
                  solver: str = 'iterative', gui: bool = False,
                  initial_positions: Optional[Sequence[float]] = None,
-                 urdf_directory: Optional[str] = None, mesh_cache_dir: Optional[str] = None,
-                 drive: Optional[DriveSettings] = None):
+                 urdf_directory: Optional[str] = None, drive: Optional[DriveSettings] = None):
         self._client: Optional[int] = None
         self.model = model
         urdf_directory = urdf_directory or getattr(model, 'urdf_directory', None)
@@ -142,8 +140,7 @@ class ArmSimulation:
         self._solver = one_of(solver, SOLVERS, 'solver')
         self._options = dict(held_positions=dict(held_positions or {}),
                              gravity_compensation=gravity_compensation, time_step=time_step,
-                             solver=solver, urdf_directory=urdf_directory,
-                             mesh_cache_dir=mesh_cache_dir)
+                             solver=solver, urdf_directory=urdf_directory)
         self.initial_positions = self._joints.positions(
             default_positions(chains) if initial_positions is None else initial_positions,
             'initial_positions')
@@ -151,7 +148,7 @@ class ArmSimulation:
         self._replicas: weakref.WeakSet = weakref.WeakSet()
         try:
             urdf_xml, dropped = without_missing_visuals(model.urdf_xml, urdf_directory)
-            urdf_xml = prepare_for_pybullet(urdf_xml, urdf_directory, mesh_cache_dir)
+            urdf_xml = prepare_for_pybullet(urdf_xml, urdf_directory)
         except MeshError as exc:
             raise SimulationError(str(exc)) from None
         client = loading.connect(gui)

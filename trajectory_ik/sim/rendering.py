@@ -13,7 +13,7 @@ the posed links' frames, for what is drawn in a link's frame.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping, Optional, Sequence, Tuple
+from typing import Mapping, Sequence, Tuple
 
 import numpy as np
 import pybullet as p
@@ -61,8 +61,6 @@ class ArmRenderer:
     Args:
         model: the robot (its URDF is what is drawn).
         camera: where the pictures are taken from.
-        floor: paint the floor (z = 0) behind the robot.
-        urdf_directory: where relative mesh filenames start (as for :class:`ArmSimulation`).
 
     Attributes:
         camera: as given.
@@ -73,12 +71,11 @@ class ArmRenderer:
         SimulationError: if PyBullet cannot load the robot.
     """
 
-    def __init__(self, model: RobotModel, camera: CameraView, *, floor: bool = True,
-                 urdf_directory: Optional[str] = None):
+    def __init__(self, model: RobotModel, camera: CameraView):
         self.camera = camera
         self.tip_frame = model.tip_frame
         # No gravity and never stepped: the simulation is only a posable, drawable body.
-        self._sim = ArmSimulation(model, gravity=(0.0, 0.0, 0.0), urdf_directory=urdf_directory)
+        self._sim = ArmSimulation(model, gravity=(0.0, 0.0, 0.0))
         self.joint_names = self._sim.joint_names + self._sim.held_joint_names
         # PyBullet's view and projection matrices (16 floats each, column-major).
         self._view = p.computeViewMatrixFromYawPitchRoll(
@@ -90,8 +87,7 @@ class ArmRenderer:
         view = np.array(self._view, dtype=float).reshape(4, 4).T
         self._world_to_clip = np.array(self._projection, dtype=float).reshape(4, 4).T @ view
         self._world_to_eye = view
-        self._background = self._floor() if floor else np.full(
-            (camera.height, camera.width, 3), SKY_RGB, dtype=np.uint8)
+        self._background = self._floor()
 
     def _floor(self) -> np.ndarray:
         """What the camera sees of the plane z = 0 (gridded) and, above the horizon, the sky."""

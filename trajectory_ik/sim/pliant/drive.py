@@ -220,10 +220,8 @@ class PliantDrive:
         return test.step_drive(drive_velocity, self.warm_torques())
 
     def warm_torques(self) -> Optional[np.ndarray]:
-        """The previous offset (clipped to the effort limits) when warm-starting, else None."""
-        if not self.warm_start or self._last_offset is None:
-            return None
-        return np.minimum(np.maximum(self._last_offset, -self._effort), self._effort)
+        """The previous offset when warm-starting, else None (the test step clips it)."""
+        return self._last_offset if self.warm_start else None
 
     def offset(self, drive_velocity: np.ndarray, state) -> np.ndarray:
         """τ_off for the drive velocity v* from the arm's movable ``state``: the test or RNEA."""
