@@ -237,6 +237,19 @@ def test_simulated_obstacles_are_added_moved_reshaped_and_removed(sim):
     assert obstacles.bodies == {} and p.getNumBodies(physicsClientId=sim.client) == 1
 
 
+def test_a_carried_obstacle_never_touches_its_link_or_the_links_next_to_it(sim):
+    obstacles = SimulatedObstacles(sim)
+    # A sphere about link_6's origin, through link_6 and its parent link_5.
+    obstacles.set_obstacles([Obstacle('sphere', (0.06,), frame_id='link_6', id=1)])
+    body = obstacles.bodies[('', 1)]
+    overlapped = {sim.link_names[point[3] + 1] for point in p.getClosestPoints(
+        sim.body, body, 0.0, physicsClientId=sim.client)}
+    assert {'link_5', 'link_6'} <= overlapped
+    sim.step(np.zeros(ARM.dof))
+    obstacles.follow()
+    assert obstacles.contacts() == []
+
+
 def test_the_simulated_arm_really_hits_an_obstacle(sim):
     hand = sim.tip_pose()[0]
     obstacles = SimulatedObstacles(sim)

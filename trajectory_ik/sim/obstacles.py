@@ -81,22 +81,13 @@ class SimulatedObstacles:
         if obstacle.frame_id and obstacle.frame_id != self._sim.model.base_frame:
             # Part of the link that carries it (a tool, a held part): never in contact with it
             # or the links next to it, as the controller does not check those pairs.
-            for link in self._neighbours(self._sim.link_names.index(obstacle.frame_id) - 1):
-                p.setCollisionFilterPair(self._sim.body, body, link, -1, 0,
+            tree, names = self._sim.model.tree, self._sim.link_names
+            above = tree.parent_joint(obstacle.frame_id)
+            for link in ([obstacle.frame_id] + ([above.parent] if above else [])
+                         + [joint.child for joint in tree.child_joints(obstacle.frame_id)]):
+                p.setCollisionFilterPair(self._sim.body, body, names.index(link) - 1, -1, 0,
                                          physicsClientId=client)
         return body
-
-    def _neighbours(self, link: int) -> set:
-        """A PyBullet link index, its parent's and its children's."""
-        arm, client = self._sim.body, self._sim.client
-        found = {link}
-        for joint in range(p.getNumJoints(arm, physicsClientId=client)):
-            parent = p.getJointInfo(arm, joint, physicsClientId=client)[16]
-            if joint == link:
-                found.add(parent)
-            if parent == link:
-                found.add(joint)
-        return found
 
     def set_obstacles(self, obstacles: Iterable[Obstacle]) -> List[Tuple[Obstacle, str]]:
         """Make the simulated obstacles exactly ``obstacles``: add, move, reshape, remove.
