@@ -179,15 +179,16 @@ class ArmSimulation:
         robot = loading.load_robot(client, urdf_xml, files, robot_name=model.robot_name,
                                    base_frame=model.base_frame, massless_links=massless,
                                    velocity_limits=self.limits.velocity.tolist())
-        missing = [name for name in names if name not in robot.movable_joints]
-        if missing:
-            raise SimulationError(f'PyBullet did not load the joints {missing} as movable')
+        movable = model.tree.movable_joint_names   # (URDF order, as arm_sim's held_positions)
+        fixed = [name for name in movable if robot.joint_info(name)[2] == p.JOINT_FIXED]
+        if fixed:
+            raise SimulationError(f'PyBullet did not load the joints {fixed} as movable')
         self._robot, self._body, self.link_names = robot, robot.body, robot.link_names
-        self.held_joint_names = [name for name in robot.movable_joints if name not in names]
+        self.held_joint_names = [name for name in movable if name not in names]
         held = HeldJoints(robot, self.held_joint_names, held_positions)
         self.held_positions = dict(zip(held.names, held.targets))
         self.notes = self.notes + robot.notes + loading.joint_limit_notes(
-            robot, names, self.limits.velocity, DEFAULT_MAX_EFFORT)
+            robot, movable, names, self.limits.velocity, DEFAULT_MAX_EFFORT)
         # URDF damping as PyBullet applies it (explicitly, τ = −d·v_n, every step).
         self._joint_damping = np.array([robot.joint_info(name)[6] for name in names])
         self._effort_limits = np.where(np.isfinite(self.limits.effort), self.limits.effort,

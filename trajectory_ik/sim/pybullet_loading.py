@@ -53,8 +53,6 @@ MIN_JOINT_VELOCITY_CLAMP = 1000.0
 #: The ``solver`` choices and the PyBullet constraint solvers behind them.
 SOLVERS = {'iterative': p.CONSTRAINT_SOLVER_LCP_SI, 'direct': p.CONSTRAINT_SOLVER_LCP_DANTZIG}
 _BETWEEN_ELEMENTS = re.compile(r'>\s*<')
-#: Joint types with one coordinate (revolute, continuous, prismatic in the URDF).
-SINGLE_DOF_TYPES = (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC)
 #: ``(position (3,) [m], unit quaternion (x, y, z, w))``.
 Pose = Tuple[np.ndarray, np.ndarray]
 
@@ -92,7 +90,6 @@ class LoadedRobot:
             child of joint i).
         link_names: every link, root first.
         joint_index: PyBullet joint index by joint name (joint i moves link i).
-        movable_joints: joints with one coordinate, in PyBullet's order.
         notes: what the fix-ups changed, one sentence each (for a node to log once).
 
     Raises:
@@ -103,7 +100,7 @@ class LoadedRobot:
         self.client, self.body = client, body
         root_name = p.getBodyInfo(body, physicsClientId=client)[0].decode()
         self.link_index, self.link_names = {root_name: -1}, [root_name]
-        self.joint_index, self.movable_joints = {}, []
+        self.joint_index = {}
         self.notes: List[str] = []
         for i in range(p.getNumJoints(body, physicsClientId=client)):
             info = p.getJointInfo(body, i, physicsClientId=client)
@@ -111,8 +108,6 @@ class LoadedRobot:
             self.joint_index[name] = i
             self.link_index[link] = i
             self.link_names.append(link)
-            if info[2] in SINGLE_DOF_TYPES:
-                self.movable_joints.append(name)
         if base_frame not in self.link_index:
             raise SimulationError(f"base_frame '{base_frame}' is not a link PyBullet loaded")
         self._base_index = self.link_index[base_frame]
@@ -251,12 +246,13 @@ def load_robot(client: int, urdf_xml: str, files: List[str], *, robot_name: str,
     return robot
 
 
-def joint_limit_notes(robot: LoadedRobot, controlled: List[str], velocity_limits,
-                      default_effort: float) -> List[str]:
+def joint_limit_notes(robot: LoadedRobot, movable: List[str], controlled: List[str],
+                      velocity_limits, default_effort: float) -> List[str]:
     """What is assumed for movable joints whose URDF gives no effort or velocity limit.
 
     Args:
         robot: the loaded robot.
+        movable: its movable joints.
         controlled: the controlled joints, in the order of ``velocity_limits``.
         velocity_limits: the speed limits the controlled joints are clipped to.
         default_effort: the effort used where the URDF gives none.
@@ -264,7 +260,7 @@ def joint_limit_notes(robot: LoadedRobot, controlled: List[str], velocity_limits
     Returns:
         One sentence per kind of missing limit (none if every limit is given).
     """
-    no_effort = [name for name in robot.movable_joints if not robot.joint_info(name)[10] > 0.0]
+    no_effort = [name for name in movable if not robot.joint_info(name)[10] > 0.0]
     no_velocity = [f'{name} ({limit:g})' for name, limit in zip(controlled, velocity_limits)
                    if not robot.joint_info(name)[11] > 0.0]
     notes = []
