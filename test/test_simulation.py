@@ -136,6 +136,24 @@ def test_uncontrolled_chain_joint_is_held_at_zero_as_the_model_assumes():
         assert_poses_agree(model, sim, moved)  # joint_a4 must still be at 0
 
 
+def test_held_positions_are_held_and_checked():
+    model = load('arm7', joints=['joint_a1', 'joint_a2', 'joint_a3', 'joint_a5', 'joint_a6',
+                                 'joint_a7'])
+    upper = load('arm7').limits.upper[3]   # joint_a4's, the held joint
+    with ArmSimulation(model, held_positions={'joint_a4': 0.5}) as sim:
+        assert sim.held_positions == {'joint_a4': 0.5}
+        for _ in range(50):
+            sim.step(np.full(6, 0.2))
+        names, q, _, _ = sim.robot_joint_state()
+        assert q[names.index('joint_a4')] == pytest.approx(0.5, abs=1e-6)
+    for held, message in [({'joint_a1': 0.0}, r"\['joint_a1'\], which are not held joints"),
+                          ({'joint_a4': math.nan}, 'must be finite, but is not for joint_a4'),
+                          ({'joint_a4': upper + 0.1}, "puts joint 'joint_a4' at .*, outside its "
+                                                      'limits')]:
+        with pytest.raises(SimulationError, match=message):
+            ArmSimulation(model, held_positions=held)
+
+
 # -- footnote *1: semi-implicit integration -------------------------------------------------------
 
 

@@ -55,6 +55,7 @@ from trajectory_ik.sim.external_wrenches import finite_vector3
 from trajectory_ik.sim.joint_motors import DEFAULT_MAX_EFFORT
 from trajectory_ik.sim.joint_motors import HeldJoints
 from trajectory_ik.sim.joint_motors import JointMotors
+from trajectory_ik.sim.joint_motors import motor_efforts
 from trajectory_ik.sim.meshes import prepare_for_pybullet
 from trajectory_ik.sim.pybullet_loading import Pose
 from trajectory_ik.sim.robot_dynamics import RobotDynamics
@@ -185,14 +186,13 @@ class ArmSimulation:
             raise SimulationError(f'PyBullet did not load the joints {fixed} as movable')
         self._robot, self._body, self.link_names = robot, robot.body, robot.link_names
         self.held_joint_names = [name for name in movable if name not in names]
-        held = HeldJoints(robot, self.held_joint_names, held_positions)
+        held = HeldJoints(robot, model.tree, self.held_joint_names, held_positions)
         self.held_positions = dict(zip(held.names, held.targets))
         self.notes = self.notes + robot.notes + loading.joint_limit_notes(
             robot, movable, names, self.limits.velocity, DEFAULT_MAX_EFFORT)
         # URDF damping as PyBullet applies it (explicitly, τ = −d·v_n, every step).
         self._joint_damping = np.array([robot.joint_info(name)[6] for name in names])
-        self._effort_limits = np.where(np.isfinite(self.limits.effort), self.limits.effort,
-                                       DEFAULT_MAX_EFFORT)
+        self._effort_limits = motor_efforts(self.limits.effort)
         self.dynamics = RobotDynamics(model.urdf_xml, names + self.held_joint_names,
                                       self._gravity)
         self._motors = JointMotors(client, robot.body, [robot.joint_index[n] for n in names],

@@ -182,22 +182,26 @@ class ControlledJoints:
         return vector
 
     def positions(self, positions, what: str) -> np.ndarray:
-        """``positions`` checked: ``dof`` finite values within the joint limits.
+        """``positions`` checked: ``dof`` values for :func:`within_limits`."""
+        return within_limits(self._shaped(positions, what), self.joint_names, self.limits, what)
 
-        Raises:
-            SimulationError: one sentence naming the first joint that is wrong.
-        """
-        q = self._shaped(positions, what)
-        bad = [name for name, value in zip(self.joint_names, q) if not math.isfinite(value)]
-        if bad:
-            raise SimulationError(f'{what} must be finite, but is not for {", ".join(bad)}')
-        outside = ~self.limits.contains(q, tolerance=1e-9)
-        if np.any(outside):
-            i = int(np.flatnonzero(outside)[0])
-            raise SimulationError(
-                f"{what} puts joint '{self.joint_names[i]}' at {q[i]:.6g}, outside its limits "
-                f'[{self.limits.lower[i]:.6g}, {self.limits.upper[i]:.6g}]')
-        return q
+
+def within_limits(q: np.ndarray, names: Sequence[str], limits: JointLimits,
+                  what: str) -> np.ndarray:
+    """``q`` [rad or m], if it is finite and within the limits of the joints ``names``.
+
+    Raises:
+        SimulationError: one sentence naming the first joint that is wrong.
+    """
+    bad = [name for name, value in zip(names, q) if not math.isfinite(value)]
+    if bad:
+        raise SimulationError(f'{what} must be finite, but is not for {", ".join(bad)}')
+    outside = ~limits.contains(q, tolerance=1e-9)
+    if np.any(outside):
+        i = int(np.flatnonzero(outside)[0])
+        raise SimulationError(f"{what} puts joint '{names[i]}' at {q[i]:.6g}, outside its "
+                              f'limits [{limits.lower[i]:.6g}, {limits.upper[i]:.6g}]')
+    return q
 
 
 class CommandIntake:

@@ -24,14 +24,17 @@ joint's reported motor torque (``getJointState(...)[3]``) is the motor's alone.
 """
 from __future__ import annotations
 
-import math
 from typing import List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
 import pybullet as p
 
+from trajectory_ik.core.description import KinematicTree
 from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.core.robot_model import joint_limits
+from trajectory_ik.core.robot_model import JointLimits
 from trajectory_ik.sim import pybullet_loading as loading
+from trajectory_ik.sim.command_groups import within_limits
 from trajectory_ik.sim.robot_dynamics import RobotDynamics
 
 #: Motor torque [N·m] or force [N] used for joints whose URDF gives no effort limit.
@@ -43,6 +46,7 @@ class HeldJoints:
 
     Args:
         robot: the loaded robot.
+        tree: its URDF's tree (the joints' limits).
         names: the held joints, in the simulator's order.
         positions: target positions [rad or m] by joint name, for some or all of them.
 
@@ -57,34 +61,27 @@ class HeldJoints:
             joint's limits (one sentence).
     """
 
-    def __init__(self, robot: loading.LoadedRobot, names: Sequence[str],
+    def __init__(self, robot: loading.LoadedRobot, tree: KinematicTree, names: Sequence[str],
                  positions: Mapping[str, float]):
         self.names = list(names)
         unknown = sorted(set(positions) - set(self.names))
         if unknown:
             raise SimulationError(f'held positions are given for {unknown}, which are not held '
                                   f"joints (held: {', '.join(self.names) or 'none'})")
-        self.indices: List[int] = []
-        self.targets: List[float] = []
-        self.efforts: List[float] = []
-        for name in self.names:
-            info = robot.joint_info(name)
-            lower, upper, effort = info[8], info[9], info[10]
-            limited = lower <= upper   # PyBullet's way of saying the joint has limits
-            target = positions.get(name)
-            if target is None:
-                target = min(max(0.0, lower), upper) if limited else 0.0
-            else:
-                target = float(target)
-                if not math.isfinite(target):
-                    raise SimulationError(f"the held position of '{name}' must be finite, "
-                                          f'got {target}')
-                if limited and not lower - 1e-9 <= target <= upper + 1e-9:
-                    raise SimulationError(f"the held position of '{name}', {target:g}, is "
-                                          f'outside its limits [{lower:g}, {upper:g}]')
-            self.indices.append(info[0])
-            self.targets.append(target)
-            self.efforts.append(effort if effort > 0.0 else DEFAULT_MAX_EFFORT)
+        limits = JointLimits(*np.array([joint_limits(tree, tree.joints[name])
+                                        for name in self.names]).reshape(-1, 4).T)
+        targets = limits.clip(np.zeros(len(self.names)))   # 0, or the nearest limit
+        for i, name in enumerate(self.names):
+            if name in positions:
+                targets[i] = positions[name]
+        self.indices = [robot.joint_index[name] for name in self.names]
+        self.targets = within_limits(targets, self.names, limits, 'held_positions').tolist()
+        self.efforts = motor_efforts(limits.effort)
+
+
+def motor_efforts(efforts: np.ndarray) -> np.ndarray:
+    """The URDF efforts [N·m or N], :data:`DEFAULT_MAX_EFFORT` where the URDF gives none."""
+    return np.where(np.isfinite(efforts), efforts, DEFAULT_MAX_EFFORT)
 
 
 class JointMotors:
