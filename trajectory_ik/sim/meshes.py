@@ -97,19 +97,13 @@ def convert_to_obj(path: str, cache_dir: Optional[str] = None, *,
     target = os.path.join(directory, f'{stem}-{digest.hexdigest()[:24]}.obj')
     if os.path.isfile(target):
         return target
-    try:
-        scene = trimesh.load(path, file_type=extension.lstrip('.'), force='scene',
-                             process=False)
-        parts = [trimesh.Trimesh(vertices=geometry.vertices, faces=geometry.faces,
-                                 process=False)
-                 for geometry in scene.dump() if isinstance(geometry, trimesh.Trimesh)
-                 and len(geometry.faces)]
+    try:   # every triangle mesh of the file's scene, placed and joined
+        mesh = trimesh.load_mesh(path, file_type=extension.lstrip('.'), process=False)
     except Exception as exc:  # trimesh and its readers raise many types; all mean "unreadable"
         raise MeshError(f'cannot convert {what} for PyBullet: trimesh cannot read {path} '
                         f'({type(exc).__name__}: {exc})') from None
-    if not parts:
+    if not len(mesh.faces):
         raise MeshError(f'{what} has no triangles for PyBullet to load ({path})')
-    mesh = trimesh.util.concatenate(parts) if len(parts) > 1 else parts[0]
     text = trimesh.exchange.obj.export_obj(mesh, include_normals=False, include_color=False,
                                            include_texture=False)
     # Written under a temporary name and renamed: another process converting the same file at
