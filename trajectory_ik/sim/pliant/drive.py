@@ -137,10 +137,6 @@ class PliantDrive:
         self.dof = sim.dof
         self._dt = sim.time_step
         self._test: Optional[ArmSimulation] = None
-        self.stiffness = self.damping = self._g = np.zeros(self.dof)
-        self.offset_source = OFFSET_SOURCES[0]
-        self.test_iterations = 100
-        self.warm_start = True
         self.configure(stiffness=stiffness, damping=damping, offset_source=offset_source,
                        test_iterations=test_iterations, warm_start=warm_start)
         self._damping_urdf = sim.joint_damping
@@ -174,7 +170,7 @@ class PliantDrive:
         if warm_start is not None:
             self.warm_start = bool(warm_start)
         self.offset_source = source
-        if iterations != self.test_iterations and self._test is not None:
+        if self._test is not None and iterations != self.test_iterations:
             self._test.set_solver_iterations(iterations)
         self.test_iterations = iterations
 
