@@ -31,9 +31,8 @@ import pybullet as p
 
 from trajectory_ik.core.description import KinematicTree
 from trajectory_ik.core.errors import SimulationError
-from trajectory_ik.core.robot_model import joint_limits
-from trajectory_ik.core.robot_model import JointLimits
 from trajectory_ik.sim import pybullet_loading as loading
+from trajectory_ik.sim.command_groups import limits_of
 from trajectory_ik.sim.command_groups import within_limits
 from trajectory_ik.sim.robot_dynamics import RobotDynamics
 
@@ -68,8 +67,7 @@ class HeldJoints:
         if unknown:
             raise SimulationError(f'held positions are given for {unknown}, which are not held '
                                   f"joints (held: {', '.join(self.names) or 'none'})")
-        limits = JointLimits(*np.array([joint_limits(tree, tree.joints[name])
-                                        for name in self.names]).reshape(-1, 4).T)
+        limits = limits_of(tree, self.names)
         targets = limits.clip(np.zeros(len(self.names)))   # 0, or the nearest limit
         for i, name in enumerate(self.names):
             if name in positions:
