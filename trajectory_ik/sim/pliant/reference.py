@@ -148,10 +148,9 @@ class ReferenceTrack:
             gap = sample.stamp - latest.stamp
             self._acceleration = np.clip((sample.omega - latest.omega) / gap, -self._bound,
                                          self._bound)
-        else:
-            self.previous = None
+        else:   # a fresh start: the earlier samples are of another motion
+            self.clear()
             self._acceleration = np.zeros_like(self._bound)
-            self._stamps[:] = -math.inf
         self.latest = sample
         self._stamps[self._next] = sample.stamp
         self._thetas[self._next] = sample.theta
