@@ -149,12 +149,11 @@ class DriveModel:
         time_step: the simulator's step [s].
 
     Attributes:
-        settings: as given; steps_per_state: simulator steps per sample of the drive.
+        steps_per_state: simulator steps per sample of the drive.
         latest: the :class:`DriveReading` sent last (after the last sending step).
     """
 
     def __init__(self, settings: DriveSettings, dof: int, time_step: float):
-        self.settings = settings
         self.dof = dof
         self._dt = time_step
         rate = float(per_joint(settings.drive_rate, 1, 'drive_rate')[0])
@@ -205,8 +204,8 @@ class DriveModel:
         self._velocity += self._alpha * (delayed - self._velocity)
         return mean
 
-    def measured(self, time: float, positions: np.ndarray, velocities: np.ndarray) -> bool:
-        """Note the true state at the end of a step; return whether the drive sends one now.
+    def measured(self, time: float, positions: np.ndarray, velocities: np.ndarray) -> None:
+        """Note the true state at the end of a step (and send a state when :meth:`sends`).
 
         Args:
             time: the simulated time at its end [s].
@@ -216,10 +215,8 @@ class DriveModel:
         self._states = self._states[1:] + [(time, np.array(positions, dtype=float),
                                             np.array(velocities, dtype=float))]
         self._steps += 1
-        if not self.sends():
-            return False
-        self.latest = self._send()
-        return True
+        if self.sends():
+            self.latest = self._send()
 
     def sends(self) -> bool:
         """Whether the drive sent a state after the last step.
