@@ -55,6 +55,7 @@ from trajectory_ik.sim.external_wrenches import finite_vector3
 from trajectory_ik.sim.joint_motors import DEFAULT_MAX_EFFORT
 from trajectory_ik.sim.joint_motors import HeldJoints
 from trajectory_ik.sim.joint_motors import JointMotors
+from trajectory_ik.sim.joint_motors import motor_efforts
 from trajectory_ik.sim.meshes import prepare_for_pybullet
 from trajectory_ik.sim.pybullet_loading import Pose
 from trajectory_ik.sim.robot_dynamics import RobotDynamics
@@ -96,7 +97,6 @@ class ArmSimulation:
             finite and within the limits; default :func:`.default_positions`.
         urdf_directory: where relative mesh filenames start (default: the model's
             ``urdf_directory``, else the working directory).
-        mesh_cache_dir: where converted meshes are kept (:func:`.meshes.prepare_for_pybullet`).
         drive: how the drives answer in velocity mode (default: perfectly).
 
     Attributes:
@@ -125,8 +125,7 @@ class ArmSimulation:
                  gravity: Sequence[float] = (0.0, 0.0, -9.81), solver_iterations: int = 50,
                  solver: str = 'iterative', gui: bool = False,
                  initial_positions: Optional[Sequence[float]] = None,
-                 urdf_directory: Optional[str] = None, mesh_cache_dir: Optional[str] = None,
-                 drive: Optional[DriveSettings] = None):
+                 urdf_directory: Optional[str] = None, drive: Optional[DriveSettings] = None):
         self._client: Optional[int] = None
         self.model = model
         urdf_directory = urdf_directory or getattr(model, 'urdf_directory', None)
@@ -142,8 +141,7 @@ class ArmSimulation:
         self._solver = one_of(solver, SOLVERS, 'solver')
         self._options = dict(held_positions=dict(held_positions or {}),
                              gravity_compensation=gravity_compensation, time_step=time_step,
-                             solver=solver, urdf_directory=urdf_directory,
-                             mesh_cache_dir=mesh_cache_dir)
+                             solver=solver, urdf_directory=urdf_directory)
         self.initial_positions = self._joints.positions(
             default_positions(chains) if initial_positions is None else initial_positions,
             'initial_positions')
@@ -151,7 +149,7 @@ class ArmSimulation:
         self._replicas: weakref.WeakSet = weakref.WeakSet()
         try:
             urdf_xml, dropped = without_missing_visuals(model.urdf_xml, urdf_directory)
-            urdf_xml = prepare_for_pybullet(urdf_xml, urdf_directory, mesh_cache_dir)
+            urdf_xml = prepare_for_pybullet(urdf_xml, urdf_directory)
         except MeshError as exc:
             raise SimulationError(str(exc)) from None
         client = loading.connect(gui)
@@ -182,19 +180,19 @@ class ArmSimulation:
         robot = loading.load_robot(client, urdf_xml, files, robot_name=model.robot_name,
                                    base_frame=model.base_frame, massless_links=massless,
                                    velocity_limits=self.limits.velocity.tolist())
-        missing = [name for name in names if name not in robot.movable_joints]
-        if missing:
-            raise SimulationError(f'PyBullet did not load the joints {missing} as movable')
+        movable = model.tree.movable_joint_names   # (URDF order, as arm_sim's held_positions)
+        fixed = [name for name in movable if robot.joint_info(name)[2] == p.JOINT_FIXED]
+        if fixed:
+            raise SimulationError(f'PyBullet did not load the joints {fixed} as movable')
         self._robot, self._body, self.link_names = robot, robot.body, robot.link_names
-        self.held_joint_names = [name for name in robot.movable_joints if name not in names]
-        held = HeldJoints(robot, self.held_joint_names, held_positions)
+        self.held_joint_names = [name for name in movable if name not in names]
+        held = HeldJoints(robot, model.tree, self.held_joint_names, held_positions)
         self.held_positions = dict(zip(held.names, held.targets))
         self.notes = self.notes + robot.notes + loading.joint_limit_notes(
-            robot, names, self.limits.velocity, DEFAULT_MAX_EFFORT)
+            robot, movable, names, self.limits.velocity, DEFAULT_MAX_EFFORT)
         # URDF damping as PyBullet applies it (explicitly, τ = −d·v_n, every step).
         self._joint_damping = np.array([robot.joint_info(name)[6] for name in names])
-        self._effort_limits = np.where(np.isfinite(self.limits.effort), self.limits.effort,
-                                       DEFAULT_MAX_EFFORT)
+        self._effort_limits = motor_efforts(self.limits.effort)
         self.dynamics = RobotDynamics(model.urdf_xml, names + self.held_joint_names,
                                       self._gravity)
         self._motors = JointMotors(client, robot.body, [robot.joint_index[n] for n in names],

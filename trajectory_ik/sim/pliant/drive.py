@@ -137,10 +137,6 @@ class PliantDrive:
         self.dof = sim.dof
         self._dt = sim.time_step
         self._test: Optional[ArmSimulation] = None
-        self.stiffness = self.damping = self._g = np.zeros(self.dof)
-        self.offset_source = OFFSET_SOURCES[0]
-        self.test_iterations = 100
-        self.warm_start = True
         self.configure(stiffness=stiffness, damping=damping, offset_source=offset_source,
                        test_iterations=test_iterations, warm_start=warm_start)
         self._damping_urdf = sim.joint_damping
@@ -174,7 +170,7 @@ class PliantDrive:
         if warm_start is not None:
             self.warm_start = bool(warm_start)
         self.offset_source = source
-        if iterations != self.test_iterations and self._test is not None:
+        if self._test is not None and iterations != self.test_iterations:
             self._test.set_solver_iterations(iterations)
         self.test_iterations = iterations
 
@@ -220,10 +216,8 @@ class PliantDrive:
         return test.step_drive(drive_velocity, self.warm_torques())
 
     def warm_torques(self) -> Optional[np.ndarray]:
-        """The previous offset (clipped to the effort limits) when warm-starting, else None."""
-        if not self.warm_start or self._last_offset is None:
-            return None
-        return np.minimum(np.maximum(self._last_offset, -self._effort), self._effort)
+        """The previous offset when warm-starting, else None (the test step clips it)."""
+        return self._last_offset if self.warm_start else None
 
     def offset(self, drive_velocity: np.ndarray, state) -> np.ndarray:
         """τ_off for the drive velocity v* from the arm's movable ``state``: the test or RNEA."""
