@@ -4,7 +4,7 @@ The view poses the robot one joint frame at a time (each link hangs under its pa
 frame), so a new configuration needs only the local transform of the joints that moved: a
 revolute joint turns its frame about its axis (a new orientation, the same position), a
 prismatic one slides it (a new position, the same orientation). Computing those few from
-each joint's origin and axis (Pinocchio's exp3, a joint at a time) is what the view does 30
+each joint's origin and axis (Pinocchio's exp6, a joint at a time) is what the view does 30
 times a second; a whole-scene forward kinematics pass (yourdfpy's ``update_cfg``) and a pose
 message for every frame, moved or not, were most of the view's CPU while the arm moved. Mimic
 joints follow their leader as yourdfpy has them follow it (``multiplier · q + offset``). No
@@ -19,7 +19,6 @@ import numpy as np
 import pinocchio as pin
 
 from trajectory_ik.core.description import MOVABLE_TYPES
-from trajectory_ik.core.rotations import quaternion_from_rotation
 
 
 @dataclass(frozen=True)
@@ -32,8 +31,7 @@ class MovingJoint:
         source: the index, in the actuated joints, of the value that drives it.
         multiplier, offset: q = multiplier · value + offset (1 and 0 unless it mimics).
         prismatic: whether it slides (else it turns).
-        rotation: the origin's rotation (3×3); translation: its translation (3,) [m].
-        origin_wxyz: the origin's rotation as a quaternion, w first (as viser takes it).
+        origin: its child frame in its parent at zero (the URDF origin) [m].
         axis: the joint axis in the joint frame (unit for a turning joint) (3,).
     """
 
@@ -43,24 +41,21 @@ class MovingJoint:
     multiplier: float
     offset: float
     prismatic: bool
-    rotation: np.ndarray
-    translation: np.ndarray
-    origin_wxyz: tuple
+    origin: pin.SE3
     axis: np.ndarray
 
     def pose(self, value: float) -> Tuple[tuple, tuple]:
         """Its child frame in its parent when its driving value is ``value`` [rad or m].
 
         Returns:
-            (wxyz, position [m]).
+            (wxyz (as viser takes it), position [m]).
         """
-        q = self.multiplier * value + self.offset
-        if self.prismatic:   # a slide moves the frame, a turn turns it
-            position = self.translation + self.rotation @ (q * self.axis)
-            return self.origin_wxyz, tuple(position.tolist())
-        x, y, z, w = quaternion_from_rotation(
-            self.rotation @ pin.exp3(q * self.axis)).tolist()
-        return (w, x, y, z), tuple(self.translation.tolist())
+        q, still = self.multiplier * value + self.offset, np.zeros(3)
+        # A slide moves the frame along the axis, a turn turns it about the axis.
+        motion = (pin.Motion(q * self.axis, still) if self.prismatic
+                  else pin.Motion(still, q * self.axis))
+        x, y, z, qx, qy, qz, qw = pin.SE3ToXYZQUAT(self.origin * pin.exp6(motion)).tolist()
+        return (qw, qx, qy, qz), (x, y, z)
 
 
 def _moving_joint(frame: int, joint, actuated: dict) -> Optional[MovingJoint]:
@@ -78,9 +73,8 @@ def _moving_joint(frame: int, joint, actuated: dict) -> Optional[MovingJoint]:
     prismatic = joint.type == 'prismatic'
     if not prismatic:
         axis = axis / np.linalg.norm(axis)
-    x, y, z, w = quaternion_from_rotation(origin[:3, :3]).tolist()
     return MovingJoint(frame, joint.name, source, multiplier, offset, prismatic,
-                       origin[:3, :3].copy(), origin[:3, 3].copy(), (w, x, y, z), axis)
+                       pin.SE3(origin), axis)
 
 
 class JointFrames:
