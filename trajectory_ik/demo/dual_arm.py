@@ -23,13 +23,13 @@ import time
 
 from trajectory_ik.core.resources import own_share_directory
 from trajectory_ik.demo.controller_client import ControllerClient
-from trajectory_ik.demo.controller_client import spin_for
 from trajectory_ik.demo.motions import shape_path
 from trajectory_ik.demo.recording import animation_topics
 from trajectory_ik.demo.run import begin
 from trajectory_ik.demo.run import came_up
 from trajectory_ik.demo.run import demo_node
 from trajectory_ik.demo.run import DemoOptions
+from trajectory_ik.demo.run import follow
 from trajectory_ik.demo.run import JOINT_STATES
 from trajectory_ik.demo.run import report
 from trajectory_ik.demo.run import start_process
@@ -77,13 +77,12 @@ def draw_shapes(executor, hands: dict) -> dict:
     if None in began.values():
         print('the trajectories were not accepted', file=sys.stderr)
         return {}
-    duration = max(plan[2][-1] for plan in plans.values()) + 0.3
-    if not spin_for(executor, 30 * duration + 30, lambda: all(
-            hands[name].latest - began[name] >= duration for name in plans)):
-        print('the loop stalled', file=sys.stderr)
+    labels = {name: f'{name}: {plan[0]}' for name, plan in plans.items()}
+    if not follow(executor, {labels[name]: (hands[name], began[name]) for name in plans},
+                  max(plan[2][-1] for plan in plans.values()) + 0.3):
         return {}
-    return {f'{name}: {shape}': hands[name].drawn(began[name], times, positions)
-            for name, (shape, _, times, positions) in plans.items()}
+    return {labels[name]: hands[name].drawn(began[name], times, positions)
+            for name, (_, _, times, positions) in plans.items()}
 
 
 def run(options: DemoOptions) -> int:

@@ -374,8 +374,7 @@ def run_shapes(executor, client: ControllerClient, speed: float,
         if motion.push is not None:
             for msg in motion.push.messages(began):
                 wrenches.publish(msg)
-        duration = times[-1] + 0.3
-        if not _follow(executor, client, motion.label, began, duration):
+        if not follow(executor, {motion.label: (client, began)}, times[-1] + 0.3):
             return None
         results[motion.label] = result = client.drawn(began, times, positions)
         if motion.push is not None:
@@ -385,21 +384,25 @@ def run_shapes(executor, client: ControllerClient, speed: float,
     return results
 
 
-def _follow(executor, client: ControllerClient, label: str, began: float,
-            duration: float) -> bool:
-    """Spin until the controller's paths reach ``began + duration``, showing progress."""
+def follow(executor, drawing: dict, duration: float) -> bool:
+    """Spin until each controller's paths reach its start + ``duration`` [s], showing progress.
+
+    ``drawing``: by label, ``(client, began)``, began the controller time [s] its trajectory
+    started at. False (said on stderr) if the loop stalled.
+    """
     wall = time.monotonic()
     next_report = 0.0
-    while client.latest - began < duration:
-        if time.monotonic() - wall > 20 * duration + 30:
+    while (elapsed := min(client.latest - began for client, began in drawing.values())) < duration:
+        if time.monotonic() - wall > 30 * duration + 30:
             print('the loop stalled', file=sys.stderr)
             return False
-        elapsed = client.latest - began
         if elapsed >= next_report:
-            _, reference, executed = client.pairs(client.latest - 0.05)
-            error = np.linalg.norm(reference[-1] - executed[-1]) if len(reference) else 0.0
-            print(f'  {label:>20}: {100 * max(min(elapsed / duration, 1), 0):5.1f}%  '
-                  f'hand error {1e3 * error:7.3f} mm', flush=True)
+            for label, (client, began) in drawing.items():
+                _, reference, executed = client.pairs(client.latest - 0.05)
+                error = np.linalg.norm(reference[-1] - executed[-1]) if len(reference) else 0.0
+                progress = max(min((client.latest - began) / duration, 1), 0)
+                print(f'  {label:>20}: {100 * progress:5.1f}%  hand error {1e3 * error:7.3f} mm',
+                      flush=True)
             next_report += 0.5
         spin_for(executor, 0.05)
     return True
