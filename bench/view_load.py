@@ -1,5 +1,4 @@
-"""Section 7 of ``make bench``: the 1 kHz loop alone, with ``arm_view`` beside it, and with the
-recorder beside it.
+"""Section 7 of ``make bench``: the 1 kHz loop alone, beside ``arm_view``, beside the recorder.
 
 The loop is section 2's "node as a process" run (``arm_sim`` paced to the wall clock at 1 kHz,
 ``ik_controller`` on its 1 kHz timer, tracking a circle; figures from the controller's own
@@ -14,7 +13,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import socket
 import sys
 import tempfile
 import time
@@ -24,16 +22,11 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                                 'test'))
-from viewer_client import ViewerClient  # noqa: E402  (test/, on the path above)
+from viewer_client import free_port  # noqa: E402  (test/, on the path above)
+from viewer_client import ViewerClient  # noqa: E402
 
 CONDITIONS = ('alone', 'arm_view', 'recorder')
 START_TIMEOUT_S = 60.0
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(('127.0.0.1', 0))
-        return probe.getsockname()[1]
 
 
 def wait_for_page(port: int) -> None:
@@ -159,7 +152,7 @@ def table_rows(view: dict, add, fmt) -> None:
         add(f'7. 1 kHz loop, {label}', 'node Hz; missed %; command interval p99 ms',
             f"{fmt(c['node_timer_rate_hz'], 5)}; {fmt(100 * c['node_missed_fraction'])}; "
             f"{fmt(c['receiver_interval_p99_ms'])}; it used {fmt(100 * c['cpu_share'])} % "
-            "of a core",
+            'of a core',
             f"alone {fmt(alone['node_timer_rate_hz'], 5)}; "
             f"{fmt(100 * alone['node_missed_fraction'])}; "
             f"{fmt(alone['receiver_interval_p99_ms'])} (p99 ratio "

@@ -16,6 +16,7 @@ from rclpy.qos import DurabilityPolicy
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from viewer_client import free_port
 from viewer_client import ViewerClient
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
@@ -33,12 +34,6 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 ROOT_FRAME = {'': np.eye(4), 'base_link': np.eye(4)}
 HERE = pathlib.Path(__file__).resolve().parent
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(('127.0.0.1', 0))
-        return probe.getsockname()[1]
 
 
 @pytest.fixture

@@ -6,13 +6,13 @@ must come to show the robot elsewhere (within a deadline: software WebGL on a bu
 late, but it must draw). Skipped, saying so, where Debian's ``chromium`` is not installed
 (``.ci/run`` installs it).
 """
-import socket
 import time
 
 import headless_browser
 import numpy as np
 import pytest
 import rclpy
+from viewer_client import free_port
 
 from conftest import spin_until
 from trajectory_ik.demo import example_paths as paths
@@ -31,12 +31,6 @@ WIDTH, HEIGHT = 640, 480
 REGION = (slice(int(0.3 * HEIGHT), HEIGHT), slice(int(0.15 * WIDTH), int(0.95 * WIDTH)))
 DRAWN_PIXELS = 800        # of the bundled arm's orange, in the region (it covers ~3000)
 START_TIMEOUT_S = 90.0
-
-
-def free_port() -> int:
-    with socket.socket() as probe:
-        probe.bind(('127.0.0.1', 0))
-        return probe.getsockname()[1]
 
 
 def robot_mask(image) -> np.ndarray:

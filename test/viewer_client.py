@@ -5,7 +5,15 @@ one, as the page does on load, then takes the scene stream in a thread and count
 tests use it where a real browser is not the point, and the bench uses it for "the view open"
 (a browser's rendering would run on its own machine's GPU, not on the loop's cores).
 """
+import socket
 import threading
+
+
+def free_port() -> int:
+    """A TCP port free on 127.0.0.1 now, for an arm_view to serve on."""
+    with socket.socket() as probe:
+        probe.bind(('127.0.0.1', 0))
+        return probe.getsockname()[1]
 
 
 class ViewerClient:
