@@ -32,6 +32,7 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from trajectory_ik.demo import example_paths as paths  # noqa: E402
+from trajectory_ik.demo.controller_client import trajectory_message  # noqa: E402
 
 RADIUS_M = 0.02
 DURATION_S = 4.0
@@ -71,23 +72,6 @@ def circle(start) -> tuple:
     """The 4 cm circle through ``start``, taking 4 s with its speed ramps."""
     speed = 2 * math.pi * RADIUS_M / (DURATION_S - RAMP_S)   # each ramp costs ramp/2 of cruise
     return paths.circle(start, radius=RADIUS_M, speed=speed, ramp=RAMP_S)
-
-
-def _message(times, positions, velocities):
-    from builtin_interfaces.msg import Duration
-    from geometry_msgs.msg import Transform
-    from geometry_msgs.msg import Twist
-    from trajectory_msgs.msg import MultiDOFJointTrajectory
-    from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
-    msg = MultiDOFJointTrajectory()
-    for t, p, v in zip(times, positions, velocities):
-        transform, twist = Transform(), Twist()
-        transform.translation.x, transform.translation.y, transform.translation.z = map(float, p)
-        twist.linear.x, twist.linear.y, twist.linear.z = map(float, v)
-        msg.points.append(MultiDOFJointTrajectoryPoint(
-            transforms=[transform], velocities=[twist],
-            time_from_start=Duration(sec=int(t), nanosec=int(round((t % 1.0) * 1e9)))))
-    return msg
 
 
 def _spin(executor, condition, timeout: float) -> bool:
@@ -153,7 +137,7 @@ def compare(runs: int, domain: int, log_dir: str) -> dict:
                 start = hands[-1]
                 times, points, speeds = circle((start.x, start.y, start.z))
                 count, first = len(errors), len(stamps)
-                trajectories.publish(_message(times, points, speeds))
+                trajectories.publish(trajectory_message(times, points, speeds))
                 _spin(executor, lambda: False, times[-1] + 0.3)
                 (w0, s0), (w1, s1) = stamps[first], stamps[-1]
                 result['real_time_factor'][mode].append((s1 - s0) / (w1 - w0))

@@ -97,6 +97,7 @@ from trajectory_ik.core import solve_step  # noqa: E402
 from trajectory_ik.core import StepToward  # noqa: E402
 from trajectory_ik.core import RobotModel  # noqa: E402
 from trajectory_ik.demo import example_paths as paths  # noqa: E402
+from trajectory_ik.demo.controller_client import trajectory_message  # noqa: E402
 from trajectory_ik.demo.run import stop_nodes  # noqa: E402
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -245,28 +246,6 @@ def reliable():
     from rclpy.qos import QoSProfile
     from rclpy.qos import ReliabilityPolicy
     return QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def trajectory_message(times, positions, velocities):
-    """A MultiDOFJointTrajectory of hand positions (and velocities), stamp 0 (start now)."""
-    from builtin_interfaces.msg import Duration
-    from geometry_msgs.msg import Transform
-    from geometry_msgs.msg import Twist
-    from trajectory_msgs.msg import MultiDOFJointTrajectory
-    from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
-    msg = MultiDOFJointTrajectory()
-    for t, p, v in zip(times, positions, velocities):
-        transform = Transform()
-        transform.translation.x, transform.translation.y, transform.translation.z = (
-            float(x) for x in p)
-        transform.rotation.w = 1.0
-        twist = Twist()
-        twist.linear.x, twist.linear.y, twist.linear.z = (float(x) for x in v)
-        seconds = int(t)
-        msg.points.append(MultiDOFJointTrajectoryPoint(
-            transforms=[transform], velocities=[twist],
-            time_from_start=Duration(sec=seconds, nanosec=int(round((t - seconds) * 1e9)))))
-    return msg
 
 
 def ready_hand(model) -> np.ndarray:

@@ -28,6 +28,32 @@ def spin_for(executor, seconds: float, condition=None) -> bool:
     return condition is None
 
 
+def trajectory_message(times, positions, velocities):
+    """A MultiDOFJointTrajectory of timed hand waypoints, stamp 0 (start on receipt).
+
+    Args:
+        times: from the start [s], (N,).
+        positions: hand positions (N, 3) [m], base frame.
+        velocities: hand velocities (N, 3) [m/s], base frame.
+    """
+    from geometry_msgs.msg import Transform
+    from geometry_msgs.msg import Twist
+    from rclpy.duration import Duration
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+    from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
+
+    msg = MultiDOFJointTrajectory()
+    for t, p, v in zip(times, positions, velocities):
+        transform, twist = Transform(), Twist()
+        (transform.translation.x, transform.translation.y,
+         transform.translation.z) = (float(x) for x in p)
+        twist.linear.x, twist.linear.y, twist.linear.z = (float(x) for x in v)
+        msg.points.append(MultiDOFJointTrajectoryPoint(
+            transforms=[transform], velocities=[twist],
+            time_from_start=Duration(nanoseconds=int(round(t * 1e9))).to_msg()))
+    return msg
+
+
 class ControllerClient:
     """Sends one controller its trajectories and keeps what it reports of its hand.
 
@@ -117,22 +143,7 @@ class ControllerClient:
             The sequence number the controller's statuses give it (if it gets trajectories
             from this client only).
         """
-        from geometry_msgs.msg import Transform
-        from geometry_msgs.msg import Twist
-        from trajectory_msgs.msg import MultiDOFJointTrajectory
-        from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
-        from rclpy.duration import Duration
-
-        msg = MultiDOFJointTrajectory()
-        for t, p, v in zip(times, positions, velocities):
-            transform, twist = Transform(), Twist()
-            (transform.translation.x, transform.translation.y,
-             transform.translation.z) = (float(x) for x in p)
-            twist.linear.x, twist.linear.y, twist.linear.z = (float(x) for x in v)
-            msg.points.append(MultiDOFJointTrajectoryPoint(
-                transforms=[transform], velocities=[twist],
-                time_from_start=Duration(nanoseconds=int(round(t * 1e9))).to_msg()))
-        self.publisher.publish(msg)
+        self.publisher.publish(trajectory_message(times, positions, velocities))
         self._sent += 1
         return self._sent
 
