@@ -26,19 +26,17 @@ RECOVERY_S = 1.0
 
 @dataclass(frozen=True)
 class Push:
-    """A push on the robot during a trajectory.
+    """A push on the hand (arm_sim's ``tip_frame``) during a trajectory.
 
     Attributes:
         start: when it starts, after the trajectory's start [s].
         duration: how long it lasts [s].
         force: [N], world axes.
-        link: the pushed link; '' for arm_sim's ``tip_frame`` (the hand).
     """
 
     start: float
     duration: float
     force: Tuple[float, float, float]
-    link: str = ''
 
     @property
     def end(self) -> float:
@@ -54,8 +52,7 @@ class Push:
         start, end = WrenchStamped(), WrenchStamped()
         start.wrench.force.x, start.wrench.force.y, start.wrench.force.z = (
             float(f) for f in self.force)
-        for msg, at in ((start, self.start), (end, self.end)):
-            msg.header.frame_id = self.link
+        for msg, at in ((start, self.start), (end, self.end)):   # frame '': the tip_frame
             msg.header.stamp = seconds_to_time(began + at)
         return [start, end]
 
@@ -64,8 +61,8 @@ class Push:
         force = np.asarray(self.force, dtype=float)
         axis = int(np.argmax(np.abs(force)))
         direction = ('+' if force[axis] > 0 else '-') + 'xyz'[axis]
-        return (f'{np.linalg.norm(force):.0f} N along {direction} on '
-                f"{self.link or 'the hand'} from {self.start:.1f} s to {self.end:.1f} s")
+        return (f'{np.linalg.norm(force):.0f} N along {direction} on the hand from '
+                f'{self.start:.1f} s to {self.end:.1f} s')
 
 
 @dataclass(frozen=True)
