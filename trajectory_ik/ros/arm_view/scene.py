@@ -133,18 +133,16 @@ class ArmScene:
         camera.look_at = tuple(centre)
         camera.position = tuple(centre + size * np.array([0.95, -0.45, 0.3]))
 
-    def set_joints(self, names: Sequence[str], positions: Sequence[float]) -> int:
+    def set_joints(self, names: Sequence[str], positions: Sequence[float]) -> None:
         """Pose the robot: joints by name [rad or m]; others keep their values.
 
-        Returns:
-            How many of the names the robot has.
+        Names the robot lacks, and values that are not finite, are left out.
         """
-        used, before = 0, self._configuration.copy()
+        before = self._configuration.copy()
         for name, value in zip(names, positions):
             index = self._index.get(name)
             if index is not None and np.isfinite(value):
                 self._configuration[index] = value
-                used += 1
         moved = self._frames.moved(self._configuration, before)   # a still arm costs nothing
         if moved:
             self._urdf_posed = False
@@ -155,7 +153,6 @@ class ArmScene:
                         handle.position = position
                     else:
                         self._turn(handle, wxyz)
-        return used
 
     def _turn(self, handle, wxyz: tuple) -> None:
         """Send a moved frame's new orientation (a unit quaternion, w first)."""

@@ -170,8 +170,8 @@ class RecorderNode(Node):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'recording {len(topics)} topics to {path}')
 
-    def drain(self) -> int:
-        """Write every message waiting, in order of receipt; return how many there were."""
+    def drain(self) -> None:
+        """Write every message waiting, in order of receipt."""
         batch = []
         for topic, queue in self._queues:
             messages = queue.take_all()
@@ -186,7 +186,6 @@ class RecorderNode(Node):
         batch.sort(key=lambda item: item[:2])
         for received_ns, _, connection, data in batch:
             self.writer.write(connection, received_ns, data)
-        return len(batch)
 
     def _write_robot_description(self, urdf_xml: str) -> None:
         topic = TOPICS[ROBOT_DESCRIPTION]
