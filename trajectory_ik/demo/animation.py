@@ -200,11 +200,11 @@ def animate(recording: str, output: str, *, segments: Optional[Sequence[Segment]
     return len(frames)
 
 
-def write_demo_animation(recording: str, output: str, segments: Sequence[Segment],
-                         robot: str = 'arm7') -> None:
-    """A demo's animation of its run, from its recording, with ``robot``'s camera; say so."""
+def write_animation(recording: str, output: str, segments: Optional[Sequence[Segment]] = None,
+                    robot: str = 'arm7', fps: float = DEFAULT_FPS) -> None:
+    """:func:`animate` with ``robot``'s demo camera, and say what was written."""
     started = time.monotonic()
-    frames = animate(recording, output, segments=segments, camera=CAMERAS[robot])
+    frames = animate(recording, output, segments=segments, camera=CAMERAS[robot], fps=fps)
     print(f'animation written to {output} ({frames} frames, '
           f'{os.path.getsize(output) / 1e6:.1f} MB, rendered in '
           f'{time.monotonic() - started:.1f} s)')
@@ -219,8 +219,7 @@ def main(argv=None) -> int:
     parser.add_argument('--robot', default='arm7', choices=sorted(CAMERAS),
                         help='whose demo camera to use')
     args = parser.parse_args(argv)
-    frames = animate(args.recording, args.output, camera=CAMERAS[args.robot], fps=args.fps)
-    print(f'{frames} frames written to {args.output}')
+    write_animation(args.recording, args.output, robot=args.robot, fps=args.fps)
     return 0
 
 

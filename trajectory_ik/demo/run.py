@@ -329,9 +329,9 @@ def report(options: DemoOptions, results: dict, codes: list, helper_codes: list,
         return 1
     if options.animation:
         from trajectory_ik.demo.animation import Segment
-        from trajectory_ik.demo.animation import write_demo_animation
-        write_demo_animation(recording, os.path.join(output, options.name + '.gif'),
-                             [Segment(*segment) for segment in segments], robot=options.robot)
+        from trajectory_ik.demo.animation import write_animation
+        write_animation(recording, os.path.join(output, options.name + '.gif'),
+                        [Segment(*segment) for segment in segments], robot=options.robot)
     return 0 if all(code == 0 for code in codes) else 1
 
 
