@@ -12,9 +12,6 @@ import numpy as np
 import pytest
 import rclpy
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy
-from rclpy.qos import QoSProfile
-from rclpy.qos import ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from viewer_client import free_port
 from viewer_client import ViewerClient
@@ -27,11 +24,10 @@ from trajectory_ik.core import ParameterError
 from trajectory_ik.ros.arm_view import ArmViewNode
 from trajectory_ik.ros.arm_view.node import marker_points
 from trajectory_ik.ros.arm_view.urdf_frames import JointFrames
+from trajectory_ik.ros.names import LATCHED
+from trajectory_ik.ros.names import RELIABLE
 from trajectory_ik.ros.obstacle_messages import apply_marker_array
 
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 ROOT_FRAME = {'': np.eye(4), 'base_link': np.eye(4)}
 HERE = pathlib.Path(__file__).resolve().parent
 

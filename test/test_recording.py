@@ -13,9 +13,6 @@ from mcap_ros2.decoder import DecoderFactory
 import numpy as np
 import pytest
 import rclpy
-from rclpy.qos import DurabilityPolicy
-from rclpy.qos import QoSProfile
-from rclpy.qos import ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -27,15 +24,14 @@ from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import ParameterError
 from trajectory_ik.core import RecordingError
 from trajectory_ik.demo import example_paths as paths
+from trajectory_ik.ros.names import LATCHED
+from trajectory_ik.ros.names import RELIABLE
 from trajectory_ik.ros.recorder import RecorderNode
 from trajectory_ik.ros.recorder.bag_writer import BagWriter
 from trajectory_ik.ros.recorder.node import known_topic
 from trajectory_ik.ros.recorder.node import TOPICS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def read_mcap(path):
