@@ -20,7 +20,7 @@ view.
 ``--pliant`` runs arm_sim in pliant mode and pushes the hand aside during each shape, then
 draws the circle again with stiff servos and the same push (:mod:`.motions`); its table adds
 the deviations the pushes caused, and its pictures are ``DIR/pliant.png`` and
-``DIR/pliant.gif``. ``--robot dual_arm`` is the two-arm demo (:mod:`.dual_arm`).
+``DIR/pliant.gif``. ``--robot dual_arm`` is the two-arm demo (:func:`run_dual_arm`).
 
 What a demo shows of its results is the table of hand errors (:func:`print_table`) and the
 plot of the paths (:func:`write_plot`). Each result (by label) holds the reference and
@@ -43,6 +43,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from trajectory_ik.core import TrajectoryIKError
+from trajectory_ik.core.resources import own_share_directory
 from trajectory_ik.demo.controller_client import ControllerClient
 from trajectory_ik.demo.controller_client import spin_for
 from trajectory_ik.demo.motions import DEMO_MOTIONS
@@ -124,7 +125,7 @@ class DemoOptions:
         view: start ``arm_view`` on ``port`` (localhost).
         animation: render ``output/<name>.gif`` after the run.
         pliant: the pliant demo (arm_sim in pliant mode, pushes; see :mod:`.motions`).
-        robot: ``arm7``, or ``dual_arm`` for the two-arm demo (:mod:`.dual_arm`).
+        robot: ``arm7``, or ``dual_arm`` for the two-arm demo (:func:`run_dual_arm`).
     """
 
     output: str = 'demo_output'
@@ -408,6 +409,103 @@ def follow(executor, drawing: dict, duration: float) -> bool:
     return True
 
 
+#: Each arm of the two-arm robot: its controller's name, its command group, and the shape
+#: its hand draws.
+DUAL_ARMS = (('left_ik', 'left_arm_controller', 'circle'),
+             ('right_ik', 'right_arm_controller', 'figure-eight'))
+DUAL_ARM_SPEED = 0.15   # [m/s], each hand
+
+
+def dual_arm_config() -> str:
+    """The parameter file of the two-arm set-up."""
+    return os.path.join(own_share_directory(), 'config', 'dual_arm.yaml')
+
+
+def start_dual_arm_nodes(output: str, lockstep: bool) -> list:
+    """arm_sim and the two controllers of the two-arm robot, started as a user types them."""
+    common = ['--params-file', dual_arm_config(), '-p', f'lockstep:={str(lockstep).lower()}']
+    processes = [start_process('arm_sim', common, output)]
+    for name, group, _ in DUAL_ARMS:
+        processes.append(start_process(
+            'ik_controller', ['-r', f'__node:={name}',
+                              '-r', f'forward_velocity_controller/commands:={group}/commands',
+                              *common], output, name))
+    return processes
+
+
+def draw_both_shapes(executor, hands: dict) -> dict:
+    """Send each hand its shape at once; wait until both are drawn; return their results.
+
+    Returns:
+        By "controller: shape", as :meth:`.ControllerClient.drawn` gives them; empty if a
+        trajectory was not accepted or the loop stalled.
+    """
+    plans = {}
+    for name, _, shape in DUAL_ARMS:
+        hand = hands[name]
+        times, positions, velocities = shape_path(shape, hand.hand().copy(), DUAL_ARM_SPEED,
+                                                  radius=0.08, size=0.1)
+        plans[name] = (shape, hand.send(times, positions, velocities), times, positions)
+    began = {name: started(executor, hands[name], plan[1]) for name, plan in plans.items()}
+    if None in began.values():
+        print('the trajectories were not accepted', file=sys.stderr)
+        return {}
+    labels = {name: f'{name}: {plan[0]}' for name, plan in plans.items()}
+    if not follow(executor, {labels[name]: (hands[name], began[name]) for name in plans},
+                  max(plan[2][-1] for plan in plans.values()) + 0.3):
+        return {}
+    return {labels[name]: hands[name].drawn(began[name], times, positions)
+            for name, (_, _, times, positions) in plans.items()}
+
+
+def run_dual_arm(options: DemoOptions) -> int:
+    """Run the two-arm demo (``--robot dual_arm``); return the exit status.
+
+    One robot, two controllers, two hands drawing two shapes at once. The bundled dual-arm
+    robot (``urdf/dual_arm.urdf.xacro``) runs in one arm_sim with a command group per arm, and
+    each arm has its own ik_controller (``left_ik``, ``right_ik``), started the way
+    ``config/dual_arm.yaml`` says: renamed with ``-r __node:=...`` and their commands remapped
+    to their group's topic. The left hand draws a circle, the right hand a figure-eight, at the
+    same time; a table of hand errors and a plot (``DIR/dual_arm.png``) come out. A recorder
+    (with the same parameter file, so its ``robot_description`` is the whole robot) records the
+    joint states and both controllers' paths into ``DIR/animation.mcap``, and after the run
+    ``DIR/dual_arm.gif`` is rendered from it, as for the single arm.
+
+    In lock-step, arm_sim steps once both controllers answered each state; ``--realtime`` runs
+    the controllers on their timers.
+    """
+    from rclpy.experimental import EventsExecutor
+
+    domain = begin(options, 'trajectory_ik dual-arm demo: arm_sim, left_ik and right_ik')
+    recording, output = options.recording, options.output
+    processes = start_dual_arm_nodes(output, options.lockstep)
+    topics = animation_topics([name for name, _, _ in DUAL_ARMS])
+    recorder = [start_recorder(recording, output, topics, ros_args=[
+        '--params-file', dual_arm_config()])] if recording else []
+    results = {}
+    try:
+        with demo_node(domain, 'trajectory_ik_dual_arm_demo', EventsExecutor) as ros:
+            node, executor = ros
+            hands = {name: ControllerClient(node, name) for name, _, _ in DUAL_ARMS}
+            listeners = 1 + bool(recording)   # of each path: us and the recorder
+            if not came_up(executor, processes + recorder, 60.0, lambda: all(
+                    hand.answers(listeners) for hand in hands.values())
+                    and node.count_subscribers(JOINT_STATES) >= len(DUAL_ARMS) + bool(recording)):
+                return 1
+            wall = time.monotonic()
+            results = draw_both_shapes(executor, hands)
+            if results:
+                print(f'both shapes drawn in {time.monotonic() - wall:.1f} s of wall time')
+    finally:
+        codes = stop_nodes(processes)
+        recorder_codes = stop_nodes(recorder)
+    if not results:
+        return 1
+    start = min(r['began'] for r in results.values())
+    end = max(r['began'] + r['duration'] for r in results.values()) + 0.3
+    return report(options, results, codes, recorder_codes, [(', '.join(results), start, end)])
+
+
 def _announce_view(port: int) -> None:
     print(f'arm_view: the 3-D view is at http://127.0.0.1:{port} (open it in a browser)',
           flush=True)
@@ -451,8 +549,6 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> None:
     """Entry point of ``make demo`` and ``python -m trajectory_ik.demo``."""
-    from trajectory_ik.demo import dual_arm
-
     command_line = parser()
     args = command_line.parse_args(argv)
     if args.robot == 'dual_arm':
@@ -465,7 +561,7 @@ def main(argv=None) -> None:
     given = vars(args)
     options = DemoOptions(lockstep=not given.pop('realtime'), **given)
     try:
-        sys.exit(dual_arm.run(options) if args.robot == 'dual_arm' else run_demo(options))
+        sys.exit(run_dual_arm(options) if args.robot == 'dual_arm' else run_demo(options))
     except KeyboardInterrupt:
         sys.exit(130)
     except TrajectoryIKError as exc:
