@@ -90,10 +90,7 @@ def square(start: Sequence[float], *, side: float = 0.1, speed: float = 0.2,
     corners = np.array([[0, 0], [side, 0], [side, side], [0, side], [0, 0]], dtype=float)
     e1, e2 = (np.asarray(a, dtype=float) / np.linalg.norm(a) for a in axes)
     start = np.asarray(start, dtype=float)
-    duration = 4 * side / speed
-    times = np.arange(1, int(math.ceil(duration / sample_period)) + 1) * sample_period
-    times[-1] = duration
-    s = times * speed
+    times, s, _ = _arc_length_profile(4 * side, speed, 0.0, sample_period)   # no ramps
     segment = np.minimum((s // side).astype(int), 3)
     frac = (s - segment * side) / side
     uv = corners[segment] + (corners[segment + 1] - corners[segment]) * frac[:, None]
