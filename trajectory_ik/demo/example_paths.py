@@ -68,15 +68,16 @@ def circle(start: Sequence[float], *, radius: float = 0.1, speed: float = 0.2,
 def figure_eight(start: Sequence[float], *, size: float = 0.1, speed: float = 0.2,
                  ramp: float = 0.5, axes=DEFAULT_AXES, sample_period: float = 0.02):
     """A figure-eight (lemniscate of Gerono, ``size`` across each lobe) through ``start``."""
+    def curve(phi):
+        return np.stack([size * np.sin(phi), size * np.sin(phi) * np.cos(phi)], axis=1)
+
     fine = np.linspace(0.0, 2 * math.pi, 20001)
-    points = np.stack([size * np.sin(fine), size * np.sin(fine) * np.cos(fine)], axis=1)
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(curve(fine), axis=0), axis=1))])
 
     def shape(s):
         phi = np.interp(s, arc, fine)
-        uv = np.stack([size * np.sin(phi), size * np.sin(phi) * np.cos(phi)], axis=1)
         d = np.stack([size * np.cos(phi), size * np.cos(2 * phi)], axis=1)
-        return uv, d / np.linalg.norm(d, axis=1, keepdims=True)
+        return curve(phi), d / np.linalg.norm(d, axis=1, keepdims=True)
     return _sample(shape, arc[-1], start, axes, speed, ramp, sample_period)
 
 
