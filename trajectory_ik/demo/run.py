@@ -393,7 +393,10 @@ def follow(executor, drawing: dict, duration: float) -> bool:
     """
     wall = time.monotonic()
     next_report = 0.0
-    while (elapsed := min(client.latest - began for client, began in drawing.values())) < duration:
+    while True:
+        elapsed = min(client.latest - began for client, began in drawing.values())
+        if elapsed >= duration:
+            return True
         if time.monotonic() - wall > 30 * duration + 30:
             print('the loop stalled', file=sys.stderr)
             return False
@@ -406,7 +409,6 @@ def follow(executor, drawing: dict, duration: float) -> bool:
                       flush=True)
             next_report += 0.5
         spin_for(executor, 0.05)
-    return True
 
 
 #: Each arm of the two-arm robot: its controller's name, its command group, and the shape
