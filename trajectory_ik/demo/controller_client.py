@@ -12,10 +12,18 @@ import math
 import time
 from typing import Dict, Optional
 
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Transform
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Path
 import numpy as np
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
 from trajectory_ik.core import TrajectoryError
 from trajectory_ik.demo.recording import add_path
+from trajectory_ik.ros.conversions import seconds_to_stamp
 
 
 def spin_for(executor, seconds: float, condition=None) -> bool:
@@ -36,21 +44,16 @@ def trajectory_message(times, positions, velocities):
         positions: hand positions (N, 3) [m], base frame.
         velocities: hand velocities (N, 3) [m/s], base frame.
     """
-    from geometry_msgs.msg import Transform
-    from geometry_msgs.msg import Twist
-    from rclpy.duration import Duration
-    from trajectory_msgs.msg import MultiDOFJointTrajectory
-    from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
-
     msg = MultiDOFJointTrajectory()
     for t, p, v in zip(times, positions, velocities):
         transform, twist = Transform(), Twist()
         (transform.translation.x, transform.translation.y,
          transform.translation.z) = (float(x) for x in p)
         twist.linear.x, twist.linear.y, twist.linear.z = (float(x) for x in v)
+        sec, nanosec = seconds_to_stamp(t)
         msg.points.append(MultiDOFJointTrajectoryPoint(
             transforms=[transform], velocities=[twist],
-            time_from_start=Duration(nanoseconds=int(round(t * 1e9))).to_msg()))
+            time_from_start=Duration(sec=sec, nanosec=nanosec)))
     return msg
 
 
@@ -70,10 +73,7 @@ class ControllerClient:
     """
 
     def __init__(self, node, name: str = 'ik_controller'):
-        from diagnostic_msgs.msg import DiagnosticStatus
-        from nav_msgs.msg import Path
-        from trajectory_msgs.msg import MultiDOFJointTrajectory
-
+        # Here, not above: importing it loads the whole controller package.
         from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 
         self.node, self.name = node, name
