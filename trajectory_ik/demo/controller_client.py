@@ -12,10 +12,18 @@ import math
 import time
 from typing import Dict, Optional
 
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import Transform
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Path
 import numpy as np
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
 
 from trajectory_ik.core import TrajectoryError
 from trajectory_ik.demo.recording import add_path
+from trajectory_ik.ros.conversions import seconds_to_stamp
 
 
 def spin_for(executor, seconds: float, condition=None) -> bool:
@@ -26,6 +34,27 @@ def spin_for(executor, seconds: float, condition=None) -> bool:
         if condition is not None and condition():
             return True
     return condition is None
+
+
+def trajectory_message(times, positions, velocities):
+    """A MultiDOFJointTrajectory of timed hand waypoints, stamp 0 (start on receipt).
+
+    Args:
+        times: from the start [s], (N,).
+        positions: hand positions (N, 3) [m], base frame.
+        velocities: hand velocities (N, 3) [m/s], base frame.
+    """
+    msg = MultiDOFJointTrajectory()
+    for t, p, v in zip(times, positions, velocities):
+        transform, twist = Transform(), Twist()
+        (transform.translation.x, transform.translation.y,
+         transform.translation.z) = (float(x) for x in p)
+        twist.linear.x, twist.linear.y, twist.linear.z = (float(x) for x in v)
+        sec, nanosec = seconds_to_stamp(t)
+        msg.points.append(MultiDOFJointTrajectoryPoint(
+            transforms=[transform], velocities=[twist],
+            time_from_start=Duration(sec=sec, nanosec=nanosec)))
+    return msg
 
 
 class ControllerClient:
@@ -44,10 +73,7 @@ class ControllerClient:
     """
 
     def __init__(self, node, name: str = 'ik_controller'):
-        from diagnostic_msgs.msg import DiagnosticStatus
-        from nav_msgs.msg import Path
-        from trajectory_msgs.msg import MultiDOFJointTrajectory
-
+        # Here, not above: importing it loads the whole controller package.
         from trajectory_ik.ros.ik_controller.status import STATUS_QOS
 
         self.node, self.name = node, name
@@ -117,22 +143,7 @@ class ControllerClient:
             The sequence number the controller's statuses give it (if it gets trajectories
             from this client only).
         """
-        from geometry_msgs.msg import Transform
-        from geometry_msgs.msg import Twist
-        from trajectory_msgs.msg import MultiDOFJointTrajectory
-        from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
-        from rclpy.duration import Duration
-
-        msg = MultiDOFJointTrajectory()
-        for t, p, v in zip(times, positions, velocities):
-            transform, twist = Transform(), Twist()
-            (transform.translation.x, transform.translation.y,
-             transform.translation.z) = (float(x) for x in p)
-            twist.linear.x, twist.linear.y, twist.linear.z = (float(x) for x in v)
-            msg.points.append(MultiDOFJointTrajectoryPoint(
-                transforms=[transform], velocities=[twist],
-                time_from_start=Duration(nanoseconds=int(round(t * 1e9))).to_msg()))
-        self.publisher.publish(msg)
+        self.publisher.publish(trajectory_message(times, positions, velocities))
         self._sent += 1
         return self._sent
 

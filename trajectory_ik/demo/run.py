@@ -20,7 +20,7 @@ view.
 ``--pliant`` runs arm_sim in pliant mode and pushes the hand aside during each shape, then
 draws the circle again with stiff servos and the same push (:mod:`.motions`); its table adds
 the deviations the pushes caused, and its pictures are ``DIR/pliant.png`` and
-``DIR/pliant.gif``. ``--robot dual_arm`` is the two-arm demo (:mod:`.dual_arm`).
+``DIR/pliant.gif``. ``--robot dual_arm`` is the two-arm demo (:func:`run_dual_arm`).
 
 What a demo shows of its results is the table of hand errors (:func:`print_table`) and the
 plot of the paths (:func:`write_plot`). Each result (by label) holds the reference and
@@ -43,6 +43,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from trajectory_ik.core import TrajectoryIKError
+from trajectory_ik.core.resources import own_share_directory
 from trajectory_ik.demo.controller_client import ControllerClient
 from trajectory_ik.demo.controller_client import spin_for
 from trajectory_ik.demo.motions import DEMO_MOTIONS
@@ -124,7 +125,7 @@ class DemoOptions:
         view: start ``arm_view`` on ``port`` (localhost).
         animation: render ``output/<name>.gif`` after the run.
         pliant: the pliant demo (arm_sim in pliant mode, pushes; see :mod:`.motions`).
-        robot: ``arm7``, or ``dual_arm`` for the two-arm demo (:mod:`.dual_arm`).
+        robot: ``arm7``, or ``dual_arm`` for the two-arm demo (:func:`run_dual_arm`).
     """
 
     output: str = 'demo_output'
@@ -329,9 +330,9 @@ def report(options: DemoOptions, results: dict, codes: list, helper_codes: list,
         return 1
     if options.animation:
         from trajectory_ik.demo.animation import Segment
-        from trajectory_ik.demo.animation import write_demo_animation
-        write_demo_animation(recording, os.path.join(output, options.name + '.gif'),
-                             [Segment(*segment) for segment in segments], robot=options.robot)
+        from trajectory_ik.demo.animation import write_animation
+        write_animation(recording, os.path.join(output, options.name + '.gif'),
+                        [Segment(*segment) for segment in segments], robot=options.robot)
     return 0 if all(code == 0 for code in codes) else 1
 
 
@@ -374,8 +375,7 @@ def run_shapes(executor, client: ControllerClient, speed: float,
         if motion.push is not None:
             for msg in motion.push.messages(began):
                 wrenches.publish(msg)
-        duration = times[-1] + 0.3
-        if not _follow(executor, client, motion.label, began, duration):
+        if not follow(executor, {motion.label: (client, began)}, times[-1] + 0.3):
             return None
         results[motion.label] = result = client.drawn(began, times, positions)
         if motion.push is not None:
@@ -385,24 +385,127 @@ def run_shapes(executor, client: ControllerClient, speed: float,
     return results
 
 
-def _follow(executor, client: ControllerClient, label: str, began: float,
-            duration: float) -> bool:
-    """Spin until the controller's paths reach ``began + duration``, showing progress."""
+def follow(executor, drawing: dict, duration: float) -> bool:
+    """Spin until each controller's paths reach its start + ``duration`` [s], showing progress.
+
+    ``drawing``: by label, ``(client, began)``, began the controller time [s] its trajectory
+    started at. False (said on stderr) if the loop stalled.
+    """
     wall = time.monotonic()
     next_report = 0.0
-    while client.latest - began < duration:
-        if time.monotonic() - wall > 20 * duration + 30:
+    while True:
+        elapsed = min(client.latest - began for client, began in drawing.values())
+        if elapsed >= duration:
+            return True
+        if time.monotonic() - wall > 30 * duration + 30:
             print('the loop stalled', file=sys.stderr)
             return False
-        elapsed = client.latest - began
         if elapsed >= next_report:
-            _, reference, executed = client.pairs(client.latest - 0.05)
-            error = np.linalg.norm(reference[-1] - executed[-1]) if len(reference) else 0.0
-            print(f'  {label:>20}: {100 * max(min(elapsed / duration, 1), 0):5.1f}%  '
-                  f'hand error {1e3 * error:7.3f} mm', flush=True)
+            for label, (client, began) in drawing.items():
+                _, reference, executed = client.pairs(client.latest - 0.05)
+                error = np.linalg.norm(reference[-1] - executed[-1]) if len(reference) else 0.0
+                progress = max(min((client.latest - began) / duration, 1), 0)
+                print(f'  {label:>20}: {100 * progress:5.1f}%  hand error {1e3 * error:7.3f} mm',
+                      flush=True)
             next_report += 0.5
         spin_for(executor, 0.05)
-    return True
+
+
+#: Each arm of the two-arm robot: its controller's name, its command group, and the shape
+#: its hand draws.
+DUAL_ARMS = (('left_ik', 'left_arm_controller', 'circle'),
+             ('right_ik', 'right_arm_controller', 'figure-eight'))
+DUAL_ARM_SPEED = 0.15   # [m/s], each hand
+
+
+def dual_arm_config() -> str:
+    """The parameter file of the two-arm set-up."""
+    return os.path.join(own_share_directory(), 'config', 'dual_arm.yaml')
+
+
+def start_dual_arm_nodes(output: str, lockstep: bool) -> list:
+    """arm_sim and the two controllers of the two-arm robot, started as a user types them."""
+    common = ['--params-file', dual_arm_config(), '-p', f'lockstep:={str(lockstep).lower()}']
+    processes = [start_process('arm_sim', common, output)]
+    for name, group, _ in DUAL_ARMS:
+        processes.append(start_process(
+            'ik_controller', ['-r', f'__node:={name}',
+                              '-r', f'forward_velocity_controller/commands:={group}/commands',
+                              *common], output, name))
+    return processes
+
+
+def draw_both_shapes(executor, hands: dict) -> dict:
+    """Send each hand its shape at once; wait until both are drawn; return their results.
+
+    Returns:
+        By "controller: shape", as :meth:`.ControllerClient.drawn` gives them; empty if a
+        trajectory was not accepted or the loop stalled.
+    """
+    plans = {}
+    for name, _, shape in DUAL_ARMS:
+        hand = hands[name]
+        times, positions, velocities = shape_path(shape, hand.hand().copy(), DUAL_ARM_SPEED,
+                                                  radius=0.08, size=0.1)
+        plans[name] = (shape, hand.send(times, positions, velocities), times, positions)
+    began = {name: started(executor, hands[name], plan[1]) for name, plan in plans.items()}
+    if None in began.values():
+        print('the trajectories were not accepted', file=sys.stderr)
+        return {}
+    labels = {name: f'{name}: {plan[0]}' for name, plan in plans.items()}
+    if not follow(executor, {labels[name]: (hands[name], began[name]) for name in plans},
+                  max(plan[2][-1] for plan in plans.values()) + 0.3):
+        return {}
+    return {labels[name]: hands[name].drawn(began[name], times, positions)
+            for name, (_, _, times, positions) in plans.items()}
+
+
+def run_dual_arm(options: DemoOptions) -> int:
+    """Run the two-arm demo (``--robot dual_arm``); return the exit status.
+
+    One robot, two controllers, two hands drawing two shapes at once. The bundled dual-arm
+    robot (``urdf/dual_arm.urdf.xacro``) runs in one arm_sim with a command group per arm, and
+    each arm has its own ik_controller (``left_ik``, ``right_ik``), started the way
+    ``config/dual_arm.yaml`` says: renamed with ``-r __node:=...`` and their commands remapped
+    to their group's topic. The left hand draws a circle, the right hand a figure-eight, at the
+    same time; a table of hand errors and a plot (``DIR/dual_arm.png``) come out. A recorder
+    (with the same parameter file, so its ``robot_description`` is the whole robot) records the
+    joint states and both controllers' paths into ``DIR/animation.mcap``, and after the run
+    ``DIR/dual_arm.gif`` is rendered from it, as for the single arm.
+
+    In lock-step, arm_sim steps once both controllers answered each state; ``--realtime`` runs
+    the controllers on their timers.
+    """
+    from rclpy.experimental import EventsExecutor
+
+    domain = begin(options, 'trajectory_ik dual-arm demo: arm_sim, left_ik and right_ik')
+    recording, output = options.recording, options.output
+    processes = start_dual_arm_nodes(output, options.lockstep)
+    topics = animation_topics([name for name, _, _ in DUAL_ARMS])
+    recorder = [start_recorder(recording, output, topics, ros_args=[
+        '--params-file', dual_arm_config()])] if recording else []
+    results = {}
+    try:
+        with demo_node(domain, 'trajectory_ik_dual_arm_demo', EventsExecutor) as ros:
+            node, executor = ros
+            hands = {name: ControllerClient(node, name) for name, _, _ in DUAL_ARMS}
+            listeners = 1 + bool(recording)   # of each path: us and the recorder
+            if not came_up(executor, processes + recorder, 60.0, lambda: all(
+                    hand.answers(listeners) for hand in hands.values())
+                    and node.count_subscribers(JOINT_STATES) >= len(DUAL_ARMS) + bool(recording)):
+                return 1
+            wall = time.monotonic()
+            results = draw_both_shapes(executor, hands)
+            if results:
+                print(f'both shapes drawn in {time.monotonic() - wall:.1f} s of wall time')
+    finally:
+        codes = stop_nodes(processes)
+        recorder_codes = stop_nodes(recorder)
+    if not results:
+        return 1
+    start = min(r['began'] for r in results.values())
+    end = max(r['began'] + r['duration'] for r in results.values()) + 0.3
+    return report(options, results, codes, recorder_codes, [(', '.join(results), start, end)])
 
 
 def _announce_view(port: int) -> None:
@@ -448,8 +551,6 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> None:
     """Entry point of ``make demo`` and ``python -m trajectory_ik.demo``."""
-    from trajectory_ik.demo import dual_arm
-
     command_line = parser()
     args = command_line.parse_args(argv)
     if args.robot == 'dual_arm':
@@ -462,7 +563,7 @@ def main(argv=None) -> None:
     given = vars(args)
     options = DemoOptions(lockstep=not given.pop('realtime'), **given)
     try:
-        sys.exit(dual_arm.run(options) if args.robot == 'dual_arm' else run_demo(options))
+        sys.exit(run_dual_arm(options) if args.robot == 'dual_arm' else run_demo(options))
     except KeyboardInterrupt:
         sys.exit(130)
     except TrajectoryIKError as exc:
