@@ -178,7 +178,7 @@ class ReferenceTrack:
         if used.size < 3 or x.max() - x.min() < FIT_MIN_SPAN_S:
             return self.at(tau)
         powers = np.vander(x, 3, increasing=True)                 # 1, x, x² per sample
-        c0, c1, c2 = np.linalg.lstsq(powers, self._thetas[used], rcond=None)[0]
+        c0, c1, c2 = _solve3(powers.T @ powers, powers.T @ self._thetas[used])
         return c0, c1, np.minimum(np.maximum(2.0 * c2, -self._bound), self._bound)
 
     def at(self, tau: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -198,6 +198,19 @@ class ReferenceTrack:
         near = min(h, QUADRATIC_HORIZON_S)
         return (start.theta + h * start.omega + (h - 0.5 * near) * near * a,
                 start.omega + near * a, a)
+
+
+def _solve3(m: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve the symmetric positive-definite 3×3 system ``m x = rhs`` by its adjugate.
+
+    (What numpy's solve does, without its overhead on so small a matrix: this runs every
+    pliant step.)
+    """
+    (a, b, c), (_, d, e), (_, _, f) = m.tolist()
+    adjugate = np.array([[d * f - e * e, c * e - b * f, b * e - c * d],
+                         [c * e - b * f, a * f - c * c, b * c - a * e],
+                         [b * e - c * d, b * c - a * e, a * d - b * b]])
+    return adjugate @ rhs / (a * adjugate[0, 0] + b * adjugate[0, 1] + c * adjugate[0, 2])
 
 
 def _hermite(first: Sample, second: Sample, tau: float) -> Tuple[np.ndarray, np.ndarray]:
