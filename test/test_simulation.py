@@ -154,6 +154,25 @@ def test_held_positions_are_held_and_checked():
             ArmSimulation(model, held_positions=held)
 
 
+def test_a_held_joint_with_reversed_limits_is_held_as_pybullet_reads_it():
+    # A description may give a joint nothing controls a lower limit above its upper: PyBullet
+    # reads that as unlimited, and so does the simulator, rather than refuse the robot.
+    with open(bundled.urdf_path('arm7')) as handle:
+        urdf = handle.read()
+    given = '<limit lower="-2.0944" upper="2.0944" velocity="2.27" effort="176"/>'
+    assert urdf.count(given) == 1   # joint_a4's
+    urdf = urdf.replace(given, '<limit lower="1" upper="-1" velocity="2.27" effort="176"/>')
+    model = RobotModel(urdf, joints=['joint_a1', 'joint_a2', 'joint_a3', 'joint_a5',
+                                     'joint_a6', 'joint_a7'])
+    with ArmSimulation(model, held_positions={'joint_a4': 2.5}) as sim:
+        for _ in range(50):
+            sim.step(np.full(6, 0.2))
+        names, q, _, _ = sim.robot_joint_state()
+        assert q[names.index('joint_a4')] == pytest.approx(2.5, abs=1e-6)
+    with pytest.raises(RobotModelError, match="joint 'joint_a4' has lower limit 1.0 above"):
+        RobotModel(urdf)   # controlled, it is refused
+
+
 # -- footnote *1: semi-implicit integration -------------------------------------------------------
 
 

@@ -76,11 +76,14 @@ class JointLimits:
 MAX_NAMED = 6
 
 
-def joint_limits(tree: KinematicTree, joint: TreeJoint) -> tuple:
+def joint_limits(tree: KinematicTree, joint: TreeJoint, *,
+                 reversed_unlimited: bool = False) -> tuple:
     """``(lower, upper, velocity, effort)`` of a movable joint, as :class:`JointLimits` holds.
 
     urdfdom reads a limit the URDF does not give as 0 (effort, velocity) and a continuous
-    joint's position as (cos, sin): those become "none" here.
+    joint's position as (cos, sin): those become "none" here. A lower limit above the upper is
+    refused, or with ``reversed_unlimited`` read as no position limits, as PyBullet reads it
+    (for joints nothing here controls: a simulator holds them where PyBullet would).
     """
     model = tree.model
     index = model.joints[joint.index]
@@ -94,6 +97,8 @@ def joint_limits(tree: KinematicTree, joint: TreeJoint) -> tuple:
         velocity = FALLBACK_VELOCITY_LIMIT[joint.type]
     if not effort > 0.0:
         effort = math.inf
+    if lower > upper and reversed_unlimited:
+        lower, upper = -math.inf, math.inf
     if lower > upper:
         raise RobotModelError(f"joint '{joint.name}' has lower limit {lower} above upper {upper}")
     return lower, upper, velocity, effort

@@ -184,9 +184,14 @@ class ControlledJoints:
         return within_limits(self._shaped(positions, what), self.joint_names, self.limits, what)
 
 
-def limits_of(tree: KinematicTree, names: Sequence[str]) -> JointLimits:
-    """The :class:`~trajectory_ik.core.robot_model.JointLimits` of movable joints, in order."""
-    rows = np.array([joint_limits(tree, tree.joints[name]) for name in names]).reshape(-1, 4)
+def limits_of(tree: KinematicTree, names: Sequence[str], *,
+              reversed_unlimited: bool = False) -> JointLimits:
+    """The :class:`~trajectory_ik.core.robot_model.JointLimits` of movable joints, in order.
+
+    ``reversed_unlimited`` as :func:`~trajectory_ik.core.robot_model.joint_limits` takes it.
+    """
+    rows = np.array([joint_limits(tree, tree.joints[name], reversed_unlimited=reversed_unlimited)
+                     for name in names]).reshape(-1, 4)
     return JointLimits(*(np.ascontiguousarray(column) for column in rows.T))
 
 

@@ -67,7 +67,8 @@ class HeldJoints:
         if unknown:
             raise SimulationError(f'held positions are given for {unknown}, which are not held '
                                   f"joints (held: {', '.join(self.names) or 'none'})")
-        limits = limits_of(tree, self.names)
+        # A held joint whose URDF limits are reversed is held as PyBullet reads it: unlimited.
+        limits = limits_of(tree, self.names, reversed_unlimited=True)
         targets = limits.clip(np.zeros(len(self.names)))   # 0, or the nearest limit
         for i, name in enumerate(self.names):
             if name in positions:
