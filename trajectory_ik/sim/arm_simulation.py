@@ -180,10 +180,13 @@ class ArmSimulation:
         robot = loading.load_robot(client, urdf_xml, files, robot_name=model.robot_name,
                                    base_frame=model.base_frame, massless_links=massless,
                                    velocity_limits=self.limits.velocity.tolist())
-        movable = model.tree.movable_joint_names   # (URDF order, as arm_sim's held_positions)
-        fixed = [name for name in movable if robot.joint_info(name)[2] == p.JOINT_FIXED]
-        if fixed:
-            raise SimulationError(f'PyBullet did not load the joints {fixed} as movable')
+        # The URDF's movable joints (in its order, as arm_sim's held_positions) that PyBullet
+        # loaded movable: a controlled one it did not is refused, another is left alone.
+        movable = [name for name in model.tree.movable_joint_names
+                   if name in robot.joint_index and robot.joint_info(name)[2] != p.JOINT_FIXED]
+        missing = [name for name in names if name not in movable]
+        if missing:
+            raise SimulationError(f'PyBullet did not load the joints {missing} as movable')
         self._robot, self._body, self.link_names = robot, robot.body, robot.link_names
         self.held_joint_names = [name for name in movable if name not in names]
         held = HeldJoints(robot, model.tree, self.held_joint_names, held_positions)
