@@ -3,8 +3,8 @@
 Each period, ``ik_controller`` takes a ``sensor_msgs/JointState`` and sends a
 ``std_msgs/Float64MultiArray``, and ``arm_sim`` the other way round; to listeners, the
 controller also sends its joint reference every tick (a JointState) and its paths
-(``nav_msgs/Path``, 500 poses) twice a second (``arm_sim``'s ``/clock``, two integers, is
-rclpy's own message: 5 µs, 3 µs more than its bytes). rclpy turns every message into a Python
+(``nav_msgs/Path``, 500 poses) twice a second (``arm_sim``'s ``/clock``, two integers and
+sent only to listeners, is rclpy's own message). rclpy turns every message into a Python
 object field by field and back, which costs more than the IK step; these readers and writers
 go straight between the bytes DDS carries and NumPy arrays. They handle the common form only
 (little-endian plain CDR, the layout ROS 2 sends) and say so by returning ``None`` for
