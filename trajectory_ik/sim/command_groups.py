@@ -5,7 +5,7 @@ torso lift); each takes its commands on a topic of its own, in its joints' order
 group is a chain of the robot, from the URDF root down to the deepest of its joints' links, as
 a :class:`~trajectory_ik.core.robot_model.RobotModel` whose joints are the group's: its limits
 are the controller's, and the simulator's command order is the groups' joints in turn.
-:class:`ControlledJoints` holds that order, the joints' limits (the URDF's, as the chains and
+:class:`ControlledJoints` holds that order, the joints' limits (the chains' own, as the
 controllers see them) and the checks of vectors in it.
 
 :class:`CommandIntake` keeps the groups' velocity commands, checked, with their age: each
@@ -28,7 +28,6 @@ from trajectory_ik.core.description import KinematicTree
 from trajectory_ik.core.description import MOVABLE_TYPES
 from trajectory_ik.core.errors import RobotModelError
 from trajectory_ik.core.errors import SimulationError
-from trajectory_ik.core.robot_model import joint_limits
 from trajectory_ik.core.robot_model import JointLimits
 from trajectory_ik.core.robot_model import RobotModel
 
@@ -159,7 +158,10 @@ class ControlledJoints:
         self.dof = len(self.joint_names)
         if len(set(self.joint_names)) != self.dof:
             raise SimulationError(f'a joint is in two chains: {self.joint_names}')
-        self.limits = limits_of(self.chains[0].tree, self.joint_names)
+        self.limits = JointLimits(*(
+            np.ascontiguousarray(np.concatenate([getattr(chain.limits, field)
+                                                 for chain in self.chains]))
+            for field in ('lower', 'upper', 'velocity', 'effort')))
 
     def _shaped(self, values, what: str) -> np.ndarray:
         """``values`` as ``dof`` floats (a new array), or a SimulationError saying why not."""
@@ -182,17 +184,6 @@ class ControlledJoints:
     def positions(self, positions, what: str) -> np.ndarray:
         """``positions`` checked: ``dof`` values for :func:`within_limits`."""
         return within_limits(self._shaped(positions, what), self.joint_names, self.limits, what)
-
-
-def limits_of(tree: KinematicTree, names: Sequence[str], *,
-              reversed_unlimited: bool = False) -> JointLimits:
-    """The :class:`~trajectory_ik.core.robot_model.JointLimits` of movable joints, in order.
-
-    ``reversed_unlimited`` as :func:`~trajectory_ik.core.robot_model.joint_limits` takes it.
-    """
-    rows = np.array([joint_limits(tree, tree.joints[name], reversed_unlimited=reversed_unlimited)
-                     for name in names]).reshape(-1, 4)
-    return JointLimits(*(np.ascontiguousarray(column) for column in rows.T))
 
 
 def within_limits(q: np.ndarray, names: Sequence[str], limits: JointLimits,

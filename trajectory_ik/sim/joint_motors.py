@@ -31,8 +31,9 @@ import pybullet as p
 
 from trajectory_ik.core.description import KinematicTree
 from trajectory_ik.core.errors import SimulationError
+from trajectory_ik.core.robot_model import joint_limits
+from trajectory_ik.core.robot_model import JointLimits
 from trajectory_ik.sim import pybullet_loading as loading
-from trajectory_ik.sim.command_groups import limits_of
 from trajectory_ik.sim.command_groups import within_limits
 from trajectory_ik.sim.robot_dynamics import RobotDynamics
 
@@ -68,7 +69,9 @@ class HeldJoints:
             raise SimulationError(f'held positions are given for {unknown}, which are not held '
                                   f"joints (held: {', '.join(self.names) or 'none'})")
         # A held joint whose URDF limits are reversed is held as PyBullet reads it: unlimited.
-        limits = limits_of(tree, self.names, reversed_unlimited=True)
+        rows = np.array([joint_limits(tree, tree.joints[name], reversed_unlimited=True)
+                         for name in self.names]).reshape(-1, 4)
+        limits = JointLimits(*rows.T)
         targets = limits.clip(np.zeros(len(self.names)))   # 0, or the nearest limit
         for i, name in enumerate(self.names):
             if name in positions:
