@@ -17,6 +17,7 @@ from lockstep_harness import run_lockstep
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import LoopCompensation
+from trajectory_ik.core import LoopResponse
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
 from trajectory_ik.core.tracking_controller import correction_share
@@ -83,6 +84,50 @@ def test_the_delay_and_the_lag_are_measured_from_the_commands_and_the_states(pre
     # The state's delay is in the stamp, not in the loop: only the command's is measured.
     assert estimate.delay == pytest.approx(drive.command_delay, abs=0.1e-3)
     assert estimate.time_constant == pytest.approx(drive.velocity_time_constant, rel=0.05)
+
+
+def held_commands_through_a_drive(delay: float, lag: float, period: float) -> LoopResponse:
+    """A LoopResponse fed 12 s of held commands and the exact answer of a known drive.
+
+    Three joints follow u(t − L) through τ·v̇ + v = u, integrated exactly over tenths of a period
+    (L a whole number of them); each command is a sinusoid with a third harmonic, held for a
+    period, and each state is read just before the next command goes out.
+    """
+    step = period / 10
+    pending = [np.zeros(3)] * round(delay / step)     # what the drive has not applied yet
+    decay = math.exp(-step / lag)
+    rng = np.random.default_rng(1)
+    phases = rng.uniform(0.0, 2.0 * math.pi, (2, 3))
+    amplitudes = np.array([0.3, 0.25, 0.2])           # [rad/s]
+    response = LoopResponse(3)
+    velocity, position = np.zeros(3), np.zeros(3)
+    for k in range(int(12.0 / period)):
+        t = k * period
+        response.observe(t, position)
+        command = amplitudes * (np.sin(math.pi * t + phases[0])
+                                + 0.3 * np.sin(3.0 * math.pi * t + phases[1]))
+        response.sent(t, command)
+        for _ in range(10):
+            pending.append(command)
+            applied = pending.pop(0)
+            position = position + applied * step + (velocity - applied) * lag * (1.0 - decay)
+            velocity = applied + (velocity - applied) * decay
+    return response
+
+
+@pytest.mark.parametrize('delay, lag, period', [(2.4e-3, 10e-3, 1e-3), (2e-3, 10e-3, 2e-3),
+                                                (6e-3, 30e-3, 2e-3), (3e-3, 6e-3, 1e-3)])
+def test_held_commands_through_a_known_drive_give_its_delay_and_lag(delay, lag, period):
+    """L + τ to 0.1 % (the hand pays v times its error) and τ to 1 %.
+
+    Left out, the third- and fourth-order terms shorten L + τ by 21 µs on a UR's 2 / 10 ms and
+    by 0.5 ms at three times those; the command's hold adds h²/12 to the second-order term.
+    """
+    estimate = held_commands_through_a_drive(delay, lag, period).estimate
+    assert estimate is not None
+    alpha = estimate.delay + estimate.time_constant
+    assert alpha == pytest.approx(delay + lag, rel=1e-3)
+    assert estimate.time_constant == pytest.approx(lag, rel=0.01)
 
 
 def test_on_the_ideal_arm_nothing_is_measured_and_nothing_changes():

@@ -8,19 +8,28 @@ positions θ(s) the states report, each at its stamp s.
 
 For a dead time L and a first-order lag τ (τ·v̇ + v = u(t − L), θ̇ = v), integrating once gives
 θ(s) + τ·v(s) = U(s − L) + c, U being the integral of the commands sent. Expanded for a command
-that changes smoothly (to second order in L and τ), the commands' integral runs ahead of the
+that changes smoothly (to fourth order in L and τ), the commands' integral runs ahead of the
 joints by
 
-    e(s) = U(s) − θ(s) = α·u(s) − β·u̇(s) − c,   α = L + τ,   β = τ·L + τ² + L²/2,
+    e(s) = U(s) − θ(s) = α·u(s) − β·u̇(s) + γ·ü(s) − δ·u⃛(s) − c,
 
-so that τ = √(2β − α²) and L = α − τ. e, u and u̇ are known exactly (u and u̇ from the commands
-themselves, so no measurement noise enters the regressors and the fit is unbiased); α, β and a
-constant c per joint are fitted by least squares over every joint at once, old states forgotten
-(half-life :data:`HALF_LIFE_S`). Only positions are used: encoders quantise them finely, while a
-velocity differenced from them is noisy. A circle tells L from τ only through β (the second-order
-term), which is why the fit waits for commands that vary enough (:data:`MIN_ACCELERATION`) and for
-residuals that are small (:data:`MIN_FIT`), and leaves out the states just after a command
-that turns sharply (a start, a stop, a switch: :data:`KINK_SHARE`), where the expansion fails.
+the coefficients being those of (1 − e^{−Ls}/(1 + τs))/s in powers of s (:func:`coefficient`):
+α = L + τ, β = τ·L + τ² + L²/2, γ, δ, so that τ = √(2β − α²) and L = α − τ. e and the
+commands' u and derivatives are known exactly (the regressors come from the commands
+themselves, so no measurement noise enters them and the fit is unbiased); α, β and a constant c
+per joint are fitted by least squares over every joint at once, old states forgotten (half-life
+:data:`HALF_LIFE_S`). γ and δ are not fitted but taken from the fit's own L and τ, in a few
+rounds: on a circle ü = −Ω²·u and u⃛ = −Ω²·u̇, so that left out, they shorten α by γ·Ω² (7 µs
+on a UR's 12 ms loop, which the hand pays as v·7 µs) and β by δ·Ω². The derivatives come from
+the commands over :data:`DIFFERENCE_SPAN` periods either side, so that the feedback's noise in
+them hardly enters them (between neighbouring commands it dilutes u̇, and with it β and τ).
+A command held for a tick h answers, sampled, as if β were h²/12 more (the spread of a hold
+of h, which the lag smears), and that comes off before τ is taken. Only positions are used:
+encoders quantise them finely, while a velocity differenced from them is noisy. A circle tells
+L from τ only through β (the second-order term), which is why the fit waits for commands that
+vary enough (:data:`MIN_ACCELERATION`) and for residuals that are small (:data:`MIN_FIT`), and
+leaves out the states just after a command that turns sharply (a start, a stop, a switch:
+:data:`KINK_SHARE`), where the expansion fails.
 An estimate is published once two fits in a row agree (:func:`agrees`). The ideal arm fits
 α = β = 0.
 
@@ -40,8 +49,9 @@ HALF_LIFE_S = 2.0
 #: The commands are fitted, and the estimate refreshed, every this many (the tick only keeps
 #: them: the arithmetic is one pass over the batch) ...
 BATCH = 160
-#: ... the last this many staying as the next batch's context (states come late).
-CONTEXT = 16
+#: ... the last this many staying as the next batch's context (states come late, and the
+#: commands' derivatives are taken over 2 · :data:`DIFFERENCE_SPAN` periods either side).
+CONTEXT = 40
 #: Least share of the joints' lead over the commands' integral the fit must explain.
 MIN_FIT = 0.99
 #: Least root-mean-square change of the commands [rad/s²] for a fit to tell L from τ.
@@ -62,6 +72,11 @@ KINK_SHARE = 0.25
 KINK_FLOOR = 2e-4
 #: The states this long after a kink are not fitted: the lag's transient [s].
 SETTLE_S = 0.1
+#: The commands' derivatives are their differences over this many periods (and twice as many
+#: for u⃛) either side.
+DIFFERENCE_SPAN = 8
+#: Rounds of the fit, each with γ and δ from the L and τ of the round before.
+ROUNDS = 3
 
 
 @dataclass(frozen=True)
@@ -145,8 +160,10 @@ class LoopResponse:
         self._kinks = np.concatenate([self._kinks[self._kinks > times[0] - SETTLE_S],
                                       times[1:-1][sharp]])
         stamps = np.array([stamp for stamp, _ in self._states]) if self._states else np.empty(0)
-        ready = (stamps >= times[0]) & (stamps <= times[-2])
-        keep = [state for state, late in zip(self._states, stamps > times[-2]) if late]
+        # A state is fitted once the commands 2 · DIFFERENCE_SPAN periods after it are in.
+        last = times[-1] - (2 * DIFFERENCE_SPAN + 1) * self.tick_period
+        ready = (stamps >= times[0]) & (stamps <= last)
+        keep = [state for state, late in zip(self._states, stamps > last) if late]
         if np.any(ready) and np.all(np.isfinite(commands)):
             positions = np.array([q for (_, q), r in zip(self._states, ready) if r])
             self._fit_states(stamps[ready], positions, times, commands, integrals)
@@ -157,25 +174,38 @@ class LoopResponse:
 
     def _fit_states(self, stamps, positions, times, commands, integrals) -> None:
         middles = 0.5 * (times[:-1] + times[1:])
-        j = np.clip(np.searchsorted(middles, stamps, 'right') - 1, 0, len(middles) - 2)
-        span = middles[j + 1] - middles[j]
-        rate = (commands[j + 1] - commands[j]) / span[:, None]
-        smooth = commands[j] + rate * (stamps - middles[j])[:, None]
+
+        def through_middles(at):
+            """The held commands as the smooth curve through their periods' middles, at ``at``."""
+            j = np.clip(np.searchsorted(middles, at, 'right') - 1, 0, len(middles) - 2)
+            share = (at - middles[j]) / (middles[j + 1] - middles[j])
+            return commands[j] + (commands[j + 1] - commands[j]) * share[:, None]
+
+        period = (times[-1] - times[0]) / (len(times) - 1)
+        reach = DIFFERENCE_SPAN * period
+        smooth = through_middles(stamps)
+        ahead, behind = through_middles(stamps + reach), through_middles(stamps - reach)
+        far_ahead = through_middles(stamps + 2.0 * reach)
+        far_behind = through_middles(stamps - 2.0 * reach)
+        rate = (ahead - behind) / (2.0 * reach)
+        curvature = (ahead - 2.0 * smooth + behind) / reach ** 2
+        jerk = (far_ahead - 2.0 * ahead + 2.0 * behind - far_behind) / (2.0 * reach ** 3)
         k = np.searchsorted(times, stamps, 'right') - 1
         lead = integrals[k] + commands[k] * (stamps - times[k])[:, None] - positions
         kinks = np.sort(self._kinks)
-        period = (times[-1] - times[0]) / (len(times) - 1)
-        settled = (np.searchsorted(kinks, stamps + 2.0 * period, 'right')
+        settled = (np.searchsorted(kinks, stamps + 2.0 * reach + 2.0 * period, 'right')
                    == np.searchsorted(kinks, stamps - SETTLE_S, 'left'))
+        settled &= stamps >= middles[0] + 2.0 * reach
         good = settled & np.all(np.isfinite(lead), axis=1)
         if not np.any(good):
             return
-        stamps, smooth, rate, lead = stamps[good], smooth[good], rate[good], lead[good]
+        stamps, smooth, rate, curvature, jerk, lead = (
+            stamps[good], smooth[good], rate[good], curvature[good], jerk[good], lead[good])
         newest = float(stamps[-1])
         weights = 0.5 ** ((newest - stamps) / HALF_LIFE_S)
-        rows = np.stack([smooth, -rate, np.ones_like(smooth), lead])  # (4, n, dof)
-        columns = rows.transpose(2, 0, 1)                                # (dof, 4, n)
-        products = (columns * weights) @ columns.transpose(0, 2, 1)     # (dof, 4, 4)
+        rows = np.stack([smooth, -rate, curvature, -jerk, np.ones_like(smooth), lead])
+        columns = rows.transpose(2, 0, 1)                                # (dof, 6, n)
+        products = (columns * weights) @ columns.transpose(0, 2, 1)     # (dof, 6, 6)
         if self._sums is None:
             self._sums = products
         else:
@@ -186,21 +216,22 @@ class LoopResponse:
 
     def _refit(self) -> None:
         sums = self._sums
-        weight = sums[:, 2, 2]
+        weight = sums[:, 4, 4]
         # Centred per joint (the constant c of each joint drops out).
-        centred = sums - sums[:, :, 2, None] * sums[:, None, 2, :] / weight[:, None, None]
-        normal = centred[:, :2, :2]
-        moment = centred[:, :2, 3]
-        energy = centred[:, 3, 3]
+        centred = sums - sums[:, :, 4, None] * sums[:, None, 4, :] / weight[:, None, None]
+        lead = higher_orders_off(self._candidate)
         # A joint that moves too little to tell, or that does not follow its commands (pushed by
         # the others, against its effort limit), is left out; the others are pooled.
-        moving = normal[:, 1, 1] >= MIN_ACCELERATION ** 2 * weight
+        moving = centred[:, 1, 1] >= MIN_ACCELERATION ** 2 * weight
         if not np.any(moving):
             return
-        normal, moment, energy = normal[moving], moment[moving], energy[moving]
+        centred = centred[moving]
+        normal = centred[:, :2, :2]
+        moment, energy = fitted_moments(centred, lead)
         determinant = normal[:, 0, 0] * normal[:, 1, 1] - normal[:, 0, 1] ** 2
         solvable = (determinant > 1e-12 * normal[:, 0, 0] * normal[:, 1, 1]) & (energy > 0.0)
-        normal, moment, energy = normal[solvable], moment[solvable], energy[solvable]
+        centred, normal = centred[solvable], normal[solvable]
+        moment, energy = moment[solvable], energy[solvable]
         if not len(energy):
             return
         each = np.linalg.solve(normal, moment[:, :, None])[:, :, 0]
@@ -215,17 +246,46 @@ class LoopResponse:
         follows &= np.abs(each[:, 0] - typical) <= ALPHA_SPREAD * abs(typical)
         if not typical > 0.0 or not np.any(follows):
             return
-        normal, moment, energy = normal[follows].sum(axis=0), moment[follows].sum(axis=0), \
-            float(energy[follows].sum())
-        alpha, beta = np.linalg.solve(normal, moment)
-        fit = float(alpha * moment[0] + beta * moment[1]) / energy
-        if not (alpha > 0.0 and math.isfinite(beta)):
-            return
-        tau = min(math.sqrt(max(2.0 * beta - alpha * alpha, 0.0)), alpha)
-        candidate = ResponseEstimate(alpha - tau, tau, fit)
+        pooled = centred[follows].sum(axis=0)
+        for _ in range(ROUNDS):
+            moment, energy = fitted_moments(pooled, lead)
+            alpha, beta = np.linalg.solve(pooled[:2, :2], moment)
+            if not (alpha > 0.0 and math.isfinite(beta) and energy > 0.0):
+                return
+            # Held commands answer, sampled, as if β were h²/12 more (a hold of h behind a lag
+            # that smears it; the delay's phase to the holds averages it so).
+            held = beta - self.tick_period ** 2 / 12.0
+            tau = min(math.sqrt(max(2.0 * held - alpha * alpha, 0.0)), alpha)
+            candidate = ResponseEstimate(alpha - tau, tau,
+                                         float(alpha * moment[0] + beta * moment[1]) / energy)
+            lead = higher_orders_off(candidate)
         if self._candidate is not None and agrees(candidate, self._candidate):
             self.estimate = candidate    # two fits in a row tell the same: it has settled
         self._candidate = candidate
+
+
+def coefficient(delay: float, lag: float, order: int) -> float:
+    """The coefficient of s^order in 1 − e^{−Ls}/(1 + τs), sign aside [s^order].
+
+    Σ over i + j = order of L^i/i! · τ^j: α, β, γ, δ for orders 1 to 4.
+    """
+    return sum(delay ** i / math.factorial(i) * lag ** (order - i) for i in range(order + 1))
+
+
+def higher_orders_off(estimate: Optional[ResponseEstimate]) -> np.ndarray:
+    """The weights of the rows (u, −u̇, ü, −u⃛, 1, e) that make e less its γ and δ terms."""
+    if estimate is None:
+        return np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+    delay, lag = estimate.delay, estimate.time_constant
+    return np.array([0.0, 0.0, -coefficient(delay, lag, 3), -coefficient(delay, lag, 4),
+                     0.0, 1.0])
+
+
+def fitted_moments(centred: np.ndarray, lead: np.ndarray) -> tuple:
+    """The moments of (u, −u̇) with the lead ``lead`` · rows, and its energy, from centred sums."""
+    moment = centred[..., :2, :] @ lead
+    energy = np.einsum('...ij,i,j->...', centred, lead, lead)
+    return moment, energy
 
 
 def agrees(one: ResponseEstimate, other: ResponseEstimate,
