@@ -101,13 +101,18 @@ def rest_and_return(model, start, far, avoidance=None, obstacles=(), drive=None,
     return record, held, returned['end']
 
 
-def assert_rests_then_follows(record, held, back_end, hand):
-    positions, commands = record.positions[held], record.commands[held]
-    travel = np.abs(np.diff(positions, axis=0)).sum(axis=0)
+def assert_at_rest(record, during):
+    """The joints travel under 0.01 rad in all ``during``, and no command changes sign."""
+    travel = np.abs(np.diff(record.positions[during], axis=0)).sum(axis=0)
     assert travel.max() < 0.01, travel
+    commands = record.commands[during]
     signs = np.sign(np.where(np.abs(commands) > 1e-9, commands, 0.0))
     flips = np.sum((signs[1:] * signs[:-1]) < 0, axis=0)
     assert flips.max() == 0, flips
+
+
+def assert_rests_then_follows(record, held, back_end, hand):
+    assert_at_rest(record, held)
     assert record.errors[held].min() > 0.01          # it was really held back
     after = record.times > back_end + 0.2
     assert record.errors[after].max() < 1e-4          # and follows once it can
@@ -170,3 +175,55 @@ def test_at_the_safety_distance_the_arm_rests():
     record, held, back_end = rest_and_return(model, start, hand + [0.3, 0.0, 0.0],
                                              avoidance=avoidance, obstacles=[wall])
     assert_rests_then_follows(record, held, back_end, hand)
+
+
+def jog_out_and_back(model, start, speed, drive=None):
+    """Jogged level outward for 5 s at ``speed`` [m/s], back inward for 1 s, then let go.
+
+    Returns the record, the outward direction and the time of the first tick [s].
+    """
+    hand = model.forward_kinematics(start).translation
+    outward = beyond_reach(model, start, 0.35) - hand
+    outward /= np.linalg.norm(outward)
+    controller = TrackingController(model, 0.001)
+    began = []
+    with ArmSimulation(model, initial_positions=start, drive=drive) as sim:
+        def on_tick(k, t):
+            if not controller.seeded:   # the drive's first state
+                controller.tick(t, sim.reading.positions)
+                began.append(t)
+            if t - began[0] < 5.0:
+                controller.set_target_twist(t, outward * speed, np.zeros(3))
+            elif t - began[0] < 6.0:
+                controller.set_target_twist(t, -outward * speed, np.zeros(3))
+        record = run_lockstep(controller, sim, 7.7, on_tick=on_tick)
+    return record, outward, began[0]
+
+
+@pytest.mark.parametrize('name, drive, speed', [
+    ('arm7', None, 0.3), ('arm7', DRIVE_PRESETS['ur_like'], 1.0),
+    ('kuka_iiwa', DRIVE_PRESETS['ur_like'], 0.3)], ids=['arm7', 'arm7-ur_like-1m/s',
+                                                        'kuka_iiwa-ur_like'])
+def test_a_jog_pushed_out_of_reach_rests_and_comes_back(name, drive, speed):
+    """The jog's reference stays 2 mm ahead of a hand that cannot follow.
+
+    It was re-centred on the hand: a stretched arm slid along the edge of its reach after it,
+    20–64 mm in the held second, its joints travelling 0.02–0.08 rad with hundreds of sign
+    flips, and barely came back (3 mm in the second jogged back, arm7 on ur_like).
+    """
+    if name == 'arm7':
+        model, start = arm7(), bundled.ready_pose('arm7', 7)
+    else:
+        model, start = RobotModel.from_file(IIWA.urdf_path), np.array(IIWA.start)
+    record, outward, began = jog_out_and_back(model, start, speed, drive)
+    t = record.times - began
+    held = (t > 4.0) & (t <= 5.0)
+    assert_at_rest(record, held)
+    moved = record.actual[held][-1] - record.actual[held][0]
+    assert np.linalg.norm(moved) < 1e-4           # it does not slide along the edge
+    hand = model.forward_kinematics(start).translation
+    assert (record.actual[held][-1] - hand) @ outward > 0.1    # stretched out
+    back = (t > 5.0) & (t <= 6.0)
+    assert (record.actual[back][0] - record.actual[back][-1]) @ outward > 0.01
+    let_go = record.actual[t > 6.5]               # the hand rests (the pullback may go on)
+    assert np.linalg.norm(let_go - let_go[0], axis=1).max() < 1e-4

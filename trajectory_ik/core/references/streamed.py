@@ -272,12 +272,27 @@ class TwistJog(StreamedReference):
         """Keep the reference within ``largest_lead`` [m] of the hand ``position``.
 
         A hand that cannot follow (a joint limit, the workspace's edge) must not be left
-        behind by a jog that goes on: it would jump after the reference once free.
+        behind by a jog that goes on: it would jump after the reference once free. The
+        reference goes back the way it came, not toward the hand: re-centred on the hand, it
+        kept the hand's sideways drift, and a hand pushed against the edge of its reach slid
+        along it after a reference that never rested. Its linear velocity goes too: held back,
+        it does not move.
         """
-        lead = self._state.position - position
+        state = self._state
+        lead = state.position - position
         distance = float(np.linalg.norm(lead))
-        if distance > largest_lead:
-            self._state.position = position + lead * (largest_lead / distance)
+        if distance <= largest_lead:
+            return
+        speed = float(np.linalg.norm(state.linear_velocity))
+        way = state.linear_velocity / speed if speed > 0.0 else lead / distance
+        along = float(lead @ way)
+        across = distance * distance - along * along
+        if along > 0.0 and across < largest_lead * largest_lead:
+            state.position = state.position - way * (along - math.sqrt(
+                largest_lead * largest_lead - across))
+        else:   # it went aside (a turn while held): toward the hand
+            state.position = position + lead * (largest_lead / distance)
+        state.linear_velocity = np.zeros(3)
 
     def _step(self, t: float, dt: float) -> HandState:
         live = not self.stale(t)
