@@ -46,9 +46,13 @@ TARGETS = {'ur_like': 1.5, 'franka_like': 1.2}
 START_S = 0.5
 
 
+#: ik_controller's default control_rate [Hz].
+DEFAULT_RATE = 1000.0
+
+
 def control_rate(preset: str) -> float:
     """The controller's rate on a drive: the drive's own (1 kHz for the ideal arm)."""
-    return DRIVE_PRESETS[preset].drive_rate or 1000.0
+    return DRIVE_PRESETS[preset].drive_rate or DEFAULT_RATE
 
 
 def circle(model: RobotModel, turns: int, start=None, axes=None):
@@ -108,6 +112,10 @@ def held_out_runs(turns: int) -> dict:
             run = lockstep_run(model, preset, 'measured', turns, **shape)
             run.update(vs_ideal=run['rms_m'] / ideal, vs_same_rate=run['rms_m'] / same_rate,
                        same_rate_rms_m=same_rate)
+            if rate != DEFAULT_RATE:   # also the controller at its default, ticked by the states
+                fast = lockstep_run(model, preset, 'measured', turns, rate=DEFAULT_RATE, **shape)
+                run.update(default_rate_rms_m=fast['rms_m'],
+                           default_rate_vs_ideal=fast['rms_m'] / ideal)
             runs[preset] = run
         out[robot.name] = runs
     return out
@@ -227,3 +235,9 @@ def table_rows(bench, results: dict, add) -> None:
                 f"({bench.fmt(1e3 * runs['ideal_rms_m'])} mm), {bench.fmt(run['vs_same_rate'])}× "
                 f"at the preset's rate ({bench.fmt(1e3 * run['same_rate_rms_m'])} mm)",
                 f'≤ {TARGETS[preset]}× ideal')
+            if 'default_rate_rms_m' in run:
+                add(f'14. drives, lock-step, held-out arm {robot}: {preset}/measured, '
+                    f'controller at {DEFAULT_RATE:.0f} Hz', 'RMS mm, 2nd lap of a 4 cm circle',
+                    bench.fmt(1e3 * run['default_rate_rms_m']),
+                    f"{bench.fmt(run['default_rate_vs_ideal'])}× the ideal arm at 1 kHz",
+                    f'≤ {TARGETS[preset]}× ideal')
