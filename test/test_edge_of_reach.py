@@ -201,15 +201,16 @@ def jog_out_and_back(model, start, speed, drive=None):
 
 
 @pytest.mark.parametrize('name, drive, speed', [
-    ('arm7', None, 0.3), ('arm7', DRIVE_PRESETS['ur_like'], 1.0),
+    ('arm7', None, 0.3), ('arm7', DRIVE_PRESETS['ur_like'], 1.0), ('kuka_iiwa', None, 1.0),
     ('kuka_iiwa', DRIVE_PRESETS['ur_like'], 0.3)], ids=['arm7', 'arm7-ur_like-1m/s',
-                                                        'kuka_iiwa-ur_like'])
+                                                        'kuka_iiwa-1m/s', 'kuka_iiwa-ur_like'])
 def test_a_jog_pushed_out_of_reach_rests_and_comes_back(name, drive, speed):
-    """The jog's reference stays 2 mm ahead of a hand that cannot follow.
+    """The jog's reference is held 2 mm ahead of a hand that cannot follow.
 
     It was re-centred on the hand: a stretched arm slid along the edge of its reach after it,
     20–64 mm in the held second, its joints travelling 0.02–0.08 rad with hundreds of sign
-    flips, and barely came back (3 mm in the second jogged back, arm7 on ur_like).
+    flips, and barely came back (3 mm in the second jogged back, arm7 on ur_like). Taken back
+    but not held, the KUKA pushed at 1 m/s still crept 0.005 rad with sign flips.
     """
     if name == 'arm7':
         model, start = arm7(), bundled.ready_pose('arm7', 7)

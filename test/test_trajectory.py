@@ -509,6 +509,35 @@ def test_a_jog_sampled_back_in_time_is_refused():
         jog.sample(1.0)
 
 
+def test_a_jog_held_back_holds_while_pushed_on_and_turns_back_at_once():
+    """Against a hand that cannot follow: taken back the way it came, then it holds."""
+    start = HandState.at_rest([0.0, 0.0, 0.0], [0, 0, 0, 1])
+    jog = TwistJog(start, 0.0, max_linear_speed=0.5, max_angular_speed=1.0,
+                   max_linear_acceleration=2.0, max_angular_acceleration=1.0, timeout=0.5)
+    edge = np.array([0.05, 0.001, 0.0])   # the hand follows to here, a little aside, and stops
+
+    def jogged(linear, ticks, start_tick):
+        states = []
+        for k in range(start_tick, start_tick + ticks):
+            t = 0.001 * k
+            jog.set_twist(t, linear, [0.0, 0.0, 0.0])
+            states.append(jog.sample(t))
+            hand = states[-1].position if states[-1].position[0] < edge[0] else edge
+            jog.restrain(hand, 0.002)
+        return states
+    out = jogged([0.3, 0.0, 0.0], 1000, 1)
+    held = out[-500:]
+    # Held on the jog's line, 2 mm from the hand, not re-centred on it (which kept its drift).
+    assert {tuple(state.position) for state in held} == {tuple(held[0].position)}
+    assert np.abs(held[0].position[1:]).max() < 1e-12
+    assert np.linalg.norm(held[0].position - edge) == pytest.approx(0.002, rel=1e-6)
+    assert all(state.resting for state in held)
+    # Turned back, it goes at once, and is not held on the way back.
+    back = jogged([-0.3, 0.0, 0.0], 100, 1001)
+    assert back[-1].position[0] < held[0].position[0] - 0.005
+    assert back[-1].linear_velocity[0] < 0.0
+
+
 def test_follower_orientation_none_keeps_the_orientation_target():
     start = HandState.at_rest(np.zeros(3), [0.0, 0.0, 0.0, 1.0])
     follower = PoseTargetFollower(start, 0.0, max_linear_speed=1.0, max_angular_speed=2.0)

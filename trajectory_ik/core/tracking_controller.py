@@ -578,7 +578,7 @@ class TrackingController:
         self.theta = theta_next
         self.omega = omega
         self._previous_reference = reference
-        if isinstance(self.reference.source, TwistJog) and residual > JOG_LEAD_M:
+        if isinstance(self.reference.source, TwistJog):
             self.reference.source.restrain(pose.translation, JOG_LEAD_M)
         self.time = t
         return TickResult(command=command, theta=theta_next.copy(), omega=omega.copy(),

@@ -12,6 +12,7 @@ Positions [m], quaternions xyzw, velocities [m/s] and [rad/s] in the base frame,
 from __future__ import annotations
 
 import math
+from typing import Optional
 
 import numpy as np
 import pinocchio as pin
@@ -36,6 +37,22 @@ def toward(velocity: np.ndarray, wanted: np.ndarray, largest_change: float,
     if size > largest_change:
         change *= largest_change / size
     return velocity + change
+
+
+def _taken_back(lead: np.ndarray, velocity: np.ndarray, largest: float) -> np.ndarray:
+    """A lead [m] longer than ``largest`` taken back along ``velocity`` to that length.
+
+    Back the way the reference came; where that cannot make it short enough (it went aside, a
+    turn while held), straight toward the hand.
+    """
+    distance = float(np.linalg.norm(lead))
+    speed = float(np.linalg.norm(velocity))
+    way = velocity / speed if speed > 0.0 else lead / distance
+    along = float(lead @ way)
+    across = distance * distance - along * along
+    if along > 0.0 and across < largest * largest:
+        return lead - way * (along - math.sqrt(largest * largest - across))
+    return lead * (largest / distance)
 
 
 def _sign_kept(quaternion: np.ndarray, previous: np.ndarray) -> np.ndarray:
@@ -252,6 +269,8 @@ class TwistJog(StreamedReference):
         self._linear = np.zeros(3)
         self._angular = np.zeros(3)
         self._commanded_at = -math.inf
+        self._held_back: Optional[np.ndarray] = None   # where the hand could not follow
+        self._turned_from: Optional[np.ndarray] = None  # the hold the jog turned back from
 
     def set_twist(self, t: float, linear, angular) -> None:
         """Command a twist (base frame) from time ``t`` [s] on, until it goes stale."""
@@ -269,35 +288,43 @@ class TwistJog(StreamedReference):
         return self._state.resting and (not commanded or self.stale(self._time))
 
     def restrain(self, position: np.ndarray, largest_lead: float) -> None:
-        """Keep the reference within ``largest_lead`` [m] of the hand ``position``.
+        """Keep the reference within ``largest_lead`` [m] of the hand ``position`` (each tick).
 
         A hand that cannot follow (a joint limit, the workspace's edge) must not be left
         behind by a jog that goes on: it would jump after the reference once free. The
-        reference goes back the way it came, not toward the hand: re-centred on the hand, it
-        kept the hand's sideways drift, and a hand pushed against the edge of its reach slid
-        along it after a reference that never rested. Its linear velocity goes too: held back,
-        it does not move.
+        reference is taken back the way it came and stopped, and it holds while the jog pushes
+        on that way, until the hand has caught up or the jog turns. (Re-centred on the hand, it
+        kept the hand's sideways drift: a hand pushed against the edge of its reach slid along
+        it after a reference that never rested.) The way back from a hold is not held: a
+        stretched arm leaves its straight pose slowly, and held, it would never leave it.
         """
         state = self._state
         lead = state.position - position
         distance = float(np.linalg.norm(lead))
         if distance <= largest_lead:
+            if distance < 0.5 * largest_lead:
+                self._held_back = None       # the hand has caught up
             return
-        speed = float(np.linalg.norm(state.linear_velocity))
-        way = state.linear_velocity / speed if speed > 0.0 else lead / distance
-        along = float(lead @ way)
-        across = distance * distance - along * along
-        if along > 0.0 and across < largest_lead * largest_lead:
-            state.position = state.position - way * (along - math.sqrt(
-                largest_lead * largest_lead - across))
-        else:   # it went aside (a turn while held): toward the hand
-            state.position = position + lead * (largest_lead / distance)
+        lead = _taken_back(lead, state.linear_velocity, largest_lead)
+        state.position = position + lead
         state.linear_velocity = np.zeros(3)
+        ahead = lead / largest_lead
+        pushed = self._linear
+        if pushed @ ahead > 0.0 and (self._turned_from is None
+                                     or pushed @ self._turned_from > 0.0):
+            self._held_back, self._turned_from = ahead, None
 
     def _step(self, t: float, dt: float) -> HandState:
         live = not self.stale(t)
         state = self._state
-        linear = toward(state.linear_velocity, self._linear if live else np.zeros(3),
+        wanted = self._linear if live else np.zeros(3)
+        if self._held_back is not None:
+            if wanted @ self._held_back > 0.0:
+                wanted = np.zeros(3)       # still pushed where the hand cannot follow: it holds
+            else:   # turned back
+                self._turned_from = self._held_back
+                self._held_back = None
+        linear = toward(state.linear_velocity, wanted,
                         self.max_linear_acceleration * dt, self.max_linear_speed)
         angular = toward(state.angular_velocity, self._angular if live else np.zeros(3),
                          self.max_angular_acceleration * dt, self.max_angular_speed)
