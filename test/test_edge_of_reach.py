@@ -228,3 +228,28 @@ def test_a_jog_pushed_out_of_reach_rests_and_comes_back(name, drive, speed):
     assert (record.actual[back][0] - record.actual[back][-1]) @ outward > 0.01
     let_go = record.actual[t > 6.5]               # the hand rests (the pullback may go on)
     assert np.linalg.norm(let_go - let_go[0], axis=1).max() < 1e-4
+
+
+def test_a_jog_into_a_wall_stops_on_its_line_at_the_safety_distance():
+    """At 45° into a wall: re-centred on the hand, the jog slid along it at 71 mm/s."""
+    model, start = arm7(), bundled.ready_pose('arm7', 7)
+    hand = model.forward_kinematics(start).translation
+    wall = Obstacle('box', (0.05, 0.6, 0.6), (hand[0] + 0.12, hand[1], hand[2]), id=1)
+    avoidance = CollisionAvoidance(model, obstacles=[wall])
+    controller = TrackingController(model, 0.001, collision_avoidance=avoidance)
+    line = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
+    began = []
+    with ArmSimulation(model, initial_positions=start) as sim:
+        SimulatedObstacles(sim).set_obstacles([wall])
+
+        def on_tick(k, t):
+            if not controller.seeded:
+                controller.tick(t, sim.reading.positions)
+                began.append(t)
+            controller.set_target_twist(t, line * 0.1, np.zeros(3))
+        record = run_lockstep(controller, sim, 4.0, on_tick=on_tick)
+    last = record.actual[record.times - began[0] > 3.5]
+    assert np.linalg.norm(last - last[0], axis=1).max() < 1e-4     # stopped
+    moved = last[-1] - hand
+    assert moved[0] > 0.05                                            # at the wall
+    assert np.linalg.norm(moved - (moved @ line) * line) < 0.003      # on its line
