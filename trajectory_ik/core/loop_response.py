@@ -252,8 +252,7 @@ class LoopResponse:
             alpha, beta = np.linalg.solve(pooled[:2, :2], moment)
             if not (alpha > 0.0 and math.isfinite(beta) and energy > 0.0):
                 return
-            # Held commands answer, sampled, as if β were h²/12 more (a hold of h behind a lag
-            # that smears it; the delay's phase to the holds averages it so).
+            # The hold's h²/12 comes off (see the module docstring).
             held = beta - self.tick_period ** 2 / 12.0
             tau = min(math.sqrt(max(2.0 * held - alpha * alpha, 0.0)), alpha)
             candidate = ResponseEstimate(alpha - tau, tau,

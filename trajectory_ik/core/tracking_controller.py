@@ -579,6 +579,8 @@ class TrackingController:
         self.omega = omega
         self._previous_reference = reference
         if isinstance(self.reference.source, TwistJog):
+            # Every tick: it also tells when a held jog's hand has caught up. (Called only past
+            # the lead, as before the hold, a jog into a wall slid 7 mm off its line.)
             self.reference.source.restrain(pose.translation, JOG_LEAD_M)
         self.time = t
         return TickResult(command=command, theta=theta_next.copy(), omega=omega.copy(),
