@@ -16,6 +16,7 @@ from lockstep_harness import run_lockstep
 from robot_corpus import ROBOTS
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import CollisionAvoidance
+from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import Obstacle
 from trajectory_ik.core import RobotModel
 from trajectory_ik.core import TrackingController
@@ -210,7 +211,9 @@ def test_a_jog_pushed_out_of_reach_rests_and_comes_back(name, drive, speed):
     It was re-centred on the hand: a stretched arm slid along the edge of its reach after it,
     20–64 mm in the held second, its joints travelling 0.02–0.08 rad with hundreds of sign
     flips, and barely came back (3 mm in the second jogged back, arm7 on ur_like). Taken back
-    but not held, the KUKA pushed at 1 m/s still crept 0.005 rad with sign flips.
+    but not held, the KUKA pushed at 1 m/s still crept 0.005 rad with sign flips. Held, it
+    came back 19–129 mm in that second: each look ahead for the brake moved the jog on 50 ms
+    and froze it there, and each restraint stopped it dead, to speed up again from rest.
     """
     if name == 'arm7':
         model, start = arm7(), bundled.ready_pose('arm7', 7)
@@ -225,8 +228,11 @@ def test_a_jog_pushed_out_of_reach_rests_and_comes_back(name, drive, speed):
     hand = model.forward_kinematics(start).translation
     assert (record.actual[held][-1] - hand) @ outward > 0.1    # stretched out
     back = (t > 5.0) & (t <= 6.0)
-    assert (record.actual[back][0] - record.actual[back][-1]) @ outward > 0.01
-    let_go = record.actual[t > 6.5]               # the hand rests (the pullback may go on)
+    acceleration = ControllerSettings().max_linear_acceleration
+    free = speed * 1.0 - speed * speed / (2.0 * acceleration)   # the jog's way from rest
+    assert (record.actual[back][0] - record.actual[back][-1]) @ outward > 0.6 * free
+    # Once the jog has braked, the hand rests (the pullback may go on).
+    let_go = record.actual[t > 6.2 + speed / acceleration]
     assert np.linalg.norm(let_go - let_go[0], axis=1).max() < 1e-4
 
 

@@ -8,6 +8,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 from scipy.spatial.transform import Slerp
 
+from trajectory_ik.core import HandReference
 from trajectory_ik.core import HandState
 from trajectory_ik.core import HandTrajectory
 from trajectory_ik.core import PoseTargetFollower
@@ -536,6 +537,45 @@ def test_a_jog_held_back_holds_while_pushed_on_and_turns_back_at_once():
     back = jogged([-0.3, 0.0, 0.0], 100, 1001)
     assert back[-1].position[0] < held[0].position[0] - 0.005
     assert back[-1].linear_velocity[0] < 0.0
+
+
+def test_a_jog_ahead_of_a_slower_hand_keeps_its_pace():
+    """Taken back to a hand that follows slower, the jog goes on at the hand's pace.
+
+    Stopped dead each time instead, it went on in jerks, speeding up from rest each time.
+    """
+    jog = TwistJog(HandState.at_rest([0.0, 0.0, 0.0], [0, 0, 0, 1]), 0.0,
+                   max_linear_speed=0.5, max_angular_speed=1.0, max_linear_acceleration=2.0,
+                   max_angular_acceleration=1.0, timeout=0.5)
+    velocities = []
+    for k in range(1, 1001):
+        t = 0.001 * k
+        jog.set_twist(t, [0.3, 0.0, 0.0], [0.0, 0.0, 0.0])
+        velocities.append(jog.sample(t).linear_velocity[0])
+        jog.restrain(np.array([0.1 * t, 0.0, 0.0]), 0.002)   # the hand: 0.1 m/s
+    assert jog.sample(1.0).position[0] == pytest.approx(0.1 + 0.002, abs=5e-4)
+    # Once the hand is 2 mm behind, the jog keeps its pace and never stops.
+    assert np.asarray(velocities[200:]) == pytest.approx(0.1, abs=0.002 + 1e-9)
+
+
+def test_a_jog_predicted_ahead_is_not_moved_on():
+    """A look ahead extrapolates a jog; it moved the jog on and froze it till then."""
+    reference = HandReference(0.001)
+    reference.hold(0.0, HandState.at_rest([0.1, 0.0, 0.0], [0, 0, 0, 1]))
+    limits = dict(max_linear_speed=0.5, max_angular_speed=1.0, max_linear_acceleration=2.0,
+                  max_angular_acceleration=1.0, timeout=0.5)
+    positions = []
+    for k in range(1, 201):
+        t = 0.001 * k
+        reference.jog(t, [0.2, 0.0, 0.0], [0.0, 0.0, 0.0], limits)
+        now = reference.sample(t)
+        ahead = reference.predict(t + 0.05)
+        np.testing.assert_allclose(ahead.position, now.position + 0.05 * now.linear_velocity,
+                                   rtol=0.0, atol=1e-15)
+        positions.append(now.position[0])
+    steps = np.diff(positions)
+    assert np.all(steps > 0.0)                                        # never frozen
+    assert steps[-1] == pytest.approx(0.2 * 0.001, rel=1e-9)          # at the jog's speed
 
 
 def test_follower_orientation_none_keeps_the_orientation_target():

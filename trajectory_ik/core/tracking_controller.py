@@ -447,7 +447,7 @@ class TrackingController:
         if not speed > 0.0 or not math.isfinite(acceleration):
             return False
         stop = self.model.limits.clip(theta_next + omega * (speed / (2.0 * acceleration)))
-        reference = self.hand_state_now(target_time + speed / acceleration)
+        reference = self.reference.predict(target_time + speed / acceleration)
         s = self.settings
         wanted = rotation_from_quaternion(reference.orientation) if s.track_orientation else None
 

@@ -118,7 +118,24 @@ class HandReference:
         source = self.source
         if isinstance(source, StreamedReference):
             t = max(t, source.time)   # it integrates forward only
-        state = source.sample(t)
+        return self._offset_applied(source.sample(t))
+
+    def predict(self, t: float) -> HandState:
+        """The reference at time ``t`` [s] without moving a streamed one on to it.
+
+        A streamed reference integrates forward only: sampled ahead (to look where braking
+        would stop the hand), it would then stand still until the present caught up. Beyond
+        its last sample it is extrapolated at its velocity instead.
+        """
+        source = self.source
+        if not isinstance(source, StreamedReference) or t <= source.time:
+            return self.sample(t)
+        state = source.sample(source.time)
+        state.position = state.position + state.linear_velocity * (t - source.time)
+        return self._offset_applied(state)
+
+    def _offset_applied(self, state: HandState) -> HandState:
+        """``state`` with the orientation offset applied (see :meth:`align_orientation`)."""
         if self._offset is _IDENTITY:
             return state
         rotation = self._offset @ state.rotation()

@@ -55,6 +55,20 @@ def _taken_back(lead: np.ndarray, velocity: np.ndarray, largest: float) -> np.nd
     return lead * (largest / distance)
 
 
+# A hand held back that keeps less than this share of the jog's speed does not follow: the jog
+# holds (a hand that keeps more is followed at its pace).
+FOLLOWING_SHARE = 0.1
+
+
+def _paced(velocity: np.ndarray, hand_velocity: np.ndarray) -> np.ndarray:
+    """``velocity`` [m/s] slowed to the pace the hand keeps along it (none: stopped)."""
+    speed = float(np.linalg.norm(velocity))
+    if not speed > 0.0:
+        return np.zeros(3)
+    way = velocity / speed
+    return way * min(speed, max(0.0, float(hand_velocity @ way)))
+
+
 def _sign_kept(quaternion: np.ndarray, previous: np.ndarray) -> np.ndarray:
     """``quaternion`` with the sign that keeps it continuous with ``previous``."""
     return -quaternion if float(quaternion @ previous) < 0.0 else quaternion
@@ -271,6 +285,7 @@ class TwistJog(StreamedReference):
         self._commanded_at = -math.inf
         self._held_back: Optional[np.ndarray] = None   # where the hand could not follow
         self._turned_from: Optional[np.ndarray] = None  # the hold the jog turned back from
+        self._hand: Optional[tuple] = None   # the hand's position [m] at the last restrain, when
 
     def set_twist(self, t: float, linear, angular) -> None:
         """Command a twist (base frame) from time ``t`` [s] on, until it goes stale."""
@@ -292,27 +307,42 @@ class TwistJog(StreamedReference):
 
         A hand that cannot follow (a joint limit, the workspace's edge) must not be left
         behind by a jog that goes on: it would jump after the reference once free. The
-        reference is taken back the way it came and stopped, and it holds while the jog pushes
-        on that way, until the hand has caught up or the jog turns. (Re-centred on the hand, it
-        kept the hand's sideways drift: a hand pushed against the edge of its reach slid along
-        it after a reference that never rested.) The way back from a hold is not held: a
-        stretched arm leaves its straight pose slowly, and held, it would never leave it.
+        reference is taken back the way it came, slowed to the pace the hand keeps along it,
+        and where the hand keeps less than :data:`FOLLOWING_SHARE` of the jog's speed it holds
+        while the jog pushes on that way, until the hand has caught up or the jog turns.
+        (Re-centred on the hand, it kept the hand's sideways drift: a hand pushed against the
+        edge of its reach slid along it after a reference that never rested. Stopped dead, it
+        went on in jerks behind a hand that follows slowly, such as a stretched arm jogged
+        back in.) The way back from a hold is not held: a stretched arm leaves its straight
+        pose slowly, and held, it would never leave it.
         """
         state = self._state
+        hand_velocity = self._hand_velocity(position)
         lead = state.position - position
         distance = float(np.linalg.norm(lead))
         if distance <= largest_lead:
             if distance < 0.5 * largest_lead:
                 self._held_back = None       # the hand has caught up
             return
-        lead = _taken_back(lead, state.linear_velocity, largest_lead)
+        velocity = state.linear_velocity
+        lead = _taken_back(lead, velocity, largest_lead)
         state.position = position + lead
-        state.linear_velocity = np.zeros(3)
+        state.linear_velocity = _paced(velocity, hand_velocity)
         ahead = lead / largest_lead
         pushed = self._linear
-        if pushed @ ahead > 0.0 and (self._turned_from is None
-                                     or pushed @ self._turned_from > 0.0):
+        stalled = (float(np.linalg.norm(state.linear_velocity))
+                   < FOLLOWING_SHARE * float(np.linalg.norm(pushed)))
+        if stalled and pushed @ ahead > 0.0 and (self._turned_from is None
+                                                 or pushed @ self._turned_from > 0.0):
             self._held_back, self._turned_from = ahead, None
+
+    def _hand_velocity(self, position: np.ndarray) -> np.ndarray:
+        """The hand's velocity [m/s] between this restrain and the last (zero at the first)."""
+        last = self._hand
+        self._hand = (position.copy(), self._time)
+        if last is None or not self._time > last[1]:
+            return np.zeros(3)
+        return (position - last[0]) / (self._time - last[1])
 
     def _step(self, t: float, dt: float) -> HandState:
         live = not self.stale(t)
