@@ -29,6 +29,7 @@ from trajectory_ik.sim import SimulatedObstacles
 HELD_S = 2.0
 BACK_S = 3.0
 IIWA = next(robot for robot in ROBOTS if robot.name == 'kuka_iiwa')
+XARM6 = next(robot for robot in ROBOTS if robot.name == 'xarm6')
 
 
 def arm7(limits=None):
@@ -73,15 +74,15 @@ def closest_reachable(model: RobotModel, far: np.ndarray) -> float:
 
 
 def rest_and_return(model, start, far, avoidance=None, obstacles=(), drive=None,
-                    period=0.001, speed=0.3):
+                    period=0.001, speed=0.3, settings=None):
     """Out to ``far`` and held, then back: (record, the held second, the end of the return).
 
     ``period``: the controller's [s], ticked by each of the drive's states in lock-step;
-    ``speed``: the reference's on the way out [m/s].
+    ``speed``: the reference's on the way out [m/s]; ``settings``: the controller's.
     """
     hand = model.forward_kinematics(start).translation
     out = paths.line(hand, far, speed=speed, ramp=0.3)
-    controller = TrackingController(model, period, collision_avoidance=avoidance)
+    controller = TrackingController(model, period, settings, collision_avoidance=avoidance)
     returned = {}
     with ArmSimulation(model, initial_positions=start, drive=drive) as sim:
         SimulatedObstacles(sim).set_obstacles(list(obstacles))
@@ -144,6 +145,22 @@ def test_out_of_reach_the_arm_rests_stretched_toward_the_reference(name, drive, 
     assert_rests_then_follows(record, held, back_end, model.forward_kinematics(start).translation)
     # Stretched toward it: at its closest reachable pose.
     assert record.errors[held].max() < closest_reachable(model, far) + 0.002
+
+
+def test_a_six_joint_arm_held_out_of_reach_with_its_orientation_comes_back():
+    """The xArm6 with a 6-D task: no null space, and its elbow held just past straight.
+
+    Pushed at 1 m/s on a UR's drive, it rested 3 mrad past its straight elbow, on the other
+    side from where it started; the way back bent the elbow further on that side, into its
+    limit, and stayed 0.16 m off. The pullback now acts in the direction the damping has
+    lost while the hand is held back, so the elbow leaves straight toward its rest pose.
+    """
+    model, start = RobotModel.from_file(XARM6.urdf_path), np.array(XARM6.start)
+    far = beyond_reach(model, start, 0.35)
+    record, held, back_end = rest_and_return(
+        model, start, far, drive=DRIVE_PRESETS['ur_like'], speed=1.0,
+        settings=ControllerSettings(track_orientation=True))
+    assert_rests_then_follows(record, held, back_end, model.forward_kinematics(start).translation)
 
 
 @pytest.mark.parametrize('preset', ['ur_like', 'franka_like'])

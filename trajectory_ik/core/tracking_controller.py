@@ -361,12 +361,39 @@ class TrackingController:
         # The settings are the IK step's too: it reads its own (IKSettings') fields by name.
         ik = solve_step(task_jacobian, delta_r, self.theta, self.period, s, lower=lower,
                         upper=upper)
+        if self._far:
+            self._pull_off_singularity(ik, task_jacobian, s, lower, upper)
         if self.collision_avoidance is not None:
             # No pair near: the same step object back. Else a step no closer than allowed.
             ik = self.collision_avoidance.constrain(
                 ik, task_jacobian, delta_r, self.theta, self.period, s, lower, upper,
                 self.omega, s.max_joint_acceleration)
         return ik, step_shortfall(delta_r, jacobian, ik.delta_theta)
+
+    def _pull_off_singularity(self, ik, task_jacobian: np.ndarray, s: ControllerSettings,
+                              lower: np.ndarray, upper: np.ndarray) -> None:
+        """Add to ``ik``'s step the pullback in the directions the damping has all but lost.
+
+        The pullback keeps to J's exact null space. At a singularity, the direction the task
+        has lost (a stretched elbow's bend) is still in J's row space, so nothing there says
+        which way to leave it: an arm held out of reach rests on whichever side of its
+        straight pose it came to, and the way back bends it on that side, perhaps into a joint
+        limit. Where σ_i < λ the pullback is added along v_i with weight (1 − σ_i²/λ²)², so the
+        arm leaves toward its rest pose; away from singularities, or tracking closely, nothing
+        changes.
+        """
+        if s.rest_pose is None or not s.pullback_gain > 0.0:
+            return
+        weights = s.joint_weights
+        scale = np.ones(self.model.dof) if weights is None else 1.0 / np.sqrt(weights)
+        _, sigma, vt = np.linalg.svd(task_jacobian * scale, full_matrices=False)
+        share = np.maximum(0.0, 1.0 - (sigma / ik.damping) ** 2) ** 2 if ik.damping > 0.0 \
+            else np.zeros_like(sigma)
+        if not share.any():
+            return
+        pull = s.pullback_gain * (s.rest_pose - self.theta) * self.period / scale
+        step = ik.delta_theta + scale * (vt.T @ (share * (vt @ pull)))
+        ik.delta_theta = np.clip(self.theta + step, lower, upper) - self.theta
 
     def _far_damping(self, s: ControllerSettings, delta_r: np.ndarray) -> ControllerSettings:
         """``s`` with ε raised to √(FAR_DAMPING · reach · |Δr|) [m] where that is larger.
