@@ -34,7 +34,7 @@ demo: venv
 	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) -m trajectory_ik.demo --output demo_output
 
 test: venv
-	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) -m pytest -q -rfEs -n 2 test
+	ROS_DOMAIN_ID=$(DOMAIN_ID) $(PY) -m pytest -q -rfEs -n 2 --dist loadgroup test
 
 fuzz: venv
 	ROS_DOMAIN_ID=$(DOMAIN_ID) FUZZ_EXAMPLES=$${FUZZ_EXAMPLES:-100000} FUZZ_RANDOM=1 \

@@ -73,30 +73,6 @@ def test_a_missing_or_stale_module_is_not_loaded(tmp_path, monkeypatch):
     assert jit.source_hash() == jit.SOURCE_HASH   # the sources are what this process loaded
 
 
-def test_setup_py_builds_the_module_from_these_sources(tmp_path):
-    """``setup.py build_ext`` (what colcon runs) builds a module that loads and computes."""
-    if importlib.util.find_spec('numba') is None:
-        pytest.skip('Numba is not installed: setup.py builds without the AOT module')
-    build = subprocess.run([sys.executable, 'setup.py', '-q', 'build_ext', '--build-lib',
-                            str(tmp_path / 'lib'), '--build-temp', str(tmp_path / 'temp')],
-                           cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert build.returncode == 0, build.stdout[-3000:] + build.stderr[-3000:]
-    built = list((tmp_path / 'lib' / 'trajectory_ik' / 'core' / 'kernels').glob('aot*'))
-    assert len(built) == 1, build.stdout + build.stderr
-    out = run_python(
-        'import importlib.util, sys, numpy as np\n'
-        f'spec = importlib.util.spec_from_file_location("aot", {str(built[0])!r})\n'
-        'module = importlib.util.module_from_spec(spec); spec.loader.exec_module(module)\n'
-        'from trajectory_ik.core.kernels import jit, tick\n'
-        'out = np.empty(3)\n'
-        'module.tick__hand_displacement(np.ones(3), np.zeros(3), np.zeros(3), 1.0, 10.0, False,'
-        ' 0.5, 1.0, out)\n'
-        'print(module.source_hash() == jit.SOURCE_HASH, out.tolist())')
-    same, values = out.split(' ', 1)
-    assert same == 'True'
-    assert json.loads(values) == [1.0, 1.0, 1.0]
-
-
 def test_a_kernel_missing_from_the_module_runs_as_plain_python():
     """A kernel module left out of KERNEL_MODULES warns, and still runs (as plain Python)."""
     if jit.BACKEND != 'aot':

@@ -6,6 +6,7 @@ URDFs and parameter files under ``<prefix>/share/trajectory_ik``. There is no ``
 here, so these tests make the same look-ups themselves, in fresh processes whose environment
 is what sourcing the install's setup script gives.
 """
+import importlib.util
 import json
 import os
 from pathlib import Path
@@ -28,6 +29,8 @@ SOURCES = ('package.xml', 'setup.py', 'setup.cfg', 'resource', PACKAGE, 'config'
 EXECUTABLES = ('ik_controller', 'arm_sim')
 INSTALLED = EXECUTABLES + ('arm_view',)   # arm_view serves a port: started in test_arm_view
 VENV_BIN = Path(sys.executable).parent      # the venv's bin: colcon and the interpreter
+# One worker builds the workspace, and runs every test of it (make test: --dist loadgroup).
+pytestmark = pytest.mark.xdist_group('colcon_workspace')
 BUILD_TIMEOUT_S = 120.0
 # What a workspace's environment may carry in from outside; the tests set these themselves.
 OUTSIDE = ('AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH', 'PYTHONPATH', 'CMAKE_PREFIX_PATH',
@@ -161,6 +164,34 @@ def test_executables_are_where_ros2_run_looks(prefix, executable):
     interpreter = path.read_text().splitlines()[0]
     assert interpreter.startswith('#!') and os.access(interpreter[2:].split()[0], os.X_OK), \
         interpreter
+
+
+KERNELS = """
+import importlib
+import numpy as np
+from trajectory_ik.core.kernels import jit
+module = importlib.import_module(jit.AOT_MODULE)
+out = np.empty(3)
+module.tick__hand_displacement(np.ones(3), np.zeros(3), np.zeros(3), 1.0, 10.0, False, 0.5, 1.0,
+                               out)
+print(jit.BACKEND, module.__file__, module.source_hash() == jit.SOURCE_HASH, out.tolist())
+"""
+
+
+def test_the_build_compiled_the_kernels_and_the_install_runs_them(installed_environment,
+                                                                  prefix):
+    """The colcon build (setup.py's build_ext) compiled the kernels from these sources."""
+    if importlib.util.find_spec('numba') is None:
+        pytest.skip('Numba is not installed: setup.py builds without the AOT module')
+    result = subprocess.run([sys.executable, '-c', KERNELS], env=installed_environment,
+                            cwd=prefix, stdin=subprocess.DEVNULL, capture_output=True,
+                            text=True, timeout=60.0)
+    assert result.returncode == 0, result.stdout + result.stderr
+    backend, module, same, values = result.stdout.split(maxsplit=3)
+    assert backend == 'aot', result.stdout + result.stderr
+    assert Path(module).is_relative_to(prefix), module
+    assert same == 'True'
+    assert json.loads(values) == [1.0, 1.0, 1.0]
 
 
 def test_share_holds_package_xml_configs_and_urdfs(prefix):
