@@ -285,7 +285,7 @@ class TwistJog(StreamedReference):
         self._commanded_at = -math.inf
         self._held_back: Optional[np.ndarray] = None   # where the hand could not follow
         self._turned_from: Optional[np.ndarray] = None  # the hold the jog turned back from
-        self._hand: Optional[tuple] = None   # the hand's position [m] at the last restrain, when
+        self._hand: Optional[tuple] = None   # (hand position [m], jog time [s]) last restrained
 
     def set_twist(self, t: float, linear, angular) -> None:
         """Command a twist (base frame) from time ``t`` [s] on, until it goes stale."""
