@@ -361,7 +361,7 @@ class TrackingController:
         # The settings are the IK step's too: it reads its own (IKSettings') fields by name.
         ik = solve_step(task_jacobian, delta_r, self.theta, self.period, s, lower=lower,
                         upper=upper)
-        if self._far:
+        if self._far and not reference.resting:   # held at rest, the arm rests in any case
             self._pull_off_singularity(ik, task_jacobian, s, lower, upper)
         if self.collision_avoidance is not None:
             # No pair near: the same step object back. Else a step no closer than allowed.
@@ -380,7 +380,8 @@ class TrackingController:
         straight pose it came to, and the way back bends it on that side, perhaps into a joint
         limit. Where σ_i < λ the pullback is added along v_i with weight (1 − σ_i²/λ²)², so the
         arm leaves toward its rest pose; away from singularities, or tracking closely, nothing
-        changes.
+        changes. Only while the reference moves: held at rest, the arm rests whatever the step
+        (and the SVD would double the cost of a held tick).
         """
         if s.rest_pose is None or not s.pullback_gain > 0.0:
             return
