@@ -203,6 +203,40 @@ def solve_weighted(jacobian, delta_r, scale, pull, settings) -> tuple:
     return scale * step, damping, float(s_task[-1]) if k else 0.0, float(np.prod(s_task))
 
 
+def column_scales(settings, n: int) -> np.ndarray:
+    """D = diag(1/√W_ii) of §6, as a vector of ``n`` (all 1 without joint weights)."""
+    if settings.joint_weights is None:
+        return np.ones(n)
+    return 1.0 / np.sqrt(np.asarray(settings.joint_weights, dtype=float))
+
+
+def pullback(theta: np.ndarray, dt: float, settings) -> Optional[np.ndarray]:
+    """The pullback's step k_pb (θ_rest − θ) Δt of §5 [rad]; None where it is off."""
+    if settings.rest_pose is None or not settings.pullback_gain > 0.0:
+        return None
+    return settings.pullback_gain * (settings.rest_pose - theta) * dt
+
+
+def pullback_where_lost(jacobian: np.ndarray, theta: np.ndarray, dt: float, settings,
+                        damping: float) -> Optional[np.ndarray]:
+    """The pullback [rad] along the directions the damping λ has all but lost; None: none.
+
+    The step's pullback keeps to the exact null space. At a singularity the direction the
+    task has lost (a stretched elbow's bend) is still in the row space, so nothing there says
+    which way to leave it. This is the pullback along each right singular vector v_i of JD
+    with σ_i < λ, weighted (1 − σ_i²/λ²)² (1 at the singularity, 0 from σ_i = λ on).
+    """
+    pull = pullback(theta, dt, settings)
+    if pull is None or not damping > 0.0:
+        return None
+    scale = column_scales(settings, jacobian.shape[1])
+    _, sigma, vt = np.linalg.svd(jacobian * scale, full_matrices=False)
+    share = np.maximum(0.0, 1.0 - (sigma / damping) ** 2) ** 2
+    if not share.any():
+        return None
+    return scale * (vt.T @ (share * (vt @ (pull / scale))))
+
+
 def reference_step(jacobian, delta_r, theta, dt, settings, *, lower=None,
                    upper=None) -> IKStep:
     """The step of :func:`solve_step` (same arguments) in its reference form (module docstring).
@@ -211,12 +245,8 @@ def reference_step(jacobian, delta_r, theta, dt, settings, *, lower=None,
     """
     jacobian = np.asarray(jacobian, dtype=float)
     delta_r = np.asarray(delta_r, dtype=float)
-    n = jacobian.shape[1]
-    weights = settings.joint_weights if settings.joint_weights is not None else np.ones(n)
-    scale = 1.0 / np.sqrt(np.asarray(weights, dtype=float))
-    pull = None
-    if settings.rest_pose is not None and settings.pullback_gain > 0.0:
-        pull = settings.pullback_gain * (settings.rest_pose - theta) * dt
+    scale = column_scales(settings, jacobian.shape[1])
+    pull = pullback(theta, dt, settings)
     delta, damping, sigma_min, manipulability = solve_weighted(
         jacobian, delta_r, scale, pull, settings)
     locked = []

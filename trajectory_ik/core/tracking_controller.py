@@ -33,6 +33,7 @@ import pinocchio as pin
 
 from trajectory_ik.core.command_rate import CommandRate
 from trajectory_ik.core.controller_settings import ControllerSettings
+from trajectory_ik.core.differential_ik import pullback_where_lost
 from trajectory_ik.core.differential_ik import solve_step
 from trajectory_ik.core.kernels.tick import encoder_steps
 from trajectory_ik.core.kernels.tick import hand_displacement
@@ -372,29 +373,18 @@ class TrackingController:
 
     def _pull_off_singularity(self, ik, task_jacobian: np.ndarray, s: ControllerSettings,
                               lower: np.ndarray, upper: np.ndarray) -> None:
-        """Add to ``ik``'s step the pullback in the directions the damping has all but lost.
+        """Add to ``ik``'s step the pullback where the damping has all but lost the task.
 
-        The pullback keeps to J's exact null space. At a singularity, the direction the task
-        has lost (a stretched elbow's bend) is still in J's row space, so nothing there says
-        which way to leave it: an arm held out of reach rests on whichever side of its
-        straight pose it came to, and the way back bends it on that side, perhaps into a joint
-        limit. Where σ_i < λ the pullback is added along v_i with weight (1 − σ_i²/λ²)², so the
-        arm leaves toward its rest pose; away from singularities, or tracking closely, nothing
-        changes. Only while the reference moves: held at rest, the arm rests whatever the step
-        (and the SVD would double the cost of a held tick).
+        Held out of reach, an arm rests on whichever side of its straight pose it came to, and
+        the way back bends it on that side, perhaps into a joint limit (the xArm6 with a 6-D
+        task: no null space to pull in). With :func:`pullback_where_lost` added it leaves
+        toward its rest pose. Only while far from a moving reference: tracking closely nothing
+        changes, and held at rest the arm rests whatever the step (the SVD would double the
+        cost of a held tick).
         """
-        if s.rest_pose is None or not s.pullback_gain > 0.0:
-            return
-        weights = s.joint_weights
-        scale = np.ones(self.model.dof) if weights is None else 1.0 / np.sqrt(weights)
-        _, sigma, vt = np.linalg.svd(task_jacobian * scale, full_matrices=False)
-        share = np.maximum(0.0, 1.0 - (sigma / ik.damping) ** 2) ** 2 if ik.damping > 0.0 \
-            else np.zeros_like(sigma)
-        if not share.any():
-            return
-        pull = s.pullback_gain * (s.rest_pose - self.theta) * self.period / scale
-        step = ik.delta_theta + scale * (vt.T @ (share * (vt @ pull)))
-        ik.delta_theta = np.clip(self.theta + step, lower, upper) - self.theta
+        pull = pullback_where_lost(task_jacobian, self.theta, self.period, s, ik.damping)
+        if pull is not None:
+            ik.delta_theta = np.clip(self.theta + ik.delta_theta + pull, lower, upper) - self.theta
 
     def _far_damping(self, s: ControllerSettings, delta_r: np.ndarray) -> ControllerSettings:
         """``s`` with ε raised to √(FAR_DAMPING · reach · |Δr|) [m] where that is larger.

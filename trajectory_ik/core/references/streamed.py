@@ -69,6 +69,13 @@ def _paced(velocity: np.ndarray, hand_velocity: np.ndarray) -> np.ndarray:
     return way * min(speed, max(0.0, float(hand_velocity @ way)))
 
 
+def _velocity_between(before: Optional[tuple], after: tuple) -> np.ndarray:
+    """The velocity [m/s] between two (position [m], time [s]); zero without a time between."""
+    if before is None or not after[1] > before[1]:
+        return np.zeros(3)
+    return (after[0] - before[0]) / (after[1] - before[1])
+
+
 def _sign_kept(quaternion: np.ndarray, previous: np.ndarray) -> np.ndarray:
     """``quaternion`` with the sign that keeps it continuous with ``previous``."""
     return -quaternion if float(quaternion @ previous) < 0.0 else quaternion
@@ -317,7 +324,7 @@ class TwistJog(StreamedReference):
         pose slowly, and held, it would never leave it.
         """
         state = self._state
-        hand_velocity = self._hand_velocity(position)
+        last, self._hand = self._hand, (position.copy(), self._time)
         lead = state.position - position
         distance = float(np.linalg.norm(lead))
         if distance <= largest_lead:
@@ -327,7 +334,7 @@ class TwistJog(StreamedReference):
         velocity = state.linear_velocity
         lead = _taken_back(lead, velocity, largest_lead)
         state.position = position + lead
-        state.linear_velocity = _paced(velocity, hand_velocity)
+        state.linear_velocity = _paced(velocity, _velocity_between(last, self._hand))
         ahead = lead / largest_lead
         pushed = self._linear
         stalled = (float(np.linalg.norm(state.linear_velocity))
@@ -335,14 +342,6 @@ class TwistJog(StreamedReference):
         if stalled and pushed @ ahead > 0.0 and (self._turned_from is None
                                                  or pushed @ self._turned_from > 0.0):
             self._held_back, self._turned_from = ahead, None
-
-    def _hand_velocity(self, position: np.ndarray) -> np.ndarray:
-        """The hand's velocity [m/s] between this restrain and the last (zero at the first)."""
-        last = self._hand
-        self._hand = (position.copy(), self._time)
-        if last is None or not self._time > last[1]:
-            return np.zeros(3)
-        return (position - last[0]) / (self._time - last[1])
 
     def _step(self, t: float, dt: float) -> HandState:
         live = not self.stale(t)
