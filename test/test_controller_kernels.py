@@ -315,9 +315,22 @@ def test_the_feedback_rests_within_an_encoder_step_only_while_the_arm_rests(form
     theta_measured = np.array([0.5 + 0.6e-5, 0.5 + 2e-5, 0.5])
     q = np.full(3, 0.5)
     out = np.empty(3)
-    # At rest (the third joint's step unknown, its velocity exactly 0): within one step, q.
-    function(theta_measured, q, np.array([0.0, 1e-4, 0.0]), 0.001, step, out)
+    gain = 10.0
+    # At rest (the third joint's step unknown, its velocity exactly 0): within one step, q;
+    # past it, the feedback that pushes a creeping joint on is kept.
+    function(theta_measured, q, np.array([0.0, 1e-4, 0.0]), 0.001, step, gain, out)
     np.testing.assert_array_equal(out, [0.5, theta_measured[1], 0.5])
-    # Moving (one joint faster than a step a period): the feedback keeps all of it.
-    function(theta_measured, q, np.array([0.0, 0.0, 1e-6]), 0.001, step, out)
+    # A creeping joint two steps ahead is slowed to half its pace, not turned back.
+    behind = np.array([0.5, 0.5 - 2e-5, 0.5])
+    omega = np.array([0.0, 1e-4, 0.0])
+    function(behind, q, omega, 0.001, step, gain, out)
+    assert omega[1] + gain * (out[1] - q[1]) == pytest.approx(0.5 * omega[1])
+    # A joint with no step seen yet rests by the finest step of the others: its ω at rounding
+    # level keeps none of the feedback within a step.
+    function(theta_measured, q, np.array([0.0, 0.0, 1e-19]), 0.001, step, gain, out)
+    assert out[0] == 0.5
+    # Moving (one joint faster than the finest step a period): the feedback keeps all of it.
+    function(theta_measured, q, np.array([0.0, 0.0, 0.02]), 0.001, step, gain, out)
     np.testing.assert_array_equal(out, theta_measured)
+    function(behind, q, np.array([0.0, 0.02, 0.0]), 0.001, step, gain, out)
+    np.testing.assert_array_equal(out, behind)

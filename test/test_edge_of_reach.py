@@ -176,6 +176,47 @@ def test_out_of_reach_the_arm_rests_on_a_drive_whose_encoders_round(preset):
     assert_rests_then_follows(record, held, back_end, model.forward_kinematics(start).translation)
 
 
+@pytest.mark.parametrize('name, preset, reference', [
+    ('arm7', 'ur_like', 'tap'), ('arm7', 'ur_like', 'jog'), ('arm7', 'ur_like', 'pose'),
+    ('xarm6', 'franka_like', 'jog')])
+def test_let_go_within_reach_the_arm_rests_on_a_drive_whose_encoders_round(name, preset,
+                                                                           reference):
+    """A jog let go (held for 0.5 s, or one twist that lapses) or a target pose reached.
+
+    From a second after the start the arm settles at rest, its null space too: no command
+    changes sign. Before, two things kept the joint feedback chasing the encoders' rounding:
+    - after the tap, arm7's last joint, never moved, had a ω of 1e-19 rad/s and no encoder step
+      yet, which kept the rest deadband off for all joints: 40 sign flips a second, for good;
+    - a joint that came to rest up to a step ahead of the virtual trajectory read two steps
+      ahead when its encoder next rounded the other way, and the feedback turned it back:
+      2–14 flips in these 2.5 s.
+    """
+    if name == 'arm7':
+        model, start = arm7(), bundled.ready_pose('arm7', 7)
+    else:
+        model, start = RobotModel.from_file(XARM6.urdf_path), np.array(XARM6.start)
+    hand = model.forward_kinematics(start).translation
+    move = np.array([0.0, 0.05, -0.03])
+    controller = TrackingController(model, 0.001)
+    began = []
+    with ArmSimulation(model, initial_positions=start, drive=DRIVE_PRESETS[preset]) as sim:
+        def on_tick(k, t):
+            if not controller.seeded:   # the drive's first state
+                controller.tick(t, sim.reading.positions)
+                began.append(t)
+                if reference == 'pose':
+                    controller.set_target_pose(t, hand + move)
+                elif reference == 'tap':
+                    controller.set_target_twist(t, 2.0 * move, np.zeros(3))
+            if reference == 'jog' and t - began[0] < 0.5:
+                controller.set_target_twist(t, 2.0 * move, np.zeros(3))
+        record = run_lockstep(controller, sim, 3.5, on_tick=on_tick)
+    t = record.times - began[0]
+    went = np.linalg.norm(record.actual[t > 1.0][0] - hand)
+    assert went > (0.005 if reference == 'tap' else 0.04)   # it went somewhere
+    assert_at_rest(record, (t > 1.0) & (t <= 3.5))
+
+
 def test_at_a_joint_limit_the_arm_rests():
     start = bundled.ready_pose('arm7', 7)
     model = arm7(('joint_a4', 1.4, 1.6))         # the elbow may hardly open

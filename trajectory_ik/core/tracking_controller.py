@@ -572,7 +572,7 @@ class TrackingController:
         # a joint at rest within an encoder step of it is taken as there.
         measured_at = self._measured_at
         rest_deadband(compensation.theta_at(stamp - lead, self.theta), q, self.omega,
-                      self.period, self._encoder_step, measured_at)
+                      self.period, self._encoder_step, feedback_gain, measured_at)
         # What both calls of joint_motion share: all but the step.
         motion = (self.omega, self.theta, q, limits.lower, limits.upper, limits.velocity,
                   self.period, acceleration, feedback_gain, reference.position - pose.translation,

@@ -98,25 +98,44 @@ def encoder_steps(q, last, step):
         last[k] = q[k]
 
 
-@compiled('void(float64[:], float64[:], float64[:], float64, float64[:], float64[:])')
-def rest_deadband(theta_measured, q, omega, dt, step, out):
-    """θ_m for the joint feedback into ``out``: at rest, q itself where it is within a step.
+@compiled('void(float64[:], float64[:], float64[:], float64, float64[:], float64, float64[:])')
+def rest_deadband(theta_measured, q, omega, dt, step, gain, out):
+    """θ_m for the joint feedback ``gain`` (K_q) into ``out``: at rest, none within a step.
 
     While the virtual trajectory rests (no joint moves, or less than its encoder ``step`` a
     period), a joint measured within one step of where it should be is taken as there: the
     feedback would otherwise chase the encoder's rounding, and the command flip sign about
-    zero. While the arm moves, the rounding averages out and the feedback keeps it all.
+    zero. Past the step, the feedback may slow a creeping joint (ω_k ≠ 0) to half its pace but
+    not turn it back (half, so that ω_{n+1}, a little below ω_n, keeps its sign too): a joint
+    that came to rest up to a step ahead reads two steps ahead when its encoder next rounds the
+    other way, and turned back for that tick (a Franka-like drive's 1e-6 rad encoders, a null
+    space settling: 34 sign flips in its first second). While the arm moves, the rounding
+    averages out and the feedback keeps it all.
+
+    A joint whose measurement has not changed yet (step 0) is judged by the finest step the
+    others have shown: one with its ω at rounding level (1e-19 rad/s) had kept the feedback
+    chasing the others' rounding, forty sign flips a second, for good.
     """
     n = q.shape[0]
+    finest = math.inf
+    for k in range(n):
+        if step[k] > 0.0 and step[k] < finest:
+            finest = step[k]
     resting = True
     for k in range(n):
-        if omega[k] != 0.0 and not abs(omega[k]) * dt < step[k]:
+        unit = step[k] if step[k] > 0.0 else finest
+        if omega[k] != 0.0 and not abs(omega[k]) * dt < unit:
             resting = False
     for k in range(n):
-        if resting and abs(theta_measured[k] - q[k]) <= step[k]:
+        out[k] = theta_measured[k]
+        if not resting:
+            continue
+        if abs(theta_measured[k] - q[k]) <= step[k]:
             out[k] = q[k]
-        else:
-            out[k] = theta_measured[k]
+        elif gain > 0.0 and omega[k] > 0.0:   # ω + K_q (θ_m − q) ≥ ω/2
+            out[k] = max(theta_measured[k], q[k] - 0.5 * omega[k] / gain)
+        elif gain > 0.0 and omega[k] < 0.0:
+            out[k] = min(theta_measured[k], q[k] - 0.5 * omega[k] / gain)
 
 
 @compiled('float64(float64[:], float64[:, :], float64[:])')
