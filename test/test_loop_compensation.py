@@ -14,6 +14,7 @@ import pybullet_data
 import pytest
 
 from lockstep_harness import run_lockstep
+from robot_corpus import ROBOTS
 from trajectory_ik.core import bundled_robots as bundled
 from trajectory_ik.core import ControllerSettings
 from trajectory_ik.core import LoopCompensation
@@ -154,39 +155,60 @@ def test_a_controller_ticked_at_half_its_rate_plans_for_the_time_its_commands_ar
     matched, fast = circle('ur_like', 'measured'), circle('ur_like', 'measured', period=0.001)
     assert fast.controller.period == pytest.approx(0.002, rel=1e-6)
     assert fast.controller.compensation.response.tick_period == pytest.approx(0.002, rel=1e-6)
-    # Closing 1 − (1 − g)² of the distance per 2 ms tick, as two of its own periods would, it
-    # tracks better than a controller set to 500 Hz, which closes g.
+    # Closing 2g of the distance per 2 ms tick, as its own periods would, it tracks better than a
+    # controller set to 500 Hz, which closes g.
     assert fast.rms < 0.97 * matched.rms, (fast.rms, matched.rms)
     assert fast.rms <= 1.5 * circle('ideal', 'none').rms
 
 
-def test_the_correction_has_one_time_constant_however_often_the_ticks_come():
+def test_a_tick_planned_for_k_periods_closes_k_times_a_periods_share():
     assert correction_share(0.5, 1.0) == 0.5
-    assert correction_share(0.5, 2.0) == pytest.approx(0.75)
-    assert correction_share(1.0, 3.0) == 1.0          # dead-beat stays dead-beat
-    gain = 0.3                                         # two ticks of Δt close what one of 2Δt does
-    assert 1.0 - (1.0 - correction_share(gain, 1.0)) ** 2 == pytest.approx(
-        correction_share(gain, 2.0))
+    assert correction_share(0.3, 2.0) == pytest.approx(0.6)
+    assert correction_share(0.5, 2.0) == 1.0
+    assert correction_share(0.5, 3.0) == 1.0          # never past dead-beat
+    assert correction_share(1.0, 0.5) == 0.5
 
 
-def panda_circle(preset: str, mode: str) -> float:
-    """The second lap's RMS [m] of PyBullet's Franka Panda, from mid-range (arm_sim's start)."""
-    urdf = os.path.join(pybullet_data.getDataPath(), 'franka_panda', 'panda.urdf')
-    panda = RobotModel.from_file(urdf)
-    start = 0.5 * (panda.limits.lower + panda.limits.upper)
-    times, positions, velocities = paths.circle(panda.forward_kinematics(start).translation,
-                                                radius=0.04, speed=0.1, turns=2)
-    controller = TrackingController(panda, 0.001, ControllerSettings(latency_compensation=mode))
+def test_a_controller_ticked_at_half_its_rate_trails_as_closely_as_at_its_own():
+    """1 kHz, on an ideal drive that takes a command and sends a state every 2 ms.
+
+    PyBullet's KUKA iiwa, whose ideal arm is within 0.2 µm: closing 1 − (1 − g)² a tick, what
+    two of its periods close of a distance that stands still, the hand trailed the circle 1.29×
+    as far as ticked every 1 ms.
+    """
+    kuka = next(robot for robot in ROBOTS if robot.name == 'kuka_iiwa')
+    ideal = DRIVE_PRESETS['ideal']
+    every_ms = arm_circle(kuka.urdf_path, kuka.start, ideal, 'none', kuka.axes)
+    every_2ms = arm_circle(kuka.urdf_path, kuka.start,
+                           dataclasses.replace(ideal, drive_rate=500.0), 'none', kuka.axes)
+    assert every_2ms <= 1.1 * every_ms, (every_2ms, every_ms)
+
+
+def arm_circle(urdf: str, start, drive, mode: str, axes=None) -> float:
+    """The second lap's RMS [m] of the arm at ``urdf`` from ``start``, the controller at 1 kHz."""
+    model = RobotModel.from_file(urdf)
+    start = np.asarray(start, dtype=float)
+    times, positions, velocities = paths.circle(
+        model.forward_kinematics(start).translation, radius=0.04, speed=0.1, turns=2,
+        **({} if axes is None else {'axes': axes}))
+    controller = TrackingController(model, 0.001, ControllerSettings(latency_compensation=mode))
 
     def on_tick(k, t):
         if not controller.seeded:
             controller.tick(t, sim.reading.positions)
             controller.set_trajectory(t + START, times, positions, linear_velocities=velocities)
-    with ArmSimulation(panda, initial_positions=start, drive=DRIVE_PRESETS[preset],
+    with ArmSimulation(model, initial_positions=start, drive=drive,
                        urdf_directory=os.path.dirname(urdf)) as sim:
         record = run_lockstep(controller, sim, START + times[-1] + 0.1, on_tick=on_tick)
     lap = (record.times > START + times[-1] / 2) & (record.times < START + times[-1])
     return float(np.sqrt(np.mean(record.errors[lap] ** 2)))
+
+
+def panda_circle(preset: str, mode: str) -> float:
+    """The Franka Panda PyBullet ships, from mid-range (arm_sim's start): :func:`arm_circle`."""
+    urdf = os.path.join(pybullet_data.getDataPath(), 'franka_panda', 'panda.urdf')
+    limits = RobotModel.from_file(urdf).limits
+    return arm_circle(urdf, 0.5 * (limits.lower + limits.upper), DRIVE_PRESETS[preset], mode)
 
 
 def test_a_franka_panda_as_pybullet_ships_it_is_compensated_within_the_target():
@@ -208,7 +230,7 @@ def test_fixed_values_compensate_as_well_as_measured_ones():
 @pytest.mark.parametrize('preset, factor, period', [
     ('ur_like', 0.5, None), ('ur_like', 3.0, None), ('franka_like', 0.5, None),
     ('franka_like', 3.0, None),
-    # A 1 kHz controller ticked by the 500 Hz states closes 1 − (1 − g)² a tick.
+    # A 1 kHz controller ticked by the 500 Hz states closes 2g (all) a tick.
     ('ur_like', 0.5, 0.001), ('ur_like', 3.0, 0.001)])
 def test_stable_without_oscillation_from_half_to_three_times_the_presets(preset, factor, period):
     compensated = circle(preset, 'measured', factor, period=period)

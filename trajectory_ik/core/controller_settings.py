@@ -71,7 +71,7 @@ class ControllerSettings:
         '< 1 favours position', low=0.0, strict_low=True, high=1000.0)
     correction_gain: float = setting(
         0.5, "share of the virtual hand's distance to the reference closed each control "
-        'period (a tick planned for k periods closes 1 − (1 − x)^k; 1: dead-beat; < 1 '
+        'period (a tick planned for k periods closes min(k·x, 1); 1: dead-beat; < 1 '
         'tolerates late ticks)', low=0.0, strict_low=True, high=1.0)
     max_joint_acceleration: float = setting(
         20.0, 'largest change of the joint velocity targets [rad/s²]', low=0.0,

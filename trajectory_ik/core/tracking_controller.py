@@ -84,13 +84,16 @@ def _clamp_norm(vector: np.ndarray, largest: float) -> None:
 def correction_share(gain: float, periods: float) -> float:
     """The share of the virtual hand's distance closed by a tick planned for ``periods`` Δt.
 
-    ``gain`` (correction_gain) is the share one control period Δt closes, so the correction has
-    one time constant however often the ticks come: a 1 kHz controller ticked by a 500 Hz
-    drive's states closes 1 − (1 − g)² per tick, what two of its own periods would.
+    ``gain`` (correction_gain) is the share one control period Δt closes; a tick planned for k
+    periods closes k times that, up to all of it (k·g ≤ 1: a 1 kHz controller ticked by a
+    500 Hz drive's states closes 2g per tick). Each step falls short of its Δr by the share the
+    damping takes, and the hand trails a moving reference by that shortfall over the share
+    closed, so k·g keeps the trail a controller ticked at its own rate has. It had closed
+    1 − (1 − g)^k, what k of its periods close of a distance that stands still: 0.75 for 1.0
+    at the default, and the hand trailed 1.3× as far (PyBullet's KUKA iiwa on a circle, 0.25
+    against 0.19 µm).
     """
-    if periods == 1.0 or gain >= 1.0:
-        return gain
-    return -math.expm1(math.log1p(-gain) * periods)
+    return min(gain * periods, 1.0)
 
 
 class TrackingController:
