@@ -309,6 +309,35 @@ def test_the_encoder_step_is_the_smallest_change_seen(form):
 
 
 @pytest.mark.parametrize('form', FORMS)
+def test_a_joints_offset_is_closed_in_on_through_its_encoders_rounding(form):
+    """A joint 0.3 steps ahead of its virtual trajectory, read by a rounding encoder."""
+    function = kernel('encoder_offsets', form)
+    rng = np.random.default_rng(7)
+    resolution, truth = 1e-5, 0.3e-5
+    step, offset, out = np.array([resolution, 0.0]), np.zeros(2), np.empty(2)
+    theta = np.array([0.4, 0.4])
+    raw, kept = [], []
+    for _ in range(300):
+        theta = theta + rng.uniform(5.0, 25.0, 2) * resolution   # many steps a tick
+        q = np.array([np.round((theta[0] + truth) / resolution) * resolution,
+                      theta[1] + truth])                        # the second joint: exact
+        function(theta, q, step, offset, out)
+        raw.append(q[0] - theta[0] - truth)
+        kept.append(offset[0] - truth)
+        assert abs(offset[0] - (q[0] - theta[0])) <= 0.5 * resolution + 1e-12   # the reading's
+        assert out[0] == q[0] - offset[0]
+        assert out[1] == theta[1] and offset[1] == pytest.approx(truth)
+    # The reading alone is off by up to half a step (0.29 steps RMS); the kept offset closes in.
+    assert np.sqrt(np.mean(np.square(raw[100:]))) > 0.2 * resolution
+    assert np.max(np.abs(kept[100:])) < 0.03 * resolution
+    # A real jump of the offset (two steps) is followed within half a step at the next reading.
+    theta = theta + 12.0 * resolution
+    q0 = np.round((theta[0] + truth + 2.0 * resolution) / resolution) * resolution
+    function(theta, np.array([q0, theta[1]]), step, offset, out)
+    assert abs(offset[0] - (q0 - theta[0])) <= 0.5 * resolution + 1e-12
+
+
+@pytest.mark.parametrize('form', FORMS)
 def test_the_feedback_rests_within_an_encoder_step_only_while_the_arm_rests(form):
     function = kernel('rest_deadband', form)
     step = np.array([1e-5, 1e-5, 0.0])

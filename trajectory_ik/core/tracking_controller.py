@@ -35,6 +35,7 @@ from trajectory_ik.core.command_rate import CommandRate
 from trajectory_ik.core.controller_settings import ControllerSettings
 from trajectory_ik.core.differential_ik import pullback_where_lost
 from trajectory_ik.core.differential_ik import solve_step
+from trajectory_ik.core.kernels.tick import encoder_offsets
 from trajectory_ik.core.kernels.tick import encoder_steps
 from trajectory_ik.core.kernels.tick import hand_displacement
 from trajectory_ik.core.kernels.tick import joint_motion
@@ -165,10 +166,13 @@ class TrackingController:
         """Start the virtual trajectory at the measured angles ``q`` and hold the hand there."""
         self.theta = self.model.limits.clip(np.array(q, dtype=float))
         self.omega = np.zeros(self.model.dof)
-        # The encoders' steps, learnt from the measurements (the feedback's deadband at rest).
+        # The encoders' steps, learnt from the measurements (the feedback's deadband at rest),
+        # and each joint's offset from the virtual trajectory within them.
         self._last_measured = np.array(q, dtype=float)
         self._encoder_step = np.zeros(self.model.dof)
+        self._encoder_offset = np.zeros(self.model.dof)
         self._measured_at = np.empty(self.model.dof)
+        self._theta_seen = np.empty(self.model.dof)
         self._far = False   # the last tick's residual was past REACH_CHECK_M
         self.compensation.restart()
         if self.settings.rest_pose is None:
@@ -571,11 +575,15 @@ class TrackingController:
         if self.collision_avoidance is not None and \
                 self.collision_avoidance.releases_acceleration:
             acceleration = math.inf   # a collision ahead: stopping short comes first
-        # The feedback compares q with where the virtual trajectory was when q was measured;
-        # a joint at rest within an encoder step of it is taken as there.
-        measured_at = self._measured_at
-        rest_deadband(compensation.theta_at(stamp - lead, self.theta), q, self.omega,
-                      self.period, self._encoder_step, feedback_gain, measured_at)
+        # The feedback compares q with where the virtual trajectory was when q was measured,
+        # through each joint's offset from it, carried from tick to tick within what its
+        # encoder allows (θ_seen: the rounding taken out); a joint at rest within an encoder
+        # step of it is taken as there.
+        measured_at, theta_seen = self._measured_at, self._theta_seen
+        encoder_offsets(compensation.theta_at(stamp - lead, self.theta), q, self._encoder_step,
+                        self._encoder_offset, theta_seen)
+        rest_deadband(theta_seen, q, self.omega, self.period, self._encoder_step,
+                      feedback_gain, measured_at)
         # What both calls of joint_motion share: all but the step.
         motion = (self.omega, self.theta, q, limits.lower, limits.upper, limits.velocity,
                   self.period, acceleration, feedback_gain, reference.position - pose.translation,

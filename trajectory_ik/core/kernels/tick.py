@@ -98,6 +98,33 @@ def encoder_steps(q, last, step):
         last[k] = q[k]
 
 
+@compiled('void(float64[:], float64[:], float64[:], float64[:], float64[:])')
+def encoder_offsets(theta_measured, q, step, offset, out):
+    """θ_m for the joint feedback into ``out``: q less each joint's offset from θ_m, as known.
+
+    A rounding encoder says only that its joint is within half a ``step`` of the reading. Taken
+    at its word, the rounding (±half a step, near white while a joint moves many steps a
+    period) passed through the feedback into the commands: PyBullet's KUKA iiwa on a UR-like
+    drive tracked a circle at 2.04× the ideal arm's RMS, against 1.09× on exact encoders.
+    But a joint's offset from the virtual trajectory changes slowly: ``offset`` carries it from
+    tick to tick (in place), and each reading moves it only as far as it must, into
+    [q − step/2, q + step/2] − θ_m. Moved, it lands on the nearer edge, between where it was
+    and the truth, so it closes on the true offset as readings come; and it is never more than
+    half a step from the reading, so an offset that really jumps (a late tick in real time) is
+    followed at once. (Intersecting the readings' bounds over time had lagged the joints in
+    real time.) A joint with no step seen keeps its reading: offset q − θ_m, ``out`` θ_m.
+    The feedback K_q (out − q) is then −K_q·offset.
+    """
+    for k in range(q.shape[0]):
+        gap = q[k] - theta_measured[k]
+        if step[k] > 0.0:
+            half = 0.5 * step[k]
+            offset[k] = min(max(offset[k], gap - half), gap + half)
+        else:
+            offset[k] = gap
+        out[k] = q[k] - offset[k]
+
+
 @compiled('void(float64[:], float64[:], float64[:], float64, float64[:], float64, float64[:])')
 def rest_deadband(theta_measured, q, omega, dt, step, gain, out):
     """θ_m for the joint feedback ``gain`` (K_q) into ``out``: at rest, none within a step.
