@@ -338,6 +338,16 @@ def test_a_joints_offset_is_closed_in_on_through_its_encoders_rounding(form):
 
 
 @pytest.mark.parametrize('form', FORMS)
+def test_no_joints_offset_is_kept_further_from_its_reading_than_the_finest_step_allows(form):
+    """The second joint has only moved fast: its smallest change seen is 20 steps."""
+    function = kernel('encoder_offsets', form)
+    step, offset, out = np.array([1e-5, 2e-4]), np.zeros(2), np.empty(2)
+    theta, q = np.array([0.0, 0.0]), np.array([0.0, 8e-5])
+    function(theta, q, step, offset, out)
+    assert offset[1] == pytest.approx(8e-5 - 0.5e-5)   # not left at 0, within its 1e-4
+
+
+@pytest.mark.parametrize('form', FORMS)
 def test_the_feedback_rests_within_an_encoder_step_only_while_the_arm_rests(form):
     function = kernel('rest_deadband', form)
     step = np.array([1e-5, 1e-5, 0.0])

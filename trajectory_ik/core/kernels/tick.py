@@ -114,11 +114,20 @@ def encoder_offsets(theta_measured, q, step, offset, out):
     followed at once. (Intersecting the readings' bounds over time had lagged the joints in
     real time.) A joint with no step seen keeps its reading: offset q − θ_m, ``out`` θ_m.
     The feedback K_q (out − q) is then −K_q·offset.
+
+    A joint's step is the smallest change its readings have shown, too large while it has only
+    moved fast (several steps a reading), and then the offset would go uncorrected within it:
+    no step wider than the finest any joint has shown is taken (one too narrow only keeps the
+    offset nearer the reading).
     """
+    finest = math.inf
+    for k in range(q.shape[0]):
+        if step[k] > 0.0 and step[k] < finest:
+            finest = step[k]
     for k in range(q.shape[0]):
         gap = q[k] - theta_measured[k]
         if step[k] > 0.0:
-            half = 0.5 * step[k]
+            half = 0.5 * min(step[k], finest)
             offset[k] = min(max(offset[k], gap - half), gap + half)
         else:
             offset[k] = gap
