@@ -98,6 +98,16 @@ def encoder_steps(q, last, step):
         last[k] = q[k]
 
 
+@helper(inline=True)
+def _finest_step(step):
+    """The smallest encoder step any joint has shown [rad or m] (inf: none yet)."""
+    finest = math.inf
+    for k in range(step.shape[0]):
+        if step[k] > 0.0 and step[k] < finest:
+            finest = step[k]
+    return finest
+
+
 @compiled('void(float64[:], float64[:], float64[:], float64[:], float64[:])')
 def encoder_offsets(theta_measured, q, step, offset, out):
     """θ_m for the joint feedback into ``out``: q less each joint's offset from θ_m, as known.
@@ -120,10 +130,7 @@ def encoder_offsets(theta_measured, q, step, offset, out):
     no step wider than the finest any joint has shown is taken (one too narrow only keeps the
     offset nearer the reading).
     """
-    finest = math.inf
-    for k in range(q.shape[0]):
-        if step[k] > 0.0 and step[k] < finest:
-            finest = step[k]
+    finest = _finest_step(step)
     for k in range(q.shape[0]):
         gap = q[k] - theta_measured[k]
         if step[k] > 0.0:
@@ -153,10 +160,7 @@ def rest_deadband(theta_measured, q, omega, dt, step, gain, out):
     chasing the others' rounding, forty sign flips a second, for good.
     """
     n = q.shape[0]
-    finest = math.inf
-    for k in range(n):
-        if step[k] > 0.0 and step[k] < finest:
-            finest = step[k]
+    finest = _finest_step(step)
     resting = True
     for k in range(n):
         unit = step[k] if step[k] > 0.0 else finest
