@@ -192,7 +192,10 @@ def test_demo_recording_holds_the_run(demo_recording):
     since, until = log_times['/ik_controller/trajectory'][0], log_times['/joint_states'][-1]
     states, commands = (sum(since <= t <= until for t in log_times[topic]) for topic in (
         '/joint_states', '/forward_velocity_controller/commands'))
-    assert states > 7000 and abs(commands - states) <= 3, (states, commands)
+    first = {topic: min(t for t in log_times[topic] if t >= since) - since for topic in (
+        '/joint_states', '/forward_velocity_controller/commands')}
+    assert states > 7000 and abs(commands - states) <= 3, (states, commands, 'first after the '
+                                                           'trajectory [ns]', first)
     # Published together every tenth tick (reference_rate, 100 Hz), once the recorder has met
     # both (each topic is matched on its own): over the same span, a pair may straddle an end.
     errors, poses = (sum(since <= t <= until for t in log_times[topic]) for topic in (

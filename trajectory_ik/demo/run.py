@@ -57,6 +57,7 @@ from trajectory_ik.demo.motions import WRENCH_TOPIC
 from trajectory_ik.demo.recording import animation_topics
 
 JOINT_STATES = '/joint_states'
+COMMANDS = '/forward_velocity_controller/commands'
 #: How long a trajectory may take to be accepted [s of wall time].
 ACCEPT_TIMEOUT_S = 30.0
 ROBOTS = ('arm7', 'dual_arm')
@@ -224,11 +225,14 @@ def run_demo(options: DemoOptions) -> int:
                         if options.pliant else None)
             # Who must be listening before the trajectories go: to the paths, us and the
             # recorder (the view listens to them only while a browser is connected); to the
-            # joint states, the controller, the recorder and the view; to the pushes, arm_sim.
+            # joint states, the controller, the recorder and the view; to the commands, arm_sim
+            # and a full recording's recorder (met late, it records a run without its first
+            # commands); to the pushes, arm_sim.
             listeners = 1 + bool(recording)
             if not came_up(executor, processes + helpers, 30.0, lambda: (
                     client.answers(listeners)
                     and node.count_subscribers(JOINT_STATES) >= listeners + options.view
+                    and node.count_subscribers(COMMANDS) >= 1 + bool(options.record)
                     and (wrenches is None or wrenches.get_subscription_count() > 0))):
                 return 1
             if options.view:
