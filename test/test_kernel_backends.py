@@ -73,6 +73,20 @@ def test_a_missing_or_stale_module_is_not_loaded(tmp_path, monkeypatch):
     assert jit.source_hash() == jit.SOURCE_HASH   # the sources are what this process loaded
 
 
+def test_a_build_elsewhere_copies_the_in_place_module_built_from_the_same_sources(tmp_path):
+    """``setup.py build_ext`` (colcon) in a tree ``make venv`` built: no second compile."""
+    if not aot_built():
+        pytest.skip(f'no up-to-date ahead-of-time module in place ({jit.describe()})')
+    in_place = Path(jit.load_aot(jit.AOT_MODULE, jit.SOURCE_HASH)[0].__file__)
+    result = subprocess.run([sys.executable, '-m', 'trajectory_ik.core.kernels.aot_build',
+                             str(tmp_path)], cwd=ROOT, capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr[-3000:]
+    built = tmp_path / in_place.name
+    assert str(built) in result.stdout and built.read_bytes() == in_place.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [in_place.name]
+
+
 def test_a_kernel_missing_from_the_module_runs_as_plain_python():
     """A kernel module left out of KERNEL_MODULES warns, and still runs (as plain Python)."""
     if jit.BACKEND != 'aot':

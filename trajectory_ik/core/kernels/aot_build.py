@@ -6,7 +6,8 @@ compiles every ``@compiled`` function of :data:`.jit.KERNEL_MODULES` with its si
 one extension module, plus ``source_hash()``, the hash of the sources it was built from, so
 that :mod:`.jit` never loads a module built from other sources. The output directory defaults
 to this package's directory (an in-place build, as ``make venv`` does); ``setup.py`` passes its
-build directory. The module is written under a temporary name and renamed into place, so a
+build directory, where an in-place module built from the same sources is copied rather than
+compiled again. The module is written under a temporary name and renamed into place, so a
 process importing the package meanwhile sees either the old module or the new one.
 
 Needs Numba and a C compiler; exits with status 1 and one sentence where it cannot build (the
@@ -20,6 +21,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from typing import Optional
 import warnings
 
 PACKAGE = 'trajectory_ik.core.kernels'
@@ -51,6 +53,9 @@ def build(output_directory: str) -> str:
             self.error_model = 'numpy'
     pycc_compiler.Flags = Flags
 
+    reused = reuse_in_place(jit, output_directory)
+    if reused is not None:
+        return reused
     module_name = jit.AOT_MODULE.rsplit('.', 1)[-1]
     cc = CC(module_name, source_module=jit)
     for export, signature, function in jit.EXPORTS:
@@ -69,6 +74,28 @@ def build(output_directory: str) -> str:
         os.replace(os.path.join(scratch, cc.output_file), target)
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
+    return target
+
+
+def reuse_in_place(jit, output_directory: str) -> Optional[str]:
+    """The in-place module copied into ``output_directory``, if built from these sources.
+
+    ``make venv`` builds it next to the sources; a ``colcon build`` of the same tree then
+    copies it instead of compiling it again (20 s here, 80 s for a whole build on a loaded
+    machine). Returns the copy's path, or None (no such module, a stale one, or the in-place
+    build itself).
+    """
+    module, _ = jit.load_aot(jit.AOT_MODULE, jit.SOURCE_HASH)
+    if module is None:
+        return None
+    source = os.path.abspath(module.__file__)
+    target = os.path.join(os.path.abspath(output_directory), os.path.basename(source))
+    if target == source:
+        return None
+    os.makedirs(output_directory, exist_ok=True)
+    scratch = target + '.partial'
+    shutil.copy2(source, scratch)
+    os.replace(scratch, target)
     return target
 
 
