@@ -217,22 +217,26 @@ def test_let_go_within_reach_the_arm_rests_on_a_drive_whose_encoders_round(name,
     assert_at_rest(record, (t > 1.0) & (t <= 3.5))
 
 
-def test_at_a_joint_limit_the_arm_rests():
+@pytest.mark.parametrize('preset', [None, 'ur_like'])
+def test_at_a_joint_limit_the_arm_rests(preset):
     start = bundled.ready_pose('arm7', 7)
     model = arm7(('joint_a4', 1.4, 1.6))         # the elbow may hardly open
     hand = model.forward_kinematics(start).translation
-    record, held, back_end = rest_and_return(model, start, hand + [0.25, 0.0, 0.0])
+    record, held, back_end = rest_and_return(model, start, hand + [0.25, 0.0, 0.0],
+                                             drive=preset and DRIVE_PRESETS[preset])
     assert_rests_then_follows(record, held, back_end, hand)
     assert record.positions[held][:, 3].min() >= 1.4 - 1e-6
 
 
-def test_at_the_safety_distance_the_arm_rests():
+@pytest.mark.parametrize('preset', [None, 'ur_like'])
+def test_at_the_safety_distance_the_arm_rests(preset):
     model, start = arm7(), bundled.ready_pose('arm7', 7)
     hand = model.forward_kinematics(start).translation
     wall = Obstacle('box', (0.05, 0.6, 0.6), (hand[0] + 0.12, hand[1], hand[2]), id=1)
     avoidance = CollisionAvoidance(model, obstacles=[wall])
     record, held, back_end = rest_and_return(model, start, hand + [0.3, 0.0, 0.0],
-                                             avoidance=avoidance, obstacles=[wall])
+                                             avoidance=avoidance, obstacles=[wall],
+                                             drive=preset and DRIVE_PRESETS[preset])
     assert_rests_then_follows(record, held, back_end, hand)
 
 
