@@ -296,6 +296,26 @@ def test_the_command_rate_limiter_keeps_every_limit_and_reaches_what_is_wanted(f
     assert all(passed)   # the joint without a jerk limit gets what is wanted
 
 
+@pytest.mark.parametrize('form', ['compiled', 'python'])
+def test_where_the_rate_limits_cannot_all_be_kept_the_velocity_limit_is(form):
+    """Jerk limiting met at 20 rad/s² just below the velocity limit (switched on mid-motion).
+
+    Braking from there at 100 rad/s³ would overshoot the limit by 2 rad/s (a²/2j).
+    """
+    kernel = controller_kernels.limit_command_rate
+    function = kernel if form == 'compiled' else jit.python_form(kernel)
+    limit = np.array([1.75])
+    previous, acceleration = np.array([1.6]), np.array([20.0])
+    sent = []
+    for _ in range(200):
+        command = np.array([5.0])
+        function(command, previous, acceleration, 0.001, limit, 20.0, np.array([100.0]))
+        sent.append(command[0])
+    assert max(sent) <= limit[0] and sent[-1] == limit[0]   # held at the limit, not past it
+    assert acceleration[0] == 0.0
+    assert np.all(np.diff(sent) >= 0.0)                        # and got there without a dip
+
+
 @pytest.mark.parametrize('form', FORMS)
 def test_the_encoder_step_is_the_smallest_change_seen(form):
     function = kernel('encoder_steps', form)

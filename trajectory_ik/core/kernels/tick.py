@@ -292,8 +292,11 @@ def limit_command_rate(command, previous, acceleration, dt, velocity_limits,
     in place to this command's): the acceleration moves toward the one that reaches the wanted
     command with the acceleration back at zero, no faster than max_jerk·Δt a period, never past
     ±max_acceleration, and never so far that, braking at max_jerk from there, the velocity
-    would pass its limit. A joint whose max_jerk is not > 0 is left as it is (its acceleration
-    taken from the difference). A command that is not finite is taken as 0 wanted.
+    would pass its limit. Where no sequence keeps all three (the limiter switched on, or
+    max_acceleration lowered, while a joint accelerates toward its velocity limit: braking at
+    max_jerk would overshoot it), the velocity limit is kept. A joint whose max_jerk is not > 0
+    is left as it is (its acceleration taken from the difference). A command that is not finite
+    is taken as 0 wanted.
 
     Args:
         command: the wanted command [rad/s]; receives the limited one.
@@ -327,6 +330,9 @@ def limit_command_rate(command, previous, acceleration, dt, velocity_limits,
         least = jerk * dt - math.sqrt((jerk * dt) ** 2 + 2.0 * jerk * room_down)
         a = np.minimum(np.maximum(a, np.minimum(least, acceleration[k] + jerk * dt)),
                        np.maximum(most, acceleration[k] - jerk * dt))
-        acceleration[k] = a
-        previous[k] = previous[k] + a * dt
-        command[k] = previous[k]
+        # Where no sequence keeps all three (an acceleration taken over from the limiter off,
+        # or kept from a higher max_acceleration, toward the velocity limit), that one wins.
+        next_command = np.minimum(np.maximum(previous[k] + a * dt, -limit), limit)
+        acceleration[k] = (next_command - previous[k]) / dt
+        previous[k] = next_command
+        command[k] = next_command
