@@ -9,7 +9,9 @@ Sections (each measured in this one run, next to the baseline it is compared wit
    baseline) vs. pink (frame task + posture task, ``solve_ik``) vs. PyBullet's own
    ``calculateInverseKinematics`` (one iteration, a peer); and ours from θ and the target pose
    (``StepToward``: forward kinematics, the Jacobian and the step, what PyBullet's call
-   includes) beside PyBullet. Plus a check that ours gives the baseline's results.
+   includes) beside PyBullet. The same against the baseline with the arm straight (a
+   singularity, where an arm held out of reach stays and the fast path refuses: ours is then
+   the SVD form compiled). Plus a check that ours gives the baseline's results.
 2. ``controller_tick``: the controller tick (``TrackingController.tick``) and the node tick
    (everything the timer callback does, messages included), and the sustained rate at
    ``control_rate: 1000`` — in-process on the node's own timer, and as real processes
@@ -384,8 +386,36 @@ def bench_ik_step(model, quick: bool) -> dict:
             entry['ratios']['pink_over_ours'] = paired_ratio(times['pink'], times['ours'])
         result[f'{rows}d'] = entry
     pb.disconnect(client)
+    result['stretched'] = stretched_step(model, weights, ready, rounds, calls)
     result['identity'] = identity_check(model, 100 if quick else 3000)
     return result
+
+
+def stretched_step(model, weights, ready, rounds: int, calls: int) -> dict:
+    """The step at a singularity (the arm straight, as held out of reach), where the fast path
+    refuses: ours (the SVD form, compiled) against the same in NumPy [µs per call]."""
+    stretched = np.full(model.dof, 1e-4)   # arm7 at zero stands straight up
+    jacobian = model.jacobian(stretched)
+    # ε as a reference out of reach raises it (TrackingController._far_damping).
+    settings = IKSettings(epsilon=0.1, joint_weights=weights, rest_pose=ready,
+                          pullback_gain=1.0)
+    lower, upper = model.limits.lower, model.limits.upper
+    step = np.r_[1.5e-3, 0.0, 0.0, 0.0, 1e-3, 0.0]
+    out = {'settings': 'epsilon 0.1, joint weights, pullback, limits; joints all at 1e-4 rad'}
+    for rows in (3, 6):
+        args = (jacobian[:rows], step[:rows], stretched, 0.001, settings)
+        times = interleaved({
+            'ours': lambda i: solve_step(*args, lower=lower, upper=upper),
+            'baseline_numpy_svd': lambda i: differential_ik.reference_step(
+                *args, lower=lower, upper=upper)}, rounds, calls)
+        ours = solve_step(*args, lower=lower, upper=upper).delta_theta
+        baseline = differential_ik.reference_step(*args, lower=lower, upper=upper).delta_theta
+        out[f'{rows}d'] = {name: summary(t) for name, t in times.items()}
+        out[f'{rows}d']['baseline_over_ours'] = paired_ratio(times['baseline_numpy_svd'],
+                                                             times['ours'])
+        out[f'{rows}d']['max_relative_difference'] = float(
+            np.max(np.abs(ours - baseline)) / np.max(np.abs(baseline)))
+    return out
 
 
 def identity_check(model, count: int) -> dict:
@@ -847,6 +877,12 @@ def table(results: dict) -> str:
                 f"{fmt(e['ours_with_jacobian']['median'])} / {fmt(e['pybullet_cpp']['median'])}",
                 f"ours/PyBullet {fmt(r['ours_with_jacobian_over_pybullet'])}× (PyBullet C++: "
                 "FK + J + solve, one iteration)", '≤ 0.8× PyBullet')
+            st = ik['stretched'][d]
+            add(f'1. IK step {d.upper()} at a singularity (held out of reach)', 'median µs (ours)',
+                fmt(st['ours']['median']),
+                f"NumPy SVD {fmt(st['baseline_numpy_svd']['median'])} µs "
+                f"({fmt(st['baseline_over_ours'])}×), rel. diff of Δθ "
+                f"{st['max_relative_difference']:.1e}", '≥ 3× NumPy')
             i = ik['identity'][d]
             add(f'1. identical to baseline {d.upper()}', 'max / median rel. diff of Δθ',
                 f"{i['max_relative_difference']:.1e} / {i['median_relative_difference']:.1e}",

@@ -33,7 +33,7 @@ def arm7():
 def fast_path(request, monkeypatch):
     """Run a test on the kernels in use (AOT, JIT or Python) and on their plain-Python form."""
     if request.param == 'plain python':
-        for name in ('solve_fast', 'solve_toward'):
+        for name in ('solve_fast', 'solve_svd', 'solve_toward'):
             monkeypatch.setattr(ik_step, name, jit.python_form(getattr(ik_step, name)))
     return request.param
 
@@ -222,7 +222,8 @@ def assert_same_step(step, expected, tolerance=2e-11):
     assert np.max(np.abs(step.delta_theta - delta)) <= tolerance * size
     assert step.damping == pytest.approx(damping, rel=1e-11, abs=1e-15)
     assert step.smallest_singular_value == pytest.approx(sigma_min, rel=1e-12, abs=1e-15)
-    assert step.manipulability == pytest.approx(manipulability, rel=1e-12, abs=1e-18)
+    # (abs: a rank-deficient JD's w is its rounding-level σ_min, ~1e-17, times the rest)
+    assert step.manipulability == pytest.approx(manipulability, rel=1e-12, abs=1e-16)
     assert step.locked_joints == locked
 
 

@@ -32,6 +32,7 @@ prismatic joints); Δt in seconds; k_pb in 1/s.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import fields
 import enum
 import math
 from typing import Optional
@@ -41,8 +42,9 @@ import pinocchio as pin
 
 from trajectory_ik.core.kernels import ik_step as kernels
 
-# Singular values below this (relative to 1) count as zero for the null-space projector.
-RANK_TOLERANCE = 1e-9
+# Singular values below this (relative to max(1, σ_max)) count as zero for the null-space
+# projector (the compiled SVD form's too).
+RANK_TOLERANCE = kernels.RANK_TOLERANCE
 
 
 class DampingMode(str, enum.Enum):
@@ -76,6 +78,20 @@ class IKSettings:
     joint_weights: Optional[np.ndarray] = None
     rest_pose: Optional[np.ndarray] = None
     pullback_gain: float = 0.0
+
+    @classmethod
+    def of(cls, settings, **changes) -> 'IKSettings':
+        """The step's fields of any ``settings`` that have them, with ``changes``.
+
+        A few microseconds, where ``dataclasses.replace`` of a whole ControllerSettings (which
+        checks every field) took forty: a tick out of reach raises ε each tick.
+        """
+        values = {name: getattr(settings, name) for name in _IK_FIELDS}
+        values.update(changes)
+        return cls(**values)
+
+
+_IK_FIELDS = tuple(field.name for field in fields(IKSettings))
 
 
 class IKStep:
@@ -334,6 +350,8 @@ def _settings_arguments(dt, settings, lower, upper) -> Optional[tuple]:
 
 
 _SOLVED = kernels.SOLVED
+# Plain Python, the Jacobi SVD is slower than NumPy's: the reference form is taken instead.
+_SVD_COMPILED = kernels.solve_svd.py_func is not kernels.solve_svd
 
 
 def _locked(out: np.ndarray) -> list:
@@ -370,6 +388,13 @@ def solve_step(jacobian: np.ndarray, delta_r: np.ndarray, theta: np.ndarray, dt:
         status, damping = kernels.solve_fast(jacobian, delta_r, theta, *arguments, out)
         if status >= 0:
             return IKStep(out[0], damping, [] if status == _SOLVED else _locked(out), out)
+        if status == kernels.REFUSED and _SVD_COMPILED:   # near a singularity: the SVD form
+            status, damping, sigma_min, manipulability = kernels.solve_svd(
+                jacobian, delta_r, theta, *arguments, out)
+            if status >= 0:
+                step = IKStep(out[0], damping, [] if status == _SOLVED else _locked(out), None)
+                step._sigma_min, step._manipulability = sigma_min, manipulability
+                return step
     return reference_step(jacobian, delta_r, theta, dt, settings, lower=lower, upper=upper)
 
 

@@ -33,6 +33,7 @@ import pinocchio as pin
 
 from trajectory_ik.core.command_rate import CommandRate
 from trajectory_ik.core.controller_settings import ControllerSettings
+from trajectory_ik.core.differential_ik import IKSettings
 from trajectory_ik.core.differential_ik import pullback_where_lost
 from trajectory_ik.core.differential_ik import solve_step
 from trajectory_ik.core.kernels.tick import encoder_offsets
@@ -364,18 +365,17 @@ class TrackingController:
             task_jacobian[3:] *= s.orientation_weight
             delta_r[3:] *= s.orientation_weight
         lower, upper = self._step_bounds(s)
-        if self._far:
-            s = self._far_damping(s, delta_r)
         # The settings are the IK step's too: it reads its own (IKSettings') fields by name.
-        ik = solve_step(task_jacobian, delta_r, self.theta, self.period, s, lower=lower,
-                        upper=upper)
+        step_settings = self._far_damping(s, delta_r) if self._far else s
+        ik = solve_step(task_jacobian, delta_r, self.theta, self.period, step_settings,
+                        lower=lower, upper=upper)
         if self._far and not reference.resting:   # held at rest, the arm rests in any case
-            self._pull_off_singularity(ik, task_jacobian, s, lower, upper)
+            self._pull_off_singularity(ik, task_jacobian, step_settings, lower, upper)
         if self.collision_avoidance is not None:
             # No pair near: the same step object back. Else a step no closer than allowed.
             ik = self.collision_avoidance.constrain(
-                ik, task_jacobian, delta_r, self.theta, self.period, s, lower, upper,
-                self.omega, s.max_joint_acceleration)
+                ik, task_jacobian, delta_r, self.theta, self.period, step_settings, lower,
+                upper, self.omega, s.max_joint_acceleration)
         return ik, step_shortfall(delta_r, jacobian, ik.delta_theta)
 
     def _pull_off_singularity(self, ik, task_jacobian: np.ndarray, s: ControllerSettings,
@@ -393,8 +393,8 @@ class TrackingController:
         if pull is not None:
             ik.delta_theta = np.clip(self.theta + ik.delta_theta + pull, lower, upper) - self.theta
 
-    def _far_damping(self, s: ControllerSettings, delta_r: np.ndarray) -> ControllerSettings:
-        """``s`` with ε raised to √(FAR_DAMPING · reach · |Δr|) [m] where that is larger.
+    def _far_damping(self, s: ControllerSettings, delta_r: np.ndarray) -> IKSettings:
+        """The step's settings of ``s``, ε raised to √(FAR_DAMPING · reach · |Δr|) [m] if larger.
 
         A far reference is closed at up to max_hand_speed (1.5 mm a tick at 1 kHz), and near a
         singularity the damped step then has a local gain of about ℓ·|Δr|/λ² a tick (ℓ: the
@@ -404,7 +404,7 @@ class TrackingController:
         tracked closely (Δr a tenth of a millimetre a tick) keeps ε.
         """
         wanted = math.sqrt(FAR_DAMPING * self.model.reach * float(np.linalg.norm(delta_r[:3])))
-        return replace(s, epsilon=wanted) if wanted > s.epsilon else s
+        return IKSettings.of(s, epsilon=wanted) if wanted > s.epsilon else s
 
     def _step_bounds(self, s: ControllerSettings) -> tuple:
         """Return how far each joint may go this tick, as (lower, upper) positions.

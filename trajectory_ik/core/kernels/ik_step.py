@@ -13,8 +13,10 @@ so a step needs one m×m Cholesky factorisation per matrix and no SVD. It is tak
 can vouch for the result: G (or G + λ²I) positive definite with a condition number provably
 below :data:`FAST_CONDITION_LIMIT` (κ ≤ tr G · tr G⁻¹), which keeps it within about 1e-12 of
 the SVD form; elsewhere (near singularities, rank-deficient Jacobians, ε = 0 there) it refuses
-and the caller takes the SVD form. Joints the step would carry past a position limit are
-locked at it and the step solved again without them (Springhead's clamp-and-resolve).
+and the caller takes the SVD form: :func:`solve_svd`, the reference form's formulas on a
+one-sided Jacobi SVD (an arm held out of reach is there every tick). Joints the step would
+carry past a position limit are locked at it and the step solved again without them
+(Springhead's clamp-and-resolve).
 
 :func:`solve_fast` takes the Jacobian; :func:`solve_toward` computes it with the pose from θ
 (:mod:`.chain`) and takes Δr = (target − hand position, log(R* Rᵀ)), one iteration of an IK
@@ -49,6 +51,16 @@ MAX_ROWS = 6
 CONSTANT, MANIPULABILITY, SINGULAR_VALUE = 0, 1, 2
 # Below this rotation angle [rad], log(R) comes from its series.
 SMALL_ANGLE = 1e-6
+# The SVD form (solve_svd): singular values below this (relative to max(1, σ_max)) count as
+# zero for the null-space projector, as in differential_ik; columns whose cosine is below
+# JACOBI_TOLERANCE count as orthogonal, and columns shorter than JACOBI_NEGLIGIBLE of the
+# whole as rounding; at most JACOBI_SWEEPS sweeps (a few are needed).
+RANK_TOLERANCE = 1e-9
+JACOBI_TOLERANCE = 1e-15
+JACOBI_NEGLIGIBLE = 1e-20
+JACOBI_SWEEPS = 30
+# solve_svd takes a step only where λ or σ_min is at least σ_max over this.
+SVD_CONDITION_LIMIT = 1e8
 
 
 @helper(inline=True)
@@ -356,3 +368,209 @@ def solve_toward(chain, theta, position, rotation, joints, settings, out):
         _rotation_error(rotation, pose, delta_r[3:])
     return _solve(jacobian[:rows], delta_r[:rows], theta, weights, rest, settings[0],
                   int(settings[1]), settings[2], settings[3], lower, upper, out)
+
+
+# -- where the fast path refuses: the SVD form, by one-sided Jacobi ---------------------------
+
+@helper
+def _jacobi_svd(a, v, sigma):
+    """JD = U Σ Vᵀ by one-sided Jacobi, from ``a`` = JD (m×n), in place.
+
+    The columns of ``a`` are turned, two at a time, until they are orthogonal: then column i
+    is σ_i u_i (n − m of them about zero when n > m), ``v`` (n×n) holds the same turns applied
+    to I (column i: v_i, a right singular vector) and ``sigma`` (n) the column norms σ_i,
+    unsorted. V is a product of rotations, so orthogonal to rounding however small a σ_i: the
+    null-space projector needs its v_i exactly where σ_i is small (a singularity), and a
+    v_i = (JD)ᵀ u_i / σ_i would have lost κ(JD) of its digits there.
+    """
+    m, n = a.shape
+    total = 0.0
+    for i in range(n):
+        for j in range(n):
+            v[i, j] = 1.0 if i == j else 0.0
+        for k in range(m):
+            total += a[k, i] * a[k, i]
+    # A column this short is rounding (JD's n − m null columns): turning it would never end.
+    negligible = JACOBI_NEGLIGIBLE * JACOBI_NEGLIGIBLE * total
+    for _ in range(JACOBI_SWEEPS):
+        turned = False
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                alpha = 0.0
+                beta = 0.0
+                gamma = 0.0
+                for k in range(m):
+                    alpha += a[k, p] * a[k, p]
+                    beta += a[k, q] * a[k, q]
+                    gamma += a[k, p] * a[k, q]
+                if (not abs(gamma) > JACOBI_TOLERANCE * math.sqrt(alpha * beta)
+                        or not min(alpha, beta) > negligible):
+                    continue
+                turned = True
+                difference = beta - alpha
+                if abs(difference) > 1e150 * abs(gamma):   # ζ² would overflow: t ≈ 1/(2ζ)
+                    t = gamma / difference
+                else:
+                    zeta = difference / (2.0 * gamma)
+                    t = math.copysign(1.0, zeta) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                s = c * t
+                for k in range(m):
+                    x = a[k, p]
+                    y = a[k, q]
+                    a[k, p] = c * x - s * y
+                    a[k, q] = s * x + c * y
+                for k in range(n):
+                    x = v[k, p]
+                    y = v[k, q]
+                    v[k, p] = c * x - s * y
+                    v[k, q] = s * x + c * y
+        if not turned:
+            break
+    for i in range(n):
+        total = 0.0
+        for k in range(m):
+            total += a[k, i] * a[k, i]
+        sigma[i] = math.sqrt(total)
+
+
+@helper
+def _svd_solve(jacobian, r, scale, pull, mode, epsilon, threshold, a, v, sigma, order, y):
+    """The weighted, damped step with pullback, as the reference form's ``solve_weighted``.
+
+    D = ``scale`` (0: locked), the pull p in joint space; fills ``y`` with Δθ and returns
+    ``(λ, σ_min, w, posed)`` of JD, ``posed`` False where neither λ nor σ_min is above
+    σ_max / :data:`SVD_CONDITION_LIMIT`. Scratch: ``a`` (m×n), ``v`` (n×n), ``sigma`` and
+    ``order`` (n).
+    """
+    m, n = jacobian.shape
+    for i in range(m):
+        for k in range(n):
+            a[i, k] = jacobian[i, k] * scale[k]
+    _jacobi_svd(a, v, sigma)
+    # σ largest first (a selection sort of n ≤ a dozen); the first min(m, n) are JD's.
+    for i in range(n):
+        order[i] = i
+    for i in range(n):
+        best = i
+        for j in range(i + 1, n):
+            if sigma[order[j]] > sigma[order[best]]:
+                best = j
+        order[i], order[best] = order[best], order[i]
+    count = min(m, n)
+    largest = sigma[order[0]]
+    smallest = sigma[order[count - 1]]
+    w = 1.0
+    for i in range(count):
+        w *= sigma[order[i]]
+    if mode == CONSTANT or threshold <= 0.0:
+        damping = epsilon
+    elif mode == MANIPULABILITY:
+        damping = epsilon * (1.0 - w / threshold) if w < threshold else 0.0
+    elif smallest >= threshold:
+        damping = 0.0
+    else:
+        damping = epsilon * math.sqrt(1.0 - (smallest / threshold) ** 2)
+    # In D⁻¹ units: Σ v_i (a_iᵀ Δr)/(σ_i² + λ²) (a_i = σ_i u_i), plus the pull less its part
+    # in the row space (the v_i with σ_i above the rank tolerance).
+    for k in range(n):
+        y[k] = pull[k] / scale[k] if scale[k] > 0.0 else 0.0
+    rank_floor = RANK_TOLERANCE * max(1.0, largest)
+    for j in range(count):
+        i = order[j]
+        if sigma[i] > rank_floor:
+            along = 0.0
+            for k in range(n):
+                along += v[k, i] * y[k]
+            for k in range(n):
+                y[k] -= along * v[k, i]
+    for j in range(count):
+        i = order[j]
+        denominator = sigma[i] * sigma[i] + damping * damping
+        if not denominator > 0.0:
+            continue
+        along = 0.0
+        for row in range(m):
+            along += a[row, i] * r[row]
+        along /= denominator
+        for k in range(n):
+            y[k] += along * v[k, i]
+    for k in range(n):
+        y[k] *= scale[k]
+    # Undamped at a singularity, Δθ is rounding over σ_min: the caller is told to take the
+    # reference form, whose rounding it has always had there.
+    posed = max(damping, smallest) * SVD_CONDITION_LIMIT >= largest
+    return damping, smallest, w, posed
+
+
+@compiled('Tuple((int64, float64, float64, float64))(float64[:, :], float64[:], float64[:], '
+          + _STEP_ARGUMENTS + ')')
+def solve_svd(jacobian, delta_r, theta, weights, rest, kdt, mode, epsilon, threshold, lower,
+              upper, out):
+    """The step of :func:`solve_fast` by the SVD form, where that refuses (a singularity).
+
+    The arguments are :func:`solve_fast`'s; fills Δθ (row 0 of ``out``) and 1.0 for each
+    locked joint (row m + 1), and returns ``(status, λ, σ_min, w)``: the diagnostics of JD
+    come with it. The same step as
+    :func:`~trajectory_ik.core.differential_ik.reference_step` (to about 1e-12), without
+    NumPy's SVD and the Python around it: out of reach, where the fast path refuses every
+    tick, that was half the tick. Non-finite inputs: :data:`INVALID` (the reference form
+    says what is wrong); undamped at a singularity: :data:`REFUSED`.
+    """
+    m, n = jacobian.shape
+    if not _shapes_fit(m, n, theta, weights, rest, lower, upper, out) or delta_r.shape[0] != m:
+        return INVALID, 0.0, 0.0, 0.0
+    for i in range(m):
+        if not math.isfinite(delta_r[i]):
+            return INVALID, 0.0, 0.0, 0.0
+        for k in range(n):
+            if not math.isfinite(jacobian[i, k]):
+                return INVALID, 0.0, 0.0, 0.0
+    use_pull = rest.shape[0] > 0
+    joints = np.empty((4, n))
+    scale = joints[0]
+    pull = joints[1]
+    stop = joints[2]
+    delta = out[0]
+    locked = out[m + 1]
+    for k in range(n):
+        scale[k] = 1.0 / math.sqrt(weights[k]) if weights.shape[0] > 0 else 1.0
+        pull[k] = kdt * (rest[k] - theta[k]) if use_pull else 0.0
+        locked[k] = 0.0
+    a = np.empty((m, n))
+    v = np.empty((n, n))
+    sigma = np.empty(n)
+    order = np.empty(n, dtype=np.int64)
+    damping, smallest, w, posed = _svd_solve(jacobian, delta_r, scale, pull, mode, epsilon,
+                                             threshold, a, v, sigma, order, delta)
+    if not posed:
+        return REFUSED, 0.0, 0.0, 0.0
+    any_outside = False
+    if lower.shape[0] > 0:
+        for k in range(n):
+            target = theta[k] + delta[k]
+            if target < lower[k] or target > upper[k]:
+                locked[k] = 1.0
+                any_outside = True
+    if not any_outside:
+        return SOLVED, damping, smallest, w
+    # Clamp-and-resolve, as the fast path: the locked joints just to their limit, the others
+    # make up the rest of Δr.
+    remaining = np.empty(m)
+    for k in range(n):
+        stop[k] = 0.0
+        if locked[k] != 0.0:
+            stop[k] = min(max(theta[k] + delta[k], lower[k]), upper[k]) - theta[k]
+            scale[k] = 0.0
+    for i in range(m):
+        total = 0.0
+        for k in range(n):
+            total += jacobian[i, k] * stop[k]
+        remaining[i] = delta_r[i] - total
+    damping, smallest, w, posed = _svd_solve(jacobian, remaining, scale, pull, mode, epsilon,
+                                             threshold, a, v, sigma, order, delta)
+    if not posed:
+        return REFUSED, 0.0, 0.0, 0.0
+    for k in range(n):
+        delta[k] = min(max(theta[k] + (delta[k] + stop[k]), lower[k]), upper[k]) - theta[k]
+    return SOLVED_LOCKED, damping, smallest, w
