@@ -213,6 +213,37 @@ def _shapes_fit(m, n, theta, weights, rest, lower, upper, out):
                 or out.shape[1] != n)
 
 
+@helper(inline=True)
+def _lock_outside(theta, delta, lower, upper, locked):
+    """Mark in ``locked`` (1.0) each joint θ + Δθ carries past a limit; whether any."""
+    any_outside = False
+    for k in range(theta.shape[0]):
+        target = theta[k] + delta[k]
+        if target < lower[k] or target > upper[k]:
+            locked[k] = 1.0
+            any_outside = True
+    return any_outside
+
+
+@helper(inline=True)
+def _stop_at_limits(jacobian, delta_r, theta, delta, lower, upper, locked, stop, remaining):
+    """The first half of Springhead's clamp-and-resolve, into ``stop`` and ``remaining``.
+
+    Each locked joint's step just to its limit (0 for the others), and the Δr the others must
+    make.
+    """
+    m, n = jacobian.shape
+    for k in range(n):
+        stop[k] = 0.0
+        if locked[k] != 0.0:
+            stop[k] = min(max(theta[k] + delta[k], lower[k]), upper[k]) - theta[k]
+    for i in range(m):
+        total = 0.0
+        for k in range(n):
+            total += jacobian[i, k] * stop[k]
+        remaining[i] = delta_r[i] - total
+
+
 @helper
 def _solve(jacobian, delta_r, theta, weights, rest, kdt, mode, epsilon, threshold, lower, upper,
            out):
@@ -240,30 +271,15 @@ def _solve(jacobian, delta_r, theta, weights, rest, kdt, mode, epsilon, threshol
     if not ok:
         return REFUSED, 0.0
     _delta(jw, x, offset, use_pull, kdt, delta)
-    any_outside = False
-    if use_limits:
-        for k in range(n):
-            target = theta[k] + delta[k]
-            if target < lower[k] or target > upper[k]:
-                locked[k] = 1.0
-                any_outside = True
-    if not any_outside:
+    if not (use_limits and _lock_outside(theta, delta, lower, upper, locked)):
         return SOLVED, damping
-    # Springhead's clamp-and-resolve: lock the joints that would cross a limit just at it, and
-    # let the others make up the rest of Δr.
     stop = joints[1]
+    remaining = vectors[5]
+    _stop_at_limits(jacobian, delta_r, theta, delta, lower, upper, locked, stop, remaining)
     for k in range(n):
-        stop[k] = 0.0
         if locked[k] != 0.0:
-            stop[k] = min(max(theta[k] + delta[k], lower[k]), upper[k]) - theta[k]
             w_inv[k] = 0.0
             offset[k] = 0.0
-    remaining = vectors[5]
-    for i in range(m):
-        total = 0.0
-        for k in range(n):
-            total += jacobian[i, k] * stop[k]
-        remaining[i] = delta_r[i] - total
     ok, damping = _coefficients(jacobian, remaining, w_inv, offset, use_pull, kdt, rule,
                                 epsilon, threshold, jw, x, matrices, vectors)
     if not ok:
@@ -545,28 +561,13 @@ def solve_svd(jacobian, delta_r, theta, weights, rest, kdt, mode, epsilon, thres
                                              threshold, a, v, sigma, order, delta)
     if not posed:
         return REFUSED, 0.0, 0.0, 0.0
-    any_outside = False
-    if lower.shape[0] > 0:
-        for k in range(n):
-            target = theta[k] + delta[k]
-            if target < lower[k] or target > upper[k]:
-                locked[k] = 1.0
-                any_outside = True
-    if not any_outside:
+    if not (lower.shape[0] > 0 and _lock_outside(theta, delta, lower, upper, locked)):
         return SOLVED, damping, smallest, w
-    # Clamp-and-resolve, as the fast path: the locked joints just to their limit, the others
-    # make up the rest of Δr.
     remaining = np.empty(m)
+    _stop_at_limits(jacobian, delta_r, theta, delta, lower, upper, locked, stop, remaining)
     for k in range(n):
-        stop[k] = 0.0
         if locked[k] != 0.0:
-            stop[k] = min(max(theta[k] + delta[k], lower[k]), upper[k]) - theta[k]
             scale[k] = 0.0
-    for i in range(m):
-        total = 0.0
-        for k in range(n):
-            total += jacobian[i, k] * stop[k]
-        remaining[i] = delta_r[i] - total
     damping, smallest, w, posed = _svd_solve(jacobian, remaining, scale, pull, mode, epsilon,
                                              threshold, a, v, sigma, order, delta)
     if not posed:
