@@ -105,9 +105,13 @@ def rest_and_return(model, start, far, avoidance=None, obstacles=(), drive=None,
 
 def assert_at_rest(record, during):
     """The joints travel under 0.01 rad in all ``during``, and no command changes sign."""
-    travel = np.abs(np.diff(record.positions[during], axis=0)).sum(axis=0)
+    assert_still(record.positions[during], record.commands[during])
+
+
+def assert_still(positions, commands):
+    """Over these rows of joint positions and commands: under 0.01 rad of travel, no flip."""
+    travel = np.abs(np.diff(positions, axis=0)).sum(axis=0)
     assert travel.max() < 0.01, travel
-    commands = record.commands[during]
     signs = np.sign(np.where(np.abs(commands) > 1e-9, commands, 0.0))
     flips = np.sum((signs[1:] * signs[:-1]) < 0, axis=0)
     assert flips.max() == 0, flips
@@ -238,6 +242,36 @@ def test_at_the_safety_distance_the_arm_rests(preset):
                                              avoidance=avoidance, obstacles=[wall],
                                              drive=preset and DRIVE_PRESETS[preset])
     assert_rests_then_follows(record, held, back_end, hand)
+
+
+def test_held_out_of_reach_on_a_busy_machines_timer_the_arm_rests():
+    """Ticks 0.8–1.6 ms apart (seeded), as a loaded machine's 1 kHz timer fires them.
+
+    Their median, about 1.2 ms, is no rate to plan for: planned for, each fit's new median
+    changed the plan, and the resting arm moved again (0.0085 rad, 3 sign flips in the held
+    second). The physics steps every 0.25 ms so that the ticks can fall between its steps.
+    """
+    model, start = arm7(), bundled.ready_pose('arm7', 7)
+    far = beyond_reach(model, start, 0.35)
+    rng = np.random.default_rng(1)
+    controller = TrackingController(model, 0.001)
+    commands, positions = [], []
+    with ArmSimulation(model, initial_positions=start, time_step=0.00025) as sim:
+        command, due = np.zeros(model.dof), 0.0
+        for k in range(32000):
+            t = sim.time
+            if not controller.seeded:
+                controller.tick(t, sim.reading.positions)
+                controller.set_target_pose(t, far)
+                due = t + 0.001
+            elif t >= due - 1e-9:
+                command = controller.tick(t, sim.reading.positions).command
+                due = t + (rng.uniform(0.0008, 0.0016) if t > 3.0 else 0.001)
+            sim.step(command)
+            commands.append(command.copy())
+            positions.append(sim.joint_state()[0])
+    held = slice(28000, None)   # the last second
+    assert_still(np.array(positions[held]), np.array(commands[held]))
 
 
 def jog_out_and_back(model, start, speed, drive=None):

@@ -273,3 +273,25 @@ def test_a_lag_far_shorter_than_the_period_feeds_nothing_forward():
     assert compensation.lag_gain() == 0.0
     compensation.lag = 0.002
     assert compensation.lag_gain() == pytest.approx(1.0 / (math.e - 1.0))
+
+
+@pytest.mark.parametrize('intervals_ms, planned_ms', [
+    ((1.0,), 1.0),            # its own rate
+    ((2.0,), 2.0),            # ticked by a 500 Hz drive's states
+    ((1.0, 2.0, 2.0, 2.0), 2.0),   # on a /clock, most ticks a period late
+    ((3.0,), 3.0),
+    (None, 1.0),              # a busy machine's timer: 0.9–1.35 ms, a median of about 1.12
+])
+def test_a_command_is_planned_for_whole_periods_and_jitter_is_not_a_rate(intervals_ms,
+                                                                         planned_ms):
+    compensation = LoopCompensation(7, 0.001)
+    rng = np.random.default_rng(3)
+    t = 0.0
+    for k in range(400):   # two batches of the response's fit
+        compensation.response.sent(t, np.zeros(7))
+        t += (rng.uniform(0.9e-3, 1.35e-3) if intervals_ms is None
+              else intervals_ms[k % len(intervals_ms)] * 1e-3)
+    assert compensation.response.tick_period is not None
+    if intervals_ms is None:
+        assert compensation.response.tick_period > 1.1e-3   # what was planned for before
+    assert compensation.held_for() == pytest.approx(planned_ms * 1e-3, rel=1e-9)
