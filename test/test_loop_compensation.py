@@ -279,11 +279,12 @@ def test_a_lag_far_shorter_than_the_period_feeds_nothing_forward():
     ((1.0,), 1.0),            # its own rate
     ((2.0,), 2.0),            # ticked by a 500 Hz drive's states
     ((1.0, 2.0, 2.0, 2.0), 2.0),   # on a /clock, most ticks a period late
-    ((3.0,), 3.0),
+    ((3.3,), 3.3),            # a 300 Hz drive
+    ((0.5,), 0.5),            # ticked faster than its rate
     (None, 1.0),              # a busy machine's timer: 0.9–1.35 ms, a median of about 1.12
 ])
-def test_a_command_is_planned_for_whole_periods_and_jitter_is_not_a_rate(intervals_ms,
-                                                                         planned_ms):
+def test_a_command_is_planned_for_the_time_between_ticks_and_jitter_is_not_a_rate(
+        intervals_ms, planned_ms):
     compensation = LoopCompensation(7, 0.001)
     rng = np.random.default_rng(3)
     t = 0.0

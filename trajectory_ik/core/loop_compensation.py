@@ -57,8 +57,10 @@ HISTORY_S = 0.25
 #: commands zero when joint states go stale; the simulator holds after command_timeout), and
 #: no command is planned to be held for longer.
 MAX_ELAPSED_PERIODS = 20.0
-#: A measured time between ticks within this share of Δt of k·Δt is k·Δt; elsewhere Δt.
+#: A measured time between ticks less than this share of Δt below Δt is Δt (rounding) ...
 PERIOD_TOLERANCE = 0.1
+#: ... and less than this share above it too (a busy timer's jitter: medians of 1.12 ms).
+JITTER_SHARE = 0.5
 #: The ways a compensation can be set (``latency_compensation``).
 MODES = ('measured', 'fixed', 'none')
 
@@ -148,21 +150,21 @@ class LoopCompensation:
                         0.0)
 
     def held_for(self) -> float:
-        """How long a command is held [s]: k·Δt where the ticks come k periods apart, else Δt.
+        """How long a command is held [s]: the measured time between ticks, or Δt near it.
 
-        Ticked by a drive's states they come a whole number of periods apart (2 ms for a UR's
-        500 Hz with Δt 1 ms; on a /clock, a tick skipped); a median between two such (1.12 ms
-        on a busy machine's timer) is jitter, not a rate: planned for, each batch's plan changed
+        Near it: from :data:`PERIOD_TOLERANCE` below Δt to :data:`JITTER_SHARE` above. Ticked
+        by a drive's states, or by a /clock with ticks skipped, the ticks come whole periods
+        apart (2 ms for a UR's 500 Hz with Δt 1 ms); a busy machine's timer scatters them late,
+        and a median of 1.12 ms is jitter, not a rate: planned for, each batch's plan changed
         with it, and an arm resting out of reach moved again each time (0.13 rad/s, 3 sign flips
         in a held second, in real time).
         """
         measured = self.response.tick_period
-        if measured is None:
-            return self.dt
-        periods = min(round(measured / self.dt), MAX_ELAPSED_PERIODS)
-        if periods < 2 or abs(measured - periods * self.dt) > PERIOD_TOLERANCE * self.dt:
-            return self.dt
-        return periods * self.dt
+        dt = self.dt
+        if measured is None or (1.0 - PERIOD_TOLERANCE) * dt <= measured < (
+                1.0 + JITTER_SHARE) * dt:
+            return dt
+        return min(measured, MAX_ELAPSED_PERIODS * dt)
 
     def restart(self) -> None:
         """The virtual trajectory starts afresh (a resync): forget its past and the commands'."""
