@@ -378,7 +378,7 @@ class TrackingController:
                 upper, self.omega, s.max_joint_acceleration)
         return ik, step_shortfall(delta_r, jacobian, ik.delta_theta)
 
-    def _pull_off_singularity(self, ik, task_jacobian: np.ndarray, s: ControllerSettings,
+    def _pull_off_singularity(self, ik, task_jacobian: np.ndarray, s: IKSettings,
                               lower: np.ndarray, upper: np.ndarray) -> None:
         """Add to ``ik``'s step the pullback where the damping has all but lost the task.
 

@@ -55,9 +55,11 @@ from trajectory_ik.demo.motions import push_deviations
 from trajectory_ik.demo.motions import shape_path
 from trajectory_ik.demo.motions import WRENCH_TOPIC
 from trajectory_ik.demo.recording import animation_topics
+from trajectory_ik.ros.names import COMMAND_TOPIC
+from trajectory_ik.ros.names import JOINT_STATES_TOPIC
 
-JOINT_STATES = '/joint_states'
-COMMANDS = '/forward_velocity_controller/commands'
+JOINT_STATES = '/' + JOINT_STATES_TOPIC
+COMMANDS = '/' + COMMAND_TOPIC
 #: How long a trajectory may take to be accepted [s of wall time].
 ACCEPT_TIMEOUT_S = 30.0
 ROBOTS = ('arm7', 'dual_arm')

@@ -37,6 +37,9 @@ def build(output_directory: str) -> str:
     if jit.BACKEND != 'build':
         raise RuntimeError('aot_build.build needs TRAJECTORY_IK_JIT=build before the kernels '
                            'are imported')
+    reused = reuse_in_place(jit, output_directory)   # before the kernels' helpers compile
+    if reused is not None:
+        return reused
     for name in jit.KERNEL_MODULES:
         importlib.import_module(f'{PACKAGE}.{name}')
     with warnings.catch_warnings():
@@ -53,9 +56,6 @@ def build(output_directory: str) -> str:
             self.error_model = 'numpy'
     pycc_compiler.Flags = Flags
 
-    reused = reuse_in_place(jit, output_directory)
-    if reused is not None:
-        return reused
     module_name = jit.AOT_MODULE.rsplit('.', 1)[-1]
     cc = CC(module_name, source_module=jit)
     for export, signature, function in jit.EXPORTS:
