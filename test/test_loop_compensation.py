@@ -186,12 +186,22 @@ def test_a_controller_ticked_at_half_its_rate_trails_as_closely_as_at_its_own():
 
 def arm_circle(urdf: str, start, drive, mode: str, axes=None, radius=0.04) -> float:
     """The second lap's RMS [m] of the arm at ``urdf`` from ``start``, the controller at 1 kHz."""
+    reference, actual = arm_circle_lap(urdf, start, drive, mode, axes, radius)
+    return float(np.sqrt(np.mean(np.sum((actual - reference) ** 2, axis=1))))
+
+
+def arm_circle_lap(urdf: str, start, drive, mode: str, axes=None, radius=0.04, period=0.001):
+    """The second lap of the arm at ``urdf`` on a circle: its reference and hand positions [m].
+
+    From ``start``, at 0.1 m/s, the controller ticked every ``period`` [s].
+    """
     model = RobotModel.from_file(urdf)
     start = np.asarray(start, dtype=float)
     times, positions, velocities = paths.circle(
         model.forward_kinematics(start).translation, radius=radius, speed=0.1, turns=2,
         **({} if axes is None else {'axes': axes}))
-    controller = TrackingController(model, 0.001, ControllerSettings(latency_compensation=mode))
+    controller = TrackingController(model, period,
+                                    ControllerSettings(latency_compensation=mode))
 
     def on_tick(k, t):
         if not controller.seeded:
@@ -201,7 +211,7 @@ def arm_circle(urdf: str, start, drive, mode: str, axes=None, radius=0.04) -> fl
                        urdf_directory=os.path.dirname(urdf)) as sim:
         record = run_lockstep(controller, sim, START + times[-1] + 0.1, on_tick=on_tick)
     lap = (record.times > START + times[-1] / 2) & (record.times < START + times[-1])
-    return float(np.sqrt(np.mean(record.errors[lap] ** 2)))
+    return record.reference[lap], record.actual[lap]
 
 
 def panda_circle(preset: str, mode: str) -> float:
@@ -224,9 +234,10 @@ def test_a_kuka_iiwa_as_pybullet_ships_it_is_compensated_through_its_encoders_ro
 
     Taken at their word, the rounding passed through the joint feedback into the commands: 1.8–
     2.2× the ideal arm on these circles (1.09× on exact encoders). Each joint's offset from the
-    virtual trajectory is now carried within what its encoder allows. The ratio moves with the
-    circle's size by the pattern of the rounding (1.28–1.67× over five from 36 to 44 mm), so
-    the target is held on their mean.
+    virtual trajectory is now carried within what its encoder allows. The ratio still moves with
+    the circle's size by the pattern of the rounding: 0.99–1.42× over five from 36 to 44 mm;
+    without the aim beyond the lag's sag (:mod:`trajectory_ik.core.loop_compensation`), 1.28–
+    1.67×.
     """
     kuka = next(robot for robot in ROBOTS if robot.name == 'kuka_iiwa')
     ratios = [arm_circle(kuka.urdf_path, kuka.start, DRIVE_PRESETS['ur_like'], 'measured',
@@ -234,7 +245,28 @@ def test_a_kuka_iiwa_as_pybullet_ships_it_is_compensated_through_its_encoders_ro
               / arm_circle(kuka.urdf_path, kuka.start, DRIVE_PRESETS['ideal'], 'none', kuka.axes,
                            radius)
               for radius in (0.036, 0.04, 0.044)]
-    assert np.mean(ratios) <= 1.5, ratios
+    assert max(ratios) <= 1.5, ratios
+
+
+def test_undone_the_lag_no_longer_cuts_the_circle_short_by_its_sag():
+    """A 200 Hz drive with a 20 ms lag, exact encoders, PyBullet's KUKA iiwa.
+
+    The lag undone over held commands, the joint velocity ramps from each period's end value to
+    the next, and the joints move by the trapezoid rule of their velocity: a curve is cut short
+    by q̈·T²/12, here (v²/r)·T²/12 = 0.52 µm for the hand. Not aimed beyond, the hand ran
+    0.68 µm inside the circle on average; aimed beyond, 0.22 µm.
+    """
+    kuka = next(robot for robot in ROBOTS if robot.name == 'kuka_iiwa')
+    period, speed, radius = 0.005, 0.1, 0.04
+    drive = dataclasses.replace(DRIVE_PRESETS['ideal'], drive_rate=1.0 / period,
+                                velocity_time_constant=0.02)
+    reference, actual = arm_circle_lap(kuka.urdf_path, kuka.start, drive, 'measured', kuka.axes,
+                                       radius, period)
+    outward = reference - np.mean(reference, axis=0)   # the lap is a whole turn
+    outward /= np.linalg.norm(outward, axis=1)[:, None]
+    inside = -np.mean(np.sum((actual - reference) * outward, axis=1))
+    sag = speed ** 2 / radius * period ** 2 / 12.0
+    assert inside < 0.5 * sag, (inside, sag)
 
 
 def test_fixed_values_compensate_as_well_as_measured_ones():

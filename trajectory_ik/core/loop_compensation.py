@@ -14,12 +14,19 @@ with a lag τ. Uncompensated, the hand trails its reference by about v·(L + τ)
   exact inverse of a first-order lag over a period the command is held for (about τ·dω/dt),
   so the velocity that comes out of the lag is ω at the end of each period; within it, the
   velocity still trails by τ − g·Δt on average, which the lead takes in too;
+* aim the virtual hand beyond the reference's curve by the lag's inverse's sag: undone over
+  held commands, the lag leaves the joint velocity ramping from one period's end value to the
+  next, so each period moves the joints by the trapezoid rule of their velocity, which cuts a
+  curve short by about q̈·T²/12 for a hold of T (T = 2 ms, 0.25 m/s² of hand acceleration:
+  0.08 µm; on PyBullet's KUKA iiwa on a ur_like drive with exact encoders the hand ran 0.11 µm
+  inside its 4 cm circle, 0.035 µm with the aim). The virtual hand is aimed at r − J·q̈·T²/12,
+  with q̈ from the virtual trajectory's last change of velocity;
 * compare the measured joints with the virtual trajectory where it was when they were measured
   (:meth:`theta_at` the measurement's time minus L), not where it is now: the joint feedback
   then corrects only what really went astray, and the state it corrects is the present one
   predicted from the delayed measurement.
 
-With no delay and no lag (the ideal arm) all three are what the controller did without them.
+With no delay and no lag (the ideal arm) all four are what the controller did without them.
 
 A command is held until the next one, so the tick plans for the time it will really be held:
 :attr:`LoopCompensation.period`, Δt, or the measured time between ticks where they steadily come
@@ -33,6 +40,7 @@ from __future__ import annotations
 
 from bisect import bisect_right
 import math
+from typing import Optional
 
 import numpy as np
 
@@ -89,6 +97,8 @@ class LoopCompensation:
         in_use: the measured :class:`~.loop_response.ResponseEstimate` the lead and lag follow.
         period: the time a command is held for, which the tick plans for [s] (see the module
             docstring).
+        sag: the hand's sag J·q̈·T²/12 the virtual hand is aimed beyond [m, rad]; None
+            without the lag's inverse.
     """
 
     def __init__(self, dof: int, dt: float):
@@ -102,6 +112,9 @@ class LoopCompensation:
         self.in_use = None
         self._times: list = []
         self._thetas: list = []
+        self.sag = None
+        self._sag_before = None
+        self._omega_before = None
 
     def wanted(self, mode: str, fixed_delay: float, fixed_lag: float) -> tuple:
         """``(L + τ, τ)`` the settings ask for: measured, fixed, or none [s]."""
@@ -171,6 +184,42 @@ class LoopCompensation:
         self.response.reset()
         self._times.clear()
         self._thetas.clear()
+        self.sag = None
+        self._sag_before = None
+        self._omega_before = None
+
+    def update_sag(self, jacobian: np.ndarray, omega: np.ndarray) -> None:
+        """Before the IK step: the sag s = J·q̈·T²/12 the next held command's path will have.
+
+        Args:
+            jacobian: the task's rows of the Jacobian at θ_n.
+            omega: ω_{n−1}, the virtual trajectory's velocity of the last tick [rad/s]; with
+                the one before it, q̈ ≈ (ω_{n−1} − ω_{n−2})/T.
+
+        Without the lag's inverse in use there is none (a velocity source's path is its chords
+        between the states, which the states never see): :attr:`sag` is then None.
+        """
+        before = self._omega_before
+        self._omega_before = omega   # the controller replaces ω each tick, never edits it
+        self._sag_before = self.sag
+        self.sag = (jacobian @ ((omega - before) * (self.period / 12.0))
+                    if self.lag > 0.0 and before is not None else None)
+
+    def sag_aim(self, closed: float) -> Optional[np.ndarray]:
+        """What Δr gains by aiming at r − s instead of r [m, rad]; None: nothing.
+
+        The aim's own change, −(s_{n+1} − s_n), and, where the step closes the share ``closed``
+        of the virtual hand's distance from the reference (model correction), that share of the
+        aim at r_n, −closed·s_n.
+        """
+        new, old = self.sag, self._sag_before
+        if new is None and old is None:
+            return None   # no lag (the ideal arm): the common case, quickly
+        if old is None or (new is not None and old.shape != new.shape):
+            old = np.zeros_like(new)   # the aim starts (or the task changed its rows)
+        if new is None:
+            new = np.zeros_like(old)   # the aim ends
+        return (old - new) - closed * old
 
     def record(self, t: float, theta: np.ndarray) -> None:
         """θ_n at tick time ``t`` [s], for :meth:`theta_at`."""

@@ -357,6 +357,9 @@ class TrackingController:
             if s.model_correction:
                 delta_r[3:] += gain * pin.log3(previous.rotation() @ pose.rotation.T)
             _clamp_norm(delta_r[3:], s.max_hand_angular_speed * self.period)
+        aim = self.compensation.sag_aim(gain if s.model_correction else 0.0)
+        if aim is not None and aim.shape == (rows,):   # (a cross-fade's other task: not aimed)
+            delta_r += aim
         task_jacobian = jacobian[:rows]
         if rows == 6 and s.orientation_weight != 1.0:
             # Metres and radians in one least-squares task: the weight [m/rad] sets the trade
@@ -549,6 +552,7 @@ class TrackingController:
         if abs(t - self.time - planned) > ON_TIME_S:
             previous = self.hand_state_now(t + lead)
         pose, jacobian = self.model.tip_pose_and_jacobian(self.theta)
+        compensation.update_sag(jacobian[:6 if s.track_orientation else 3], self.omega)
         ik, shortfall = self._ik_step(s, reference, pose, jacobian, previous)
         feedback_gain = s.joint_feedback_gain
         blend = self._blend_weight(t)
