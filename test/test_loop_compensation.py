@@ -292,6 +292,31 @@ def test_stable_without_oscillation_from_half_to_three_times_the_presets(preset,
     assert compensated.roughness <= 1.2 * plain.roughness
 
 
+def test_a_125_hz_drive_is_measured_within_the_circles_first_lap():
+    """A UR CB3's 125 Hz, with ur_like's delays, lag and encoders, the controller at 125 Hz.
+
+    A batch of the fit was 160 commands, 1.28 s at 125 Hz, and an estimate takes two that
+    agree: the first came 2.4 s into the circle. A batch is now also full when its commands
+    span 0.4 s (what 160 span at 500 Hz): 1.1 s.
+    """
+    drive = dataclasses.replace(DRIVE_PRESETS['ur_like'], drive_rate=125.0)
+    controller = TrackingController(ARM, 1.0 / 125.0, ControllerSettings())
+    first = []
+
+    def on_tick(k, t):
+        if not controller.seeded:
+            controller.tick(t, sim.reading.positions)
+            controller.set_trajectory(t + START, TIMES, POSITIONS, linear_velocities=VELOCITIES)
+        elif not first and controller.compensation.response.estimate is not None:
+            first.append(t - START)
+    with ArmSimulation(ARM, initial_positions=READY, drive=drive) as sim:
+        run_lockstep(controller, sim, START + 2.0, on_tick=on_tick)
+    assert first and first[0] < 1.5, first
+    estimate = controller.compensation.response.estimate
+    assert estimate.delay + estimate.time_constant == pytest.approx(
+        drive.command_delay + drive.velocity_time_constant, rel=0.01)
+
+
 def test_a_drive_with_delays_and_no_lag_is_compensated():
     compensated, plain = circle('ur_like', 'measured', lag=0.0), circle('ur_like', 'none', lag=0.0)
     assert compensated.estimate.time_constant < 0.5e-3

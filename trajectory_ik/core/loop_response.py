@@ -52,6 +52,10 @@ BATCH = 160
 #: ... the last this many staying as the next batch's context (states come late, and the
 #: commands' derivatives are taken over 2 · :data:`DIFFERENCE_SPAN` periods either side).
 CONTEXT = 40
+#: A slower drive's batch is full when its commands span this long [s] (what BATCH + CONTEXT
+#: span at 500 Hz), and at least CONTEXT are new: a UR CB3's 125 Hz was first measured 2.4 s
+#: into a circle, against 0.9 s at 500 Hz; now 1.1 s.
+BATCH_S = 0.4
 #: Least share of the joints' lead over the commands' integral the fit must explain.
 MIN_FIT = 0.99
 #: Least root-mean-square change of the commands [rad/s²] for a fit to tell L from τ.
@@ -124,13 +128,14 @@ class LoopResponse:
         self._newest: Optional[float] = None
 
     def sent(self, t: float, command: np.ndarray) -> None:
-        """The command sent at time ``t`` [s] (kept; fitted in batches of :data:`BATCH`)."""
+        """The command sent at time ``t`` [s] (kept; fitted in batches, :data:`BATCH_S`)."""
         sent = self._sent
         if sent and t <= sent[-1][0]:   # time went back: a new run
             self.reset()
             sent = self._sent
         sent.append((t, command.copy()))
-        if len(sent) >= BATCH + CONTEXT:
+        spans = len(sent) >= 2 * CONTEXT and t - sent[0][0] >= BATCH_S
+        if spans or len(sent) >= BATCH + CONTEXT:
             self._fit_batch()
 
     def observe(self, stamp: float, positions: np.ndarray) -> None:
