@@ -317,6 +317,21 @@ def test_a_125_hz_drive_is_measured_within_the_circles_first_lap():
         drive.command_delay + drive.velocity_time_constant, rel=0.01)
 
 
+def test_a_drive_whose_joints_lag_each_by_its_own_time_constant_is_measured():
+    """ur_like with lags from 15 ms at the base to 5 ms at the wrist, PyBullet's KUKA iiwa.
+
+    The four joints that move on this circle lead their commands by 17.0, 15.3, 13.7 and
+    12.0 ms, none within 2 % of their median, which the fit pools around: it found no estimate,
+    and the hand trailed by 0.37 mm as uncompensated.
+    """
+    kuka = next(robot for robot in ROBOTS if robot.name == 'kuka_iiwa')
+    drive = dataclasses.replace(DRIVE_PRESETS['ur_like'],
+                                velocity_time_constant=tuple(np.linspace(0.015, 0.005, 7)))
+    measured, plain = (arm_circle(kuka.urdf_path, kuka.start, drive, mode, kuka.axes)
+                       for mode in ('measured', 'none'))
+    assert measured < plain / 5.0, (measured, plain)
+
+
 def test_a_drive_with_delays_and_no_lag_is_compensated():
     compensated, plain = circle('ur_like', 'measured', lag=0.0), circle('ur_like', 'none', lag=0.0)
     assert compensated.estimate.time_constant < 0.5e-3

@@ -248,7 +248,13 @@ class LoopResponse:
             return
         # Of a few numbers: sorted in Python (np.median's overhead is a tick's worth).
         typical = statistics.median(each[follows, 0].tolist())
-        follows &= np.abs(each[:, 0] - typical) <= ALPHA_SPREAD * abs(typical)
+        near = follows & (np.abs(each[:, 0] - typical) <= ALPHA_SPREAD * abs(typical))
+        if not np.any(near):
+            # The joints lag each by its own τ (a drive whose joints differ), so their α part:
+            # the loop of the joint that tells it best (the most u̇) stands for them.
+            typical = float(each[np.argmax(np.where(follows, centred[:, 1, 1], -1.0)), 0])
+            near = follows & (np.abs(each[:, 0] - typical) <= ALPHA_SPREAD * abs(typical))
+        follows = near
         if not typical > 0.0 or not np.any(follows):
             return
         pooled = centred[follows].sum(axis=0)
