@@ -178,7 +178,8 @@ def test_joint_motion_equals_its_plain_form(form):
         theta_measured = theta - rng.choice([0.0, 1.0]) * rng.normal(size=n) * 1e-4
         args = (delta_theta, omega_before, theta, q, lower, upper, velocity, 0.001,
                 float(rng.choice([1.0, 20.0, 1e6])), float(rng.choice([0.0, 10.0])), reach,
-                jacobian, theta_measured, float(rng.choice([0.0, 2.0, 10.0])))
+                jacobian, theta_measured,
+                rng.choice([0.0, 2.0, 10.0]) * rng.uniform(0.5, 1.5, n))   # each joint's lag
         omega, theta_next, command = np.empty(n), np.empty(n), np.empty(n)
         scale, residual = function(*args, omega, theta_next, command)
         expected = plain_joint_motion(*args)
@@ -228,8 +229,8 @@ def test_an_over_limit_step_is_scaled_as_a_whole(form):
         omega, theta_next, command = np.empty(n), np.empty(n), np.empty(n)
         theta = np.zeros(n)
         scale, _ = function(delta_theta, delta_theta / 0.001, theta, theta, lower, upper, limits,
-                            0.001, 1e9, 0.0, np.zeros(3), np.zeros((6, n)), theta, 0.0, omega,
-                            theta_next, command)
+                            0.001, 1e9, 0.0, np.zeros(3), np.zeros((6, n)), theta, np.zeros(n),
+                            omega, theta_next, command)
         assert scale == pytest.approx(expected_scale)
         np.testing.assert_allclose(omega, delta_theta / 0.001 * expected_scale, rtol=1e-12)
         assert np.all(np.abs(omega) <= limits * (1 + 1e-12))
@@ -249,7 +250,7 @@ def test_one_period_of_the_command_never_crosses_a_limit(form):
         omega, theta_next, command = np.empty(n), np.empty(n), np.empty(n)
         function(rng.normal(size=n) * 0.01, np.zeros(n), theta, q, lower, upper,
                  np.full(n, 1e6), 0.001, 1e9, float(rng.choice([10.0, 1000.0])), np.zeros(3),
-                 np.zeros((6, n)), theta, 0.0, omega, theta_next, command)
+                 np.zeros((6, n)), theta, np.zeros(n), omega, theta_next, command)
         after = q + command * 0.001
         inside = (q >= lower) & (q <= upper)
         assert np.all(after[inside] <= upper[inside] + 1e-12)

@@ -99,6 +99,8 @@ class LoopCompensation:
             docstring).
         sag: the hand's sag J·q̈·T²/12 the virtual hand is aimed beyond [m, rad]; None
             without the lag's inverse.
+        lag_shares: each joint's lag over the lag in use (ones but where the measured joints
+            lag differently: a drive whose joints differ).
     """
 
     def __init__(self, dof: int, dt: float):
@@ -115,6 +117,11 @@ class LoopCompensation:
         self.sag = None
         self._sag_before = None
         self._omega_before = None
+        self._alike = np.ones(dof)
+        self.lag_shares = self._alike
+        self._shares_of = None
+        self._own_shares = self._alike
+        self._no_gains = np.zeros(dof)
 
     def wanted(self, mode: str, fixed_delay: float, fixed_lag: float) -> tuple:
         """``(L + τ, τ)`` the settings ask for: measured, fixed, or none [s]."""
@@ -149,6 +156,7 @@ class LoopCompensation:
         self.state_age = max(age, 0.0)
         self.period = self.held_for()
         total, lag = self.wanted(mode, fixed_delay, fixed_lag)
+        self.lag_shares = self.shares(mode)
         if total == self.total == 0.0 and lag == self.lag == 0.0:
             return   # nothing to compensate (the ideal arm, or none): the common case, quickly
         elapsed = max(elapsed, 0.0)
@@ -242,6 +250,24 @@ class LoopCompensation:
         t0, t1 = times[k - 1], times[k]
         share = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
         return self._thetas[k - 1] + share * (self._thetas[k] - self._thetas[k - 1])
+
+    def shares(self, mode: str) -> np.ndarray:
+        """Each joint's lag over the lag in use: its own where the measured joints differ."""
+        in_use = self.in_use
+        if mode != 'measured' or in_use is None or not in_use.time_constants:
+            return self._alike
+        if in_use is not self._shares_of:   # worked out once per estimate taken up
+            self._shares_of = in_use
+            self._own_shares = np.maximum(np.asarray(in_use.time_constants)
+                                          / max(in_use.time_constant, 1e-9), 1e-6)
+        return self._own_shares
+
+    def lag_gains(self) -> np.ndarray:
+        """Each joint's g_j = 1/(e^{Δt/τ_j} − 1), τ_j the lag in use times its share."""
+        if not self.lag > 0.0:
+            return self._no_gains
+        x = self.period / (self.lag * self.lag_shares)
+        return np.exp(-x) / -np.expm1(-x)
 
     def lag_gain(self) -> float:
         """The share g = 1/(e^{Δt/τ} − 1) of ω's change fed forward (0 without a lag)."""

@@ -38,6 +38,7 @@ Units: seconds, radians.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from dataclasses import replace
 import math
 import statistics
 from typing import Optional
@@ -62,6 +63,8 @@ MIN_FIT = 0.99
 MIN_ACCELERATION = 0.05
 #: A joint whose own α is further than this share from the joints' median is left out.
 ALPHA_SPREAD = 0.02
+#: A joint whose own α is further than this share from the pooled joints' lags by its own τ.
+LAG_APART = 0.1
 #: Two estimates tell the same loop when their L + τ are this share apart, or less ...
 ALPHA_TOLERANCE = 0.005
 #: ... and their τ this share.
@@ -91,11 +94,14 @@ class ResponseEstimate:
         delay: L, the dead time from sending a command to its effect [s].
         time_constant: τ, the velocity's first-order lag [s].
         fit: the share of the variation of e the model explains.
+        time_constants: each joint's own τ_j [s] where the joints lag differently (a joint
+            whose α is not the pooled joints' one: α_j − L); empty: τ for every joint.
     """
 
     delay: float
     time_constant: float
     fit: float
+    time_constants: tuple = ()
 
 
 class LoopResponse:
@@ -230,20 +236,22 @@ class LoopResponse:
         moving = centred[:, 1, 1] >= MIN_ACCELERATION ** 2 * weight
         if not np.any(moving):
             return
-        centred = centred[moving]
         normal = centred[:, :2, :2]
         moment, energy = fitted_moments(centred, lead)
         determinant = normal[:, 0, 0] * normal[:, 1, 1] - normal[:, 0, 1] ** 2
         solvable = (determinant > 1e-12 * normal[:, 0, 0] * normal[:, 1, 1]) & (energy > 0.0)
+        joints = np.flatnonzero(solvable)
+        if not len(joints):
+            return
         centred, normal = centred[solvable], normal[solvable]
         moment, energy = moment[solvable], energy[solvable]
-        if not len(energy):
-            return
         each = np.linalg.solve(normal, moment[:, :, None])[:, :, 0]
         fits = np.einsum('ji,ji->j', each, moment) / energy
         # Pooled over the joints that follow their commands: a joint pushed about by the
         # others' motion (at its effort limit) fits badly or leads by another α, and is left out.
-        follows = fits >= MIN_FIT
+        # A joint that moves too little to tell L from τ still tells its own α.
+        told = fits >= MIN_FIT
+        follows = told & moving[solvable]
         if not np.any(follows):
             return
         # Of a few numbers: sorted in Python (np.median's overhead is a tick's worth).
@@ -254,6 +262,8 @@ class LoopResponse:
             # the loop of the joint that tells it best (the most u̇) stands for them.
             typical = float(each[np.argmax(np.where(follows, centred[:, 1, 1], -1.0)), 0])
             near = follows & (np.abs(each[:, 0] - typical) <= ALPHA_SPREAD * abs(typical))
+        # Joints that follow their commands with clearly another α (noise moves it by far less).
+        apart = told & (np.abs(each[:, 0] - typical) > LAG_APART * abs(typical))
         follows = near
         if not typical > 0.0 or not np.any(follows):
             return
@@ -269,6 +279,12 @@ class LoopResponse:
             candidate = ResponseEstimate(alpha - tau, tau,
                                          float(alpha * moment[0] + beta * moment[1]) / energy)
             lead = higher_orders_off(candidate)
+        if np.any(apart):
+            # The delay is the loop's (transport, the drive's cycle), the lag each joint's own:
+            # a joint apart lags by its α less the pooled joints' L.
+            lags = np.full(self.dof, candidate.time_constant)
+            lags[joints[apart]] = np.maximum(each[apart, 0] - candidate.delay, 0.0)
+            candidate = replace(candidate, time_constants=tuple(lags.tolist()))
         if self._candidate is not None and agrees(candidate, self._candidate):
             self.estimate = candidate    # two fits in a row tell the same: it has settled
         self._candidate = candidate

@@ -591,7 +591,7 @@ class TrackingController:
         # What both calls of joint_motion share: all but the step.
         motion = (self.omega, self.theta, q, limits.lower, limits.upper, limits.velocity,
                   self.period, acceleration, feedback_gain, reference.position - pose.translation,
-                  jacobian, measured_at, compensation.lag_gain(), omega, theta_next, command)
+                  jacobian, measured_at, compensation.lag_gains(), omega, theta_next, command)
         scale, residual = joint_motion(ik.delta_theta, *motion)
         if residual > REACH_CHECK_M and (
                 (reference.resting and not self._brings_closer(reference, pose, theta_next))

@@ -217,7 +217,7 @@ def _limit_speed(velocity, limits):
 
 @compiled('UniTuple(float64, 2)(float64[:], float64[:], float64[:], float64[:], float64[:], '
           'float64[:], float64[:], float64, float64, float64, float64[:], float64[:, :], '
-          'float64[:], float64, float64[:], float64[:], float64[:])')
+          'float64[:], float64[:], float64[:], float64[:], float64[:])')
 def joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity_limits, dt,
                  max_joint_acceleration, feedback_gain, reach, jacobian, theta_measured,
                  lag_gain, omega, theta_next, command):
@@ -226,7 +226,8 @@ def joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity_lim
     ω = Δθ/Δt scaled as a whole into the velocity limits (0 if not finite), then its change
     from ``omega_before`` scaled as a whole to max_joint_acceleration·Δt; θ_{n+1} = θ_n + ω·Δt
     clipped into the position limits, and ω recomputed from it. The command is
-    ω + lag_gain·(ω − omega_before) + K_q (θ_m − q), θ_m being where the virtual trajectory was
+    ω + lag_gain·(ω − omega_before) + K_q (θ_m − q) (``lag_gain`` one per joint: each joint's
+    own lag), θ_m being where the virtual trajectory was
     when ``q`` was measured (θ_n on an arm that answers at once), scaled into the velocity
     limits and clipped so one period of it cannot carry a joint past a position limit; 0 if not
     finite. Fills ``omega``, ``theta_next`` and ``command``.
@@ -259,7 +260,7 @@ def joint_motion(delta_theta, omega_before, theta, q, lower, upper, velocity_lim
     for k in range(n):
         theta_next[k] = np.minimum(np.maximum(theta[k] + omega[k] * dt, lower[k]), upper[k])
         omega[k] = (theta_next[k] - theta[k]) / dt
-        command[k] = (omega[k] + lag_gain * (omega[k] - omega_before[k])
+        command[k] = (omega[k] + lag_gain[k] * (omega[k] - omega_before[k])
                       + feedback_gain * (theta_measured[k] - q[k]))
     residual = 0.0
     for i in range(3):
