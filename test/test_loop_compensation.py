@@ -184,13 +184,17 @@ def test_a_controller_ticked_at_half_its_rate_trails_as_closely_as_at_its_own():
     assert every_2ms <= 1.1 * every_ms, (every_2ms, every_ms)
 
 
-def arm_circle(urdf: str, start, drive, mode: str, axes=None, radius=0.04) -> float:
-    """The second lap's RMS [m] of the arm at ``urdf`` from ``start``, the controller at 1 kHz."""
-    reference, actual = arm_circle_lap(urdf, start, drive, mode, axes, radius)
+def arm_circle(urdf: str, start, drive, mode: str, axes=None, radius=0.04, **settings) -> float:
+    """The second lap's RMS [m] of the arm at ``urdf`` from ``start``, the controller at 1 kHz.
+
+    ``settings``: the controller's besides ``latency_compensation=mode``.
+    """
+    reference, actual = arm_circle_lap(urdf, start, drive, mode, axes, radius, **settings)
     return float(np.sqrt(np.mean(np.sum((actual - reference) ** 2, axis=1))))
 
 
-def arm_circle_lap(urdf: str, start, drive, mode: str, axes=None, radius=0.04, period=0.001):
+def arm_circle_lap(urdf: str, start, drive, mode: str, axes=None, radius=0.04, period=0.001,
+                   **settings):
     """The second lap of the arm at ``urdf`` on a circle: its reference and hand positions [m].
 
     From ``start``, at 0.1 m/s, the controller ticked every ``period`` [s].
@@ -201,7 +205,7 @@ def arm_circle_lap(urdf: str, start, drive, mode: str, axes=None, radius=0.04, p
         model.forward_kinematics(start).translation, radius=radius, speed=0.1, turns=2,
         **({} if axes is None else {'axes': axes}))
     controller = TrackingController(model, period,
-                                    ControllerSettings(latency_compensation=mode))
+                                    ControllerSettings(latency_compensation=mode, **settings))
 
     def on_tick(k, t):
         if not controller.seeded:
@@ -337,6 +341,19 @@ def test_a_drive_whose_joints_lag_each_by_its_own_time_constant_is_compensated(l
     measured, plain = (arm_circle(kuka.urdf_path, kuka.start, drive, mode, kuka.axes)
                        for mode in ('measured', 'none'))
     assert measured < plain / 10.0, (measured, plain)
+
+
+def test_fixed_lags_one_per_joint_compensate_as_the_measured_ones():
+    """arm7 with 20 ms at the base and 8 ms at the wrist, ``drive_time_constant`` per joint."""
+    lags = (0.02,) * 3 + (0.008,) * 4
+    drive = dataclasses.replace(DRIVE_PRESETS['ur_like'], velocity_time_constant=lags)
+    arm7 = next(robot for robot in ROBOTS if robot.name == 'arm7')
+    ideal = arm_circle(arm7.urdf_path, arm7.start, DRIVE_PRESETS['ideal'], 'none', arm7.axes)
+    fixed = arm_circle(arm7.urdf_path, arm7.start, drive, 'fixed', arm7.axes,
+                       loop_delay=drive.command_delay, drive_time_constant=list(lags))
+    one = arm_circle(arm7.urdf_path, arm7.start, drive, 'fixed', arm7.axes,
+                     loop_delay=drive.command_delay, drive_time_constant=0.02)
+    assert fixed <= 1.5 * ideal < one / 10.0, (fixed, ideal, one)
 
 
 def test_a_drive_with_delays_and_no_lag_is_compensated():

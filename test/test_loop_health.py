@@ -48,6 +48,9 @@ def test_the_measured_delay_and_lag_and_the_lead_are_shown():
     figures = health.figures(ResponseEstimate(0.002, 0.01, 0.999), lead=0.0031)
     assert figures['measured_delay_ms'] == '2.000' and figures['measured_lag_ms'] == '10.000'
     assert figures['lead_ms'] == '3.100' and figures['state_age_max_ms'] == '3.500'
+    assert figures['measured_joint_lags_ms'] == ''   # the joints lag alike
+    apart = health.figures(ResponseEstimate(0.002, 0.015, 0.999, (0.015, 0.0133, 0.008)), 0.0)
+    assert apart['measured_joint_lags_ms'] == '15.000, 13.300, 8.000'
 
 
 def test_time_going_back_starts_the_window_afresh():

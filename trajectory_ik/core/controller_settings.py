@@ -101,7 +101,8 @@ class ControllerSettings:
         "clock is the stamps', the state delay counts here too)", low=0.0, high=1.0)
     drive_time_constant: float = setting(
         0.0, "latency_compensation fixed: the joint velocity's first-order lag behind its "
-        'command [s]', low=0.0, high=1.0)
+        'command [s], one for all joints or one per joint', kind='double or double[]',
+        per_joint=True, low=0.0, high=1.0)
     settings_blend_time: float = setting(
         0.25, 'changes of the settings above are cross-faded in over this time, so commands '
         'never jump [s]; 0: at once', low=0.0, high=60.0)

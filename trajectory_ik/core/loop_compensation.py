@@ -122,13 +122,17 @@ class LoopCompensation:
         self._shares_of = None
         self._own_shares = self._alike
         self._no_gains = np.zeros(dof)
+        self._fixed_of = None
+        self._fixed = 0.0
+        self._fixed_shares = self._alike
 
     def wanted(self, mode: str, fixed_delay: float, fixed_lag: float) -> tuple:
         """``(L + τ, τ)`` the settings ask for: measured, fixed, or none [s]."""
         if mode == 'none':
             return 0.0, 0.0
         if mode == 'fixed':
-            return fixed_delay + fixed_lag, fixed_lag
+            lag = self.fixed_lag(fixed_lag)
+            return fixed_delay + lag, lag
         estimate = self.response.estimate
         if estimate is None:
             return 0.0, 0.0
@@ -251,8 +255,23 @@ class LoopCompensation:
         share = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
         return self._thetas[k - 1] + share * (self._thetas[k] - self._thetas[k - 1])
 
+    def fixed_lag(self, value) -> float:
+        """The lag in use from ``drive_time_constant``: it, or the largest of one per joint."""
+        if not isinstance(value, (list, tuple, np.ndarray)):
+            self._fixed_of = None
+            return float(value)
+        if value is not self._fixed_of:   # worked out once per settings
+            lags = np.asarray(value, dtype=float)
+            largest = float(np.max(lags))
+            self._fixed_of, self._fixed = value, largest
+            self._fixed_shares = (np.maximum(lags / largest, 1e-6) if largest > 0.0
+                                  else self._alike)
+        return self._fixed
+
     def shares(self, mode: str) -> np.ndarray:
-        """Each joint's lag over the lag in use: its own where the measured joints differ."""
+        """Each joint's lag over the lag in use: its own where the joints differ."""
+        if mode == 'fixed':
+            return self._fixed_shares if self._fixed_of is not None else self._alike
         in_use = self.in_use
         if mode != 'measured' or in_use is None or not in_use.time_constants:
             return self._alike

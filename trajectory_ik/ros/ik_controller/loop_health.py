@@ -84,6 +84,9 @@ class LoopHealth:
             'state_age_max_ms': ms(float(ages.max())) if len(ages) else '',
             'measured_delay_ms': '' if estimate is None else ms(estimate.delay),
             'measured_lag_ms': '' if estimate is None else ms(estimate.time_constant),
+            # Each joint's, where the joints were found to lag differently.
+            'measured_joint_lags_ms': '' if estimate is None else ', '.join(
+                ms(lag) for lag in estimate.time_constants),
             'lead_ms': ms(lead)}
 
     def warning(self) -> Optional[str]:
