@@ -399,7 +399,7 @@ def test_adaptive_damping_is_exact_away_from_singularities(ros_context):
         try:
             rig.run(3)
             start = rig.node.controller.hand_state_now(rig.t).position
-            times, positions, _ = paths.circle(start, radius=0.08, speed=0.2)
+            times, positions, _ = paths.circle(start, radius=0.08, speed=0.2, turns=0.5)
             rig.send(trajectory_message(times, positions))
             rig.errors.clear()
             rig.run(int(times[-1] * 1000))

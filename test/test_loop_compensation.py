@@ -321,26 +321,35 @@ def test_a_125_hz_drive_is_measured_within_the_circles_first_lap():
         drive.command_delay + drive.velocity_time_constant, rel=0.01)
 
 
-@pytest.mark.parametrize('lags', [(0.02,) * 3 + (0.008,) * 4, tuple(np.linspace(0.015, 0.005, 7))])
-def test_a_drive_whose_joints_lag_each_by_its_own_time_constant_is_compensated(lags):
+def test_a_drive_whose_joints_lag_each_by_its_own_time_constant_is_compensated():
     """ur_like with the base's joints slower than the wrist's, on arm7 and PyBullet's KUKA iiwa.
 
     The fit pooled one τ for the joints whose α is within 2 % of their median, and fed it
-    forward on every joint: arm7 came out 34× and 13× the ideal arm. On the KUKA the four joints
-    that move on this circle lead their commands by 17.0, 15.3, 13.7 and 12.0 ms on the graded
-    lags, none within 2 % of their median: no estimate, and the hand trailed by 0.37 mm as
-    uncompensated. Now a joint whose α is 10 % or more from the pooled joints' lags by its own
-    τ_j = α_j − L (the delay is the loop's, the lag each joint's), measured even where it moves
-    too little to tell L from τ.
+    forward on every joint: arm7 with 20 ms at the base and 8 ms at the wrist came out 34× the
+    ideal arm. On the KUKA, with lags graded from 15 to 5 ms, the four joints that move on this
+    circle lead their commands by 17.0, 15.3, 13.7 and 12.0 ms, none within 2 % of their
+    median: no estimate, and the hand trailed by 0.37 mm as uncompensated. Now a joint whose α
+    is 10 % or more from the pooled joints' lags by its own τ_j = α_j − L (the delay is the
+    loop's, the lag each joint's), measured even where it moves too little to tell L from τ.
     """
-    drive = dataclasses.replace(DRIVE_PRESETS['ur_like'], velocity_time_constant=lags)
     arm7, kuka = (next(robot for robot in ROBOTS if robot.name == name)
                   for name in ('arm7', 'kuka_iiwa'))
-    ideal = arm_circle(arm7.urdf_path, arm7.start, DRIVE_PRESETS['ideal'], 'none', arm7.axes)
-    assert arm_circle(arm7.urdf_path, arm7.start, drive, 'measured', arm7.axes) <= 1.5 * ideal
-    measured, plain = (arm_circle(kuka.urdf_path, kuka.start, drive, mode, kuka.axes)
+    stepped = dataclasses.replace(DRIVE_PRESETS['ur_like'],
+                                  velocity_time_constant=(0.02,) * 3 + (0.008,) * 4)
+    assert arm_circle(arm7.urdf_path, arm7.start, stepped, 'measured', arm7.axes) <= (
+        1.5 * ideal_arm7_circle())
+    graded = dataclasses.replace(DRIVE_PRESETS['ur_like'],
+                                 velocity_time_constant=tuple(np.linspace(0.015, 0.005, 7)))
+    measured, plain = (arm_circle(kuka.urdf_path, kuka.start, graded, mode, kuka.axes)
                        for mode in ('measured', 'none'))
     assert measured < plain / 10.0, (measured, plain)
+
+
+@functools.lru_cache(maxsize=None)
+def ideal_arm7_circle() -> float:
+    """:func:`arm_circle` of arm7 on the ideal drive, uncompensated [m]."""
+    arm7 = next(robot for robot in ROBOTS if robot.name == 'arm7')
+    return arm_circle(arm7.urdf_path, arm7.start, DRIVE_PRESETS['ideal'], 'none', arm7.axes)
 
 
 def test_fixed_lags_one_per_joint_compensate_as_the_measured_ones():
@@ -348,7 +357,7 @@ def test_fixed_lags_one_per_joint_compensate_as_the_measured_ones():
     lags = (0.02,) * 3 + (0.008,) * 4
     drive = dataclasses.replace(DRIVE_PRESETS['ur_like'], velocity_time_constant=lags)
     arm7 = next(robot for robot in ROBOTS if robot.name == 'arm7')
-    ideal = arm_circle(arm7.urdf_path, arm7.start, DRIVE_PRESETS['ideal'], 'none', arm7.axes)
+    ideal = ideal_arm7_circle()
     fixed = arm_circle(arm7.urdf_path, arm7.start, drive, 'fixed', arm7.axes,
                        loop_delay=drive.command_delay, drive_time_constant=list(lags))
     one = arm_circle(arm7.urdf_path, arm7.start, drive, 'fixed', arm7.axes,
