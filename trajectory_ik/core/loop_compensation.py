@@ -120,11 +120,8 @@ class LoopCompensation:
         self._alike = np.ones(dof)
         self.lag_shares = self._alike
         self._shares_of = None
-        self._own_shares = self._alike
+        self._shares = self._alike
         self._no_gains = np.zeros(dof)
-        self._fixed_of = None
-        self._fixed = 0.0
-        self._fixed_shares = self._alike
 
     def wanted(self, mode: str, fixed_delay: float, fixed_lag: float) -> tuple:
         """``(L + τ, τ)`` the settings ask for: measured, fixed, or none [s]."""
@@ -160,7 +157,7 @@ class LoopCompensation:
         self.state_age = max(age, 0.0)
         self.period = self.held_for()
         total, lag = self.wanted(mode, fixed_delay, fixed_lag)
-        self.lag_shares = self.shares(mode)
+        self.lag_shares = self.shares(mode, fixed_lag)
         if total == self.total == 0.0 and lag == self.lag == 0.0:
             return   # nothing to compensate (the ideal arm, or none): the common case, quickly
         elapsed = max(elapsed, 0.0)
@@ -255,31 +252,27 @@ class LoopCompensation:
         share = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
         return self._thetas[k - 1] + share * (self._thetas[k] - self._thetas[k - 1])
 
-    def fixed_lag(self, value) -> float:
+    @staticmethod
+    def fixed_lag(value) -> float:
         """The lag in use from ``drive_time_constant``: it, or the largest of one per joint."""
-        if not isinstance(value, (list, tuple, np.ndarray)):
-            self._fixed_of = None
-            return float(value)
-        if value is not self._fixed_of:   # worked out once per settings
-            lags = np.asarray(value, dtype=float)
-            largest = float(np.max(lags))
-            self._fixed_of, self._fixed = value, largest
-            self._fixed_shares = (np.maximum(lags / largest, 1e-6) if largest > 0.0
-                                  else self._alike)
-        return self._fixed
+        return float(max(value)) if isinstance(value, (list, tuple, np.ndarray)) else float(value)
 
-    def shares(self, mode: str) -> np.ndarray:
-        """Each joint's lag over the lag in use: its own where the joints differ."""
-        if mode == 'fixed':
-            return self._fixed_shares if self._fixed_of is not None else self._alike
-        in_use = self.in_use
-        if mode != 'measured' or in_use is None or not in_use.time_constants:
+    def shares(self, mode: str, fixed_lag) -> np.ndarray:
+        """Each joint's lag over the lag in use: its own where the joints differ.
+
+        Fixed one per joint (``drive_time_constant``), or measured so (the estimate in use's
+        ``time_constants``); else ones.
+        """
+        if mode == 'fixed' and isinstance(fixed_lag, (list, tuple, np.ndarray)):
+            lags, lag = fixed_lag, self.fixed_lag(fixed_lag)
+        elif mode == 'measured' and self.in_use is not None and self.in_use.time_constants:
+            lags, lag = self.in_use.time_constants, self.in_use.time_constant
+        else:
             return self._alike
-        if in_use is not self._shares_of:   # worked out once per estimate taken up
-            self._shares_of = in_use
-            self._own_shares = np.maximum(np.asarray(in_use.time_constants)
-                                          / max(in_use.time_constant, 1e-9), 1e-6)
-        return self._own_shares
+        if lags is not self._shares_of:   # worked out once per setting or estimate
+            self._shares_of = lags
+            self._shares = np.maximum(np.asarray(lags, dtype=float) / max(lag, 1e-9), 1e-6)
+        return self._shares
 
     def lag_gains(self) -> np.ndarray:
         """Each joint's g_j = 1/(e^{Δt/τ_j} − 1), τ_j the lag in use times its share."""
